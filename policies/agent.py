@@ -1,0 +1,170 @@
+"""What every learner here shares: the push-based interface a trainer (in-process or ROS) drives.
+
+    agent.store(transition)            # one environment step, vehicle units
+    metrics = agent.train_step()       # one gradient update on a sampled batch (or None)
+    action, diagnostics = agent.act(obs, explore=True)
+    agent.state_dict() / agent.load_state_dict(...)
+
+Nothing here owns an environment loop.
+"""
+
+import math
+from typing import Dict, NamedTuple, Optional, Sequence, Tuple
+
+import numpy as np
+import torch
+from torch import nn
+
+from policies.buffer import ReplayBuffer, ReplaySamples, Transition
+from policies.networks import ActionScaler, count_parameters
+from policies.seeding import rng_for
+
+
+class DecisionDiagnostics(NamedTuple):
+    """What one decision knew. Field order is the layout of /ua2mdc/uncertainty (see README)."""
+
+    cvar_mean: float          # mean over critics of CVaR_alpha of the chosen action (zeta mean)
+    epistemic_std: float      # std over critics of that CVaR (zeta std): epistemic uncertainty
+    ucb_score: float          # cvar_mean + lambda * epistemic_std, the score that won
+    aleatoric_spread: float   # std of the chosen action's return quantiles, mean over critics
+    candidate_spread: float   # std of the candidate actions across candidates, mean over axes
+    alpha: float              # CVaR level in force
+    ucb_lambda: float         # lambda in force
+
+
+def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
+    """phi' <- (1 - tau) phi' + tau phi, in place over all parameters at once."""
+    torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+
+
+def make_target(network: nn.Module, copy_of: nn.Module) -> nn.Module:
+    network.load_state_dict(copy_of.state_dict())
+    network.requires_grad_(False)
+    return network
+
+
+def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
+    # fused: one kernel updates every tensor, rather than a Python loop over tensors
+    return torch.optim.Adam(module.parameters(), lr=lr, fused=True)
+
+
+class OffPolicyAgent:
+    """Replay memory, action scaling, input checks and (de)serialisation for all algorithms."""
+
+    algorithm: str = ''
+    num_masks: int = 0
+
+    def __init__(self, config, obs_dim: int, action_low: Sequence[float],
+                 action_high: Sequence[float], seed: int = 0):
+        if obs_dim < 1:
+            raise ValueError(f'obs_dim must be >= 1, got {obs_dim}')
+        self.config = config
+        self.obs_dim = int(obs_dim)
+        self.scaler = ActionScaler(action_low, action_high)
+        self.action_dim = int(self.scaler.low.numel())
+        self.action_low = [float(v) for v in self.scaler.low]
+        self.action_high = [float(v) for v in self.scaler.high]
+        self.buffer = ReplayBuffer(
+            config.buffer_size, self.obs_dim, self.action_dim, self.num_masks,
+            getattr(config, 'mask_probability', 1.0), rng_for(seed, 'replay'))
+        self.num_updates = 0
+
+    # -- interface ---------------------------------------------------------------------------
+    def networks(self) -> Dict[str, nn.Module]:
+        raise NotImplementedError
+
+    def optimizers(self) -> Dict[str, torch.optim.Optimizer]:
+        raise NotImplementedError
+
+    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+        raise NotImplementedError
+
+    def act(self, obs, explore: bool = True, **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
+        raise NotImplementedError
+
+    # -- shared behaviour --------------------------------------------------------------------
+    def store(self, transition: Transition) -> None:
+        obs = self.check_obs(transition.obs, 'obs')
+        next_obs = self.check_obs(transition.next_obs, 'next_obs')
+        action = np.asarray(transition.action, dtype=np.float32)
+        if action.shape != (self.action_dim,) or not np.all(np.isfinite(action)):
+            raise ValueError(
+                f'action must be {self.action_dim} finite values, got {action.tolist()}')
+        reward = float(transition.reward)
+        if not math.isfinite(reward):
+            raise ValueError(f'reward must be finite, got {reward}')
+        unit_action = self.scaler.to_unit(torch.from_numpy(action)).numpy()
+        self.buffer.add(obs, unit_action, reward, next_obs, bool(transition.terminated),
+                        bool(transition.truncated))
+
+    def ready_to_update(self) -> bool:
+        return len(self.buffer) >= max(self.config.learning_starts, 1)
+
+    def train_step(self) -> Optional[Dict[str, float]]:
+        """One gradient update on a fresh batch of K transitions, once enough are stored."""
+        if not self.ready_to_update():
+            return None
+        return self.update(self.buffer.sample(self.config.batch_size))
+
+    def check_obs(self, obs, name: str = 'observation') -> np.ndarray:
+        array = np.asarray(obs, dtype=np.float32).reshape(-1)
+        if array.shape != (self.obs_dim,):
+            raise ValueError(f'{name} must have {self.obs_dim} values, got {array.size}')
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f'{name} has non-finite values: {array.tolist()}')
+        return array
+
+    def parameter_count(self) -> int:
+        """Trainable parameters (target networks excluded), as the paper counts them."""
+        return sum(count_parameters(net) for name, net in self.networks().items()
+                   if not name.endswith('_target'))
+
+    def state_dict(self) -> Dict[str, Dict[str, torch.Tensor]]:
+        return {name: net.state_dict() for name, net in self.networks().items()}
+
+    def load_state_dict(self, state: Dict[str, Dict[str, torch.Tensor]]) -> None:
+        """Load weights after checking every tensor's name, shape and finiteness.
+
+        Nothing is changed unless the whole set is valid, so a bad set of weights leaves the
+        agent as it was.
+        """
+        networks = self.networks()
+        if set(state) != set(networks):
+            raise ValueError(f'weights name networks {sorted(state)}, expected {sorted(networks)}')
+        for name, net in networks.items():
+            expected = net.state_dict()
+            given = state[name]
+            if set(given) != set(expected):
+                raise ValueError(f'{name}: tensors {sorted(given)} != {sorted(expected)}')
+            for key, tensor in given.items():
+                if not isinstance(tensor, torch.Tensor) or tensor.shape != expected[key].shape:
+                    raise ValueError(f'{name}.{key}: wrong shape or type')
+                if not torch.all(torch.isfinite(tensor)):
+                    raise ValueError(f'{name}.{key}: non-finite values')
+        with torch.no_grad():
+            for name, net in networks.items():
+                net.load_state_dict(state[name])
+
+    def training_state_dict(self) -> dict:
+        """Optimisers, replay memory and counters: what a resumed run needs beyond weights."""
+        return {
+            'optimizers': {n: o.state_dict() for n, o in self.optimizers().items()},
+            'buffer': self.buffer.state_dict(),
+            'generators': {n: g.bit_generator.state for n, g in self.generators().items()},
+            'num_updates': self.num_updates,
+        }
+
+    def generators(self) -> Dict[str, np.random.Generator]:
+        """The NumPy generators this agent owns, saved with a resumable training state."""
+        return {'replay': self.buffer.rng}
+
+    def load_training_state_dict(self, state: dict) -> None:
+        for name, optimizer in self.optimizers().items():
+            optimizer.load_state_dict(state['optimizers'][name])
+        self.buffer.load_state_dict(state['buffer'])
+        for name, generator in self.generators().items():
+            generator.bit_generator.state = state['generators'][name]
+        self.num_updates = int(state['num_updates'])
+
+    def _obs_tensor(self, obs) -> torch.Tensor:
+        return torch.from_numpy(self.check_obs(obs)).view(1, -1)

@@ -1,0 +1,114 @@
+"""Replay memory with bootstrap masks (UA2-MDC Sec. IV-B, Osband et al. 2016).
+
+Storage is preallocated NumPy arrays; sampling is one vectorised index per field.
+Actions are stored in the agent's [-1, 1] scale.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Transition(NamedTuple):
+    """One environment step, in the vehicle's units. Terminated and truncated stay apart."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: float
+    next_obs: np.ndarray
+    terminated: bool
+    truncated: bool
+
+
+class ReplaySamples(NamedTuple):
+    """A batch of K transitions as tensors: obs (K, obs_dim), action (K, act_dim),
+    reward (K,), next_obs (K, obs_dim), terminated (K,) as 0/1 floats, mask (K, num_masks)."""
+
+    obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+    mask: torch.Tensor
+
+
+class ReplayBuffer:
+    """Ring buffer of capacity T. Each added transition draws num_masks Bernoulli(p) bits."""
+
+    def __init__(self, capacity: int, obs_dim: int, action_dim: int, num_masks: int,
+                 mask_probability: float, rng: np.random.Generator):
+        if capacity < 1:
+            raise ValueError(f'capacity must be >= 1, got {capacity}')
+        if not 0.0 < mask_probability <= 1.0:
+            raise ValueError(f'mask probability p must lie in (0, 1], got {mask_probability}')
+        self.capacity = capacity
+        self.mask_probability = mask_probability
+        self.rng = rng
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.action = np.zeros((capacity, action_dim), dtype=np.float32)
+        self.reward = np.zeros(capacity, dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.truncated = np.zeros(capacity, dtype=bool)
+        self.mask = np.zeros((capacity, num_masks), dtype=bool)
+        self.position = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, unit_action, reward: float, next_obs, terminated: bool,
+            truncated: bool) -> None:
+        i = self.position
+        self.obs[i] = obs
+        self.action[i] = unit_action
+        self.reward[i] = reward
+        self.next_obs[i] = next_obs
+        self.terminated[i] = float(terminated)
+        self.truncated[i] = truncated
+        # m_t ~ Ber(p), one bit per critic (Algorithm 1)
+        self.mask[i] = self.rng.random(self.mask.shape[1]) < self.mask_probability
+        self.position = (i + 1) % self.capacity
+        self.size = min(self.size + 1, self.capacity)
+
+    def sample(self, batch_size: int) -> ReplaySamples:
+        if self.size == 0:
+            raise ValueError('cannot sample from an empty replay buffer')
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return ReplaySamples(
+            obs=torch.from_numpy(self.obs[idx]),
+            action=torch.from_numpy(self.action[idx]),
+            reward=torch.from_numpy(self.reward[idx]),
+            next_obs=torch.from_numpy(self.next_obs[idx]),
+            terminated=torch.from_numpy(self.terminated[idx]),
+            mask=torch.from_numpy(self.mask[idx].astype(np.float32)),
+        )
+
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.obs, self.action, self.reward, self.next_obs,
+                                      self.terminated, self.truncated, self.mask))
+
+    def state_dict(self) -> dict:
+        """The filled part as tensors (loadable with torch.load(weights_only=True))."""
+        n = self.size
+        return {
+            'obs': torch.from_numpy(self.obs[:n].copy()),
+            'action': torch.from_numpy(self.action[:n].copy()),
+            'reward': torch.from_numpy(self.reward[:n].copy()),
+            'next_obs': torch.from_numpy(self.next_obs[:n].copy()),
+            'terminated': torch.from_numpy(self.terminated[:n].copy()),
+            'truncated': torch.from_numpy(self.truncated[:n].copy()),
+            'mask': torch.from_numpy(self.mask[:n].copy()),
+            'position': self.position,
+            'size': self.size,
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        n = int(state['size'])
+        if n > self.capacity:
+            raise ValueError(f'saved buffer holds {n} transitions, capacity is {self.capacity}')
+        for name in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'mask'):
+            getattr(self, name)[:n] = state[name].numpy()
+        self.size = n
+        self.position = int(state['position'])

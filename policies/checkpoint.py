@@ -1,0 +1,125 @@
+"""Checkpoints: weights plus the metadata needed to rebuild the agent, never arbitrary pickle.
+
+A checkpoint is a dict of tensors and plain Python values, written with torch.save and read
+with torch.load(weights_only=True). Files are written atomically: temporary file in the same
+folder, fsync, rename, fsync of the folder; a crash leaves the old file or the new one.
+The same bytes travel over ROS when the trainer ships weights to a policy node.
+"""
+
+import io
+import os
+import tempfile
+from pathlib import Path
+from typing import Optional, Union
+
+import torch
+
+from policies.agent import OffPolicyAgent
+from policies.config import AgentConfig, config_from_dict, config_to_dict, default_config
+from policies.td3 import TD3
+from policies.ua2mdc import UA2MDC
+
+FORMAT_VERSION = 1
+ALGORITHMS = ('ua2mdc', 'td3', 'ddpg')
+
+
+def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
+               config: Optional[AgentConfig] = None, seed: int = 0) -> OffPolicyAgent:
+    """Build 'ua2mdc', 'td3' or 'ddpg' for a vehicle with obs_dim observations and bounds."""
+    config = default_config(algorithm) if config is None else config
+    if algorithm == 'ua2mdc':
+        return UA2MDC(config, obs_dim, action_low, action_high, seed)
+    agent = TD3(config, obs_dim, action_low, action_high, seed)
+    if agent.algorithm != algorithm:
+        raise ValueError(f'a {algorithm} agent needs its own configuration, got one for '
+                         f'{agent.algorithm}')
+    return agent
+
+
+def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None) -> dict:
+    return {
+        'format_version': FORMAT_VERSION,
+        'algorithm': agent.algorithm,
+        'config': config_to_dict(agent.config),
+        'obs_dim': agent.obs_dim,
+        'action_low': agent.action_low,
+        'action_high': agent.action_high,
+        'parameter_count': agent.parameter_count(),
+        'weights': agent.state_dict(),
+        'metadata': dict(metadata or {}),
+    }
+
+
+def to_bytes(obj: dict) -> bytes:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    return buffer.getvalue()
+
+
+def from_bytes(data: bytes) -> dict:
+    """Parse checkpoint bytes safely (weights_only: tensors and plain values only)."""
+    try:
+        obj = torch.load(io.BytesIO(data), weights_only=True, map_location='cpu')
+    except Exception as error:  # torch raises several types for corrupt data
+        raise ValueError(f'not a readable checkpoint: {error}') from error
+    return validate_checkpoint(obj)
+
+
+def validate_checkpoint(obj) -> dict:
+    if not isinstance(obj, dict) or 'format_version' not in obj:
+        raise ValueError('not a ua2mdc checkpoint (no format_version)')
+    if obj['format_version'] != FORMAT_VERSION:
+        raise ValueError(f"checkpoint format {obj['format_version']}, this code reads "
+                         f'{FORMAT_VERSION}')
+    missing = {'algorithm', 'config', 'obs_dim', 'action_low', 'action_high',
+               'weights'} - set(obj)
+    if missing:
+        raise ValueError(f'checkpoint lacks {sorted(missing)}')
+    if obj['algorithm'] not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {obj['algorithm']!r}")
+    return obj
+
+
+def agent_from_checkpoint(obj: dict, seed: int = 0) -> OffPolicyAgent:
+    obj = validate_checkpoint(obj)
+    config = config_from_dict(obj['algorithm'], obj['config'])
+    agent = make_agent(obj['algorithm'], obj['obs_dim'], obj['action_low'], obj['action_high'],
+                       config, seed)
+    agent.load_state_dict(obj['weights'])
+    return agent
+
+
+def atomic_write_bytes(path: Union[str, Path], data: bytes) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600; a checkpoint is an ordinary file
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def save_checkpoint(path: Union[str, Path], agent: OffPolicyAgent,
+                    metadata: Optional[dict] = None) -> None:
+    atomic_write_bytes(path, to_bytes(checkpoint_dict(agent, metadata)))
+
+
+def read_checkpoint(path: Union[str, Path]) -> dict:
+    return from_bytes(Path(path).read_bytes())
+
+
+def load_agent(path: Union[str, Path], seed: int = 0) -> OffPolicyAgent:
+    """Rebuild an agent from a checkpoint file."""
+    return agent_from_checkpoint(read_checkpoint(path), seed)

@@ -1,0 +1,120 @@
+"""Hyperparameters: one frozen dataclass per algorithm. Defaults follow the papers.
+
+UA2-MDC defaults are Table II of the paper. Where the paper is silent the standard choice is
+taken and marked "not in the paper".
+"""
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Tuple, Union
+
+
+@dataclass(frozen=True)
+class UA2MDCConfig:
+    """UA2-MDC (Table II)."""
+
+    buffer_size: int = 1_000_000        # memory size T
+    gamma: float = 0.99                 # discount factor
+    hidden_sizes: Tuple[int, ...] = (256, 256)  # 2 hidden layers of 256 (actor and critics)
+    num_quantiles: int = 16             # N
+    batch_size: int = 128               # K
+    actor_lr: float = 5e-4              # beta_1
+    critic_lr: float = 5e-4             # beta_2
+    num_critics: int = 5                # M
+    num_candidates: int = 5             # candidates per decision; the paper uses M
+    ucb_lambda: float = 1.0             # lambda of eq. (9) while exploring (training)
+    deploy_lambda: float = 0.0          # lambda when deployed: 0 = pure CVaR, < 0 = pessimistic
+    mask_probability: float = 0.75      # p of the Bernoulli bootstrap masks
+    cvar_alpha: float = 0.25            # CVaR level alpha
+    kappa: float = 1.0                  # quantile Huber threshold (QR-DQN's choice)
+    tau: float = 0.005                  # soft target update rate: not in the paper
+    noise_sigma0: float = 0.5           # NoisyNet factorised sigma_0 (Fortunato et al.)
+    learning_starts: int = 128          # updates begin once the buffer holds one batch
+
+    def __post_init__(self):
+        _check_common(self)
+        _check(self.num_quantiles >= 1, 'num_quantiles must be >= 1')
+        _check(self.num_critics >= 1, 'num_critics must be >= 1')
+        _check(self.num_candidates >= 1, 'num_candidates must be >= 1')
+        _check(0.0 < self.mask_probability <= 1.0, 'mask_probability must lie in (0, 1]')
+        _check(0.0 < self.cvar_alpha <= 1.0, 'cvar_alpha must lie in (0, 1]')
+        _check(self.kappa > 0.0, 'kappa must be > 0')
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """TD3 (Fujimoto et al., 2018). DDPG is this with one critic, no delay, no smoothing."""
+
+    buffer_size: int = 1_000_000
+    gamma: float = 0.99
+    hidden_sizes: Tuple[int, ...] = (256, 256)
+    batch_size: int = 128
+    actor_lr: float = 5e-4
+    critic_lr: float = 5e-4
+    num_critics: int = 2                # twin critics; min over them in the target
+    policy_delay: int = 2               # actor and targets updated every 2 critic updates
+    target_policy_noise: float = 0.2    # target policy smoothing noise std (unit actions)
+    target_noise_clip: float = 0.5
+    exploration_noise: float = 0.1      # Gaussian action noise std (unit actions)
+    tau: float = 0.005
+    learning_starts: int = 128          # uniform random actions before this many steps
+
+    def __post_init__(self):
+        _check_common(self)
+        _check(self.num_critics >= 1, 'num_critics must be >= 1')
+        _check(self.policy_delay >= 1, 'policy_delay must be >= 1')
+        _check(self.exploration_noise >= 0.0, 'exploration_noise must be >= 0')
+
+
+def ddpg_config(**overrides) -> TD3Config:
+    """DDPG (Lillicrap et al., 2015) in TD3's code: one critic, actor every step, no smoothing."""
+    settings = dict(num_critics=1, policy_delay=1, target_policy_noise=0.0,
+                    target_noise_clip=0.0)
+    settings.update(overrides)
+    return TD3Config(**settings)
+
+
+AgentConfig = Union[UA2MDCConfig, TD3Config]
+
+
+def default_config(algorithm: str, **overrides) -> AgentConfig:
+    """The default configuration of 'ua2mdc', 'td3' or 'ddpg', with field overrides."""
+    if algorithm == 'ua2mdc':
+        return UA2MDCConfig(**overrides)
+    if algorithm == 'td3':
+        return TD3Config(**overrides)
+    if algorithm == 'ddpg':
+        return ddpg_config(**overrides)
+    raise ValueError(f"unknown algorithm {algorithm!r}: choose 'ua2mdc', 'td3' or 'ddpg'")
+
+
+def config_to_dict(config: AgentConfig) -> dict:
+    """Plain types only (tuples -> lists), so a checkpoint loads with weights_only=True."""
+    return {k: list(v) if isinstance(v, tuple) else v
+            for k, v in dataclasses.asdict(config).items()}
+
+
+def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
+    cls = UA2MDCConfig if algorithm == 'ua2mdc' else TD3Config
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(values) - known
+    if unknown:
+        raise ValueError(f'unknown {algorithm} hyperparameters: {sorted(unknown)}')
+    fixed = {k: tuple(v) if k == 'hidden_sizes' else v for k, v in values.items()}
+    return cls(**fixed)
+
+
+def _check(condition: bool, message: str) -> None:
+    if not condition:
+        raise ValueError(message)
+
+
+def _check_common(config) -> None:
+    _check(config.buffer_size >= 1, 'buffer_size must be >= 1')
+    _check(0.0 <= config.gamma <= 1.0, 'gamma must lie in [0, 1]')
+    _check(len(config.hidden_sizes) >= 1 and all(h >= 1 for h in config.hidden_sizes),
+           'hidden_sizes must be positive')
+    _check(config.batch_size >= 1, 'batch_size must be >= 1')
+    _check(config.actor_lr > 0.0 and config.critic_lr > 0.0, 'learning rates must be > 0')
+    _check(0.0 < config.tau <= 1.0, 'tau must lie in (0, 1]')
+    _check(config.learning_starts >= 1, 'learning_starts must be >= 1')

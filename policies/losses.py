@@ -1,0 +1,101 @@
+"""Pure loss and risk functions of UA2-MDC (paper Section III-IV).
+
+Shape convention, used everywhere in this package and asserted here:
+    quantiles: (ensemble, batch, num_quantiles)  -- E critics, B samples, N quantiles
+"""
+
+import torch
+
+
+def quantile_midpoints(num_quantiles: int) -> torch.Tensor:
+    """tau_hat_i = (tau_{i-1} + tau_i) / 2 = (2i - 1) / 2N for i = 1..N (Section III)."""
+    if num_quantiles < 1:
+        raise ValueError(f'num_quantiles must be >= 1, got {num_quantiles}')
+    i = torch.arange(1, num_quantiles + 1, dtype=torch.float32)
+    return (2.0 * i - 1.0) / (2.0 * num_quantiles)
+
+
+class _QuantileHuberLoss(torch.autograd.Function):
+    """Eq. (2)-(4) with its gradient formed in the forward pass.
+
+    d loss[k, b] / d predicted[k, b, i] = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
+    is reduced to (E, B, N) at once, so the backward pass is one multiply instead of a
+    replay of every elementwise op on the (E, B, N, N') tensor. The maths is unchanged.
+    """
+
+    @staticmethod
+    def forward(ctx, predicted, target, tau_hat, kappa):
+        # u[k, b, i, j] = T z_j - z_i  (eq. 7: the j-th target minus the i-th prediction)
+        u = target.unsqueeze(2) - predicted.unsqueeze(3)
+        # |tau_hat_i - 1{u < 0}|, eq. (3), written as |tau_hat_i - 1/2 + sign(u)/2|: equal for
+        # u != 0, and at u = 0 both the Huber term and its slope vanish, so the weight is moot.
+        tau = tau_hat.view(1, 1, -1, 1)
+        weight = u.sign().mul_(0.5).add_(tau - 0.5).abs_()
+        # Huber, eq. (4), in one fused kernel
+        huber_u = torch.nn.functional.huber_loss(
+            u, u.new_zeros(()).expand_as(u), reduction='none', delta=kappa)
+        clipped = u.clamp_(-kappa, kappa)  # dL_kappa/du; u is not needed after this
+        num_targets = u.shape[3]
+        ctx.save_for_backward((weight * clipped).sum(dim=3).div_(-num_targets))
+        # sum over i, mean over j (eq. 2)
+        return (weight * huber_u).sum(dim=(2, 3)).div_(num_targets)
+
+    @staticmethod
+    def backward(ctx, grad_output):
+        (grad_predicted,) = ctx.saved_tensors
+        return grad_output.unsqueeze(2) * grad_predicted, None, None, None
+
+
+def quantile_huber_loss(
+    predicted: torch.Tensor,
+    target: torch.Tensor,
+    tau_hat: torch.Tensor,
+    kappa: float = 1.0,
+) -> torch.Tensor:
+    """Per-sample quantile regression loss of eq. (2)-(4), one value per critic and sample.
+
+    loss[k, b] = sum_i (1/N') sum_j rho^kappa_{tau_hat_i}(target[k, b, j] - predicted[k, b, i])
+
+    predicted: (E, B, N) quantiles z_i(s, a | phi_k); target: (E, B, N') target quantiles
+    r + gamma * z_j(s', a' | phi'_k), treated as constants (no gradient flows into them).
+    Returns (E, B).
+    """
+    if predicted.dim() != 3 or target.dim() != 3:
+        raise ValueError(
+            f'expected (ensemble, batch, quantiles) tensors, got {tuple(predicted.shape)} '
+            f'and {tuple(target.shape)}')
+    if predicted.shape[:2] != target.shape[:2]:
+        raise ValueError(
+            f'ensemble/batch mismatch: predicted {tuple(predicted.shape)}, '
+            f'target {tuple(target.shape)}')
+    if tau_hat.shape != (predicted.shape[2],):
+        raise ValueError(
+            f'tau_hat has shape {tuple(tau_hat.shape)}, expected ({predicted.shape[2]},)')
+    if kappa <= 0:
+        raise ValueError(f'kappa must be > 0, got {kappa}')
+    return _QuantileHuberLoss.apply(predicted, target.detach(), tau_hat, float(kappa))
+
+
+def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
+    """Weights w such that CVaR_alpha = sum_i w_i z_i for the piecewise-constant quantile function.
+
+    The quantile function takes value z_i on [(i-1)/N, i/N). CVaR_alpha is its integral over
+    [0, alpha] divided by alpha (eq. 5), so quantile i gets the length of
+    [(i-1)/N, i/N) inside [0, alpha], over alpha: a fractional weight on the boundary quantile
+    when alpha * N is not an integer. alpha = 1 gives the plain mean.
+    """
+    if not 0.0 < alpha <= 1.0:
+        raise ValueError(f'CVaR level alpha must lie in (0, 1], got {alpha}')
+    i = torch.arange(num_quantiles, dtype=torch.float64)
+    covered = (alpha * num_quantiles - i).clamp(0.0, 1.0)  # in units of 1/N
+    return (covered / (alpha * num_quantiles)).to(torch.float32)
+
+
+def cvar_from_quantiles(quantiles: torch.Tensor, alpha: float) -> torch.Tensor:
+    """CVaR_alpha (eq. 5) of each distribution in (..., N) quantiles -> (...).
+
+    The quantiles are read in critic output order (output i is the tau_hat_i quantile), as
+    quantile-regression critics are trained; they are not re-sorted.
+    """
+    weights = cvar_weights(alpha, quantiles.shape[-1]).to(quantiles.device, quantiles.dtype)
+    return quantiles @ weights

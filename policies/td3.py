@@ -1,0 +1,101 @@
+"""TD3 (Fujimoto et al., 2018) and, with one critic and no delay or smoothing, DDPG
+(Lillicrap et al., 2015): the paper's baselines, on the same networks, buffer and loop."""
+
+from typing import Dict, Sequence, Tuple
+
+import numpy as np
+import torch
+
+from policies.agent import (DecisionDiagnostics, OffPolicyAgent, make_adam, make_target,
+                            soft_update)
+from policies.buffer import ReplaySamples
+from policies.config import TD3Config
+from policies.networks import Actor, EnsembleCritic
+from policies.seeding import rng_for
+
+
+class TD3(OffPolicyAgent):
+    def __init__(self, config: TD3Config, obs_dim: int, action_low: Sequence[float],
+                 action_high: Sequence[float], seed: int = 0):
+        super().__init__(config, obs_dim, action_low, action_high, seed)
+        c = config
+        self.algorithm = 'td3' if c.num_critics > 1 else 'ddpg'
+        self.actor = Actor(obs_dim, self.action_dim, c.hidden_sizes)
+        self.actor_target = make_target(Actor(obs_dim, self.action_dim, c.hidden_sizes),
+                                        self.actor)
+        self.critic = EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics, 1)
+        self.critic_target = make_target(
+            EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics, 1),
+            self.critic)
+        self.actor_optimizer = make_adam(self.actor, c.actor_lr)
+        self.critic_optimizer = make_adam(self.critic, c.critic_lr)
+        self.action_rng = rng_for(seed, 'exploration')
+        self._last_actor_loss = float('nan')
+
+    def networks(self):
+        return {'actor': self.actor, 'actor_target': self.actor_target,
+                'critic': self.critic, 'critic_target': self.critic_target}
+
+    def optimizers(self):
+        return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
+
+    def generators(self):
+        return {**super().generators(), 'actions': self.action_rng}
+
+    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+        c = self.config
+        k = batch.obs.shape[0]
+        with torch.no_grad():
+            # target policy smoothing: a' = clip(mu'(s') + clip(eps, -c, c), -1, 1)
+            noise = (torch.randn_like(batch.action) * c.target_policy_noise).clamp(
+                -c.target_noise_clip, c.target_noise_clip)
+            next_action = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
+            next_q = self.critic_target(batch.next_obs, next_action).min(dim=0).values  # (K, 1)
+            target = batch.reward.view(k, 1) + c.gamma * (1.0 - batch.terminated.view(k, 1)) * next_q
+        q = self.critic(batch.obs, batch.action)                                 # (E, K, 1)
+        critic_loss = ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum()  # sum of E MSEs
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+        self.num_updates += 1
+
+        if self.num_updates % c.policy_delay == 0:
+            self.critic.requires_grad_(False)
+            # the actor ascends the first critic, Q_1(s, mu(s))
+            actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
+            self.actor_optimizer.zero_grad(set_to_none=True)
+            actor_loss.backward()
+            self.actor_optimizer.step()
+            self.critic.requires_grad_(True)
+            with torch.no_grad():
+                soft_update(self.critic_target, self.critic, c.tau)
+                soft_update(self.actor_target, self.actor, c.tau)
+            self._last_actor_loss = actor_loss.item()
+        return {
+            'losses/critic': critic_loss.item() / c.num_critics,
+            'losses/actor': self._last_actor_loss,
+            'values/q': q.mean().item(),
+        }
+
+    @torch.no_grad()
+    def act(self, obs, explore: bool = True, **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
+        """mu(s), plus Gaussian noise while exploring; uniform random before learning starts.
+
+        Diagnostics: the critics' mean and std of Q at the chosen action (alpha = 1: a mean;
+        scalar critics model no return distribution, so the aleatoric spread is 0).
+        """
+        obs_t = self._obs_tensor(obs)
+        if explore and not self.ready_to_update():
+            unit = torch.from_numpy(
+                self.action_rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32))
+        else:
+            unit = self.actor(obs_t)[0]
+            if explore and self.config.exploration_noise > 0:
+                noise = self.action_rng.normal(0.0, self.config.exploration_noise, self.action_dim)
+                unit = (unit + torch.from_numpy(noise.astype(np.float32))).clamp(-1.0, 1.0)
+        q = self.critic(obs_t, unit.view(1, -1))[:, 0, 0]                         # (E,)
+        q_mean, q_std = float(q.mean()), float(q.std(correction=0))
+        diagnostics = DecisionDiagnostics(
+            cvar_mean=q_mean, epistemic_std=q_std, ucb_score=q_mean, aleatoric_spread=0.0,
+            candidate_spread=0.0, alpha=1.0, ucb_lambda=0.0)
+        return self.scaler.to_vehicle(unit).numpy(), diagnostics

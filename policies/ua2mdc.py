@@ -1,0 +1,145 @@
+"""UA2-MDC: Uncertainty-Aware Actor with Multiple Distributional Critics (paper Sec. IV, Alg. 1).
+
+One noisy actor mu_theta~ proposes candidate actions; M quantile critics Z_phi_k, each trained
+on its own bootstrap-masked samples, score them with CVaR_alpha; the action is the UCB argmax.
+
+Choices where the paper is silent (also in the README):
+- target networks are soft-updated with tau = 0.005;
+- the target actor draws its own fresh parameter noise at every update (as NoisyNet targets do);
+- the std across critics is the population std (correction 0), so M = 1 gives 0, not NaN;
+- the masked critic loss averages over all K samples of the batch (eq. 6 as written: the
+  expectation over D_K of m x loss), so a masked sample contributes zero, not a re-weighting.
+"""
+
+from typing import Dict, Sequence, Tuple
+
+import numpy as np
+import torch
+
+from policies.agent import (DecisionDiagnostics, OffPolicyAgent, make_adam, make_target,
+                            soft_update)
+from policies.buffer import ReplaySamples
+from policies.config import UA2MDCConfig
+from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
+from policies.networks import EnsembleCritic, NoisyActor
+
+
+class UA2MDC(OffPolicyAgent):
+    algorithm = 'ua2mdc'
+
+    def __init__(self, config: UA2MDCConfig, obs_dim: int, action_low: Sequence[float],
+                 action_high: Sequence[float], seed: int = 0):
+        self.num_masks = config.num_critics
+        super().__init__(config, obs_dim, action_low, action_high, seed)
+        c = config
+        self.actor = NoisyActor(obs_dim, self.action_dim, c.hidden_sizes, c.noise_sigma0)
+        self.actor_target = make_target(
+            NoisyActor(obs_dim, self.action_dim, c.hidden_sizes, c.noise_sigma0), self.actor)
+        self.critic = EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics,
+                                     c.num_quantiles)
+        self.critic_target = make_target(
+            EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics,
+                           c.num_quantiles), self.critic)
+        self.actor_optimizer = make_adam(self.actor, c.actor_lr)
+        self.critic_optimizer = make_adam(self.critic, c.critic_lr)
+        self.tau_hat = quantile_midpoints(c.num_quantiles)
+
+    def networks(self):
+        return {'actor': self.actor, 'actor_target': self.actor_target,
+                'critic': self.critic, 'critic_target': self.critic_target}
+
+    def optimizers(self):
+        return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
+
+    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+        c = self.config
+        k, m = batch.obs.shape[0], c.num_critics
+        # ---- critics: eq. (6) with targets of eq. (7) --------------------------------------
+        with torch.no_grad():
+            next_action = self.actor_target(batch.next_obs)                      # mu_theta~'(s')
+            next_quantiles = self.critic_target(batch.next_obs, next_action)     # (M, K, N)
+            not_done = (1.0 - batch.terminated).view(1, k, 1)  # truncation still bootstraps
+            target = batch.reward.view(1, k, 1) + c.gamma * not_done * next_quantiles
+        quantiles = self.critic(batch.obs, batch.action)                         # (M, K, N)
+        per_sample = quantile_huber_loss(quantiles, target, self.tau_hat, c.kappa)  # (M, K)
+        mask = batch.mask.t()                                                    # (M, K)
+        assert per_sample.shape == mask.shape == (m, k)
+        # E_{D_K}[m_k x loss_k] per critic; summing the M independent losses gives each critic
+        # exactly the gradient of its own loss.
+        critic_loss_per_critic = (mask * per_sample).mean(dim=1)                 # (M,)
+        critic_loss = critic_loss_per_critic.sum()
+        self.critic_optimizer.zero_grad(set_to_none=True)
+        critic_loss.backward()
+        self.critic_optimizer.step()
+
+        # ---- actor: ascend the mean over critics of CVaR_alpha, eq. (8) --------------------
+        self.critic.requires_grad_(False)  # no critic weight gradients are needed here
+        action = self.actor(batch.obs)                                           # mu_theta~(s)
+        cvar = cvar_from_quantiles(self.critic(batch.obs, action), c.cvar_alpha)  # (M, K)
+        actor_loss = -cvar.mean()
+        self.actor_optimizer.zero_grad(set_to_none=True)
+        actor_loss.backward()
+        self.actor_optimizer.step()
+        self.critic.requires_grad_(True)
+
+        # ---- soft target updates ------------------------------------------------------------
+        with torch.no_grad():
+            soft_update(self.critic_target, self.critic, c.tau)
+            soft_update(self.actor_target, self.actor, c.tau)
+        self.num_updates += 1
+        return {
+            'losses/critic': critic_loss.item() / m,
+            'losses/actor': actor_loss.item(),
+            'values/cvar': -actor_loss.item(),
+            'values/mask_fraction': mask.mean().item(),
+        }
+
+    @torch.no_grad()
+    def score_candidates(self, obs: torch.Tensor, candidates: torch.Tensor, alpha: float,
+                         ucb_lambda: float):
+        """Eq. (9) terms for C candidate actions (C, A) at one state obs (1, obs_dim)."""
+        num = candidates.shape[0]
+        quantiles = self.critic(obs.expand(num, -1), candidates)                 # (M, C, N)
+        cvar = cvar_from_quantiles(quantiles, alpha)                             # (M, C)
+        cvar_mean = cvar.mean(dim=0)                                             # zeta^mean
+        cvar_std = cvar.std(dim=0, correction=0)                                 # zeta^std
+        return quantiles, cvar_mean, cvar_std, cvar_mean + ucb_lambda * cvar_std
+
+    @torch.no_grad()
+    def act(self, obs, explore: bool = True, alpha: float = None, ucb_lambda: float = None,
+            num_candidates: int = None) -> Tuple[np.ndarray, DecisionDiagnostics]:
+        """UCB choice among noisy candidates (Algorithm 1, eq. 9).
+
+        explore=True: num_candidates noisy draws scored with ucb_lambda (training).
+        explore=False (deploy): the noise-free action plus num_candidates - 1 noisy draws,
+        scored with deploy_lambda (0: highest mean CVaR; < 0: also penalise disagreement).
+        alpha, ucb_lambda, num_candidates override the configuration for this decision.
+        """
+        c = self.config
+        alpha = c.cvar_alpha if alpha is None else float(alpha)
+        if ucb_lambda is None:
+            ucb_lambda = c.ucb_lambda if explore else c.deploy_lambda
+        num = c.num_candidates if num_candidates is None else int(num_candidates)
+        if num < 1:
+            raise ValueError(f'num_candidates must be >= 1, got {num}')
+        obs_t = self._obs_tensor(obs)
+        if explore:
+            candidates = self.actor.candidates(obs_t, num)[:, 0]                 # (C, A)
+        else:
+            parts = [self.actor.mean_action(obs_t)]
+            if num > 1:
+                parts.append(self.actor.candidates(obs_t, num - 1)[:, 0])
+            candidates = torch.cat(parts)                                        # (C, A)
+        quantiles, cvar_mean, cvar_std, score = self.score_candidates(
+            obs_t, candidates, alpha, ucb_lambda)
+        best = int(torch.argmax(score))
+        diagnostics = DecisionDiagnostics(
+            cvar_mean=float(cvar_mean[best]),
+            epistemic_std=float(cvar_std[best]),
+            ucb_score=float(score[best]),
+            aleatoric_spread=float(quantiles[:, best].std(dim=-1, correction=0).mean()),
+            candidate_spread=float(candidates.std(dim=0, correction=0).mean()),
+            alpha=alpha,
+            ucb_lambda=float(ucb_lambda),
+        )
+        return self.scaler.to_vehicle(candidates[best]).numpy(), diagnostics

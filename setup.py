@@ -1,0 +1,32 @@
+"""ament_python package ua2mdc_ros: ROS nodes (ua2mdc_ros), simulator (sim_bridge), core (policies)."""
+
+from glob import glob
+
+from setuptools import setup
+
+package_name = 'ua2mdc_ros'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=[package_name, 'policies', 'sim_bridge'],
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+    ],
+    install_requires=['setuptools', 'numpy', 'torch==2.13.0', 'gymnasium[box2d]'],
+    zip_safe=True,
+    maintainer='ua2mdc_ros maintainers',
+    maintainer_email='maintainers@ua2mdc-ros.org',
+    description='UA2-MDC risk-aware RL controller for ROS 2 vehicles, with a windy Lunar Lander',
+    license='Apache-2.0',
+    extras_require={'test': ['pytest']},
+    entry_points={
+        'console_scripts': [
+            'train = ua2mdc_ros.train:main',
+            'evaluate = ua2mdc_ros.evaluate:main',
+        ],
+    },
+)

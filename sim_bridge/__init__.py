@@ -1,0 +1,7 @@
+"""Simulator side: the windy Lunar Lander (gymnasium) and its condition schedule."""
+
+from sim_bridge.windy_lander import (ENV_ID, ConditionSchedule, WindConditions,
+                                     WindyLunarLander, classify_outcome, is_success)
+
+__all__ = ['ENV_ID', 'ConditionSchedule', 'WindConditions', 'WindyLunarLander',
+           'classify_outcome', 'is_success']

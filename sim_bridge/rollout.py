@@ -1,0 +1,60 @@
+"""The in-process episode loop: an agent flies one episode of a gymnasium env.
+
+The agent is driven through its push interface (act / store / train_step), exactly as the ROS
+trainer drives it, so in-process training and training through ROS run the same algorithm.
+"""
+
+import math
+from typing import Dict, List, NamedTuple, Optional
+
+import numpy as np
+
+from policies.agent import OffPolicyAgent
+from policies.buffer import Transition
+
+
+class EpisodeRecord(NamedTuple):
+    episode_return: float
+    steps: int
+    outcome: str
+    success: bool
+    wind_power: float
+    turbulence_power: float
+    mean_epistemic_std: float
+    metrics: Dict[str, float]      # mean of each update metric over the episode
+
+
+def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
+                seed: Optional[int] = None, decision_overrides: Optional[dict] = None
+                ) -> EpisodeRecord:
+    """Fly one episode. learn=True stores every transition and runs one update per step
+    (Algorithm 1); explore selects the agent's exploration (training) or deployment mode."""
+    obs, info = env.reset(seed=seed)
+    overrides = decision_overrides or {}
+    epistemic: List[float] = []
+    sums: Dict[str, float] = {}
+    counts: Dict[str, int] = {}
+    while True:
+        action, diagnostics = agent.act(obs, explore=explore, **overrides)
+        epistemic.append(diagnostics.epistemic_std)
+        next_obs, reward, terminated, truncated, info = env.step(action)
+        if learn:
+            agent.store(Transition(obs, action, reward, next_obs, terminated, truncated))
+            metrics = agent.train_step()
+            for key, value in (metrics or {}).items():
+                if math.isfinite(value):
+                    sums[key] = sums.get(key, 0.0) + value
+                    counts[key] = counts.get(key, 0) + 1
+        obs = next_obs
+        if terminated or truncated:
+            break
+    return EpisodeRecord(
+        episode_return=float(info['episode_return']),
+        steps=int(info['episode_steps']),
+        outcome=str(info['outcome']),
+        success=bool(info['success']),
+        wind_power=float(info['wind_power']),
+        turbulence_power=float(info['turbulence_power']),
+        mean_epistemic_std=float(np.mean(epistemic)),
+        metrics={key: sums[key] / counts[key] for key in sums},
+    )

@@ -1,0 +1,200 @@
+"""UA2-MDC, TD3 and DDPG behaviour: masks, UCB choice, noise, parameter counts, checkpoints."""
+
+import numpy as np
+import pytest
+import torch
+
+from policies import Transition, load_agent, make_agent, save_checkpoint, seed_everything
+from policies.buffer import ReplaySamples
+from policies.checkpoint import from_bytes, to_bytes, checkpoint_dict
+from policies.config import UA2MDCConfig, default_config
+
+LOW, HIGH = [-1.0, -1.0], [1.0, 1.0]
+
+
+def small_ua2mdc(**overrides):
+    settings = dict(hidden_sizes=(32, 32), num_quantiles=8, batch_size=16, buffer_size=1000,
+                    learning_starts=16)
+    settings.update(overrides)
+    return make_agent('ua2mdc', 8, LOW, HIGH, UA2MDCConfig(**settings), seed=0)
+
+
+def random_batch(k=16, num_masks=5, obs_dim=8, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return ReplaySamples(
+        obs=torch.randn(k, obs_dim, generator=g), action=torch.rand(k, 2, generator=g) * 2 - 1,
+        reward=torch.randn(k, generator=g), next_obs=torch.randn(k, obs_dim, generator=g),
+        terminated=torch.zeros(k), mask=torch.ones(k, num_masks))
+
+
+@pytest.mark.parametrize('algorithm, expected', [
+    ('ddpg', 137_475), ('td3', 206_340),
+    # noisy actor: 2 x (8*256+256 + 256*256+256 + 256*2+2) = 137,220 (mu and sigma);
+    # 5 quantile critics: 5 x ((10*256+256) + (256*256+256) + (256*16+16)) = 363,600
+    ('ua2mdc', 137_220 + 363_600),
+])
+def test_parameter_counts(algorithm, expected):
+    assert make_agent(algorithm, 8, LOW, HIGH).parameter_count() == expected
+
+
+def test_masked_sample_gives_zero_gradient_to_its_critic():
+    seed_everything(0)
+    agent = small_ua2mdc()
+    batch = random_batch()
+    mask = torch.ones(16, 5)
+    mask[:, 2] = 0.0            # critic 2 sees no sample of this batch
+    mask[3, 0] = 0.0            # critic 0 misses sample 3 only
+    batch = batch._replace(mask=mask)
+    before = [p.detach().clone() for p in agent.critic.parameters()]
+    agent.update(batch)
+    after = list(agent.critic.parameters())
+    for b, a in zip(before, after):
+        # critic 2 (index 2 of the ensemble axis) received no gradient, so Adam left it alone
+        assert torch.equal(b[2], a.detach()[2])
+        assert not torch.equal(b[1], a.detach()[1])
+
+    # critic 0's gradient does not depend on sample 3's target at all
+    def critic0_grad(reward3):
+        torch.manual_seed(5)
+        rewards = batch.reward.clone()
+        rewards[3] = reward3
+        fresh = small_ua2mdc()
+        fresh.critic.load_state_dict(agent.critic.state_dict())
+        b = batch._replace(reward=rewards)
+        from policies.losses import quantile_huber_loss
+        with torch.no_grad():
+            target = b.reward.view(1, -1, 1) + 0.99 * fresh.critic_target(
+                b.next_obs, fresh.actor_target(b.next_obs))
+        q = fresh.critic(b.obs, b.action)
+        loss = (b.mask.t() * quantile_huber_loss(q, target, fresh.tau_hat)).mean(1).sum()
+        loss.backward()
+        return [p.grad[0].clone() for p in fresh.critic.parameters()]
+    g1, g2 = critic0_grad(0.0), critic0_grad(1000.0)
+    assert all(torch.allclose(x, y) for x, y in zip(g1, g2))
+
+
+def test_ucb_picks_argmax_of_hand_built_score():
+    agent = small_ua2mdc(num_critics=3, num_quantiles=4)
+    candidates = torch.tensor([[0.1, 0.0], [0.2, 0.0], [0.3, 0.0]])
+    # per critic k and candidate c, quantiles chosen so CVaR_0.5 = mean of the lowest two
+    table = torch.tensor([
+        [[0., 0., 9., 9.], [1., 1., 1., 1.], [2., 2., 2., 2.]],
+        [[0., 0., 9., 9.], [1., 1., 1., 1.], [-2., -2., 0., 0.]],
+        [[0., 0., 9., 9.], [1., 1., 1., 1.], [3., 3., 3., 3.]],
+    ])  # (M=3, C=3, N=4)
+
+    class FixedCritic(torch.nn.Module):
+        def forward(self, obs, action):
+            return table
+    agent.critic = FixedCritic()
+    obs = torch.zeros(1, 8)
+    # CVaR per critic: c0 -> 0,0,0 ; c1 -> 1,1,1 ; c2 -> 2,-2,3
+    for lam in (0.0, 1.0, -1.0):
+        _, mean, std, score = agent.score_candidates(obs, candidates, 0.5, lam)
+        cvar = np.array([[0, 1, 2], [0, 1, -2], [0, 1, 3]], dtype=float)
+        expected = cvar.mean(0) + lam * cvar.std(0)
+        assert np.allclose(score.numpy(), expected)
+        assert int(torch.argmax(score)) == int(np.argmax(expected))
+    # lambda 1 favours the disputed candidate 2; lambda 0 and -1 the safe candidate 1
+    assert int(torch.argmax(agent.score_candidates(obs, candidates, 0.5, 1.0)[3])) == 2
+    assert int(torch.argmax(agent.score_candidates(obs, candidates, 0.5, 0.0)[3])) == 1
+
+
+def test_candidates_differ_under_noise_and_mean_action_is_deterministic():
+    seed_everything(0)
+    agent = small_ua2mdc()
+    obs = torch.randn(1, 8)
+    candidates = agent.actor.candidates(obs, 5)[:, 0]
+    assert candidates.shape == (5, 2)
+    assert torch.unique(candidates, dim=0).shape[0] == 5
+    m1, m2 = agent.actor.mean_action(obs), agent.actor.mean_action(obs)
+    assert torch.equal(m1, m2)
+
+
+def test_act_returns_action_in_bounds_and_finite_diagnostics():
+    agent = make_agent('ua2mdc', 3, [-2.0, 0.0], [2.0, 10.0],
+                       UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=10))
+    for explore in (True, False):
+        action, diag = agent.act(np.zeros(3), explore=explore)
+        assert action.shape == (2,)
+        assert -2.0 <= action[0] <= 2.0 and 0.0 <= action[1] <= 10.0
+        assert all(np.isfinite(v) for v in diag)
+    with pytest.raises(ValueError):
+        agent.act(np.zeros(4))
+    with pytest.raises(ValueError):
+        agent.act(np.array([0.0, np.nan, 0.0]))
+
+
+def test_truncation_bootstraps_and_termination_does_not():
+    """Target for a terminated transition is the reward alone (TD3 with gamma=1 check)."""
+    seed_everything(0)
+    agent = make_agent('td3', 8, LOW, HIGH, default_config(
+        'td3', hidden_sizes=(16,), batch_size=2, buffer_size=10, learning_starts=1))
+    batch = random_batch(k=2, num_masks=0)
+    with torch.no_grad():
+        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
+    assert next_q.abs().sum() > 0
+    # reach into the target computation by comparing losses with terminated on vs off
+    term = batch._replace(terminated=torch.ones(2))
+    q = agent.critic(batch.obs, batch.action).detach()
+    expected_term = ((q - batch.reward.view(1, 2, 1)) ** 2).mean(dim=(1, 2)).sum().item() / 2
+    assert agent.update(term)['losses/critic'] == pytest.approx(expected_term, rel=1e-5)
+
+
+def test_store_rejects_bad_transitions_and_keeps_buffer():
+    agent = small_ua2mdc()
+    good = Transition(np.zeros(8), np.zeros(2), 0.0, np.zeros(8), False, True)
+    agent.store(good)
+    for bad in (good._replace(obs=np.zeros(7)), good._replace(reward=float('nan')),
+                good._replace(action=np.array([0.0, np.inf]))):
+        with pytest.raises(ValueError):
+            agent.store(bad)
+    assert len(agent.buffer) == 1
+    assert agent.buffer.truncated[0] and agent.buffer.terminated[0] == 0.0
+
+
+def test_bootstrap_mask_proportion():
+    agent = small_ua2mdc(mask_probability=0.75, buffer_size=5000)
+    t = Transition(np.zeros(8), np.zeros(2), 0.0, np.zeros(8), False, False)
+    for _ in range(4000):
+        agent.store(t)
+    fraction = agent.buffer.mask[:4000].mean()
+    # 20,000 Bernoulli(0.75) bits: std of the mean is 0.003
+    assert abs(fraction - 0.75) < 0.015
+
+
+@pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3', 'ddpg'])
+def test_checkpoint_round_trip(tmp_path, algorithm):
+    seed_everything(0)
+    config = default_config(algorithm, hidden_sizes=(16, 16), buffer_size=10)
+    agent = make_agent(algorithm, 8, LOW, HIGH, config)
+    path = tmp_path / 'agent.pt'
+    save_checkpoint(path, agent, {'seed': 0})
+    loaded = load_agent(path)
+    assert loaded.algorithm == algorithm and loaded.config == agent.config
+    for name, net in agent.networks().items():
+        for (k, a), (_, b) in zip(net.state_dict().items(),
+                                  loaded.networks()[name].state_dict().items()):
+            assert torch.equal(a, b), (name, k)
+    obs = torch.randn(4, 8)
+    assert torch.equal(agent.actor.mean_action(obs), loaded.actor.mean_action(obs))
+    assert not list(tmp_path.glob('.*tmp'))  # no temporary file left behind
+
+
+def test_corrupt_or_mismatched_weights_are_rejected_and_change_nothing():
+    agent = small_ua2mdc()
+    before = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+    data = to_bytes(checkpoint_dict(agent))
+    with pytest.raises(ValueError):
+        from_bytes(data[: len(data) // 2])
+    bad = checkpoint_dict(small_ua2mdc(hidden_sizes=(32, 16)))
+    with pytest.raises(ValueError):
+        agent.load_state_dict(bad['weights'])
+    weights = {net: {k: v.clone() for k, v in sd.items()}
+               for net, sd in checkpoint_dict(agent)['weights'].items()}
+    weights['critic']['layers.0.weight'][0, 0, 0] = float('nan')
+    with pytest.raises(ValueError):
+        agent.load_state_dict(weights)
+    for k, v in agent.actor.state_dict().items():
+        assert torch.equal(v, before[k])
+    assert torch.isfinite(agent.critic.layers[0].weight).all()

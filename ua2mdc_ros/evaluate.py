@@ -1,0 +1,137 @@
+"""`evaluate`: fly a checkpoint through variable and extreme wind; print a Table III/IV table.
+
+    evaluate runs/ua2mdc_seed0/final.pt --episodes 100 --extreme-episodes 100
+
+The agent acts in deployment mode (UA2-MDC: the noise-free action among the candidates,
+lambda = deploy_lambda; TD3/DDPG: the actor without noise) and does not learn.
+Evaluation env seeds (--seed, default 1000 and 1001 for the two scenarios) must differ from the
+training seed written in the checkpoint.
+"""
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from policies.checkpoint import agent_from_checkpoint, read_checkpoint
+from sim_bridge.rollout import run_episode
+from sim_bridge.windy_lander import WindyLunarLander
+from ua2mdc_ros.progress import EpisodeProgress
+
+DEFAULT_EVAL_SEED = 1000
+
+
+def summarise(records) -> dict:
+    returns = [r.episode_return for r in records]
+    return {
+        'episodes': len(records),
+        'rewards': float(np.mean(returns)) if records else float('nan'),
+        'rewards_std': float(np.std(returns)) if records else float('nan'),
+        'steps': float(np.mean([r.steps for r in records])) if records else float('nan'),
+        'crashes': sum(r.outcome == 'crashed' for r in records),
+        'successes': sum(r.success for r in records),
+        'landed': sum(r.outcome == 'landed' for r in records),
+        'timed_out': sum(r.outcome == 'timed_out' for r in records),
+        'mean_epistemic_std': float(np.mean([r.mean_epistemic_std for r in records]))
+        if records else float('nan'),
+    }
+
+
+def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str,
+                      decision_overrides: dict) -> list:
+    env = WindyLunarLander(scenario)
+    progress = EpisodeProgress(episodes, every=25)
+    records = []
+    for episode in range(episodes):
+        record = run_episode(env, agent, explore=False, learn=False,
+                             seed=seed if episode == 0 else None,
+                             decision_overrides=decision_overrides)
+        records.append(record)
+        progress.update(record)
+    env.close()
+    print(f'evaluate: {label} done', file=sys.stderr)
+    return records
+
+
+def format_table(name: str, rows: dict, parameters: int) -> str:
+    lines = [f'{name}', f"{'':<12}{'value':>10}"]
+    for key, label in (('rewards', 'Rewards'), ('steps', 'Steps'), ('crashes', 'Crashes'),
+                       ('successes', 'Success')):
+        value = rows[key]
+        text = f'{value:.0f}' if isinstance(value, float) else str(value)
+        lines.append(f'{label:<12}{text:>10}')
+    lines.append(f"{'Parameters':<12}{parameters:>10,}")
+    return '\n'.join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='evaluate', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('checkpoint', type=Path)
+    parser.add_argument('--episodes', type=int, default=100, help='variable-wind episodes')
+    parser.add_argument('--extreme-episodes', type=int, default=100,
+                        help='extreme-wind episodes (wind 20, turbulence 2)')
+    parser.add_argument('--seed', type=int, default=DEFAULT_EVAL_SEED,
+                        help='env seed of the variable scenario; the extreme one uses seed + 1')
+    parser.add_argument('--alpha', type=float, default=None, help='CVaR level for decisions')
+    parser.add_argument('--deploy-lambda', type=float, default=None,
+                        help='lambda for decisions (UA2-MDC; default: the checkpoint\'s)')
+    parser.add_argument('--output', type=Path, default=None,
+                        help='JSON file (default: evaluation.json beside the checkpoint)')
+    parser.add_argument('--torch-threads', type=int, default=1)
+    return parser
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    torch.set_num_threads(args.torch_threads)
+    checkpoint = read_checkpoint(args.checkpoint)
+    training_seed = checkpoint.get('metadata', {}).get('seed')
+    if training_seed is not None and training_seed in (args.seed, args.seed + 1):
+        raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1) must differ from the '
+                         f'training seed {training_seed}')
+    torch.manual_seed(args.seed)
+    agent = agent_from_checkpoint(checkpoint, seed=args.seed)
+    overrides = {}
+    if args.alpha is not None:
+        overrides['alpha'] = args.alpha
+    if args.deploy_lambda is not None:
+        overrides['ucb_lambda'] = args.deploy_lambda
+    started = time.monotonic()
+    variable = evaluate_scenario(agent, 'variable', args.episodes, args.seed, 'variable',
+                                 overrides)
+    extreme = evaluate_scenario(agent, 'extreme', args.extreme_episodes, args.seed + 1,
+                                'extreme', overrides)
+    result = {
+        'checkpoint': str(args.checkpoint),
+        'algorithm': checkpoint['algorithm'],
+        'parameters': agent.parameter_count(),
+        'training_seed': training_seed,
+        'evaluation_seeds': {'variable': args.seed, 'extreme': args.seed + 1},
+        'decision_overrides': overrides,
+        'variable': summarise(variable),
+        'extreme': summarise(extreme),
+        'episodes': {
+            'variable': [r._asdict() for r in variable],
+            'extreme': [r._asdict() for r in extreme],
+        },
+        'wall_time_s': time.monotonic() - started,
+    }
+    output = args.output or args.checkpoint.with_name('evaluation.json')
+    output.write_text(json.dumps(result, indent=1) + '\n')
+    print(format_table(f"Variable landing conditions ({checkpoint['algorithm']}, "
+                       f'{args.episodes} episodes)', result['variable'], result['parameters']))
+    print()
+    print(format_table(f"Extreme landing conditions ({checkpoint['algorithm']}, "
+                       f'{args.extreme_episodes} episodes)', result['extreme'],
+                       result['parameters']))
+    print(f'\nevaluate: wrote {output}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,43 @@
+"""A dependency-free progress line for long runs: episodes done, rates, speed, time left."""
+
+import sys
+import time
+from collections import deque
+
+
+class EpisodeProgress:
+    """Prints one line per `every` episodes (or rewrites it in place on a terminal)."""
+
+    def __init__(self, total: int, start: int = 0, window: int = 100, every: int = 1,
+                 stream=None):
+        self.total = total
+        self.done = start
+        self.start_done = start
+        self.every = max(1, every)
+        self.stream = stream or sys.stderr
+        self.tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+        self.recent = deque(maxlen=window)
+        self.started = time.monotonic()
+        self.steps = 0
+
+    def update(self, record) -> str:
+        self.done += 1
+        self.steps += record.steps
+        self.recent.append(record)
+        n = len(self.recent)
+        success = sum(r.success for r in self.recent) / n
+        crash = sum(r.outcome == 'crashed' for r in self.recent) / n
+        elapsed = time.monotonic() - self.started
+        per_episode = elapsed / max(1, self.done - self.start_done)
+        left = per_episode * (self.total - self.done)
+        line = (f'episode {self.done}/{self.total} | return {record.episode_return:8.1f} '
+                f'| last {n}: success {success:5.1%} crash {crash:5.1%} '
+                f'| {self.steps / max(elapsed, 1e-9):6.0f} steps/s | left {left / 60:5.1f} min')
+        if self.tty:
+            self.stream.write('\r' + line)
+            if self.done == self.total:
+                self.stream.write('\n')
+        elif self.done % self.every == 0 or self.done == self.total:
+            self.stream.write(line + '\n')
+        self.stream.flush()
+        return line

@@ -1,0 +1,209 @@
+"""`train`: train UA2-MDC, TD3 or DDPG on the windy Lunar Lander, in-process.
+
+    train --algorithm ua2mdc --seed 0 --episodes 1000 --output-dir runs/ua2mdc_seed0
+
+Writes to the output directory:
+    episodes.csv          one row per episode (return, steps, outcome, wind, turbulence, time)
+    config.json           the run's settings and hyperparameters
+    checkpoints/episode_NNNN.pt   periodic checkpoints; final.pt at the end
+    resume.pt             everything needed to continue an interrupted run (--resume)
+"""
+
+import argparse
+import csv
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, from_bytes, make_agent,
+                                 save_checkpoint, to_bytes)
+from policies.config import TD3Config, UA2MDCConfig, config_from_dict, default_config
+from policies.seeding import seed_everything
+from sim_bridge.rollout import run_episode
+from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
+from ua2mdc_ros.progress import EpisodeProgress
+
+LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
+              'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',
+              'critic_loss', 'actor_loss')
+
+
+def hyperparameter_fields():
+    """Every hyperparameter of any algorithm, as (name, type, help)."""
+    fields = {}
+    for cls in (UA2MDCConfig, TD3Config):
+        for field in dataclasses.fields(cls):
+            fields.setdefault(field.name, field)
+    return fields
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog='train', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--algorithm', choices=('ua2mdc', 'td3', 'ddpg'), default='ua2mdc')
+    parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--episodes', type=int, default=1000)
+    parser.add_argument('--output-dir', type=Path, default=None,
+                        help='default: runs/<algorithm>_seed<seed>')
+    parser.add_argument('--torch-threads', type=int, default=1,
+                        help='torch intra-op threads (1 lets two runs share 2 cores)')
+    parser.add_argument('--scenario', choices=SCENARIOS, default='variable')
+    parser.add_argument('--wind-power', type=float, default=None, help="with --scenario fixed")
+    parser.add_argument('--turbulence-power', type=float, default=None,
+                        help='with --scenario fixed')
+    parser.add_argument('--checkpoint-every', type=int, default=50, help='episodes')
+    parser.add_argument('--resume', action='store_true',
+                        help='continue the run in --output-dir from its resume.pt')
+    group = parser.add_argument_group(
+        'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
+    for name, field in hyperparameter_fields().items():
+        flag = '--' + name.replace('_', '-')
+        if name == 'hidden_sizes':
+            group.add_argument(flag, type=int, nargs='+', default=None)
+        else:
+            group.add_argument(flag, type=field.type if field.type in (int, float) else float,
+                               default=None)
+    return parser
+
+
+def config_from_args(args):
+    overrides = {}
+    for name in hyperparameter_fields():
+        value = getattr(args, name)
+        if value is not None:
+            overrides[name] = tuple(value) if name == 'hidden_sizes' else value
+    base = dataclasses.fields(UA2MDCConfig if args.algorithm == 'ua2mdc' else TD3Config)
+    valid = {f.name for f in base}
+    wrong = sorted(set(overrides) - valid)
+    if wrong:
+        raise SystemExit(f'train: {args.algorithm} has no hyperparameter(s) {wrong}')
+    return default_config(args.algorithm, **overrides)
+
+
+class EpisodeLog:
+    """episodes.csv, flushed every row so a long run's log is readable while it runs."""
+
+    def __init__(self, path: Path, keep_rows: int):
+        rows = []
+        if keep_rows and path.exists():
+            with path.open(newline='') as f:
+                rows = list(csv.DictReader(f))[:keep_rows]
+        self.file = path.open('w', newline='')
+        self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        self.writer.writeheader()
+        self.writer.writerows(rows)
+        self.file.flush()
+
+    def write(self, row: dict) -> None:
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def save_resume_state(path: Path, agent, env, run_state: dict) -> None:
+    state = {
+        'checkpoint': checkpoint_dict(agent),
+        'training': agent.training_state_dict(),
+        'torch_rng': torch.get_rng_state(),
+        'env_rng': env.unwrapped.np_random.bit_generator.state,
+        'schedule_rng': env.schedule.rng.bit_generator.state,
+        'run': run_state,
+    }
+    atomic_write_bytes(path, to_bytes(state))
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    out = args.output_dir or Path('runs') / f'{args.algorithm}_seed{args.seed}'
+    out.mkdir(parents=True, exist_ok=True)
+    os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
+    torch.set_num_threads(args.torch_threads)
+
+    env = WindyLunarLander(args.scenario, args.wind_power, args.turbulence_power)
+    obs_dim = env.observation_space.shape[0]
+    low, high = env.action_space.low.tolist(), env.action_space.high.tolist()
+    resume_path = out / 'resume.pt'
+    if args.resume:
+        if not resume_path.exists():
+            raise SystemExit(f'train: --resume given but {resume_path} does not exist')
+        state = torch.load(resume_path, weights_only=True)
+        run = state['run']
+        if run['algorithm'] != args.algorithm or run['seed'] != args.seed:
+            raise SystemExit(f"train: {resume_path} is a {run['algorithm']} seed {run['seed']} run")
+        saved = state['checkpoint']
+        config = config_from_dict(saved['algorithm'], saved['config'])
+        agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)
+        agent.load_state_dict(saved['weights'])
+        agent.load_training_state_dict(state['training'])
+        torch.set_rng_state(state['torch_rng'])
+        env.reset(seed=args.seed)  # builds the world; the generators are then restored
+        env.unwrapped.np_random.bit_generator.state = state['env_rng']
+        env.schedule.rng.bit_generator.state = state['schedule_rng']
+        first_episode, total_steps, wall_before = run['episodes'], run['total_steps'], run['wall_time_s']
+        print(f'train: resuming {out} at episode {first_episode}', file=sys.stderr)
+    else:
+        seed_everything(args.seed)
+        config = config_from_args(args)
+        agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)
+        first_episode, total_steps, wall_before = 0, 0, 0.0
+    settings = {
+        'algorithm': args.algorithm, 'seed': args.seed, 'episodes': args.episodes,
+        'scenario': args.scenario, 'wind_power': args.wind_power,
+        'turbulence_power': args.turbulence_power, 'torch_threads': args.torch_threads,
+        'config': dataclasses.asdict(config), 'parameter_count': agent.parameter_count(),
+        'torch_version': torch.__version__,
+    }
+    (out / 'config.json').write_text(json.dumps(settings, indent=2) + '\n')
+    print(f'train: {args.algorithm}, seed {args.seed}, {agent.parameter_count():,} trainable '
+          f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
+
+    log = EpisodeLog(out / 'episodes.csv', keep_rows=first_episode)
+    progress = EpisodeProgress(args.episodes, start=first_episode, every=10)
+    started = time.monotonic()
+    metadata = {'seed': args.seed, 'scenario': args.scenario}
+    try:
+        for episode in range(first_episode, args.episodes):
+            # only the first reset is seeded: later episodes continue the env's own generator
+            record = run_episode(env, agent, explore=True, learn=True,
+                                 seed=args.seed if episode == 0 else None)
+            total_steps += record.steps
+            wall = wall_before + time.monotonic() - started
+            log.write({
+                'episode': episode + 1, 'return': f'{record.episode_return:.3f}',
+                'steps': record.steps, 'outcome': record.outcome, 'success': int(record.success),
+                'wind_power': f'{record.wind_power:.4f}',
+                'turbulence_power': f'{record.turbulence_power:.4f}',
+                'wall_time_s': f'{wall:.2f}', 'total_steps': total_steps,
+                'updates': agent.num_updates,
+                'epistemic_std': f'{record.mean_epistemic_std:.5f}',
+                'critic_loss': f"{record.metrics.get('losses/critic', float('nan')):.5f}",
+                'actor_loss': f"{record.metrics.get('losses/actor', float('nan')):.5f}",
+            })
+            progress.update(record)
+            done = episode + 1
+            if done % args.checkpoint_every == 0 or done == args.episodes:
+                meta = {**metadata, 'episodes': done, 'total_steps': total_steps}
+                save_checkpoint(out / 'checkpoints' / f'episode_{done:04d}.pt', agent, meta)
+                save_resume_state(resume_path, agent, env, {
+                    'algorithm': args.algorithm, 'seed': args.seed, 'episodes': done,
+                    'total_steps': total_steps, 'wall_time_s': wall})
+        save_checkpoint(out / 'final.pt', agent,
+                        {**metadata, 'episodes': args.episodes, 'total_steps': total_steps})
+    finally:
+        log.close()
+    wall = wall_before + time.monotonic() - started
+    print(f'train: done, {total_steps} steps in {wall / 60:.1f} min '
+          f'({total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '
+          f"{out / 'final.pt'}", file=sys.stderr)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
+        ('share/' + package_name + '/models', glob('models/*.pt')),
     ],
     install_requires=['setuptools', 'numpy', 'torch==2.13.0', 'gymnasium[box2d]'],
     zip_safe=True,
@@ -25,6 +26,10 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
+            'sim_bridge = ua2mdc_ros.sim_bridge_node:main',
+            'policy_node = ua2mdc_ros.policy_node:main',
+            'trainer_node = ua2mdc_ros.trainer_node:main',
+            'monitor = ua2mdc_ros.monitor_node:main',
             'train = ua2mdc_ros.train:main',
             'evaluate = ua2mdc_ros.evaluate:main',
         ],

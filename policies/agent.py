@@ -122,15 +122,19 @@ class OffPolicyAgent:
     def state_dict(self) -> Dict[str, Dict[str, torch.Tensor]]:
         return {name: net.state_dict() for name, net in self.networks().items()}
 
-    def load_state_dict(self, state: Dict[str, Dict[str, torch.Tensor]]) -> None:
+    def load_state_dict(self, state: Dict[str, Dict[str, torch.Tensor]],
+                        networks: Optional[Sequence[str]] = None) -> None:
         """Load weights after checking every tensor's name, shape and finiteness.
 
-        Nothing is changed unless the whole set is valid, so a bad set of weights leaves the
-        agent as it was.
+        networks: the networks to load (default all; a policy that only decides needs
+        ('actor', 'critic')). Nothing is changed unless the whole set is valid, so a bad set of
+        weights leaves the agent as it was.
         """
-        networks = self.networks()
-        if set(state) != set(networks):
-            raise ValueError(f'weights name networks {sorted(state)}, expected {sorted(networks)}')
+        everything = self.networks()
+        names = sorted(everything) if networks is None else sorted(networks)
+        if not set(names) <= set(state) or not set(names) <= set(everything):
+            raise ValueError(f'weights name networks {sorted(state)}, expected {names}')
+        networks = {name: everything[name] for name in names}
         for name, net in networks.items():
             expected = net.state_dict()
             given = state[name]

@@ -1,0 +1,41 @@
+# Parameters of the lander setup: `--ros-args --params-file <share>/config/lander.yaml`.
+# Node names are matched with a wildcard namespace, so the file works under any vehicle namespace.
+/**/sim_bridge:
+  ros__parameters:
+    seed: 0
+    scenario: variable        # variable (Table I) | extreme (20 / 2) | fixed
+    wind_power: 10.0          # with scenario fixed
+    turbulence_power: 1.0     # with scenario fixed
+    episodes: 0               # 0: run until stopped
+    mode: lockstep            # lockstep (training, as fast as the loop allows) | realtime
+    rate_hz: 50.0
+    command_timeout_s: 0.5
+    fallback_command: [0.0, 0.0]
+
+/**/policy_node:
+  ros__parameters:
+    checkpoint: ""            # "": the shipped pretrained policy
+    mode: deploy              # deploy | explore
+    alpha: 0.25
+    ucb_lambda: 1.0
+    deploy_lambda: 0.0
+    num_candidates: 5
+    epistemic_warn_threshold: 50.0
+    input_timeout_s: 1.0
+    fallback_command: [0.0, 0.0]
+    observation_size: 8
+    action_low: [-1.0, -1.0]
+    action_high: [1.0, 1.0]
+
+/**/trainer_node:
+  ros__parameters:
+    algorithm: ua2mdc
+    vehicle_namespaces: ["/lander"]
+    updates_per_transition: 1.0
+    publish_every_updates: 250
+    checkpoint_every_updates: 5000
+    checkpoint_dir: trainer_checkpoints
+    resume: true
+    observation_size: 8
+    action_low: [-1.0, -1.0]
+    action_high: [1.0, 1.0]

@@ -1,0 +1,93 @@
+"""The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbacks.
+
+`LanderBridge.step(command)` advances the windy lander one step and returns what the node must
+publish: the next observation, the transition, and episode events. The node only converts
+messages and decides when to call step (lock-step: on each command; real-time: on a timer).
+"""
+
+from typing import List, NamedTuple, Optional
+
+import numpy as np
+
+from sim_bridge.windy_lander import WindyLunarLander
+
+
+class StepOutput(NamedTuple):
+    observation: np.ndarray            # to publish next (the new episode's first one after an end)
+    transition: tuple                  # (obs, action, reward, next_obs, terminated, truncated)
+    events: List[dict]                 # episode 'end' and, if another episode follows, 'start'
+    finished: bool                     # the episode limit has been reached
+
+
+class LanderBridge:
+    def __init__(self, scenario: str = 'variable', seed: int = 0,
+                 wind_power: Optional[float] = None, turbulence_power: Optional[float] = None,
+                 episode_limit: int = 0, fallback_command=(0.0, 0.0)):
+        self.env = WindyLunarLander(scenario, wind_power, turbulence_power)
+        self.action_low = self.env.action_space.low.astype(np.float32)
+        self.action_high = self.env.action_space.high.astype(np.float32)
+        self.fallback_command = self.check_command(fallback_command)
+        self.seed = seed
+        self.episode_limit = episode_limit
+        self.episode = 0
+        self.fallbacks = 0            # commands replaced by the fallback (timeout), total
+        self.rejected_commands = 0    # malformed commands, total
+        self.observation: Optional[np.ndarray] = None
+        self.start_info: dict = {}
+
+    @property
+    def observation_size(self) -> int:
+        return int(self.env.observation_space.shape[0])
+
+    def check_command(self, command) -> np.ndarray:
+        """Raise ValueError unless the command has the right size, is finite and in bounds."""
+        array = np.asarray(command, dtype=np.float32).reshape(-1)
+        if array.shape != self.action_low.shape:
+            raise ValueError(f'command must have {self.action_low.size} values, got {array.size}')
+        if not np.all(np.isfinite(array)):
+            raise ValueError(f'command has non-finite values: {array.tolist()}')
+        if np.any(array < self.action_low - 1e-6) or np.any(array > self.action_high + 1e-6):
+            raise ValueError(f'command {array.tolist()} outside bounds '
+                             f'{self.action_low.tolist()}..{self.action_high.tolist()}')
+        return array
+
+    def start_episode(self) -> dict:
+        """Reset for the next episode; returns the 'start' event."""
+        seed = self.seed if self.episode == 0 else None  # later episodes continue the env RNG
+        self.observation, info = self.env.reset(seed=seed)
+        self.episode += 1
+        self.start_info = {'episode': self.episode, 'wind_power': info['wind_power'],
+                           'turbulence_power': info['turbulence_power']}
+        return {'event': 'start', **self.start_info}
+
+    def step(self, command: Optional[np.ndarray]) -> StepOutput:
+        """Apply a checked command, or the fallback when command is None (timeout)."""
+        if command is None:
+            self.fallbacks += 1
+            command = self.fallback_command
+        obs = self.observation
+        next_obs, reward, terminated, truncated, info = self.env.step(command)
+        transition = (obs, command, float(reward), next_obs, bool(terminated), bool(truncated))
+        events: List[dict] = []
+        finished = False
+        if terminated or truncated:
+            events.append({
+                'event': 'end', **self.start_info, 'outcome': info['outcome'],
+                'return': info['episode_return'], 'steps': info['episode_steps'],
+                'success': info['success'], 'fallbacks': self.fallbacks})
+            finished = self.episode_limit > 0 and self.episode >= self.episode_limit
+            if not finished:
+                events.append(self.start_episode())
+        else:
+            self.observation = next_obs
+        return StepOutput(self.observation, transition, events, finished)
+
+    def lander_state(self):
+        """(x, y, angle, vx, vy, angular velocity) of the hull in Box2D world units."""
+        body = self.env.unwrapped.lander
+        return (float(body.position.x), float(body.position.y), float(body.angle),
+                float(body.linearVelocity.x), float(body.linearVelocity.y),
+                float(body.angularVelocity))
+
+    def close(self) -> None:
+        self.env.close()

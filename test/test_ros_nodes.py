@@ -1,0 +1,209 @@
+"""Integration: the installed executables as separate processes on an isolated ROS domain.
+
+Needs rclpy and a colcon build of this package (scripts/test.sh does both). Without them the
+tests skip, except under CI (CI=true), where a missing build is a failure.
+"""
+
+import os
+import random
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
+from rcl_interfaces.srv import SetParameters  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_msgs.msg import Float32MultiArray, String  # noqa: E402
+
+from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
+from ua2mdc_ros.interface import UNCERTAINTY_LABELS, decode_segments, encode_segments  # noqa
+from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
+
+EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'train', 'evaluate')
+
+
+def executable_dir() -> Path:
+    """Where `ros2 run ua2mdc_ros <exe>` looks: <prefix from the ament index>/lib/ua2mdc_ros."""
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    try:
+        return Path(get_package_prefix('ua2mdc_ros')) / 'lib' / 'ua2mdc_ros'
+    except PackageNotFoundError:
+        message = 'ua2mdc_ros is not installed (colcon build, then . install/setup.bash)'
+        if os.environ.get('CI'):
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+@pytest.fixture(scope='module')
+def ros_domain():
+    """A private ROS domain for this module's processes and its test node."""
+    os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    rclpy.init()
+    node = rclpy.create_node('ua2mdc_test_probe')
+    yield node
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+class Processes:
+    def __init__(self, tmp_path):
+        self.procs = []
+        self.tmp_path = tmp_path
+
+    def start(self, exe, *ros_args, name=None):
+        log = open(self.tmp_path / f'{name or exe}.log', 'w')
+        cmd = [str(executable_dir() / exe), '--ros-args', *ros_args]
+        env = dict(os.environ, OMP_NUM_THREADS='1')
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
+                                cwd=self.tmp_path)
+        self.procs.append((proc, log))
+        return proc
+
+    def log(self, name):
+        return (self.tmp_path / f'{name}.log').read_text()
+
+    def stop(self):
+        for proc, log in self.procs:
+            if proc.poll() is None:
+                proc.send_signal(2)  # SIGINT, as Ctrl-C
+                try:
+                    proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+            log.close()
+
+
+@pytest.fixture
+def processes(tmp_path, ros_domain):
+    p = Processes(tmp_path)
+    yield p
+    p.stop()
+
+
+def collect(node, topic, msg_type, qos=None):
+    store = []
+    qos = qos or QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
+    sub = node.create_subscription(msg_type, topic, store.append, qos)
+    return store, sub
+
+
+def spin_until(node, condition, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        if condition():
+            return True
+    return False
+
+
+def test_executables_are_where_ros2_run_looks():
+    folder = executable_dir()
+    for exe in EXECUTABLES:
+        assert os.access(folder / exe, os.X_OK), exe
+
+
+def test_lockstep_episode_every_observation_answered(processes, ros_domain):
+    node = ros_domain
+    uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    events, s2 = collect(node, '/lander/episode', String)
+    observations, s3 = collect(node, '/lander/observation', Float32MultiArray)
+    processes.start('policy_node')
+    bridge = processes.start('sim_bridge', '-p', 'episodes:=1', '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: bridge.poll() is not None, 90), processes.log('sim_bridge')
+    spin_until(node, lambda: False, 1.0)
+    assert bridge.returncode == 0
+    ends = [e for e in map(lambda m: __import__('json').loads(m.data), events)
+            if e['event'] == 'end']
+    assert len(ends) == 1 and ends[0]['outcome'] in OUTCOMES
+    assert ends[0]['fallbacks'] == 0            # every observation got its command in time
+    assert ends[0]['steps'] >= 10
+    assert len(observations) >= 10 and len(uncertainty) >= 10
+    for msg in uncertainty:
+        layout, data = from_multiarray(msg)
+        assert [label for label, _ in layout] == list(UNCERTAINTY_LABELS)
+        values = decode_segments(layout, data, UNCERTAINTY_LABELS)
+        assert all(np.isfinite(v).all() for v in values.values())
+    for sub in (s1, s2, s3):
+        node.destroy_subscription(sub)
+
+
+def set_parameter(node, service, name, value: float):
+    client = node.create_client(SetParameters, service)
+    assert client.wait_for_service(timeout_sec=20)
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
+        type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+    future = client.call_async(request)
+    assert spin_until(node, future.done, 10)
+    node.destroy_client(client)
+    return future.result().results[0]
+
+
+def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
+        processes, ros_domain):
+    """A vehicle of our own (this test) speaks to a policy remapped to /rover."""
+    node = ros_domain
+    processes.start('policy_node', '-r', '__ns:=/rover')
+    commands, s1 = collect(node, '/rover/command', Float32MultiArray)
+    uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    pub = node.create_publisher(Float32MultiArray, '/rover/observation',
+                                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    assert spin_until(node, lambda: pub.get_subscription_count() > 0, 30)
+
+    def send(values, label='observation'):
+        pub.publish(to_float32_multiarray(*encode_segments([(label, values)])))
+
+    good = np.zeros(8, dtype=np.float32)
+    send(good)
+    assert spin_until(node, lambda: len(commands) >= 1, 20)
+    # malformed input: wrong size, NaN, wrong label -- no command, node stays up
+    for bad in (np.zeros(5), np.array([np.nan] * 8)):
+        send(bad)
+        spin_until(node, lambda: False, 0.2)
+    send(good, label='speed')
+    spin_until(node, lambda: False, 0.5)
+    assert len(commands) == 1
+    result = set_parameter(node, '/rover/policy_node/set_parameters', 'alpha', 0.5)
+    assert result.successful
+    rejected = set_parameter(node, '/rover/policy_node/set_parameters', 'alpha', 0.0)
+    assert not rejected.successful
+    send(good)
+    assert spin_until(node, lambda: len(commands) >= 2 and len(uncertainty) >= 2, 20)
+    last = decode_segments(*from_multiarray(uncertainty[-1]), UNCERTAINTY_LABELS)
+    assert last['alpha'][0] == pytest.approx(0.5)
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)
+    node.destroy_publisher(pub)
+
+
+def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ros_domain):
+    node = ros_domain
+    uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    training, s2 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    processes.start('trainer_node', '-p', 'publish_every_updates:=20', '-p',
+                    'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt', '-p',
+                    'checkpoint_every_updates:=20')
+    processes.start('policy_node', '-p', 'mode:=explore')
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
+
+    def version():
+        if not uncertainty:
+            return 0
+        return decode_segments(*from_multiarray(uncertainty[-1]),
+                               UNCERTAINTY_LABELS)['weights_version'][0]
+    assert spin_until(node, lambda: version() >= 20, 150), processes.log('trainer_node')
+
+    def stats():
+        return dict(zip([d.label for d in training[-1].layout.dim], training[-1].data)) \
+            if training else {}
+    # statistics go out at 1 Hz: wait for one sent after those updates
+    assert spin_until(node, lambda: stats().get('updates', 0) >= 20, 10)
+    assert stats()['transitions'] >= 128 and stats()['buffer_size'] == stats()['transitions']
+    assert (processes.tmp_path / 'ckpt' / 'resume.pt').exists()
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)

@@ -1,0 +1,63 @@
+"""Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS."""
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+_TYPES = {
+    bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+    float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+}
+
+
+def declare(node, name: str, default, description: str, low=None, high=None,
+            read_only: bool = False, choices=None):
+    """Declare a parameter with a descriptor: description, range (step 0: continuous)."""
+    if isinstance(default, list):
+        kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if not default or
+                isinstance(default[0], float) else ParameterType.PARAMETER_STRING_ARRAY)
+    else:
+        kind = _TYPES[type(default)]
+    descriptor = ParameterDescriptor(name=name, type=kind, description=description,
+                                     read_only=read_only)
+    if choices:
+        descriptor.additional_constraints = 'one of: ' + ', '.join(choices)
+    if low is not None and kind == ParameterType.PARAMETER_DOUBLE:
+        descriptor.floating_point_range = [
+            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
+    elif low is not None and kind == ParameterType.PARAMETER_INTEGER:
+        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
+    return node.declare_parameter(name, default, descriptor).value
+
+
+def qos(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+
+# Named QoS per topic, and why:
+# control: the newest observation / command is all that matters; reliable so no lock-step
+#   step is silently lost.
+CONTROL_QOS = qos(depth=1)
+# transitions: every one is training data; a deep queue absorbs trainer stalls.
+TRANSITION_QOS = qos(depth=2000)
+# events: rare and each one counts (outcomes, statistics).
+EVENT_QOS = qos(depth=100)
+# conditions and weights: state, not a stream; transient-local hands a late joiner the latest.
+LATCHED_QOS = qos(depth=1, latched=True)
+# telemetry (uncertainty, odometry, diagnostics): reliable so default-QoS tools
+#   (ros2 topic echo, rqt, PlotJuggler) receive it; shallow so a slow reader never backs it up.
+TELEMETRY_QOS = qos(depth=10)
+
+
+def spin_until(node, done) -> None:
+    """Spin until done() is true or ROS shuts down (Ctrl-C)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    try:
+        while rclpy.ok() and not done():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass

@@ -1,0 +1,172 @@
+"""policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
+
+Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,
+/ua2mdc/uncertainty (self-describing Float32MultiArray), /diagnostics.
+alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ros2 param set).
+"""
+
+import sys
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, UInt8MultiArray
+
+from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
+                                  decode_vector, encode_segments, encode_uncertainty,
+                                  unframe_weights)
+from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare, spin_until
+from ua2mdc_ros.policy_runtime import MODES, DecisionSettings, PolicyRuntime, load_policy
+from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
+                                     to_float32_multiarray)
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR}
+RUNTIME_PARAMETERS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'mode')
+
+
+class PolicyNode(Node):
+    def __init__(self):
+        super().__init__('policy_node', namespace='lander')
+        checkpoint = declare(self, 'checkpoint', '',
+                             "checkpoint file ('': the shipped pretrained policy)", read_only=True)
+        algorithm = declare(self, 'algorithm', 'ua2mdc',
+                            'algorithm for fresh weights when no checkpoint exists',
+                            choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)
+        obs_dim = declare(self, 'observation_size', 8, 'observation values per message', 1,
+                          10_000, read_only=True)
+        action_low = declare(self, 'action_low', [-1.0, -1.0], 'command lower bounds',
+                             read_only=True)
+        action_high = declare(self, 'action_high', [1.0, 1.0], 'command upper bounds',
+                              read_only=True)
+        seed = declare(self, 'seed', 0, 'seed of the parameter noise', read_only=True)
+        settings = DecisionSettings(
+            alpha=declare(self, 'alpha', 0.25, 'CVaR level of the decisions', 0.001, 1.0),
+            ucb_lambda=declare(self, 'ucb_lambda', 1.0, 'UCB lambda in explore mode',
+                               -10.0, 10.0),
+            deploy_lambda=declare(self, 'deploy_lambda', 0.0,
+                                  'lambda in deploy mode (< 0 penalises disagreement)',
+                                  -10.0, 10.0),
+            num_candidates=declare(self, 'num_candidates', 5, 'candidate actions per decision',
+                                   1, 256),
+            mode=declare(self, 'mode', 'deploy', 'explore (training) or deploy', choices=MODES),
+        )
+        warn = declare(self, 'epistemic_warn_threshold', 50.0,
+                       'diagnostics WARN above this epistemic spread', 0.0, 1e9)
+        self.input_timeout = declare(self, 'input_timeout_s', 1.0,
+                                     'no observation for this long: fallback and ERROR',
+                                     0.01, 3600.0)
+        self.fallback_command = declare(self, 'fallback_command', [0.0, 0.0],
+                                        'command published when input stops')
+
+        import torch
+        torch.set_num_threads(1)
+        torch.manual_seed(seed)
+        agent, version, source = load_policy(checkpoint, algorithm, obs_dim, action_low,
+                                             action_high, seed)
+        self.runtime = PolicyRuntime(agent, version, settings, warn)
+        self.add_on_set_parameters_callback(self.on_set_parameters)
+        self.add_post_set_parameters_callback(self.on_parameters_set)
+
+        self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
+        self.uncertainty_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/uncertainty',
+                                                     TELEMETRY_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
+        self.create_subscription(Float32MultiArray, 'observation', self.on_observation,
+                                 CONTROL_QOS)
+        self.create_subscription(UInt8MultiArray, '/ua2mdc/weights', self.on_weights,
+                                 LATCHED_QOS)
+        self.create_timer(min(0.5, self.input_timeout / 2), self.on_watchdog)
+        self.create_timer(1.0, self.publish_diagnostics)
+        self.fallback_sent = False
+        self.get_logger().info(f'policy: {source}, weights version {version}, '
+                               f'{agent.parameter_count():,} parameters, mode {settings.mode}')
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def on_observation(self, msg: Float32MultiArray) -> None:
+        try:
+            layout, data = from_multiarray(msg)
+            observation = decode_vector(layout, data, OBSERVATION_LABEL)
+            command, diagnostics = self.runtime.decide(observation)
+        except (InterfaceError, ValueError) as error:
+            self.runtime.bad_inputs += isinstance(error, InterfaceError)
+            self.runtime.last_error = str(error)
+            self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
+            return
+        self.fallback_sent = False
+        self.command_pub.publish(to_float32_multiarray(
+            *encode_segments([(COMMAND_LABEL, command)])))
+        self.uncertainty_pub.publish(to_float32_multiarray(*encode_uncertainty(
+            diagnostics, self.runtime.weights_version, self.runtime.settings.explore)))
+
+    def on_weights(self, msg: UInt8MultiArray) -> None:
+        try:
+            version = self.runtime.adopt(unframe_weights(*bytes_from_uint8_multiarray(msg)))
+        except (InterfaceError, ValueError) as error:
+            self.get_logger().warn(f'weights not adopted: {error}')
+            return
+        self.get_logger().info(f'adopted weights version {version}', throttle_duration_sec=5.0)
+
+    def on_watchdog(self) -> None:
+        last = self.runtime.last_observation_time
+        if last is not None and time.monotonic() - last > self.input_timeout \
+                and not self.fallback_sent:
+            self.command_pub.publish(to_float32_multiarray(
+                *encode_segments([(COMMAND_LABEL, self.fallback_command)])))
+            self.fallback_sent = True
+            self.get_logger().error(f'no observation for {self.input_timeout} s: '
+                                    'fallback command published')
+            self.publish_diagnostics()
+
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        """Validate run-time changes as a whole before any is applied."""
+        trial = DecisionSettings(**vars(self.runtime.settings))
+        for p in parameters:
+            if p.name in RUNTIME_PARAMETERS:
+                setattr(trial, p.name, p.value)
+        try:
+            trial.validate()
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def on_parameters_set(self, parameters) -> None:
+        for p in parameters:
+            if p.name in RUNTIME_PARAMETERS:
+                setattr(self.runtime.settings, p.name, p.value)
+                self.get_logger().info(f'{p.name} = {p.value}')
+
+    def publish_diagnostics(self) -> None:
+        level, message = self.runtime.health(time.monotonic(), self.input_timeout)
+        status = DiagnosticStatus(level=LEVELS[level], name='ua2mdc: policy_node',
+                                  message=message, hardware_id=self.get_namespace())
+        d = self.runtime.last_diagnostics
+        values = {'weights_version': self.runtime.weights_version,
+                  'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
+                  'mode': self.runtime.settings.mode}
+        if d is not None:
+            values.update(d._asdict())
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = PolicyNode()
+        spin_until(node, lambda: False)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

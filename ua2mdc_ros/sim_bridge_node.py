@@ -1,0 +1,208 @@
+"""sim_bridge: the windy Lunar Lander as a ROS 2 vehicle.
+
+Publishes (relative to the vehicle namespace, default /lander): observation, transition,
+episode, conditions, odom. Subscribes: command. Modes: lockstep (step when the command for the
+latest observation arrives; for training) and realtime (a timer at rate_hz holds the latest
+command). A command timeout applies fallback_command and counts it.
+"""
+
+import math
+import sys
+import time
+
+import rclpy
+from geometry_msgs.msg import Quaternion
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, String
+
+from sim_bridge.bridge import LanderBridge
+from sim_bridge.windy_lander import SCENARIOS
+from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_LABEL,
+                                  InterfaceError, decode_vector, encode_segments,
+                                  encode_transition, episode_event)
+from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
+                                     TRANSITION_QOS, declare, spin_until)
+from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
+
+MODES = ('lockstep', 'realtime')
+
+
+class SimBridgeNode(Node):
+    def __init__(self):
+        super().__init__('sim_bridge', namespace='lander')
+        seed = declare(self, 'seed', 0, 'env seed of the first episode (conditions too)',
+                       read_only=True)
+        scenario = declare(self, 'scenario', 'variable', 'wind conditions per episode',
+                           choices=SCENARIOS, read_only=True)
+        wind = declare(self, 'wind_power', 10.0, "wind power with scenario 'fixed'", 0.0, 20.0,
+                       read_only=True)
+        turbulence = declare(self, 'turbulence_power', 1.0,
+                             "turbulence power with scenario 'fixed'", 0.0, 2.0, read_only=True)
+        self.episode_limit = declare(self, 'episodes', 0, 'stop after this many (0: never)',
+                                     0, 1_000_000, read_only=True)
+        self.mode = declare(self, 'mode', 'lockstep', 'stepping mode', choices=MODES,
+                            read_only=True)
+        rate = declare(self, 'rate_hz', 50.0, 'realtime step rate (the env runs at 50 Hz)',
+                       1.0, 1000.0, read_only=True)
+        self.command_timeout = declare(self, 'command_timeout_s', 0.5,
+                                       'no command for this long: apply the fallback',
+                                       0.001, 60.0)
+        fallback = declare(self, 'fallback_command', [0.0, 0.0],
+                           'command applied on timeout (engines off)')
+        self.frame_id = declare(self, 'frame_id', 'world', 'odometry frame', read_only=True)
+        if scenario not in SCENARIOS or self.mode not in MODES:
+            raise ValueError(f'scenario must be one of {SCENARIOS}, mode one of {MODES}')
+
+        self.bridge = LanderBridge(scenario, seed, wind if scenario == 'fixed' else None,
+                                   turbulence if scenario == 'fixed' else None,
+                                   self.episode_limit, fallback)
+        self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
+                                                     CONTROL_QOS)
+        self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
+                                                    TRANSITION_QOS)
+        self.episode_pub = self.create_publisher(String, 'episode', EVENT_QOS)
+        self.conditions_pub = self.create_publisher(Float32MultiArray, 'conditions', LATCHED_QOS)
+        self.odom_pub = self.create_publisher(Odometry, 'odom', TELEMETRY_QOS)
+        self.create_subscription(Float32MultiArray, 'command', self.on_command, CONTROL_QOS)
+
+        self.started = False
+        self.answered = False       # has the policy sent any command yet?
+        self.finished = False
+        self.waiting_since = None   # lockstep: when the unanswered observation went out
+        self.latest_command = None  # realtime: (command, receive time)
+        self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
+        self.successes = 0
+        period = 1.0 / rate if self.mode == 'realtime' else 0.01
+        self.timer = self.create_timer(period, self.on_timer)
+        self.get_logger().info(
+            f'{self.mode} bridge, scenario {scenario}, seed {seed}, episodes '
+            f'{self.episode_limit or "unlimited"}; waiting for a policy on '
+            f'{self.resolve_topic_name("command")}')
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def on_command(self, msg: Float32MultiArray) -> None:
+        try:
+            layout, data = from_multiarray(msg)
+            command = self.bridge.check_command(
+                decode_vector(layout, data, COMMAND_LABEL, self.bridge.action_low.size))
+        except (InterfaceError, ValueError) as error:
+            self.bridge.rejected_commands += 1
+            self.get_logger().warn(f'rejected command: {error}', throttle_duration_sec=2.0)
+            return
+        self.answered = True
+        if self.mode == 'lockstep':
+            if self.waiting_since is not None:
+                self.advance(command)
+        else:
+            self.latest_command = (command, time.monotonic())
+
+    def on_timer(self) -> None:
+        if self.finished:
+            return
+        if not self.started:
+            self.try_start()
+            return
+        if self.mode == 'lockstep':
+            if self.waiting_since is None:
+                return
+            waited = time.monotonic() - self.waiting_since
+            if not self.answered:
+                # discovery can match the policy's reader after our first observation went
+                # out: until the policy has answered once, repeat the observation
+                if waited > 0.5:
+                    self.publish_observation(self.bridge.observation)
+            elif waited > self.command_timeout:
+                self.advance(None)
+        else:
+            fresh = (self.latest_command is not None
+                     and time.monotonic() - self.latest_command[1] <= self.command_timeout)
+            self.advance(self.latest_command[0] if fresh else None)
+
+    # -- logic -------------------------------------------------------------------------------
+    def try_start(self) -> None:
+        """Begin once a policy listens and speaks, so the first observation is not lost."""
+        if (self.observation_pub.get_subscription_count() == 0
+                or self.count_publishers(self.resolve_topic_name('command')) == 0):
+            return
+        self.started = True
+        self.publish_event(self.bridge.start_episode())
+        self.publish_observation(self.bridge.observation)
+
+    def advance(self, command) -> None:
+        self.waiting_since = None
+        if command is None:
+            self.get_logger().warn(
+                f'no command within {self.command_timeout} s: fallback applied '
+                f'({self.bridge.fallbacks + 1} so far)', throttle_duration_sec=2.0)
+        output = self.bridge.step(command)
+        self.transition_pub.publish(to_float32_multiarray(*encode_transition(*output.transition)))
+        for event in output.events:
+            self.publish_event(event)
+        if output.finished:
+            self.finish()
+            return
+        self.publish_observation(output.observation)
+
+    def publish_observation(self, observation) -> None:
+        self.observation_pub.publish(
+            to_float32_multiarray(*encode_segments([(OBSERVATION_LABEL, observation)])))
+        self.publish_odometry()
+        if self.mode == 'lockstep':
+            self.waiting_since = time.monotonic()
+
+    def publish_event(self, event: dict) -> None:
+        fields = {k: v for k, v in event.items() if k != 'event'}
+        self.episode_pub.publish(String(data=episode_event(event['event'], **fields)))
+        if event['event'] == 'start':
+            self.conditions_pub.publish(to_float32_multiarray(*encode_segments(
+                (label, [event[label]]) for label in CONDITION_LABELS)))
+        else:
+            self.outcomes[event['outcome']] += 1
+            self.successes += int(event['success'])
+            self.get_logger().info(
+                f"episode {event['episode']}: {event['outcome']}, return {event['return']:.1f}, "
+                f"{event['steps']} steps, wind {event['wind_power']:.1f} / turbulence "
+                f"{event['turbulence_power']:.2f}")
+
+    def publish_odometry(self) -> None:
+        x, y, angle, vx, vy, wz = self.bridge.lander_state()
+        msg = Odometry()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = self.frame_id
+        msg.child_frame_id = 'lander'
+        msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+        msg.pose.pose.orientation = Quaternion(z=math.sin(angle / 2), w=math.cos(angle / 2))
+        msg.twist.twist.linear.x, msg.twist.twist.linear.y = vx, vy
+        msg.twist.twist.angular.z = wz
+        self.odom_pub.publish(msg)
+
+    def finish(self) -> None:
+        self.finished = True
+        n = sum(self.outcomes.values())
+        self.get_logger().info(
+            f'{n} episodes: {self.outcomes["landed"]} landed, {self.outcomes["crashed"]} crashed, '
+            f'{self.outcomes["timed_out"]} timed out, {self.successes} successes; '
+            f'{self.bridge.fallbacks} fallback commands, {self.bridge.rejected_commands} rejected')
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimBridgeNode()
+        spin_until(node, lambda: node.finished)
+        # give subscribers a moment to take the last transition and events
+        end = time.monotonic() + 0.5
+        while rclpy.ok() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+    finally:
+        if node is not None:
+            node.bridge.close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

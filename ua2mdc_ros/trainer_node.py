@@ -1,0 +1,158 @@
+"""trainer_node: learns from the transitions of one or several vehicles, ships weights.
+
+Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace.
+Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, SHA-256 framed),
+/ua2mdc/training (Float32MultiArray of training statistics), /diagnostics.
+Checkpoints go to checkpoint_dir atomically; on restart the run resumes from resume.pt there.
+"""
+
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
+
+from policies.checkpoint import make_agent
+from policies.config import default_config
+from policies.seeding import seed_everything
+from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
+                                  encode_segments, frame_weights, parse_episode_event)
+from ua2mdc_ros.node_helpers import (EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS, TRANSITION_QOS,
+                                     declare, spin_until)
+from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
+                                     to_uint8_multiarray)
+from ua2mdc_ros.trainer_runtime import TrainerRuntime
+
+
+class TrainerNode(Node):
+    def __init__(self):
+        super().__init__('trainer_node')
+        algorithm = declare(self, 'algorithm', 'ua2mdc', 'algorithm to train',
+                            choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)
+        vehicles = declare(self, 'vehicle_namespaces', ['/lander'],
+                           'namespaces whose transitions are learned from', read_only=True)
+        obs_dim = declare(self, 'observation_size', 8, 'observation values', 1, 10_000,
+                          read_only=True)
+        action_low = declare(self, 'action_low', [-1.0, -1.0], 'command lower bounds',
+                             read_only=True)
+        action_high = declare(self, 'action_high', [1.0, 1.0], 'command upper bounds',
+                              read_only=True)
+        seed = declare(self, 'seed', 0, 'seed of initialisation, masks and sampling',
+                       read_only=True)
+        ratio = declare(self, 'updates_per_transition', 1.0,
+                        'gradient updates owed per stored transition', 0.0, 64.0)
+        self.publish_every = declare(self, 'publish_every_updates', 250,
+                                     'ship weights after this many updates', 1, 10_000_000)
+        self.checkpoint_every = declare(self, 'checkpoint_every_updates', 5000,
+                                        'write checkpoints after this many updates', 1,
+                                        100_000_000)
+        checkpoint_dir = declare(self, 'checkpoint_dir', 'trainer_checkpoints',
+                                 "folder for latest.pt and resume.pt ('' : none)",
+                                 read_only=True)
+        resume = declare(self, 'resume', True, 'continue from checkpoint_dir/resume.pt',
+                         read_only=True)
+        buffer_size = declare(self, 'buffer_size', 1_000_000, 'replay memory T', 1,
+                              100_000_000, read_only=True)
+
+        import torch
+        torch.set_num_threads(1)
+        folder = Path(checkpoint_dir) if checkpoint_dir else None
+        self.runtime = TrainerRuntime.resume(folder, ratio, seed) if (resume and folder) \
+            else None
+        if self.runtime is None:
+            seed_everything(seed)
+            config = default_config(algorithm, buffer_size=buffer_size)
+            agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
+            self.runtime = TrainerRuntime(agent, ratio, folder)
+            self.get_logger().info(f'training a fresh {algorithm} '
+                                   f'({agent.parameter_count():,} parameters)')
+        else:
+            self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
+                                   f'updates, {len(self.runtime.agent.buffer)} transitions')
+        self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
+        self.training_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/training',
+                                                  TELEMETRY_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
+        for ns in vehicles:
+            base = ns.rstrip('/')
+            self.create_subscription(Float32MultiArray, f'{base}/transition',
+                                     self.on_transition, TRANSITION_QOS)
+            self.create_subscription(String, f'{base}/episode', self.on_episode, EVENT_QOS)
+        self.create_timer(0.002, self.on_train)
+        self.create_timer(1.0, self.publish_status)
+        self.last_published = self.runtime.agent.num_updates
+        self.last_checkpoint = self.runtime.agent.num_updates
+        self.publish_weights()
+
+    def on_transition(self, msg: Float32MultiArray) -> None:
+        try:
+            self.runtime.add_transition(*decode_transition(*from_multiarray(msg)))
+        except (InterfaceError, ValueError) as error:
+            self.get_logger().warn(f'rejected transition: {error}', throttle_duration_sec=2.0)
+
+    def on_episode(self, msg: String) -> None:
+        try:
+            event = parse_episode_event(msg.data)
+        except InterfaceError as error:
+            self.get_logger().warn(f'rejected episode event: {error}', throttle_duration_sec=2.0)
+            return
+        if event['event'] == 'end':
+            self.runtime.record_episode(event)
+
+    def on_train(self) -> None:
+        """Pay a few owed updates per tick so that receiving never waits long."""
+        if self.runtime.run_owed_updates(max_updates=4) == 0:
+            return
+        updates = self.runtime.agent.num_updates
+        if updates - self.last_published >= self.publish_every:
+            self.publish_weights()
+        if updates - self.last_checkpoint >= self.checkpoint_every:
+            self.runtime.save()
+            self.last_checkpoint = updates
+
+    def publish_weights(self) -> None:
+        started = time.monotonic()
+        body = self.runtime.export_weights()
+        self.weights_pub.publish(to_uint8_multiarray(
+            list(zip(WEIGHTS_LABELS, (32, len(body)))), frame_weights(body)))
+        self.last_published = self.runtime.agent.num_updates
+        self.get_logger().info(
+            f'shipped weights version {self.runtime.weights_version} ({len(body) / 1e6:.1f} MB, '
+            f'{(time.monotonic() - started) * 1e3:.0f} ms)', throttle_duration_sec=10.0)
+
+    def publish_status(self) -> None:
+        stats = self.runtime.stats()
+        self.training_pub.publish(to_float32_multiarray(
+            *encode_segments((k, [float(v)]) for k, v in stats.items())))
+        status = DiagnosticStatus(level=DiagnosticStatus.OK, name='ua2mdc: trainer_node',
+                                  message=f"{stats['updates']} updates",
+                                  values=[KeyValue(key=k, value=f'{v:.6g}')
+                                          for k, v in stats.items()])
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = self.get_clock().now().to_msg()
+        self.diagnostics_pub.publish(array)
+
+    def shutdown(self) -> None:
+        self.runtime.save()
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = TrainerNode()
+        spin_until(node, lambda: False)
+    finally:
+        if node is not None:
+            node.shutdown()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

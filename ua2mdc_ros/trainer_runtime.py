@@ -1,0 +1,121 @@
+"""The trainer node's logic, ROS-free: store transitions, owe updates, ship weights, resume.
+
+Updates are owed at `updates_per_transition` per stored transition and paid in small chunks,
+so receiving transitions never waits for training and no transition is dropped.
+"""
+
+import time
+from collections import deque
+from pathlib import Path
+from typing import Dict, Optional
+
+import torch
+
+from policies.agent import OffPolicyAgent
+from policies.buffer import Transition
+from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, from_bytes, make_agent,
+                                 save_checkpoint, to_bytes)
+from policies.config import config_from_dict
+
+
+class TrainerRuntime:
+    def __init__(self, agent: OffPolicyAgent, updates_per_transition: float = 1.0,
+                 checkpoint_dir: Optional[Path] = None, window: int = 100):
+        if updates_per_transition < 0:
+            raise ValueError('updates_per_transition must be >= 0')
+        self.agent = agent
+        self.updates_per_transition = updates_per_transition
+        self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
+        self.transitions = 0
+        self.owed = 0.0
+        self.weights_version = 0
+        self.rejected = 0
+        self.last_metrics: Dict[str, float] = {}
+        self.recent_episodes = deque(maxlen=window)
+        self.update_times = deque(maxlen=200)
+
+    def add_transition(self, obs, action, reward, next_obs, terminated, truncated) -> None:
+        """Store one transition (bootstrap masks are drawn here); raises ValueError if bad."""
+        try:
+            self.agent.store(Transition(obs, action, reward, next_obs, terminated, truncated))
+        except ValueError:
+            self.rejected += 1
+            raise
+        self.transitions += 1
+        if self.agent.ready_to_update():
+            self.owed += self.updates_per_transition
+
+    def run_owed_updates(self, max_updates: int) -> int:
+        done = 0
+        while self.owed >= 1.0 and done < max_updates:
+            metrics = self.agent.train_step()
+            if metrics is None:
+                break
+            self.last_metrics = metrics
+            self.owed -= 1.0
+            done += 1
+            self.update_times.append(time.monotonic())
+        return done
+
+    def record_episode(self, event: dict) -> None:
+        self.recent_episodes.append((event.get('outcome'), bool(event.get('success'))))
+
+    def stats(self) -> Dict[str, float]:
+        n = len(self.recent_episodes)
+        times = self.update_times
+        rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and \
+            times[-1] > times[0] else 0.0
+        return {
+            'transitions': self.transitions, 'buffer_size': len(self.agent.buffer),
+            'updates': self.agent.num_updates, 'updates_owed': self.owed,
+            'update_rate_hz': rate, 'weights_version': self.weights_version,
+            'episodes_recent': n,
+            'success_rate': sum(s for _, s in self.recent_episodes) / n if n else 0.0,
+            'crash_rate': sum(o == 'crashed' for o, _ in self.recent_episodes) / n if n else 0.0,
+            'rejected_transitions': self.rejected,
+            **{k.replace('/', '_'): v for k, v in self.last_metrics.items()},
+        }
+
+    def export_weights(self) -> bytes:
+        """The actor and critics (what a policy needs) with a new, higher version."""
+        self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
+        full = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
+                                            'updates': self.agent.num_updates})
+        full['weights'] = {k: v for k, v in full['weights'].items() if k in ('actor', 'critic')}
+        return to_bytes(full)
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self) -> None:
+        """latest.pt (a policy checkpoint) and resume.pt (all training state), atomically."""
+        if self.checkpoint_dir is None:
+            return
+        meta = {'weights_version': self.weights_version, 'updates': self.agent.num_updates}
+        save_checkpoint(self.checkpoint_dir / 'latest.pt', self.agent, meta)
+        atomic_write_bytes(self.checkpoint_dir / 'resume.pt', to_bytes({
+            'checkpoint': checkpoint_dict(self.agent, meta),
+            'training': self.agent.training_state_dict(),
+            'torch_rng': torch.get_rng_state(),
+            'trainer': {'transitions': self.transitions, 'owed': self.owed,
+                        'weights_version': self.weights_version},
+        }))
+
+    @classmethod
+    def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0
+               ) -> Optional['TrainerRuntime']:
+        """The runtime saved in checkpoint_dir/resume.pt, or None when there is none."""
+        path = Path(checkpoint_dir) / 'resume.pt'
+        if not path.exists():
+            return None
+        state = torch.load(path, weights_only=True)
+        saved = from_bytes(to_bytes(state['checkpoint']))
+        config = config_from_dict(saved['algorithm'], saved['config'])
+        agent = make_agent(saved['algorithm'], saved['obs_dim'], saved['action_low'],
+                           saved['action_high'], config, seed)
+        agent.load_state_dict(saved['weights'])
+        agent.load_training_state_dict(state['training'])
+        torch.set_rng_state(state['torch_rng'])
+        runtime = cls(agent, updates_per_transition, checkpoint_dir)
+        runtime.transitions = int(state['trainer']['transitions'])
+        runtime.owed = float(state['trainer']['owed'])
+        runtime.weights_version = int(state['trainer']['weights_version'])
+        return runtime

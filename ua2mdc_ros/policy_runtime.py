@@ -65,11 +65,13 @@ class DecisionSettings:
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int) -> Tuple[OffPolicyAgent, int, str]:
     """-> (agent, weights version, where it came from). '' means the shipped model when it
-    exists, otherwise freshly initialised weights for `algorithm`."""
-    path = Path(checkpoint) if checkpoint else shipped_model_path()
+    exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
+    weights (to train from scratch through ROS)."""
+    path = None if checkpoint == 'none' else (Path(checkpoint) if checkpoint
+                                              else shipped_model_path())
     if path is None:
         agent = make_agent(algorithm, obs_dim, action_low, action_high, seed=seed)
-        return agent, 0, f'untrained {algorithm} (no checkpoint given, none shipped)'
+        return agent, 0, f'untrained {algorithm} (fresh weights)'
     saved = read_checkpoint(path)
     agent = agent_from_checkpoint(saved, seed=seed)
     check_vehicle(agent, obs_dim, action_low, action_high)

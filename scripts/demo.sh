@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# The main job: set up, then fly the windy lander under ROS 2 with the shipped policy.
+# sim_bridge (real time, 50 Hz), policy_node and monitor run as separate processes, started from
+# where `ros2 run ua2mdc_ros <exe>` finds them. EPISODES (default 5) landings, then a summary.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+. .venv/bin/activate
+set +u; . install/setup.bash; set -u
+export OMP_NUM_THREADS=1 SDL_VIDEODRIVER=dummy
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( RANDOM % 100 + 100 ))}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+EPISODES=${EPISODES:-5}
+MODE=${MODE:-realtime}
+prefix=$(python -c "from ament_index_python.packages import get_package_prefix as p; print(p('ua2mdc_ros'))")
+bin="$prefix/lib/ua2mdc_ros"
+params="$prefix/share/ua2mdc_ros/config/lander.yaml"
+echo "demo: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $EPISODES episodes, $MODE mode" >&2
+"$bin/policy_node" --ros-args --params-file "$params" &
+policy=$!
+trap 'kill -INT $policy 2>/dev/null || true; wait $policy 2>/dev/null || true' EXIT
+"$bin/monitor" --ros-args -p episodes:="$EPISODES" &
+monitor=$!
+"$bin/sim_bridge" --ros-args --params-file "$params" -p episodes:="$EPISODES" -p mode:="$MODE"
+wait $monitor

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Train through ROS 2: sim_bridge (lock-step) + policy_node (explore) + trainer_node, as separate
+# processes. EPISODES (default 300) episodes; the monitor prints each outcome, the trainer its
+# success and crash rate on /diagnostics and /ua2mdc/training. Checkpoints: trainer_checkpoints/.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash scripts/setup.sh
+. .venv/bin/activate
+set +u; . install/setup.bash; set -u
+export OMP_NUM_THREADS=1 SDL_VIDEODRIVER=dummy
+export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( RANDOM % 100 + 100 ))}
+export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+EPISODES=${EPISODES:-300}
+prefix=$(python -c "from ament_index_python.packages import get_package_prefix as p; print(p('ua2mdc_ros'))")
+bin="$prefix/lib/ua2mdc_ros"
+params="$prefix/share/ua2mdc_ros/config/lander.yaml"
+"$bin/trainer_node" --ros-args --params-file "$params" &
+trainer=$!
+"$bin/policy_node" --ros-args --params-file "$params" -p mode:=explore -p checkpoint:=none &
+policy=$!
+trap 'kill -INT $policy $trainer 2>/dev/null || true; wait $policy $trainer 2>/dev/null || true' EXIT
+"$bin/monitor" --ros-args -p episodes:="$EPISODES" &
+monitor=$!
+"$bin/sim_bridge" --ros-args --params-file "$params" -p episodes:="$EPISODES" -p mode:=lockstep
+wait $monitor

@@ -1,0 +1,140 @@
+"""The vehicle interface and the nodes' ROS-free logic (bridge, policy, trainer runtimes)."""
+
+import numpy as np
+import pytest
+
+from policies import make_agent
+from policies.checkpoint import checkpoint_dict, to_bytes
+from policies.config import UA2MDCConfig
+from sim_bridge.bridge import LanderBridge
+from ua2mdc_ros.interface import (InterfaceError, decode_segments, decode_transition,
+                                  decode_vector, encode_segments, encode_transition,
+                                  frame_weights, parse_episode_event, unframe_weights)
+from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime
+from ua2mdc_ros.trainer_runtime import TrainerRuntime
+
+SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
+                     learning_starts=8)
+
+
+def test_transition_round_trip_and_errors():
+    obs, nxt = np.arange(3, dtype=np.float32), np.arange(3, 6, dtype=np.float32)
+    layout, data = encode_transition(obs, [0.5, -0.5], 1.25, nxt, True, False)
+    assert layout == [('obs', 3), ('action', 2), ('reward', 1), ('next_obs', 3),
+                      ('terminated', 1), ('truncated', 1)]
+    o, a, r, n, term, trunc = decode_transition(layout, data)
+    assert o.tolist() == [0, 1, 2] and a.tolist() == [0.5, -0.5] and r == 1.25
+    assert n.tolist() == [3, 4, 5] and term and not trunc
+    with pytest.raises(InterfaceError):
+        decode_transition(layout, data[:-1])                      # sizes do not add up
+    with pytest.raises(InterfaceError):
+        decode_transition(layout[:-1] + [('done', 1)], data)      # a label is missing
+    bad = data.copy()
+    bad[0] = np.nan
+    with pytest.raises(InterfaceError):
+        decode_transition(layout, bad)
+
+
+def test_vector_accepts_plain_publishers_and_checks_size():
+    assert decode_vector([], [1.0, 2.0], 'observation').tolist() == [1.0, 2.0]
+    layout, data = encode_segments([('observation', [1.0, 2.0])])
+    with pytest.raises(InterfaceError):
+        decode_vector(layout, data, 'observation', expected_size=3)
+    with pytest.raises(InterfaceError):
+        decode_segments([('a', 1), ('a', 1)], [1.0, 2.0], ['a'])
+
+
+def test_weights_framing_detects_corruption():
+    body = b'checkpoint-bytes' * 10
+    framed = frame_weights(body)
+    layout = [('sha256', 32), ('checkpoint', len(body))]
+    assert unframe_weights(layout, framed) == body
+    corrupted = bytearray(framed)
+    corrupted[40] ^= 1
+    with pytest.raises(InterfaceError):
+        unframe_weights(layout, bytes(corrupted))
+
+
+def test_episode_events():
+    assert parse_episode_event('{"event": "end", "outcome": "landed"}')['outcome'] == 'landed'
+    for text in ('not json', '{"event": "middle"}', '[1]'):
+        with pytest.raises(InterfaceError):
+            parse_episode_event(text)
+
+
+def test_bridge_runs_episodes_counts_fallbacks_and_rejects_bad_commands():
+    bridge = LanderBridge(seed=1, episode_limit=2)
+    start = bridge.start_episode()
+    assert start['event'] == 'start' and start['episode'] == 1
+    for bad in ([0.0], [np.nan, 0.0], [2.0, 0.0]):
+        with pytest.raises(ValueError):
+            bridge.check_command(bad)
+    ends, finished, steps = [], False, 0
+    while not finished:
+        output = bridge.step(None if steps % 2 else bridge.check_command([-1.0, 0.0]))
+        steps += 1
+        ends += [e for e in output.events if e['event'] == 'end']
+        finished = output.finished
+    assert len(ends) == 2 and bridge.fallbacks == steps // 2
+    assert sum(e['steps'] for e in ends) == steps
+
+
+def test_policy_runtime_settings_and_hot_swap():
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(alpha=0.25, num_candidates=3), 1e9)
+    command, diagnostics = runtime.decide(np.zeros(8))
+    assert command.shape == (2,) and diagnostics.alpha == 0.25
+    runtime.settings.alpha = 0.75
+    assert runtime.decide(np.zeros(8))[1].alpha == 0.75
+    with pytest.raises(ValueError):
+        runtime.decide(np.zeros(3))
+    assert runtime.bad_inputs == 1
+    with pytest.raises(ValueError):
+        DecisionSettings(alpha=0.0).validate()
+
+    trained = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=5)
+    data = to_bytes(checkpoint_dict(trained, {'weights_version': 7}))
+    assert runtime.adopt(data) == 7
+    obs = np.ones((1, 8), dtype=np.float32)
+    import torch
+    with torch.no_grad():
+        assert torch.equal(runtime.agent.actor.mean_action(torch.from_numpy(obs)),
+                           trained.actor.mean_action(torch.from_numpy(obs)))
+    with pytest.raises(ValueError):
+        runtime.adopt(data)                                  # not newer
+    other = make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL)
+    with pytest.raises(ValueError):
+        runtime.adopt(to_bytes(checkpoint_dict(other, {'weights_version': 9})))
+    assert runtime.weights_version == 7
+
+
+def test_policy_health_levels():
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(), epistemic_warn_threshold=-1.0)
+    assert runtime.health(0.0, 1.0)[0] == 'ERROR'             # nothing received yet
+    runtime.decide(np.zeros(8), now=10.0)
+    assert runtime.health(10.5, 1.0)[0] == 'WARN'             # spread above a -1 threshold
+    assert runtime.health(12.0, 1.0)[0] == 'ERROR'            # input stopped
+
+
+def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    runtime = TrainerRuntime(agent, updates_per_transition=0.5, checkpoint_dir=tmp_path)
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        runtime.add_transition(rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0,
+                               rng.normal(size=8), False, False)
+    # the first 7 arrive before learning starts; 33 owe 0.5 each
+    assert runtime.owed == pytest.approx(16.5)
+    assert runtime.run_owed_updates(100) == 16 and agent.num_updates == 16
+    with pytest.raises(ValueError):
+        runtime.add_transition(np.zeros(3), [0, 0], 0.0, np.zeros(3), False, False)
+    assert runtime.rejected == 1 and runtime.transitions == 40
+    runtime.record_episode({'outcome': 'crashed', 'success': False})
+    runtime.record_episode({'outcome': 'landed', 'success': True})
+    assert runtime.stats()['crash_rate'] == 0.5
+    runtime.export_weights()
+    runtime.save()
+    resumed = TrainerRuntime.resume(tmp_path, 0.5)
+    assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40
+    assert resumed.weights_version == runtime.weights_version

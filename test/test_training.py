@@ -1,0 +1,57 @@
+"""Short end-to-end training runs through the train and evaluate commands."""
+
+import csv
+import json
+
+import pytest
+
+from ua2mdc_ros import evaluate, train
+
+SMALL = ['--buffer-size', '5000', '--hidden-sizes', '32', '32', '--batch-size', '32',
+         '--learning-starts', '64']
+
+
+@pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3', 'ddpg'])
+def test_short_training_run_writes_log_checkpoint_and_evaluates(tmp_path, algorithm):
+    out = tmp_path / algorithm
+    assert train.main(['--algorithm', algorithm, '--episodes', '3', '--output-dir', str(out),
+                       '--checkpoint-every', '2', *SMALL]) == 0
+    rows = list(csv.DictReader((out / 'episodes.csv').open()))
+    assert [int(r['episode']) for r in rows] == [1, 2, 3]
+    assert all(r['outcome'] in ('crashed', 'landed', 'timed_out') for r in rows)
+    assert int(rows[-1]['updates']) > 0        # gradient updates happened
+    assert int(rows[-1]['total_steps']) == sum(int(r['steps']) for r in rows)
+    assert (out / 'final.pt').exists() and (out / 'checkpoints' / 'episode_0002.pt').exists()
+    result_file = tmp_path / 'eval.json'
+    assert evaluate.main([str(out / 'final.pt'), '--episodes', '2', '--extreme-episodes', '1',
+                          '--output', str(result_file)]) == 0
+    result = json.loads(result_file.read_text())
+    assert result['variable']['episodes'] == 2 and result['extreme']['episodes'] == 1
+    assert result['variable']['crashes'] + result['variable']['landed'] + \
+        result['variable']['timed_out'] == 2
+
+
+def test_resumed_run_equals_uninterrupted_run(tmp_path):
+    common = ['--algorithm', 'td3', '--checkpoint-every', '2', *SMALL]
+    train.main([*common, '--episodes', '4', '--output-dir', str(tmp_path / 'whole')])
+    train.main([*common, '--episodes', '2', '--output-dir', str(tmp_path / 'split')])
+    train.main([*common, '--episodes', '4', '--output-dir', str(tmp_path / 'split'), '--resume'])
+
+    def rows(name):
+        return [(r['return'], r['steps'], r['critic_loss'])
+                for r in csv.DictReader((tmp_path / name / 'episodes.csv').open())]
+    assert rows('whole') == rows('split')
+
+
+def test_evaluation_seed_must_differ_from_training_seed(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'ddpg', '--episodes', '1', '--seed', '1000', '--output-dir',
+                str(out), *SMALL])
+    with pytest.raises(SystemExit):
+        evaluate.main([str(out / 'final.pt'), '--episodes', '1', '--extreme-episodes', '1'])
+
+
+def test_hyperparameter_of_another_algorithm_is_refused(tmp_path):
+    with pytest.raises(SystemExit):
+        train.main(['--algorithm', 'td3', '--num-quantiles', '8', '--episodes', '1',
+                    '--output-dir', str(tmp_path)])

@@ -21,5 +21,6 @@ policy=$!
 trap 'kill -INT $policy $trainer 2>/dev/null || true; wait $policy $trainer 2>/dev/null || true' EXIT
 "$bin/monitor" --ros-args -p episodes:="$EPISODES" &
 monitor=$!
-"$bin/sim_bridge" --ros-args --params-file "$params" -p episodes:="$EPISODES" -p mode:=lockstep
+"$bin/sim_bridge" --ros-args --params-file "$params" -p episodes:="$EPISODES" -p mode:=lockstep \
+  -p max_unlearned:=4
 wait $monitor

@@ -14,7 +14,7 @@ import rclpy
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import Float32MultiArray, String
+from std_msgs.msg import Float32MultiArray, String, UInt64
 
 from sim_bridge.bridge import LanderBridge
 from sim_bridge.windy_lander import SCENARIOS
@@ -26,6 +26,7 @@ from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEME
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 MODES = ('lockstep', 'realtime')
+HOLD_LIMIT_S = 10.0  # a paced bridge waits this long for the trainer, then steps on
 
 
 class SimBridgeNode(Node):
@@ -51,6 +52,10 @@ class SimBridgeNode(Node):
         fallback = declare(self, 'fallback_command', [0.0, 0.0],
                            'command applied on timeout (engines off)')
         self.frame_id = declare(self, 'frame_id', 'world', 'odometry frame', read_only=True)
+        self.max_unlearned = declare(
+            self, 'max_unlearned', 0, 'lockstep: hold while more transitions than this await '
+            "the trainer's updates (/ua2mdc/learned); 0: never wait", 0, 1_000_000,
+            read_only=True)
         if scenario not in SCENARIOS or self.mode not in MODES:
             raise ValueError(f'scenario must be one of {SCENARIOS}, mode one of {MODES}')
 
@@ -65,6 +70,11 @@ class SimBridgeNode(Node):
         self.conditions_pub = self.create_publisher(Float32MultiArray, 'conditions', LATCHED_QOS)
         self.odom_pub = self.create_publisher(Odometry, 'odom', TELEMETRY_QOS)
         self.create_subscription(Float32MultiArray, 'command', self.on_command, CONTROL_QOS)
+        self.transitions_sent = 0
+        self.learned = 0
+        self.held_observation = None  # paced: the observation waiting for the trainer
+        if self.max_unlearned:
+            self.create_subscription(UInt64, '/ua2mdc/learned', self.on_learned, CONTROL_QOS)
 
         self.started = False
         self.answered = False       # has the policy sent any command yet?
@@ -97,6 +107,16 @@ class SimBridgeNode(Node):
         else:
             self.latest_command = (command, time.monotonic())
 
+    def on_learned(self, msg: UInt64) -> None:
+        self.learned = int(msg.data)
+        if self.held_observation is not None and not self.trainer_behind():
+            observation, self.held_observation = self.held_observation, None
+            self.publish_observation(observation)
+
+    def trainer_behind(self) -> bool:
+        return bool(self.max_unlearned) and \
+            self.transitions_sent - self.learned > self.max_unlearned
+
     def on_timer(self) -> None:
         if self.finished:
             return
@@ -104,6 +124,14 @@ class SimBridgeNode(Node):
             self.try_start()
             return
         if self.mode == 'lockstep':
+            if self.held_observation is not None:
+                if time.monotonic() - self.held_since > HOLD_LIMIT_S:
+                    self.get_logger().warn(f'trainer silent for {HOLD_LIMIT_S} s: stepping on',
+                                           throttle_duration_sec=10.0)
+                    observation, self.held_observation = self.held_observation, None
+                    self.learned = self.transitions_sent
+                    self.publish_observation(observation)
+                return
             if self.waiting_since is None:
                 return
             waited = time.monotonic() - self.waiting_since
@@ -137,10 +165,15 @@ class SimBridgeNode(Node):
                 f'({self.bridge.fallbacks + 1} so far)', throttle_duration_sec=2.0)
         output = self.bridge.step(command)
         self.transition_pub.publish(to_float32_multiarray(*encode_transition(*output.transition)))
+        self.transitions_sent += 1
         for event in output.events:
             self.publish_event(event)
         if output.finished:
             self.finish()
+            return
+        if self.mode == 'lockstep' and self.trainer_behind():
+            self.held_observation = output.observation  # on_learned releases it
+            self.held_since = time.monotonic()
             return
         self.publish_observation(output.observation)
 

@@ -2,7 +2,8 @@
 
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace.
 Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, SHA-256 framed),
-/ua2mdc/training (Float32MultiArray of training statistics), /diagnostics.
+/ua2mdc/training (Float32MultiArray of training statistics), /diagnostics, and
+/ua2mdc/learned (UInt64: transitions whose updates are done, for a vehicle that paces itself).
 Checkpoints go to checkpoint_dir atomically; on restart the run resumes from resume.pt there.
 """
 
@@ -13,14 +14,14 @@ from pathlib import Path
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
-from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
+from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
 from policies.checkpoint import make_agent
 from policies.config import default_config
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
                                   encode_segments, frame_weights, parse_episode_event)
-from ua2mdc_ros.node_helpers import (EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS, TRANSITION_QOS,
+from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS, TRANSITION_QOS,
                                      declare, spin_until)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
@@ -77,6 +78,7 @@ class TrainerNode(Node):
                                                   TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
+        self.learned_pub = self.create_publisher(UInt64, '/ua2mdc/learned', CONTROL_QOS)
         for ns in vehicles:
             base = ns.rstrip('/')
             self.create_subscription(Float32MultiArray, f'{base}/transition',
@@ -93,6 +95,8 @@ class TrainerNode(Node):
             self.runtime.add_transition(*decode_transition(*from_multiarray(msg)))
         except (InterfaceError, ValueError) as error:
             self.get_logger().warn(f'rejected transition: {error}', throttle_duration_sec=2.0)
+        if self.runtime.owed < 1.0:
+            self.learned_pub.publish(UInt64(data=self.runtime.learned))
 
     def on_episode(self, msg: String) -> None:
         try:
@@ -107,6 +111,7 @@ class TrainerNode(Node):
         """Pay a few owed updates per tick so that receiving never waits long."""
         if self.runtime.run_owed_updates(max_updates=4) == 0:
             return
+        self.learned_pub.publish(UInt64(data=self.runtime.learned))
         updates = self.runtime.agent.num_updates
         if updates - self.last_published >= self.publish_every:
             self.publish_weights()

@@ -57,6 +57,11 @@ class TrainerRuntime:
             self.update_times.append(time.monotonic())
         return done
 
+    @property
+    def learned(self) -> int:
+        """Transitions whose owed updates are all paid: what a paced vehicle waits for."""
+        return self.transitions - int(-(-self.owed // 1)) if self.owed > 0 else self.transitions
+
     def record_episode(self, event: dict) -> None:
         self.recent_episodes.append((event.get('outcome'), bool(event.get('success'))))
 

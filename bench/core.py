@@ -1,0 +1,110 @@
+"""In-process benchmarks of the core: the update's floor, decision latency, replay memory."""
+
+import os
+import time
+
+import numpy as np
+import torch
+from torch.utils.flop_counter import FlopCounterMode
+
+from policies import Transition, make_agent, seed_everything
+from policies.buffer import ReplayBuffer
+from policies.seeding import rng_for
+
+
+def filled_agent(algorithm='ua2mdc', transitions=2000):
+    seed_everything(0)
+    agent = make_agent(algorithm, 8, [-1, -1], [1, 1])
+    rng = np.random.default_rng(0)
+    for _ in range(transitions):
+        agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), rng.normal(),
+                               rng.normal(size=8), False, False))
+    return agent
+
+
+def time_updates(agent, n: int) -> float:
+    """Median seconds of one update (sampling included), over n updates."""
+    times = []
+    for _ in range(n):
+        started = time.perf_counter()
+        agent.train_step()
+        times.append(time.perf_counter() - started)
+    return float(np.median(times))
+
+
+def update_floor(threads: int, n: int = 300) -> dict:
+    """FLOPs of one UA2-MDC update (torch's flop counter, forward and backward matmuls) over
+    the matmul rate measured here at the update's dominant shape, against the update time."""
+    torch.set_num_threads(threads)
+    agent = filled_agent()
+    for _ in range(20):
+        agent.train_step()
+    counter = FlopCounterMode(display=False)
+    with counter:
+        agent.train_step()
+    flops = counter.get_total_flops()
+    by_op = {str(k): int(v) for k, v in counter.get_flop_counts()['Global'].items()}
+    # the dominant matmul: hidden layer of the critic ensemble, (M, K, 256) @ (M, 256, 256)
+    m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
+    a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
+    for _ in range(50):
+        torch.bmm(a, b, out=c)
+    reps = 2000
+    started = time.perf_counter()
+    for _ in range(reps):
+        torch.bmm(a, b, out=c)
+    rate = 2 * m * k * h * h * reps / (time.perf_counter() - started)
+    update_s = time_updates(agent, n)
+    floor_s = flops / rate
+    return {'threads': threads, 'flops_per_update': flops, 'flops_by_op': by_op,
+            'matmul_gflops': rate / 1e9, 'floor_ms': floor_s * 1e3,
+            'update_ms': update_s * 1e3, 'update_over_floor': update_s / floor_s}
+
+
+def decision_latency(threads: int, n: int = 5000) -> dict:
+    """One UCB decision in-process (M candidates, all critics, CVaR, argmax)."""
+    torch.set_num_threads(threads)
+    agent = filled_agent(transitions=200)
+    rng = np.random.default_rng(1)
+    observations = rng.normal(size=(n + 200, 8)).astype(np.float32)
+    out = {}
+    for explore in (True, False):
+        times = []
+        for i, obs in enumerate(observations):
+            started = time.perf_counter()
+            agent.act(obs, explore=explore)
+            if i >= 200:  # warm-up excluded
+                times.append(time.perf_counter() - started)
+        times = np.array(times) * 1e3
+        out['explore' if explore else 'deploy'] = {
+            'p50_ms': float(np.percentile(times, 50)), 'p99_ms': float(np.percentile(times, 99)),
+            'decisions': len(times)}
+    out['threads'] = threads
+    return out
+
+
+def rss_bytes() -> int:
+    with open('/proc/self/statm') as f:
+        return int(f.read().split()[1]) * os.sysconf('SC_PAGE_SIZE')
+
+
+def replay_memory() -> dict:
+    """Resident size of a full 1e6-transition buffer with 5 masks per transition."""
+    before = rss_bytes()
+    buffer = ReplayBuffer(1_000_000, 8, 2, 5, 0.75, rng_for(0, 'bench'))
+    rng = np.random.default_rng(0)
+    chunk = 100_000
+    for start in range(0, buffer.capacity, chunk):  # touch every page, as a full run does
+        s = slice(start, start + chunk)
+        buffer.obs[s] = rng.normal(size=(chunk, 8))
+        buffer.next_obs[s] = rng.normal(size=(chunk, 8))
+        buffer.action[s] = rng.uniform(-1, 1, (chunk, 2))
+        buffer.reward[s] = rng.normal(size=chunk)
+        buffer.terminated[s] = 0.0
+        buffer.truncated[s] = False
+        buffer.mask[s] = rng.random((chunk, 5)) < 0.75
+    buffer.size = buffer.capacity
+    buffer.sample(128)
+    grown = rss_bytes() - before
+    return {'transitions': buffer.capacity, 'array_bytes': buffer.nbytes(),
+            'rss_growth_bytes': grown, 'rss_growth_mb': grown / 1e6}

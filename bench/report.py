@@ -1,0 +1,97 @@
+"""Render bench/RESULTS.md from bench/results.json (python bench/report.py regenerates it).
+
+The hand-written analysis (profiles, why a target is missed, optimisation history) lives in
+bench/analysis.md and is appended verbatim.
+"""
+
+import json
+import statistics
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+
+
+def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
+    ok = value >= target if higher_is_better else value <= target
+    if ok:
+        return 'met'
+    miss = (target / value if higher_is_better else value / target) if value else float('inf')
+    return f'**missed** ({miss:.2f}x short)'
+
+
+def render(r: dict) -> str:
+    m = r['machine']
+    out = ['# Benchmarks', '',
+           f"Machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}, torch {m['torch']}, "
+           f"OMP_NUM_THREADS={m['omp_num_threads']}; run {m['date']} at commit "
+           f"{m['git_commit']}. Regenerate: `python bench/run_all.py` (numbers), "
+           '`python bench/report.py` (this file from `bench/results.json`).', '']
+    if r.get('quick'):
+        out += ['**Quick smoke run: the numbers below are not measurements to rely on.**', '']
+    if 'training' in r:
+        out += ['## 1. Training throughput (env steps/s, one update per step, windy Lunar Lander)',
+                '', 'Pairs timed back to back, order alternating by round; ratio = median over '
+                'rounds of ours / peer in the same round.', '',
+                '| threads | ours | peer | ours steps/s | peer steps/s | ratio | target | |',
+                '|---|---|---|---|---|---|---|---|']
+        targets = {'ua2mdc/sb3_td3': 1.0, 'ua2mdc/sb3_tqc': 5.0, 'td3/sb3_td3': 1.5,
+                   'ddpg/sb3_ddpg': 1.5}
+        for threads, pairs in r['training'].items():
+            for pair, rounds in pairs.items():
+                ours, peer = pair.split('/')
+                ratio = statistics.median(a / b for a, b in rounds)
+                out.append(f"| {threads} | {ours} | {peer} | "
+                           f"{statistics.median(a for a, _ in rounds):.1f} | "
+                           f"{statistics.median(b for _, b in rounds):.1f} | {ratio:.2f} | "
+                           f">= {targets[pair]} | {verdict(ratio, targets[pair])} |")
+        out.append('')
+    out += ['## 2. The floor of one UA2-MDC update', '',
+            '| threads | FLOPs / update | matmul GFLOP/s (bmm 5x128x256 @ 5x256x256) | floor ms '
+            '| measured ms | measured / floor | target <= 2 |', '|---|---|---|---|---|---|---|']
+    for f in r['floor']:
+        out.append(f"| {f['threads']} | {f['flops_per_update'] / 1e6:.0f} M | "
+                   f"{f['matmul_gflops']:.0f} | {f['floor_ms']:.2f} | {f['update_ms']:.2f} | "
+                   f"{f['update_over_floor']:.2f} | {verdict(f['update_over_floor'], 2.0, False)} |")
+    out += ['', '## 3. Decision latency in-process (M = 5 candidates, 5 critics, CVaR, argmax)', '',
+            '| threads | mode | p50 ms | p99 ms | target p99 <= 2 ms |', '|---|---|---|---|---|']
+    for d in r['decision']:
+        for mode in ('explore', 'deploy'):
+            out.append(f"| {d['threads']} | {mode} | {d[mode]['p50_ms']:.3f} | "
+                       f"{d[mode]['p99_ms']:.3f} | {verdict(d[mode]['p99_ms'], 2.0, False)} |")
+    if 'ros' in r:
+        ros = r['ros']
+        ratio = ros['training']['updates_per_s'] / ros['in_process_ua2mdc_steps_per_s']
+        out += ['', '## 4. The ROS loop (separate processes, loopback, Fast DDS)', '',
+                '| measurement | p50 | p99 / max | target | |', '|---|---|---|---|---|',
+                f"| observation -> command, lock-step at full speed | "
+                f"{ros['lockstep']['p50_ms']:.2f} ms | {ros['lockstep']['p99_ms']:.2f} ms | "
+                f"p99 <= 5 ms | {verdict(ros['lockstep']['p99_ms'], 5.0, False)} |",
+                f"| observation -> command at 50 Hz | {ros['50hz']['p50_ms']:.2f} ms | "
+                f"{ros['50hz']['p99_ms']:.2f} ms | p99 <= 5 ms | "
+                f"{verdict(ros['50hz']['p99_ms'], 5.0, False)} |",
+                f"| weights ({ros['weights']['bytes'] / 1e6:.1f} MB) trainer -> first decision "
+                f"with them | {ros['weights']['ship_to_first_decision_ms_p50']:.1f} ms | "
+                f"{ros['weights']['ship_to_first_decision_ms_max']:.1f} ms | <= 100 ms | "
+                f"{verdict(ros['weights']['ship_to_first_decision_ms_p50'], 100.0, False)} |",
+                '', f"Lock-step training through ROS (sim_bridge paced by the trainer, policy "
+                f"exploring, trainer 1 update per transition): "
+                f"{ros['training']['updates_per_s']:.1f} training steps/s against "
+                f"{ros['in_process_ua2mdc_steps_per_s']:.1f} in-process (1 thread): "
+                f"{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)})."]
+    mem = r['replay_memory']
+    out += ['', '## 5. Replay memory', '',
+            f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "
+            f"terminated, truncated, 5 mask bits): arrays {mem['array_bytes'] / 1e6:.1f} MB, "
+            f"resident growth {mem['rss_growth_mb']:.1f} MB (target <= 120 MB: "
+            f"{verdict(mem['rss_growth_mb'], 120.0, False)}).", '']
+    analysis = HERE / 'analysis.md'
+    if analysis.exists():
+        out += [analysis.read_text()]
+    return '\n'.join(out) + '\n'
+
+
+if __name__ == '__main__':
+    results = json.loads((HERE / 'results.json').read_text())
+    (HERE / 'RESULTS.md').write_text(render(results))
+    sys.exit(0)

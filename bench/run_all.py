@@ -1,0 +1,113 @@
+"""Run every benchmark and write bench/results.json and bench/RESULTS.md.
+
+    python bench/run_all.py            # the full suite (about 30 min on 2 cores)
+    python bench/run_all.py --quick    # a smoke run with tiny counts (numbers meaningless)
+
+Needs the bench extra (requirements-bench.txt) and, for the ROS rows, a colcon build sourced.
+Run it on a quiet machine: nothing else should be using the cores.
+"""
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+import torch  # noqa: E402
+
+
+def machine() -> dict:
+    cpu = ''
+    try:
+        for line in Path('/proc/cpuinfo').read_text().splitlines():
+            if line.startswith('model name'):
+                cpu = line.split(':', 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {'cpu': cpu or platform.processor(), 'cores': os.cpu_count(),
+            'python': platform.python_version(), 'torch': torch.__version__,
+            'omp_num_threads': os.environ.get('OMP_NUM_THREADS', 'unset'),
+            'date': time.strftime('%Y-%m-%d %H:%M:%S %Z'),
+            'git_commit': subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=HERE,
+                                         capture_output=True, text=True).stdout.strip()}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument('--quick', action='store_true')
+    parser.add_argument('--skip-ros', action='store_true')
+    parser.add_argument('--skip-training', action='store_true')
+    parser.add_argument('--threads', type=int, nargs='+', default=[1, 2])
+    parser.add_argument('--output', type=Path, default=HERE / 'results.json')
+    args = parser.parse_args(argv)
+    quick = args.quick
+    import core
+    results = {'machine': machine(), 'quick': quick}
+
+    def log(text):
+        print(text, flush=True)
+
+    log(f"machine: {results['machine']}")
+    results['floor'] = [core.update_floor(t, n=20 if quick else 300) for t in args.threads]
+    log(f"floor: {results['floor']}")
+    results['decision'] = [core.decision_latency(t, n=200 if quick else 5000)
+                           for t in args.threads]
+    log(f"decision: {results['decision']}")
+    results['replay_memory'] = core.replay_memory()
+    log(f"replay memory: {results['replay_memory']}")
+    if not args.skip_training:
+        import training
+        steps = ({'default': 60, 'sb3_tqc': 30} if quick else
+                 {'default': 1500, 'sb3_tqc': 400})
+        results['training'] = {
+            str(t): training.measure(t, rounds=1 if quick else 3, steps=steps,
+                                     warmup=200 if quick else 1000, log=log)
+            for t in args.threads}
+        results['training_steps'] = steps
+    torch.set_num_threads(1)
+    if not args.skip_ros:
+        import ros_loop
+        with tempfile.TemporaryDirectory() as tmp:
+            bench = ros_loop.RosBench(Path(tmp))
+            try:
+                ros = {}
+                ros['in_process_ua2mdc_steps_per_s'] = _in_process_rate(
+                    60 if quick else 1500)
+                bench.start('policy_node', '-p', 'checkpoint:=none')
+                ros['lockstep'] = bench.round_trips(50 if quick else 3000, 0.0)
+                ros['50hz'] = bench.round_trips(25 if quick else 1000, 50.0)
+                ros['weights'] = bench.weight_shipping(2 if quick else 10)
+                bench.stop_all()
+                ros['training'] = bench.ros_training_rate(10 if quick else 90,
+                                                          5 if quick else 20)
+                results['ros'] = ros
+                log(f'ros: {ros}')
+            finally:
+                bench.close()
+    args.output.write_text(json.dumps(results, indent=1) + '\n')
+    import report
+    (HERE / 'RESULTS.md').write_text(report.render(results))
+    log(f'wrote {args.output} and {HERE / "RESULTS.md"}')
+    return 0
+
+
+def _in_process_rate(steps: int) -> float:
+    """UA2-MDC steps/s in-process with 1 thread, the same loop as train (for the ROS ratio)."""
+    import training
+    torch.set_num_threads(1)
+    runner = training.OursRunner('ua2mdc')
+    runner.run(300)
+    return steps / runner.run(steps)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

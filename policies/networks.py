@@ -45,9 +45,14 @@ class NoisyLinear(nn.Module):
         The factorised noise never materialises S weight matrices:
         x (sigma_w * eps_out eps_in^T)^T = ((x * eps_in) sigma_w^T) * eps_out.
         """
-        mean = nn.functional.linear(x, self.weight_mu, self.bias_mu)
         if eps_in is None:
-            return mean
+            return nn.functional.linear(x, self.weight_mu, self.bias_mu)
+        if eps_in.shape[0] == 1:
+            # one draw (training): forming the noisy weights costs less than a second matmul
+            weight = self.weight_mu + self.weight_sigma * (eps_out.view(-1, 1) * eps_in.view(1, -1))
+            bias = self.bias_mu + self.bias_sigma * eps_out.view(-1)
+            return nn.functional.linear(x, weight, bias)
+        mean = nn.functional.linear(x, self.weight_mu, self.bias_mu)
         noise = nn.functional.linear(x * eps_in, self.weight_sigma) + self.bias_sigma
         return mean + noise * eps_out
 
@@ -126,7 +131,10 @@ class EnsembleLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, in), shared by all members, or (E, B, in) -> (E, B, out)."""
         if x.dim() == 2:
-            return torch.matmul(x, self.weight) + self.bias
+            # one (B, in) @ (in, E * out) matmul instead of E broadcast copies of x
+            e, n_in, n_out = self.weight.shape
+            flat = torch.mm(x, self.weight.transpose(0, 1).reshape(n_in, e * n_out))
+            return flat.view(-1, e, n_out).transpose(0, 1) + self.bias
         return torch.baddbmm(self.bias, x, self.weight)
 
 

@@ -1,4 +1,4 @@
-"""ament_python package ua2mdc_ros: ROS nodes (ua2mdc_ros), simulator (sim_bridge), core (policies)."""
+"""ament_python package ua2mdc_ros: nodes (ua2mdc_ros), simulator (sim_bridge), core (policies)."""
 
 from glob import glob
 

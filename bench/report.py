@@ -52,8 +52,10 @@ def render(r: dict) -> str:
     for f in r['floor']:
         out.append(f"| {f['threads']} | {f['flops_per_update'] / 1e6:.0f} M | "
                    f"{f['matmul_gflops']:.0f} | {f['floor_ms']:.2f} | {f['update_ms']:.2f} | "
-                   f"{f['update_over_floor']:.2f} | {verdict(f['update_over_floor'], 2.0, False)} |")
-    out += ['', '## 3. Decision latency in-process (M = 5 candidates, 5 critics, CVaR, argmax)', '',
+                   f"{f['update_over_floor']:.2f} | "
+                   f"{verdict(f['update_over_floor'], 2.0, False)} |")
+    out += ['', '## 3. Decision latency in-process (M = 5 candidates, 5 critics, CVaR, argmax)',
+            '',
             '| threads | mode | p50 ms | p99 ms | target p99 <= 2 ms |', '|---|---|---|---|---|']
     for d in r['decision']:
         for mode in ('explore', 'deploy'):

@@ -79,7 +79,8 @@ class OffPolicyAgent:
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
         raise NotImplementedError
 
-    def act(self, obs, explore: bool = True, **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
+    def act(self, obs, explore: bool = True,
+            **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
         raise NotImplementedError
 
     # -- shared behaviour --------------------------------------------------------------------

@@ -18,7 +18,8 @@ def quantile_midpoints(num_quantiles: int) -> torch.Tensor:
 class _QuantileHuberLoss(torch.autograd.Function):
     """Eq. (2)-(4) with its gradient formed in the forward pass.
 
-    d loss[k, b] / d predicted[k, b, i] = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
+    d loss[k, b] / d predicted[k, b, i]
+        = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
     is reduced to (E, B, N) at once, so the backward pass is one multiply instead of a
     replay of every elementwise op on the (E, B, N, N') tensor. The maths is unchanged.
     """

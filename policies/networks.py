@@ -26,7 +26,8 @@ class NoisyLinear(nn.Module):
         self.in_features = in_features
         self.out_features = out_features
         bound = 1.0 / math.sqrt(in_features)
-        self.weight_mu = nn.Parameter(torch.empty(out_features, in_features).uniform_(-bound, bound))
+        self.weight_mu = nn.Parameter(
+            torch.empty(out_features, in_features).uniform_(-bound, bound))
         self.bias_mu = nn.Parameter(torch.empty(out_features).uniform_(-bound, bound))
         self.weight_sigma = nn.Parameter(torch.full((out_features, in_features), sigma0 * bound))
         self.bias_sigma = nn.Parameter(torch.full((out_features,), sigma0 * bound))
@@ -49,7 +50,8 @@ class NoisyLinear(nn.Module):
             return nn.functional.linear(x, self.weight_mu, self.bias_mu)
         if eps_in.shape[0] == 1:
             # one draw (training): forming the noisy weights costs less than a second matmul
-            weight = self.weight_mu + self.weight_sigma * (eps_out.view(-1, 1) * eps_in.view(1, -1))
+            outer = eps_out.view(-1, 1) * eps_in.view(1, -1)
+            weight = self.weight_mu + self.weight_sigma * outer
             bias = self.bias_mu + self.bias_sigma * eps_out.view(-1)
             return nn.functional.linear(x, weight, bias)
         mean = nn.functional.linear(x, self.weight_mu, self.bias_mu)
@@ -126,7 +128,8 @@ class EnsembleLinear(nn.Module):
         bound = 1.0 / math.sqrt(in_features)
         self.weight = nn.Parameter(
             torch.empty(ensemble_size, in_features, out_features).uniform_(-bound, bound))
-        self.bias = nn.Parameter(torch.empty(ensemble_size, 1, out_features).uniform_(-bound, bound))
+        self.bias = nn.Parameter(
+            torch.empty(ensemble_size, 1, out_features).uniform_(-bound, bound))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, in), shared by all members, or (E, B, in) -> (E, B, out)."""
@@ -151,7 +154,8 @@ class EnsembleCritic(nn.Module):
         self.num_outputs = num_outputs
         sizes = [obs_dim + action_dim, *hidden_sizes, num_outputs]
         self.layers = nn.ModuleList(
-            EnsembleLinear(ensemble_size, n_in, n_out) for n_in, n_out in zip(sizes[:-1], sizes[1:]))
+            EnsembleLinear(ensemble_size, n_in, n_out)
+            for n_in, n_out in zip(sizes[:-1], sizes[1:]))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
         """obs (B, obs_dim), action (B, action_dim) -> (E, B, num_outputs)."""

@@ -51,7 +51,8 @@ class TD3(OffPolicyAgent):
                 -c.target_noise_clip, c.target_noise_clip)
             next_action = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
             next_q = self.critic_target(batch.next_obs, next_action).min(dim=0).values  # (K, 1)
-            target = batch.reward.view(k, 1) + c.gamma * (1.0 - batch.terminated.view(k, 1)) * next_q
+            not_done = 1.0 - batch.terminated.view(k, 1)  # truncation still bootstraps
+            target = batch.reward.view(k, 1) + c.gamma * not_done * next_q
         q = self.critic(batch.obs, batch.action)                                 # (E, K, 1)
         critic_loss = ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum()  # sum of E MSEs
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -78,7 +79,8 @@ class TD3(OffPolicyAgent):
         }
 
     @torch.no_grad()
-    def act(self, obs, explore: bool = True, **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
+    def act(self, obs, explore: bool = True,
+            **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
         """mu(s), plus Gaussian noise while exploring; uniform random before learning starts.
 
         Diagnostics: the critics' mean and std of Q at the chosen action (alpha = 1: a mean;

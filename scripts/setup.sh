@@ -9,8 +9,10 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 . .venv/bin/activate
-python -m pip install --quiet --upgrade pip
-python -m pip install --quiet -r requirements.txt
+# pip warns about this machine's extra local index once per package: keep the log readable
+quiet_pip() { python -m pip install --quiet "$@" 2> >(grep -v 'is ignored: it is neither' >&2); }
+quiet_pip --upgrade pip
+quiet_pip -r requirements.txt
 # colcon must see an ament_python package, or install/setup.bash will not set AMENT_PREFIX_PATH
 colcon list | grep -q '(ros.ament_python)' || { echo 'colcon does not see an ament_python package' >&2; exit 1; }
 colcon build --symlink-install --event-handlers console_direct- > /dev/null

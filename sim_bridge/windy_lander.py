@@ -19,7 +19,6 @@ Success = not crashed and episode return >= 200 (gymnasium's "solved" threshold)
 from typing import NamedTuple, Optional
 
 import gymnasium as gym
-import numpy as np
 
 from policies.seeding import rng_for
 

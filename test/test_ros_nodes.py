@@ -17,7 +17,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 
 from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
@@ -32,7 +32,7 @@ def executable_dir() -> Path:
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix
     try:
         return Path(get_package_prefix('ua2mdc_ros')) / 'lib' / 'ua2mdc_ros'
-    except PackageNotFoundError:
+    except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
         message = 'ua2mdc_ros is not installed (colcon build, then . install/setup.bash)'
         if os.environ.get('CI'):
             pytest.fail(message)

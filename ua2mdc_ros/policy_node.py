@@ -31,7 +31,8 @@ class PolicyNode(Node):
     def __init__(self):
         super().__init__('policy_node', namespace='lander')
         checkpoint = declare(self, 'checkpoint', '',
-                             "checkpoint file ('': the shipped pretrained policy, 'none': fresh weights)", read_only=True)
+                             "checkpoint file ('': the shipped pretrained policy, 'none': "
+                             'fresh weights)', read_only=True)
         algorithm = declare(self, 'algorithm', 'ua2mdc',
                             'algorithm for fresh weights when no checkpoint exists',
                             choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import torch
 
-from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, from_bytes, make_agent,
+from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, make_agent,
                                  save_checkpoint, to_bytes)
 from policies.config import TD3Config, UA2MDCConfig, config_from_dict, default_config
 from policies.seeding import seed_everything
@@ -136,7 +136,8 @@ def main(argv=None) -> int:
         state = torch.load(resume_path, weights_only=True)
         run = state['run']
         if run['algorithm'] != args.algorithm or run['seed'] != args.seed:
-            raise SystemExit(f"train: {resume_path} is a {run['algorithm']} seed {run['seed']} run")
+            raise SystemExit(f"train: {resume_path} is a {run['algorithm']} seed "
+                             f"{run['seed']} run")
         saved = state['checkpoint']
         config = config_from_dict(saved['algorithm'], saved['config'])
         agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)
@@ -146,7 +147,8 @@ def main(argv=None) -> int:
         env.reset(seed=args.seed)  # builds the world; the generators are then restored
         env.unwrapped.np_random.bit_generator.state = state['env_rng']
         env.schedule.rng.bit_generator.state = state['schedule_rng']
-        first_episode, total_steps, wall_before = run['episodes'], run['total_steps'], run['wall_time_s']
+        first_episode, total_steps = run['episodes'], run['total_steps']
+        wall_before = run['wall_time_s']
         print(f'train: resuming {out} at episode {first_episode}', file=sys.stderr)
     else:
         seed_everything(args.seed)

@@ -21,8 +21,8 @@ from policies.config import default_config
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
                                   encode_segments, frame_weights, parse_episode_event)
-from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS, TRANSITION_QOS,
-                                     declare, spin_until)
+from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
+                                     TRANSITION_QOS, declare, spin_until)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
 from ua2mdc_ros.trainer_runtime import TrainerRuntime

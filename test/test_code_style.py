@@ -1,0 +1,37 @@
+"""Linters, as ROS 2 Python packages run them: flake8 at 99 columns, and well-formed XML."""
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ElementTree
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_flake8():
+    pytest.importorskip('flake8')
+    result = subprocess.run(
+        [sys.executable, '-m', 'flake8', '--max-line-length', '99', 'policies', 'sim_bridge',
+         'ua2mdc_ros', 'test', 'bench', 'launch', 'scripts', 'setup.py'],
+        cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+def test_package_xml_is_format_3_ament_python():
+    root = ElementTree.parse(ROOT / 'package.xml').getroot()
+    assert root.get('format') == '3'
+    assert root.find('name').text == 'ua2mdc_ros'
+    assert root.find('export/build_type').text == 'ament_python'
+    depends = {e.text for e in root.findall('exec_depend')}
+    assert {'rclpy', 'std_msgs', 'diagnostic_msgs', 'nav_msgs'} <= depends
+
+
+def test_policies_never_import_rclpy():
+    """The learning core must import on a machine without ROS."""
+    code = ('import sys, policies, policies.checkpoint, sim_bridge, sim_bridge.bridge; '
+            'assert "rclpy" not in sys.modules, "rclpy was imported"')
+    result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
+                            text=True)
+    assert result.returncode == 0, result.stderr

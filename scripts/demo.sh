@@ -4,17 +4,9 @@
 # where `ros2 run ua2mdc_ros <exe>` finds them. EPISODES (default 5) landings, then a summary.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
-. .venv/bin/activate
-set +u; . install/setup.bash; set -u
-export OMP_NUM_THREADS=1 SDL_VIDEODRIVER=dummy
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( RANDOM % 100 + 100 ))}
-export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+. scripts/ros_env.sh
 EPISODES=${EPISODES:-5}
 MODE=${MODE:-realtime}
-prefix=$(python -c "from ament_index_python.packages import get_package_prefix as p; print(p('ua2mdc_ros'))")
-bin="$prefix/lib/ua2mdc_ros"
-params="$prefix/share/ua2mdc_ros/config/lander.yaml"
 echo "demo: ROS_DOMAIN_ID=$ROS_DOMAIN_ID, $EPISODES episodes, $MODE mode" >&2
 "$bin/policy_node" --ros-args --params-file "$params" &
 policy=$!

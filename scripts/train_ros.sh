@@ -4,16 +4,8 @@
 # success and crash rate on /diagnostics and /ua2mdc/training. Checkpoints: trainer_checkpoints/.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
-. .venv/bin/activate
-set +u; . install/setup.bash; set -u
-export OMP_NUM_THREADS=1 SDL_VIDEODRIVER=dummy
-export ROS_DOMAIN_ID=${ROS_DOMAIN_ID:-$(( RANDOM % 100 + 100 ))}
-export ROS_AUTOMATIC_DISCOVERY_RANGE=${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}
+. scripts/ros_env.sh
 EPISODES=${EPISODES:-300}
-prefix=$(python -c "from ament_index_python.packages import get_package_prefix as p; print(p('ua2mdc_ros'))")
-bin="$prefix/lib/ua2mdc_ros"
-params="$prefix/share/ua2mdc_ros/config/lander.yaml"
 "$bin/trainer_node" --ros-args --params-file "$params" &
 trainer=$!
 "$bin/policy_node" --ros-args --params-file "$params" -p mode:=explore -p checkpoint:=none &

@@ -1,0 +1,146 @@
+"""Regenerate results/README.md's tables and results/learning_curves.png from the committed
+logs (results/<algorithm>_seed0/episodes.csv, evaluation.json, config.json).
+
+    python scripts/make_results.py
+
+The hand-written discussion in results/notes.md is appended verbatim.
+"""
+
+import csv
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / 'results'
+RUNS = (('ua2mdc', 'UA2-MDC (alpha = 0.25)'), ('ddpg', 'DDPG'), ('td3', 'TD3'))
+# Tables III and IV of the paper (mean of its runs; parameters as it reports them)
+PAPER = {
+    'variable': {'ua2mdc': (232, 318, 0, 83), 'ddpg': (206, 518, 3, 74), 'td3': (248, 349, 8, 90)},
+    'extreme': {'ua2mdc': (214, 307, 0, 78), 'ddpg': (171, 616, 5, 57), 'td3': (190, 437, 8, 73)},
+    'parameters': {'ua2mdc': 413_449, 'ddpg': 137_475, 'td3': 206_340},
+}
+
+
+def load_run(algorithm: str):
+    folder = RESULTS / f'{algorithm}_seed0'
+    if not (folder / 'episodes.csv').exists():
+        return None
+    rows = list(csv.DictReader((folder / 'episodes.csv').open()))
+    evaluation = folder / 'evaluation.json'
+    config = json.loads((folder / 'config.json').read_text())
+    return {'rows': rows, 'config': config,
+            'evaluation': json.loads(evaluation.read_text()) if evaluation.exists() else None}
+
+
+def running_rates(rows):
+    crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
+    success = np.array([int(r['success']) for r in rows], dtype=float)
+    n = np.arange(1, len(rows) + 1)
+    return np.cumsum(crashed) / n, np.cumsum(success) / n
+
+
+def plot(runs, path: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for algorithm, label in RUNS:
+        run = runs.get(algorithm)
+        if run is None:
+            continue
+        collision, success = running_rates(run['rows'])
+        episodes = np.arange(1, len(collision) + 1)
+        axes[0].plot(episodes, collision, label=label)
+        axes[1].plot(episodes, success, label=label)
+    for ax, title in zip(axes, ('Collision rate', 'Success rate')):
+        ax.set_title(f'{title} (running, seed 0)')
+        ax.set_xlabel('training episode')
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def fmt(value, digits=0):
+    return '-' if value is None else f'{value:.{digits}f}'
+
+
+def table(runs, scenario: str) -> list:
+    title = {'variable': 'Table III: variable landing conditions (100 episodes)',
+             'extreme': 'Table IV: extreme landing conditions, wind 20 / turbulence 2 (100 '
+                        'episodes)'}[scenario]
+    header = '| | ' + ' | '.join(f'{label} ours | paper' for _, label in RUNS) + ' |'
+    lines = [f'### {title}', '', header, '|---|' + '---|---|' * len(RUNS)]
+    for index, (key, name) in enumerate((('rewards', 'Rewards'), ('steps', 'Steps'),
+                                         ('crashes', 'Crashes'), ('successes', 'Success'))):
+        cells = []
+        for algorithm, _ in RUNS:
+            run = runs.get(algorithm)
+            ours = None
+            if run and run['evaluation']:
+                ours = run['evaluation'][scenario][key]
+            cells += [fmt(ours), str(PAPER[scenario][algorithm][index])]
+        lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
+    if scenario == 'variable':
+        cells = []
+        for algorithm, _ in RUNS:
+            run = runs.get(algorithm)
+            cells += [f"{run['config']['parameter_count']:,}" if run else '-',
+                      f"{PAPER['parameters'][algorithm]:,}"]
+        lines.append('| Parameters | ' + ' | '.join(cells) + ' |')
+    return lines + ['']
+
+
+def training_table(runs) -> list:
+    lines = ['### Training runs (1000 episodes, Table I schedule, seed 0)', '',
+             '| | episodes | env steps | wall time | steps/s | crashes | successes | '
+             'last 100: crash / success |', '|---|---|---|---|---|---|---|---|']
+    for algorithm, label in RUNS:
+        run = runs.get(algorithm)
+        if run is None:
+            lines.append(f'| {label} | not run | | | | | | |')
+            continue
+        rows = run['rows']
+        steps = int(rows[-1]['total_steps'])
+        wall = float(rows[-1]['wall_time_s'])
+        last = rows[-100:]
+        lines.append(
+            f"| {label} | {len(rows)} | {steps:,} | {wall / 60:.0f} min | {steps / wall:.0f} | "
+            f"{sum(r['outcome'] == 'crashed' for r in rows)} | "
+            f"{sum(int(r['success']) for r in rows)} | "
+            f"{sum(r['outcome'] == 'crashed' for r in last)} / "
+            f"{sum(int(r['success']) for r in last)} |")
+    return lines + ['']
+
+
+def main() -> int:
+    runs = {algorithm: load_run(algorithm) for algorithm, _ in RUNS}
+    runs = {k: v for k, v in runs.items() if v is not None}
+    if not runs:
+        print('make_results: no runs under results/', file=sys.stderr)
+        return 1
+    plot(runs, RESULTS / 'learning_curves.png')
+    lines = ['# Results: UA2-MDC, DDPG and TD3 on the windy Lunar Lander, seed 0', '',
+             'Generated by `python scripts/make_results.py` from the logs in this folder; '
+             'the discussion below the tables is `results/notes.md`.', '']
+    lines += training_table(runs)
+    lines += ['![running collision and success rates](learning_curves.png)', '']
+    lines += ['Evaluation: the final checkpoint in deployment mode (no learning), evaluation '
+              'seeds 1000 (variable) and 1001 (extreme), disjoint from the training seed 0. '
+              'Rewards and steps are means over the episodes; crashes and successes counts. '
+              "The paper's numbers are its Tables III and IV.", '']
+    lines += table(runs, 'variable') + table(runs, 'extreme')
+    notes = RESULTS / 'notes.md'
+    if notes.exists():
+        lines += [notes.read_text()]
+    (RESULTS / 'README.md').write_text('\n'.join(lines) + '\n')
+    print(f"make_results: wrote {RESULTS / 'README.md'} and learning_curves.png")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

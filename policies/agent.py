@@ -133,8 +133,10 @@ class OffPolicyAgent:
         """
         everything = self.networks()
         names = sorted(everything) if networks is None else sorted(networks)
-        if not set(names) <= set(state) or not set(names) <= set(everything):
-            raise ValueError(f'weights name networks {sorted(state)}, expected {names}')
+        if not set(names) <= set(state) or not set(names) <= set(everything) \
+                or not {'actor', 'critic'} <= set(names):
+            raise ValueError(f'weights name networks {sorted(state)}, expected {names} '
+                             '(at least actor and critic)')
         networks = {name: everything[name] for name in names}
         for name, net in networks.items():
             expected = net.state_dict()

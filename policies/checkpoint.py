@@ -6,6 +6,7 @@ folder, fsync, rename, fsync of the folder; a crash leaves the old file or the n
 The same bytes travel over ROS when the trainer ships weights to a policy node.
 """
 
+import dataclasses
 import io
 import os
 import tempfile
@@ -80,12 +81,18 @@ def validate_checkpoint(obj) -> dict:
     return obj
 
 
-def agent_from_checkpoint(obj: dict, seed: int = 0) -> OffPolicyAgent:
+def agent_from_checkpoint(obj: dict, seed: int = 0,
+                          buffer_size: Optional[int] = None) -> OffPolicyAgent:
+    """The saved agent with its weights; buffer_size overrides the saved replay capacity
+    (a policy that only decides needs 1)."""
     obj = validate_checkpoint(obj)
     config = config_from_dict(obj['algorithm'], obj['config'])
+    if buffer_size is not None:
+        config = dataclasses.replace(config, buffer_size=buffer_size)
     agent = make_agent(obj['algorithm'], obj['obs_dim'], obj['action_low'], obj['action_high'],
                        config, seed)
-    agent.load_state_dict(obj['weights'])
+    # shipped policy weights hold only the actor and critics; files hold the targets too
+    agent.load_state_dict(obj['weights'], networks=sorted(obj['weights']))
     return agent
 
 

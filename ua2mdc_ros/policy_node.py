@@ -89,12 +89,14 @@ class PolicyNode(Node):
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:
         try:
-            layout, data = from_multiarray(msg)
-            observation = decode_vector(layout, data, OBSERVATION_LABEL)
-            command, diagnostics = self.runtime.decide(observation)
-        except (InterfaceError, ValueError) as error:
-            self.runtime.bad_inputs += isinstance(error, InterfaceError)
-            self.runtime.last_error = str(error)
+            observation = decode_vector(*from_multiarray(msg), OBSERVATION_LABEL)
+        except InterfaceError as error:
+            self.runtime.record_bad_input(error)
+            self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
+            return
+        try:
+            command, diagnostics = self.runtime.decide(observation)  # counts bad values itself
+        except ValueError as error:
             self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
             return
         self.fallback_sent = False

@@ -11,7 +11,7 @@ import numpy as np
 
 from policies.agent import DecisionDiagnostics, OffPolicyAgent
 from policies.checkpoint import agent_from_checkpoint, from_bytes, make_agent, read_checkpoint
-from policies.config import config_from_dict, config_to_dict
+from policies.config import config_to_dict, default_config
 
 MODES = ('explore', 'deploy')
 DEFAULT_MODEL_NAME = 'ua2mdc_lander.pt'
@@ -70,10 +70,11 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     path = None if checkpoint == 'none' else (Path(checkpoint) if checkpoint
                                               else shipped_model_path())
     if path is None:
-        agent = make_agent(algorithm, obs_dim, action_low, action_high, seed=seed)
+        config = dataclasses.replace(default_config(algorithm), buffer_size=1)
+        agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
         return agent, 0, f'untrained {algorithm} (fresh weights)'
     saved = read_checkpoint(path)
-    agent = agent_from_checkpoint(saved, seed=seed)
+    agent = agent_from_checkpoint(saved, seed=seed, buffer_size=1)
     check_vehicle(agent, obs_dim, action_low, action_high)
     return agent, int(saved.get('metadata', {}).get('weights_version', 0)), str(path)
 
@@ -107,8 +108,7 @@ class PolicyRuntime:
         try:
             obs = self.agent.check_obs(observation)
         except ValueError as error:
-            self.bad_inputs += 1
-            self.last_error = str(error)
+            self.record_bad_input(error)
             raise
         s = self.settings
         overrides = {}
@@ -121,6 +121,10 @@ class PolicyRuntime:
         self.last_observation_time = time.monotonic() if now is None else now
         return command, diagnostics
 
+    def record_bad_input(self, error: Exception) -> None:
+        self.bad_inputs += 1
+        self.last_error = str(error)
+
     def adopt(self, checkpoint_bytes: bytes) -> int:
         """Hot-swap to shipped weights after checking them; returns the new version.
         Raises ValueError (and keeps the current weights) when they do not fit."""
@@ -132,11 +136,12 @@ class PolicyRuntime:
         a = self.agent
         candidate = a
         if saved['algorithm'] != a.algorithm or saved['config'] != config_to_dict(a.config):
-            candidate = make_agent_like(saved)
+            # another structure: build it (a policy never trains, so a one-slot buffer)
+            candidate = agent_from_checkpoint(saved, buffer_size=1)
             check_vehicle(candidate, a.obs_dim, a.action_low, a.action_high)
         else:
             check_vehicle(a, saved['obs_dim'], saved['action_low'], saved['action_high'])
-        candidate.load_state_dict(saved['weights'], networks=('actor', 'critic'))
+            candidate.load_state_dict(saved['weights'], networks=('actor', 'critic'))
         self.agent = candidate
         self.weights_version = version
         return version
@@ -155,11 +160,3 @@ class PolicyRuntime:
         if self.last_error:
             return 'WARN', f'bad input ({self.bad_inputs} so far): {self.last_error}'
         return 'OK', 'deciding'
-
-
-def make_agent_like(saved: dict) -> OffPolicyAgent:
-    """An agent of the saved structure; the policy never trains, so its buffer is one slot."""
-    config = dataclasses.replace(config_from_dict(saved['algorithm'], saved['config']),
-                                 buffer_size=1)
-    return make_agent(saved['algorithm'], saved['obs_dim'], saved['action_low'],
-                      saved['action_high'], config)

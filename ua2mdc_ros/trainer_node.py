@@ -16,11 +16,12 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
-from policies.checkpoint import make_agent
+from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
                                   encode_segments, frame_weights, parse_episode_event)
+from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
                                      TRANSITION_QOS, declare, spin_until)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
@@ -57,6 +58,9 @@ class TrainerNode(Node):
                          read_only=True)
         buffer_size = declare(self, 'buffer_size', 1_000_000, 'replay memory T', 1,
                               100_000_000, read_only=True)
+        initial = declare(self, 'initial_checkpoint', '',
+                          'start from these weights (and their algorithm) when not resuming',
+                          read_only=True)
 
         import torch
         torch.set_num_threads(1)
@@ -65,11 +69,16 @@ class TrainerNode(Node):
             else None
         if self.runtime is None:
             seed_everything(seed)
-            config = default_config(algorithm, buffer_size=buffer_size)
-            agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
+            if initial:
+                agent = agent_from_checkpoint(read_checkpoint(initial), seed, buffer_size)
+                check_vehicle(agent, obs_dim, action_low, action_high)
+                origin = f'{agent.algorithm} from {initial}'
+            else:
+                config = default_config(algorithm, buffer_size=buffer_size)
+                agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
+                origin = f'a fresh {algorithm}'
             self.runtime = TrainerRuntime(agent, ratio, folder)
-            self.get_logger().info(f'training a fresh {algorithm} '
-                                   f'({agent.parameter_count():,} parameters)')
+            self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters)')
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
                                    f'updates, {len(self.runtime.agent.buffer)} transitions')

@@ -42,25 +42,45 @@ def running_rates(rows):
     return np.cumsum(crashed) / n, np.cumsum(success) / n
 
 
+def rolling(values: np.ndarray, window: int = 100) -> np.ndarray:
+    """Mean over the last `window` episodes (fewer at the start)."""
+    sums = np.cumsum(np.insert(values, 0, 0.0))
+    ends = np.arange(1, len(values) + 1)
+    starts = np.maximum(ends - window, 0)
+    return (sums[ends] - sums[starts]) / (ends - starts)
+
+
 def plot(runs, path: Path) -> None:
+    """Top row: running rates over all episodes so far (the paper's Fig. 1); bottom row: the
+    same over the last 100 episodes."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     for algorithm, label in RUNS:
         run = runs.get(algorithm)
         if run is None:
             continue
-        collision, success = running_rates(run['rows'])
-        episodes = np.arange(1, len(collision) + 1)
-        axes[0].plot(episodes, collision, label=label)
-        axes[1].plot(episodes, success, label=label)
-    for ax, title in zip(axes, ('Collision rate', 'Success rate')):
-        ax.set_title(f'{title} (running, seed 0)')
-        ax.set_xlabel('training episode')
-        ax.set_ylim(0, 1)
-        ax.grid(alpha=0.3)
-        ax.legend()
+        rows = run['rows']
+        crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
+        success = np.array([int(r['success']) for r in rows], dtype=float)
+        episodes = np.arange(1, len(rows) + 1)
+        collision_rate, success_rate = running_rates(rows)
+        axes[0, 0].plot(episodes, collision_rate, label=label)
+        axes[0, 1].plot(episodes, success_rate, label=label)
+        axes[1, 0].plot(episodes, rolling(crashed), label=label)
+        axes[1, 1].plot(episodes, rolling(success), label=label)
+    titles = (('Collision rate, running', 'Success rate, running'),
+              ('Collision rate, last 100 episodes', 'Success rate, last 100 episodes'))
+    for row in range(2):
+        for col in range(2):
+            ax = axes[row, col]
+            ax.set_title(f'{titles[row][col]} (seed 0)')
+            ax.set_ylim(0, 1)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+            if row == 1:
+                ax.set_xlabel('training episode')
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

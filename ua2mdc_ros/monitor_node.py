@@ -7,13 +7,12 @@ Subscribes: /ua2mdc/uncertainty and <vehicle>/episode.
 import sys
 
 import numpy as np
-import rclpy
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 
 from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
                                   parse_episode_event)
-from ua2mdc_ros.node_helpers import EVENT_QOS, TELEMETRY_QOS, declare, spin_until
+from ua2mdc_ros.node_helpers import EVENT_QOS, TELEMETRY_QOS, declare, run_node
 from ua2mdc_ros.ros_messages import from_multiarray
 
 SHOWN = ('cvar_mean', 'epistemic_std', 'aleatoric_spread')
@@ -75,18 +74,11 @@ class MonitorNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MonitorNode()
-        spin_until(node, lambda: node.done)
-    finally:
-        if node is not None:
-            if not node.done and node.finished_episodes:
-                node.summarise()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    def summarise_if_stopped(node):
+        if not node.done and node.finished_episodes:
+            node.summarise()
+    return run_node(args, MonitorNode, done=lambda node: node.done,
+                    on_exit=summarise_if_stopped)
 
 
 if __name__ == '__main__':

@@ -52,12 +52,44 @@ LATCHED_QOS = qos(depth=1, latched=True)
 TELEMETRY_QOS = qos(depth=10)
 
 
-def spin_until(node, done) -> None:
-    """Spin until done() is true or ROS shuts down (Ctrl-C)."""
+def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) -> int:
+    """The nodes' main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
+
+    linger_s keeps spinning a moment after done, so subscribers take the last messages.
+    """
+    import time
+
     import rclpy
     from rclpy.executors import ExternalShutdownException
+    rclpy.init(args=args)
+    node = None
     try:
-        while rclpy.ok() and not done():
+        node = make_node()
+        while rclpy.ok() and not (done and done(node)):
             rclpy.spin_once(node, timeout_sec=0.1)
+        end = time.monotonic() + linger_s
+        while rclpy.ok() and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    finally:
+        if node is not None:
+            if on_exit:
+                on_exit(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def diagnostic_array(node, level: str, name: str, message: str, values: dict):
+    """A stamped DiagnosticArray with one status; level is 'OK', 'WARN' or 'ERROR'."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    levels = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+              'ERROR': DiagnosticStatus.ERROR}
+    status = DiagnosticStatus(
+        level=levels[level], name=name, message=message, hardware_id=node.get_namespace(),
+        values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
+                for k, v in values.items()])
+    array = DiagnosticArray(status=[status])
+    array.header.stamp = node.get_clock().now().to_msg()
+    return array

@@ -8,8 +8,7 @@ alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ro
 import sys
 import time
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
@@ -17,13 +16,12 @@ from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
                                   decode_vector, encode_segments, encode_uncertainty,
                                   unframe_weights)
-from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare, spin_until
+from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare,
+                                     diagnostic_array, run_node)
 from ua2mdc_ros.policy_runtime import MODES, DecisionSettings, PolicyRuntime, load_policy
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 
-LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-          'ERROR': DiagnosticStatus.ERROR}
 RUNTIME_PARAMETERS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'mode')
 
 
@@ -144,31 +142,18 @@ class PolicyNode(Node):
 
     def publish_diagnostics(self) -> None:
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
-        status = DiagnosticStatus(level=LEVELS[level], name='ua2mdc: policy_node',
-                                  message=message, hardware_id=self.get_namespace())
         d = self.runtime.last_diagnostics
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
                   'mode': self.runtime.settings.mode}
         if d is not None:
             values.update(d._asdict())
-        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        self.diagnostics_pub.publish(
+            diagnostic_array(self, level, 'ua2mdc: policy_node', message, values))
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PolicyNode()
-        spin_until(node, lambda: False)
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(args, PolicyNode)
 
 
 if __name__ == '__main__':

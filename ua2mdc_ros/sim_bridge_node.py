@@ -10,7 +10,6 @@ import math
 import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -22,7 +21,7 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_L
                                   InterfaceError, decode_vector, encode_segments,
                                   encode_transition, episode_event)
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, declare, spin_until)
+                                     TRANSITION_QOS, declare, run_node)
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 MODES = ('lockstep', 'realtime')
@@ -220,21 +219,8 @@ class SimBridgeNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimBridgeNode()
-        spin_until(node, lambda: node.finished)
-        # give subscribers a moment to take the last transition and events
-        end = time.monotonic() + 0.5
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
-    finally:
-        if node is not None:
-            node.bridge.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(args, SimBridgeNode, done=lambda node: node.finished,
+                    on_exit=lambda node: node.bridge.close(), linger_s=0.5)
 
 
 if __name__ == '__main__':

@@ -11,8 +11,7 @@ import sys
 import time
 from pathlib import Path
 
-import rclpy
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
@@ -23,7 +22,7 @@ from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transit
                                   encode_segments, frame_weights, parse_episode_event)
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, declare, spin_until)
+                                     TRANSITION_QOS, declare, diagnostic_array, run_node)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
@@ -142,30 +141,13 @@ class TrainerNode(Node):
         stats = self.runtime.stats()
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [float(v)]) for k, v in stats.items())))
-        status = DiagnosticStatus(level=DiagnosticStatus.OK, name='ua2mdc: trainer_node',
-                                  message=f"{stats['updates']} updates",
-                                  values=[KeyValue(key=k, value=f'{v:.6g}')
-                                          for k, v in stats.items()])
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
-
-    def shutdown(self) -> None:
-        self.runtime.save()
+        self.diagnostics_pub.publish(diagnostic_array(
+            self, 'OK', 'ua2mdc: trainer_node', f"{stats['updates']} updates",
+            {k: float(v) for k, v in stats.items()}))
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrainerNode()
-        spin_until(node, lambda: False)
-    finally:
-        if node is not None:
-            node.shutdown()
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(args, TrainerNode, on_exit=lambda node: node.runtime.save())
 
 
 if __name__ == '__main__':

@@ -1,6 +1,6 @@
 """Run every benchmark and write bench/results.json and bench/RESULTS.md.
 
-    python bench/run_all.py            # the full suite (about 30 min on 2 cores)
+    python bench/run_all.py            # the full suite (about 15 min on 2 cores)
     python bench/run_all.py --quick    # a smoke run with tiny counts (numbers meaningless)
 
 Needs the bench extra (requirements-bench.txt) and, for the ROS rows, a colcon build sourced.
@@ -67,10 +67,10 @@ def main(argv=None) -> int:
     if not args.skip_training:
         import training
         steps = ({'default': 60, 'sb3_tqc': 30} if quick else
-                 {'default': 1500, 'sb3_tqc': 400})
+                 {'default': 1000, 'sb3_tqc': 300})
         results['training'] = {
             str(t): training.measure(t, rounds=1 if quick else 3, steps=steps,
-                                     warmup=200 if quick else 1000, log=log)
+                                     warmup=200 if quick else 600, log=log)
             for t in args.threads}
         results['training_steps'] = steps
     torch.set_num_threads(1)
@@ -81,22 +81,23 @@ def main(argv=None) -> int:
             try:
                 ros = {}
                 ros['in_process_ua2mdc_steps_per_s'] = _in_process_rate(
-                    60 if quick else 1500)
+                    60 if quick else 1000)
                 bench.start('policy_node', '-p', 'checkpoint:=none')
-                ros['lockstep'] = bench.round_trips(50 if quick else 3000, 0.0)
-                ros['50hz'] = bench.round_trips(25 if quick else 1000, 50.0)
+                ros['lockstep'] = bench.round_trips(50 if quick else 2000, 0.0)
+                ros['50hz'] = bench.round_trips(25 if quick else 750, 50.0)
                 ros['weights'] = bench.weight_shipping(2 if quick else 10)
                 bench.stop_all()
-                ros['training'] = bench.ros_training_rate(10 if quick else 90,
-                                                          5 if quick else 20)
+                ros['training'] = bench.ros_training_rate(10 if quick else 60,
+                                                          5 if quick else 15)
                 results['ros'] = ros
                 log(f'ros: {ros}')
             finally:
                 bench.close()
     args.output.write_text(json.dumps(results, indent=1) + '\n')
     import report
-    (HERE / 'RESULTS.md').write_text(report.render(results))
-    log(f'wrote {args.output} and {HERE / "RESULTS.md"}')
+    markdown = args.output.with_name('RESULTS.md')
+    markdown.write_text(report.render(results))
+    log(f'wrote {args.output} and {markdown}')
     return 0
 
 

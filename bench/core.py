@@ -56,7 +56,18 @@ def update_floor(threads: int, n: int = 300) -> dict:
     rate = 2 * m * k * h * h * reps / (time.perf_counter() - started)
     update_s = time_updates(agent, n)
     floor_s = flops / rate
+    peers = {}
+    for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update
+        other = filled_agent(algorithm, transitions=300)
+        for _ in range(2):  # TD3's actor runs every second update: count a pair, halve it
+            other.train_step()
+        pair = FlopCounterMode(display=False)
+        with pair:
+            other.train_step()
+            other.train_step()
+        peers[algorithm] = pair.get_total_flops() // 2
     return {'threads': threads, 'flops_per_update': flops, 'flops_by_op': by_op,
+            'baseline_flops_per_update': peers,
             'matmul_gflops': rate / 1e9, 'floor_ms': floor_s * 1e3,
             'update_ms': update_s * 1e3, 'update_over_floor': update_s / floor_s}
 

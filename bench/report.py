@@ -54,6 +54,11 @@ def render(r: dict) -> str:
                    f"{f['matmul_gflops']:.0f} | {f['floor_ms']:.2f} | {f['update_ms']:.2f} | "
                    f"{f['update_over_floor']:.2f} | "
                    f"{verdict(f['update_over_floor'], 2.0, False)} |")
+    peers = r['floor'][0].get('baseline_flops_per_update', {})
+    if peers:
+        out += ['', 'For comparison, FLOPs per update of our baselines (same counter): ' +
+                ', '.join(f'{k.upper()} {v / 1e6:.0f} M' for k, v in peers.items()) +
+                f" (UA2-MDC: {r['floor'][0]['flops_per_update'] / 1e6:.0f} M)."]
     out += ['', '## 3. Decision latency in-process (M = 5 candidates, 5 critics, CVaR, argmax)',
             '',
             '| threads | mode | p50 ms | p99 ms | target p99 <= 2 ms |', '|---|---|---|---|---|']

@@ -128,8 +128,10 @@ def training_table(runs) -> list:
         steps = int(rows[-1]['total_steps'])
         wall = float(rows[-1]['wall_time_s'])
         last = rows[-100:]
+        planned = int(run['config'].get('episodes', len(rows)))
+        done = f'{len(rows)}' if len(rows) >= planned else f'{len(rows)} (in progress)'
         lines.append(
-            f"| {label} | {len(rows)} | {steps:,} | {wall / 60:.0f} min | {steps / wall:.0f} | "
+            f"| {label} | {done} | {steps:,} | {wall / 60:.0f} min | {steps / wall:.0f} | "
             f"{sum(r['outcome'] == 'crashed' for r in rows)} | "
             f"{sum(int(r['success']) for r in rows)} | "
             f"{sum(r['outcome'] == 'crashed' for r in last)} / "

@@ -100,7 +100,20 @@ def rss_bytes() -> int:
 
 
 def replay_memory() -> dict:
-    """Resident size of a full 1e6-transition buffer with 5 masks per transition."""
+    """Resident size of a full 1e6-transition buffer with 5 masks per transition, measured in
+    a fresh interpreter (a process that already freed memory would refill it unseen)."""
+    import json
+    import subprocess
+    import sys
+    code = ('import json, sys; sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[2]); '
+            'import core; print(json.dumps(core._replay_memory_here()))')
+    here = os.path.dirname(os.path.abspath(__file__))
+    out = subprocess.run([sys.executable, '-c', code, os.path.dirname(here), here],
+                         capture_output=True, text=True, check=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _replay_memory_here() -> dict:
     before = rss_bytes()
     buffer = ReplayBuffer(1_000_000, 8, 2, 5, 0.75, rng_for(0, 'bench'))
     rng = np.random.default_rng(0)

@@ -48,7 +48,18 @@ def main(argv=None) -> int:
     parser.add_argument('--skip-training', action='store_true')
     parser.add_argument('--threads', type=int, nargs='+', default=[1, 2])
     parser.add_argument('--output', type=Path, default=HERE / 'results.json')
+    parser.add_argument('--only-memory', action='store_true',
+                        help='re-measure only the replay memory into an existing results file')
     args = parser.parse_args(argv)
+    if args.only_memory:
+        import core
+        import report
+        results = json.loads(args.output.read_text())
+        results['replay_memory'] = core.replay_memory()
+        args.output.write_text(json.dumps(results, indent=1) + '\n')
+        args.output.with_name('RESULTS.md').write_text(report.render(results))
+        print(f"replay memory: {results['replay_memory']}")
+        return 0
     quick = args.quick
     import core
     results = {'machine': machine(), 'quick': quick}

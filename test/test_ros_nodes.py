@@ -114,7 +114,11 @@ def test_lockstep_episode_every_observation_answered(processes, ros_domain):
     events, s2 = collect(node, '/lander/episode', String)
     observations, s3 = collect(node, '/lander/observation', Float32MultiArray)
     processes.start('policy_node')
+    # the episode can be over in a second: let this probe discover the policy's publisher
+    # first, so the probe's own discovery is not what the test measures
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
     bridge = processes.start('sim_bridge', '-p', 'episodes:=1', '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: s3.get_publisher_count() > 0, 30)
     assert spin_until(node, lambda: bridge.poll() is not None, 90), processes.log('sim_bridge')
     spin_until(node, lambda: False, 1.0)
     assert bridge.returncode == 0

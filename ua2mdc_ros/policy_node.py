@@ -53,12 +53,14 @@ class PolicyNode(Node):
             mode=declare(self, 'mode', 'deploy', 'explore (training) or deploy', choices=MODES),
         )
         warn = declare(self, 'epistemic_warn_threshold', 50.0,
-                       'diagnostics WARN above this epistemic spread', 0.0, 1e9)
+                       'diagnostics WARN above this epistemic spread', 0.0, 1e9,
+                       read_only=True)
         self.input_timeout = declare(self, 'input_timeout_s', 1.0,
                                      'no observation for this long: fallback and ERROR',
-                                     0.01, 3600.0)
+                                     0.01, 3600.0, read_only=True)
         self.fallback_command = declare(self, 'fallback_command', [0.0, 0.0],
-                                        'command published when input stops')
+                                        'command published when input stops',
+                                        read_only=True)
 
         import torch
         torch.set_num_threads(1)

@@ -47,9 +47,9 @@ class SimBridgeNode(Node):
                        1.0, 1000.0, read_only=True)
         self.command_timeout = declare(self, 'command_timeout_s', 0.5,
                                        'no command for this long: apply the fallback',
-                                       0.001, 60.0)
+                                       0.001, 60.0, read_only=True)
         fallback = declare(self, 'fallback_command', [0.0, 0.0],
-                           'command applied on timeout (engines off)')
+                           'command applied on timeout (engines off)', read_only=True)
         self.frame_id = declare(self, 'frame_id', 'world', 'odometry frame', read_only=True)
         self.max_unlearned = declare(
             self, 'max_unlearned', 0, 'lockstep: hold while more transitions than this await '

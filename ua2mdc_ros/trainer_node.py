@@ -44,12 +44,14 @@ class TrainerNode(Node):
         seed = declare(self, 'seed', 0, 'seed of initialisation, masks and sampling',
                        read_only=True)
         ratio = declare(self, 'updates_per_transition', 1.0,
-                        'gradient updates owed per stored transition', 0.0, 64.0)
+                        'gradient updates owed per stored transition', 0.0, 64.0,
+                        read_only=True)
         self.publish_every = declare(self, 'publish_every_updates', 250,
-                                     'ship weights after this many updates', 1, 10_000_000)
+                                     'ship weights after this many updates', 1, 10_000_000,
+                                     read_only=True)
         self.checkpoint_every = declare(self, 'checkpoint_every_updates', 5000,
                                         'write checkpoints after this many updates', 1,
-                                        100_000_000)
+                                        100_000_000, read_only=True)
         checkpoint_dir = declare(self, 'checkpoint_dir', 'trainer_checkpoints',
                                  "folder for latest.pt and resume.pt ('' : none)",
                                  read_only=True)

@@ -130,3 +130,26 @@ def read_checkpoint(path: Union[str, Path]) -> dict:
 def load_agent(path: Union[str, Path], seed: int = 0) -> OffPolicyAgent:
     """Rebuild an agent from a checkpoint file."""
     return agent_from_checkpoint(read_checkpoint(path), seed)
+
+
+def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
+                      extra: Optional[dict] = None, metadata: Optional[dict] = None) -> None:
+    """Everything a run needs to continue exactly: weights, optimisers, replay memory, the
+    agent's generators and torch's RNG, plus the caller's own entries (`extra`)."""
+    state = {
+        'checkpoint': checkpoint_dict(agent, metadata),
+        'training': agent.training_state_dict(),
+        'torch_rng': torch.get_rng_state(),
+        **(extra or {}),
+    }
+    atomic_write_bytes(path, to_bytes(state))
+
+
+def load_resume_state(path: Union[str, Path], seed: int = 0):
+    """-> (agent restored exactly, the whole state dict for the caller's own entries).
+    Restores torch's RNG as a side effect, as the run had it."""
+    state = torch.load(path, weights_only=True)
+    agent = agent_from_checkpoint(state['checkpoint'], seed)
+    agent.load_training_state_dict(state['training'])
+    torch.set_rng_state(state['torch_rng'])
+    return agent, state

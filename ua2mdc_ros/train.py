@@ -20,9 +20,9 @@ from pathlib import Path
 
 import torch
 
-from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, make_agent,
-                                 save_checkpoint, to_bytes)
-from policies.config import TD3Config, UA2MDCConfig, config_from_dict, default_config
+from policies.checkpoint import (load_resume_state, make_agent, save_checkpoint,
+                                 save_resume_state)
+from policies.config import TD3Config, UA2MDCConfig, default_config
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
@@ -107,16 +107,10 @@ class EpisodeLog:
         self.file.close()
 
 
-def save_resume_state(path: Path, agent, env, run_state: dict) -> None:
-    state = {
-        'checkpoint': checkpoint_dict(agent),
-        'training': agent.training_state_dict(),
-        'torch_rng': torch.get_rng_state(),
-        'env_rng': env.unwrapped.np_random.bit_generator.state,
-        'schedule_rng': env.schedule.rng.bit_generator.state,
-        'run': run_state,
-    }
-    atomic_write_bytes(path, to_bytes(state))
+def env_generators(env) -> dict:
+    """The env's own generators, saved beside the agent's in resume.pt."""
+    return {'env_rng': env.unwrapped.np_random.bit_generator.state,
+            'schedule_rng': env.schedule.rng.bit_generator.state}
 
 
 def main(argv=None) -> int:
@@ -133,17 +127,12 @@ def main(argv=None) -> int:
     if args.resume:
         if not resume_path.exists():
             raise SystemExit(f'train: --resume given but {resume_path} does not exist')
-        state = torch.load(resume_path, weights_only=True)
+        agent, state = load_resume_state(resume_path, args.seed)
+        config = agent.config
         run = state['run']
         if run['algorithm'] != args.algorithm or run['seed'] != args.seed:
             raise SystemExit(f"train: {resume_path} is a {run['algorithm']} seed "
                              f"{run['seed']} run")
-        saved = state['checkpoint']
-        config = config_from_dict(saved['algorithm'], saved['config'])
-        agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)
-        agent.load_state_dict(saved['weights'])
-        agent.load_training_state_dict(state['training'])
-        torch.set_rng_state(state['torch_rng'])
         env.reset(seed=args.seed)  # builds the world; the generators are then restored
         env.unwrapped.np_random.bit_generator.state = state['env_rng']
         env.schedule.rng.bit_generator.state = state['schedule_rng']
@@ -193,9 +182,9 @@ def main(argv=None) -> int:
             if done % args.checkpoint_every == 0 or done == args.episodes:
                 meta = {**metadata, 'episodes': done, 'total_steps': total_steps}
                 save_checkpoint(out / 'checkpoints' / f'episode_{done:04d}.pt', agent, meta)
-                save_resume_state(resume_path, agent, env, {
+                save_resume_state(resume_path, agent, {**env_generators(env), 'run': {
                     'algorithm': args.algorithm, 'seed': args.seed, 'episodes': done,
-                    'total_steps': total_steps, 'wall_time_s': wall})
+                    'total_steps': total_steps, 'wall_time_s': wall}})
         save_checkpoint(out / 'final.pt', agent,
                         {**metadata, 'episodes': args.episodes, 'total_steps': total_steps})
     finally:

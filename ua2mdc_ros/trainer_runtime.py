@@ -9,13 +9,10 @@ from collections import deque
 from pathlib import Path
 from typing import Dict, Optional
 
-import torch
-
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
-from policies.checkpoint import (atomic_write_bytes, checkpoint_dict, from_bytes, make_agent,
-                                 save_checkpoint, to_bytes)
-from policies.config import config_from_dict
+from policies.checkpoint import (checkpoint_dict, load_resume_state, save_checkpoint,
+                                 save_resume_state, to_bytes)
 
 
 class TrainerRuntime:
@@ -96,13 +93,9 @@ class TrainerRuntime:
             return
         meta = {'weights_version': self.weights_version, 'updates': self.agent.num_updates}
         save_checkpoint(self.checkpoint_dir / 'latest.pt', self.agent, meta)
-        atomic_write_bytes(self.checkpoint_dir / 'resume.pt', to_bytes({
-            'checkpoint': checkpoint_dict(self.agent, meta),
-            'training': self.agent.training_state_dict(),
-            'torch_rng': torch.get_rng_state(),
+        save_resume_state(self.checkpoint_dir / 'resume.pt', self.agent, {
             'trainer': {'transitions': self.transitions, 'owed': self.owed,
-                        'weights_version': self.weights_version},
-        }))
+                        'weights_version': self.weights_version}}, meta)
 
     @classmethod
     def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0
@@ -111,14 +104,7 @@ class TrainerRuntime:
         path = Path(checkpoint_dir) / 'resume.pt'
         if not path.exists():
             return None
-        state = torch.load(path, weights_only=True)
-        saved = from_bytes(to_bytes(state['checkpoint']))
-        config = config_from_dict(saved['algorithm'], saved['config'])
-        agent = make_agent(saved['algorithm'], saved['obs_dim'], saved['action_low'],
-                           saved['action_high'], config, seed)
-        agent.load_state_dict(saved['weights'])
-        agent.load_training_state_dict(state['training'])
-        torch.set_rng_state(state['torch_rng'])
+        agent, state = load_resume_state(path, seed)
         runtime = cls(agent, updates_per_transition, checkpoint_dir)
         runtime.transitions = int(state['trainer']['transitions'])
         runtime.owed = float(state['trainer']['owed'])

@@ -1,5 +1,6 @@
-"""Regenerate results/README.md's tables and results/learning_curves.png from the committed
-logs (results/<algorithm>_seed0/episodes.csv, evaluation.json, config.json).
+"""Regenerate results/README.md's tables and plots from the committed logs:
+results/<algorithm>_seed0/{episodes.csv, evaluation.json, config.json} (the in-process runs)
+and results/ros_training/train_ros.log (the raw output of training through ROS).
 
     python scripts/make_results.py
 
@@ -8,6 +9,7 @@ The hand-written discussion in results/notes.md is appended verbatim.
 
 import csv
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -85,6 +87,76 @@ def plot(runs, path: Path) -> None:
     fig.savefig(path, dpi=110)
 
 
+# one line of the monitor's log per landing (ua2mdc_ros/monitor_node.py)
+LANDING = re.compile(
+    r'landing (?P<episode>\d+): (?P<outcome>[A-Z_]+)(?P<success> \(success\))?, return '
+    r'(?P<ret>-?[\d.]+), (?P<steps>\d+) steps, wind (?P<wind>-?[\d.]+), turbulence '
+    r'(?P<turbulence>-?[\d.]+) \| mean CVaR (?P<cvar>\S+), epistemic (?P<epistemic>\S+), '
+    r'aleatoric (?P<aleatoric>\S+)$')
+
+
+def load_ros_training(path: Path):
+    """The landings the monitor logged while training through ROS, in episode order."""
+    if not path.exists():
+        return None
+    rows = []
+    for line in path.read_text().splitlines():
+        match = LANDING.search(line)
+        if match:
+            rows.append({'episode': int(match['episode']), 'outcome': match['outcome'].lower(),
+                         'success': int(bool(match['success'])), 'return': float(match['ret']),
+                         'steps': int(match['steps']), 'epistemic': float(match['epistemic'])})
+    return sorted(rows, key=lambda r: r['episode']) or None
+
+
+def ros_training_section(rows, in_process, path: Path) -> list:
+    """Success and crash rates per block of 100 episodes through ROS, beside the in-process
+    UA2-MDC run over the same episodes, and a plot of both."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), sharex=True)
+    runs = [('through ROS (sim_bridge + policy_node + trainer_node)', rows)]
+    if in_process:
+        runs.append(('in-process `train` (same algorithm and defaults)',
+                     in_process[:len(rows)]))
+    for label, run in runs:
+        episodes = np.arange(1, len(run) + 1)
+        crashed = np.array([r['outcome'] == 'crashed' for r in run], dtype=float)
+        success = np.array([int(r['success']) for r in run], dtype=float)
+        axes[0].plot(episodes, rolling(crashed), label=label)
+        axes[1].plot(episodes, rolling(success), label=label)
+    for ax, title in zip(axes, ('Collision rate', 'Success rate')):
+        ax.set_title(f'UA2-MDC {title.lower()}, last 100 episodes')
+        ax.set_ylim(0, 1)
+        ax.set_xlabel('training episode')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    lines = ['### Training through ROS (UA2-MDC, `scripts/train_ros.sh`)', '',
+             f'{len(rows)} episodes from scratch through the three nodes as separate processes '
+             '(lock-step sim_bridge, seed 0, Table I schedule; policy_node in explore mode; '
+             'trainer_node at 1 update per transition shipping weights every 250 updates). '
+             'Read from the monitor lines of `ros_training/train_ros.log`; the in-process '
+             'columns are the first episodes of `ua2mdc_seed0/episodes.csv`.', '',
+             '| episodes | ROS: successes | ROS: crashes | ROS: mean return | '
+             'ROS: mean epistemic spread | in-process: successes | in-process: crashes |',
+             '|---|---|---|---|---|---|---|']
+    for start in range(0, len(rows), 100):
+        block = rows[start:start + 100]
+        reference = (in_process or [])[start:start + len(block)]
+        cells = [f'{start + 1}-{start + len(block)}',
+                 str(sum(r['success'] for r in block)),
+                 str(sum(r['outcome'] == 'crashed' for r in block)),
+                 f"{np.mean([r['return'] for r in block]):.0f}",
+                 f"{np.mean([r['epistemic'] for r in block]):.2f}",
+                 str(sum(int(r['success']) for r in reference)) if reference else '-',
+                 str(sum(r['outcome'] == 'crashed' for r in reference)) if reference else '-']
+        lines.append('| ' + ' | '.join(cells) + ' |')
+    return lines + ['', f'![training through ROS]({path.name})', '']
+
+
 def fmt(value, digits=0):
     return '-' if value is None else f'{value:.{digits}f}'
 
@@ -156,6 +228,10 @@ def main() -> int:
               'Rewards and steps are means over the episodes; crashes and successes counts. '
               "The paper's numbers are its Tables III and IV.", '']
     lines += table(runs, 'variable') + table(runs, 'extreme')
+    ros_rows = load_ros_training(RESULTS / 'ros_training' / 'train_ros.log')
+    if ros_rows:
+        lines += ros_training_section(ros_rows, runs.get('ua2mdc', {}).get('rows'),
+                                      RESULTS / 'ros_training.png')
     notes = RESULTS / 'notes.md'
     if notes.exists():
         lines += [notes.read_text()]

@@ -1,8 +1,12 @@
 """A/B timing of one UA2-MDC update between two checkouts, in alternating subprocesses.
 
     python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--threads 1] [--rounds 4]
+        [--old-settings default|tuned] [--new-settings default|tuned]
 
 Prints the median update time (ms) of each; used for the before/after rows of RESULTS.md.
+`tuned` applies the process settings of policies/cpu.py (loaded from NEW_CHECKOUT, so an old
+checkout without that file can run under them too): the same checkout twice, default against
+tuned, measures the settings; two checkouts both tuned measure the code alone.
 """
 
 import argparse
@@ -11,9 +15,14 @@ import subprocess
 import sys
 
 RUN = r'''
-import sys, time, torch, numpy as np
+import importlib.util, sys, time, torch, numpy as np
 sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + '/bench')
 torch.set_num_threads(int(sys.argv[2]))
+if sys.argv[3]:
+    spec = importlib.util.spec_from_file_location('cpu_settings', sys.argv[3] + '/policies/cpu.py')
+    cpu = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cpu)
+    cpu.configure_cpu(int(sys.argv[2]))
 import core
 agent = core.filled_agent()
 for _ in range(30):
@@ -33,12 +42,17 @@ def main() -> int:
     parser.add_argument('new')
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--rounds', type=int, default=4)
+    parser.add_argument('--old-settings', choices=('default', 'tuned'), default='default')
+    parser.add_argument('--new-settings', choices=('default', 'tuned'), default='default')
     args = parser.parse_args()
+    settings = {'old': args.new if args.old_settings == 'tuned' else '',
+                'new': args.new if args.new_settings == 'tuned' else ''}
     times = {'old': [], 'new': []}
     for r in range(args.rounds):
         order = (('old', args.old), ('new', args.new))
         for name, path in (order if r % 2 == 0 else order[::-1]):
-            out = subprocess.run([sys.executable, '-c', RUN, path, str(args.threads)],
+            out = subprocess.run([sys.executable, '-c', RUN, path, str(args.threads),
+                                  settings[name]],
                                  capture_output=True, text=True, check=True)
             times[name].append(float(out.stdout.split()[-1]))
     old, new = statistics.median(times['old']), statistics.median(times['new'])

@@ -5,6 +5,7 @@ import time
 
 import numpy as np
 import torch
+from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 from policies import Transition, make_agent, seed_everything
@@ -32,9 +33,41 @@ def time_updates(agent, n: int) -> float:
     return float(np.median(times))
 
 
+MATMULS = ('mm', 'bmm', 'addmm', 'baddbmm')
+
+
+class _MatmulRecorder(TorchDispatchMode):
+    """Records every matmul an update runs: its op and copies of its inputs, strides kept."""
+
+    def __init__(self):
+        super().__init__()
+        self.calls = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        kwargs = kwargs or {}
+        if func.overloadpacket.__name__ in MATMULS:
+            inputs = [torch.empty_strided(a.shape, a.stride()).copy_(a)
+                      if isinstance(a, torch.Tensor) else a for a in args]
+            self.calls.append((func, inputs, dict(kwargs)))
+        return func(*args, **kwargs)
+
+
+def _median_seconds(fn, reps: int) -> float:
+    for _ in range(10):
+        fn()
+    times = []
+    for _ in range(reps):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return float(np.median(times))
+
+
 def update_floor(threads: int, n: int = 300) -> dict:
-    """FLOPs of one UA2-MDC update (torch's flop counter, forward and backward matmuls) over
-    the matmul rate measured here at the update's dominant shape, against the update time."""
+    """The floor of one UA2-MDC update: its matmuls alone, each timed by itself at the very
+    shapes and memory layouts the update gives it (inputs recorded from a real update), summed.
+    FLOPs come from torch's flop counter; everything that is not a matmul (elementwise work,
+    Adam, the loss, autograd) is what the measured update spends above this floor."""
     torch.set_num_threads(threads)
     agent = filled_agent()
     for _ in range(20):
@@ -44,18 +77,17 @@ def update_floor(threads: int, n: int = 300) -> dict:
         agent.train_step()
     flops = counter.get_total_flops()
     by_op = {str(k): int(v) for k, v in counter.get_flop_counts()['Global'].items()}
-    # the dominant matmul: hidden layer of the critic ensemble, (M, K, 256) @ (M, 256, 256)
+    recorder = _MatmulRecorder()
+    with recorder:
+        agent.train_step()
+    reps = max(20, n)
+    floor_s = sum(_median_seconds(lambda: func(*inputs, **kwargs), reps)
+                  for func, inputs, kwargs in recorder.calls)
+    # for reference: the rate of the dominant matmul alone (critic hidden layer)
     m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
     a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
-    for _ in range(50):
-        torch.bmm(a, b, out=c)
-    reps = 2000
-    started = time.perf_counter()
-    for _ in range(reps):
-        torch.bmm(a, b, out=c)
-    rate = 2 * m * k * h * h * reps / (time.perf_counter() - started)
+    rate = 2 * m * k * h * h / _median_seconds(lambda: torch.bmm(a, b, out=c), 20 * reps)
     update_s = time_updates(agent, n)
-    floor_s = flops / rate
     peers = {}
     for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update
         other = filled_agent(algorithm, transitions=300)
@@ -67,8 +99,9 @@ def update_floor(threads: int, n: int = 300) -> dict:
             other.train_step()
         peers[algorithm] = pair.get_total_flops() // 2
     return {'threads': threads, 'flops_per_update': flops, 'flops_by_op': by_op,
-            'baseline_flops_per_update': peers,
-            'matmul_gflops': rate / 1e9, 'floor_ms': floor_s * 1e3,
+            'baseline_flops_per_update': peers, 'matmul_calls': len(recorder.calls),
+            'dominant_matmul_gflops': rate / 1e9, 'dominant_rate_floor_ms': flops / rate * 1e3,
+            'floor_ms': floor_s * 1e3, 'floor_gflops': flops / floor_s / 1e9,
             'update_ms': update_s * 1e3, 'update_over_floor': update_s / floor_s}
 
 

@@ -23,6 +23,8 @@ sys.path.insert(0, str(HERE))
 
 import torch  # noqa: E402
 
+from policies.cpu import configure_cpu  # noqa: E402
+
 
 def machine() -> dict:
     cpu = ''
@@ -36,6 +38,8 @@ def machine() -> dict:
     return {'cpu': cpu or platform.processor(), 'cores': os.cpu_count(),
             'python': platform.python_version(), 'torch': torch.__version__,
             'omp_num_threads': os.environ.get('OMP_NUM_THREADS', 'unset'),
+            'process_settings': 'policies.cpu.configure_cpu (denormals flushed, freed memory '
+                                'kept), for ours and the peers alike',
             'date': time.strftime('%Y-%m-%d %H:%M:%S %Z'),
             'git_commit': subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=HERE,
                                          capture_output=True, text=True).stdout.strip()}
@@ -61,6 +65,8 @@ def main(argv=None) -> int:
         print(f"replay memory: {results['replay_memory']}")
         return 0
     quick = args.quick
+    # the same process settings for ours and the peers, which share this process
+    configure_cpu(1)
     import core
     results = {'machine': machine(), 'quick': quick}
 

@@ -4,6 +4,9 @@ Shape convention, used everywhere in this package and asserted here:
     quantiles: (ensemble, batch, num_quantiles)  -- E critics, B samples, N quantiles
 """
 
+import os
+import warnings
+
 import torch
 
 
@@ -15,31 +18,67 @@ def quantile_midpoints(num_quantiles: int) -> torch.Tensor:
     return (2.0 * i - 1.0) / (2.0 * num_quantiles)
 
 
-class _QuantileHuberLoss(torch.autograd.Function):
-    """Eq. (2)-(4) with its gradient formed in the forward pass.
+def _loss_and_gradient(predicted, target, tau_hat, kappa: float):
+    """Eq. (2)-(4) per sample, and its gradient with respect to the predicted quantiles.
 
-    d loss[k, b] / d predicted[k, b, i]
-        = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
-    is reduced to (E, B, N) at once, so the backward pass is one multiply instead of a
-    replay of every elementwise op on the (E, B, N, N') tensor. The maths is unchanged.
+    loss[k, b] = (1/N') sum_i sum_j |tau_hat_i - 1{u_ij < 0}| L_kappa(u_ij)
+    grad[k, b, i] = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
+    Plain elementwise tensor code over the (E, B, N, N') tensor u; `_fused` runs it compiled.
     """
+    u = target.unsqueeze(2) - predicted.unsqueeze(3)   # u_ij = T z_j - z_i (eq. 7)
+    weight = (tau_hat.view(1, 1, -1, 1) - (u < 0).to(u.dtype)).abs()           # eq. (3)
+    abs_u = u.abs()
+    inside = abs_u.clamp(max=kappa)
+    # eq. (4): u^2 / 2 for |u| <= kappa, kappa (|u| - kappa / 2) beyond
+    huber = inside * (abs_u - 0.5 * inside)
+    num_targets = u.shape[3]
+    loss = (weight * huber).sum(dim=(2, 3)) / num_targets
+    # dL_kappa/du = clamp(u, -kappa, kappa), and du_ij/dz_i = -1
+    grad = (weight * u.clamp(-kappa, kappa)).sum(dim=3) / -num_targets
+    return loss, grad
+
+
+class _Fused:
+    """`_loss_and_gradient` through torch.compile, which turns its dozen elementwise passes
+    over u into one loop (bench/RESULTS.md has the before/after). Compiled on first use;
+    where compiling fails (no C++ compiler, say) it warns once and runs eagerly from then on.
+    UA2MDC_COMPILE=0 in the environment, or `set_compiled(False)`, chooses eager throughout."""
+
+    def __init__(self):
+        self.enabled = os.environ.get('UA2MDC_COMPILE', '1') != '0'
+        self.compiled = None
+
+    def __call__(self, *args):
+        if not self.enabled:
+            return _loss_and_gradient(*args)
+        if self.compiled is None:
+            self.compiled = torch.compile(_loss_and_gradient)
+        try:
+            return self.compiled(*args)
+        except Exception as error:  # compiler missing or failing: the same maths, eagerly
+            warnings.warn(f'torch.compile unavailable ({type(error).__name__}: {error}); the '
+                          'quantile loss runs eagerly', RuntimeWarning)
+            self.enabled = False
+            return _loss_and_gradient(*args)
+
+
+_fused = _Fused()
+
+
+def set_compiled(enabled: bool) -> None:
+    """Run the quantile loss compiled (default) or eagerly; the maths is the same."""
+    _fused.enabled = bool(enabled)
+
+
+class _QuantileHuberLoss(torch.autograd.Function):
+    """Eq. (2)-(4) with its gradient formed in the forward pass, so the backward pass is one
+    multiply instead of a replay of every elementwise op on the (E, B, N, N') tensor."""
 
     @staticmethod
     def forward(ctx, predicted, target, tau_hat, kappa):
-        # u[k, b, i, j] = T z_j - z_i  (eq. 7: the j-th target minus the i-th prediction)
-        u = target.unsqueeze(2) - predicted.unsqueeze(3)
-        # |tau_hat_i - 1{u < 0}|, eq. (3), written as |tau_hat_i - 1/2 + sign(u)/2|: equal for
-        # u != 0, and at u = 0 both the Huber term and its slope vanish, so the weight is moot.
-        tau = tau_hat.view(1, 1, -1, 1)
-        weight = u.sign().mul_(0.5).add_(tau - 0.5).abs_()
-        # Huber, eq. (4), in one fused kernel
-        huber_u = torch.nn.functional.huber_loss(
-            u, u.new_zeros(()).expand_as(u), reduction='none', delta=kappa)
-        clipped = u.clamp_(-kappa, kappa)  # dL_kappa/du; u is not needed after this
-        num_targets = u.shape[3]
-        ctx.save_for_backward((weight * clipped).sum(dim=3).div_(-num_targets))
-        # sum over i, mean over j (eq. 2)
-        return (weight * huber_u).sum(dim=(2, 3)).div_(num_targets)
+        loss, grad_predicted = _fused(predicted, target, tau_hat, kappa)
+        ctx.save_for_backward(grad_predicted)
+        return loss
 
     @staticmethod
     def backward(ctx, grad_output):

@@ -80,7 +80,8 @@ class NoisyActor(nn.Module):
                 x = layer(x, eps_in, eps_out)
             else:
                 x = layer(x, None, None)
-            x = torch.tanh(x) if index == last else torch.relu(x)
+            # ReLU in place: the layer's backward needs its inputs, not this output
+            x = torch.tanh(x) if index == last else x.relu_()
         return x
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -106,7 +107,7 @@ class Actor(nn.Module):
         sizes = [obs_dim, *hidden_sizes]
         layers: list = []
         for n_in, n_out in zip(sizes[:-1], sizes[1:]):
-            layers += [nn.Linear(n_in, n_out), nn.ReLU()]
+            layers += [nn.Linear(n_in, n_out), nn.ReLU(inplace=True)]
         layers += [nn.Linear(sizes[-1], action_dim), nn.Tanh()]
         self.net = nn.Sequential(*layers)
 
@@ -164,7 +165,7 @@ class EnsembleCritic(nn.Module):
         for index, layer in enumerate(self.layers):
             x = layer(x)
             if index != last:
-                x = torch.relu(x)
+                x = x.relu_()  # in place: the layer's backward needs its inputs, not this output
         return x
 
 

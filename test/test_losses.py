@@ -6,8 +6,18 @@ import math
 import pytest
 import torch
 
+from policies import losses
 from policies.losses import (cvar_from_quantiles, cvar_weights, quantile_huber_loss,
                              quantile_midpoints)
+
+
+@pytest.fixture(params=['compiled', 'eager'])
+def loss_path(request):
+    """Run a test through both ways the loss can run: torch.compile'd and eager."""
+    was = losses._fused.enabled
+    losses.set_compiled(request.param == 'compiled')
+    yield request.param
+    losses.set_compiled(was)
 
 
 def scalar_huber(u, kappa):
@@ -33,7 +43,7 @@ def test_tau_hat_midpoints():
 
 
 @pytest.mark.parametrize('kappa', [1.0, 0.3, 5.0])
-def test_quantile_huber_loss_matches_scalar_formula(kappa):
+def test_quantile_huber_loss_matches_scalar_formula(kappa, loss_path):
     torch.manual_seed(0)
     pred = torch.randn(3, 4, 8, dtype=torch.float64) * 2
     target = torch.randn(3, 4, 8, dtype=torch.float64) * 2
@@ -45,7 +55,7 @@ def test_quantile_huber_loss_matches_scalar_formula(kappa):
             assert loss[k, b].item() == pytest.approx(expected, rel=1e-10, abs=1e-12)
 
 
-def test_quantile_huber_gradient_matches_autograd_of_naive_form():
+def test_quantile_huber_gradient_matches_autograd_of_naive_form(loss_path):
     """The hand-written backward equals autograd through a direct elementwise version."""
     torch.manual_seed(1)
     pred = torch.randn(2, 5, 6, dtype=torch.float64, requires_grad=True)
@@ -61,6 +71,24 @@ def test_quantile_huber_gradient_matches_autograd_of_naive_form():
     weight = (tau.view(1, 1, -1, 1) - (u < 0).double()).abs()
     ((weight * huber).mean(3).sum(2) * upstream).sum().backward()
     assert torch.allclose(fast, pred.grad, atol=1e-12)
+
+
+def test_quantile_huber_loss_falls_back_to_eager_when_compiling_fails(monkeypatch):
+    def broken_compile(fn):
+        def fails(*args):
+            raise RuntimeError('no C++ compiler')
+        return fails
+    fused = losses._Fused()
+    fused.enabled = True
+    monkeypatch.setattr(torch, 'compile', broken_compile)
+    monkeypatch.setattr(losses, '_fused', fused)
+    pred = torch.randn(1, 2, 4, dtype=torch.float64)
+    target = torch.randn(1, 2, 4, dtype=torch.float64)
+    with pytest.warns(RuntimeWarning, match='no C.. compiler'):
+        loss = quantile_huber_loss(pred, target, quantile_midpoints(4).double(), 1.0)
+    assert not fused.enabled
+    expected = scalar_qr_loss(pred[0, 1].tolist(), target[0, 1].tolist(), 1.0)
+    assert loss[0, 1].item() == pytest.approx(expected, rel=1e-10)
 
 
 def test_quantile_huber_loss_rejects_wrong_shapes():

@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from policies.checkpoint import agent_from_checkpoint, read_checkpoint
+from policies.cpu import configure_cpu
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 from ua2mdc_ros.progress import EpisodeProgress
@@ -88,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    torch.set_num_threads(args.torch_threads)
+    configure_cpu(args.torch_threads)
     checkpoint = read_checkpoint(args.checkpoint)
     training_seed = checkpoint.get('metadata', {}).get('seed')
     if training_seed is not None and training_seed in (args.seed, args.seed + 1):

@@ -13,6 +13,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 
+from policies.cpu import configure_cpu
 from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
                                   decode_vector, encode_segments, encode_uncertainty,
                                   unframe_weights)
@@ -63,7 +64,7 @@ class PolicyNode(Node):
                                         read_only=True)
 
         import torch
-        torch.set_num_threads(1)
+        configure_cpu(1)
         torch.manual_seed(seed)
         agent, version, source = load_policy(checkpoint, algorithm, obs_dim, action_low,
                                              action_high, seed)

@@ -23,6 +23,7 @@ import torch
 from policies.checkpoint import (load_resume_state, make_agent, save_checkpoint,
                                  save_resume_state)
 from policies.config import TD3Config, UA2MDCConfig, default_config
+from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
@@ -118,7 +119,7 @@ def main(argv=None) -> int:
     out = args.output_dir or Path('runs') / f'{args.algorithm}_seed{args.seed}'
     out.mkdir(parents=True, exist_ok=True)
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
-    torch.set_num_threads(args.torch_threads)
+    configure_cpu(args.torch_threads)
 
     env = WindyLunarLander(args.scenario, args.wind_power, args.turbulence_power)
     obs_dim = env.observation_space.shape[0]

@@ -17,6 +17,7 @@ from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
 from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
+from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
                                   encode_segments, frame_weights, parse_episode_event)
@@ -63,8 +64,7 @@ class TrainerNode(Node):
                           'start from these weights (and their algorithm) when not resuming',
                           read_only=True)
 
-        import torch
-        torch.set_num_threads(1)
+        configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
         self.runtime = TrainerRuntime.resume(folder, ratio, seed) if (resume and folder) \
             else None

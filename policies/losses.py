@@ -4,6 +4,7 @@ Shape convention, used everywhere in this package and asserted here:
     quantiles: (ensemble, batch, num_quantiles)  -- E critics, B samples, N quantiles
 """
 
+import functools
 import os
 import warnings
 
@@ -116,6 +117,7 @@ def quantile_huber_loss(
     return _QuantileHuberLoss.apply(predicted, target.detach(), tau_hat, float(kappa))
 
 
+@functools.lru_cache(maxsize=64)
 def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
     """Weights w such that CVaR_alpha = sum_i w_i z_i for the piecewise-constant quantile function.
 
@@ -128,7 +130,7 @@ def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
         raise ValueError(f'CVaR level alpha must lie in (0, 1], got {alpha}')
     i = torch.arange(num_quantiles, dtype=torch.float64)
     covered = (alpha * num_quantiles - i).clamp(0.0, 1.0)  # in units of 1/N
-    return (covered / (alpha * num_quantiles)).to(torch.float32)
+    return (covered / (alpha * num_quantiles)).to(torch.float32)  # cached: do not modify
 
 
 def cvar_from_quantiles(quantiles: torch.Tensor, alpha: float) -> torch.Tensor:

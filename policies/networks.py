@@ -50,9 +50,9 @@ class NoisyLinear(nn.Module):
             return nn.functional.linear(x, self.weight_mu, self.bias_mu)
         if eps_in.shape[0] == 1:
             # one draw (training): forming the noisy weights costs less than a second matmul
-            outer = eps_out.view(-1, 1) * eps_in.view(1, -1)
-            weight = self.weight_mu + self.weight_sigma * outer
-            bias = self.bias_mu + self.bias_sigma * eps_out.view(-1)
+            outer = torch.outer(eps_out.view(-1), eps_in.view(-1))
+            weight = torch.addcmul(self.weight_mu, self.weight_sigma, outer)
+            bias = torch.addcmul(self.bias_mu, self.bias_sigma, eps_out.view(-1))
             return nn.functional.linear(x, weight, bias)
         mean = nn.functional.linear(x, self.weight_mu, self.bias_mu)
         noise = nn.functional.linear(x * eps_in, self.weight_sigma) + self.bias_sigma

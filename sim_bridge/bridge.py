@@ -91,3 +91,45 @@ class LanderBridge:
 
     def close(self) -> None:
         self.env.close()
+
+
+class TrainerPacing:
+    """Lock-step pacing: hold the next observation while more than `max_unlearned` of the
+    transitions sent still await the trainer's updates (0: never hold).
+
+    The trainer reports how many transitions it has learned from since *it* started
+    (/ua2mdc/learned). Either side can restart on its own, so the report is read as a count
+    from an anchor: whenever it cannot belong to our count (it fell, or it exceeds what we
+    have sent) the anchor moves so that nothing counts as outstanding at that moment.
+    """
+
+    def __init__(self, max_unlearned: int):
+        if max_unlearned < 0:
+            raise ValueError(f'max_unlearned must be >= 0, got {max_unlearned}')
+        self.max_unlearned = int(max_unlearned)
+        self.sent = 0
+        self.reported: Optional[int] = None
+        self.anchor = 0
+
+    def on_sent(self) -> None:
+        self.sent += 1
+
+    def on_learned(self, reported: int) -> None:
+        reported = int(reported)
+        if (self.reported is not None and reported < self.reported) or \
+                reported - self.anchor > self.sent:
+            self.anchor = reported - self.sent
+        self.reported = reported
+
+    @property
+    def unlearned(self) -> int:
+        learned = 0 if self.reported is None else self.reported - self.anchor
+        return self.sent - learned
+
+    def behind(self) -> bool:
+        return bool(self.max_unlearned) and self.unlearned > self.max_unlearned
+
+    def give_up_waiting(self) -> None:
+        """The trainer went silent: count everything sent so far as learned."""
+        self.anchor = (self.reported or 0) - self.sent
+        self.reported = self.reported or 0

@@ -6,7 +6,7 @@ import pytest
 from policies import make_agent
 from policies.checkpoint import checkpoint_dict, to_bytes
 from policies.config import UA2MDCConfig
-from sim_bridge.bridge import LanderBridge
+from sim_bridge.bridge import LanderBridge, TrainerPacing
 from ua2mdc_ros.interface import (InterfaceError, decode_segments, decode_transition,
                                   decode_vector, encode_segments, encode_transition,
                                   frame_weights, parse_episode_event, unframe_weights)
@@ -138,3 +138,43 @@ def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
     resumed = TrainerRuntime.resume(tmp_path, 0.5)
     assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40
     assert resumed.weights_version == runtime.weights_version
+    # learned counts what this process received: 40 received, 0.5 owed -> 39 fully learned
+    assert runtime.learned == 39
+    assert resumed.learned == 0 and resumed.transitions == 40
+
+
+def test_pacing_holds_and_releases_with_the_trainers_count():
+    pacing = TrainerPacing(max_unlearned=2)
+    for _ in range(2):
+        pacing.on_sent()
+    assert not pacing.behind()
+    pacing.on_sent()
+    assert pacing.behind()          # 3 sent, none learned
+    pacing.on_learned(1)
+    assert not pacing.behind()      # 2 outstanding
+    assert not TrainerPacing(0).behind()
+
+
+def test_pacing_survives_either_side_restarting():
+    # a trainer that has run before this vehicle started reports a large count at once
+    pacing = TrainerPacing(max_unlearned=2)
+    pacing.on_learned(86_995)
+    assert pacing.unlearned == 0
+    for _ in range(3):
+        pacing.on_sent()
+    assert pacing.behind()
+    pacing.on_learned(86_997)
+    assert pacing.unlearned == 1 and not pacing.behind()
+    # the trainer restarts: its count starts again from 0
+    pacing.on_learned(0)
+    assert pacing.unlearned == 0
+    for _ in range(3):
+        pacing.on_sent()
+    pacing.on_learned(2)
+    assert pacing.unlearned == 1
+    # a silent trainer: the vehicle stops waiting for what it sent so far
+    for _ in range(5):
+        pacing.on_sent()
+    assert pacing.behind()
+    pacing.give_up_waiting()
+    assert pacing.unlearned == 0

@@ -72,6 +72,10 @@ def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) ->
             rclpy.spin_once(node, timeout_sec=0.05)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # Ctrl-C shut the context down while a callback was publishing: a normal stop
     finally:
         if node is not None:
             if on_exit:

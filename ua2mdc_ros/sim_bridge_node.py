@@ -15,7 +15,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt64
 
-from sim_bridge.bridge import LanderBridge
+from sim_bridge.bridge import LanderBridge, TrainerPacing
 from sim_bridge.windy_lander import SCENARIOS
 from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_LABEL,
                                   InterfaceError, decode_vector, encode_segments,
@@ -69,8 +69,7 @@ class SimBridgeNode(Node):
         self.conditions_pub = self.create_publisher(Float32MultiArray, 'conditions', LATCHED_QOS)
         self.odom_pub = self.create_publisher(Odometry, 'odom', TELEMETRY_QOS)
         self.create_subscription(Float32MultiArray, 'command', self.on_command, CONTROL_QOS)
-        self.transitions_sent = 0
-        self.learned = 0
+        self.pacing = TrainerPacing(self.max_unlearned)
         self.held_observation = None  # paced: the observation waiting for the trainer
         if self.max_unlearned:
             self.create_subscription(UInt64, '/ua2mdc/learned', self.on_learned, CONTROL_QOS)
@@ -107,14 +106,10 @@ class SimBridgeNode(Node):
             self.latest_command = (command, time.monotonic())
 
     def on_learned(self, msg: UInt64) -> None:
-        self.learned = int(msg.data)
-        if self.held_observation is not None and not self.trainer_behind():
+        self.pacing.on_learned(msg.data)
+        if self.held_observation is not None and not self.pacing.behind():
             observation, self.held_observation = self.held_observation, None
             self.publish_observation(observation)
-
-    def trainer_behind(self) -> bool:
-        return bool(self.max_unlearned) and \
-            self.transitions_sent - self.learned > self.max_unlearned
 
     def on_timer(self) -> None:
         if self.finished:
@@ -128,7 +123,7 @@ class SimBridgeNode(Node):
                     self.get_logger().warn(f'trainer silent for {HOLD_LIMIT_S} s: stepping on',
                                            throttle_duration_sec=10.0)
                     observation, self.held_observation = self.held_observation, None
-                    self.learned = self.transitions_sent
+                    self.pacing.give_up_waiting()
                     self.publish_observation(observation)
                 return
             if self.waiting_since is None:
@@ -164,13 +159,13 @@ class SimBridgeNode(Node):
                 f'({self.bridge.fallbacks + 1} so far)', throttle_duration_sec=2.0)
         output = self.bridge.step(command)
         self.transition_pub.publish(to_float32_multiarray(*encode_transition(*output.transition)))
-        self.transitions_sent += 1
+        self.pacing.on_sent()
         for event in output.events:
             self.publish_event(event)
         if output.finished:
             self.finish()
             return
-        if self.mode == 'lockstep' and self.trainer_behind():
+        if self.mode == 'lockstep' and self.pacing.behind():
             self.held_observation = output.observation  # on_learned releases it
             self.held_since = time.monotonic()
             return

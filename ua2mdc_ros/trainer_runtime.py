@@ -4,6 +4,7 @@ Updates are owed at `updates_per_transition` per stored transition and paid in s
 so receiving transitions never waits for training and no transition is dropped.
 """
 
+import math
 import time
 from collections import deque
 from pathlib import Path
@@ -23,7 +24,8 @@ class TrainerRuntime:
         self.agent = agent
         self.updates_per_transition = updates_per_transition
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
-        self.transitions = 0
+        self.transitions = 0        # all stored, over resumes
+        self.received = 0           # received by this process: what `learned` counts
         self.owed = 0.0
         self.weights_version = 0
         self.rejected = 0
@@ -39,6 +41,7 @@ class TrainerRuntime:
             self.rejected += 1
             raise
         self.transitions += 1
+        self.received += 1
         if self.agent.ready_to_update():
             self.owed += self.updates_per_transition
 
@@ -56,8 +59,10 @@ class TrainerRuntime:
 
     @property
     def learned(self) -> int:
-        """Transitions whose owed updates are all paid: what a paced vehicle waits for."""
-        return self.transitions - int(-(-self.owed // 1)) if self.owed > 0 else self.transitions
+        """Transitions received by this process whose owed updates are all paid: what a paced
+        vehicle waits for. Counted from this process's start (not over resumes), so a vehicle
+        compares it with what it sent since then (sim_bridge.bridge.TrainerPacing)."""
+        return max(self.received - math.ceil(self.owed), 0)
 
     def record_episode(self, event: dict) -> None:
         self.recent_episodes.append((event.get('outcome'), bool(event.get('success'))))

@@ -2,6 +2,7 @@
 
     python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--threads 1] [--rounds 4]
         [--old-settings default|tuned] [--new-settings default|tuned]
+        [--label "what changed" --output bench/records/NAME.json]
 
 Prints the median update time (ms) of each; used for the before/after rows of RESULTS.md.
 `tuned` applies the process settings of policies/cpu.py (loaded from NEW_CHECKOUT, so an old
@@ -10,9 +11,13 @@ tuned, measures the settings; two checkouts both tuned measure the code alone.
 """
 
 import argparse
+import json
 import statistics
 import subprocess
 import sys
+from pathlib import Path
+
+from machine import machine
 
 RUN = r'''
 import importlib.util, sys, time, torch, numpy as np
@@ -44,6 +49,8 @@ def main() -> int:
     parser.add_argument('--rounds', type=int, default=4)
     parser.add_argument('--old-settings', choices=('default', 'tuned'), default='default')
     parser.add_argument('--new-settings', choices=('default', 'tuned'), default='default')
+    parser.add_argument('--label', default='', help='what changed, for the record')
+    parser.add_argument('--output', type=Path, help='write the record here (bench/records/)')
     args = parser.parse_args()
     settings = {'old': args.new if args.old_settings == 'tuned' else '',
                 'new': args.new if args.new_settings == 'tuned' else ''}
@@ -58,6 +65,12 @@ def main() -> int:
     old, new = statistics.median(times['old']), statistics.median(times['new'])
     print(f'threads {args.threads}: old {old:.2f} ms, new {new:.2f} ms per update '
           f'({old / new:.2f}x); rounds {times}')
+    if args.output:
+        record = {'kind': 'ab_update', 'label': args.label, 'threads': args.threads,
+                  'old_settings': args.old_settings, 'new_settings': args.new_settings,
+                  'before_ms': old, 'after_ms': new, 'speedup': old / new, 'rounds': times,
+                  'machine': machine()}
+        args.output.write_text(json.dumps(record, indent=1) + '\n')
     return 0
 
 

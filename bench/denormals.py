@@ -15,6 +15,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from machine import machine
+
 ROOT = Path(__file__).resolve().parents[1]
 
 RUN = r'''
@@ -64,7 +66,7 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('resume', type=Path)
     parser.add_argument('--rounds', type=int, default=4)
-    parser.add_argument('--output', type=Path)
+    parser.add_argument('--output', type=Path, help='write the record here (bench/records/)')
     args = parser.parse_args()
     times = {'keep': [], 'flush': []}
     for r in range(args.rounds):
@@ -72,7 +74,8 @@ def main() -> int:
             out = subprocess.run([sys.executable, '-c', RUN, str(ROOT), str(args.resume), mode],
                                  capture_output=True, text=True, check=True)
             times[mode].append(json.loads(out.stdout.strip().splitlines()[-1]))
-    result = {'resume': str(args.resume), 'optimizer_state': count_denormals(args.resume)}
+    result = {'kind': 'denormals', 'resume': str(args.resume),
+              'optimizer_state': count_denormals(args.resume), 'machine': machine()}
     for mode, rows in times.items():
         result[mode] = {key: statistics.median(row[key] for row in rows) for key in rows[0]}
     result['update_speedup'] = result['keep']['update_ms'] / result['flush']['update_ms']

@@ -20,6 +20,48 @@ def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
     return f'**missed** ({miss:.2f}x short)'
 
 
+def records_section(paths) -> list:
+    """Before/after records of optimisations (bench/ab_update.py, bench/denormals.py)."""
+    rows = []
+    for path in paths:
+        rec = json.loads(path.read_text())
+        when = f"{rec['machine']['date']}, {rec['machine']['git_commit']}"
+        if rec['kind'] == 'ab_update':
+            rows.append(f"| {rec['label']} | `ab_update.py`, {rec['threads']} thread(s), "
+                        f"{len(rec['rounds']['old'])} alternating rounds; settings "
+                        f"{rec['old_settings']} / {rec['new_settings']} | "
+                        f"{rec['before_ms']:.2f} ms | {rec['after_ms']:.2f} ms | "
+                        f"{rec['speedup']:.2f}x | {when} |")
+        elif rec['kind'] == 'denormals':
+            state = rec['optimizer_state']
+            rows.append(f"| denormals flushed, update from a 1000-episode run's state "
+                        f"({state['denormal']:,} of {state['values']:,} Adam values denormal) | "
+                        f"`denormals.py`, 1 thread, alternating fresh processes | "
+                        f"{rec['keep']['update_ms']:.2f} ms | {rec['flush']['update_ms']:.2f} ms "
+                        f"| {rec['update_speedup']:.2f}x | {when} |")
+    out = []
+    for path in paths:
+        rec = json.loads(path.read_text())
+        if rec['kind'] != 'profile':
+            continue
+        out += [f"## Profile of one {rec['algorithm']} update (`profile_update.py`, "
+                f"torch.profiler, 1 thread, {rec['updates']} updates; {rec['machine']['date']}, "
+                f"{rec['machine']['git_commit']})", '',
+                f"Unprofiled update {rec['update_ms_unprofiled']:.2f} ms; under the profiler "
+                f"{rec['profiled_ms_per_update']:.2f} ms, of which:", '',
+                '| where | ms per update | share |', '|---|---|---|']
+        out += [f"| {g} | {v['ms_per_update']:.2f} | {v['share']:.0%} |"
+                for g, v in rec['groups'].items()]
+        out += ['']
+    if not rows:
+        return out
+    return out + [
+        '## 6. Optimisation records (before / after, side by side on this machine)', '',
+        f'From `bench/records/` ({len(rows)} files), one row each.', '',
+        '| change | measured with | before | after | speedup | when, commit |',
+        '|---|---|---|---|---|---|'] + rows + ['']
+
+
 def render(r: dict) -> str:
     m = r['machine']
     out = ['# Benchmarks', '',
@@ -47,12 +89,17 @@ def render(r: dict) -> str:
                            f">= {targets[pair]} | {verdict(ratio, targets[pair])} |")
         out.append('')
     out += ['## 2. The floor of one UA2-MDC update', '',
-            '| threads | FLOPs / update | matmul GFLOP/s (bmm 5x128x256 @ 5x256x256) | floor ms '
-            '| measured ms | measured / floor | target <= 2 |', '|---|---|---|---|---|---|---|']
+            'Floor: every matmul of one update (recorded from a real update: its shapes, strides '
+            'and data) timed alone and summed. For reference, the FLOPs over the rate of the '
+            'dominant matmul alone (bmm 5x128x256 @ 5x256x256) give a lower figure.', '',
+            '| threads | FLOPs / update | matmuls | floor ms (GFLOP/s) | dominant-rate floor ms '
+            '(GFLOP/s) | measured ms | measured / floor | target <= 2 |',
+            '|---|---|---|---|---|---|---|---|']
     for f in r['floor']:
         out.append(f"| {f['threads']} | {f['flops_per_update'] / 1e6:.0f} M | "
-                   f"{f['matmul_gflops']:.0f} | {f['floor_ms']:.2f} | {f['update_ms']:.2f} | "
-                   f"{f['update_over_floor']:.2f} | "
+                   f"{f['matmul_calls']} | {f['floor_ms']:.2f} ({f['floor_gflops']:.0f}) | "
+                   f"{f['dominant_rate_floor_ms']:.2f} ({f['dominant_matmul_gflops']:.0f}) | "
+                   f"{f['update_ms']:.2f} | {f['update_over_floor']:.2f} | "
                    f"{verdict(f['update_over_floor'], 2.0, False)} |")
     peers = r['floor'][0].get('baseline_flops_per_update', {})
     if peers:
@@ -92,6 +139,7 @@ def render(r: dict) -> str:
             f"terminated, truncated, 5 mask bits): arrays {mem['array_bytes'] / 1e6:.1f} MB, "
             f"resident growth {mem['rss_growth_mb']:.1f} MB (target <= 120 MB: "
             f"{verdict(mem['rss_growth_mb'], 120.0, False)}).", '']
+    out += records_section(sorted((HERE / 'records').glob('*.json')))
     analysis = HERE / 'analysis.md'
     if analysis.exists():
         out += [analysis.read_text()]

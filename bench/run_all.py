@@ -9,12 +9,8 @@ Run it on a quiet machine: nothing else should be using the cores.
 
 import argparse
 import json
-import os
-import platform
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -23,26 +19,8 @@ sys.path.insert(0, str(HERE))
 
 import torch  # noqa: E402
 
+from machine import machine  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
-
-
-def machine() -> dict:
-    cpu = ''
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                cpu = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {'cpu': cpu or platform.processor(), 'cores': os.cpu_count(),
-            'python': platform.python_version(), 'torch': torch.__version__,
-            'omp_num_threads': os.environ.get('OMP_NUM_THREADS', 'unset'),
-            'process_settings': 'policies.cpu.configure_cpu (denormals flushed, freed memory '
-                                'kept), for ours and the peers alike',
-            'date': time.strftime('%Y-%m-%d %H:%M:%S %Z'),
-            'git_commit': subprocess.run(['git', 'rev-parse', '--short', 'HEAD'], cwd=HERE,
-                                         capture_output=True, text=True).stdout.strip()}
 
 
 def main(argv=None) -> int:
@@ -69,6 +47,9 @@ def main(argv=None) -> int:
     configure_cpu(1)
     import core
     results = {'machine': machine(), 'quick': quick}
+    results['machine']['process_settings'] = (
+        'policies.cpu.configure_cpu (denormals flushed, freed memory kept), for ours and the '
+        'peers alike')
 
     def log(text):
         print(text, flush=True)

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Train through ROS 2: sim_bridge (lock-step) + policy_node (explore) + trainer_node, as separate
-# processes. EPISODES (default 300) episodes; the monitor prints each outcome, the trainer its
-# success and crash rate on /diagnostics and /ua2mdc/training. Checkpoints: trainer_checkpoints/.
+# processes, from scratch. EPISODES (default 600) episodes; the monitor prints each outcome, the
+# trainer its success and crash rate on /diagnostics and /ua2mdc/training. Checkpoints go to
+# trainer_checkpoints/, from which a rerun resumes: delete that folder to start afresh.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/ros_env.sh
-EPISODES=${EPISODES:-300}
+EPISODES=${EPISODES:-600}
 "$bin/trainer_node" --ros-args --params-file "$params" &
 trainer=$!
 "$bin/policy_node" --ros-args --params-file "$params" -p mode:=explore -p checkpoint:=none &

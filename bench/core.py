@@ -52,7 +52,8 @@ class _MatmulRecorder(TorchDispatchMode):
         return func(*args, **kwargs)
 
 
-def _median_seconds(fn, reps: int) -> float:
+def median_seconds(fn, reps: int) -> float:
+    """Median seconds of one call of fn, over reps calls after 10 warm-up calls."""
     for _ in range(10):
         fn()
     times = []
@@ -81,12 +82,12 @@ def update_floor(threads: int, n: int = 300) -> dict:
     with recorder:
         agent.train_step()
     reps = max(20, n)
-    floor_s = sum(_median_seconds(lambda: func(*inputs, **kwargs), reps)
+    floor_s = sum(median_seconds(lambda: func(*inputs, **kwargs), reps)
                   for func, inputs, kwargs in recorder.calls)
     # for reference: the rate of the dominant matmul alone (critic hidden layer)
     m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
     a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
-    rate = 2 * m * k * h * h / _median_seconds(lambda: torch.bmm(a, b, out=c), 20 * reps)
+    rate = 2 * m * k * h * h / median_seconds(lambda: torch.bmm(a, b, out=c), 20 * reps)
     update_s = time_updates(agent, n)
     peers = {}
     for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update

@@ -20,25 +20,15 @@ from machine import machine
 ROOT = Path(__file__).resolve().parents[1]
 
 RUN = r'''
-import json, sys, time, torch, numpy as np
-sys.path.insert(0, sys.argv[1])
+import json, sys, torch
+sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + '/bench')
 torch.set_num_threads(1)
 torch.set_flush_denormal(sys.argv[3] == 'flush')
+from core import median_seconds
 from policies.checkpoint import load_resume_state
 agent, _ = load_resume_state(sys.argv[2], 0)
-
-def median_ms(fn, n):
-    for _ in range(10):
-        fn()
-    times = []
-    for _ in range(n):
-        started = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times) * 1e3)
-
-print(json.dumps({'update_ms': median_ms(agent.train_step, 100),
-                  'critic_adam_ms': median_ms(agent.critic_optimizer.step, 100)}))
+print(json.dumps({'update_ms': median_seconds(agent.train_step, 100) * 1e3,
+                  'critic_adam_ms': median_seconds(agent.critic_optimizer.step, 100) * 1e3}))
 '''
 
 

@@ -22,9 +22,9 @@ def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
 
 def records_section(paths) -> list:
     """Before/after records of optimisations (bench/ab_update.py, bench/denormals.py)."""
+    records = [json.loads(path.read_text()) for path in paths]
     rows = []
-    for path in paths:
-        rec = json.loads(path.read_text())
+    for rec in records:
         when = f"{rec['machine']['date']}, {rec['machine']['git_commit']}"
         if rec['kind'] == 'ab_update':
             rows.append(f"| {rec['label']} | `ab_update.py`, {rec['threads']} thread(s), "
@@ -40,10 +40,7 @@ def records_section(paths) -> list:
                         f"{rec['keep']['update_ms']:.2f} ms | {rec['flush']['update_ms']:.2f} ms "
                         f"| {rec['update_speedup']:.2f}x | {when} |")
     out = []
-    for path in paths:
-        rec = json.loads(path.read_text())
-        if rec['kind'] != 'profile':
-            continue
+    for rec in (r for r in records if r['kind'] == 'profile'):
         out += [f"## Profile of one {rec['algorithm']} update (`profile_update.py`, "
                 f"torch.profiler, 1 thread, {rec['updates']} updates; {rec['machine']['date']}, "
                 f"{rec['machine']['git_commit']})", '',
@@ -57,7 +54,7 @@ def records_section(paths) -> list:
         return out
     return out + [
         '## 6. Optimisation records (before / after, side by side on this machine)', '',
-        f'From `bench/records/` ({len(rows)} files), one row each.', '',
+        'One row per before/after record in `bench/records/`.', '',
         '| change | measured with | before | after | speedup | when, commit |',
         '|---|---|---|---|---|---|'] + rows + ['']
 

@@ -131,5 +131,5 @@ class TrainerPacing:
 
     def give_up_waiting(self) -> None:
         """The trainer went silent: count everything sent so far as learned."""
-        self.anchor = (self.reported or 0) - self.sent
         self.reported = self.reported or 0
+        self.anchor = self.reported - self.sent

@@ -8,6 +8,7 @@ alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ro
 import sys
 import time
 
+import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -63,7 +64,6 @@ class PolicyNode(Node):
                                         'command published when input stops',
                                         read_only=True)
 
-        import torch
         configure_cpu(1)
         torch.manual_seed(seed)
         agent, version, source = load_policy(checkpoint, algorithm, obs_dim, action_low,

@@ -3,7 +3,8 @@
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace.
 Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, SHA-256 framed),
 /ua2mdc/training (Float32MultiArray of training statistics), /diagnostics, and
-/ua2mdc/learned (UInt64: transitions whose updates are done, for a vehicle that paces itself).
+/ua2mdc/learned (UInt64: transitions received by this process whose updates are done, for a
+vehicle that paces itself).
 Checkpoints go to checkpoint_dir atomically; on restart the run resumes from resume.pt there.
 """
 

@@ -1,7 +1,7 @@
-"""A/B timing of one UA2-MDC update between two checkouts, in alternating subprocesses.
+"""A/B timing of one update between two checkouts, in alternating subprocesses.
 
-    python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--threads 1] [--rounds 4]
-        [--old-settings default|tuned] [--new-settings default|tuned]
+    python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]
+        [--threads 1] [--rounds 4] [--old-settings default|tuned] [--new-settings default|tuned]
         [--label "what changed" --output bench/records/NAME.json]
 
 Prints the median update time (ms) of each; used for the before/after rows of RESULTS.md.
@@ -29,7 +29,7 @@ if sys.argv[3]:
     spec.loader.exec_module(cpu)
     cpu.configure_cpu(int(sys.argv[2]))
 import core
-agent = core.filled_agent()
+agent = core.filled_agent(sys.argv[4])
 for _ in range(30):
     agent.train_step()
 times = []
@@ -45,6 +45,7 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('old')
     parser.add_argument('new')
+    parser.add_argument('--algorithm', default='ua2mdc', choices=('ua2mdc', 'td3', 'ddpg'))
     parser.add_argument('--threads', type=int, default=1)
     parser.add_argument('--rounds', type=int, default=4)
     parser.add_argument('--old-settings', choices=('default', 'tuned'), default='default')
@@ -59,14 +60,15 @@ def main() -> int:
         order = (('old', args.old), ('new', args.new))
         for name, path in (order if r % 2 == 0 else order[::-1]):
             out = subprocess.run([sys.executable, '-c', RUN, path, str(args.threads),
-                                  settings[name]],
+                                  settings[name], args.algorithm],
                                  capture_output=True, text=True, check=True)
             times[name].append(float(out.stdout.split()[-1]))
     old, new = statistics.median(times['old']), statistics.median(times['new'])
     print(f'threads {args.threads}: old {old:.2f} ms, new {new:.2f} ms per update '
           f'({old / new:.2f}x); rounds {times}')
     if args.output:
-        record = {'kind': 'ab_update', 'label': args.label, 'threads': args.threads,
+        record = {'kind': 'ab_update', 'label': args.label, 'algorithm': args.algorithm,
+                  'threads': args.threads,
                   'old_settings': args.old_settings, 'new_settings': args.new_settings,
                   'before_ms': old, 'after_ms': new, 'speedup': old / new, 'rounds': times,
                   'machine': machine()}

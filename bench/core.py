@@ -73,6 +73,8 @@ def update_floor(threads: int, n: int = 300) -> dict:
     agent = filled_agent()
     for _ in range(20):
         agent.train_step()
+    # timed first, as training runs it: the recordings below hold copies of every matmul input
+    update_s = time_updates(agent, n)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step()
@@ -88,7 +90,6 @@ def update_floor(threads: int, n: int = 300) -> dict:
     m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
     a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
     rate = 2 * m * k * h * h / median_seconds(lambda: torch.bmm(a, b, out=c), 20 * reps)
-    update_s = time_updates(agent, n)
     peers = {}
     for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update
         other = filled_agent(algorithm, transitions=300)

@@ -32,9 +32,17 @@ class DecisionDiagnostics(NamedTuple):
     ucb_lambda: float         # lambda in force
 
 
-def soft_update(target: nn.Module, online: nn.Module, tau: float) -> None:
-    """phi' <- (1 - tau) phi' + tau phi, in place over all parameters at once."""
-    torch._foreach_lerp_(list(target.parameters()), list(online.parameters()), tau)
+class SoftUpdate:
+    """phi' <- (1 - tau) phi' + tau phi for a target network, in place over all its parameters
+    in one call (the parameter lists are collected once, not at every update)."""
+
+    def __init__(self, target: nn.Module, online: nn.Module):
+        self.target = list(target.parameters())
+        self.online = list(online.parameters())
+
+    @torch.no_grad()
+    def __call__(self, tau: float) -> None:
+        torch._foreach_lerp_(self.target, self.online, tau)
 
 
 def make_target(network: nn.Module, copy_of: nn.Module) -> nn.Module:
@@ -84,6 +92,13 @@ class OffPolicyAgent:
         raise NotImplementedError
 
     # -- shared behaviour --------------------------------------------------------------------
+    def prepare_updates(self) -> None:
+        """Called once the networks exist: the soft target updates and the actor's parameter
+        list (the actor loss back-propagates into these only)."""
+        self.critic_soft_update = SoftUpdate(self.critic_target, self.critic)
+        self.actor_soft_update = SoftUpdate(self.actor_target, self.actor)
+        self.actor_parameters = list(self.actor.parameters())
+
     def store(self, transition: Transition) -> None:
         obs = self.check_obs(transition.obs, 'obs')
         next_obs = self.check_obs(transition.next_obs, 'next_obs')

@@ -36,7 +36,7 @@ class NoisyLinear(nn.Module):
     def scaled_noise(shape: Sequence[int]) -> torch.Tensor:
         """f(eps) = sign(eps) sqrt(|eps|), eps ~ N(0, 1)."""
         eps = torch.randn(*shape)
-        return eps.sign() * eps.abs().sqrt()
+        return torch.copysign(eps.abs().sqrt_(), eps)  # = sign(eps) sqrt(|eps|), in 3 ops
 
     def forward(
         self, x: torch.Tensor, eps_in: Optional[torch.Tensor], eps_out: Optional[torch.Tensor]

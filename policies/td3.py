@@ -6,8 +6,7 @@ from typing import Dict, Sequence, Tuple
 import numpy as np
 import torch
 
-from policies.agent import (DecisionDiagnostics, OffPolicyAgent, make_adam, make_target,
-                            soft_update)
+from policies.agent import DecisionDiagnostics, OffPolicyAgent, make_adam, make_target
 from policies.buffer import ReplaySamples
 from policies.config import TD3Config
 from policies.networks import Actor, EnsembleCritic
@@ -29,6 +28,7 @@ class TD3(OffPolicyAgent):
             self.critic)
         self.actor_optimizer = make_adam(self.actor, c.actor_lr)
         self.critic_optimizer = make_adam(self.critic, c.critic_lr)
+        self.prepare_updates()
         self.action_rng = rng_for(seed, 'exploration')
         self._last_actor_loss = float('nan')
 
@@ -61,16 +61,14 @@ class TD3(OffPolicyAgent):
         self.num_updates += 1
 
         if self.num_updates % c.policy_delay == 0:
-            self.critic.requires_grad_(False)
-            # the actor ascends the first critic, Q_1(s, mu(s))
+            # targets move every policy_delay updates; the critic's while it is still in cache
+            self.critic_soft_update(c.tau)
+            # the actor ascends the first critic, Q_1(s, mu(s)); gradients for the actor only
             actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
-            actor_loss.backward()
+            actor_loss.backward(inputs=self.actor_parameters)
             self.actor_optimizer.step()
-            self.critic.requires_grad_(True)
-            with torch.no_grad():
-                soft_update(self.critic_target, self.critic, c.tau)
-                soft_update(self.actor_target, self.actor, c.tau)
+            self.actor_soft_update(c.tau)
             self._last_actor_loss = actor_loss.item()
         return {
             'losses/critic': critic_loss.item() / c.num_critics,

@@ -16,8 +16,7 @@ from typing import Dict, Sequence, Tuple
 import numpy as np
 import torch
 
-from policies.agent import (DecisionDiagnostics, OffPolicyAgent, make_adam, make_target,
-                            soft_update)
+from policies.agent import DecisionDiagnostics, OffPolicyAgent, make_adam, make_target
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
 from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
@@ -42,6 +41,7 @@ class UA2MDC(OffPolicyAgent):
                            c.num_quantiles), self.critic)
         self.actor_optimizer = make_adam(self.actor, c.actor_lr)
         self.critic_optimizer = make_adam(self.critic, c.critic_lr)
+        self.prepare_updates()
         self.tau_hat = quantile_midpoints(c.num_quantiles)
 
     def networks(self):
@@ -71,21 +71,19 @@ class UA2MDC(OffPolicyAgent):
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         self.critic_optimizer.step()
+        # soft target update phi' <- (1 - tau) phi' + tau phi while phi is still in cache; the
+        # actor update below reads neither
+        self.critic_soft_update(c.tau)
 
         # ---- actor: ascend the mean over critics of CVaR_alpha, eq. (8) --------------------
-        self.critic.requires_grad_(False)  # no critic weight gradients are needed here
         action = self.actor(batch.obs)                                           # mu_theta~(s)
         cvar = cvar_from_quantiles(self.critic(batch.obs, action), c.cvar_alpha)  # (M, K)
         actor_loss = -cvar.mean()
         self.actor_optimizer.zero_grad(set_to_none=True)
-        actor_loss.backward()
+        # gradients for the actor's parameters only: the critic's weight gradients are skipped
+        actor_loss.backward(inputs=self.actor_parameters)
         self.actor_optimizer.step()
-        self.critic.requires_grad_(True)
-
-        # ---- soft target updates ------------------------------------------------------------
-        with torch.no_grad():
-            soft_update(self.critic_target, self.critic, c.tau)
-            soft_update(self.actor_target, self.actor, c.tau)
+        self.actor_soft_update(c.tau)                                            # theta~'
         self.num_updates += 1
         return {
             'losses/critic': critic_loss.item() / m,

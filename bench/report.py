@@ -27,7 +27,8 @@ def records_section(paths) -> list:
     for rec in records:
         when = f"{rec['machine']['date']}, {rec['machine']['git_commit']}"
         if rec['kind'] == 'ab_update':
-            rows.append(f"| {rec['label']} | `ab_update.py`, {rec['threads']} thread(s), "
+            rows.append(f"| {rec['label']} | `ab_update.py` {rec.get('algorithm', 'ua2mdc')}, "
+                        f"{rec['threads']} thread(s), "
                         f"{len(rec['rounds']['old'])} alternating rounds; settings "
                         f"{rec['old_settings']} / {rec['new_settings']} | "
                         f"{rec['before_ms']:.2f} ms | {rec['after_ms']:.2f} ms | "
@@ -50,6 +51,8 @@ def records_section(paths) -> list:
         out += [f"| {g} | {v['ms_per_update']:.2f} | {v['share']:.0%} |"
                 for g, v in rec['groups'].items()]
         out += ['']
+    for rec in (r for r in records if r['kind'] == 'alternatives'):
+        out += alternatives_table(rec)
     if not rows:
         return out
     return out + [
@@ -57,6 +60,36 @@ def records_section(paths) -> list:
         'One row per before/after record in `bench/records/`.', '',
         '| change | measured with | before | after | speedup | when, commit |',
         '|---|---|---|---|---|---|'] + rows + ['']
+
+
+ALTERNATIVES = {
+    'critic_backward': ('hand-written backward for the critic ensemble (one autograd.Function '
+                        'over one flat parameter) vs autograd through the module', 'critic step '
+                        '(forward, loss, backward, Adam), 2x256, batch 128'),
+    'critic_backward_tiny': ('the same, at tiny sizes (only per-op overhead left)',
+                             'critic step, 2x8, batch 4'),
+    'flat_adam': ('fused Adam over one flat parameter (with the copy gathering the per-layer '
+                  'gradients) vs over the per-layer tensors', "the critic's optimiser step"),
+    'compiled_actor_loss': ('torch.compile of the actor loss (noisy actor, critics, CVaR) vs '
+                            'eager', 'actor loss forward and backward'),
+    'compiled_target': ('torch.compile of the no-grad target path vs eager',
+                        'target actor, target critics, r + gamma (1 - d) Z\''),
+}
+
+
+def alternatives_table(rec: dict) -> list:
+    """Tried and not adopted (bench/alternatives.py): the adopted way against the alternative."""
+    out = [f"## Tried and not adopted (`alternatives.py`, {rec['threads']} thread, "
+           f"{rec['machine']['date']}, {rec['machine']['git_commit']})", '',
+           'Each pair timed in one process, alternating rounds; a ratio above 1 means the '
+           'alternative is slower.', '',
+           '| alternative | timed | adopted ms | alternative ms | alternative / adopted |',
+           '|---|---|---|---|---|']
+    for name, row in rec['rows'].items():
+        what, timed = ALTERNATIVES.get(name, (name, ''))
+        out.append(f"| {what} | {timed} | {row['adopted_ms']:.3f} | {row['alternative_ms']:.3f} "
+                   f"| {row['alternative_over_adopted']:.2f} |")
+    return out + ['']
 
 
 def render(r: dict) -> str:

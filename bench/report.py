@@ -53,6 +53,16 @@ def records_section(paths) -> list:
         out += ['']
     for rec in (r for r in records if r['kind'] == 'alternatives'):
         out += alternatives_table(rec)
+    for rec in (r for r in records if r['kind'] == 'cache_effect'):
+        out += [f"## Inside the update against alone (`cache_effect.py`, {rec['algorithm']}, "
+                f"{rec['threads']} thread, {rec['updates']} updates; {rec['machine']['date']}, "
+                f"{rec['machine']['git_commit']})", '',
+                '| piece | calls per update | inside the update ms | alone, warm ms | '
+                'inside / alone |', '|---|---|---|---|---|']
+        out += [f"| {name} | {row['calls_per_update']:g} | {row['inside_update_ms']:.3f} | "
+                f"{row['alone_ms']:.3f} | {row['inside_over_alone']:.2f} |"
+                for name, row in rec['rows'].items()]
+        out += ['']
     if not rows:
         return out
     return out + [

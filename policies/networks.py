@@ -135,10 +135,7 @@ class EnsembleLinear(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x: (B, in), shared by all members, or (E, B, in) -> (E, B, out)."""
         if x.dim() == 2:
-            # one (B, in) @ (in, E * out) matmul instead of E broadcast copies of x
-            e, n_in, n_out = self.weight.shape
-            flat = torch.mm(x, self.weight.transpose(0, 1).reshape(n_in, e * n_out))
-            return flat.view(-1, e, n_out).transpose(0, 1) + self.bias
+            x = x.expand(self.weight.shape[0], -1, -1)  # a broadcast view, not E copies
         return torch.baddbmm(self.bias, x, self.weight)
 
 

@@ -46,10 +46,19 @@ class _MatmulRecorder(TorchDispatchMode):
     def __torch_dispatch__(self, func, types, args=(), kwargs=None):
         kwargs = kwargs or {}
         if func.overloadpacket.__name__ in MATMULS:
-            inputs = [torch.empty_strided(a.shape, a.stride()).copy_(a)
-                      if isinstance(a, torch.Tensor) else a for a in args]
+            inputs = [_copy_keeping_layout(a) if isinstance(a, torch.Tensor) else a
+                      for a in args]
             self.calls.append((func, inputs, dict(kwargs)))
         return func(*args, **kwargs)
+
+
+def _copy_keeping_layout(a: torch.Tensor) -> torch.Tensor:
+    """A copy of a with a's strides; a broadcast (stride-0) view stays a broadcast view."""
+    broadcast = [size > 1 and stride == 0 for size, stride in zip(a.shape, a.stride())]
+    if any(broadcast):
+        viewed = a[tuple(slice(0, 1) if b else slice(None) for b in broadcast)]
+        return _copy_keeping_layout(viewed).expand(a.shape)
+    return torch.empty_strided(a.shape, a.stride(), dtype=a.dtype).copy_(a)
 
 
 def median_seconds(fn, reps: int) -> float:

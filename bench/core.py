@@ -73,17 +73,19 @@ def median_seconds(fn, reps: int) -> float:
     return float(np.median(times))
 
 
-def update_floor(threads: int, n: int = 300) -> dict:
+def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
     """The floor of one UA2-MDC update: its matmuls alone, each timed by itself at the very
     shapes and memory layouts the update gives it (inputs recorded from a real update), summed.
     FLOPs come from torch's flop counter; everything that is not a matmul (elementwise work,
-    Adam, the loss, autograd) is what the measured update spends above this floor."""
+    Adam, the loss, autograd) is what the measured update spends above this floor.
+
+    The update and the floor are timed in alternating rounds and the ratio is the median of
+    the rounds' ratios, so that a slow spell of the machine lands on both sides of one round
+    (as the throughput pairs do) rather than on one side of the ratio."""
     torch.set_num_threads(threads)
     agent = filled_agent()
     for _ in range(20):
         agent.train_step()
-    # timed first, as training runs it: the recordings below hold copies of every matmul input
-    update_s = time_updates(agent, n)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step()
@@ -93,8 +95,13 @@ def update_floor(threads: int, n: int = 300) -> dict:
     with recorder:
         agent.train_step()
     reps = max(20, n)
-    floor_s = sum(median_seconds(lambda: func(*inputs, **kwargs), reps)
-                  for func, inputs, kwargs in recorder.calls)
+    update_times, floor_times = [], []
+    for _ in range(rounds):
+        update_times.append(time_updates(agent, n))
+        floor_times.append(sum(median_seconds(lambda: func(*inputs, **kwargs), reps)
+                               for func, inputs, kwargs in recorder.calls))
+    update_s, floor_s = float(np.median(update_times)), float(np.median(floor_times))
+    ratio = float(np.median([u / f for u, f in zip(update_times, floor_times)]))
     # for reference: the rate of the dominant matmul alone (critic hidden layer)
     m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
     a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
@@ -113,7 +120,9 @@ def update_floor(threads: int, n: int = 300) -> dict:
             'baseline_flops_per_update': peers, 'matmul_calls': len(recorder.calls),
             'dominant_matmul_gflops': rate / 1e9, 'dominant_rate_floor_ms': flops / rate * 1e3,
             'floor_ms': floor_s * 1e3, 'floor_gflops': flops / floor_s / 1e9,
-            'update_ms': update_s * 1e3, 'update_over_floor': update_s / floor_s}
+            'update_ms': update_s * 1e3, 'update_over_floor': ratio,
+            'rounds': {'update_ms': [t * 1e3 for t in update_times],
+                       'floor_ms': [t * 1e3 for t in floor_times]}}
 
 
 def decision_latency(threads: int, n: int = 5000) -> dict:

@@ -130,16 +130,20 @@ def render(r: dict) -> str:
         out.append('')
     out += ['## 2. The floor of one UA2-MDC update', '',
             'Floor: every matmul of one update (recorded from a real update: its shapes, strides '
-            'and data) timed alone and summed. For reference, the FLOPs over the rate of the '
-            'dominant matmul alone (bmm 5x128x256 @ 5x256x256) give a lower figure.', '',
+            'and data) timed alone and summed. The update (median of 300) and the floor are '
+            'timed in alternating rounds; the ratio is the median of the rounds\' ratios, with '
+            'their range. For reference, the FLOPs over the rate of the dominant matmul alone '
+            '(bmm 5x128x256 @ 5x256x256) give a lower figure.', '',
             '| threads | FLOPs / update | matmuls | floor ms (GFLOP/s) | dominant-rate floor ms '
-            '(GFLOP/s) | measured ms | measured / floor | target <= 2 |',
+            '(GFLOP/s) | measured ms | measured / floor (rounds) | target <= 2 |',
             '|---|---|---|---|---|---|---|---|']
     for f in r['floor']:
+        rounds = [u / fl for u, fl in zip(f['rounds']['update_ms'], f['rounds']['floor_ms'])]
         out.append(f"| {f['threads']} | {f['flops_per_update'] / 1e6:.0f} M | "
                    f"{f['matmul_calls']} | {f['floor_ms']:.2f} ({f['floor_gflops']:.0f}) | "
                    f"{f['dominant_rate_floor_ms']:.2f} ({f['dominant_matmul_gflops']:.0f}) | "
-                   f"{f['update_ms']:.2f} | {f['update_over_floor']:.2f} | "
+                   f"{f['update_ms']:.2f} | {f['update_over_floor']:.2f} ({len(rounds)} rounds: "
+                   f"{min(rounds):.2f}-{max(rounds):.2f}) | "
                    f"{verdict(f['update_over_floor'], 2.0, False)} |")
     peers = r['floor'][0].get('baseline_flops_per_update', {})
     if peers:

@@ -73,6 +73,14 @@ def median_seconds(fn, reps: int) -> float:
     return float(np.median(times))
 
 
+def dominant_matmul_rate(threads: int, reps: int = 2000) -> float:
+    """FLOP/s of the update's dominant matmul, the critics' hidden layer (5x128x256 @
+    5x256x256), alone; also the bench's gauge of how fast the machine is running."""
+    torch.set_num_threads(threads)
+    a, b, c = torch.randn(5, 128, 256), torch.randn(5, 256, 256), torch.empty(5, 128, 256)
+    return 2 * 5 * 128 * 256 * 256 / median_seconds(lambda: torch.bmm(a, b, out=c), reps)
+
+
 def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
     """The floor of one UA2-MDC update: its matmuls alone, each timed by itself at the very
     shapes and memory layouts the update gives it (inputs recorded from a real update), summed.
@@ -102,10 +110,7 @@ def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
                                for func, inputs, kwargs in recorder.calls))
     update_s, floor_s = float(np.median(update_times)), float(np.median(floor_times))
     ratio = float(np.median([u / f for u, f in zip(update_times, floor_times)]))
-    # for reference: the rate of the dominant matmul alone (critic hidden layer)
-    m, k, h = agent.config.num_critics, agent.config.batch_size, agent.config.hidden_sizes[0]
-    a, b, c = torch.randn(m, k, h), torch.randn(m, h, h), torch.empty(m, k, h)
-    rate = 2 * m * k * h * h / median_seconds(lambda: torch.bmm(a, b, out=c), 20 * reps)
+    rate = dominant_matmul_rate(threads, 20 * reps)  # for reference
     peers = {}
     for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update
         other = filled_agent(algorithm, transitions=300)

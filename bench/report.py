@@ -109,6 +109,12 @@ def render(r: dict) -> str:
            f"OMP_NUM_THREADS={m['omp_num_threads']}; run {m['date']} at commit "
            f"{m['git_commit']}. Regenerate: `python bench/run_all.py` (numbers), "
            '`python bench/report.py` (this file from `bench/results.json`).', '']
+    gauge = r.get('machine_gauge_gflops')
+    if gauge:
+        out += [f"Machine speed gauge (the critics' hidden-layer matmul alone, 1 thread): "
+                f"{gauge['start']:.0f} GFLOP/s at the start of the run, {gauge['end']:.0f} at "
+                'the end. This virtual machine drifts; a gauge well below the 150-170 of quiet runs marks '
+                'a slow spell, during which memory-bound work slows more than matmuls.', '']
     if r.get('quick'):
         out += ['**Quick smoke run: the numbers below are not measurements to rely on.**', '']
     if 'training' in r:

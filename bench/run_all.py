@@ -55,6 +55,8 @@ def main(argv=None) -> int:
         print(text, flush=True)
 
     log(f"machine: {results['machine']}")
+    # the machine's speed at the start and the end of the run: a slow spell shows here
+    results['machine_gauge_gflops'] = {'start': core.dominant_matmul_rate(1) / 1e9}
     results['floor'] = [core.update_floor(t, n=20 if quick else 300) for t in args.threads]
     log(f"floor: {results['floor']}")
     results['decision'] = [core.decision_latency(t, n=200 if quick else 5000)
@@ -91,6 +93,7 @@ def main(argv=None) -> int:
                 log(f'ros: {ros}')
             finally:
                 bench.close()
+    results['machine_gauge_gflops']['end'] = core.dominant_matmul_rate(1) / 1e9
     args.output.write_text(json.dumps(results, indent=1) + '\n')
     import report
     markdown = args.output.with_name('RESULTS.md')

@@ -113,8 +113,9 @@ def render(r: dict) -> str:
     if gauge:
         out += [f"Machine speed gauge (the critics' hidden-layer matmul alone, 1 thread): "
                 f"{gauge['start']:.0f} GFLOP/s at the start of the run, {gauge['end']:.0f} at "
-                'the end. This virtual machine drifts; a gauge well below the 150-170 of quiet runs marks '
-                'a slow spell, during which memory-bound work slows more than matmuls.', '']
+                'the end. This virtual machine drifts; a gauge well below the 150-170 of quiet '
+                'runs marks a slow spell, during which memory-bound work slows more than '
+                'matmuls.', '']
     if r.get('quick'):
         out += ['**Quick smoke run: the numbers below are not measurements to rely on.**', '']
     if 'training' in r:

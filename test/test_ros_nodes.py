@@ -127,7 +127,10 @@ def test_lockstep_episode_every_observation_answered(processes, ros_domain):
     assert len(ends) == 1 and ends[0]['outcome'] in OUTCOMES
     assert ends[0]['fallbacks'] == 0            # every observation got its command in time
     assert ends[0]['steps'] >= 10
-    assert len(observations) >= 10 and len(uncertainty) >= 10
+    # the probe is a late third party: DDS may match it to the two nodes only after their first
+    # messages have gone (the nodes' own matching is what fallbacks == 0 checks), so it must
+    # see the topics flowing, not every message
+    assert observations and uncertainty
     for msg in uncertainty:
         layout, data = from_multiarray(msg)
         assert [label for label, _ in layout] == list(UNCERTAINTY_LABELS)

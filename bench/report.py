@@ -102,6 +102,15 @@ def alternatives_table(rec: dict) -> list:
     return out + ['']
 
 
+def in_node(round_trips: dict) -> str:
+    """The part of a round trip spent inside policy_node, where the run measured it."""
+    node = round_trips.get('in_node')
+    if not node:
+        return ''
+    return (f" (inside policy_node, last {node['in_node_samples']:.0f}: p50 "
+            f"{node['in_node_ms_p50']:.2f} / p99 {node['in_node_ms_p99']:.2f} ms)")
+
+
 def render(r: dict) -> str:
     m = r['machine']
     out = ['# Benchmarks', '',
@@ -169,10 +178,11 @@ def render(r: dict) -> str:
         ratio = ros['training']['updates_per_s'] / ros['in_process_ua2mdc_steps_per_s']
         out += ['', '## 4. The ROS loop (separate processes, loopback, Fast DDS)', '',
                 '| measurement | p50 | p99 / max | target | |', '|---|---|---|---|---|',
-                f"| observation -> command, lock-step at full speed | "
+                f"| observation -> command, lock-step at full speed{in_node(ros['lockstep'])} | "
                 f"{ros['lockstep']['p50_ms']:.2f} ms | {ros['lockstep']['p99_ms']:.2f} ms | "
                 f"p99 <= 5 ms | {verdict(ros['lockstep']['p99_ms'], 5.0, False)} |",
-                f"| observation -> command at 50 Hz | {ros['50hz']['p50_ms']:.2f} ms | "
+                f"| observation -> command at 50 Hz{in_node(ros['50hz'])} | "
+                f"{ros['50hz']['p50_ms']:.2f} ms | "
                 f"{ros['50hz']['p99_ms']:.2f} ms | p99 <= 5 ms | "
                 f"{verdict(ros['50hz']['p99_ms'], 5.0, False)} |",
                 f"| weights ({ros['weights']['bytes'] / 1e6:.1f} MB) trainer -> first decision "

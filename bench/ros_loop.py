@@ -91,7 +91,26 @@ class RosBench:
         self.node.destroy_publisher(pub)
         ms = np.array(times) * 1e3
         return {'round_trips': count, 'rate_hz': rate_hz or 'lockstep',
-                'p50_ms': float(np.percentile(ms, 50)), 'p99_ms': float(np.percentile(ms, 99))}
+                'p50_ms': float(np.percentile(ms, 50)), 'p99_ms': float(np.percentile(ms, 99)),
+                'in_node': self.policy_in_node_latency()}
+
+    def policy_in_node_latency(self) -> dict:
+        """policy_node's own observation -> command time over its last 500 observations, from
+        its next /diagnostics message (nothing is sent meanwhile, so the window is this run)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        found = {}
+
+        def on_diagnostics(msg):
+            for status in msg.status:
+                values = {kv.key: kv.value for kv in status.values}
+                if 'policy_node' in status.name and 'in_node_ms_p99' in values:
+                    found.update({k: float(values[k]) for k in
+                                  ('in_node_ms_p50', 'in_node_ms_p99', 'in_node_samples')})
+
+        sub = self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diagnostics, 10)
+        self.spin_until(lambda: bool(found), 5)
+        self.node.destroy_subscription(sub)
+        return found
 
     def weight_shipping(self, repeats: int = 10) -> dict:
         """Publish a full UA2-MDC weight set (what trainer_node ships) and time until the

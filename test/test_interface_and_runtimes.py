@@ -10,7 +10,7 @@ from sim_bridge.bridge import LanderBridge, TrainerPacing
 from ua2mdc_ros.interface import (InterfaceError, decode_segments, decode_transition,
                                   decode_vector, encode_segments, encode_transition,
                                   frame_weights, parse_episode_event, unframe_weights)
-from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime
+from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
@@ -106,6 +106,17 @@ def test_policy_runtime_settings_and_hot_swap():
     with pytest.raises(ValueError):
         runtime.adopt(to_bytes(checkpoint_dict(other, {'weights_version': 9})))
     assert runtime.weights_version == 7
+
+
+def test_in_node_latency_window_keeps_the_last_samples_and_reports_percentiles():
+    window = LatencyWindow(size=3)
+    assert window.summary() == {}
+    for seconds in (0.100, 0.001, 0.002, 0.003):  # the first falls out of the window
+        window.record(seconds)
+    summary = window.summary()
+    assert summary['in_node_samples'] == 3
+    assert summary['in_node_ms_p50'] == pytest.approx(2.0)          # middle of 1, 2, 3 ms
+    assert summary['in_node_ms_p99'] == pytest.approx(2.0 + 0.98)   # 98 % of the way 2 -> 3
 
 
 def test_policy_health_levels():

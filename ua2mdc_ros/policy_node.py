@@ -20,7 +20,8 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceErr
                                   unframe_weights)
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare,
                                      diagnostic_array, run_node)
-from ua2mdc_ros.policy_runtime import MODES, DecisionSettings, PolicyRuntime, load_policy
+from ua2mdc_ros.policy_runtime import (MODES, DecisionSettings, LatencyWindow, PolicyRuntime,
+                                       load_policy)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 
@@ -84,11 +85,13 @@ class PolicyNode(Node):
         self.create_timer(min(0.5, self.input_timeout / 2), self.on_watchdog)
         self.create_timer(1.0, self.publish_diagnostics)
         self.fallback_sent = False
+        self.in_node_latency = LatencyWindow()
         self.get_logger().info(f'policy: {source}, weights version {version}, '
                                f'{agent.parameter_count():,} parameters, mode {settings.mode}')
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:
+        started = time.perf_counter()
         try:
             observation = decode_vector(*from_multiarray(msg), OBSERVATION_LABEL)
         except InterfaceError as error:
@@ -103,6 +106,7 @@ class PolicyNode(Node):
         self.fallback_sent = False
         self.command_pub.publish(to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, command)])))
+        self.in_node_latency.record(time.perf_counter() - started)
         self.uncertainty_pub.publish(to_float32_multiarray(*encode_uncertainty(
             diagnostics, self.runtime.weights_version, self.runtime.settings.explore)))
 
@@ -149,6 +153,7 @@ class PolicyNode(Node):
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
                   'mode': self.runtime.settings.mode}
+        values.update(self.in_node_latency.summary())
         if d is not None:
             values.update(d._asdict())
         self.diagnostics_pub.publish(

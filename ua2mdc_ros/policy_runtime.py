@@ -1,5 +1,6 @@
 """The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health."""
 
+import collections
 import dataclasses
 import math
 import time
@@ -86,6 +87,25 @@ def check_vehicle(agent: OffPolicyAgent, obs_dim: int, action_low, action_high) 
             f'policy is for {agent.obs_dim} observations and actions in '
             f'{agent.action_low}..{agent.action_high}; this vehicle declares {obs_dim} and '
             f'{list(action_low)}..{list(action_high)}')
+
+
+class LatencyWindow:
+    """The last `size` observation-to-command times inside the node, for the p50 / p99 that
+    the diagnostics report (what the node itself adds to a vehicle's control loop)."""
+
+    def __init__(self, size: int = 500):
+        self.samples = collections.deque(maxlen=size)
+
+    def record(self, seconds: float) -> None:
+        self.samples.append(seconds)
+
+    def summary(self) -> dict:
+        if not self.samples:
+            return {}
+        ms = np.array(self.samples) * 1e3
+        return {'in_node_ms_p50': float(np.percentile(ms, 50)),
+                'in_node_ms_p99': float(np.percentile(ms, 99)),
+                'in_node_samples': len(ms)}
 
 
 class PolicyRuntime:

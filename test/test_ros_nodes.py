@@ -108,7 +108,7 @@ def test_executables_are_where_ros2_run_looks():
         assert os.access(folder / exe, os.X_OK), exe
 
 
-def test_lockstep_episode_every_observation_answered(processes, ros_domain):
+def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     node = ros_domain
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
     events, s2 = collect(node, '/lander/episode', String)
@@ -117,20 +117,22 @@ def test_lockstep_episode_every_observation_answered(processes, ros_domain):
     # the episode can be over in a second: let this probe discover the policy's publisher
     # first, so the probe's own discovery is not what the test measures
     assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
-    bridge = processes.start('sim_bridge', '-p', 'episodes:=1', '-p', 'command_timeout_s:=5.0')
-    assert spin_until(node, lambda: s3.get_publisher_count() > 0, 30)
-    assert spin_until(node, lambda: bridge.poll() is not None, 90), processes.log('sim_bridge')
+    # several episodes (seconds in all), so that this probe, a late third party
+    # that DDS may match only after the nodes' first messages have gone, sees most of them
+    episodes = 8
+    bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}',
+                             '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     spin_until(node, lambda: False, 1.0)
     assert bridge.returncode == 0
     ends = [e for e in map(lambda m: __import__('json').loads(m.data), events)
             if e['event'] == 'end']
-    assert len(ends) == 1 and ends[0]['outcome'] in OUTCOMES
-    assert ends[0]['fallbacks'] == 0            # every observation got its command in time
-    assert ends[0]['steps'] >= 10
-    # the probe is a late third party: DDS may match it to the two nodes only after their first
-    # messages have gone (the nodes' own matching is what fallbacks == 0 checks), so it must
-    # see the topics flowing, not every message
-    assert observations and uncertainty
+    assert 1 <= len(ends) <= episodes
+    for end in ends:
+        assert end['outcome'] in OUTCOMES
+        assert end['fallbacks'] == 0            # every observation got its command in time
+        assert end['steps'] >= 10
+    assert len(observations) >= 10 and len(uncertainty) >= 10
     for msg in uncertainty:
         layout, data = from_multiarray(msg)
         assert [label for label, _ in layout] == list(UNCERTAINTY_LABELS)

@@ -153,9 +153,7 @@ def flat_adam(rounds: int) -> dict:
 
 
 def compiled_actor_loss(rounds: int) -> dict:
-    agent = core.filled_agent('ua2mdc')
-    for _ in range(30):
-        agent.train_step()
+    agent = core.filled_agent('ua2mdc', warmup_updates=30)
     batch = agent.buffer.sample(agent.config.batch_size)
     actor_parameters = list(agent.actor.parameters())
 
@@ -173,9 +171,7 @@ def compiled_actor_loss(rounds: int) -> dict:
 
 
 def compiled_target(rounds: int) -> dict:
-    agent = core.filled_agent('ua2mdc')
-    for _ in range(30):
-        agent.train_step()
+    agent = core.filled_agent('ua2mdc', warmup_updates=30)
     batch = agent.buffer.sample(agent.config.batch_size)
     layers = agent.actor_target.layers
     gamma = agent.config.gamma

@@ -34,9 +34,7 @@ def main() -> int:
     parser.add_argument('--output', type=Path)
     args = parser.parse_args()
     configure_cpu(1)
-    agent = core.filled_agent(args.algorithm)
-    for _ in range(30):
-        agent.train_step()
+    agent = core.filled_agent(args.algorithm, warmup_updates=30)
 
     inside, last_call, handles = {}, {}, []
 

@@ -13,24 +13,22 @@ from policies.buffer import ReplayBuffer
 from policies.seeding import rng_for
 
 
-def filled_agent(algorithm='ua2mdc', transitions=2000):
+def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0):
+    """A fresh agent with `transitions` random transitions stored, after `warmup_updates`."""
     seed_everything(0)
     agent = make_agent(algorithm, 8, [-1, -1], [1, 1])
     rng = np.random.default_rng(0)
     for _ in range(transitions):
         agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), rng.normal(),
                                rng.normal(size=8), False, False))
+    for _ in range(warmup_updates):
+        agent.train_step()
     return agent
 
 
 def time_updates(agent, n: int) -> float:
     """Median seconds of one update (sampling included), over n updates."""
-    times = []
-    for _ in range(n):
-        started = time.perf_counter()
-        agent.train_step()
-        times.append(time.perf_counter() - started)
-    return float(np.median(times))
+    return median_seconds(agent.train_step, n, warmup=0)
 
 
 MATMULS = ('mm', 'bmm', 'addmm', 'baddbmm')
@@ -61,9 +59,9 @@ def _copy_keeping_layout(a: torch.Tensor) -> torch.Tensor:
     return torch.empty_strided(a.shape, a.stride(), dtype=a.dtype).copy_(a)
 
 
-def median_seconds(fn, reps: int) -> float:
-    """Median seconds of one call of fn, over reps calls after 10 warm-up calls."""
-    for _ in range(10):
+def median_seconds(fn, reps: int, warmup: int = 10) -> float:
+    """Median seconds of one call of fn, over reps calls after `warmup` warm-up calls."""
+    for _ in range(warmup):
         fn()
     times = []
     for _ in range(reps):
@@ -91,9 +89,7 @@ def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
     the rounds' ratios, so that a slow spell of the machine lands on both sides of one round
     (as the throughput pairs do) rather than on one side of the ratio."""
     torch.set_num_threads(threads)
-    agent = filled_agent()
-    for _ in range(20):
-        agent.train_step()
+    agent = filled_agent(warmup_updates=20)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step()

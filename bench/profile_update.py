@@ -55,9 +55,7 @@ def main() -> int:
     parser.add_argument('--output', type=Path)
     args = parser.parse_args()
     configure_cpu(1)
-    agent = core.filled_agent(args.algorithm)
-    for _ in range(50):
-        agent.train_step()
+    agent = core.filled_agent(args.algorithm, warmup_updates=50)
     update_ms = core.time_updates(agent, 200) * 1e3
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(args.updates):

@@ -149,7 +149,7 @@ def render(r: dict) -> str:
             'and data) timed alone and summed. The update (median of 300) and the floor are '
             'timed in alternating rounds; the ratio is the median of the rounds\' ratios, with '
             'their range. For reference, the FLOPs over the rate of the dominant matmul alone '
-            '(bmm 5x128x256 @ 5x256x256) give a lower figure.', '',
+            '(bmm 5x128x256 @ 5x256x256) give a second figure, usually lower.', '',
             '| threads | FLOPs / update | matmuls | floor ms (GFLOP/s) | dominant-rate floor ms '
             '(GFLOP/s) | measured ms | measured / floor (rounds) | target <= 2 |',
             '|---|---|---|---|---|---|---|---|']

@@ -13,7 +13,9 @@ Each episode ends with an outcome (info['outcome']):
 - 'crashed': the -100 terminal: the hull touched the ground, or |x| >= 1 (out of bounds);
 - 'landed': the lander came to rest (gymnasium's +100 terminal; it wins if both happen);
 - 'timed_out': truncated by the 1000-step limit.
-Success = not crashed and episode return >= 200 (gymnasium's "solved" threshold).
+Success = a landing: outcome 'landed' and episode return >= 200 (gymnasium's "solved"
+threshold). A timed-out episode is never a success, whatever its return: hovering for 1000
+steps is not landing.
 """
 
 from typing import NamedTuple, Optional
@@ -94,7 +96,7 @@ def classify_outcome(terminated: bool, truncated: bool, lander_awake: bool) -> O
 
 
 def is_success(outcome: str, episode_return: float) -> bool:
-    return outcome != 'crashed' and episode_return >= SUCCESS_RETURN
+    return outcome == 'landed' and episode_return >= SUCCESS_RETURN
 
 
 class WindyLunarLander(gym.Wrapper):

@@ -45,8 +45,8 @@ def test_resumed_run_equals_uninterrupted_run(tmp_path):
 
 def test_evaluation_seed_must_differ_from_training_seed(tmp_path):
     out = tmp_path / 'run'
-    train.main(['--algorithm', 'ddpg', '--episodes', '1', '--seed', '1000', '--output-dir',
-                str(out), *SMALL])
+    train.main(['--algorithm', 'ddpg', '--episodes', '1', '--seed',
+                str(evaluate.DEFAULT_EVAL_SEED), '--output-dir', str(out), *SMALL])
     with pytest.raises(SystemExit):
         evaluate.main([str(out / 'final.pt'), '--episodes', '1', '--extreme-episodes', '1'])
 
@@ -55,3 +55,57 @@ def test_hyperparameter_of_another_algorithm_is_refused(tmp_path):
     with pytest.raises(SystemExit):
         train.main(['--algorithm', 'td3', '--num-quantiles', '8', '--episodes', '1',
                     '--output-dir', str(tmp_path)])
+
+
+def test_extreme_row_does_not_depend_on_how_many_variable_episodes_ran(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'ua2mdc', '--episodes', '1', '--output-dir', str(out), *SMALL])
+
+    def extreme_episodes(variable_episodes, name):
+        output = tmp_path / f'{name}.json'
+        evaluate.main([str(out / 'final.pt'), '--episodes', str(variable_episodes),
+                       '--extreme-episodes', '2', '--output', str(output)])
+        return json.loads(output.read_text())['episodes']['extreme']
+    assert extreme_episodes(1, 'one') == extreme_episodes(2, 'two')
+
+
+def test_evaluation_episodes_get_distinct_seeds():
+    seeds = {evaluate.episode_seed(scenario, i)
+             for scenario in (evaluate.DEFAULT_EVAL_SEED, evaluate.DEFAULT_EVAL_SEED + 1)
+             for i in range(500)}
+    assert len(seeds) == 1000 and not seeds & set(range(100))
+
+
+def test_noise_free_actor_alone_is_one_candidate(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'ua2mdc', '--episodes', '1', '--output-dir', str(out), *SMALL])
+    output = tmp_path / 'actor.json'
+    evaluate.main([str(out / 'final.pt'), '--episodes', '1', '--extreme-episodes', '1',
+                   '--num-candidates', '1', '--output', str(output)])
+    result = json.loads(output.read_text())
+    assert result['decision_overrides'] == {'num_candidates': 1}
+    with pytest.raises(SystemExit):
+        evaluate.main([str(out / 'final.pt'), '--episodes', '1', '--num-candidates', '0'])
+
+
+def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
+    import subprocess
+    import sys
+    import torch
+    out = tmp_path / 'run'
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'td3', '--episodes', '500',
+         '--output-dir', str(out), *SMALL], stderr=subprocess.PIPE, text=True)
+    for line in process.stderr:  # the first progress line: an episode is done
+        if line.startswith('episode '):
+            break
+    process.terminate()
+    rest = process.stderr.read()
+    assert process.wait(timeout=60) == 130, rest
+    assert 'stopped after episode' in rest
+    saved = torch.load(out / 'resume.pt', weights_only=True)['run']['episodes']
+    rows = list(csv.DictReader((out / 'episodes.csv').open()))
+    assert 0 < saved == len(rows) < 500
+    train.main(['--algorithm', 'td3', '--episodes', str(saved + 1), '--output-dir', str(out),
+                '--resume', *SMALL])
+    assert len(list(csv.DictReader((out / 'episodes.csv').open()))) == saved + 1

@@ -74,8 +74,9 @@ def test_outcome_rules():
     assert classify_outcome(True, False, lander_awake=False) == 'landed'
     assert classify_outcome(False, True, lander_awake=True) == 'timed_out'
     assert classify_outcome(False, False, lander_awake=True) is None
-    assert is_success('landed', 200.0) and is_success('timed_out', 250.0)
+    assert is_success('landed', 200.0)
     assert not is_success('crashed', 250.0) and not is_success('landed', 199.9)
+    assert not is_success('timed_out', 250.0)  # hovering until the time limit is no landing
 
 
 def test_crash_is_the_minus_100_terminal():

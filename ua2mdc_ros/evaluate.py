@@ -1,11 +1,17 @@
 """`evaluate`: fly a checkpoint through variable and extreme wind; print a Table III/IV table.
 
-    evaluate runs/ua2mdc_seed0/final.pt --episodes 100 --extreme-episodes 100
+    evaluate runs/ua2mdc_seed0/final.pt                  # 500 variable + 500 extreme episodes
+    evaluate runs/ua2mdc_seed0/final.pt --num-candidates 1   # UA2-MDC's noise-free actor alone
 
 The agent acts in deployment mode (UA2-MDC: the noise-free action among the candidates,
 lambda = deploy_lambda; TD3/DDPG: the actor without noise) and does not learn.
-Evaluation env seeds (--seed, default 1000 and 1001 for the two scenarios) must differ from the
-training seed written in the checkpoint.
+
+Evaluation seeds are fixed (5000 for variable wind, 5001 for extreme wind; chosen before the
+five-seed runs, disjoint from every training seed). Each episode i of a scenario gets its own
+seed, derived from (scenario seed, i), for the env, the wind schedule and torch (the candidates'
+parameter noise): episode i meets the same conditions and the same noise whatever ran before
+it, so the extreme row does not depend on how many variable episodes ran first, and two
+policies are compared on the very same episodes.
 """
 
 import argparse
@@ -23,7 +29,14 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 from ua2mdc_ros.progress import EpisodeProgress
 
-DEFAULT_EVAL_SEED = 1000
+DEFAULT_EVAL_SEED = 5000   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
+DEFAULT_EPISODES = 500
+
+
+def episode_seed(scenario_seed: int, episode: int) -> int:
+    """The seed of evaluation episode `episode` of a scenario: independent streams per
+    (scenario seed, episode), never equal to a small training seed in practice."""
+    return int(np.random.SeedSequence([scenario_seed, episode]).generate_state(1)[0])
 
 
 def summarise(records) -> dict:
@@ -48,8 +61,9 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
     progress = EpisodeProgress(episodes, every=25)
     records = []
     for episode in range(episodes):
-        record = run_episode(env, agent, explore=False, learn=False,
-                             seed=seed if episode == 0 else None,
+        this_seed = episode_seed(seed, episode)
+        torch.manual_seed(this_seed)  # the candidates' noise of this episode, and only it
+        record = run_episode(env, agent, explore=False, learn=False, seed=this_seed,
                              decision_overrides=decision_overrides)
         records.append(record)
         progress.update(record)
@@ -73,14 +87,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='evaluate', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('checkpoint', type=Path)
-    parser.add_argument('--episodes', type=int, default=100, help='variable-wind episodes')
-    parser.add_argument('--extreme-episodes', type=int, default=100,
+    parser.add_argument('--episodes', type=int, default=DEFAULT_EPISODES,
+                        help='variable-wind episodes')
+    parser.add_argument('--extreme-episodes', type=int, default=DEFAULT_EPISODES,
                         help='extreme-wind episodes (wind 20, turbulence 2)')
     parser.add_argument('--seed', type=int, default=DEFAULT_EVAL_SEED,
                         help='env seed of the variable scenario; the extreme one uses seed + 1')
     parser.add_argument('--alpha', type=float, default=None, help='CVaR level for decisions')
     parser.add_argument('--deploy-lambda', type=float, default=None,
                         help='lambda for decisions (UA2-MDC; default: the checkpoint\'s)')
+    parser.add_argument('--num-candidates', type=int, default=None,
+                        help='candidates per decision (UA2-MDC; 1: the noise-free actor alone)')
     parser.add_argument('--output', type=Path, default=None,
                         help='JSON file (default: evaluation.json beside the checkpoint)')
     parser.add_argument('--torch-threads', type=int, default=1)
@@ -95,13 +112,18 @@ def main(argv=None) -> int:
     if training_seed is not None and training_seed in (args.seed, args.seed + 1):
         raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1) must differ from the '
                          f'training seed {training_seed}')
-    torch.manual_seed(args.seed)
     agent = agent_from_checkpoint(checkpoint, seed=args.seed)
     overrides = {}
     if args.alpha is not None:
         overrides['alpha'] = args.alpha
     if args.deploy_lambda is not None:
         overrides['ucb_lambda'] = args.deploy_lambda
+    if args.num_candidates is not None:
+        if checkpoint['algorithm'] != 'ua2mdc':
+            raise SystemExit('evaluate: --num-candidates applies to ua2mdc checkpoints only')
+        if args.num_candidates < 1:
+            raise SystemExit('evaluate: --num-candidates must be >= 1')
+        overrides['num_candidates'] = args.num_candidates
     started = time.monotonic()
     variable = evaluate_scenario(agent, 'variable', args.episodes, args.seed, 'variable',
                                  overrides)

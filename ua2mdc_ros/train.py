@@ -14,6 +14,7 @@ import csv
 import dataclasses
 import json
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -108,6 +109,27 @@ class EpisodeLog:
         self.file.close()
 
 
+class StopRequest:
+    """SIGINT (Ctrl-C) or SIGTERM asks the run to stop at the end of the current episode,
+    where its resume state can be saved exactly; a second signal stops it at once."""
+
+    def __init__(self):
+        self.requested = False
+        self.previous = {sig: signal.signal(sig, self._handle)
+                         for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print('train: stopping at the end of this episode (resume state will be saved; '
+              'signal again to stop now)', file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)
+
+
 def env_generators(env) -> dict:
     """The env's own generators, saved beside the agent's in resume.pt."""
     return {'env_rng': env.unwrapped.np_random.bit_generator.state,
@@ -160,6 +182,8 @@ def main(argv=None) -> int:
     progress = EpisodeProgress(args.episodes, start=first_episode, every=10)
     started = time.monotonic()
     metadata = {'seed': args.seed, 'scenario': args.scenario}
+    stop = StopRequest()
+    done = first_episode
     try:
         for episode in range(first_episode, args.episodes):
             # only the first reset is seeded: later episodes continue the env's own generator
@@ -180,15 +204,20 @@ def main(argv=None) -> int:
             })
             progress.update(record)
             done = episode + 1
-            if done % args.checkpoint_every == 0 or done == args.episodes:
+            if done % args.checkpoint_every == 0 or done == args.episodes or stop.requested:
                 meta = {**metadata, 'episodes': done, 'total_steps': total_steps}
                 save_checkpoint(out / 'checkpoints' / f'episode_{done:04d}.pt', agent, meta)
                 save_resume_state(resume_path, agent, {**env_generators(env), 'run': {
                     'algorithm': args.algorithm, 'seed': args.seed, 'episodes': done,
                     'total_steps': total_steps, 'wall_time_s': wall}})
+            if stop.requested and done < args.episodes:
+                print(f'train: stopped after episode {done}; continue with the same command '
+                      'and --resume', file=sys.stderr)
+                return 130
         save_checkpoint(out / 'final.pt', agent,
                         {**metadata, 'episodes': args.episodes, 'total_steps': total_steps})
     finally:
+        stop.restore()
         log.close()
     wall = wall_before + time.monotonic() - started
     print(f'train: done, {total_steps} steps in {wall / 60:.1f} min '

@@ -1,0 +1,138 @@
+"""Run the experiments of results/ (training, then evaluation), a few at a time, resumably.
+
+    python scripts/run_experiments.py                 # everything not yet done, 2 at a time
+    python scripts/run_experiments.py --list          # what is done, in progress, to do
+    python scripts/run_experiments.py --only ua2mdc_seed3 td3_seed3
+
+Each run lives in results/runs/<name>/: train.log (raw progress), episodes.csv, config.json,
+final.pt, evaluate.log, evaluation.json (the deployment rule) and, for UA2-MDC,
+evaluation_actor.json (the noise-free actor alone, one candidate). A run with a resume.pt is
+continued from it (`train --resume`), never patched; a run with final.pt is only evaluated.
+Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
+Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
+
+Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
+"""
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / 'results' / 'runs'
+EPISODES = 1000
+CHECKPOINT_EVERY = 25
+
+
+def plan():
+    """(name, train arguments) in the order they run: all algorithms of a seed together, so
+    a partial set is still a like-for-like comparison; the alpha sweep last."""
+    runs = []
+    for seed in range(5):
+        for algorithm in ('ua2mdc', 'td3', 'ddpg'):
+            runs.append((f'{algorithm}_seed{seed}', ['--algorithm', algorithm, '--seed', str(seed)]))
+    for alpha in ('0.1', '0.5', '1.0'):
+        for seed in range(2):
+            runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
+                         ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
+    return runs
+
+
+def state(name: str) -> str:
+    folder = RUNS / name
+    if (folder / 'evaluation.json').exists():
+        return 'done'
+    if (folder / 'final.pt').exists():
+        return 'trained'
+    if (folder / 'resume.pt').exists():
+        return 'in progress'
+    return 'to do'
+
+
+def python_module(module: str, args, log: Path) -> subprocess.Popen:
+    env = {**os.environ, 'OMP_NUM_THREADS': '1', 'PYTHONUNBUFFERED': '1'}
+    handle = log.open('a')
+    handle.write(f'# {time.strftime("%Y-%m-%d %H:%M:%S")} python -m {module} '
+                 f'{" ".join(map(str, args))}\n')
+    handle.flush()
+    return subprocess.Popen([sys.executable, '-m', module, *map(str, args)], cwd=ROOT, env=env,
+                            stdout=handle, stderr=subprocess.STDOUT)
+
+
+def steps(name: str, train_args):
+    """The commands still owed by one run, in order."""
+    folder = RUNS / name
+    current = state(name)
+    if current in ('to do', 'in progress'):
+        resume = ['--resume'] if current == 'in progress' else []
+        yield 'ua2mdc_ros.train', [*train_args, '--episodes', EPISODES, '--torch-threads', 1,
+                                   '--checkpoint-every', CHECKPOINT_EVERY,
+                                   '--output-dir', folder, *resume], folder / 'train.log'
+    if current != 'done':
+        final = folder / 'final.pt'
+        if '--algorithm' in train_args and train_args[train_args.index('--algorithm') + 1] == \
+                'ua2mdc':
+            yield 'ua2mdc_ros.evaluate', [final, '--num-candidates', 1, '--output',
+                                          folder / 'evaluation_actor.json'], \
+                folder / 'evaluate_actor.log'
+        yield 'ua2mdc_ros.evaluate', [final], folder / 'evaluate.log'
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--jobs', type=int, default=2, help='runs at once')
+    parser.add_argument('--only', nargs='+', default=None, help='run names')
+    parser.add_argument('--list', action='store_true')
+    args = parser.parse_args(argv)
+    runs = [(n, a) for n, a in plan() if args.only is None or n in args.only]
+    if args.list:
+        for name, _ in runs:
+            print(f'{state(name):<12} {name}')
+        return 0
+    queue = [(name, list(steps(name, train_args))) for name, train_args in runs
+             if state(name) != 'done']
+    running = {}  # name -> (process, remaining steps)
+    stopping = False
+
+    def stop(signum, frame):
+        nonlocal stopping
+        stopping = True
+        for process, _ in running.values():
+            process.send_signal(signal.SIGTERM)
+    signal.signal(signal.SIGINT, stop)
+    signal.signal(signal.SIGTERM, stop)
+
+    while queue or running:
+        while queue and len(running) < args.jobs and not stopping:
+            name, owed = queue.pop(0)
+            (RUNS / name).mkdir(parents=True, exist_ok=True)
+            module, module_args, log = owed[0]
+            print(f'run_experiments: {name}: {module}', flush=True)
+            running[name] = (python_module(module, module_args, log), owed[1:])
+        time.sleep(5)
+        for name, (process, owed) in list(running.items()):
+            code = process.poll()
+            if code is None:
+                continue
+            del running[name]
+            if code != 0:
+                print(f'run_experiments: {name} stopped with exit code {code}', flush=True)
+                continue
+            if owed and not stopping:
+                module, module_args, log = owed[0]
+                print(f'run_experiments: {name}: {module}', flush=True)
+                running[name] = (python_module(module, module_args, log), owed[1:])
+            elif not owed:
+                print(f'run_experiments: {name} done', flush=True)
+        if stopping and not running:
+            break
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

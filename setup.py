@@ -30,6 +30,7 @@ setup(
             'policy_node = ua2mdc_ros.policy_node:main',
             'trainer_node = ua2mdc_ros.trainer_node:main',
             'monitor = ua2mdc_ros.monitor_node:main',
+            'recorder = ua2mdc_ros.recorder_node:main',
             'train = ua2mdc_ros.train:main',
             'evaluate = ua2mdc_ros.evaluate:main',
         ],

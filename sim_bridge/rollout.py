@@ -21,23 +21,34 @@ class EpisodeRecord(NamedTuple):
     wind_power: float
     turbulence_power: float
     mean_epistemic_std: float
+    mean_cvar: float               # mean over decisions of the chosen action's mean CVaR (Q)
     metrics: Dict[str, float]      # mean of each update metric over the episode
 
 
 def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
-                seed: Optional[int] = None, decision_overrides: Optional[dict] = None
-                ) -> EpisodeRecord:
+                seed: Optional[int] = None, decision_overrides: Optional[dict] = None,
+                observer=None) -> EpisodeRecord:
     """Fly one episode. learn=True stores every transition and runs one update per step
-    (Algorithm 1); explore selects the agent's exploration (training) or deployment mode."""
+    (Algorithm 1); explore selects the agent's exploration (training) or deployment mode.
+    observer (optional) sees the flight: observer.on_reset(obs, info) once, then
+    observer.on_step(obs, action, diagnostics, reward, next_obs, terminated, truncated, info)
+    each step (ua2mdc_ros.recording.EpisodeRecorder writes it to a recording)."""
     obs, info = env.reset(seed=seed)
+    if observer is not None:
+        observer.on_reset(obs, info)
     overrides = decision_overrides or {}
     epistemic: List[float] = []
+    cvar: List[float] = []
     sums: Dict[str, float] = {}
     counts: Dict[str, int] = {}
     while True:
         action, diagnostics = agent.act(obs, explore=explore, **overrides)
         epistemic.append(diagnostics.epistemic_std)
+        cvar.append(diagnostics.cvar_mean)
         next_obs, reward, terminated, truncated, info = env.step(action)
+        if observer is not None:
+            observer.on_step(obs, action, diagnostics, reward, next_obs, terminated, truncated,
+                             info)
         if learn:
             agent.store(Transition(obs, action, reward, next_obs, terminated, truncated))
             metrics = agent.train_step()
@@ -56,5 +67,6 @@ def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
         wind_power=float(info['wind_power']),
         turbulence_power=float(info['turbulence_power']),
         mean_epistemic_std=float(np.mean(epistemic)),
+        mean_cvar=float(np.mean(cvar)),
         metrics={key: sums[key] / counts[key] for key in sums},
     )

@@ -4,6 +4,7 @@ Needs rclpy and a colcon build of this package (scripts/test.sh does both). With
 tests skip, except under CI (CI=true), where a missing build is a failure.
 """
 
+import json
 import os
 import random
 import subprocess
@@ -24,7 +25,8 @@ from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
 from ua2mdc_ros.interface import UNCERTAINTY_LABELS, decode_segments, encode_segments  # noqa
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
 
-EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'train', 'evaluate')
+EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
+               'evaluate')
 
 
 def executable_dir() -> Path:
@@ -216,3 +218,47 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
     assert (processes.tmp_path / 'ckpt' / 'resume.pt').exists()
     for sub in (s1, s2):
         node.destroy_subscription(sub)
+
+
+def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes, ros_domain):
+    """A lock-step flight recorded to MCAP and read back with the file's own schemas."""
+    from ua2mdc_ros.recording import landing_lines, read_flight, segments_of
+    episodes = 2
+    processes.start('recorder', '-p', 'output:=flight.mcap', '-p', f'episodes:={episodes}')
+    processes.start('policy_node')
+    node = ros_domain
+    # the recorder must have matched the policy's publishers before the first decision
+    watch, s1 = collect(node, '/lander/command', Float32MultiArray)
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
+    spin_until(node, lambda: False, 2.0)
+    bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}', '-p',
+                             'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
+    recorder = processes.procs[0][0]
+    assert recorder.wait(30) == 0, processes.log('recorder')
+    node.destroy_subscription(s1)
+
+    records = list(read_flight(processes.tmp_path / 'flight.mcap'))
+    by_topic = {}
+    for record in records:
+        by_topic.setdefault(record.topic, []).append(record)
+    assert [r.time_ns for r in records] == sorted(r.time_ns for r in records)
+    ends = [e for e in (json.loads(r.message.data) for r in by_topic['/lander/episode'])
+            if e['event'] == 'end']
+    assert len(ends) == episodes and all(e['fallbacks'] == 0 for e in ends)
+    steps = sum(e['steps'] for e in ends)
+    transitions = [segments_of(r.message) for r in by_topic['/lander/transition']]
+    commands = [segments_of(r.message)['command'] for r in by_topic['/lander/command']]
+    # every decision: one command per step (the last observation may get an answer too),
+    # one uncertainty message per command
+    assert len(commands) - steps in (0, 1)
+    assert len(by_topic['/ua2mdc/uncertainty']) == len(commands)
+    # in order: lock-step, the k-th command is the action of the k-th transition (the
+    # bridge's first transitions may go before the recorder has discovered the new bridge)
+    missed = steps - len(transitions)
+    assert 0 <= missed < steps / 2
+    assert commands[missed:steps] == [t['action'] for t in transitions]
+    assert '/lander/observation' in by_topic and '/lander/odom' in by_topic
+    assert '/lander/conditions' in by_topic
+    lines = landing_lines(processes.tmp_path / 'flight.mcap')
+    assert len(lines) == episodes + 1 and lines[-1].startswith(f'summary of {episodes}')

@@ -109,3 +109,50 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     train.main(['--algorithm', 'td3', '--episodes', str(saved + 1), '--output-dir', str(out),
                 '--resume', *SMALL])
     assert len(list(csv.DictReader((out / 'episodes.csv').open()))) == saved + 1
+
+
+def test_evaluation_recording_reads_back_as_the_evaluation(tmp_path):
+    pytest.importorskip('rclpy')
+    pytest.importorskip('mcap_ros2')
+    from ua2mdc_ros.recording import landing_lines, read_flight, segments_of
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'ua2mdc', '--episodes', '1', '--output-dir', str(out), *SMALL])
+    output = tmp_path / 'evaluation.json'
+    evaluate.main([str(out / 'final.pt'), '--episodes', '2', '--extreme-episodes', '1',
+                   '--output', str(output), '--record', str(tmp_path / 'flights')])
+    result = json.loads(output.read_text())
+    for scenario in ('variable', 'extreme'):
+        path = tmp_path / 'flights' / f'{scenario}.mcap'
+        episodes = result['episodes'][scenario]
+        records = list(read_flight(path))
+        commands = [segments_of(r.message)['command'] for r in records
+                    if r.topic == '/lander/command']
+        transitions = [segments_of(r.message) for r in records
+                       if r.topic == '/lander/transition']
+        assert len(commands) == len(transitions) == sum(e['steps'] for e in episodes)
+        assert commands == [t['action'] for t in transitions]
+        returns = [sum(t['reward'][0] for t in transitions[:episodes[0]['steps']])]
+        assert returns[0] == pytest.approx(episodes[0]['episode_return'], abs=1e-2)
+        lines = landing_lines(path)
+        assert len(lines) == len(episodes) + 1
+        assert f"return {episodes[0]['episode_return']:.1f}" in lines[0]
+
+
+def test_tensorboard_event_files_hold_the_csv_scalars(tmp_path):
+    pytest.importorskip('tensorboard')
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from ua2mdc_ros.training_log import SCALARS
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'ua2mdc', '--episodes', '3', '--output-dir', str(out),
+                '--tensorboard', str(tmp_path / 'tb'), *SMALL])
+    events = EventAccumulator(str(tmp_path / 'tb'))
+    events.Reload()
+    assert set(SCALARS) <= set(events.Tags()['scalars'])
+    rows = list(csv.DictReader((out / 'episodes.csv').open()))
+    for name in SCALARS:
+        logged = events.Scalars(name)
+        assert [e.step for e in logged] == [1, 2, 3]
+        assert [e.value for e in logged] == pytest.approx([float(r[name]) for r in rows],
+                                                          rel=1e-4, abs=1e-4)
+    crashes = [r['outcome'] == 'crashed' for r in rows]
+    assert events.Scalars('crash_rate_100')[-1].value == pytest.approx(sum(crashes) / 3, abs=0.01)

@@ -19,6 +19,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
 import torch
@@ -56,18 +57,24 @@ def summarise(records) -> dict:
 
 
 def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str,
-                      decision_overrides: dict) -> list:
+                      decision_overrides: dict, record_dir: Optional[Path] = None) -> list:
     env = WindyLunarLander(scenario)
     progress = EpisodeProgress(episodes, every=25)
+    recorder = None
+    if record_dir is not None:  # ROS message types are needed only for recording
+        from ua2mdc_ros.recording import EpisodeRecorder, FlightWriter
+        recorder = EpisodeRecorder(FlightWriter(record_dir / f'{label}.mcap'))
     records = []
     for episode in range(episodes):
         this_seed = episode_seed(seed, episode)
         torch.manual_seed(this_seed)  # the candidates' noise of this episode, and only it
         record = run_episode(env, agent, explore=False, learn=False, seed=this_seed,
-                             decision_overrides=decision_overrides)
+                             decision_overrides=decision_overrides, observer=recorder)
         records.append(record)
         progress.update(record)
     env.close()
+    if recorder is not None:
+        recorder.writer.close()
     print(f'evaluate: {label} done', file=sys.stderr)
     return records
 
@@ -100,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help='candidates per decision (UA2-MDC; 1: the noise-free actor alone)')
     parser.add_argument('--output', type=Path, default=None,
                         help='JSON file (default: evaluation.json beside the checkpoint)')
+    parser.add_argument('--record', type=Path, default=None, metavar='DIR',
+                        help='also write each scenario as a flight recording, DIR/<scenario>'
+                             '.mcap (the nodes\' topics, simulated time; needs rclpy, mcap)')
     parser.add_argument('--torch-threads', type=int, default=1)
     return parser
 
@@ -126,9 +136,9 @@ def main(argv=None) -> int:
         overrides['num_candidates'] = args.num_candidates
     started = time.monotonic()
     variable = evaluate_scenario(agent, 'variable', args.episodes, args.seed, 'variable',
-                                 overrides)
+                                 overrides, args.record)
     extreme = evaluate_scenario(agent, 'extreme', args.extreme_episodes, args.seed + 1,
-                                'extreme', overrides)
+                                'extreme', overrides, args.record)
     result = {
         'checkpoint': str(args.checkpoint),
         'algorithm': checkpoint['algorithm'],

@@ -7,6 +7,8 @@ Writes to the output directory:
     config.json           the run's settings and hyperparameters
     checkpoints/episode_NNNN.pt   periodic checkpoints; final.pt at the end
     resume.pt             everything needed to continue an interrupted run (--resume)
+With --tensorboard DIR, the per-episode scalars also go to TensorBoard (same names as the
+episodes.csv columns; see ua2mdc_ros.training_log.SCALARS).
 """
 
 import argparse
@@ -29,10 +31,12 @@ from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
 from ua2mdc_ros.progress import EpisodeProgress
+from ua2mdc_ros.training_log import OutcomeWindow, TensorBoardLog
 
 LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
               'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',
-              'critic_loss', 'actor_loss')
+              'critic_loss', 'actor_loss', 'cvar_mean', 'success_rate_100', 'crash_rate_100',
+              'steps_per_s')
 
 
 def hyperparameter_fields():
@@ -61,6 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--checkpoint-every', type=int, default=50, help='episodes')
     parser.add_argument('--resume', action='store_true',
                         help='continue the run in --output-dir from its resume.pt')
+    parser.add_argument('--tensorboard', type=Path, default=None, metavar='DIR',
+                        help='also log the per-episode scalars to TensorBoard event files')
     group = parser.add_argument_group(
         'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
     for name, field in hyperparameter_fields().items():
@@ -95,6 +101,7 @@ class EpisodeLog:
         if keep_rows and path.exists():
             with path.open(newline='') as f:
                 rows = list(csv.DictReader(f))[:keep_rows]
+        self.kept_rows = rows
         self.file = path.open('w', newline='')
         self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
         self.writer.writeheader()
@@ -179,6 +186,13 @@ def main(argv=None) -> int:
           f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
 
     log = EpisodeLog(out / 'episodes.csv', keep_rows=first_episode)
+    outcomes = OutcomeWindow()
+    for row in log.kept_rows:
+        outcomes.add(row['outcome'], row['success'] == '1')
+    try:
+        tensorboard = TensorBoardLog(args.tensorboard) if args.tensorboard else None
+    except RuntimeError as error:
+        raise SystemExit(f'train: {error}')
     progress = EpisodeProgress(args.episodes, start=first_episode, every=10)
     started = time.monotonic()
     metadata = {'seed': args.seed, 'scenario': args.scenario}
@@ -186,12 +200,15 @@ def main(argv=None) -> int:
     done = first_episode
     try:
         for episode in range(first_episode, args.episodes):
+            episode_started = time.monotonic()
             # only the first reset is seeded: later episodes continue the env's own generator
             record = run_episode(env, agent, explore=True, learn=True,
                                  seed=args.seed if episode == 0 else None)
             total_steps += record.steps
             wall = wall_before + time.monotonic() - started
-            log.write({
+            outcomes.add(record.outcome, record.success)
+            rates = outcomes.rates()
+            row = {
                 'episode': episode + 1, 'return': f'{record.episode_return:.3f}',
                 'steps': record.steps, 'outcome': record.outcome, 'success': int(record.success),
                 'wind_power': f'{record.wind_power:.4f}',
@@ -201,7 +218,14 @@ def main(argv=None) -> int:
                 'epistemic_std': f'{record.mean_epistemic_std:.5f}',
                 'critic_loss': f"{record.metrics.get('losses/critic', float('nan')):.5f}",
                 'actor_loss': f"{record.metrics.get('losses/actor', float('nan')):.5f}",
-            })
+                'cvar_mean': f'{record.mean_cvar:.5f}',
+                'success_rate_100': f"{rates['success_rate_100']:.2f}",
+                'crash_rate_100': f"{rates['crash_rate_100']:.2f}",
+                'steps_per_s': f'{record.steps / (time.monotonic() - episode_started):.1f}',
+            }
+            log.write(row)
+            if tensorboard is not None:
+                tensorboard.log(episode + 1, row)
             progress.update(record)
             done = episode + 1
             if done % args.checkpoint_every == 0 or done == args.episodes or stop.requested:
@@ -219,6 +243,8 @@ def main(argv=None) -> int:
     finally:
         stop.restore()
         log.close()
+        if tensorboard is not None:
+            tensorboard.close()
     wall = wall_before + time.monotonic() - started
     print(f'train: done, {total_steps} steps in {wall / 60:.1f} min '
           f'({total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '

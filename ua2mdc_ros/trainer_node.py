@@ -1,6 +1,8 @@
 """trainer_node: learns from the transitions of one or several vehicles, ships weights.
 
-Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace.
+Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
+/ua2mdc/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic spread
+per episode go to TensorBoard with the episode's return, outcome rates and losses).
 Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, SHA-256 framed),
 /ua2mdc/training (Float32MultiArray of training statistics), /diagnostics, and
 /ua2mdc/learned (UInt64: transitions received by this process whose updates are done, for a
@@ -20,14 +22,16 @@ from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoi
 from policies.config import default_config
 from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
-from ua2mdc_ros.interface import (WEIGHTS_LABELS, InterfaceError, decode_transition,
-                                  encode_segments, frame_weights, parse_episode_event)
+from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, WEIGHTS_LABELS, InterfaceError,
+                                  decode_segments, decode_transition, encode_segments,
+                                  frame_weights, parse_episode_event)
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
                                      TRANSITION_QOS, declare, diagnostic_array, run_node)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
+from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 
 
 class TrainerNode(Node):
@@ -64,6 +68,9 @@ class TrainerNode(Node):
         initial = declare(self, 'initial_checkpoint', '',
                           'start from these weights (and their algorithm) when not resuming',
                           read_only=True)
+        tensorboard_dir = declare(self, 'tensorboard_dir', '',
+                                  "log per-episode scalars to TensorBoard here ('': off)",
+                                  read_only=True)
 
         configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
@@ -95,6 +102,17 @@ class TrainerNode(Node):
             self.create_subscription(Float32MultiArray, f'{base}/transition',
                                      self.on_transition, TRANSITION_QOS)
             self.create_subscription(String, f'{base}/episode', self.on_episode, EVENT_QOS)
+        self.tensorboard = None
+        if tensorboard_dir:
+            try:
+                self.tensorboard = TensorBoardLog(tensorboard_dir)
+            except RuntimeError as error:
+                raise SystemExit(f'trainer_node: {error}')
+            self.outcomes = OutcomeWindow()
+            self.decisions = DecisionMeans(time.monotonic)
+            self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty',
+                                     self.on_uncertainty, TELEMETRY_QOS)
+            self.logged_episodes = 0
         self.create_timer(0.002, self.on_train)
         self.create_timer(1.0, self.publish_status)
         self.last_published = self.runtime.agent.num_updates
@@ -117,6 +135,18 @@ class TrainerNode(Node):
             return
         if event['event'] == 'end':
             self.runtime.record_episode(event)
+            if self.tensorboard is not None:
+                self.outcomes.add(event.get('outcome'), event.get('success') is True)
+                self.logged_episodes += 1
+                self.tensorboard.log(self.logged_episodes, self.decisions.end_episode(
+                    event, self.runtime.last_metrics, self.outcomes.rates()))
+
+    def on_uncertainty(self, msg: Float32MultiArray) -> None:
+        try:
+            self.decisions.add({k: v[0] for k, v in decode_segments(
+                *from_multiarray(msg), UNCERTAINTY_LABELS).items()})
+        except InterfaceError as error:
+            self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
 
     def on_train(self) -> None:
         """Pay a few owed updates per tick so that receiving never waits long."""
@@ -150,7 +180,11 @@ class TrainerNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(args, TrainerNode, on_exit=lambda node: node.runtime.save())
+    def on_exit(node):
+        node.runtime.save()
+        if node.tensorboard is not None:
+            node.tensorboard.close()
+    return run_node(args, TrainerNode, on_exit=on_exit)
 
 
 if __name__ == '__main__':

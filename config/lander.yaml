@@ -36,6 +36,12 @@
     checkpoint_every_updates: 5000
     checkpoint_dir: trainer_checkpoints
     resume: true
+    tensorboard_dir: ""       # "": no TensorBoard logging
     observation_size: 8
     action_low: [-1.0, -1.0]
     action_high: [1.0, 1.0]
+
+/**/recorder:
+  ros__parameters:
+    output: ""                # "": flight_<date>_<time>.mcap in the working folder
+    episodes: 0               # 0: record until Ctrl-C

@@ -15,7 +15,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
-        ('share/' + package_name + '/models', glob('models/*.pt')),
+        ('share/' + package_name + '/models', glob('models/*.pt') + glob('models/*.onnx')),
     ],
     install_requires=['setuptools', 'numpy', 'torch==2.13.0', 'gymnasium[box2d]'],
     zip_safe=True,
@@ -23,7 +23,7 @@ setup(
     maintainer_email='maintainers@ua2mdc-ros.org',
     description='UA2-MDC risk-aware RL controller for ROS 2 vehicles, with a windy Lunar Lander',
     license='Apache-2.0',
-    extras_require={'test': ['pytest']},
+    extras_require={'test': ['pytest'], 'onnx': ['onnx', 'onnxruntime']},
     entry_points={
         'console_scripts': [
             'sim_bridge = ua2mdc_ros.sim_bridge_node:main',
@@ -33,6 +33,7 @@ setup(
             'recorder = ua2mdc_ros.recorder_node:main',
             'train = ua2mdc_ros.train:main',
             'evaluate = ua2mdc_ros.evaluate:main',
+            'export = ua2mdc_ros.export:main',
         ],
     },
 )

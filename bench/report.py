@@ -173,6 +173,23 @@ def render(r: dict) -> str:
         for mode in ('explore', 'deploy'):
             out.append(f"| {d['threads']} | {mode} | {d[mode]['p50_ms']:.3f} | "
                        f"{d[mode]['p99_ms']:.3f} | {verdict(d[mode]['p99_ms'], 2.0, False)} |")
+    if 'onnx_backend' in r:
+        o = r['onnx_backend']
+        om = o['machine']
+        out += ['', '## 3b. The policy node without PyTorch: torch vs onnx backend', '',
+                f"`bench/onnx_backend.py` ({om['date']}, commit {om['git_commit']}, {om['cpu']}): "
+                'PolicyRuntime.decide with the shipped policy, the .pt (torch) against its '
+                'export (onnx, onnxruntime), the same observations in alternating rounds, 1 '
+                'thread; resident memory of a real policy_node process after 500 lock-step '
+                'observations (median of alternating starts).', '',
+                '| backend | explore p50 / p99 ms | deploy p50 / p99 ms | policy_node RSS MB |',
+                '|---|---|---|---|']
+        for backend in ('torch', 'onnx'):
+            d = o['decision'][backend]
+            out.append(f"| {backend} | {d['explore']['p50_ms']:.3f} / "
+                       f"{d['explore']['p99_ms']:.3f} | {d['deploy']['p50_ms']:.3f} / "
+                       f"{d['deploy']['p99_ms']:.3f} | "
+                       f"{o['node_memory'][backend]['rss_mb']:.0f} |")
     if 'ros' in r:
         ros = r['ros']
         ratio = ros['training']['updates_per_s'] / ros['in_process_ua2mdc_steps_per_s']

@@ -64,6 +64,11 @@ def main(argv=None) -> int:
     log(f"decision: {results['decision']}")
     results['replay_memory'] = core.replay_memory()
     log(f"replay memory: {results['replay_memory']}")
+    if not args.skip_ros:
+        import onnx_backend
+        from machine import machine as this_machine
+        results['onnx_backend'] = {'machine': this_machine(), **onnx_backend.measure(quick)}
+        log(f"onnx backend: {results['onnx_backend']}")
     if not args.skip_training:
         import training
         steps = ({'default': 60, 'sb3_tqc': 30} if quick else

@@ -1,18 +1,25 @@
 """ROS-free learning core of ua2mdc_ros: UA2-MDC, TD3 and DDPG.
 
-Importing this package never imports rclpy.
+Importing this package never imports rclpy, and imports torch only when a name that needs it
+is used (`policies.diagnostics` stays torch-free, for the ONNX policy backend).
 """
 
-from policies.agent import DecisionDiagnostics, OffPolicyAgent
-from policies.buffer import ReplayBuffer, ReplaySamples, Transition
-from policies.checkpoint import (load_agent, make_agent, read_checkpoint, save_checkpoint)
-from policies.config import TD3Config, UA2MDCConfig, ddpg_config, default_config
-from policies.seeding import seed_everything
-from policies.td3 import TD3
-from policies.ua2mdc import UA2MDC
+import importlib
 
-__all__ = [
-    'DecisionDiagnostics', 'OffPolicyAgent', 'ReplayBuffer', 'ReplaySamples', 'Transition',
-    'load_agent', 'make_agent', 'read_checkpoint', 'save_checkpoint', 'TD3Config',
-    'UA2MDCConfig', 'ddpg_config', 'default_config', 'seed_everything', 'TD3', 'UA2MDC',
-]
+_WHERE = {
+    'DecisionDiagnostics': 'policies.diagnostics', 'OffPolicyAgent': 'policies.agent',
+    'ReplayBuffer': 'policies.buffer', 'ReplaySamples': 'policies.buffer',
+    'Transition': 'policies.buffer', 'load_agent': 'policies.checkpoint',
+    'make_agent': 'policies.checkpoint', 'read_checkpoint': 'policies.checkpoint',
+    'save_checkpoint': 'policies.checkpoint', 'TD3Config': 'policies.config',
+    'UA2MDCConfig': 'policies.config', 'ddpg_config': 'policies.config',
+    'default_config': 'policies.config', 'seed_everything': 'policies.seeding',
+    'TD3': 'policies.td3', 'UA2MDC': 'policies.ua2mdc',
+}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name not in _WHERE:
+        raise AttributeError(f'module {__name__!r} has no attribute {name!r}')
+    return getattr(importlib.import_module(_WHERE[name]), name)

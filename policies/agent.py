@@ -9,27 +9,16 @@ Nothing here owns an environment loop.
 """
 
 import math
-from typing import Dict, NamedTuple, Optional, Sequence, Tuple
+from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
 import torch
 from torch import nn
 
 from policies.buffer import ReplayBuffer, ReplaySamples, Transition
+from policies.diagnostics import DecisionDiagnostics
 from policies.networks import ActionScaler, count_parameters
 from policies.seeding import rng_for
-
-
-class DecisionDiagnostics(NamedTuple):
-    """What one decision knew. Field order is the layout of /ua2mdc/uncertainty (see README)."""
-
-    cvar_mean: float          # mean over critics of CVaR_alpha of the chosen action (zeta mean)
-    epistemic_std: float      # std over critics of that CVaR (zeta std): epistemic uncertainty
-    ucb_score: float          # cvar_mean + lambda * epistemic_std, the score that won
-    aleatoric_spread: float   # std of the chosen action's return quantiles, mean over critics
-    candidate_spread: float   # std of the candidate actions across candidates, mean over axes
-    alpha: float              # CVaR level in force
-    ucb_lambda: float         # lambda in force
 
 
 class SoftUpdate:

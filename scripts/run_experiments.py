@@ -34,7 +34,8 @@ def plan():
     runs = []
     for seed in range(5):
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
-            runs.append((f'{algorithm}_seed{seed}', ['--algorithm', algorithm, '--seed', str(seed)]))
+            runs.append((f'{algorithm}_seed{seed}',
+                         ['--algorithm', algorithm, '--seed', str(seed)]))
     for alpha in ('0.1', '0.5', '1.0'):
         for seed in range(2):
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',

@@ -262,3 +262,39 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     assert '/lander/conditions' in by_topic
     lines = landing_lines(processes.tmp_path / 'flight.mcap')
     assert len(lines) == episodes + 1 and lines[-1].startswith(f'summary of {episodes}')
+
+
+def fly_lockstep(processes, node, episodes, *policy_args, name):
+    """Lock-step flight of `episodes` with a policy node; -> the bridge's end events."""
+    events, sub = collect(node, '/lander/episode', String)
+    policy = processes.start('policy_node', *policy_args, name=f'policy_{name}')
+    watch, s1 = collect(node, '/lander/command', Float32MultiArray)
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
+    assert spin_until(node, lambda: sub.get_publisher_count() == 0, 10)  # earlier bridge gone
+    bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}', '-p',
+                             'command_timeout_s:=5.0', name=f'bridge_{name}')
+    assert spin_until(node, lambda: bridge.poll() is not None, 180), \
+        processes.log(f'bridge_{name}')
+    spin_until(node, lambda: False, 0.5)
+    policy.send_signal(2)
+    policy.wait(10)
+    for s in (sub, s1):
+        node.destroy_subscription(s)
+    return [e for e in (json.loads(m.data) for m in events) if e['event'] == 'end']
+
+
+def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain):
+    """Deployment with the noise-free action alone (num_candidates 1): no random draw, so
+    both backends must fly the same episodes (same seeds, same conditions)."""
+    pytest.importorskip('onnxruntime')
+    node = ros_domain
+    runs = {backend: fly_lockstep(processes, node, 3, '-p', f'backend:={backend}', '-p',
+                                  'num_candidates:=1', name=backend)
+            for backend in ('torch', 'onnx')}
+    assert len(runs['torch']) == len(runs['onnx']) == 3
+    for torch_end, onnx_end in zip(runs['torch'], runs['onnx']):
+        assert torch_end['fallbacks'] == onnx_end['fallbacks'] == 0
+        assert (torch_end['outcome'], torch_end['steps']) == \
+            (onnx_end['outcome'], onnx_end['steps'])
+        assert torch_end['return'] == pytest.approx(onnx_end['return'], abs=0.01)
+    assert 'onnx backend' in processes.log('policy_onnx')

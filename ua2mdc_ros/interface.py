@@ -23,7 +23,7 @@ from typing import Dict, Iterable, List, Sequence, Tuple
 
 import numpy as np
 
-from policies.agent import DecisionDiagnostics
+from policies.diagnostics import DecisionDiagnostics
 
 OBSERVATION_LABEL = 'observation'
 COMMAND_LABEL = 'command'

@@ -3,25 +3,24 @@
 Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,
 /ua2mdc/uncertainty (self-describing Float32MultiArray), /diagnostics.
 alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ros2 param set).
+backend:=onnx runs an exported decision graph with onnxruntime and never imports torch.
 """
 
 import sys
 import time
 
-import torch
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 
-from policies.cpu import configure_cpu
 from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
                                   decode_vector, encode_segments, encode_uncertainty,
                                   unframe_weights)
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare,
                                      diagnostic_array, run_node)
-from ua2mdc_ros.policy_runtime import (MODES, DecisionSettings, LatencyWindow, PolicyRuntime,
-                                       load_policy)
+from ua2mdc_ros.policy_runtime import (BACKENDS, MODES, DecisionSettings, LatencyWindow,
+                                       PolicyRuntime, load_policy)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 
@@ -33,7 +32,11 @@ class PolicyNode(Node):
         super().__init__('policy_node', namespace='lander')
         checkpoint = declare(self, 'checkpoint', '',
                              "checkpoint file ('': the shipped pretrained policy, 'none': "
-                             'fresh weights)', read_only=True)
+                             'fresh weights; an .onnx file with backend onnx)', read_only=True)
+        backend = declare(self, 'backend', 'torch',
+                          'torch (the checkpoint, takes trainer weights) or onnx (an exported '
+                          'graph run by onnxruntime, no torch, fixed weights)',
+                          choices=BACKENDS, read_only=True)
         algorithm = declare(self, 'algorithm', 'ua2mdc',
                             'algorithm for fresh weights when no checkpoint exists',
                             choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)
@@ -65,10 +68,14 @@ class PolicyNode(Node):
                                         'command published when input stops',
                                         read_only=True)
 
-        configure_cpu(1)
-        torch.manual_seed(seed)
+        if backend == 'torch':
+            import torch
+
+            from policies.cpu import configure_cpu
+            configure_cpu(1)
+            torch.manual_seed(seed)
         agent, version, source = load_policy(checkpoint, algorithm, obs_dim, action_low,
-                                             action_high, seed)
+                                             action_high, seed, backend)
         self.runtime = PolicyRuntime(agent, version, settings, warn)
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
@@ -152,6 +159,7 @@ class PolicyNode(Node):
         d = self.runtime.last_diagnostics
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
+                  'weights_refused': self.runtime.weights_refused,
                   'mode': self.runtime.settings.mode}
         values.update(self.in_node_latency.summary())
         if d is not None:

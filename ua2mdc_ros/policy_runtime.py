@@ -1,4 +1,8 @@
-"""The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health."""
+"""The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health.
+
+Torch is imported only by the torch backend's functions, so a policy node with the onnx
+backend (ua2mdc_ros.onnx_policy) runs without PyTorch installed.
+"""
 
 import collections
 import dataclasses
@@ -10,15 +14,16 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from policies.agent import DecisionDiagnostics, OffPolicyAgent
-from policies.checkpoint import agent_from_checkpoint, from_bytes, make_agent, read_checkpoint
 from policies.config import config_to_dict, default_config
+from policies.diagnostics import DecisionDiagnostics
 
 MODES = ('explore', 'deploy')
+BACKENDS = ('torch', 'onnx')
 DEFAULT_MODEL_NAME = 'ua2mdc_lander.pt'
+DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_lander.onnx'  # the same policy, exported (`export`)
 
 
-def shipped_model_path() -> Optional[Path]:
+def shipped_model_path(name: str = DEFAULT_MODEL_NAME) -> Optional[Path]:
     """The pretrained policy installed with the package (share/ua2mdc_ros/models), or the
     checkout's models/ folder; None when neither holds it."""
     candidates = []
@@ -29,8 +34,8 @@ def shipped_model_path() -> Optional[Path]:
         pass
     candidates.append(Path(__file__).resolve().parents[1] / 'models')
     for folder in candidates:
-        if (folder / DEFAULT_MODEL_NAME).exists():
-            return folder / DEFAULT_MODEL_NAME
+        if (folder / name).exists():
+            return folder / name
     return None
 
 
@@ -64,10 +69,16 @@ class DecisionSettings:
 
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
-                seed: int) -> Tuple[OffPolicyAgent, int, str]:
+                seed: int, backend: str = 'torch') -> Tuple[object, int, str]:
     """-> (agent, weights version, where it came from). '' means the shipped model when it
     exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
-    weights (to train from scratch through ROS)."""
+    weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the
+    shipped one), run by onnxruntime without torch."""
+    if backend not in BACKENDS:
+        raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
+    if backend == 'onnx':
+        return load_onnx_policy(checkpoint, obs_dim, action_low, action_high, seed)
+    from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
     path = None if checkpoint == 'none' else (Path(checkpoint) if checkpoint
                                               else shipped_model_path())
     if path is None:
@@ -80,7 +91,21 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     return agent, int(saved.get('metadata', {}).get('weights_version', 0)), str(path)
 
 
-def check_vehicle(agent: OffPolicyAgent, obs_dim: int, action_low, action_high) -> None:
+def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
+    from ua2mdc_ros.onnx_policy import OnnxPolicy
+    if checkpoint == 'none':
+        raise ValueError("the onnx backend flies exported weights: give checkpoint:=FILE.onnx "
+                         "(fresh weights need backend:=torch)")
+    path = Path(checkpoint) if checkpoint else shipped_model_path(DEFAULT_ONNX_MODEL_NAME)
+    if path is None or not path.is_file():
+        raise ValueError(f'no ONNX policy at {path or DEFAULT_ONNX_MODEL_NAME!r}; make one with '
+                         '`ros2 run ua2mdc_ros export CHECKPOINT OUT.onnx`')
+    policy = OnnxPolicy(path, seed=seed)
+    check_vehicle(policy, obs_dim, action_low, action_high)
+    return policy, policy.weights_version, f'{path} (onnx backend)'
+
+
+def check_vehicle(agent, obs_dim: int, action_low, action_high) -> None:
     if agent.obs_dim != obs_dim or not np.allclose(agent.action_low, action_low) \
             or not np.allclose(agent.action_high, action_high):
         raise ValueError(
@@ -109,7 +134,7 @@ class LatencyWindow:
 
 
 class PolicyRuntime:
-    def __init__(self, agent: OffPolicyAgent, weights_version: int, settings: DecisionSettings,
+    def __init__(self, agent, weights_version: int, settings: DecisionSettings,
                  epistemic_warn_threshold: float):
         settings.validate()
         self.agent = agent
@@ -118,6 +143,7 @@ class PolicyRuntime:
         self.epistemic_warn_threshold = epistemic_warn_threshold
         self.decisions = 0
         self.bad_inputs = 0
+        self.weights_refused = 0
         self.last_error = ''
         self.last_diagnostics: Optional[DecisionDiagnostics] = None
         self.last_observation_time: Optional[float] = None
@@ -148,6 +174,18 @@ class PolicyRuntime:
     def adopt(self, checkpoint_bytes: bytes) -> int:
         """Hot-swap to shipped weights after checking them; returns the new version.
         Raises ValueError (and keeps the current weights) when they do not fit."""
+        try:
+            return self._adopt(checkpoint_bytes)
+        except ValueError:
+            self.weights_refused += 1
+            raise
+
+    def _adopt(self, checkpoint_bytes: bytes) -> int:
+        if not hasattr(self.agent, 'load_state_dict'):
+            raise ValueError('the onnx backend flies the weights it was exported with; '
+                             'export the new checkpoint, or run backend:=torch to take weights '
+                             'from a trainer')
+        from policies.checkpoint import agent_from_checkpoint, from_bytes
         saved = from_bytes(checkpoint_bytes)
         version = int(saved.get('metadata', {}).get('weights_version', -1))
         if version <= self.weights_version:

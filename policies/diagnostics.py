@@ -1,0 +1,16 @@
+"""What one decision knew: the terms published on /ua2mdc/uncertainty (torch-free, so a policy
+that runs without PyTorch reports the same fields)."""
+
+from typing import NamedTuple
+
+
+class DecisionDiagnostics(NamedTuple):
+    """Field order is the layout of /ua2mdc/uncertainty (see README)."""
+
+    cvar_mean: float          # mean over critics of CVaR_alpha of the chosen action (zeta mean)
+    epistemic_std: float      # std over critics of that CVaR (zeta std): epistemic uncertainty
+    ucb_score: float          # cvar_mean + lambda * epistemic_std, the score that won
+    aleatoric_spread: float   # std of the chosen action's return quantiles, mean over critics
+    candidate_spread: float   # std of the candidate actions across candidates, mean over axes
+    alpha: float              # CVaR level in force
+    ucb_lambda: float         # lambda in force

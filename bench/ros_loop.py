@@ -114,15 +114,16 @@ class RosBench:
 
     def weight_shipping(self, repeats: int = 10) -> dict:
         """Publish a full UA2-MDC weight set (what trainer_node ships) and time until the
-        policy_node decides with it: transport, SHA-256 check, validation and load included."""
+        policy_node decides with it: transport, signature check, validation and load included."""
         from std_msgs.msg import Float32MultiArray, UInt8MultiArray
         from policies import make_agent
-        from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, WEIGHTS_LABELS, decode_segments,
-                                          encode_segments, frame_weights)
+        from ua2mdc_ros.interface import UNCERTAINTY_LABELS, decode_segments, encode_segments
         from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
         from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                              to_uint8_multiarray)
         from ua2mdc_ros.trainer_runtime import TrainerRuntime
+        from ua2mdc_ros.weights_auth import load_or_create_key
+        key = load_or_create_key()[0]   # the default key, as the policy node's
         trainer = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1]))
         versions = []
         sub = self.node.create_subscription(
@@ -138,11 +139,10 @@ class RosBench:
         for _ in range(repeats):
             trainer.agent.num_updates += 1000
             started = time.perf_counter()
-            body = trainer.export_weights()
-            framed = frame_weights(body)
-            msg = to_uint8_multiarray(list(zip(WEIGHTS_LABELS, (32, len(body)))), framed)
+            layout, payload = trainer.export_weights(key)
+            msg = to_uint8_multiarray(layout, payload)
             export_ms.append((time.perf_counter() - started) * 1e3)
-            size = len(framed)
+            size = len(payload)
             weights_pub.publish(msg)
             target = trainer.weights_version
 

@@ -77,15 +77,19 @@ class TD3(OffPolicyAgent):
         }
 
     @torch.no_grad()
-    def act(self, obs, explore: bool = True,
+    def act(self, obs, explore: bool = True, random_warmup: bool = None,
             **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
-        """mu(s), plus Gaussian noise while exploring; uniform random before learning starts.
+        """mu(s), plus Gaussian noise while exploring; uniform random before learning starts
+        (random_warmup None: while this agent's buffer holds too few transitions to learn; a
+        policy node that trains nothing itself says True or False).
 
         Diagnostics: the critics' mean and std of Q at the chosen action (alpha = 1: a mean;
         scalar critics model no return distribution, so the aleatoric spread is 0).
         """
         obs_t = self._obs_tensor(obs)
-        if explore and not self.ready_to_update():
+        if random_warmup is None:
+            random_warmup = not self.ready_to_update()
+        if explore and random_warmup:
             unit = torch.from_numpy(
                 self.action_rng.uniform(-1.0, 1.0, self.action_dim).astype(np.float32))
         else:

@@ -4,12 +4,11 @@ import numpy as np
 import pytest
 
 from policies import make_agent
-from policies.checkpoint import checkpoint_dict, to_bytes
 from policies.config import UA2MDCConfig
 from sim_bridge.bridge import LanderBridge, TrainerPacing
 from ua2mdc_ros.interface import (InterfaceError, decode_segments, decode_transition,
                                   decode_vector, encode_segments, encode_transition,
-                                  frame_weights, parse_episode_event, unframe_weights)
+                                  parse_episode_event)
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
 
@@ -44,20 +43,23 @@ def test_vector_accepts_plain_publishers_and_checks_size():
         decode_segments([('a', 1), ('a', 1)], [1.0, 2.0], ['a'])
 
 
-def test_weights_framing_detects_corruption():
-    body = b'checkpoint-bytes' * 10
-    framed = frame_weights(body)
-    layout = [('sha256', 32), ('checkpoint', len(body))]
-    assert unframe_weights(layout, framed) == body
-    corrupted = bytearray(framed)
-    corrupted[40] ^= 1
-    with pytest.raises(InterfaceError):
-        unframe_weights(layout, bytes(corrupted))
+def test_weights_key_is_created_owner_only_and_checked(tmp_path):
+    import os
+    from ua2mdc_ros.weights_auth import load_or_create_key
+    path = tmp_path / 'keys' / 'weights.key'
+    key, where, created = load_or_create_key(path)
+    assert created and where == path and len(key) == 32
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    assert load_or_create_key(path) == (key, path, False)
+    os.chmod(path, 0o644)
+    with pytest.raises(ValueError, match='chmod 600'):
+        load_or_create_key(path)
 
 
 def test_episode_events():
     assert parse_episode_event('{"event": "end", "outcome": "landed"}')['outcome'] == 'landed'
-    for text in ('not json', '{"event": "middle"}', '[1]'):
+    for text in ('not json', '{"event": "middle"}', '[1]', '[' * 3000,
+                 '{"event": "end", "pad": "' + 'x' * 5000 + '"}'):
         with pytest.raises(InterfaceError):
             parse_episode_event(text)
 
@@ -92,20 +94,58 @@ def test_policy_runtime_settings_and_hot_swap():
     with pytest.raises(ValueError):
         DecisionSettings(alpha=0.0).validate()
 
+
+
+def test_policy_adopts_only_signed_newer_weights_that_fit():
+    key = b'\x01' * 32
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, key=key)
     trained = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=5)
-    data = to_bytes(checkpoint_dict(trained, {'weights_version': 7}))
-    assert runtime.adopt(data) == 7
+    trainer = TrainerRuntime(trained)
+    trained.num_updates = 6
+    message = trainer.export_weights(key)
+    assert runtime.adopt(*message) == 6          # the counter: the updates behind them
     obs = np.ones((1, 8), dtype=np.float32)
     import torch
     with torch.no_grad():
         assert torch.equal(runtime.agent.actor.mean_action(torch.from_numpy(obs)),
                            trained.actor.mean_action(torch.from_numpy(obs)))
-    with pytest.raises(ValueError):
-        runtime.adopt(data)                                  # not newer
-    other = make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL)
-    with pytest.raises(ValueError):
-        runtime.adopt(to_bytes(checkpoint_dict(other, {'weights_version': 9})))
-    assert runtime.weights_version == 7
+    assert runtime.agent is not trained          # built anew, never shared with the sender
+    with pytest.raises(ValueError, match='not newer'):
+        runtime.adopt(*message)                  # a replay
+    layout, payload = trainer.export_weights(b'\x02' * 32)
+    with pytest.raises(ValueError, match='signature'):
+        runtime.adopt(layout, payload)           # another key
+    forged = bytearray(trainer.export_weights(key)[1])
+    forged[-10] ^= 0xFF
+    with pytest.raises(ValueError, match='signature'):
+        runtime.adopt(layout, bytes(forged))     # tampered in transit
+    with pytest.raises(ValueError, match='signed'):
+        runtime.adopt([('sha256', 32), ('checkpoint', 10)], b'x' * 42)  # the old, unsigned
+    other = TrainerRuntime(make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL))
+    with pytest.raises(ValueError, match='observations'):
+        runtime.adopt(*other.export_weights(key))  # signed, but for another vehicle
+    restarted = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+    assert runtime.adopt(*restarted.export_weights(key)) == 1  # a later run: newer
+    assert runtime.weights_refused == 5 and runtime.weights_version == 1
+
+
+def test_no_command_is_ever_non_finite_or_out_of_bounds():
+    agent = make_agent('ua2mdc', 8, [0.0, -2.0], [1.0, 2.0], SMALL)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, fallback_command=[0.0, 0.0],
+                            max_observation_abs=100.0)
+    with pytest.raises(ValueError, match='max_observation_abs'):
+        runtime.decide(np.full(8, 1e38, np.float32))
+    import torch
+    with torch.no_grad():
+        agent.actor.layers[-1].bias_mu.fill_(float('nan'))
+    command, _ = runtime.decide(np.zeros(8), now=5.0)
+    assert command.tolist() == [0.0, 0.0] and runtime.bad_commands == 1
+    assert runtime.health(5.5, 1.0)[0] == 'ERROR'
+    with pytest.raises(ValueError, match='fallback_command'):
+        PolicyRuntime(agent, 0, DecisionSettings(), 1e9, fallback_command=[0.0])
+    with pytest.raises(ValueError, match='fallback_command'):
+        PolicyRuntime(agent, 0, DecisionSettings(), 1e9, fallback_command=[-1.0, 0.0])
 
 
 def test_in_node_latency_window_keeps_the_last_samples_and_reports_percentiles():
@@ -126,6 +166,13 @@ def test_policy_health_levels():
     runtime.decide(np.zeros(8), now=10.0)
     assert runtime.health(10.5, 1.0)[0] == 'WARN'             # spread above a -1 threshold
     assert runtime.health(12.0, 1.0)[0] == 'ERROR'            # input stopped
+    calm = PolicyRuntime(agent, 0, DecisionSettings(), epistemic_warn_threshold=1e9)
+    with pytest.raises(ValueError):
+        calm.decide(np.zeros(3), now=20.0)
+    calm.decide(np.zeros(8), now=20.5)
+    assert calm.health(21.0, 1.0)[0] == 'WARN'                # a recent bad input
+    calm.decide(np.zeros(8), now=40.0)
+    assert calm.health(40.5, 1.0) == ('OK', 'deciding')        # aged out after 10 s
 
 
 def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
@@ -140,11 +187,18 @@ def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
     assert runtime.run_owed_updates(100) == 16 and agent.num_updates == 16
     with pytest.raises(ValueError):
         runtime.add_transition(np.zeros(3), [0, 0], 0.0, np.zeros(3), False, False)
-    assert runtime.rejected == 1 and runtime.transitions == 40
+    with pytest.raises(ValueError, match='max_observation_abs'):
+        runtime.add_transition(np.full(8, 1e38), [0, 0], 0.0, np.zeros(8), False, False)
+    with pytest.raises(ValueError, match='max_reward_abs'):
+        runtime.add_transition(np.zeros(8), [0, 0], 1e30, np.zeros(8), False, False)
+    with pytest.raises(ValueError):
+        runtime.add_message([('obs', 8)], np.zeros(8))           # not a transition at all
+    assert runtime.rejected == 4 and runtime.transitions == 40
+    assert not np.any(np.abs(agent.buffer.obs[:len(agent.buffer)]) > 1e4)
     runtime.record_episode({'outcome': 'crashed', 'success': False})
     runtime.record_episode({'outcome': 'landed', 'success': True})
     assert runtime.stats()['crash_rate'] == 0.5
-    runtime.export_weights()
+    runtime.export_weights(b'k' * 32)
     runtime.save()
     resumed = TrainerRuntime.resume(tmp_path, 0.5)
     assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40

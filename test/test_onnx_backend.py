@@ -30,6 +30,7 @@ from policies.networks import NoisyLinear  # noqa: E402
 from ua2mdc_ros.onnx_policy import OnnxPolicy  # noqa: E402
 from ua2mdc_ros.policy_runtime import (DecisionSettings, PolicyRuntime,  # noqa: E402
                                        load_policy)
+from ua2mdc_ros.trainer_runtime import TrainerRuntime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / 'models' / 'ua2mdc_lander.pt'
@@ -192,12 +193,14 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
 
 
 def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
-    policy, version, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')
-    runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0)
+    policy, version, _, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')
+    key = b'k' * 32
+    runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0, key=key)
     command, _ = runtime.decide(np.zeros(8, np.float32))
     assert command.shape == (2,)
+    trainer = TrainerRuntime(load_agent(SHIPPED))
     with pytest.raises(ValueError, match='onnx backend'):
-        runtime.adopt(b'anything')
+        runtime.adopt(*trainer.export_weights(key))
     assert runtime.weights_refused == 1
     with pytest.raises(ValueError, match='export'):
         load_policy('missing.onnx', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')
@@ -210,7 +213,7 @@ def test_onnx_backend_never_imports_torch():
         'import sys, numpy as np\n'
         'import ua2mdc_ros.policy_node\n'
         'from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime, load_policy\n'
-        "policy, version, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')\n"
+        "policy, version, _, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')\n"
         'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="explore"), 50.0)\n'
         'runtime.decide(np.zeros(8, np.float32))\n'
         "assert 'torch' not in sys.modules, 'torch was imported'\n"

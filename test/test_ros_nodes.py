@@ -42,8 +42,10 @@ def executable_dir() -> Path:
 
 
 @pytest.fixture(scope='module')
-def ros_domain():
-    """A private ROS domain for this module's processes and its test node."""
+def ros_domain(tmp_path_factory):
+    """A private ROS domain for this module's processes and its test node, and a private
+    ROS_HOME (where the nodes create and find their weights key)."""
+    os.environ['ROS_HOME'] = str(tmp_path_factory.mktemp('ros_home'))
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rclpy.init()

@@ -12,11 +12,10 @@ Topics (relative names live under the vehicle namespace, default /lander):
     conditions   [wind_power: 1, turbulence_power: 1]
     /ua2mdc/uncertainty  [cvar_mean, epistemic_std, ucb_score, aleatoric_spread,
                           candidate_spread, alpha, ucb_lambda, weights_version, explore]: 1 each
-Weights travel as UInt8MultiArray [sha256: 32, checkpoint: k]: a SHA-256 digest of the
-checkpoint bytes, then the bytes (policies.checkpoint format).
+Weights travel as UInt8MultiArray [hmac: 32, header: h, checkpoint: k], signed by the trainer
+(ua2mdc_ros.weights_auth).
 """
 
-import hashlib
 import json
 import math
 from typing import Dict, Iterable, List, Sequence, Tuple
@@ -30,7 +29,6 @@ COMMAND_LABEL = 'command'
 TRANSITION_LABELS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
 CONDITION_LABELS = ('wind_power', 'turbulence_power')
 UNCERTAINTY_LABELS = DecisionDiagnostics._fields + ('weights_version', 'explore')
-WEIGHTS_LABELS = ('sha256', 'checkpoint')
 
 
 class InterfaceError(ValueError):
@@ -111,24 +109,6 @@ def encode_uncertainty(diagnostics: DecisionDiagnostics, weights_version: int,
     return encode_segments((label, [v]) for label, v in zip(UNCERTAINTY_LABELS, values))
 
 
-def frame_weights(checkpoint_bytes: bytes) -> bytes:
-    return hashlib.sha256(checkpoint_bytes).digest() + checkpoint_bytes
-
-
-def unframe_weights(layout: Segments, payload: bytes) -> bytes:
-    """Check the digest; return the checkpoint bytes."""
-    sizes = dict(layout)
-    if [label for label, _ in layout] != list(WEIGHTS_LABELS) or sizes['sha256'] != 32:
-        raise InterfaceError(f'weights layout must be {list(WEIGHTS_LABELS)}, got {layout}')
-    if len(payload) != 32 + sizes['checkpoint']:
-        raise InterfaceError(f'weights message has {len(payload)} bytes, layout says '
-                             f"{32 + sizes['checkpoint']}")
-    digest, body = bytes(payload[:32]), bytes(payload[32:])
-    if hashlib.sha256(body).digest() != digest:
-        raise InterfaceError('weights digest mismatch: the message was corrupted')
-    return body
-
-
 def episode_event(event: str, **fields) -> str:
     """Episode events travel as std_msgs/String holding one JSON object."""
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
@@ -136,11 +116,19 @@ def episode_event(event: str, **fields) -> str:
     return json.dumps({'event': event, **clean}, sort_keys=True)
 
 
+MAX_EVENT_CHARS = 4096
+
+
 def parse_episode_event(text: str) -> dict:
+    """One episode event; refused (InterfaceError) when over MAX_EVENT_CHARS, not a JSON
+    object, or with an 'event' other than 'start' or 'end'. Other fields are the reader's to
+    check (they are optional; ua2mdc_ros.landing_log shows how)."""
+    if not isinstance(text, str) or len(text) > MAX_EVENT_CHARS:
+        raise InterfaceError(f'episode event over {MAX_EVENT_CHARS} characters, refused')
     try:
         event = json.loads(text)
-    except json.JSONDecodeError as error:
-        raise InterfaceError(f'episode event is not JSON: {error}') from error
+    except (json.JSONDecodeError, RecursionError) as error:
+        raise InterfaceError(f'episode event is not JSON: {str(error)[:80]}') from None
     if not isinstance(event, dict) or event.get('event') not in ('start', 'end'):
         raise InterfaceError(f"episode event needs 'event': 'start' or 'end', got {text[:80]!r}")
     return event

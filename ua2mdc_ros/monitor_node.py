@@ -12,7 +12,8 @@ from std_msgs.msg import Float32MultiArray, String
 from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
                                   parse_episode_event)
 from ua2mdc_ros.landing_log import SHOWN, LandingLog
-from ua2mdc_ros.node_helpers import EVENT_QOS, TELEMETRY_QOS, declare, run_node
+from ua2mdc_ros.node_helpers import (EVENT_QOS, TELEMETRY_QOS, CallbackGuard, declare,
+                                     run_node)
 from ua2mdc_ros.ros_messages import from_multiarray
 
 
@@ -21,9 +22,10 @@ class MonitorNode(Node):
         super().__init__('monitor', namespace='lander')
         self.expected = declare(self, 'episodes', 0, 'stop after this many landings (0: never)',
                                 0, 1_000_000, read_only=True)
-        self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty', self.on_uncertainty,
-                                 TELEMETRY_QOS)
-        self.create_subscription(String, 'episode', self.on_episode, EVENT_QOS)
+        guard = CallbackGuard(self.get_logger())
+        self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty',
+                                 guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
+        self.create_subscription(String, 'episode', guard('episode', self.on_episode), EVENT_QOS)
         self.log = LandingLog()
         self.done = False
 

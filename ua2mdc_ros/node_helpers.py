@@ -1,4 +1,8 @@
-"""Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS."""
+"""Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS,
+callbacks that nothing can kill, and main()."""
+
+import sys
+import time
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -52,19 +56,62 @@ LATCHED_QOS = qos(depth=1, latched=True)
 TELEMETRY_QOS = qos(depth=10)
 
 
+class CallbackGuard:
+    """Wraps a node's callbacks so that nothing they receive ends the node: an exception the
+    callback did not handle is logged (at most every 5 s per callback), counted, and makes the
+    node's diagnostics ERROR for hold_s seconds; the node goes on with the next message."""
+
+    def __init__(self, logger, hold_s: float = 10.0):
+        self.logger = logger
+        self.hold_s = hold_s
+        self.counts = {}
+        self.total = 0
+        self.last = None          # (time, callback name, error text)
+
+    def __call__(self, name: str, callback):
+        def guarded(*args):
+            try:
+                return callback(*args)
+            except Exception as error:  # noqa: B902 -- the point: nothing ends the node
+                self.total += 1
+                self.counts[name] = self.counts.get(name, 0) + 1
+                text = f'{type(error).__name__}: {str(error)[:200]}'
+                self.last = (time.monotonic(), name, text)
+                self.logger.error(f'{name} callback failed ({self.counts[name]} so far), '
+                                  f'going on: {text}', throttle_duration_sec=5.0)
+        return guarded
+
+    def worst(self, level: str, message: str, now: float):
+        """The node's (level, message), raised to ERROR while a callback failure is recent."""
+        if self.last is not None and now - self.last[0] <= self.hold_s:
+            return 'ERROR', f'{self.last[1]} callback failed: {self.last[2]}'
+        return level, message
+
+
 def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) -> int:
     """The nodes' main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
 
+    A mistake in the node's set-up (a parameter, a checkpoint or key file: ValueError or
+    OSError while it is built) ends it with one line naming the problem and exit code 2.
     linger_s keeps spinning a moment after done, so subscribers take the last messages.
     """
-    import time
+    from pathlib import Path
 
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=args)
     node = None
     try:
-        node = make_node()
+        try:
+            node = make_node()
+        except (ValueError, OSError, ParameterException, SystemExit) as error:
+            if isinstance(error, SystemExit) and not isinstance(error.code, str):
+                raise
+            text = error.code if isinstance(error, SystemExit) else str(error)
+            prefix = f'{Path(sys.argv[0]).name}: '
+            print(text if text.startswith(prefix) else prefix + text, file=sys.stderr)
+            return 2
         while rclpy.ok() and not (done and done(node)):
             rclpy.spin_once(node, timeout_sec=0.1)
         end = time.monotonic() + linger_s

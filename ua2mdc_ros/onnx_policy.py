@@ -72,10 +72,11 @@ class OnnxPolicy:
         return feed
 
     def act(self, obs, explore: bool = True, alpha: float = None, ucb_lambda: float = None,
-            num_candidates: int = None, noise: dict = None
+            num_candidates: int = None, noise: dict = None, random_warmup: bool = False
             ) -> Tuple[np.ndarray, DecisionDiagnostics]:
         """As UA2MDC.act / TD3.act (deployment and exploration); `noise` overrides the drawn
-        noise (UA2-MDC: {input name: (C, width)}; TD3/DDPG: {'action_noise': (A,)})."""
+        noise (UA2-MDC: {input name: (C, width)}; TD3/DDPG: {'action_noise': (A,)}).
+        random_warmup does not arise: exported weights are trained weights."""
         c = self.config
         obs = self.check_obs(obs)
         if self.algorithm == 'ua2mdc':

@@ -8,6 +8,7 @@ backend:=onnx runs an exported decision graph with onnxruntime and never imports
 
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import SetParametersResult
@@ -15,14 +16,14 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 
 from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
-                                  decode_vector, encode_segments, encode_uncertainty,
-                                  unframe_weights)
-from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, declare,
-                                     diagnostic_array, run_node)
+                                  decode_vector, encode_segments, encode_uncertainty)
+from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, CallbackGuard,
+                                     declare, diagnostic_array, run_node)
 from ua2mdc_ros.policy_runtime import (BACKENDS, MODES, DecisionSettings, LatencyWindow,
                                        PolicyRuntime, load_policy)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
+from ua2mdc_ros.weights_auth import load_or_create_key
 
 RUNTIME_PARAMETERS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'mode')
 
@@ -64,9 +65,16 @@ class PolicyNode(Node):
         self.input_timeout = declare(self, 'input_timeout_s', 1.0,
                                      'no observation for this long: fallback and ERROR',
                                      0.01, 3600.0, read_only=True)
-        self.fallback_command = declare(self, 'fallback_command', [0.0, 0.0],
-                                        'command published when input stops',
-                                        read_only=True)
+        fallback_command = declare(self, 'fallback_command', [0.0, 0.0],
+                                   'command published when input stops or a decision is bad',
+                                   read_only=True)
+        max_observation_abs = declare(self, 'max_observation_abs', 1e4,
+                                      'observations with a value beyond +- this are refused',
+                                      0.0, 1e30, read_only=True)
+        key_file = declare(self, 'weights_key_file', '',
+                           "key that weights must be signed with ('': "
+                           '$ROS_HOME/ua2mdc/weights.key, created on first use)',
+                           read_only=True)
 
         if backend == 'torch':
             import torch
@@ -74,9 +82,20 @@ class PolicyNode(Node):
             from policies.cpu import configure_cpu
             configure_cpu(1)
             torch.manual_seed(seed)
-        agent, version, source = load_policy(checkpoint, algorithm, obs_dim, action_low,
-                                             action_high, seed, backend)
-        self.runtime = PolicyRuntime(agent, version, settings, warn)
+        key, key_path, _ = load_or_create_key(key_file or None)
+        agent, version, source, untrained = load_policy(checkpoint, algorithm, obs_dim,
+                                                        action_low, action_high, seed, backend)
+        self.runtime = PolicyRuntime(agent, version, settings, warn, key=key,
+                                     fallback_command=fallback_command,
+                                     max_observation_abs=max_observation_abs,
+                                     untrained=untrained)
+        self.fallback_message = to_float32_multiarray(
+            *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
+        self.guard = CallbackGuard(self.get_logger())
+        # weights are verified, parsed and built on a worker thread, off the decision path
+        self.weights_worker = ThreadPoolExecutor(max_workers=1)
+        self.weights_job = None
+        self.weights_waiting = None
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
 
@@ -85,16 +104,19 @@ class PolicyNode(Node):
                                                      TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
-        self.create_subscription(Float32MultiArray, 'observation', self.on_observation,
-                                 CONTROL_QOS)
-        self.create_subscription(UInt8MultiArray, '/ua2mdc/weights', self.on_weights,
-                                 LATCHED_QOS)
-        self.create_timer(min(0.5, self.input_timeout / 2), self.on_watchdog)
-        self.create_timer(1.0, self.publish_diagnostics)
+        guard = self.guard
+        self.create_subscription(Float32MultiArray, 'observation',
+                                 guard('observation', self.on_observation), CONTROL_QOS)
+        self.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
+                                 guard('weights', self.on_weights), LATCHED_QOS)
+        self.create_timer(min(0.5, self.input_timeout / 2), guard('watchdog', self.on_watchdog))
+        self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
+        self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
         self.fallback_sent = False
         self.in_node_latency = LatencyWindow()
         self.get_logger().info(f'policy: {source}, weights version {version}, '
-                               f'{agent.parameter_count():,} parameters, mode {settings.mode}')
+                               f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
+                               f'weights must be signed with {key_path}')
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:
@@ -118,10 +140,27 @@ class PolicyNode(Node):
             diagnostics, self.runtime.weights_version, self.runtime.settings.explore)))
 
     def on_weights(self, msg: UInt8MultiArray) -> None:
+        """Hand the message to the worker; while it is busy keep only the newest one."""
+        message = bytes_from_uint8_multiarray(msg)
+        if self.weights_job is None:
+            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, *message)
+        else:
+            self.weights_waiting = message
+
+    def install_ready_weights(self) -> None:
+        job = self.weights_job
+        if job is None or not job.done():
+            return
+        self.weights_job = None
+        if self.weights_waiting is not None:
+            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights,
+                                                          *self.weights_waiting)
+            self.weights_waiting = None
         try:
-            version = self.runtime.adopt(unframe_weights(*bytes_from_uint8_multiarray(msg)))
+            version = self.runtime.install(job.result())
         except (InterfaceError, ValueError) as error:
-            self.get_logger().warn(f'weights not adopted: {error}')
+            self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
+                                   f'{error}', throttle_duration_sec=5.0)
             return
         self.get_logger().info(f'adopted weights version {version}', throttle_duration_sec=5.0)
 
@@ -129,8 +168,7 @@ class PolicyNode(Node):
         last = self.runtime.last_observation_time
         if last is not None and time.monotonic() - last > self.input_timeout \
                 and not self.fallback_sent:
-            self.command_pub.publish(to_float32_multiarray(
-                *encode_segments([(COMMAND_LABEL, self.fallback_command)])))
+            self.command_pub.publish(self.fallback_message)
             self.fallback_sent = True
             self.get_logger().error(f'no observation for {self.input_timeout} s: '
                                     'fallback command published')
@@ -156,10 +194,13 @@ class PolicyNode(Node):
 
     def publish_diagnostics(self) -> None:
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
+        level, message = self.guard.worst(level, message, time.monotonic())
         d = self.runtime.last_diagnostics
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
                   'weights_refused': self.runtime.weights_refused,
+                  'bad_commands': self.runtime.bad_commands,
+                  'callback_errors': self.guard.total,
                   'mode': self.runtime.settings.mode}
         values.update(self.in_node_latency.summary())
         if d is not None:
@@ -169,7 +210,8 @@ class PolicyNode(Node):
 
 
 def main(args=None) -> int:
-    return run_node(args, PolicyNode)
+    return run_node(args, PolicyNode, on_exit=lambda node: node.weights_worker.shutdown(
+        wait=False, cancel_futures=True))
 
 
 if __name__ == '__main__':

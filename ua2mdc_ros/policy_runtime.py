@@ -10,12 +10,13 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
 from policies.config import config_to_dict, default_config
 from policies.diagnostics import DecisionDiagnostics
+from ua2mdc_ros.weights_auth import WeightsVersion, verify_weights
 
 MODES = ('explore', 'deploy')
 BACKENDS = ('torch', 'onnx')
@@ -68,9 +69,16 @@ class DecisionSettings:
         return self.ucb_lambda if self.explore else self.deploy_lambda
 
 
+class LoadedPolicy(NamedTuple):
+    agent: object
+    version: int
+    source: str           # where it came from, for the log
+    untrained: bool       # freshly initialised weights
+
+
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
-                seed: int, backend: str = 'torch') -> Tuple[object, int, str]:
-    """-> (agent, weights version, where it came from). '' means the shipped model when it
+                seed: int, backend: str = 'torch') -> LoadedPolicy:
+    """-> (agent, weights version, where it came from, untrained). '' means the shipped model when it
     exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
     weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the
     shipped one), run by onnxruntime without torch."""
@@ -84,11 +92,12 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     if path is None:
         config = dataclasses.replace(default_config(algorithm), buffer_size=1)
         agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
-        return agent, 0, f'untrained {algorithm} (fresh weights)'
+        return LoadedPolicy(agent, 0, f'untrained {algorithm} (fresh weights)', True)
     saved = read_checkpoint(path)
     agent = agent_from_checkpoint(saved, seed=seed, buffer_size=1)
     check_vehicle(agent, obs_dim, action_low, action_high)
-    return agent, int(saved.get('metadata', {}).get('weights_version', 0)), str(path)
+    return LoadedPolicy(agent, int(saved.get('metadata', {}).get('weights_version', 0)),
+                        str(path), False)
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -102,7 +111,18 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
                          '`ros2 run ua2mdc_ros export CHECKPOINT OUT.onnx`')
     policy = OnnxPolicy(path, seed=seed)
     check_vehicle(policy, obs_dim, action_low, action_high)
-    return policy, policy.weights_version, f'{path} (onnx backend)'
+    return LoadedPolicy(policy, policy.weights_version, f'{path} (onnx backend)', False)
+
+
+def check_command_fits(command, low, high, name: str) -> np.ndarray:
+    """A command of the vehicle's size, finite and within its bounds, or ValueError."""
+    array = np.asarray(command, dtype=np.float32).reshape(-1)
+    if array.shape != np.shape(low) or not np.all(np.isfinite(array)) or \
+            np.any(array < low) or np.any(array > high):
+        raise ValueError(f'{name} {array.tolist()} does not fit the vehicle: '
+                         f'{np.size(low)} values within {np.asarray(low).tolist()}..'
+                         f'{np.asarray(high).tolist()}')
+    return array
 
 
 def check_vehicle(agent, obs_dim: int, action_low, action_high) -> None:
@@ -133,88 +153,148 @@ class LatencyWindow:
                 'in_node_samples': len(ms)}
 
 
+class PreparedWeights(NamedTuple):
+    """Weights verified, parsed and built, ready to fly (PolicyRuntime.install)."""
+
+    agent: object
+    version: WeightsVersion
+
+
 class PolicyRuntime:
+    """Decisions with every safety check, and weights that only a key holder can change.
+
+    A command that is not finite or not within the vehicle's bounds is never returned: the
+    fallback is, and it is counted (bad_commands) and reported as ERROR for error_hold_s.
+    Observations beyond max_observation_abs are refused before they reach a network.
+    """
+
     def __init__(self, agent, weights_version: int, settings: DecisionSettings,
-                 epistemic_warn_threshold: float):
+                 epistemic_warn_threshold: float, key: Optional[bytes] = None,
+                 fallback_command=None, max_observation_abs: float = 1e4,
+                 error_hold_s: float = 10.0, untrained: bool = False):
         settings.validate()
         self.agent = agent
+        self.untrained = untrained      # fresh weights: no trainer's weights yet
         self.weights_version = weights_version
+        self.version = WeightsVersion(0, int(weights_version))
         self.settings = settings
         self.epistemic_warn_threshold = epistemic_warn_threshold
+        self.key = key
+        self.low = np.asarray(agent.action_low, dtype=np.float32)
+        self.high = np.asarray(agent.action_high, dtype=np.float32)
+        fallback = (self.low + self.high) / 2 if fallback_command is None else fallback_command
+        self.fallback_command = check_command_fits(fallback, self.low, self.high,
+                                                   'fallback_command')
+        self.max_observation_abs = float(max_observation_abs)
+        self.error_hold_s = float(error_hold_s)
         self.decisions = 0
         self.bad_inputs = 0
+        self.bad_commands = 0
         self.weights_refused = 0
         self.last_error = ''
+        self.last_error_time: Optional[float] = None
+        self.last_bad_command_time: Optional[float] = None
         self.last_diagnostics: Optional[DecisionDiagnostics] = None
         self.last_observation_time: Optional[float] = None
 
     def decide(self, observation, now: Optional[float] = None):
         """-> (command in vehicle units, diagnostics). Raises ValueError on a bad observation
         (and counts it); the agent is untouched."""
+        now = time.monotonic() if now is None else now
         try:
             obs = self.agent.check_obs(observation)
+            if np.any(np.abs(obs) > self.max_observation_abs):
+                raise ValueError(f'observation beyond +-{self.max_observation_abs:g} '
+                                 f'(max_observation_abs): {obs.tolist()}')
         except ValueError as error:
-            self.record_bad_input(error)
+            self.record_bad_input(error, now)
             raise
         s = self.settings
         overrides = {}
         if self.agent.algorithm == 'ua2mdc':
             overrides = dict(alpha=s.alpha, ucb_lambda=s.lambda_in_force,
                              num_candidates=s.num_candidates)
+        elif s.explore:
+            # TD3 / DDPG: uniform random actions while the policy flies untrained weights
+            # (until a trainer's first weights arrive), as in-process training does before
+            # learning starts; the policy's own one-slot buffer says nothing about that
+            overrides = dict(random_warmup=self.untrained)
         command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
+        command = np.asarray(command, dtype=np.float32)
+        if not (np.all(np.isfinite(command)) and np.all(np.isfinite(diagnostics))
+                and np.all(command >= self.low) and np.all(command <= self.high)):
+            self.bad_commands += 1
+            self.last_bad_command_time = now
+            self.last_error = f'non-finite or out-of-bounds command {command.tolist()}: fallback'
+            self.last_error_time = now
+            command = self.fallback_command.copy()
         self.decisions += 1
         self.last_diagnostics = diagnostics
-        self.last_observation_time = time.monotonic() if now is None else now
+        self.last_observation_time = now
         return command, diagnostics
 
-    def record_bad_input(self, error: Exception) -> None:
+    def record_bad_input(self, error: Exception, now: Optional[float] = None) -> None:
         self.bad_inputs += 1
-        self.last_error = str(error)
+        self.last_error = str(error)[:200]
+        self.last_error_time = time.monotonic() if now is None else now
 
-    def adopt(self, checkpoint_bytes: bytes) -> int:
-        """Hot-swap to shipped weights after checking them; returns the new version.
-        Raises ValueError (and keeps the current weights) when they do not fit."""
+    # -- weights -----------------------------------------------------------------------------
+    def prepare_weights(self, layout, payload: bytes) -> PreparedWeights:
+        """Verify the signature, then the version, then parse and build the new agent. Touches
+        nothing that decisions read, so it may run on another thread. Raises ValueError (and
+        counts it) for anything unsigned, wrongly signed, old, malformed or unfit."""
         try:
-            return self._adopt(checkpoint_bytes)
+            if self.key is None:
+                raise ValueError('no weights key: this policy takes no weights')
+            version, body = verify_weights(self.key, layout, payload)
+            if version <= self.version:
+                raise ValueError(f'weights version {tuple(version)} is not newer than '
+                                 f'{tuple(self.version)} (a replay, or an older run)')
+            if not hasattr(self.agent, 'load_state_dict'):
+                raise ValueError('the onnx backend flies the weights it was exported with; '
+                                 'export the new checkpoint, or run backend:=torch to take '
+                                 'weights from a trainer')
+            from policies.checkpoint import agent_from_checkpoint, from_bytes
+            saved = from_bytes(body)
+            # a new agent (a policy never trains: a one-slot buffer), never the flying one
+            candidate = agent_from_checkpoint(saved, buffer_size=1)
+            check_vehicle(candidate, self.agent.obs_dim, self.agent.action_low,
+                          self.agent.action_high)
         except ValueError:
             self.weights_refused += 1
             raise
+        return PreparedWeights(candidate, version)
 
-    def _adopt(self, checkpoint_bytes: bytes) -> int:
-        if not hasattr(self.agent, 'load_state_dict'):
-            raise ValueError('the onnx backend flies the weights it was exported with; '
-                             'export the new checkpoint, or run backend:=torch to take weights '
-                             'from a trainer')
-        from policies.checkpoint import agent_from_checkpoint, from_bytes
-        saved = from_bytes(checkpoint_bytes)
-        version = int(saved.get('metadata', {}).get('weights_version', -1))
-        if version <= self.weights_version:
-            raise ValueError(f'weights version {version} is not newer than '
-                             f'{self.weights_version}')
-        a = self.agent
-        candidate = a
-        if saved['algorithm'] != a.algorithm or saved['config'] != config_to_dict(a.config):
-            # another structure: build it (a policy never trains, so a one-slot buffer)
-            candidate = agent_from_checkpoint(saved, buffer_size=1)
-            check_vehicle(candidate, a.obs_dim, a.action_low, a.action_high)
-        else:
-            check_vehicle(a, saved['obs_dim'], saved['action_low'], saved['action_high'])
-            candidate.load_state_dict(saved['weights'], networks=('actor', 'critic'))
-        self.agent = candidate
-        self.weights_version = version
-        return version
+    def install(self, prepared: PreparedWeights) -> int:
+        """Fly prepared weights (unless newer ones were installed meanwhile)."""
+        if prepared.version <= self.version:
+            self.weights_refused += 1
+            raise ValueError(f'weights version {tuple(prepared.version)} is no longer newer')
+        self.agent = prepared.agent
+        self.untrained = False
+        self.version = prepared.version
+        self.weights_version = prepared.version.counter
+        return self.weights_version
+
+    def adopt(self, layout, payload: bytes) -> int:
+        """prepare_weights and install in one go; returns the new version's counter."""
+        return self.install(self.prepare_weights(layout, payload))
 
     def health(self, now: float, input_timeout: float) -> Tuple[str, str]:
-        """-> (level 'OK' | 'WARN' | 'ERROR', message) for /diagnostics."""
+        """-> (level 'OK' | 'WARN' | 'ERROR', message) for /diagnostics. Errors age out after
+        error_hold_s, so one bad message does not leave the node at WARN for good."""
         if self.last_observation_time is None:
             return 'ERROR', 'no observation received yet'
         silent = now - self.last_observation_time
         if silent > input_timeout:
             return 'ERROR', f'no observation for {silent:.1f} s: fallback command'
+        if self.last_bad_command_time is not None and \
+                now - self.last_bad_command_time <= self.error_hold_s:
+            return 'ERROR', f'{self.bad_commands} bad commands replaced by the fallback'
         d = self.last_diagnostics
         if d is not None and d.epistemic_std > self.epistemic_warn_threshold:
             return 'WARN', (f'epistemic spread {d.epistemic_std:.3g} above '
                             f'{self.epistemic_warn_threshold:.3g}')
-        if self.last_error:
+        if self.last_error_time is not None and now - self.last_error_time <= self.error_hold_s:
             return 'WARN', f'bad input ({self.bad_inputs} so far): {self.last_error}'
         return 'OK', 'deciding'

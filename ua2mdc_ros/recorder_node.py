@@ -14,7 +14,7 @@ import time
 
 from rclpy.node import Node
 
-from ua2mdc_ros.node_helpers import LATCHED_QOS, declare, qos, run_node
+from ua2mdc_ros.node_helpers import LATCHED_QOS, CallbackGuard, declare, qos, run_node
 from ua2mdc_ros.recording import RECORDED_TOPICS, FlightWriter
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
@@ -40,11 +40,13 @@ class RecorderNode(Node):
         self.writer = FlightWriter(path)
         self.landings = 0
         self.done = False
+        guard = CallbackGuard(self.get_logger())
         for topic, type_name in RECORDED_TOPICS:
             name = self.resolve_topic_name(topic)
             profile = LATCHED_QOS if topic == 'conditions' else RECORDING_QOS
             self.create_subscription(message_class(type_name), topic,
-                                     self.make_callback(name, type_name), profile, raw=True)
+                                     guard(topic, self.make_callback(name, type_name)), profile,
+                                     raw=True)
         self.get_logger().info(f'recording {len(RECORDED_TOPICS)} topics to {path}')
 
     def make_callback(self, topic: str, type_name: str):

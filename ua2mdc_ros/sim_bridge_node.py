@@ -21,7 +21,7 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_L
                                   InterfaceError, decode_vector, encode_segments,
                                   encode_transition, episode_event)
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, declare, run_node)
+                                     TRANSITION_QOS, CallbackGuard, declare, run_node)
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 MODES = ('lockstep', 'realtime')
@@ -68,11 +68,14 @@ class SimBridgeNode(Node):
         self.episode_pub = self.create_publisher(String, 'episode', EVENT_QOS)
         self.conditions_pub = self.create_publisher(Float32MultiArray, 'conditions', LATCHED_QOS)
         self.odom_pub = self.create_publisher(Odometry, 'odom', TELEMETRY_QOS)
-        self.create_subscription(Float32MultiArray, 'command', self.on_command, CONTROL_QOS)
+        self.guard = CallbackGuard(self.get_logger())
+        self.create_subscription(Float32MultiArray, 'command',
+                                 self.guard('command', self.on_command), CONTROL_QOS)
         self.pacing = TrainerPacing(self.max_unlearned)
         self.held_observation = None  # paced: the observation waiting for the trainer
         if self.max_unlearned:
-            self.create_subscription(UInt64, '/ua2mdc/learned', self.on_learned, CONTROL_QOS)
+            self.create_subscription(UInt64, '/ua2mdc/learned',
+                                     self.guard('learned', self.on_learned), CONTROL_QOS)
 
         self.started = False
         self.answered = False       # has the policy sent any command yet?
@@ -82,7 +85,7 @@ class SimBridgeNode(Node):
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.successes = 0
         period = 1.0 / rate if self.mode == 'realtime' else 0.01
-        self.timer = self.create_timer(period, self.on_timer)
+        self.timer = self.create_timer(period, self.guard('step', self.on_timer))
         self.get_logger().info(
             f'{self.mode} bridge, scenario {scenario}, seed {seed}, episodes '
             f'{self.episode_limit or "unlimited"}; waiting for a policy on '

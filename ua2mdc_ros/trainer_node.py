@@ -3,7 +3,8 @@
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
 /ua2mdc/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic spread
 per episode go to TensorBoard with the episode's return, outcome rates and losses).
-Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, SHA-256 framed),
+Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, signed with the
+weights key: ua2mdc_ros.weights_auth),
 /ua2mdc/training (Float32MultiArray of training statistics), /diagnostics, and
 /ua2mdc/learned (UInt64: transitions received by this process whose updates are done, for a
 vehicle that paces itself).
@@ -22,16 +23,17 @@ from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoi
 from policies.config import default_config
 from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
-from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, WEIGHTS_LABELS, InterfaceError,
-                                  decode_segments, decode_transition, encode_segments,
-                                  frame_weights, parse_episode_event)
+from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
+                                  encode_segments, parse_episode_event)
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, declare, diagnostic_array, run_node)
+                                     TRANSITION_QOS, CallbackGuard, declare, diagnostic_array,
+                                     run_node)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.weights_auth import load_or_create_key
 
 
 class TrainerNode(Node):
@@ -68,10 +70,21 @@ class TrainerNode(Node):
         initial = declare(self, 'initial_checkpoint', '',
                           'start from these weights (and their algorithm) when not resuming',
                           read_only=True)
+        max_observation_abs = declare(self, 'max_observation_abs', 1e4,
+                                      'transitions with an observation value beyond +- this '
+                                      'are refused', 0.0, 1e30, read_only=True)
+        max_reward_abs = declare(self, 'max_reward_abs', 1e4,
+                                 'transitions with a reward beyond +- this are refused',
+                                 0.0, 1e30, read_only=True)
+        key_file = declare(self, 'weights_key_file', '',
+                           "key that signs the weights ('': $ROS_HOME/ua2mdc/weights.key, "
+                           'created on first use)', read_only=True)
         tensorboard_dir = declare(self, 'tensorboard_dir', '',
                                   "log per-episode scalars to TensorBoard here ('': off)",
                                   read_only=True)
 
+        self.key, key_path, created = load_or_create_key(key_file or None)
+        self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
         self.runtime = TrainerRuntime.resume(folder, ratio, seed) if (resume and folder) \
@@ -91,6 +104,10 @@ class TrainerNode(Node):
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
                                    f'updates, {len(self.runtime.agent.buffer)} transitions')
+        self.runtime.max_observation_abs = max_observation_abs
+        self.runtime.max_reward_abs = max_reward_abs
+        self.guard = CallbackGuard(self.get_logger())
+        guard = self.guard
         self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
         self.training_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/training',
                                                   TELEMETRY_QOS)
@@ -100,8 +117,9 @@ class TrainerNode(Node):
         for ns in vehicles:
             base = ns.rstrip('/')
             self.create_subscription(Float32MultiArray, f'{base}/transition',
-                                     self.on_transition, TRANSITION_QOS)
-            self.create_subscription(String, f'{base}/episode', self.on_episode, EVENT_QOS)
+                                     guard('transition', self.on_transition), TRANSITION_QOS)
+            self.create_subscription(String, f'{base}/episode', guard('episode', self.on_episode),
+                                     EVENT_QOS)
         self.tensorboard = None
         if tensorboard_dir:
             try:
@@ -111,18 +129,18 @@ class TrainerNode(Node):
             self.outcomes = OutcomeWindow()
             self.decisions = DecisionMeans(time.monotonic)
             self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty',
-                                     self.on_uncertainty, TELEMETRY_QOS)
+                                     guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
             self.logged_episodes = 0
-        self.create_timer(0.002, self.on_train)
-        self.create_timer(1.0, self.publish_status)
+        self.create_timer(0.002, guard('train', self.on_train))
+        self.create_timer(1.0, guard('status', self.publish_status))
         self.last_published = self.runtime.agent.num_updates
         self.last_checkpoint = self.runtime.agent.num_updates
         self.publish_weights()
 
     def on_transition(self, msg: Float32MultiArray) -> None:
         try:
-            self.runtime.add_transition(*decode_transition(*from_multiarray(msg)))
-        except (InterfaceError, ValueError) as error:
+            self.runtime.add_message(*from_multiarray(msg))
+        except ValueError as error:
             self.get_logger().warn(f'rejected transition: {error}', throttle_duration_sec=2.0)
         if self.runtime.owed < 1.0:
             self.learned_pub.publish(UInt64(data=self.runtime.learned))
@@ -162,21 +180,22 @@ class TrainerNode(Node):
 
     def publish_weights(self) -> None:
         started = time.monotonic()
-        body = self.runtime.export_weights()
-        self.weights_pub.publish(to_uint8_multiarray(
-            list(zip(WEIGHTS_LABELS, (32, len(body)))), frame_weights(body)))
+        layout, payload = self.runtime.export_weights(self.key)
+        self.weights_pub.publish(to_uint8_multiarray(layout, payload))
         self.last_published = self.runtime.agent.num_updates
         self.get_logger().info(
-            f'shipped weights version {self.runtime.weights_version} ({len(body) / 1e6:.1f} MB, '
+            f'shipped weights version {self.runtime.weights_version} '
+            f'({len(payload) / 1e6:.1f} MB, '
             f'{(time.monotonic() - started) * 1e3:.0f} ms)', throttle_duration_sec=10.0)
 
     def publish_status(self) -> None:
         stats = self.runtime.stats()
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [float(v)]) for k, v in stats.items())))
+        level, message = self.guard.worst(*self.runtime.health(), time.monotonic())
         self.diagnostics_pub.publish(diagnostic_array(
-            self, 'OK', 'ua2mdc: trainer_node', f"{stats['updates']} updates",
-            {k: float(v) for k, v in stats.items()}))
+            self, level, 'ua2mdc: trainer_node', message,
+            {**{k: float(v) for k, v in stats.items()}, 'callback_errors': self.guard.total}))
 
 
 def main(args=None) -> int:

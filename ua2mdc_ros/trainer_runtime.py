@@ -10,32 +10,62 @@ from collections import deque
 from pathlib import Path
 from typing import Dict, Optional
 
+import numpy as np
+
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 from policies.checkpoint import (checkpoint_dict, load_resume_state, save_checkpoint,
                                  save_resume_state, to_bytes)
+from ua2mdc_ros.interface import decode_transition
+from ua2mdc_ros.weights_auth import WeightsVersion, sign_weights
 
 
 class TrainerRuntime:
     def __init__(self, agent: OffPolicyAgent, updates_per_transition: float = 1.0,
-                 checkpoint_dir: Optional[Path] = None, window: int = 100):
+                 checkpoint_dir: Optional[Path] = None, window: int = 100,
+                 max_observation_abs: float = 1e4, max_reward_abs: float = 1e4):
         if updates_per_transition < 0:
             raise ValueError('updates_per_transition must be >= 0')
         self.agent = agent
+        # poison limits: a value beyond these never reaches the replay memory
+        self.max_observation_abs = float(max_observation_abs)
+        self.max_reward_abs = float(max_reward_abs)
         self.updates_per_transition = updates_per_transition
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
         self.transitions = 0        # all stored, over resumes
         self.received = 0           # received by this process: what `learned` counts
         self.owed = 0.0
         self.weights_version = 0
+        # this process's run, for the weights' versions: a restarted trainer is a later run,
+        # so its weights are newer than anything the last run sent, whatever the counter
+        self.run = time.time_ns()
         self.rejected = 0
+        self.rejected_seen = 0
         self.last_metrics: Dict[str, float] = {}
         self.recent_episodes = deque(maxlen=window)
         self.update_times = deque(maxlen=200)
 
+    def add_message(self, layout, data) -> None:
+        """A transition message as received: decoded, checked and stored; every refusal is
+        counted in `rejected` and raised as ValueError."""
+        try:
+            decoded = decode_transition(layout, data)
+        except ValueError:
+            self.rejected += 1
+            raise
+        self.add_transition(*decoded)
+
     def add_transition(self, obs, action, reward, next_obs, terminated, truncated) -> None:
         """Store one transition (bootstrap masks are drawn here); raises ValueError if bad."""
         try:
+            for name, values in (('obs', obs), ('next_obs', next_obs)):
+                if np.any(np.abs(np.asarray(values, dtype=np.float64)) >
+                          self.max_observation_abs):
+                    raise ValueError(f'{name} beyond +-{self.max_observation_abs:g} '
+                                     '(max_observation_abs)')
+            if not abs(float(reward)) <= self.max_reward_abs:
+                raise ValueError(f'reward {reward} beyond +-{self.max_reward_abs:g} '
+                                 '(max_reward_abs)')
             self.agent.store(Transition(obs, action, reward, next_obs, terminated, truncated))
         except ValueError:
             self.rejected += 1
@@ -67,6 +97,17 @@ class TrainerRuntime:
     def record_episode(self, event: dict) -> None:
         self.recent_episodes.append((event.get('outcome'), bool(event.get('success'))))
 
+    def health(self) -> tuple:
+        """-> (level, message) for /diagnostics: ERROR when the last update's losses are not
+        finite, WARN while transitions are being refused (see rejected_transitions)."""
+        bad = [k for k, v in self.last_metrics.items() if not math.isfinite(v)]
+        if bad:
+            return 'ERROR', f'non-finite {", ".join(bad)} in the last update'
+        if self.rejected > self.rejected_seen:
+            self.rejected_seen = self.rejected
+            return 'WARN', f'{self.rejected} transitions refused so far'
+        return 'OK', f'{self.agent.num_updates} updates'
+
     def stats(self) -> Dict[str, float]:
         n = len(self.recent_episodes)
         times = self.update_times
@@ -83,13 +124,15 @@ class TrainerRuntime:
             **{k.replace('/', '_'): v for k, v in self.last_metrics.items()},
         }
 
-    def export_weights(self) -> bytes:
-        """The actor and critics (what a policy needs) with a new, higher version."""
+    def export_weights(self, key: bytes):
+        """The actor and critics (what a policy needs), signed with `key`, under a new version
+        (this run, a higher counter) -> (layout, payload) of the weights message."""
         self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
         full = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
                                             'updates': self.agent.num_updates})
         full['weights'] = {k: v for k, v in full['weights'].items() if k in ('actor', 'critic')}
-        return to_bytes(full)
+        return sign_weights(key, WeightsVersion(self.run, self.weights_version),
+                            self.agent.num_updates, to_bytes(full))
 
     # -- persistence -------------------------------------------------------------------------
     def save(self) -> None:

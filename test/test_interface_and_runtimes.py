@@ -95,7 +95,6 @@ def test_policy_runtime_settings_and_hot_swap():
         DecisionSettings(alpha=0.0).validate()
 
 
-
 def test_policy_adopts_only_signed_newer_weights_that_fit():
     key = b'\x01' * 32
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)

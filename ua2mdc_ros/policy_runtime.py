@@ -14,7 +14,7 @@ from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
-from policies.config import config_to_dict, default_config
+from policies.config import default_config
 from policies.diagnostics import DecisionDiagnostics
 from ua2mdc_ros.weights_auth import WeightsVersion, verify_weights
 
@@ -78,8 +78,8 @@ class LoadedPolicy(NamedTuple):
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int, backend: str = 'torch') -> LoadedPolicy:
-    """-> (agent, weights version, where it came from, untrained). '' means the shipped model when it
-    exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
+    """-> (agent, weights version, where it came from, untrained). '' means the shipped model
+    when it exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
     weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the
     shipped one), run by onnxruntime without torch."""
     if backend not in BACKENDS:

@@ -79,9 +79,9 @@ class LoadedPolicy(NamedTuple):
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int, backend: str = 'torch') -> LoadedPolicy:
     """-> (agent, weights version, where it came from, untrained). '' means the shipped model
-    when it exists, otherwise freshly initialised weights for `algorithm`; 'none' always means fresh
-    weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the
-    shipped one), run by onnxruntime without torch."""
+    when it exists, otherwise freshly initialised weights for `algorithm`; 'none' always means
+    fresh weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file
+    ('' the shipped one), run by onnxruntime without torch."""
     if backend not in BACKENDS:
         raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
     if backend == 'onnx':

@@ -8,6 +8,7 @@ The same bytes travel over ROS when the trainer ships weights to a policy node.
 
 import dataclasses
 import io
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -66,19 +67,63 @@ def from_bytes(data: bytes) -> dict:
     return validate_checkpoint(obj)
 
 
+MAX_OBS_DIM = 10_000
+MAX_ACTION_DIM = 64
+
+
 def validate_checkpoint(obj) -> dict:
+    """Every field's type and range, checked before anything is built from it (ValueError)."""
     if not isinstance(obj, dict) or 'format_version' not in obj:
         raise ValueError('not a ua2mdc checkpoint (no format_version)')
     if obj['format_version'] != FORMAT_VERSION:
-        raise ValueError(f"checkpoint format {obj['format_version']}, this code reads "
+        raise ValueError(f"checkpoint format {obj['format_version']!r}, this code reads "
                          f'{FORMAT_VERSION}')
     missing = {'algorithm', 'config', 'obs_dim', 'action_low', 'action_high',
                'weights'} - set(obj)
     if missing:
         raise ValueError(f'checkpoint lacks {sorted(missing)}')
     if obj['algorithm'] not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {obj['algorithm']!r}")
+        raise ValueError(f"unknown algorithm {obj['algorithm']!r}"[:200])
+    obs_dim = obj['obs_dim']
+    if not isinstance(obs_dim, int) or isinstance(obs_dim, bool) or \
+            not 1 <= obs_dim <= MAX_OBS_DIM:
+        raise ValueError(f'obs_dim must be an integer in [1, {MAX_OBS_DIM}], got {obs_dim!r}')
+    bounds = [obj['action_low'], obj['action_high']]
+    if not all(isinstance(b, list) and 1 <= len(b) <= MAX_ACTION_DIM and
+               all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                   for v in b) for b in bounds) or len(bounds[0]) != len(bounds[1]):
+        raise ValueError(f'action bounds must be two lists of 1-{MAX_ACTION_DIM} finite numbers '
+                         'of one length')
+    metadata = obj.get('metadata', {})
+    if not isinstance(metadata, dict):
+        raise ValueError(f'metadata must be a mapping, got {type(metadata).__name__}')
+    version = metadata.get('weights_version', 0)
+    if not isinstance(version, int) or isinstance(version, bool) or not 0 <= version < 2**63:
+        raise ValueError(f'weights_version must be an integer in [0, 2^63), got {version!r}')
+    if not isinstance(obj['weights'], dict) or not all(
+            isinstance(w, dict) for w in obj['weights'].values()):
+        raise ValueError('weights must map network names to tensor dicts')
+    config = config_from_dict(obj['algorithm'], obj['config'])  # types and ranges
+    count = estimated_parameters(obj['algorithm'], config, obs_dim, len(bounds[0]))
+    if count > MAX_PARAMETERS:
+        raise ValueError(f'checkpoint asks for {count:,} parameters, beyond {MAX_PARAMETERS:,}')
     return obj
+
+
+MAX_PARAMETERS = 50_000_000
+
+
+def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) -> int:
+    """Parameters the networks will have, computed from sizes alone (before building them):
+    an MLP's weights and biases, times 2 for the noisy actor's sigmas, times the critics;
+    targets included."""
+    def mlp(sizes):
+        return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
+    hidden = list(config.hidden_sizes)
+    actor = mlp([obs_dim, *hidden, action_dim]) * (2 if algorithm == 'ua2mdc' else 1)
+    outputs = config.num_quantiles if algorithm == 'ua2mdc' else 1
+    critics = mlp([obs_dim + action_dim, *hidden, outputs]) * config.num_critics
+    return 2 * (actor + critics)
 
 
 def agent_from_checkpoint(obj: dict, seed: int = 0,
@@ -127,9 +172,10 @@ def read_checkpoint(path: Union[str, Path]) -> dict:
     return from_bytes(Path(path).read_bytes())
 
 
-def load_agent(path: Union[str, Path], seed: int = 0) -> OffPolicyAgent:
-    """Rebuild an agent from a checkpoint file."""
-    return agent_from_checkpoint(read_checkpoint(path), seed)
+def load_agent(path: Union[str, Path], seed: int = 0,
+               buffer_size: Optional[int] = None) -> OffPolicyAgent:
+    """Rebuild an agent from a checkpoint file (buffer_size: as agent_from_checkpoint)."""
+    return agent_from_checkpoint(read_checkpoint(path), seed, buffer_size)
 
 
 def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
@@ -148,8 +194,13 @@ def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
 def load_resume_state(path: Union[str, Path], seed: int = 0):
     """-> (agent restored exactly, the whole state dict for the caller's own entries).
     Restores torch's RNG as a side effect, as the run had it."""
-    state = torch.load(path, weights_only=True)
-    agent = agent_from_checkpoint(state['checkpoint'], seed)
+    try:
+        state = torch.load(path, weights_only=True)
+        agent = agent_from_checkpoint(state['checkpoint'], seed)
+    except ValueError as error:
+        raise ValueError(f'{path}: {error}') from error
+    except Exception as error:  # torch raises several types for unreadable files
+        raise ValueError(f'{path} is not a readable resume state: {error}') from error
     agent.load_training_state_dict(state['training'])
     torch.set_rng_state(state['torch_rng'])
     return agent, state

@@ -5,6 +5,7 @@ taken and marked "not in the paper".
 """
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Tuple, Union
 
@@ -94,14 +95,50 @@ def config_to_dict(config: AgentConfig) -> dict:
             for k, v in dataclasses.asdict(config).items()}
 
 
+# what a configuration read from outside (a file, a message) may ask for, checked before
+# anything is allocated: a few bytes of config must not make a node allocate gigabytes
+LIMITS = {'hidden_size': 4096, 'hidden_layers': 8, 'ensemble': 64, 'num_quantiles': 1024,
+          'num_candidates': 1024, 'buffer_size': 100_000_000}
+
+
 def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
+    """The configuration saved in a checkpoint, type- and range-checked (ValueError)."""
     cls = UA2MDCConfig if algorithm == 'ua2mdc' else TD3Config
-    known = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(values) - known
+    if not isinstance(values, dict):
+        raise ValueError(f'config must be a mapping, got {type(values).__name__}')
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(values) - set(fields)
     if unknown:
         raise ValueError(f'unknown {algorithm} hyperparameters: {sorted(unknown)}')
-    fixed = {k: tuple(v) if k == 'hidden_sizes' else v for k, v in values.items()}
+    fixed = {}
+    for name, value in values.items():
+        default = fields[name].default
+        if name == 'hidden_sizes':
+            if not isinstance(value, (list, tuple)) or not 1 <= len(value) <= \
+                    LIMITS['hidden_layers'] or not all(_is_int(h) and 1 <= h <=
+                                                       LIMITS['hidden_size'] for h in value):
+                raise ValueError(f'hidden_sizes must be 1-{LIMITS["hidden_layers"]} integers in '
+                                 f'[1, {LIMITS["hidden_size"]}], got {value!r}'[:200])
+            value = tuple(value)
+        elif isinstance(default, int):
+            if not _is_int(value):
+                raise ValueError(f'{name} must be an integer, got {value!r}'[:200])
+        elif isinstance(default, float):
+            if not (_is_int(value) or isinstance(value, float)) or not math.isfinite(value):
+                raise ValueError(f'{name} must be a finite number, got {value!r}'[:200])
+            value = float(value)
+        fixed[name] = value
+    for name, limit in (('num_critics', LIMITS['ensemble']),
+                        ('num_quantiles', LIMITS['num_quantiles']),
+                        ('num_candidates', LIMITS['num_candidates']),
+                        ('buffer_size', LIMITS['buffer_size'])):
+        if name in fixed and fixed[name] > limit:
+            raise ValueError(f'{name} {fixed[name]} is beyond {limit}')
     return cls(**fixed)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
 
 
 def _check(condition: bool, message: str) -> None:

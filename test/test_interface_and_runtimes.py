@@ -190,9 +190,11 @@ def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
         runtime.add_transition(np.full(8, 1e38), [0, 0], 0.0, np.zeros(8), False, False)
     with pytest.raises(ValueError, match='max_reward_abs'):
         runtime.add_transition(np.zeros(8), [0, 0], 1e30, np.zeros(8), False, False)
+    with pytest.raises(ValueError, match='bounds'):
+        runtime.add_transition(np.zeros(8), [9.0, 0], 0.0, np.zeros(8), False, False)
     with pytest.raises(ValueError):
         runtime.add_message([('obs', 8)], np.zeros(8))           # not a transition at all
-    assert runtime.rejected == 4 and runtime.transitions == 40
+    assert runtime.rejected == 5 and runtime.transitions == 40
     assert not np.any(np.abs(agent.buffer.obs[:len(agent.buffer)]) > 1e4)
     runtime.record_episode({'outcome': 'crashed', 'success': False})
     runtime.record_episode({'outcome': 'landed', 'success': True})

@@ -300,3 +300,75 @@ def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain):
             (onnx_end['outcome'], onnx_end['steps'])
         assert torch_end['return'] == pytest.approx(onnx_end['return'], abs=0.01)
     assert 'onnx backend' in processes.log('policy_onnx')
+
+
+def diagnostics_values(messages, name):
+    """The newest /diagnostics status of `name` as a dict (values, plus 'level')."""
+    for msg in reversed(messages):
+        for status in msg.status:
+            if status.name == name:
+                return {'level': int.from_bytes(status.level, 'little')
+                        if isinstance(status.level, bytes) else int(status.level),
+                        **{kv.key: kv.value for kv in status.values}}
+    return {}
+
+
+def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
+    """A rogue process on the domain floods every input; the nodes survive, refuse and count
+    it all, adopt only the trainer's signed weights, and store and command nothing bad."""
+    import sys
+    from diagnostic_msgs.msg import DiagnosticArray
+    node = ros_domain
+    uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    training, s2 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
+    trainer = processes.start('trainer_node', '-p', 'publish_every_updates:=50', '-p',
+                              'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt')
+    policy = processes.start('policy_node', '-p', 'mode:=explore')
+    # paced, so the trainer keeps up with the bridge and sees the rogue's transitions too
+    bridge = processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p',
+                             'max_unlearned:=4')
+    monitor = processes.start('monitor')
+    assert spin_until(node, lambda: len(uncertainty) > 50, 60), processes.log('policy_node')
+    rogue_log = open(tmp_path / 'rogue.log', 'w')
+    rogue = subprocess.Popen(
+        [sys.executable, str(Path(__file__).with_name('rogue_neighbour.py')), '15'],
+        stdout=subprocess.PIPE, stderr=rogue_log, text=True,
+        env=dict(os.environ, ROS_HOME=str(tmp_path / 'rogue_home')))   # not the nodes' key
+    assert spin_until(node, lambda: rogue.poll() is not None, 90)
+    sent = json.loads(rogue.stdout.read())
+    assert sent['replayed'] and sent['weights'] > 0
+    spin_until(node, lambda: False, 6.0)      # the last statistics and diagnostics
+    for proc in (trainer, policy, bridge, monitor):
+        assert proc.poll() is None, 'a node died'
+
+    versions = {decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)['weights_version'][0]
+                for m in uncertainty}
+    for msg in uncertainty:
+        values = decode_segments(*from_multiarray(msg), UNCERTAINTY_LABELS)
+        assert all(np.isfinite(v).all() for v in values.values())
+    # every refusal counted; weights and observations travel keep-last-1 (only the newest
+    # matters), so DDS itself drops most of a burst of them before the node sees it
+    policy_status = diagnostics_values(diagnostics, 'ua2mdc: policy_node')
+    trainer_status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
+    rounds = sent['weights'] // 6
+    assert int(policy_status['weights_refused']) >= rounds / 2
+    assert int(policy_status['bad_inputs']) >= rounds / 2
+    assert int(policy_status['bad_commands']) == 0
+    assert float(trainer_status['rejected_transitions']) >= sent['transition'] * 0.9
+    for proc in (trainer, policy, bridge, monitor):
+        proc.send_signal(2)
+        assert proc.wait(20) == 0
+    # no forged weights flew: every version the policy reported is one the trainer shipped
+    import torch
+    state = torch.load(processes.tmp_path / 'ckpt' / 'resume.pt', weights_only=True)
+    assert 1 < max(versions) <= state['trainer']['weights_version'] < 10**9
+    # nothing bad in the replay memory the trainer saved at shutdown
+    buffer = state['training']['buffer']
+    for name in ('obs', 'next_obs', 'reward', 'action'):
+        values = buffer[name].numpy()
+        assert np.all(np.isfinite(values)) and np.all(np.abs(values) <= 1e4), name
+    assert np.all(np.abs(buffer['action'].numpy()) <= 1.0)
+    assert 'rejected' in processes.log('sim_bridge')
+    for sub in (s1, s2, s3):
+        node.destroy_subscription(sub)

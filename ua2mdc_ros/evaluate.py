@@ -29,6 +29,7 @@ from policies.cpu import configure_cpu
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 from ua2mdc_ros.progress import EpisodeProgress
+from ua2mdc_ros.cli import one_line_errors
 
 DEFAULT_EVAL_SEED = 5000   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
 DEFAULT_EPISODES = 500
@@ -114,6 +115,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+@one_line_errors('evaluate')
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     configure_cpu(args.torch_threads)
@@ -122,7 +124,7 @@ def main(argv=None) -> int:
     if training_seed is not None and training_seed in (args.seed, args.seed + 1):
         raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1) must differ from the '
                          f'training seed {training_seed}')
-    agent = agent_from_checkpoint(checkpoint, seed=args.seed)
+    agent = agent_from_checkpoint(checkpoint, seed=args.seed, buffer_size=1)  # never learns
     overrides = {}
     if args.alpha is not None:
         overrides['alpha'] = args.alpha

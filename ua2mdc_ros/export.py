@@ -10,8 +10,10 @@ vehicle's computer (pip install onnxruntime numpy, or the package's `onnx` extra
 import argparse
 import sys
 from pathlib import Path
+from ua2mdc_ros.cli import one_line_errors
 
 
+@one_line_errors('export')
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='export', description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -30,7 +32,7 @@ def main(argv=None) -> int:
         return 2
     try:
         saved = read_checkpoint(args.checkpoint)
-        agent = load_agent(args.checkpoint)
+        agent = load_agent(args.checkpoint, buffer_size=1)
     except ValueError as error:
         print(f'export: {args.checkpoint}: {error}', file=sys.stderr)
         return 2

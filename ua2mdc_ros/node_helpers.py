@@ -73,6 +73,9 @@ class CallbackGuard:
             try:
                 return callback(*args)
             except Exception as error:  # noqa: B902 -- the point: nothing ends the node
+                import rclpy
+                if not rclpy.ok():
+                    return  # shutting down (Ctrl-C): publishers are gone, not an error
                 self.total += 1
                 self.counts[name] = self.counts.get(name, 0) + 1
                 text = f'{type(error).__name__}: {str(error)[:200]}'

@@ -96,6 +96,7 @@ class PolicyNode(Node):
         self.weights_worker = ThreadPoolExecutor(max_workers=1)
         self.weights_job = None
         self.weights_waiting = None
+        self.weights_superseded = 0
         self.add_on_set_parameters_callback(self.on_set_parameters)
         self.add_post_set_parameters_callback(self.on_parameters_set)
 
@@ -145,6 +146,8 @@ class PolicyNode(Node):
         if self.weights_job is None:
             self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, *message)
         else:
+            if self.weights_waiting is not None:
+                self.weights_superseded += 1   # a newer message came before it was looked at
             self.weights_waiting = message
 
     def install_ready_weights(self) -> None:
@@ -199,6 +202,7 @@ class PolicyNode(Node):
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
                   'weights_refused': self.runtime.weights_refused,
+                  'weights_superseded': self.weights_superseded,
                   'bad_commands': self.runtime.bad_commands,
                   'callback_errors': self.guard.total,
                   'mode': self.runtime.settings.mode}

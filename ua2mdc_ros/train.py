@@ -32,6 +32,7 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
 from ua2mdc_ros.progress import EpisodeProgress
 from ua2mdc_ros.training_log import OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.cli import one_line_errors
 
 LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
               'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',
@@ -143,6 +144,7 @@ def env_generators(env) -> dict:
             'schedule_rng': env.schedule.rng.bit_generator.state}
 
 
+@one_line_errors('train')
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     out = args.output_dir or Path('runs') / f'{args.algorithm}_seed{args.seed}'

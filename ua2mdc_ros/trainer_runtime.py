@@ -63,6 +63,13 @@ class TrainerRuntime:
                           self.max_observation_abs):
                     raise ValueError(f'{name} beyond +-{self.max_observation_abs:g} '
                                      '(max_observation_abs)')
+            action = np.asarray(action, dtype=np.float64)
+            low, high = np.asarray(self.agent.action_low), np.asarray(self.agent.action_high)
+            slack = 1e-6 * (high - low)
+            if action.shape == low.shape and not np.all(
+                    (action >= low - slack) & (action <= high + slack)):
+                # the replay memory would clamp it silently: not what the vehicle did
+                raise ValueError(f'action {action.tolist()} outside the vehicle\'s bounds')
             if not abs(float(reward)) <= self.max_reward_abs:
                 raise ValueError(f'reward {reward} beyond +-{self.max_reward_abs:g} '
                                  '(max_reward_abs)')

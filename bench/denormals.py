@@ -34,7 +34,9 @@ print(json.dumps({'update_ms': median_seconds(agent.train_step, 100) * 1e3,
 
 def count_denormals(path: Path) -> dict:
     import torch
-    state = torch.load(path, weights_only=False, map_location='cpu')
+    sys.path.insert(0, str(ROOT))
+    from policies.checkpoint import read_resume_state
+    state = read_resume_state(path)
     counts = {'values': 0, 'denormal': 0}
 
     def walk(obj):

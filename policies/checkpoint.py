@@ -7,6 +7,7 @@ The same bytes travel over ROS when the trainer ships weights to a policy node.
 """
 
 import dataclasses
+import hashlib
 import io
 import math
 import os
@@ -38,7 +39,22 @@ def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
     return agent
 
 
+def weights_digest(weights: dict) -> str:
+    """SHA-256 over every tensor's name, shape and bytes, in name order: a checkpoint carries it
+    and loading recomputes it, so corrupted tensor bytes are refused (a zip can stay intact)."""
+    digest = hashlib.sha256()
+    for network in sorted(weights):
+        for name in sorted(weights[network]):
+            tensor = weights[network][name]
+            if not isinstance(tensor, torch.Tensor):
+                raise ValueError(f'{network}.{name} is not a tensor')
+            digest.update(f'{network}.{name}{tuple(tensor.shape)}'.encode())
+            digest.update(tensor.detach().contiguous().numpy().tobytes())
+    return digest.hexdigest()
+
+
 def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None) -> dict:
+    weights = agent.state_dict()
     return {
         'format_version': FORMAT_VERSION,
         'algorithm': agent.algorithm,
@@ -47,9 +63,18 @@ def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None) -> d
         'action_low': agent.action_low,
         'action_high': agent.action_high,
         'parameter_count': agent.parameter_count(),
-        'weights': agent.state_dict(),
+        'weights': weights,
+        'digest': weights_digest(weights),
         'metadata': dict(metadata or {}),
     }
+
+
+def check_finite(weights: dict) -> None:
+    """Nothing non-finite is ever saved: raise ValueError naming the first bad tensor."""
+    for network, tensors in weights.items():
+        for name, tensor in tensors.items():
+            if not torch.all(torch.isfinite(tensor)):
+                raise ValueError(f'refusing to save non-finite weights ({network}.{name})')
 
 
 def to_bytes(obj: dict) -> bytes:
@@ -103,6 +128,8 @@ def validate_checkpoint(obj) -> dict:
     if not isinstance(obj['weights'], dict) or not all(
             isinstance(w, dict) for w in obj['weights'].values()):
         raise ValueError('weights must map network names to tensor dicts')
+    if 'digest' in obj and weights_digest(obj['weights']) != obj['digest']:
+        raise ValueError('weights digest mismatch: the checkpoint is corrupted')
     config = config_from_dict(obj['algorithm'], obj['config'])  # types and ranges
     count = estimated_parameters(obj['algorithm'], config, obs_dim, len(bounds[0]))
     if count > MAX_PARAMETERS:
@@ -165,7 +192,11 @@ def atomic_write_bytes(path: Union[str, Path], data: bytes) -> None:
 
 def save_checkpoint(path: Union[str, Path], agent: OffPolicyAgent,
                     metadata: Optional[dict] = None) -> None:
-    atomic_write_bytes(path, to_bytes(checkpoint_dict(agent, metadata)))
+    """Write atomically; refuses (ValueError) weights that are not finite, so the last good
+    file stays."""
+    saved = checkpoint_dict(agent, metadata)
+    check_finite(saved['weights'])
+    atomic_write_bytes(path, to_bytes(saved))
 
 
 def read_checkpoint(path: Union[str, Path]) -> dict:
@@ -188,19 +219,52 @@ def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
         'torch_rng': torch.get_rng_state(),
         **(extra or {}),
     }
-    atomic_write_bytes(path, to_bytes(state))
+    check_finite(state['checkpoint']['weights'])
+    path = Path(path)
+    payload = to_bytes(state)
+    # the file holds the state's bytes and their digest, checked before they are read
+    wrapped = to_bytes({'resume_format': 1, 'sha256': hashlib.sha256(payload).hexdigest(),
+                        'state': torch.frombuffer(bytearray(payload), dtype=torch.uint8)})
+    if path.exists():  # the previous good state stays beside it, for load_resume_state
+        os.replace(path, previous_path(path))
+    atomic_write_bytes(path, wrapped)
 
 
-def load_resume_state(path: Union[str, Path], seed: int = 0):
+def previous_path(path: Union[str, Path]) -> Path:
+    """Where save_resume_state keeps the state it replaces: resume.pt -> resume.prev.pt."""
+    path = Path(path)
+    return path.with_name(f'{path.stem}.prev{path.suffix}')
+
+
+def read_resume_state(path: Union[str, Path]) -> dict:
+    """The state dict saved by save_resume_state, its digest checked (ValueError)."""
+    outer = torch.load(path, weights_only=True)
+    if isinstance(outer, dict) and outer.get('resume_format') == 1:
+        payload = outer['state'].numpy().tobytes()
+        if hashlib.sha256(payload).hexdigest() != outer['sha256']:
+            raise ValueError('digest mismatch: the file is corrupted')
+        return torch.load(io.BytesIO(payload), weights_only=True)
+    return outer  # written before the digest (same state, unwrapped)
+
+
+def load_resume_state(path: Union[str, Path], seed: int = 0, fallback: bool = True,
+                      warn=None):
     """-> (agent restored exactly, the whole state dict for the caller's own entries).
-    Restores torch's RNG as a side effect, as the run had it."""
+    Restores torch's RNG as a side effect, as the run had it. A resume state that cannot be
+    read or does not verify is refused with its file named; with fallback, the previous one
+    (resume.prev.pt) is tried, and warn(message) says so."""
+    path = Path(path)
     try:
-        state = torch.load(path, weights_only=True)
+        state = read_resume_state(path)
         agent = agent_from_checkpoint(state['checkpoint'], seed)
-    except ValueError as error:
-        raise ValueError(f'{path}: {error}') from error
     except Exception as error:  # torch raises several types for unreadable files
-        raise ValueError(f'{path} is not a readable resume state: {error}') from error
+        problem = f'{path} is not a usable resume state: {error}'
+        previous = previous_path(path)
+        if not (fallback and previous.exists()):
+            raise ValueError(problem) from error
+        if warn is not None:
+            warn(f'{problem}; falling back to {previous}')
+        return load_resume_state(previous, seed, fallback=False)
     agent.load_training_state_dict(state['training'])
     torch.set_rng_state(state['torch_rng'])
     return agent, state

@@ -110,15 +110,18 @@ class TrainerPacing:
         self.sent = 0
         self.reported: Optional[int] = None
         self.anchor = 0
+        self.trainer_gone = False   # gave up waiting; pacing resumes at the next report
 
     def on_sent(self) -> None:
         self.sent += 1
 
     def on_learned(self, reported: int) -> None:
         reported = int(reported)
-        if (self.reported is not None and reported < self.reported) or \
+        if self.trainer_gone or (self.reported is not None and reported < self.reported) or \
                 reported - self.anchor > self.sent:
+            # (back from silence, or restarted): nothing counts as outstanding at this moment
             self.anchor = reported - self.sent
+        self.trainer_gone = False
         self.reported = reported
 
     @property
@@ -127,9 +130,12 @@ class TrainerPacing:
         return self.sent - learned
 
     def behind(self) -> bool:
-        return bool(self.max_unlearned) and self.unlearned > self.max_unlearned
+        return bool(self.max_unlearned) and not self.trainer_gone and \
+            self.unlearned > self.max_unlearned
 
     def give_up_waiting(self) -> None:
-        """The trainer went silent: count everything sent so far as learned."""
+        """The trainer went silent: count everything sent so far as learned, and step at full
+        rate (no more holds) until the trainer reports again."""
         self.reported = self.reported or 0
         self.anchor = self.reported - self.sent
+        self.trainer_gone = True

@@ -30,9 +30,12 @@ SMALL = UA2MDCConfig(hidden_sizes=(8,), num_quantiles=4, buffer_size=10, batch_s
 labels = st.sampled_from(['obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated',
                           'observation', '', 'x'])
 layouts = st.lists(st.tuples(labels, st.integers(-3, 12)), max_size=8)
-values = st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32), max_size=40)
+# no subnormals: other tests flush denormals process-wide (policies.cpu), as training does
+values = st.lists(st.floats(allow_nan=True, allow_infinity=True, width=32,
+                            allow_subnormal=False), max_size=40)
 json_values = st.recursive(
-    st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=20),
+    st.none() | st.booleans() | st.floats(allow_subnormal=False) | st.integers() |
+    st.text(max_size=20),
     lambda children: st.lists(children, max_size=4) |
     st.dictionaries(st.text(max_size=10), children, max_size=4), max_leaves=20)
 

@@ -244,3 +244,58 @@ def test_pacing_survives_either_side_restarting():
     assert pacing.behind()
     pacing.give_up_waiting()
     assert pacing.unlearned == 0
+    for _ in range(50):                  # while it is gone: full rate, no more holds
+        pacing.on_sent()
+        assert not pacing.behind()
+    pacing.on_learned(7)                 # it is back (restarted): paced again, from now
+    assert pacing.unlearned == 0
+    for _ in range(3):
+        pacing.on_sent()
+    assert pacing.behind()
+
+
+def test_corrupted_tensor_bytes_and_non_finite_weights_never_load_or_save(tmp_path):
+    import torch
+    from policies.checkpoint import (checkpoint_dict, from_bytes, read_checkpoint,
+                                     save_checkpoint, to_bytes)
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    save_checkpoint(tmp_path / 'good.pt', agent)
+    assert read_checkpoint(tmp_path / 'good.pt')['digest']
+    saved = checkpoint_dict(agent)
+    saved['weights']['critic']['layers.0.weight'][0, 0, 0] += 1.0   # the zip stays intact
+    with pytest.raises(ValueError, match='digest'):
+        from_bytes(to_bytes(saved))
+    with torch.no_grad():
+        agent.critic.layers[0].weight[0, 0, 0] = float('inf')
+    with pytest.raises(ValueError, match='non-finite'):
+        save_checkpoint(tmp_path / 'good.pt', agent)
+    assert from_bytes((tmp_path / 'good.pt').read_bytes())   # the last good file stays
+
+
+def test_an_unusable_resume_state_falls_back_to_the_previous_one(tmp_path):
+    from policies.checkpoint import load_resume_state, previous_path, save_resume_state
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
+    path = tmp_path / 'resume.pt'
+    save_resume_state(path, agent, {'run': {'episodes': 1}})
+    agent.num_updates = 5
+    save_resume_state(path, agent, {'run': {'episodes': 2}})
+    assert previous_path(path).exists()
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0xFF                                    # a flipped byte
+    path.write_bytes(bytes(data))
+    warnings = []
+    resumed, state = load_resume_state(path, warn=warnings.append)
+    assert state['run']['episodes'] == 1 and resumed.num_updates == 0
+    assert len(warnings) == 1 and str(path) in warnings[0] and 'resume.prev.pt' in warnings[0]
+    with pytest.raises(ValueError, match=str(path)):
+        load_resume_state(path, fallback=False)
+
+
+def test_a_fresh_trainer_never_overwrites_a_trained_run(tmp_path):
+    from policies.checkpoint import save_checkpoint
+    TrainerRuntime.check_fresh_start(tmp_path, overwrite=False)      # empty: fine
+    save_checkpoint(tmp_path / 'latest.pt', make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+    with pytest.raises(ValueError, match='overwrite_checkpoints'):
+        TrainerRuntime.check_fresh_start(tmp_path, overwrite=False)
+    TrainerRuntime.check_fresh_start(tmp_path, overwrite=True)
+    assert TrainerRuntime.resume(tmp_path, 1.0) is None               # no resume state

@@ -360,8 +360,8 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
         proc.send_signal(2)
         assert proc.wait(20) == 0
     # no forged weights flew: every version the policy reported is one the trainer shipped
-    import torch
-    state = torch.load(processes.tmp_path / 'ckpt' / 'resume.pt', weights_only=True)
+    from policies.checkpoint import read_resume_state
+    state = read_resume_state(processes.tmp_path / 'ckpt' / 'resume.pt')
     assert 1 < max(versions) <= state['trainer']['weights_version'] < 10**9
     # nothing bad in the replay memory the trainer saved at shutdown
     buffer = state['training']['buffer']
@@ -371,4 +371,47 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     assert np.all(np.abs(buffer['action'].numpy()) <= 1.0)
     assert 'rejected' in processes.log('sim_bridge')
     for sub in (s1, s2, s3):
+        node.destroy_subscription(sub)
+
+
+def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
+        processes, ros_domain):
+    """kill -9 of the trainer: the paced bridge steps on at full rate after its hold timeout,
+    the restarted trainer resumes from its last timed checkpoint, and the policy takes the new
+    run's weights (a later run is newer, whatever the counters)."""
+    import re
+    import signal
+    node = ros_domain
+    observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    trainer_args = ('-p', 'publish_every_updates:=100', '-p', 'buffer_size:=20000', '-p',
+                    'checkpoint_dir:=ckpt', '-p', 'checkpoint_every_s:=2.0')
+    trainer = processes.start('trainer_node', *trainer_args, name='trainer_first')
+    processes.start('policy_node', '-p', 'mode:=explore')
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'max_unlearned:=4')
+    resume = processes.tmp_path / 'ckpt' / 'resume.pt'
+    assert spin_until(node, resume.exists, 120), processes.log('trainer_first')
+    spin_until(node, lambda: False, random.uniform(0.5, 3.0))
+    trainer.send_signal(signal.SIGKILL)
+    trainer.wait(10)
+    killed_at = len(observations)
+    # the hold timeout is 10 s: then the bridge must step on at full rate, not crawl
+    spin_until(node, lambda: False, 16.0)
+    assert len(observations) - killed_at > 200, 'the bridge crawled without its trainer'
+    version_before = max(decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)
+                         ['weights_version'][0] for m in uncertainty)
+    count_before = len(uncertainty)
+    processes.start('trainer_node', *trainer_args, name='trainer_second')
+    assert spin_until(node, lambda: 'resumed from' in processes.log('trainer_second'), 60), \
+        processes.log('trainer_second')
+    resumed = re.search(r'resumed from \S+: (\d+) updates, (\d+) transitions',
+                        processes.log('trainer_second'))
+    assert int(resumed.group(1)) > 0 and int(resumed.group(2)) >= 128
+
+    def newer_weights_flying():
+        return any(decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)
+                   ['weights_version'][0] > version_before for m in uncertainty[count_before:])
+    assert spin_until(node, newer_weights_flying, 120), processes.log('policy_node')
+    assert 'not newer' not in processes.log('policy_node')
+    for sub in (s1, s2):
         node.destroy_subscription(sub)

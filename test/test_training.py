@@ -91,7 +91,6 @@ def test_noise_free_actor_alone_is_one_candidate(tmp_path):
 def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     import subprocess
     import sys
-    import torch
     out = tmp_path / 'run'
     process = subprocess.Popen(
         [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'td3', '--episodes', '500',
@@ -103,7 +102,8 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     rest = process.stderr.read()
     assert process.wait(timeout=60) == 130, rest
     assert 'stopped after episode' in rest
-    saved = torch.load(out / 'resume.pt', weights_only=True)['run']['episodes']
+    from policies.checkpoint import read_resume_state
+    saved = read_resume_state(out / 'resume.pt')['run']['episodes']
     rows = list(csv.DictReader((out / 'episodes.csv').open()))
     assert 0 < saved == len(rows) < 500
     train.main(['--algorithm', 'td3', '--episodes', str(saved + 1), '--output-dir', str(out),

@@ -60,6 +60,12 @@ class TrainerNode(Node):
         self.checkpoint_every = declare(self, 'checkpoint_every_updates', 5000,
                                         'write checkpoints after this many updates', 1,
                                         100_000_000, read_only=True)
+        checkpoint_every_s = declare(self, 'checkpoint_every_s', 300.0,
+                                     'and at least this often (seconds) while learning',
+                                     1.0, 1e6, read_only=True)
+        overwrite = declare(self, 'overwrite_checkpoints', False,
+                            'let a fresh start overwrite the files of a trained run in '
+                            'checkpoint_dir', read_only=True)
         checkpoint_dir = declare(self, 'checkpoint_dir', 'trainer_checkpoints',
                                  "folder for latest.pt and resume.pt ('' : none)",
                                  read_only=True)
@@ -87,9 +93,10 @@ class TrainerNode(Node):
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
-        self.runtime = TrainerRuntime.resume(folder, ratio, seed) if (resume and folder) \
-            else None
+        self.runtime = TrainerRuntime.resume(folder, ratio, seed, self.get_logger().warn) \
+            if (resume and folder) else None
         if self.runtime is None:
+            TrainerRuntime.check_fresh_start(folder, overwrite)
             seed_everything(seed)
             if initial:
                 agent = agent_from_checkpoint(read_checkpoint(initial), seed, buffer_size)
@@ -132,6 +139,8 @@ class TrainerNode(Node):
                                      guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
             self.logged_episodes = 0
         self.create_timer(0.002, guard('train', self.on_train))
+        self.create_timer(checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
+        self.checkpoint_failures = 0
         self.create_timer(1.0, guard('status', self.publish_status))
         self.last_published = self.runtime.agent.num_updates
         self.last_checkpoint = self.runtime.agent.num_updates
@@ -175,8 +184,20 @@ class TrainerNode(Node):
         if updates - self.last_published >= self.publish_every:
             self.publish_weights()
         if updates - self.last_checkpoint >= self.checkpoint_every:
+            self.checkpoint()
+
+    def on_checkpoint_timer(self) -> None:
+        if self.runtime.agent.num_updates > self.last_checkpoint:
+            self.checkpoint()
+
+    def checkpoint(self) -> None:
+        try:
             self.runtime.save()
-            self.last_checkpoint = updates
+        except ValueError as error:  # non-finite weights: the last good files stay
+            self.checkpoint_failures += 1
+            self.get_logger().error(f'checkpoint not written: {error}',
+                                    throttle_duration_sec=10.0)
+        self.last_checkpoint = self.runtime.agent.num_updates
 
     def publish_weights(self) -> None:
         started = time.monotonic()
@@ -195,12 +216,13 @@ class TrainerNode(Node):
         level, message = self.guard.worst(*self.runtime.health(), time.monotonic())
         self.diagnostics_pub.publish(diagnostic_array(
             self, level, 'ua2mdc: trainer_node', message,
-            {**{k: float(v) for k, v in stats.items()}, 'callback_errors': self.guard.total}))
+            {**{k: float(v) for k, v in stats.items()}, 'callback_errors': self.guard.total,
+             'checkpoint_failures': self.checkpoint_failures}))
 
 
 def main(args=None) -> int:
     def on_exit(node):
-        node.runtime.save()
+        node.checkpoint()
         if node.tensorboard is not None:
             node.tensorboard.close()
     return run_node(args, TrainerNode, on_exit=on_exit)

@@ -14,8 +14,8 @@ import numpy as np
 
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
-from policies.checkpoint import (checkpoint_dict, load_resume_state, save_checkpoint,
-                                 save_resume_state, to_bytes)
+from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_path,
+                                 save_checkpoint, save_resume_state, to_bytes, weights_digest)
 from ua2mdc_ros.interface import decode_transition
 from ua2mdc_ros.weights_auth import WeightsVersion, sign_weights
 
@@ -138,12 +138,15 @@ class TrainerRuntime:
         full = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
                                             'updates': self.agent.num_updates})
         full['weights'] = {k: v for k, v in full['weights'].items() if k in ('actor', 'critic')}
+        full['digest'] = weights_digest(full['weights'])
         return sign_weights(key, WeightsVersion(self.run, self.weights_version),
                             self.agent.num_updates, to_bytes(full))
 
     # -- persistence -------------------------------------------------------------------------
     def save(self) -> None:
-        """latest.pt (a policy checkpoint) and resume.pt (all training state), atomically."""
+        """latest.pt (a policy checkpoint) and resume.pt (all training state), atomically.
+        Raises ValueError, writing nothing, when the weights are not finite: the files of the
+        last good save stay (and resume.pt keeps its predecessor, resume.prev.pt)."""
         if self.checkpoint_dir is None:
             return
         meta = {'weights_version': self.weights_version, 'updates': self.agent.num_updates}
@@ -152,14 +155,33 @@ class TrainerRuntime:
             'trainer': {'transitions': self.transitions, 'owed': self.owed,
                         'weights_version': self.weights_version}}, meta)
 
+    @staticmethod
+    def check_fresh_start(checkpoint_dir: Optional[Path], overwrite: bool) -> None:
+        """A fresh start must not overwrite a trained run's files unless asked (ValueError)."""
+        if checkpoint_dir is None or overwrite:
+            return
+        found = [p.name for p in (Path(checkpoint_dir) / n for n in
+                                  ('latest.pt', 'resume.pt', 'resume.prev.pt')) if p.exists()]
+        if found:
+            raise ValueError(
+                f'{checkpoint_dir} holds {", ".join(found)} of a trained run and this start '
+                'would overwrite them: resume it (resume:=true), start from its weights '
+                f'(initial_checkpoint:={Path(checkpoint_dir) / "latest.pt"}) with another '
+                'checkpoint_dir, or set overwrite_checkpoints:=true')
+
     @classmethod
-    def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0
-               ) -> Optional['TrainerRuntime']:
-        """The runtime saved in checkpoint_dir/resume.pt, or None when there is none."""
+    def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0,
+               warn=None) -> Optional['TrainerRuntime']:
+        """The runtime saved in checkpoint_dir/resume.pt (or, when that one is unusable, in
+        resume.prev.pt, and warn(message) says so), or None when neither exists."""
         path = Path(checkpoint_dir) / 'resume.pt'
-        if not path.exists():
+        if not path.exists() and not previous_path(path).exists():
             return None
-        agent, state = load_resume_state(path, seed)
+        if not path.exists():
+            if warn is not None:
+                warn(f'{path} is missing; resuming from {previous_path(path)}')
+            path = previous_path(path)
+        agent, state = load_resume_state(path, seed, warn=warn)
         runtime = cls(agent, updates_per_transition, checkpoint_dir)
         runtime.transitions = int(state['trainer']['transitions'])
         runtime.owed = float(state['trainer']['owed'])

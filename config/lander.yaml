@@ -21,6 +21,8 @@
     deploy_lambda: 0.0
     num_candidates: 5
     epistemic_warn_threshold: 50.0
+    max_observation_abs: 10000.0
+    weights_key_file: ""      # "": $ROS_HOME/ua2mdc/weights.key (created on first use)
     input_timeout_s: 1.0
     fallback_command: [0.0, 0.0]
     observation_size: 8
@@ -37,6 +39,11 @@
     checkpoint_dir: trainer_checkpoints
     resume: true
     tensorboard_dir: ""       # "": no TensorBoard logging
+    checkpoint_every_s: 300.0
+    overwrite_checkpoints: false
+    max_observation_abs: 10000.0
+    max_reward_abs: 10000.0
+    weights_key_file: ""
     observation_size: 8
     action_low: [-1.0, -1.0]
     action_high: [1.0, 1.0]

@@ -211,6 +211,23 @@ def render(r: dict) -> str:
                 f"{ros['training']['updates_per_s']:.1f} training steps/s against "
                 f"{ros['in_process_ua2mdc_steps_per_s']:.1f} in-process (1 thread): "
                 f"{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)})."]
+    if 'soak' in r:
+        k = r['soak']
+        km = k['machine']
+        growth = k['rss_mb']['end'] - k['rss_mb']['start']
+        out += ['', '## 4b. Soak: 50 Hz with a slow subscriber', '',
+                f"`bench/soak.py` ({km['date']}, commit {km['git_commit']}): "
+                f"{k['seconds'] / 60:.0f} min at {k['rate_hz']:.0f} Hz against policy_node, "
+                'a second process reading /ua2mdc/uncertainty with a 100 ms callback '
+                f"({k['slow_subscriber_callbacks']} callbacks).", '',
+                '| observations | deadline misses (no command within 20 ms) | round trip p50 / '
+                'p99 / max ms | policy_node RSS start / end / max MB |', '|---|---|---|---|',
+                f"| {k['observations']:,} | {k['deadline_misses']} "
+                f"({k['deadline_misses'] / k['observations']:.2%}) | "
+                f"{k['round_trip_ms_p50']:.2f} / {k['round_trip_ms_p99']:.2f} / "
+                f"{k['round_trip_ms_max']:.1f} | {k['rss_mb']['start']:.0f} / "
+                f"{k['rss_mb']['end']:.0f} / {k['rss_mb']['max']:.0f} "
+                f"({growth:+.1f} MB) |"]
     mem = r['replay_memory']
     out += ['', '## 5. Replay memory', '',
             f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "

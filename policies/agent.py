@@ -34,6 +34,15 @@ class SoftUpdate:
         torch._foreach_lerp_(self.target, self.online, tau)
 
 
+def gradients_finite(loss: torch.Tensor, parameters) -> bool:
+    """True when the loss and every gradient are finite. An update that fails this is skipped
+    (and counted) instead of writing NaN into the weights and Adam's moments for good."""
+    if not bool(torch.isfinite(loss)):
+        return False
+    grads = [p.grad for p in parameters if p.grad is not None]
+    return bool(torch.isfinite(torch.nn.utils.get_total_norm(grads)))
+
+
 def make_target(network: nn.Module, copy_of: nn.Module) -> nn.Module:
     network.load_state_dict(copy_of.state_dict())
     network.requires_grad_(False)
@@ -65,6 +74,7 @@ class OffPolicyAgent:
             config.buffer_size, self.obs_dim, self.action_dim, self.num_masks,
             getattr(config, 'mask_probability', 1.0), rng_for(seed, 'replay'))
         self.num_updates = 0
+        self.skipped_updates = 0      # updates whose loss or gradient was not finite
 
     # -- interface ---------------------------------------------------------------------------
     def networks(self) -> Dict[str, nn.Module]:
@@ -87,6 +97,7 @@ class OffPolicyAgent:
         self.critic_soft_update = SoftUpdate(self.critic_target, self.critic)
         self.actor_soft_update = SoftUpdate(self.actor_target, self.actor)
         self.actor_parameters = list(self.actor.parameters())
+        self.critic_parameters = list(self.critic.parameters())
 
     def store(self, transition: Transition) -> None:
         obs = self.check_obs(transition.obs, 'obs')
@@ -163,6 +174,7 @@ class OffPolicyAgent:
             'buffer': self.buffer.state_dict(),
             'generators': {n: g.bit_generator.state for n, g in self.generators().items()},
             'num_updates': self.num_updates,
+            'skipped_updates': self.skipped_updates,
         }
 
     def generators(self) -> Dict[str, np.random.Generator]:
@@ -176,6 +188,7 @@ class OffPolicyAgent:
         for name, generator in self.generators().items():
             generator.bit_generator.state = state['generators'][name]
         self.num_updates = int(state['num_updates'])
+        self.skipped_updates = int(state.get('skipped_updates', 0))
 
     def _obs_tensor(self, obs) -> torch.Tensor:
         return torch.from_numpy(self.check_obs(obs)).view(1, -1)

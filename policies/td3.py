@@ -6,7 +6,8 @@ from typing import Dict, Sequence, Tuple
 import numpy as np
 import torch
 
-from policies.agent import DecisionDiagnostics, OffPolicyAgent, make_adam, make_target
+from policies.agent import (DecisionDiagnostics, OffPolicyAgent, gradients_finite, make_adam,
+                            make_target)
 from policies.buffer import ReplaySamples
 from policies.config import TD3Config
 from policies.networks import Actor, EnsembleCritic
@@ -57,7 +58,10 @@ class TD3(OffPolicyAgent):
         critic_loss = ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum()  # sum of E MSEs
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
-        self.critic_optimizer.step()
+        if gradients_finite(critic_loss, self.critic_parameters):
+            self.critic_optimizer.step()
+        else:
+            self.skipped_updates += 1
         self.num_updates += 1
 
         if self.num_updates % c.policy_delay == 0:
@@ -67,13 +71,17 @@ class TD3(OffPolicyAgent):
             actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
             self.actor_optimizer.zero_grad(set_to_none=True)
             actor_loss.backward(inputs=self.actor_parameters)
-            self.actor_optimizer.step()
-            self.actor_soft_update(c.tau)
+            if gradients_finite(actor_loss, self.actor_parameters):
+                self.actor_optimizer.step()
+                self.actor_soft_update(c.tau)
+            else:
+                self.skipped_updates += 1
             self._last_actor_loss = actor_loss.item()
         return {
             'losses/critic': critic_loss.item() / c.num_critics,
             'losses/actor': self._last_actor_loss,
             'values/q': q.mean().item(),
+            'updates/skipped': float(self.skipped_updates),
         }
 
     @torch.no_grad()

@@ -16,7 +16,8 @@ from typing import Dict, Sequence, Tuple
 import numpy as np
 import torch
 
-from policies.agent import DecisionDiagnostics, OffPolicyAgent, make_adam, make_target
+from policies.agent import (DecisionDiagnostics, OffPolicyAgent, gradients_finite, make_adam,
+                            make_target)
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
 from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
@@ -70,10 +71,13 @@ class UA2MDC(OffPolicyAgent):
         critic_loss = critic_loss_per_critic.sum()
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
-        self.critic_optimizer.step()
-        # soft target update phi' <- (1 - tau) phi' + tau phi while phi is still in cache; the
-        # actor update below reads neither
-        self.critic_soft_update(c.tau)
+        if gradients_finite(critic_loss, self.critic_parameters):
+            self.critic_optimizer.step()
+            # soft target update phi' <- (1 - tau) phi' + tau phi while phi is still in cache;
+            # the actor update below reads neither
+            self.critic_soft_update(c.tau)
+        else:
+            self.skipped_updates += 1
 
         # ---- actor: ascend the mean over critics of CVaR_alpha, eq. (8) --------------------
         action = self.actor(batch.obs)                                           # mu_theta~(s)
@@ -82,14 +86,18 @@ class UA2MDC(OffPolicyAgent):
         self.actor_optimizer.zero_grad(set_to_none=True)
         # gradients for the actor's parameters only: the critic's weight gradients are skipped
         actor_loss.backward(inputs=self.actor_parameters)
-        self.actor_optimizer.step()
-        self.actor_soft_update(c.tau)                                            # theta~'
+        if gradients_finite(actor_loss, self.actor_parameters):
+            self.actor_optimizer.step()
+            self.actor_soft_update(c.tau)                                        # theta~'
+        else:
+            self.skipped_updates += 1
         self.num_updates += 1
         return {
             'losses/critic': critic_loss.item() / m,
             'losses/actor': actor_loss.item(),
             'values/cvar': -actor_loss.item(),
             'values/mask_fraction': mask.mean().item(),
+            'updates/skipped': float(self.skipped_updates),
         }
 
     @torch.no_grad()

@@ -198,3 +198,24 @@ def test_corrupt_or_mismatched_weights_are_rejected_and_change_nothing():
     for k, v in agent.actor.state_dict().items():
         assert torch.equal(v, before[k])
     assert torch.isfinite(agent.critic.layers[0].weight).all()
+
+
+@pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3'])
+def test_an_update_with_non_finite_loss_is_skipped_and_counted(algorithm):
+    agent = make_agent(algorithm, 4, [-1.0], [1.0], default_config(
+        algorithm, hidden_sizes=(8,), buffer_size=10, batch_size=4, learning_starts=1,
+        **({'num_quantiles': 4} if algorithm == 'ua2mdc' else {'policy_delay': 1})))
+    before = {k: v.clone() for k, v in agent.critic.state_dict().items()}
+    actor_before = {k: v.clone() for k, v in agent.actor.state_dict().items()}
+    poisoned = ReplaySamples(obs=torch.zeros(4, 4), action=torch.zeros(4, 1),
+                             reward=torch.tensor([0.0, float('nan'), 0.0, 0.0]),
+                             next_obs=torch.zeros(4, 4), terminated=torch.zeros(4),
+                             mask=torch.ones(4, agent.num_masks or 1))
+    metrics = agent.update(poisoned)
+    assert metrics['updates/skipped'] >= 1 and agent.skipped_updates >= 1
+    for key, value in agent.critic.state_dict().items():
+        assert torch.equal(value, before[key]), key          # nothing written into weights
+    assert all(torch.isfinite(v).all() for v in agent.actor.state_dict().values())
+    assert set(actor_before) == set(agent.actor.state_dict())
+    for state in agent.critic_optimizer.state.values():
+        assert all(torch.isfinite(t).all() for t in state.values() if torch.is_tensor(t))

@@ -156,3 +156,12 @@ def test_tensorboard_event_files_hold_the_csv_scalars(tmp_path):
                                                           rel=1e-4, abs=1e-4)
     crashes = [r['outcome'] == 'crashed' for r in rows]
     assert events.Scalars('crash_rate_100')[-1].value == pytest.approx(sum(crashes) / 3, abs=0.01)
+
+
+def test_a_fresh_run_never_overwrites_a_trained_one(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
+    with pytest.raises(SystemExit, match='--resume'):
+        train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
+    train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out),
+                '--overwrite', *SMALL])

@@ -66,6 +66,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--checkpoint-every', type=int, default=50, help='episodes')
     parser.add_argument('--resume', action='store_true',
                         help='continue the run in --output-dir from its resume.pt')
+    parser.add_argument('--overwrite', action='store_true',
+                        help='start afresh in an --output-dir that holds a run (refused '
+                             'otherwise, so a trained run is never overwritten by mistake)')
     parser.add_argument('--tensorboard', type=Path, default=None, metavar='DIR',
                         help='also log the per-episode scalars to TensorBoard event files')
     group = parser.add_argument_group(
@@ -172,6 +175,10 @@ def main(argv=None) -> int:
         wall_before = run['wall_time_s']
         print(f'train: resuming {out} at episode {first_episode}', file=sys.stderr)
     else:
+        existing = [n for n in ('final.pt', 'resume.pt', 'episodes.csv') if (out / n).exists()]
+        if existing and not args.overwrite:
+            raise SystemExit(f'train: {out} holds a run ({", ".join(existing)}): continue it '
+                             'with --resume, or start afresh with --overwrite')
         seed_everything(args.seed)
         config = config_from_args(args)
         agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)

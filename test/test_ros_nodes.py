@@ -415,3 +415,18 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     assert 'not newer' not in processes.log('policy_node')
     for sub in (s1, s2):
         node.destroy_subscription(sub)
+
+
+@pytest.mark.parametrize('exe,args,expected', [
+    ('policy_node', ('-p', 'checkpoint:=missing.pt'), 'missing.pt'),
+    ('policy_node', ('-p', 'fallback_command:=[5.0, 0.0]'), 'fallback_command'),
+    ('policy_node', ('-p', 'backend:=onnx', '-p', 'checkpoint:=none'), 'onnx'),
+    ('trainer_node', ('-p', 'algorithm:=ppo'), 'ppo'),
+])
+def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, args,
+                                                    expected):
+    proc = processes.start(exe, *args, name='mistake')
+    assert proc.wait(60) == 2
+    lines = [line for line in processes.log('mistake').splitlines()
+             if line.strip() and not line.startswith('[INFO]')]
+    assert len(lines) == 1 and lines[0].startswith(f'{exe}: ') and expected in lines[0], lines

@@ -218,8 +218,12 @@ def render(r: dict) -> str:
         out += ['', '## 4b. Soak: 50 Hz with a slow subscriber', '',
                 f"`bench/soak.py` ({km['date']}, commit {km['git_commit']}): "
                 f"{k['seconds'] / 60:.0f} min at {k['rate_hz']:.0f} Hz against policy_node, "
-                'a second process reading /ua2mdc/uncertainty with a 100 ms callback '
-                f"({k['slow_subscriber_callbacks']} callbacks).", '',
+                'a second process reading /ua2mdc/uncertainty with a 100 ms callback ('
+                + (f"{k['slow_subscriber_callbacks']} callbacks" if k['slow_subscriber_callbacks']
+                   is not None else 'its callbacks were not counted in this run') + ').',
+                'RSS is sampled every 10 s: ' + ', '.join(
+                    f'{mb:.0f}' for _, mb in k['rss_mb']['samples'][:4]) + ' ... ' +
+                ', '.join(f'{mb:.0f}' for _, mb in k['rss_mb']['samples'][-2:]) + ' MB.', '',
                 '| observations | deadline misses (no command within 20 ms) | round trip p50 / '
                 'p99 / max ms | policy_node RSS start / end / max MB |', '|---|---|---|---|',
                 f"| {k['observations']:,} | {k['deadline_misses']} "

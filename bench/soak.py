@@ -13,6 +13,7 @@ resident memory (VmRSS, with its children) is sampled every 10 s: it must stay f
 import argparse
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -38,9 +39,12 @@ def slow(msg):
     time.sleep(0.1)
 node.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty', slow, TELEMETRY_QOS)
 end = time.monotonic() + float(sys.argv[1])
-while time.monotonic() < end:
-    rclpy.spin_once(node, timeout_sec=0.1)
-print(count[0])
+try:
+    while time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.1)
+except KeyboardInterrupt:
+    pass
+print(count[0], flush=True)
 '''
 
 
@@ -90,7 +94,7 @@ def soak(seconds: float) -> dict:
                 if elapsed - rss[-1][0] >= 10.0:
                     rss.append((elapsed, resident_mb(policy.pid)))
             bench.node.destroy_subscription(sub)
-            slow.terminate()
+            slow.send_signal(signal.SIGINT)
             slow_count = slow.communicate(timeout=30)[0].strip()
         finally:
             bench.close()

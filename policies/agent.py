@@ -17,6 +17,7 @@ from torch import nn
 
 from policies.buffer import ReplayBuffer, ReplaySamples, Transition
 from policies.diagnostics import DecisionDiagnostics
+from policies.inputs import check_observation
 from policies.networks import ActionScaler, count_parameters
 from policies.seeding import rng_for
 
@@ -123,12 +124,7 @@ class OffPolicyAgent:
         return self.update(self.buffer.sample(self.config.batch_size))
 
     def check_obs(self, obs, name: str = 'observation') -> np.ndarray:
-        array = np.asarray(obs, dtype=np.float32).reshape(-1)
-        if array.shape != (self.obs_dim,):
-            raise ValueError(f'{name} must have {self.obs_dim} values, got {array.size}')
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f'{name} has non-finite values: {array.tolist()}')
-        return array
+        return check_observation(obs, self.obs_dim, name)
 
     def parameter_count(self) -> int:
         """Trainable parameters (target networks excluded), as the paper counts them."""

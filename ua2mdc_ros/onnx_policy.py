@@ -15,6 +15,7 @@ from typing import Tuple
 import numpy as np
 
 from policies.diagnostics import DecisionDiagnostics
+from policies.inputs import check_observation
 
 METADATA_KEY = 'ua2mdc'  # = policies.export.METADATA_KEY (that module imports torch)
 
@@ -48,12 +49,7 @@ class OnnxPolicy:
         return self._parameter_count
 
     def check_obs(self, obs, name: str = 'observation') -> np.ndarray:
-        array = np.asarray(obs, dtype=np.float32).reshape(-1)
-        if array.shape != (self.obs_dim,):
-            raise ValueError(f'{name} must have {self.obs_dim} values, got {array.size}')
-        if not np.all(np.isfinite(array)):
-            raise ValueError(f'{name} has non-finite values: {array.tolist()}')
-        return array
+        return check_observation(obs, self.obs_dim, name)
 
     def scaled_noise(self, rows: int, width: int) -> np.ndarray:
         eps = self.rng.standard_normal((rows, width)).astype(np.float32)

@@ -430,3 +430,46 @@ def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, 
     lines = [line for line in processes.log('mistake').splitlines()
              if line.strip() and not line.startswith('[INFO]')]
     assert len(lines) == 1 and lines[0].startswith(f'{exe}: ') and expected in lines[0], lines
+
+
+def resident_mb(pid):
+    """VmRSS of a process and its descendants, MB (Linux)."""
+    total, pending = 0, [pid]
+    while pending:
+        current = pending.pop()
+        for task in Path(f'/proc/{current}/task').iterdir():
+            pending.extend(int(c) for c in (task / 'children').read_text().split())
+        status = Path(f'/proc/{current}/status').read_text()
+        total += int(next(line for line in status.splitlines()
+                          if line.startswith('VmRSS:')).split()[1])
+    return total / 1024.0
+
+
+def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
+    """10 s of 400 KB transition messages: refused by size before they are deserialised, all
+    counted, nothing stored, the trainer alive. (Its resident memory still grows, by about
+    290 MB here: DDS keeps up to the reader's 2000-sample history of them, which rclpy's QoS
+    cannot bound by size; the test prints it rather than assert a bound it cannot keep.)"""
+    node = ros_domain
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    trainer = processes.start('trainer_node', '-p', 'buffer_size:=20000', '-p',
+                              "checkpoint_dir:=''")
+    assert spin_until(node, lambda: len(training) > 0, 60), processes.log('trainer_node')
+    before = resident_mb(trainer.pid)
+    from ua2mdc_ros.node_helpers import TRANSITION_QOS
+    pub = node.create_publisher(Float32MultiArray, '/lander/transition', TRANSITION_QOS)
+    assert spin_until(node, lambda: pub.get_subscription_count() > 0, 30)
+    huge = to_float32_multiarray(*encode_segments([('obs', np.zeros(100_000))]))  # 400 KB
+    sent, end = 0, time.monotonic() + 10.0
+    while time.monotonic() < end:
+        pub.publish(huge)
+        sent += 1
+        rclpy.spin_once(node, timeout_sec=0.0)
+    spin_until(node, lambda: False, 4.0)
+    after = resident_mb(trainer.pid)
+    stats = dict(zip([d.label for d in training[-1].layout.dim], training[-1].data))
+    assert trainer.poll() is None
+    assert stats['rejected_transitions'] >= 0.9 * sent and stats['transitions'] == 0
+    print(f'trainer RSS {before:.0f} -> {after:.0f} MB over {sent} messages of 400 KB')
+    node.destroy_publisher(pub)
+    node.destroy_subscription(s1)

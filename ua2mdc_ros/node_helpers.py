@@ -103,7 +103,12 @@ def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) ->
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
-    rclpy.init(args=args)
+    try:
+        rclpy.init(args=args)
+    except Exception as error:  # rcl's own parse errors: a malformed --ros-args
+        print(f'{Path(sys.argv[0]).name}: cannot start: {str(error).splitlines()[0]} '
+              '(check the --ros-args)', file=sys.stderr)
+        return 2
     node = None
     try:
         try:

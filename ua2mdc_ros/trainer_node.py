@@ -17,14 +17,15 @@ from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
 from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
 from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
-from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
-                                  encode_segments, parse_episode_event)
+from ua2mdc_ros.interface import (MAX_EVENT_CHARS, UNCERTAINTY_LABELS, InterfaceError,
+                                  decode_segments, encode_segments, parse_episode_event)
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
                                      TRANSITION_QOS, CallbackGuard, declare, diagnostic_array,
@@ -79,6 +80,9 @@ class TrainerNode(Node):
         max_observation_abs = declare(self, 'max_observation_abs', 1e4,
                                       'transitions with an observation value beyond +- this '
                                       'are refused', 0.0, 1e30, read_only=True)
+        self.max_message_bytes = declare(self, 'max_message_bytes', 65536,
+                                         'transition messages larger than this are refused '
+                                         'unread', 256, 1 << 30, read_only=True)
         max_reward_abs = declare(self, 'max_reward_abs', 1e4,
                                  'transitions with a reward beyond +- this are refused',
                                  0.0, 1e30, read_only=True)
@@ -123,10 +127,13 @@ class TrainerNode(Node):
         self.learned_pub = self.create_publisher(UInt64, '/ua2mdc/learned', CONTROL_QOS)
         for ns in vehicles:
             base = ns.rstrip('/')
+            # raw: a message's size is checked before it is turned into Python objects, so a
+            # flood of huge messages is refused cheaply and never held in memory
             self.create_subscription(Float32MultiArray, f'{base}/transition',
-                                     guard('transition', self.on_transition), TRANSITION_QOS)
+                                     guard('transition', self.on_transition), TRANSITION_QOS,
+                                     raw=True)
             self.create_subscription(String, f'{base}/episode', guard('episode', self.on_episode),
-                                     EVENT_QOS)
+                                     EVENT_QOS, raw=True)
         self.tensorboard = None
         if tensorboard_dir:
             try:
@@ -146,17 +153,23 @@ class TrainerNode(Node):
         self.last_checkpoint = self.runtime.agent.num_updates
         self.publish_weights()
 
-    def on_transition(self, msg: Float32MultiArray) -> None:
+    def on_transition(self, data: bytes) -> None:
         try:
+            if len(data) > self.max_message_bytes:
+                self.runtime.rejected += 1
+                raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
+            msg = deserialize_message(data, Float32MultiArray)
             self.runtime.add_message(*from_multiarray(msg))
         except ValueError as error:
             self.get_logger().warn(f'rejected transition: {error}', throttle_duration_sec=2.0)
         if self.runtime.owed < 1.0:
             self.learned_pub.publish(UInt64(data=self.runtime.learned))
 
-    def on_episode(self, msg: String) -> None:
+    def on_episode(self, data: bytes) -> None:
         try:
-            event = parse_episode_event(msg.data)
+            if len(data) > 2 * MAX_EVENT_CHARS:
+                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
+            event = parse_episode_event(deserialize_message(data, String).data)
         except InterfaceError as error:
             self.get_logger().warn(f'rejected episode event: {error}', throttle_duration_sec=2.0)
             return

@@ -460,11 +460,13 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
     pub = node.create_publisher(Float32MultiArray, '/lander/transition', TRANSITION_QOS)
     assert spin_until(node, lambda: pub.get_subscription_count() > 0, 30)
     huge = to_float32_multiarray(*encode_segments([('obs', np.zeros(100_000))]))  # 400 KB
+    # 100 messages a second (40 MB/s): a flood the node can take message by message; faster,
+    # DDS's keep-last history overwrites samples before any reader sees them
     sent, end = 0, time.monotonic() + 10.0
     while time.monotonic() < end:
         pub.publish(huge)
         sent += 1
-        rclpy.spin_once(node, timeout_sec=0.0)
+        rclpy.spin_once(node, timeout_sec=0.01)
     spin_until(node, lambda: False, 4.0)
     after = resident_mb(trainer.pid)
     stats = dict(zip([d.label for d in training[-1].layout.dim], training[-1].data))

@@ -447,9 +447,10 @@ def resident_mb(pid):
 
 def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
     """10 s of 400 KB transition messages: refused by size before they are deserialised, all
-    counted, nothing stored, the trainer alive. (Its resident memory still grows, by about
-    290 MB here: DDS keeps up to the reader's 2000-sample history of them, which rclpy's QoS
-    cannot bound by size; the test prints it rather than assert a bound it cannot keep.)"""
+    counted, nothing stored, the trainer alive and its memory flat (344 -> 345 MB measured at
+    about 80 messages a second). At a rate faster than the node takes messages (about 250 a
+    second, 100 MB/s) it still grew by about 290 MB: DDS fills the reader's 2000-sample
+    history, which rclpy's QoS cannot bound by size."""
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
     trainer = processes.start('trainer_node', '-p', 'buffer_size:=20000', '-p',
@@ -472,6 +473,6 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
     stats = dict(zip([d.label for d in training[-1].layout.dim], training[-1].data))
     assert trainer.poll() is None
     assert stats['rejected_transitions'] >= 0.9 * sent and stats['transitions'] == 0
-    print(f'trainer RSS {before:.0f} -> {after:.0f} MB over {sent} messages of 400 KB')
+    assert after - before < 50, f'trainer RSS {before:.0f} -> {after:.0f} MB, {sent} sent'
     node.destroy_publisher(pub)
     node.destroy_subscription(s1)

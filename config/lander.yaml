@@ -43,6 +43,7 @@
     overwrite_checkpoints: false
     max_observation_abs: 10000.0
     max_reward_abs: 10000.0
+    max_message_bytes: 65536
     weights_key_file: ""
     observation_size: 8
     action_low: [-1.0, -1.0]

@@ -299,3 +299,23 @@ def test_a_fresh_trainer_never_overwrites_a_trained_run(tmp_path):
         TrainerRuntime.check_fresh_start(tmp_path, overwrite=False)
     TrainerRuntime.check_fresh_start(tmp_path, overwrite=True)
     assert TrainerRuntime.resume(tmp_path, 1.0) is None               # no resume state
+
+
+def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untrained():
+    from policies.config import ddpg_config
+    small = ddpg_config(hidden_sizes=(16,), buffer_size=1)
+    agent = make_agent('ddpg', 8, [-1, -1], [1, 1], small)
+    key = b'k' * 32
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(mode='explore'), 1e9, key=key,
+                            untrained=True)
+    import torch
+    random_actions = np.array([runtime.decide(np.zeros(8))[0] for _ in range(200)])
+    # uniform on [-1, 1]: spread far beyond the 0.1 exploration noise around mu(s)
+    assert random_actions.std(axis=0).min() > 0.4
+    trained = make_agent('ddpg', 8, [-1, -1], [1, 1], small, seed=3)
+    runtime.adopt(*TrainerRuntime(trained).export_weights(key))
+    with torch.no_grad():
+        mean = runtime.agent.actor(torch.zeros(1, 8))[0].numpy()
+    noisy_actions = np.array([runtime.decide(np.zeros(8))[0] for _ in range(200)])
+    assert np.abs(noisy_actions.mean(axis=0) - mean).max() < 0.05   # mu(s) plus N(0, 0.1)
+    assert noisy_actions.std(axis=0).max() < 0.15

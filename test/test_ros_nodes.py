@@ -338,7 +338,13 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     assert spin_until(node, lambda: rogue.poll() is not None, 90)
     sent = json.loads(rogue.stdout.read())
     assert sent['replayed'] and sent['weights'] > 0
-    spin_until(node, lambda: False, 6.0)      # the last statistics and diagnostics
+
+    # the last statistics and diagnostics: a loaded machine may take a while to drain
+    def trainer_counted():
+        status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
+        return float(status.get('rejected_transitions', 0)) >= sent['transition'] * 0.9
+    spin_until(node, trainer_counted, 30.0)
+    spin_until(node, lambda: False, 2.0)
     for proc in (trainer, policy, bridge, monitor):
         assert proc.poll() is None, 'a node died'
 

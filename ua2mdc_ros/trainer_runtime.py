@@ -160,8 +160,10 @@ class TrainerRuntime:
         """A fresh start must not overwrite a trained run's files unless asked (ValueError)."""
         if checkpoint_dir is None or overwrite:
             return
-        found = [p.name for p in (Path(checkpoint_dir) / n for n in
-                                  ('latest.pt', 'resume.pt', 'resume.prev.pt')) if p.exists()]
+        folder = Path(checkpoint_dir)
+        resume = folder / 'resume.pt'
+        found = [p.name for p in (folder / 'latest.pt', resume, previous_path(resume))
+                 if p.exists()]
         if found:
             raise ValueError(
                 f'{checkpoint_dir} holds {", ".join(found)} of a trained run and this start '

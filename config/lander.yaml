@@ -2,6 +2,7 @@
 # Node names are matched with a wildcard namespace, so the file works under any vehicle namespace.
 /**/sim_bridge:
   ros__parameters:
+    vehicle: lander           # lander | point_mass (a second vehicle: 5 observations, 2 actions)
     seed: 0
     scenario: variable        # variable (Table I) | extreme (20 / 2) | fixed
     wind_power: 10.0          # with scenario fixed
@@ -10,7 +11,9 @@
     mode: lockstep            # lockstep (training, as fast as the loop allows) | realtime
     rate_hz: 50.0
     command_timeout_s: 0.5
-    fallback_command: [0.0, 0.0]
+    fallback_command: [0.0, 0.0]   # engines off
+    max_unlearned: 4          # lockstep: wait for the trainer (when one reports) beyond this
+    frame_id: world
 
 /**/policy_node:
   ros__parameters:
@@ -45,6 +48,7 @@
     max_reward_abs: 10000.0
     max_message_bytes: 65536
     weights_key_file: ""
+    max_updates_owed: 10000.0
     observation_size: 8
     action_low: [-1.0, -1.0]
     action_high: [1.0, 1.0]

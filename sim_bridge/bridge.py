@@ -1,15 +1,29 @@
 """The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbacks.
 
-`LanderBridge.step(command)` advances the windy lander one step and returns what the node must
-publish: the next observation, the transition, and episode events. The node only converts
-messages and decides when to call step (lock-step: on each command; real-time: on a timer).
+`VehicleBridge.step(command)` advances a simulated vehicle (the windy lander, or the point
+mass: VEHICLES) one step and returns what the node must publish: the next observation, the
+transition, and episode events. The node only converts messages and decides when to call step
+(lock-step: on each command; real-time: on a timer).
 """
 
 from typing import List, NamedTuple, Optional
 
 import numpy as np
 
+from sim_bridge.point_mass import PointMass
 from sim_bridge.windy_lander import WindyLunarLander
+
+VEHICLES = ('lander', 'point_mass')
+
+
+def make_vehicle(vehicle: str = 'lander', scenario: str = 'variable',
+                 wind_power: Optional[float] = None, turbulence_power: Optional[float] = None):
+    """The simulated vehicle's gymnasium env; the wind settings apply to the lander only."""
+    if vehicle == 'lander':
+        return WindyLunarLander(scenario, wind_power, turbulence_power)
+    if vehicle == 'point_mass':
+        return PointMass()
+    raise ValueError(f'vehicle must be one of {VEHICLES}, got {vehicle!r}')
 
 
 class StepOutput(NamedTuple):
@@ -17,21 +31,26 @@ class StepOutput(NamedTuple):
     transition: tuple                  # (obs, action, reward, next_obs, terminated, truncated)
     events: List[dict]                 # episode 'end' and, if another episode follows, 'start'
     finished: bool                     # the episode limit has been reached
+    seq: int                           # the transition's number: 0, 1, 2, ... since the start
 
 
-class LanderBridge:
-    def __init__(self, scenario: str = 'variable', seed: int = 0,
-                 wind_power: Optional[float] = None, turbulence_power: Optional[float] = None,
-                 episode_limit: int = 0, fallback_command=(0.0, 0.0)):
-        self.env = WindyLunarLander(scenario, wind_power, turbulence_power)
+class VehicleBridge:
+    """One simulated vehicle. Its env reports each episode's end in info ('outcome',
+    'episode_return', 'episode_steps', 'success'); the lander's also its wind conditions."""
+
+    def __init__(self, env, seed: int = 0, episode_limit: int = 0, fallback_command=None):
+        self.env = env
         self.action_low = self.env.action_space.low.astype(np.float32)
         self.action_high = self.env.action_space.high.astype(np.float32)
+        if fallback_command is None or len(fallback_command) == 0:
+            fallback_command = (self.action_low + self.action_high) / 2
         self.fallback_command = self.check_command(fallback_command)
         self.seed = seed
         self.episode_limit = episode_limit
         self.episode = 0
         self.fallbacks = 0            # commands replaced by the fallback (timeout), total
         self.rejected_commands = 0    # malformed commands, total
+        self.transitions = 0          # sent, total: the next transition's seq
         self.observation: Optional[np.ndarray] = None
         self.start_info: dict = {}
 
@@ -56,9 +75,13 @@ class LanderBridge:
         seed = self.seed if self.episode == 0 else None  # later episodes continue the env RNG
         self.observation, info = self.env.reset(seed=seed)
         self.episode += 1
-        self.start_info = {'episode': self.episode, 'wind_power': info['wind_power'],
-                           'turbulence_power': info['turbulence_power']}
-        return {'event': 'start', **self.start_info}
+        self.start_info = {'episode': self.episode,
+                           **{k: info[k] for k in ('wind_power', 'turbulence_power') if k in info}}
+        # the vehicle's sizes, so that a trainer can refuse a vehicle it cannot learn from
+        declaration = {'observation_size': self.observation_size,
+                       'action_low': self.action_low.tolist(),
+                       'action_high': self.action_high.tolist()}
+        return {'event': 'start', **self.start_info, **declaration}
 
     def step(self, command: Optional[np.ndarray]) -> StepOutput:
         """Apply a checked command, or the fallback when command is None (timeout)."""
@@ -80,10 +103,14 @@ class LanderBridge:
                 events.append(self.start_episode())
         else:
             self.observation = next_obs
-        return StepOutput(self.observation, transition, events, finished)
+        self.transitions += 1
+        return StepOutput(self.observation, transition, events, finished, self.transitions - 1)
 
-    def lander_state(self):
-        """(x, y, angle, vx, vy, angular velocity) of the hull in Box2D world units."""
+    def odometry(self):
+        """(x, y, angle, vx, vy, angular velocity) of the vehicle (the lander's hull in Box2D
+        world units)."""
+        if hasattr(self.env, 'odometry'):
+            return self.env.odometry()
         body = self.env.unwrapped.lander
         return (float(body.position.x), float(body.position.y), float(body.angle),
                 float(body.linearVelocity.x), float(body.linearVelocity.y),
@@ -97,8 +124,9 @@ class TrainerPacing:
     """Lock-step pacing: hold the next observation while more than `max_unlearned` of the
     transitions sent still await the trainer's updates (0: never hold).
 
-    The trainer reports how many transitions it has learned from since *it* started
-    (/ua2mdc/learned). Either side can restart on its own, so the report is read as a count
+    The trainer reports how many of this vehicle's transitions it has learned from since *it*
+    started (<vehicle>/learned). Until its first report nothing is held (no trainer may be
+    listening: the demo), and the trainer stores every transition whatever the pace. Either side can restart on its own, so the report is read as a count
     from an anchor: whenever it cannot belong to our count (it fell, or it exceeds what we
     have sent) the anchor moves so that nothing counts as outstanding at that moment.
     """
@@ -130,8 +158,8 @@ class TrainerPacing:
         return self.sent - learned
 
     def behind(self) -> bool:
-        return bool(self.max_unlearned) and not self.trainer_gone and \
-            self.unlearned > self.max_unlearned
+        return bool(self.max_unlearned) and self.reported is not None and \
+            not self.trainer_gone and self.unlearned > self.max_unlearned
 
     def give_up_waiting(self) -> None:
         """The trainer went silent: count everything sent so far as learned, and step at full

@@ -5,12 +5,13 @@ import pytest
 
 from policies import make_agent
 from policies.config import UA2MDCConfig
-from sim_bridge.bridge import LanderBridge, TrainerPacing
-from ua2mdc_ros.interface import (InterfaceError, decode_segments, decode_transition,
-                                  decode_vector, encode_segments, encode_transition,
-                                  parse_episode_event)
+from sim_bridge.bridge import TrainerPacing, VehicleBridge, make_vehicle
+from ua2mdc_ros.interface import (SEQUENCE_MODULUS, InterfaceError, decode_segments,
+                                  decode_transition, decode_vector, encode_segments,
+                                  encode_transition, encode_uncertainty, parse_episode_event,
+                                  vehicle_of)
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
-from ua2mdc_ros.trainer_runtime import TrainerRuntime
+from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
@@ -21,9 +22,17 @@ def test_transition_round_trip_and_errors():
     layout, data = encode_transition(obs, [0.5, -0.5], 1.25, nxt, True, False)
     assert layout == [('obs', 3), ('action', 2), ('reward', 1), ('next_obs', 3),
                       ('terminated', 1), ('truncated', 1)]
-    o, a, r, n, term, trunc = decode_transition(layout, data)
+    o, a, r, n, term, trunc, seq = decode_transition(layout, data)
     assert o.tolist() == [0, 1, 2] and a.tolist() == [0.5, -0.5] and r == 1.25
-    assert n.tolist() == [3, 4, 5] and term and not trunc
+    assert n.tolist() == [3, 4, 5] and term and not trunc and seq is None
+    # seq travels modulo 2**24, where float32 is still exact
+    numbered = encode_transition(obs, [0.5, -0.5], 1.25, nxt, True, False, seq=2**24 + 7)
+    assert numbered[0][-1] == ('seq', 1) and decode_transition(*numbered).seq == 7
+    assert decode_transition(*encode_transition(obs, [0, 0], 0, nxt, 0, 0, seq=2**24 - 1)
+                             ).seq == 16_777_215
+    for bad_seq in (-1.0, 0.5, float(SEQUENCE_MODULUS)):
+        with pytest.raises(InterfaceError, match='seq'):
+            decode_transition(layout + [('seq', 1)], np.append(data, np.float32(bad_seq)))
     with pytest.raises(InterfaceError):
         decode_transition(layout, data[:-1])                      # sizes do not add up
     with pytest.raises(InterfaceError):
@@ -32,6 +41,16 @@ def test_transition_round_trip_and_errors():
     bad[0] = np.nan
     with pytest.raises(InterfaceError):
         decode_transition(layout, bad)
+
+
+def test_uncertainty_names_its_vehicle_in_an_empty_segment():
+    from policies.diagnostics import DecisionDiagnostics
+    terms = DecisionDiagnostics(*range(7))
+    layout, data = encode_uncertainty(terms, 3, True, vehicle='/lander_b')
+    assert layout[-1] == ('vehicle:/lander_b', 0) and data.size == 9
+    assert vehicle_of(layout) == '/lander_b'
+    assert decode_segments(layout, data, ['cvar_mean'])['weights_version'][0] == 3
+    assert vehicle_of(encode_uncertainty(terms, 3, True)[0]) is None
 
 
 def test_vector_accepts_plain_publishers_and_checks_size():
@@ -65,15 +84,18 @@ def test_episode_events():
 
 
 def test_bridge_runs_episodes_counts_fallbacks_and_rejects_bad_commands():
-    bridge = LanderBridge(seed=1, episode_limit=2)
+    bridge = VehicleBridge(make_vehicle('lander'), seed=1, episode_limit=2,
+                           fallback_command=[0.0, 0.0])
     start = bridge.start_episode()
     assert start['event'] == 'start' and start['episode'] == 1
+    assert start['observation_size'] == 8 and start['action_low'] == [-1.0, -1.0]
     for bad in ([0.0], [np.nan, 0.0], [2.0, 0.0]):
         with pytest.raises(ValueError):
             bridge.check_command(bad)
     ends, finished, steps = [], False, 0
     while not finished:
         output = bridge.step(None if steps % 2 else bridge.check_command([-1.0, 0.0]))
+        assert output.seq == steps                      # transitions numbered 0, 1, 2, ...
         steps += 1
         ends += [e for e in output.events if e['event'] == 'end']
         finished = output.finished
@@ -174,47 +196,157 @@ def test_policy_health_levels():
     assert calm.health(40.5, 1.0) == ('OK', 'deciding')        # aged out after 10 s
 
 
+def send(runtime, obs, action, reward=0.0, next_obs=None, seq=None, vehicle='/lander'):
+    """A transition as a vehicle publishes it, received by the trainer runtime."""
+    next_obs = obs if next_obs is None else next_obs
+    runtime.receive(vehicle, *encode_transition(obs, action, reward, next_obs, False, False,
+                                                seq=seq))
+
+
+def learn_all(runtime):
+    while runtime.learn_step():
+        pass
+
+
 def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     runtime = TrainerRuntime(agent, updates_per_transition=0.5, checkpoint_dir=tmp_path)
     rng = np.random.default_rng(0)
-    for _ in range(40):
-        runtime.add_transition(rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0,
-                               rng.normal(size=8), False, False)
+    for seq in range(40):
+        send(runtime, rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0, rng.normal(size=8), seq)
+    # nothing is stored by the receiving side: the learner stores, then pays updates
+    assert len(runtime.intake) == 40 and len(agent.buffer) == 0
+    runtime.store_received()
     # the first 7 arrive before learning starts; 33 owe 0.5 each
     assert runtime.owed == pytest.approx(16.5)
     assert runtime.run_owed_updates(100) == 16 and agent.num_updates == 16
-    with pytest.raises(ValueError):
-        runtime.add_transition(np.zeros(3), [0, 0], 0.0, np.zeros(3), False, False)
+    with pytest.raises(SizeMismatch):
+        send(runtime, np.zeros(3), [0, 0])
     with pytest.raises(ValueError, match='max_observation_abs'):
-        runtime.add_transition(np.full(8, 1e38), [0, 0], 0.0, np.zeros(8), False, False)
+        send(runtime, np.full(8, 1e38), [0, 0])
     with pytest.raises(ValueError, match='max_reward_abs'):
-        runtime.add_transition(np.zeros(8), [0, 0], 1e30, np.zeros(8), False, False)
+        send(runtime, np.zeros(8), [0, 0], 1e30)
     with pytest.raises(ValueError, match='bounds'):
-        runtime.add_transition(np.zeros(8), [9.0, 0], 0.0, np.zeros(8), False, False)
+        send(runtime, np.zeros(8), [9.0, 0])
     with pytest.raises(ValueError):
-        runtime.add_message([('obs', 8)], np.zeros(8))           # not a transition at all
-    assert runtime.rejected == 5 and runtime.transitions == 40
+        runtime.receive('/lander', [('obs', 8)], np.zeros(8))    # not a transition at all
+    assert runtime.rejected == 5 and runtime.transitions == 40 and not runtime.intake
+    lander = runtime.vehicles['/lander']
+    assert (lander.received, lander.stored, lander.refused, lander.lost) == (45, 40, 5, 0)
     assert not np.any(np.abs(agent.buffer.obs[:len(agent.buffer)]) > 1e4)
-    runtime.record_episode({'outcome': 'crashed', 'success': False})
-    runtime.record_episode({'outcome': 'landed', 'success': True})
-    assert runtime.stats()['crash_rate'] == 0.5
+    runtime.record_episode('/lander', {'event': 'end', 'outcome': 'crashed', 'success': False})
+    runtime.record_episode('/lander', {'event': 'end', 'outcome': 'landed', 'success': True})
+    assert runtime.stats()['crash_rate'] == 0.5 and runtime.stats()['/lander/crash_rate'] == 0.5
     runtime.export_weights(b'k' * 32)
     runtime.save()
-    resumed = TrainerRuntime.resume(tmp_path, 0.5)
+    resumed = TrainerRuntime.resume(tmp_path, 0.5, vehicle_sizes=(8, [-1, -1], [1, 1]))
     assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40
     assert resumed.weights_version == runtime.weights_version
-    # learned counts what this process received: 40 received, 0.5 owed -> 39 fully learned
-    assert runtime.learned == 39
+    # 40 stored, 0.5 owed -> 39 fully learned; a paced vehicle also stops waiting for the 5
+    # refused ones
+    assert runtime.learned == 39 and lander.learned == 39 and lander.handled == 44
     assert resumed.learned == 0 and resumed.transitions == 40
+    # a trainer of other sizes refuses to resume this state, in one line
+    with pytest.raises(ValueError, match='cannot be resumed by this trainer'):
+        TrainerRuntime.resume(tmp_path, 0.5, vehicle_sizes=(5, [-1, -1], [1, 1]))
+
+
+def test_trainer_counts_lost_transitions_by_seq_and_vehicle_restarts():
+    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+    for seq in (0, 1, 2, 5, 6, 10):          # 3, 4, 7, 8, 9 never arrive
+        send(runtime, np.zeros(8), [0, 0], seq=seq)
+    for seq in (0, 1):                       # the vehicle restarted: not a loss
+        send(runtime, np.zeros(8), [0, 0], seq=seq)
+    for seq in (SEQUENCE_MODULUS - 1, 0):    # a wrap of the modulus is not a loss either
+        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/other')
+    lander, other = runtime.vehicles['/lander'], runtime.vehicles['/other']
+    assert (lander.lost, lander.restarts, other.lost, other.restarts) == (5, 1, 0, 0)
+    assert runtime.stats()['lost_transitions'] == 5
+    assert lander.health() == ('WARN', '5 transitions lost (gaps in seq) so far')
+    learn_all(runtime)
+    assert lander.stored == 8 and other.stored == 2
+
+
+def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():
+    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),
+                             vehicles=('/lander', '/small'))
+    send(runtime, np.zeros(8), [0, 0], seq=0)
+    send(runtime, np.zeros(8), [0, 0], seq=3)
+    lander = runtime.vehicles['/lander']
+    assert lander.health() == ('WARN', '2 transitions lost (gaps in seq) so far')
+    assert lander.health()[0] == 'OK'        # no new losses since the last look
+    # a vehicle of other sizes: its first refusal says so once, then each is only counted
+    firsts = []
+    for seq in range(50):
+        try:
+            send(runtime, np.zeros(5), [0, 0], seq=seq, vehicle='/small')
+        except SizeMismatch as error:
+            firsts.append(error.first)
+    assert firsts == [True] + [False] * 49
+    small = runtime.vehicles['/small']
+    level, message = small.health()
+    assert level == 'ERROR' and 'sends 5 observations' in message and small.refused == 50
+    assert small.handled == 50               # a paced vehicle does not wait for refusals
+    # a start event that declares other bounds is refused the same way
+    with pytest.raises(SizeMismatch):
+        runtime.record_episode('/lander', {'event': 'start', 'observation_size': 8,
+                                           'action_low': [0, 0], 'action_high': [1, 1]})
+    runtime.record_episode('/lander', {'event': 'start', 'observation_size': 8,
+                                       'action_low': [-1, -1], 'action_high': [1, 1]})
+
+
+def test_owed_updates_beyond_the_cap_are_forgone_and_counted():
+    config = UA2MDCConfig(hidden_sizes=(8,), num_quantiles=2, buffer_size=500, batch_size=4,
+                          learning_starts=4)
+    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], config),
+                             updates_per_transition=2.0, max_updates_owed=10)
+    for seq in range(20):
+        send(runtime, np.zeros(8), [0, 0], seq=seq)
+    runtime.store_received()
+    # 17 transitions owe 2 updates each once learning starts: 34 owed, 10 kept, 24 forgone
+    assert runtime.owed == 10 and runtime.updates_forgone == 24
+    level, message = runtime.health()
+    assert level == 'WARN' and message.startswith('24 owed updates forgone')
+    learn_all(runtime)
+    assert runtime.agent.num_updates == 10 and runtime.vehicles['/lander'].learned == 20
+
+
+def test_learner_thread_stores_every_transition_of_a_flood():
+    """The receiving side never waits for updates: a vehicle far faster than the learner
+    loses nothing (the trainer node's learner thread, without ROS)."""
+    import threading
+    import time
+    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),
+                             max_updates_owed=50)
+    stop = threading.Event()
+
+    def learner():
+        while not stop.is_set():
+            runtime.learn_step()
+    thread = threading.Thread(target=learner)
+    thread.start()
+    try:
+        for seq in range(3000):
+            send(runtime, np.full(8, seq % 7, np.float32), [0, 0], seq=seq)
+    finally:
+        deadline = time.monotonic() + 60
+        while runtime.intake and time.monotonic() < deadline:
+            time.sleep(0.01)
+        stop.set()
+        thread.join()
+    lander = runtime.vehicles['/lander']
+    # (the replay memory holds its last 500)
+    assert lander.stored == runtime.transitions == 3000 and lander.lost == 0
+    assert runtime.agent.num_updates + runtime.owed + runtime.updates_forgone == \
+        pytest.approx(3000 - SMALL.learning_starts + 1)
 
 
 def test_pacing_holds_and_releases_with_the_trainers_count():
     pacing = TrainerPacing(max_unlearned=2)
-    for _ in range(2):
+    for _ in range(3):
         pacing.on_sent()
-    assert not pacing.behind()
-    pacing.on_sent()
+    assert not pacing.behind()      # no trainer has reported: nothing to wait for
+    pacing.on_learned(0)
     assert pacing.behind()          # 3 sent, none learned
     pacing.on_learned(1)
     assert not pacing.behind()      # 2 outstanding

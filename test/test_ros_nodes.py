@@ -139,7 +139,7 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     assert len(observations) >= 10 and len(uncertainty) >= 10
     for msg in uncertainty:
         layout, data = from_multiarray(msg)
-        assert [label for label, _ in layout] == list(UNCERTAINTY_LABELS)
+        assert [label for label, _ in layout] == [*UNCERTAINTY_LABELS, 'vehicle:/lander']
         values = decode_segments(layout, data, UNCERTAINTY_LABELS)
         assert all(np.isfinite(v).all() for v in values.values())
     for sub in (s1, s2, s3):

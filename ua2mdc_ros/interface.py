@@ -8,17 +8,21 @@ up by label, so it needs no knowledge of the vehicle, and checks the total lengt
 Topics (relative names live under the vehicle namespace, default /lander):
     observation  [observation: n]
     command      [command: m]
-    transition   [obs: n, action: m, reward: 1, next_obs: n, terminated: 1, truncated: 1]
+    transition   [obs: n, action: m, reward: 1, next_obs: n, terminated: 1, truncated: 1,
+                  seq: 1 (optional)]
     conditions   [wind_power: 1, turbulence_power: 1]
-    /ua2mdc/uncertainty  [cvar_mean, epistemic_std, ucb_score, aleatoric_spread,
-                          candidate_spread, alpha, ucb_lambda, weights_version, explore]: 1 each
+    uncertainty and /ua2mdc/uncertainty  [cvar_mean, epistemic_std, ucb_score,
+                  aleatoric_spread, candidate_spread, alpha, ucb_lambda, weights_version,
+                  explore]: 1 each, and an empty segment 'vehicle:<namespace>' naming the vehicle
+`seq` numbers a vehicle's transitions 0, 1, 2, ... modulo SEQUENCE_MODULUS (2**24, the largest
+range a float32 holds exactly), so the trainer can count the ones that never arrived.
 Weights travel as UInt8MultiArray [hmac: 32, header: h, checkpoint: k], signed by the trainer
 (ua2mdc_ros.weights_auth).
 """
 
 import json
 import math
-from typing import Dict, Iterable, List, Sequence, Tuple
+from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -28,7 +32,10 @@ OBSERVATION_LABEL = 'observation'
 COMMAND_LABEL = 'command'
 TRANSITION_LABELS = ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated')
 CONDITION_LABELS = ('wind_power', 'turbulence_power')
+SEQUENCE_LABEL = 'seq'
+SEQUENCE_MODULUS = 1 << 24
 UNCERTAINTY_LABELS = DecisionDiagnostics._fields + ('weights_version', 'explore')
+VEHICLE_PREFIX = 'vehicle:'
 
 
 class InterfaceError(ValueError):
@@ -84,14 +91,30 @@ def decode_vector(layout: Segments, data: Sequence[float], label: str,
     return vector
 
 
+class DecodedTransition(NamedTuple):
+    obs: np.ndarray
+    action: np.ndarray
+    reward: float
+    next_obs: np.ndarray
+    terminated: bool
+    truncated: bool
+    seq: Optional[int]      # None: the vehicle does not number its transitions
+
+
 def encode_transition(obs, action, reward: float, next_obs, terminated: bool,
-                      truncated: bool) -> Tuple[Segments, np.ndarray]:
-    return encode_segments(zip(TRANSITION_LABELS, (obs, action, [reward], next_obs,
-                                                   [float(terminated)], [float(truncated)])))
+                      truncated: bool, seq: Optional[int] = None) -> Tuple[Segments, np.ndarray]:
+    """A transition message; seq (the vehicle's count of transitions sent before this one) is
+    sent modulo SEQUENCE_MODULUS."""
+    values = [obs, action, [reward], next_obs, [float(terminated)], [float(truncated)]]
+    labels = list(TRANSITION_LABELS)
+    if seq is not None:
+        labels.append(SEQUENCE_LABEL)
+        values.append([float(int(seq) % SEQUENCE_MODULUS)])
+    return encode_segments(zip(labels, values))
 
 
-def decode_transition(layout: Segments, data: Sequence[float]):
-    """-> (obs, action, reward, next_obs, terminated, truncated); raises InterfaceError."""
+def decode_transition(layout: Segments, data: Sequence[float]) -> DecodedTransition:
+    """A transition message -> DecodedTransition; raises InterfaceError."""
     s = decode_segments(layout, data, TRANSITION_LABELS)
     for flag in ('reward', 'terminated', 'truncated'):
         if s[flag].size != 1:
@@ -99,14 +122,35 @@ def decode_transition(layout: Segments, data: Sequence[float]):
     if s['obs'].size != s['next_obs'].size or s['obs'].size == 0 or s['action'].size == 0:
         raise InterfaceError('obs and next_obs must be non-empty and of one size; '
                              'action non-empty')
-    return (s['obs'], s['action'], float(s['reward'][0]), s['next_obs'],
-            bool(s['terminated'][0] > 0.5), bool(s['truncated'][0] > 0.5))
+    seq = None
+    if SEQUENCE_LABEL in s:
+        values = s[SEQUENCE_LABEL]
+        if values.size != 1 or not np.isfinite(values[0]) or values[0] < 0 or \
+                values[0] >= SEQUENCE_MODULUS or values[0] != np.floor(values[0]):
+            raise InterfaceError(f'seq must be one whole number in [0, {SEQUENCE_MODULUS}), '
+                                 f'got {values.tolist()}')
+        seq = int(values[0])
+    return DecodedTransition(s['obs'], s['action'], float(s['reward'][0]), s['next_obs'],
+                             bool(s['terminated'][0] > 0.5), bool(s['truncated'][0] > 0.5), seq)
 
 
 def encode_uncertainty(diagnostics: DecisionDiagnostics, weights_version: int,
-                       explore: bool) -> Tuple[Segments, np.ndarray]:
+                       explore: bool, vehicle: Optional[str] = None
+                       ) -> Tuple[Segments, np.ndarray]:
+    """One decision's terms; `vehicle` (its namespace) travels as an empty segment's label."""
     values = list(diagnostics) + [float(weights_version), float(explore)]
-    return encode_segments((label, [v]) for label, v in zip(UNCERTAINTY_LABELS, values))
+    segments = [(label, [v]) for label, v in zip(UNCERTAINTY_LABELS, values)]
+    if vehicle is not None:
+        segments.append((VEHICLE_PREFIX + vehicle, []))
+    return encode_segments(segments)
+
+
+def vehicle_of(layout: Segments) -> Optional[str]:
+    """The vehicle an uncertainty message names, or None."""
+    for label, _ in layout:
+        if label.startswith(VEHICLE_PREFIX):
+            return label[len(VEHICLE_PREFIX):]
+    return None
 
 
 def episode_event(event: str, **fields) -> str:

@@ -1,7 +1,7 @@
 """monitor: an operator's view. Each landing's outcome with the uncertainty the policy felt
 during it, and a summary after `episodes` landings (0: run until Ctrl-C).
 
-Subscribes: /ua2mdc/uncertainty and <vehicle>/episode.
+Subscribes: <vehicle>/uncertainty and <vehicle>/episode.
 """
 
 import sys
@@ -23,7 +23,7 @@ class MonitorNode(Node):
         self.expected = declare(self, 'episodes', 0, 'stop after this many landings (0: never)',
                                 0, 1_000_000, read_only=True)
         guard = CallbackGuard(self.get_logger())
-        self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty',
+        self.create_subscription(Float32MultiArray, 'uncertainty',
                                  guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
         self.create_subscription(String, 'episode', guard('episode', self.on_episode), EVENT_QOS)
         self.log = LandingLog()

@@ -1,6 +1,7 @@
 """Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS,
 callbacks that nothing can kill, and main()."""
 
+import array
 import sys
 import time
 
@@ -16,14 +17,22 @@ _TYPES = {
 
 def declare(node, name: str, default, description: str, low=None, high=None,
             read_only: bool = False, choices=None):
-    """Declare a parameter with a descriptor: description, range (step 0: continuous)."""
+    """Declare a parameter with a descriptor: description, range (step 0: continuous).
+
+    A list-of-numbers parameter (an empty or float list default) takes integers too, as a user
+    types them (`-p "action_low:=[0, -2]"`): it is declared with dynamic typing and its value
+    checked and returned as floats here (ValueError, one line, for anything else)."""
+    numeric_list = isinstance(default, list) and (not default or isinstance(default[0], float))
     if isinstance(default, list):
-        kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if not default or
-                isinstance(default[0], float) else ParameterType.PARAMETER_STRING_ARRAY)
+        kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if numeric_list
+                else ParameterType.PARAMETER_STRING_ARRAY)
     else:
         kind = _TYPES[type(default)]
     descriptor = ParameterDescriptor(name=name, type=kind, description=description,
                                      read_only=read_only)
+    if numeric_list:
+        descriptor.dynamic_typing = True
+        descriptor.additional_constraints = 'a list of numbers'
     if choices:
         descriptor.additional_constraints = 'one of: ' + ', '.join(choices)
     if low is not None and kind == ParameterType.PARAMETER_DOUBLE:
@@ -31,7 +40,19 @@ def declare(node, name: str, default, description: str, low=None, high=None,
             FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
     elif low is not None and kind == ParameterType.PARAMETER_INTEGER:
         descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-    return node.declare_parameter(name, default, descriptor).value
+    value = node.declare_parameter(name, default, descriptor).value
+    if numeric_list:
+        return number_list(name, value)
+    return value
+
+
+def number_list(name: str, value) -> list:
+    """A parameter's value as a list of floats, or ValueError naming the parameter."""
+    if not isinstance(value, (list, tuple, array.array)) or \
+            any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+        raise ValueError(f'parameter {name} must be a list of numbers such as [0.0, -2.0], '
+                         f'got {value!r}')
+    return [float(v) for v in value]
 
 
 def qos(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
@@ -140,15 +161,17 @@ def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) ->
     return 0
 
 
-def diagnostic_array(node, level: str, name: str, message: str, values: dict):
-    """A stamped DiagnosticArray with one status; level is 'OK', 'WARN' or 'ERROR'."""
+def diagnostic_array(node, statuses):
+    """A stamped DiagnosticArray of statuses [(name, level, message, values)]; level is 'OK',
+    'WARN' or 'ERROR'."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     levels = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
               'ERROR': DiagnosticStatus.ERROR}
-    status = DiagnosticStatus(
-        level=levels[level], name=name, message=message, hardware_id=node.get_namespace(),
-        values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
-                for k, v in values.items()])
-    array = DiagnosticArray(status=[status])
+    array = DiagnosticArray(status=[
+        DiagnosticStatus(
+            level=levels[level], name=name, message=message, hardware_id=node.get_namespace(),
+            values=[KeyValue(key=k, value=f'{v:.6g}' if isinstance(v, float) else str(v))
+                    for k, v in values.items()])
+        for name, level, message, values in statuses])
     array.header.stamp = node.get_clock().now().to_msg()
     return array

@@ -1,7 +1,9 @@
 """policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
 
 Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,
-/ua2mdc/uncertainty (self-describing Float32MultiArray), /diagnostics.
+uncertainty (self-describing Float32MultiArray, in the vehicle namespace) and the same on
+/ua2mdc/uncertainty with the vehicle named (an empty segment 'vehicle:<namespace>'),
+/diagnostics.
 alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ros2 param set).
 backend:=onnx runs an exported decision graph with onnxruntime and never imports torch.
 """
@@ -65,9 +67,9 @@ class PolicyNode(Node):
         self.input_timeout = declare(self, 'input_timeout_s', 1.0,
                                      'no observation for this long: fallback and ERROR',
                                      0.01, 3600.0, read_only=True)
-        fallback_command = declare(self, 'fallback_command', [0.0, 0.0],
-                                   'command published when input stops or a decision is bad',
-                                   read_only=True)
+        fallback_command = declare(self, 'fallback_command', [],
+                                   'command published when input stops or a decision is bad '
+                                   "([]: the middle of the vehicle's bounds)", read_only=True)
         max_observation_abs = declare(self, 'max_observation_abs', 1e4,
                                       'observations with a value beyond +- this are refused',
                                       0.0, 1e30, read_only=True)
@@ -86,7 +88,7 @@ class PolicyNode(Node):
         agent, version, source, untrained = load_policy(checkpoint, algorithm, obs_dim,
                                                         action_low, action_high, seed, backend)
         self.runtime = PolicyRuntime(agent, version, settings, warn, key=key,
-                                     fallback_command=fallback_command,
+                                     fallback_command=fallback_command or None,
                                      max_observation_abs=max_observation_abs,
                                      untrained=untrained)
         self.fallback_message = to_float32_multiarray(
@@ -101,8 +103,12 @@ class PolicyNode(Node):
         self.add_post_set_parameters_callback(self.on_parameters_set)
 
         self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
-        self.uncertainty_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/uncertainty',
+        # per vehicle, and on the shared topic that operators watch, naming the vehicle
+        self.uncertainty_pub = self.create_publisher(Float32MultiArray, 'uncertainty',
                                                      TELEMETRY_QOS)
+        self.shared_uncertainty_pub = self.create_publisher(
+            Float32MultiArray, '/ua2mdc/uncertainty', TELEMETRY_QOS)
+        self.vehicle = self.get_namespace()
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
         guard = self.guard
@@ -137,8 +143,11 @@ class PolicyNode(Node):
         self.command_pub.publish(to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, command)])))
         self.in_node_latency.record(time.perf_counter() - started)
-        self.uncertainty_pub.publish(to_float32_multiarray(*encode_uncertainty(
-            diagnostics, self.runtime.weights_version, self.runtime.settings.explore)))
+        message = to_float32_multiarray(*encode_uncertainty(
+            diagnostics, self.runtime.weights_version, self.runtime.settings.explore,
+            self.vehicle))
+        self.uncertainty_pub.publish(message)
+        self.shared_uncertainty_pub.publish(message)
 
     def on_weights(self, msg: UInt8MultiArray) -> None:
         """Hand the message to the worker; while it is busy keep only the newest one."""
@@ -210,7 +219,7 @@ class PolicyNode(Node):
         if d is not None:
             values.update(d._asdict())
         self.diagnostics_pub.publish(
-            diagnostic_array(self, level, 'ua2mdc: policy_node', message, values))
+            diagnostic_array(self, [('ua2mdc: policy_node', level, message, values)]))
 
 
 def main(args=None) -> int:

@@ -191,6 +191,7 @@ class PolicyRuntime:
         self.bad_inputs = 0
         self.bad_commands = 0
         self.weights_refused = 0
+        self.last_refusal: Optional[Tuple[float, str]] = None   # (time, why) of weights
         self.last_error = ''
         self.last_error_time: Optional[float] = None
         self.last_bad_command_time: Optional[float] = None
@@ -260,16 +261,21 @@ class PolicyRuntime:
             candidate = agent_from_checkpoint(saved, buffer_size=1)
             check_vehicle(candidate, self.agent.obs_dim, self.agent.action_low,
                           self.agent.action_high)
-        except ValueError:
-            self.weights_refused += 1
+        except ValueError as error:
+            self.record_refusal(error)
             raise
         return PreparedWeights(candidate, version)
+
+    def record_refusal(self, error: Exception) -> None:
+        self.weights_refused += 1
+        self.last_refusal = (time.monotonic(), str(error)[:200])
 
     def install(self, prepared: PreparedWeights) -> int:
         """Fly prepared weights (unless newer ones were installed meanwhile)."""
         if prepared.version <= self.version:
-            self.weights_refused += 1
-            raise ValueError(f'weights version {tuple(prepared.version)} is no longer newer')
+            error = ValueError(f'weights version {tuple(prepared.version)} is no longer newer')
+            self.record_refusal(error)
+            raise error
         self.agent = prepared.agent
         self.untrained = False
         self.version = prepared.version
@@ -291,10 +297,16 @@ class PolicyRuntime:
         if self.last_bad_command_time is not None and \
                 now - self.last_bad_command_time <= self.error_hold_s:
             return 'ERROR', f'{self.bad_commands} bad commands replaced by the fallback'
+        if self.untrained and self.last_refusal is not None:
+            return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
+                             f'refused, the last because {self.last_refusal[1]}')
         d = self.last_diagnostics
         if d is not None and d.epistemic_std > self.epistemic_warn_threshold:
             return 'WARN', (f'epistemic spread {d.epistemic_std:.3g} above '
                             f'{self.epistemic_warn_threshold:.3g}')
         if self.last_error_time is not None and now - self.last_error_time <= self.error_hold_s:
             return 'WARN', f'bad input ({self.bad_inputs} so far): {self.last_error}'
+        if self.last_refusal is not None and now - self.last_refusal[0] <= self.error_hold_s:
+            return 'WARN', (f'weights refused ({self.weights_refused} so far): '
+                            f'{self.last_refusal[1]}')
         return 'OK', 'deciding'

@@ -149,6 +149,7 @@ class EpisodeRecorder:
         self.episode = 0
         self.weights_version = weights_version
         self.start_info: dict = {}
+        self.transitions_sent = 0
 
     def _write(self, topic: str, message) -> None:
         self.writer.write_message(topic, message, self.time_ns)
@@ -176,12 +177,14 @@ class EpisodeRecorder:
                                           encode_transition, encode_uncertainty)
         from ua2mdc_ros.ros_messages import to_float32_multiarray
         self._write('/ua2mdc/uncertainty', to_float32_multiarray(
-            *encode_uncertainty(diagnostics, self.weights_version, explore=False)))
+            *encode_uncertainty(diagnostics, self.weights_version, explore=False,
+                                vehicle=self.base)))
         self._write(f'{self.base}/command', to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, action)])))
         self.time_ns += self.step_ns
         self._write(f'{self.base}/transition', to_float32_multiarray(*encode_transition(
-            obs, action, reward, next_obs, terminated, truncated)))
+            obs, action, reward, next_obs, terminated, truncated, seq=self.transitions_sent)))
+        self.transitions_sent += 1
         if terminated or truncated:
             self._event({'event': 'end', **self.start_info, 'outcome': info['outcome'],
                          'return': info['episode_return'], 'steps': info['episode_steps'],

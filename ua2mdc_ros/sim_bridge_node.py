@@ -1,7 +1,8 @@
-"""sim_bridge: the windy Lunar Lander as a ROS 2 vehicle.
+"""sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
 
-Publishes (relative to the vehicle namespace, default /lander): observation, transition,
-episode, conditions, odom. Subscribes: command. Modes: lockstep (step when the command for the
+Publishes (relative to the vehicle namespace, default /lander): observation, transition (with
+its seq), episode, conditions (lander), odom. Subscribes: command, and learned (the trainer's
+count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the command for the
 latest observation arrives; for training) and realtime (a timer at rate_hz holds the latest
 command). A command timeout applies fallback_command and counts it.
 """
@@ -15,7 +16,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt64
 
-from sim_bridge.bridge import LanderBridge, TrainerPacing
+from sim_bridge.bridge import VEHICLES, TrainerPacing, VehicleBridge, make_vehicle
 from sim_bridge.windy_lander import SCENARIOS
 from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_LABEL,
                                   InterfaceError, decode_vector, encode_segments,
@@ -31,9 +32,11 @@ HOLD_LIMIT_S = 10.0  # a paced bridge waits this long for the trainer, then step
 class SimBridgeNode(Node):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
+        vehicle = declare(self, 'vehicle', 'lander', 'the simulated vehicle',
+                          choices=VEHICLES, read_only=True)
         seed = declare(self, 'seed', 0, 'env seed of the first episode (conditions too)',
                        read_only=True)
-        scenario = declare(self, 'scenario', 'variable', 'wind conditions per episode',
+        scenario = declare(self, 'scenario', 'variable', 'wind conditions per episode (lander)',
                            choices=SCENARIOS, read_only=True)
         wind = declare(self, 'wind_power', 10.0, "wind power with scenario 'fixed'", 0.0, 20.0,
                        read_only=True)
@@ -48,19 +51,19 @@ class SimBridgeNode(Node):
         self.command_timeout = declare(self, 'command_timeout_s', 0.5,
                                        'no command for this long: apply the fallback',
                                        0.001, 60.0, read_only=True)
-        fallback = declare(self, 'fallback_command', [0.0, 0.0],
-                           'command applied on timeout (engines off)', read_only=True)
+        fallback = declare(self, 'fallback_command', [],
+                           "command applied on timeout ([]: the middle of the vehicle's "
+                           'bounds; the lander: engines off)', read_only=True)
         self.frame_id = declare(self, 'frame_id', 'world', 'odometry frame', read_only=True)
         self.max_unlearned = declare(
-            self, 'max_unlearned', 0, 'lockstep: hold while more transitions than this await '
-            "the trainer's updates (/ua2mdc/learned); 0: never wait", 0, 1_000_000,
-            read_only=True)
+            self, 'max_unlearned', 4, 'lockstep: hold while more transitions than this await '
+            "the trainer's updates (learned); 0: never wait", 0, 1_000_000, read_only=True)
         if scenario not in SCENARIOS or self.mode not in MODES:
             raise ValueError(f'scenario must be one of {SCENARIOS}, mode one of {MODES}')
 
-        self.bridge = LanderBridge(scenario, seed, wind if scenario == 'fixed' else None,
-                                   turbulence if scenario == 'fixed' else None,
-                                   self.episode_limit, fallback)
+        env = make_vehicle(vehicle, scenario, wind if scenario == 'fixed' else None,
+                           turbulence if scenario == 'fixed' else None)
+        self.bridge = VehicleBridge(env, seed, self.episode_limit, fallback)
         self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
                                                      CONTROL_QOS)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
@@ -74,7 +77,7 @@ class SimBridgeNode(Node):
         self.pacing = TrainerPacing(self.max_unlearned)
         self.held_observation = None  # paced: the observation waiting for the trainer
         if self.max_unlearned:
-            self.create_subscription(UInt64, '/ua2mdc/learned',
+            self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
 
         self.started = False
@@ -87,7 +90,7 @@ class SimBridgeNode(Node):
         period = 1.0 / rate if self.mode == 'realtime' else 0.01
         self.timer = self.create_timer(period, self.guard('step', self.on_timer))
         self.get_logger().info(
-            f'{self.mode} bridge, scenario {scenario}, seed {seed}, episodes '
+            f'{self.mode} bridge, {vehicle}, scenario {scenario}, seed {seed}, episodes '
             f'{self.episode_limit or "unlimited"}; waiting for a policy on '
             f'{self.resolve_topic_name("command")}')
 
@@ -161,7 +164,8 @@ class SimBridgeNode(Node):
                 f'no command within {self.command_timeout} s: fallback applied '
                 f'({self.bridge.fallbacks + 1} so far)', throttle_duration_sec=2.0)
         output = self.bridge.step(command)
-        self.transition_pub.publish(to_float32_multiarray(*encode_transition(*output.transition)))
+        self.transition_pub.publish(to_float32_multiarray(
+            *encode_transition(*output.transition, seq=output.seq)))
         self.pacing.on_sent()
         for event in output.events:
             self.publish_event(event)
@@ -185,22 +189,24 @@ class SimBridgeNode(Node):
         fields = {k: v for k, v in event.items() if k != 'event'}
         self.episode_pub.publish(String(data=episode_event(event['event'], **fields)))
         if event['event'] == 'start':
-            self.conditions_pub.publish(to_float32_multiarray(*encode_segments(
-                (label, [event[label]]) for label in CONDITION_LABELS)))
+            if all(label in event for label in CONDITION_LABELS):
+                self.conditions_pub.publish(to_float32_multiarray(*encode_segments(
+                    (label, [event[label]]) for label in CONDITION_LABELS)))
         else:
             self.outcomes[event['outcome']] += 1
             self.successes += int(event['success'])
+            wind = (f", wind {event['wind_power']:.1f} / turbulence "
+                    f"{event['turbulence_power']:.2f}" if 'wind_power' in event else '')
             self.get_logger().info(
                 f"episode {event['episode']}: {event['outcome']}, return {event['return']:.1f}, "
-                f"{event['steps']} steps, wind {event['wind_power']:.1f} / turbulence "
-                f"{event['turbulence_power']:.2f}")
+                f"{event['steps']} steps{wind}")
 
     def publish_odometry(self) -> None:
-        x, y, angle, vx, vy, wz = self.bridge.lander_state()
+        x, y, angle, vx, vy, wz = self.bridge.odometry()
         msg = Odometry()
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.header.frame_id = self.frame_id
-        msg.child_frame_id = 'lander'
+        msg.child_frame_id = self.get_namespace().strip('/') or 'vehicle'
         msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
         msg.pose.pose.orientation = Quaternion(z=math.sin(angle / 2), w=math.cos(angle / 2))
         msg.twist.twist.linear.x, msg.twist.twist.linear.y = vx, vy

@@ -1,17 +1,20 @@
 """trainer_node: learns from the transitions of one or several vehicles, ships weights.
 
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
-/ua2mdc/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic spread
-per episode go to TensorBoard with the episode's return, outcome rates and losses).
+<vehicle>/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic
+spread per episode go to TensorBoard with the episode's return, outcome rates and losses).
 Publishes: /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, signed with the
-weights key: ua2mdc_ros.weights_auth),
-/ua2mdc/training (Float32MultiArray of training statistics), /diagnostics, and
-/ua2mdc/learned (UInt64: transitions received by this process whose updates are done, for a
-vehicle that paces itself).
-Checkpoints go to checkpoint_dir atomically; on restart the run resumes from resume.pt there.
+weights key: ua2mdc_ros.weights_auth), /ua2mdc/training (Float32MultiArray of training
+statistics, overall and per vehicle), /diagnostics (one status for the learner, one per
+vehicle), and <vehicle>/learned (UInt64: that vehicle's transitions this process is done with,
+for a vehicle that paces itself).
+Updates run on a learner thread of their own, so every transition is stored as it arrives
+(ua2mdc_ros.trainer_runtime). Checkpoints go to checkpoint_dir atomically; on restart the run
+resumes from resume.pt there.
 """
 
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -32,7 +35,7 @@ from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEME
                                      run_node)
 from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                      to_uint8_multiarray)
-from ua2mdc_ros.trainer_runtime import TrainerRuntime
+from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.weights_auth import load_or_create_key
 
@@ -92,12 +95,23 @@ class TrainerNode(Node):
         tensorboard_dir = declare(self, 'tensorboard_dir', '',
                                   "log per-episode scalars to TensorBoard here ('': off)",
                                   read_only=True)
+        max_owed = declare(self, 'max_updates_owed', 10_000.0,
+                           'owed updates beyond this are forgone and counted (vehicles '
+                           'faster than the learner)', 1.0, 1e12, read_only=True)
+        self.vehicles = [ns.rstrip('/') or '/' for ns in vehicles]
+        if not vehicles or any(not ns.startswith('/') for ns in vehicles):
+            raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
+                             f'got {vehicles}')
 
         self.key, key_path, created = load_or_create_key(key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
-        self.runtime = TrainerRuntime.resume(folder, ratio, seed, self.get_logger().warn) \
+        options = dict(vehicles=self.vehicles, max_updates_owed=max_owed,
+                       max_observation_abs=max_observation_abs, max_reward_abs=max_reward_abs)
+        self.runtime = TrainerRuntime.resume(
+            folder, ratio, seed, self.get_logger().warn,
+            vehicle_sizes=(obs_dim, action_low, action_high), **options) \
             if (resume and folder) else None
         if self.runtime is None:
             TrainerRuntime.check_fresh_start(folder, overwrite)
@@ -110,13 +124,11 @@ class TrainerNode(Node):
                 config = default_config(algorithm, buffer_size=buffer_size)
                 agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
                 origin = f'a fresh {algorithm}'
-            self.runtime = TrainerRuntime(agent, ratio, folder)
+            self.runtime = TrainerRuntime(agent, ratio, folder, **options)
             self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters)')
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
                                    f'updates, {len(self.runtime.agent.buffer)} transitions')
-        self.runtime.max_observation_abs = max_observation_abs
-        self.runtime.max_reward_abs = max_reward_abs
         self.guard = CallbackGuard(self.get_logger())
         guard = self.guard
         self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
@@ -124,16 +136,20 @@ class TrainerNode(Node):
                                                   TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
-        self.learned_pub = self.create_publisher(UInt64, '/ua2mdc/learned', CONTROL_QOS)
-        for ns in vehicles:
-            base = ns.rstrip('/')
+        self.learned_pubs = {}
+        for base in self.vehicles:
+            self.learned_pubs[base] = self.create_publisher(UInt64, f'{base}/learned',
+                                                            CONTROL_QOS)
             # raw: a message's size is checked before it is turned into Python objects, so a
             # flood of huge messages is refused cheaply and never held in memory
-            self.create_subscription(Float32MultiArray, f'{base}/transition',
-                                     guard('transition', self.on_transition), TRANSITION_QOS,
-                                     raw=True)
-            self.create_subscription(String, f'{base}/episode', guard('episode', self.on_episode),
-                                     EVENT_QOS, raw=True)
+            self.create_subscription(
+                Float32MultiArray, f'{base}/transition',
+                guard('transition', lambda data, v=base: self.on_transition(v, data)),
+                TRANSITION_QOS, raw=True)
+            self.create_subscription(
+                String, f'{base}/episode',
+                guard('episode', lambda data, v=base: self.on_episode(v, data)),
+                EVENT_QOS, raw=True)
         self.tensorboard = None
         if tensorboard_dir:
             try:
@@ -141,58 +157,91 @@ class TrainerNode(Node):
             except RuntimeError as error:
                 raise SystemExit(f'trainer_node: {error}')
             self.outcomes = OutcomeWindow()
-            self.decisions = DecisionMeans(time.monotonic)
-            self.create_subscription(Float32MultiArray, '/ua2mdc/uncertainty',
-                                     guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
+            self.decisions = {v: DecisionMeans(time.monotonic) for v in self.vehicles}
+            for base in self.vehicles:
+                self.create_subscription(
+                    Float32MultiArray, f'{base}/uncertainty',
+                    guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
+                    TELEMETRY_QOS)
             self.logged_episodes = 0
-        self.create_timer(0.002, guard('train', self.on_train))
+        self.create_timer(0.002, guard('progress', self.on_progress))
         self.create_timer(checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
         self.checkpoint_failures = 0
         self.create_timer(1.0, guard('status', self.publish_status))
         self.last_published = self.runtime.agent.num_updates
         self.last_checkpoint = self.runtime.agent.num_updates
+        self.reported = {}          # vehicle -> (handled count, time) last sent on learned
+        self.learner_errors = 0
         self.publish_weights()
+        self.stop_learning = threading.Event()
+        self.learner = threading.Thread(target=self.learn, name='learner', daemon=True)
+        self.learner.start()
 
-    def on_transition(self, data: bytes) -> None:
+    def learn(self) -> None:
+        """The learner thread: store what arrived, pay owed updates; idle briefly when there is
+        nothing to do. An exception is logged and counted, and learning goes on."""
+        while not self.stop_learning.is_set():
+            try:
+                if not self.runtime.learn_step():
+                    self.stop_learning.wait(0.001)
+            except Exception as error:  # noqa: B902 -- the learner must not die silently
+                self.learner_errors += 1
+                self.get_logger().error(f'update failed ({self.learner_errors} so far), going '
+                                        f'on: {type(error).__name__}: {error}',
+                                        throttle_duration_sec=5.0)
+                self.stop_learning.wait(1.0)
+
+    def on_transition(self, vehicle: str, data: bytes) -> None:
         try:
             if len(data) > self.max_message_bytes:
-                self.runtime.rejected += 1
+                self.runtime.refuse(vehicle)
                 raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
             msg = deserialize_message(data, Float32MultiArray)
-            self.runtime.add_message(*from_multiarray(msg))
+            self.runtime.receive(vehicle, *from_multiarray(msg))
+        except SizeMismatch as error:
+            if error.first:  # one ERROR per episode of mismatch, not one per message
+                self.get_logger().error(str(error))
         except ValueError as error:
-            self.get_logger().warn(f'rejected transition: {error}', throttle_duration_sec=2.0)
-        if self.runtime.owed < 1.0:
-            self.learned_pub.publish(UInt64(data=self.runtime.learned))
+            self.get_logger().warn(f'rejected transition from {vehicle}: {error}',
+                                   throttle_duration_sec=2.0)
 
-    def on_episode(self, data: bytes) -> None:
+    def on_episode(self, vehicle: str, data: bytes) -> None:
         try:
             if len(data) > 2 * MAX_EVENT_CHARS:
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
             event = parse_episode_event(deserialize_message(data, String).data)
-        except InterfaceError as error:
-            self.get_logger().warn(f'rejected episode event: {error}', throttle_duration_sec=2.0)
+            self.runtime.record_episode(vehicle, event)
+        except SizeMismatch as error:
+            if error.first:
+                self.get_logger().error(str(error))
             return
-        if event['event'] == 'end':
-            self.runtime.record_episode(event)
-            if self.tensorboard is not None:
-                self.outcomes.add(event.get('outcome'), event.get('success') is True)
-                self.logged_episodes += 1
-                self.tensorboard.log(self.logged_episodes, self.decisions.end_episode(
-                    event, self.runtime.last_metrics, self.outcomes.rates()))
+        except ValueError as error:  # InterfaceError is a ValueError
+            self.get_logger().warn(f'rejected episode event from {vehicle}: {error}',
+                                   throttle_duration_sec=2.0)
+            return
+        if event['event'] == 'end' and self.tensorboard is not None:
+            self.outcomes.add(event.get('outcome'), event.get('success') is True)
+            self.logged_episodes += 1
+            self.tensorboard.log(self.logged_episodes, self.decisions[vehicle].end_episode(
+                event, self.runtime.last_metrics, self.outcomes.rates()))
 
-    def on_uncertainty(self, msg: Float32MultiArray) -> None:
+    def on_uncertainty(self, vehicle: str, msg: Float32MultiArray) -> None:
         try:
-            self.decisions.add({k: v[0] for k, v in decode_segments(
+            self.decisions[vehicle].add({k: v[0] for k, v in decode_segments(
                 *from_multiarray(msg), UNCERTAINTY_LABELS).items()})
         except InterfaceError as error:
             self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
 
-    def on_train(self) -> None:
-        """Pay a few owed updates per tick so that receiving never waits long."""
-        if self.runtime.run_owed_updates(max_updates=4) == 0:
-            return
-        self.learned_pub.publish(UInt64(data=self.runtime.learned))
+    def on_progress(self) -> None:
+        """Tell each paced vehicle how far learning has come (on change, and every second so
+        that a vehicle knows the trainer is there); ship weights and checkpoint when due."""
+        now = time.monotonic()
+        for vehicle, publisher in self.learned_pubs.items():
+            handled = self.runtime.vehicles[vehicle].handled
+            last = self.reported.get(vehicle)
+            if last is None or last[0] != handled or now - last[1] >= 1.0:
+                publisher.publish(UInt64(data=handled))
+                self.reported[vehicle] = (handled, now)
         updates = self.runtime.agent.num_updates
         if updates - self.last_published >= self.publish_every:
             self.publish_weights()
@@ -227,14 +276,24 @@ class TrainerNode(Node):
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [float(v)]) for k, v in stats.items())))
         level, message = self.guard.worst(*self.runtime.health(), time.monotonic())
-        self.diagnostics_pub.publish(diagnostic_array(
-            self, level, 'ua2mdc: trainer_node', message,
-            {**{k: float(v) for k, v in stats.items()}, 'callback_errors': self.guard.total,
-             'checkpoint_failures': self.checkpoint_failures}))
+        overall = {k: float(v) for k, v in stats.items() if not k.startswith('/')}
+        statuses = [('ua2mdc: trainer_node', level, message,
+                     {**overall, 'callback_errors': self.guard.total,
+                      'learner_errors': self.learner_errors,
+                      'checkpoint_failures': self.checkpoint_failures})]
+        for vehicle, vehicle_stats in self.runtime.vehicles.items():
+            statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
+                             vehicle_stats.stats()))
+        self.diagnostics_pub.publish(diagnostic_array(self, statuses))
+
+    def stop(self) -> None:
+        self.stop_learning.set()
+        self.learner.join(timeout=10.0)
 
 
 def main(args=None) -> int:
     def on_exit(node):
+        node.stop()
         node.checkpoint()
         if node.tensorboard is not None:
             node.tensorboard.close()

@@ -232,6 +232,30 @@ def render(r: dict) -> str:
                 f"{k['round_trip_ms_max']:.1f} | {k['rss_mb']['start']:.0f} / "
                 f"{k['rss_mb']['end']:.0f} / {k['rss_mb']['max']:.0f} "
                 f"({growth:+.1f} MB) |"]
+    if 'vehicles' in r:
+        v = r['vehicles']
+        vm = v['machine']
+        out += ['', '## 4c. Many vehicles, one trainer', '',
+                f"`bench/vehicles.py` ({vm['date']}, commit {vm['git_commit']}, {vm['cpu']}): "
+                'N lock-step landers, each with its own policy_node (random TD3 exploration), '
+                'one trainer_node (UA2-MDC, 1 update per transition). Paced: the bridges wait '
+                'for the trainer (max_unlearned 4, the default); unpaced: they step as fast as '
+                'their policies answer. Collected = received + lost (by seq).', '',
+                '| vehicles | paced | collected /s | stored /s | lost /s | updates /s | '
+                'updates forgone /s | per vehicle /s |', '|---|---|---|---|---|---|---|---|']
+        for row in v['rows']:
+            out.append(
+                f"| {row['vehicles']} | {'yes' if row['paced'] else 'no'} | "
+                f"{row['collected_per_s']:.0f} | {row['stored_per_s']:.0f} | "
+                f"{row['lost_per_s']:.1f} | {row['updates_per_s']:.0f} | "
+                f"{row['updates_forgone_per_s']:.0f} | "
+                + ', '.join(f'{x:.0f}' for x in row['per_vehicle_collected_per_s']) + ' |')
+        out += ['', 'What limits it: paced, every vehicle waits for its updates, so the '
+                'vehicles share the learner\'s update rate (collected = updates per second, '
+                'split between them); unpaced, the vehicles step at their own pace and the '
+                'trainer stores every transition while its learner falls behind: the owed '
+                'updates beyond max_updates_owed are forgone and counted. On two cores the '
+                'processes (2 per vehicle, and the trainer) also compete for the CPU.']
     mem = r['replay_memory']
     out += ['', '## 5. Replay memory', '',
             f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "

@@ -126,7 +126,8 @@ class TrainerPacing:
 
     The trainer reports how many of this vehicle's transitions it has learned from since *it*
     started (<vehicle>/learned). Until its first report nothing is held (no trainer may be
-    listening: the demo), and the trainer stores every transition whatever the pace. Either side can restart on its own, so the report is read as a count
+    listening: the demo), and the trainer stores every transition whatever the pace; what was
+    sent before that first report is not waited for. Either side can restart on its own, so the report is read as a count
     from an anchor: whenever it cannot belong to our count (it fell, or it exceeds what we
     have sent) the anchor moves so that nothing counts as outstanding at that moment.
     """
@@ -145,9 +146,10 @@ class TrainerPacing:
 
     def on_learned(self, reported: int) -> None:
         reported = int(reported)
-        if self.trainer_gone or (self.reported is not None and reported < self.reported) or \
+        if self.reported is None or self.trainer_gone or reported < self.reported or \
                 reported - self.anchor > self.sent:
-            # (back from silence, or restarted): nothing counts as outstanding at this moment
+            # (the first report: what was sent before the trainer listened never reaches it;
+            # back from silence; or restarted): nothing counts as outstanding at this moment
             self.anchor = reported - self.sent
         self.trainer_gone = False
         self.reported = reported

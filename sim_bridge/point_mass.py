@@ -9,8 +9,9 @@ train one in seconds in the tests). The dynamics, per step of DT seconds (semi-i
 Observation [x, y, vx, vy, time_left] (time_left = 1 - steps / MAX_STEPS). The goal is the
 origin. Reward per step: -(|p|^2 + 0.1 |v|^2); +10 on coming to rest at the goal
 (|p| < REST_RADIUS and |v| < REST_SPEED), which ends the episode as 'landed' (a success);
-leaving the box |x| or |y| > BOX ends it as 'crashed' with -20; MAX_STEPS ends it as 'timed_out'.
-Starts are uniform in [-1, 1]^2 at rest.
+MAX_STEPS ends it as 'timed_out'. Walls at |x|, |y| = BOX stop the mass (that velocity
+component becomes 0): no early exit, so reaching the goal is always worth more than any
+alternative. Starts are uniform in [-1, 1]^2 at rest.
 """
 
 from typing import Optional
@@ -22,7 +23,7 @@ from gymnasium import spaces
 DT = 0.1
 GRAVITY = 1.0
 MAX_STEPS = 60
-BOX = 4.0
+BOX = 3.0
 REST_RADIUS = 0.15
 REST_SPEED = 0.15
 ACTION_LOW = np.array([-2.0, -1.0], dtype=np.float32)
@@ -57,12 +58,13 @@ class PointMass(gym.Env):
         action = np.clip(np.asarray(action, dtype=np.float64), ACTION_LOW, ACTION_HIGH)
         self.velocity = self.velocity + (action - np.array([0.0, GRAVITY])) * DT
         self.position = self.position + self.velocity * DT
+        at_wall = np.abs(self.position) > BOX
+        self.position = np.clip(self.position, -BOX, BOX)
+        self.velocity = np.where(at_wall, 0.0, self.velocity)
         self.steps += 1
         reward = -(self.position @ self.position + 0.1 * self.velocity @ self.velocity)
         outcome = None
-        if np.any(np.abs(self.position) > BOX):
-            reward, outcome = -20.0, 'crashed'
-        elif np.linalg.norm(self.position) < REST_RADIUS and \
+        if np.linalg.norm(self.position) < REST_RADIUS and \
                 np.linalg.norm(self.velocity) < REST_SPEED:
             reward, outcome = reward + 10.0, 'landed'
         elif self.steps >= MAX_STEPS:
@@ -72,7 +74,7 @@ class PointMass(gym.Env):
         if outcome is not None:
             info = {'outcome': outcome, 'episode_return': self.episode_return,
                     'episode_steps': self.steps, 'success': outcome == 'landed'}
-        terminated = outcome in ('crashed', 'landed')
+        terminated = outcome == 'landed'
         return self._observation(), float(reward), terminated, outcome == 'timed_out', info
 
     def odometry(self):

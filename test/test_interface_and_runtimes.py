@@ -347,7 +347,10 @@ def test_pacing_holds_and_releases_with_the_trainers_count():
         pacing.on_sent()
     assert not pacing.behind()      # no trainer has reported: nothing to wait for
     pacing.on_learned(0)
-    assert pacing.behind()          # 3 sent, none learned
+    assert not pacing.behind()      # those 3 went out before the trainer listened
+    for _ in range(3):
+        pacing.on_sent()
+    assert pacing.behind()          # 3 sent since, none learned
     pacing.on_learned(1)
     assert not pacing.behind()      # 2 outstanding
     assert not TrainerPacing(0).behind()

@@ -1,5 +1,6 @@
 """The second simulated vehicle: its dynamics against the formulas of its docstring."""
 
+
 import numpy as np
 import pytest
 
@@ -32,13 +33,13 @@ def test_actions_are_clipped_to_the_vehicles_bounds():
     assert obs[2:4] == pytest.approx([0.2, -0.2])
 
 
-def test_episodes_end_as_crashed_landed_or_timed_out():
+def test_walls_stop_the_mass_and_episodes_end_landed_or_timed_out():
     env = PointMass()
     env.reset(seed=0)
-    env.position, env.velocity = np.array([3.99, 0.0]), np.array([1.0, 0.0])
-    _, reward, terminated, _, info = env.step([2.0, 1.0])
-    assert terminated and reward == -20.0 and info['outcome'] == 'crashed'
-    assert not info['success']
+    env.position, env.velocity = np.array([2.99, 0.0]), np.array([1.0, 0.0])
+    obs, reward, terminated, _, info = env.step([2.0, 1.0])   # would pass x = 3
+    assert obs[0] == 3.0 and obs[2] == 0.0 and not terminated and info == {}
+    assert reward == pytest.approx(-9.0)
 
     env.reset(seed=0)
     env.position, env.velocity = np.array([0.01, 0.0]), np.zeros(2)

@@ -8,6 +8,7 @@ import json
 import os
 import random
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -19,6 +20,7 @@ rclpy = pytest.importorskip('rclpy')
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 
 from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
@@ -60,9 +62,10 @@ class Processes:
         self.procs = []
         self.tmp_path = tmp_path
 
-    def start(self, exe, *ros_args, name=None):
+    def start(self, exe, *ros_args, name=None, command=None):
+        """Start an installed executable (or `command`, a list) with these --ros-args."""
         log = open(self.tmp_path / f'{name or exe}.log', 'w')
-        cmd = [str(executable_dir() / exe), '--ros-args', *ros_args]
+        cmd = [*(command or [str(executable_dir() / exe)]), '--ros-args', *ros_args]
         env = dict(os.environ, OMP_NUM_THREADS='1')
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env,
                                 cwd=self.tmp_path)
@@ -482,3 +485,220 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
     assert after - before < 50, f'trainer RSS {before:.0f} -> {after:.0f} MB, {sent} sent'
     node.destroy_publisher(pub)
     node.destroy_subscription(s1)
+
+
+# -- any vehicle, many vehicles --------------------------------------------------------------
+def training_stats(messages):
+    """The newest /ua2mdc/training message as {label: value}."""
+    if not messages:
+        return {}
+    return dict(zip([d.label for d in messages[-1].layout.dim], messages[-1].data))
+
+
+def status_of(messages, name, hardware_id=None):
+    """The newest /diagnostics status called `name` (of that node namespace, when given)."""
+    for msg in reversed(messages):
+        for status in msg.status:
+            if status.name == name and hardware_id in (None, status.hardware_id):
+                return status
+    return None
+
+
+def level_of(status) -> int:
+    return int.from_bytes(status.level, 'little') if isinstance(status.level, bytes) \
+        else int(status.level)
+
+
+def end_events(messages):
+    return [e for e in (json.loads(m.data) for m in messages) if e['event'] == 'end']
+
+
+def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
+    """4,000 transitions at 500 per second (an unpaced lock-step lander's pace), far faster
+    than the learner's updates: every one is stored, and the trainer says none were lost."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy
+
+    from ua2mdc_ros.interface import encode_transition
+    node = ros_domain
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    processes.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=10000')
+    qos = QoSProfile(depth=2000, reliability=ReliabilityPolicy.RELIABLE,
+                     history=HistoryPolicy.KEEP_LAST, durability=DurabilityPolicy.VOLATILE)
+    publisher = node.create_publisher(Float32MultiArray, '/lander/transition', qos)
+    assert spin_until(node, lambda: publisher.get_subscription_count() > 0, 60)
+    rng = np.random.default_rng(0)
+    count, RATE_HZ = 4000, float(os.environ.get('FLOOD_HZ', 500))
+    started = time.monotonic()
+    for seq in range(count):
+        obs = rng.normal(size=8).astype(np.float32)
+        publisher.publish(to_float32_multiarray(*encode_transition(
+            obs, rng.uniform(-1, 1, 2), -1.0, obs, False, False, seq=seq)))
+        while time.monotonic() < started + seq / RATE_HZ:
+            rclpy.spin_once(node, timeout_sec=0)
+    assert spin_until(node, lambda: training_stats(training).get('/lander/stored') == count,
+                      60), str({k: v for k, v in training_stats(training).items() if "lander" in k or "trans" in k})
+    stats = training_stats(training)
+    assert stats['/lander/received'] == count and stats['/lander/lost'] == 0
+    assert stats['/lander/refused'] == 0 and stats['transitions'] == count
+    # the learner is far behind: its debt is reported, capped and counted, never hidden
+    assert stats['updates_owed'] + stats['updates'] + stats['updates_forgone'] >= \
+        count - 128 - 1
+    node.destroy_publisher(publisher)
+    node.destroy_subscription(s1)
+
+
+def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_domain):
+    node = ros_domain
+    vehicles = ('/lander_a', '/lander_b')
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    diagnostics, s2 = collect(node, '/diagnostics', DiagnosticArray)
+    events = {v: collect(node, f'{v}/episode', String) for v in vehicles}
+    shared, s3 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
+                    '-p', 'publish_every_updates:=100', '-p', 'buffer_size:=20000',
+                    '-p', f'vehicle_namespaces:=[{", ".join(vehicles)}]')
+    # the vehicles start once the trainer listens: what it never heard is not its to count
+    assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
+    bridges = []
+    for index, vehicle in enumerate(vehicles):
+        name = vehicle.strip('/')
+        processes.start('policy_node', '-r', f'__ns:={vehicle}', '-p', 'mode:=explore',
+                        '-p', 'algorithm:=td3', '-p', 'checkpoint:=none',
+                        '-p', f'seed:={index}', name=f'policy_{name}')
+        bridges.append(processes.start('sim_bridge', '-r', f'__ns:={vehicle}', '-p',
+                                       'episodes:=4', '-p', f'seed:={index}', '-p',
+                                       'command_timeout_s:=5.0', name=f'bridge_{name}'))
+    assert spin_until(node, lambda: all(b.poll() is not None for b in bridges), 240), \
+        processes.log('trainer_node')
+    steps = {v: sum(e['steps'] for e in end_events(events[v][0])) for v in vehicles}
+    assert all(len(end_events(events[v][0])) == 4 for v in vehicles)
+
+    def all_stored():
+        stats = training_stats(training)
+        return all(stats.get(f'{v}/stored') == steps[v] for v in vehicles)
+    assert spin_until(node, all_stored, 30), (steps, training_stats(training))
+    stats = training_stats(training)
+    for vehicle in vehicles:
+        # every transition sent arrived (seq complete), none refused, and its outcomes are
+        # its own
+        assert stats[f'{vehicle}/received'] == steps[vehicle]
+        assert stats[f'{vehicle}/lost'] == 0 and stats[f'{vehicle}/refused'] == 0
+        assert stats[f'{vehicle}/episodes_recent'] == 4
+        assert 'trainer silent' not in processes.log(f'bridge_{vehicle.strip("/")}')
+    assert stats['updates_forgone'] == 0
+    # paced: learning kept up with both (each waits while more than 4 await their updates)
+    assert stats['updates'] >= sum(steps.values()) - 128 - 2 * 5
+
+    def policy_versions():
+        found = [status_of(diagnostics, 'ua2mdc: policy_node', v) for v in vehicles]
+        return [None if s is None else {kv.key: kv.value for kv in s.values}['weights_version']
+                for s in found]
+    final = training_stats(training)['weights_version']
+    assert spin_until(node, lambda: policy_versions() == [str(int(final))] * 2, 30), \
+        (policy_versions(), final)
+    # the shared uncertainty topic names each message's vehicle
+    from ua2mdc_ros.interface import vehicle_of
+    assert {vehicle_of(from_multiarray(m)[0]) for m in shared} == set(vehicles)
+    for sub in (s1, s2, s3, *(sub for _, sub in events.values())):
+        node.destroy_subscription(sub)
+
+
+def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain):
+    """A vehicle with 5 observations and 2 actions in [-2, 2] x [-1, 3] (integers on the
+    command line) trains through the same nodes: returns rise far above a random policy."""
+    from sim_bridge.point_mass import PointMass
+    node = ros_domain
+    env, random_returns = PointMass(), []
+    for episode in range(20):
+        env.reset(seed=10_000 + episode)
+        env.action_space.seed(episode)
+        info = {}
+        while 'outcome' not in info:
+            info = env.step(env.action_space.sample())[4]
+        random_returns.append(info['episode_return'])
+    sizes = ('-p', 'observation_size:=5', '-p', 'action_low:=[-2, -1]', '-p',
+             'action_high:=[2, 3]')
+    events, s1 = collect(node, '/point_mass/episode', String)
+    training, s2 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
+                    '-p', 'publish_every_updates:=100', '-p', 'vehicle_namespaces:=[/point_mass]',
+                    *sizes)
+    assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', '-p',
+                    'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
+    bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
+                             'vehicle:=point_mass', '-p', 'episodes:=60', '-p',
+                             'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: bridge.poll() is not None, 400), \
+        processes.log('sim_bridge')
+    returns = [e['return'] for e in end_events(events)]
+    assert len(returns) >= 50    # the probe may miss the first episodes while discovering
+    first, last, chance = (float(np.median(r)) for r in (returns[:10], returns[-10:],
+                                                          random_returns))
+    assert last > first and last > 0.5 * chance, (first, last, chance, returns,
+                                                  training_stats(training))
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)
+
+
+def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros_domain):
+    """A point mass (5 observations) beside a lander trainer (8): the trainer refuses its
+    transitions with one ERROR, not one per message, and its policy, which refuses the
+    trainer's weights, says that it flies untrained weights."""
+    node = ros_domain
+    diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
+    processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
+                    '-p', 'vehicle_namespaces:=[/point_mass]', '-p',
+                    'publish_every_updates:=50')
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', '-p',
+                    'algorithm:=td3', '-p', 'checkpoint:=none', '-p', 'observation_size:=5',
+                    '-p', 'action_low:=[-2.0, -1.0]', '-p', 'action_high:=[2.0, 3.0]')
+    bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
+                             'vehicle:=point_mass', '-p', 'episodes:=40', '-p',
+                             'command_timeout_s:=5.0')
+
+    def levels():
+        trainer = status_of(diagnostics, 'ua2mdc: trainer_node /point_mass')
+        policy = status_of(diagnostics, 'ua2mdc: policy_node', '/point_mass')
+        return trainer, policy
+
+    def both_say_so():   # while the vehicle flies
+        trainer, policy = levels()
+        return None not in (trainer, policy) and 'sends 5' in trainer.message and \
+            'untrained' in policy.message
+    assert spin_until(node, both_say_so, 60), [getattr(x, 'message', None) for x in levels()]
+    trainer, policy = levels()
+    assert level_of(trainer) == 2 and 'sends 5 observations' in trainer.message
+    assert {kv.key: kv.value for kv in trainer.values}['stored'] == '0'
+    assert level_of(policy) == 2 and 'flying untrained weights' in policy.message
+    assert processes.log('trainer_node').count('sends 5 observations') == 1
+    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
+    assert processes.log('trainer_node').count('sends 5 observations') == 1
+    assert 'trainer silent' not in processes.log('sim_bridge')   # refusals release pacing
+    node.destroy_subscription(s1)
+
+
+def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_domain):
+    node = ros_domain
+    example = Path(__file__).resolve().parents[1] / 'examples' / 'minimal_vehicle.py'
+    sizes = ('-p', 'observation_size:=2', '-p', 'action_low:=[-2]', '-p', 'action_high:=[2]')
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    commands, s2 = collect(node, '/cart/command', Float32MultiArray)
+    processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
+                    '-p', 'vehicle_namespaces:=[/cart]', *sizes)
+    assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
+    processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', '-p',
+                    'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
+    vehicle = processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=6', name='cart',
+                              command=[sys.executable, str(example)])
+    assert spin_until(node, lambda: vehicle.poll() is not None, 120), processes.log('cart')
+    assert vehicle.returncode == 0, processes.log('cart')
+    assert spin_until(node, lambda: training_stats(training).get('/cart/stored') == 300, 20), \
+        training_stats(training)
+    stats = training_stats(training)
+    assert stats['/cart/lost'] == 0 and stats['/cart/refused'] == 0
+    assert stats['/cart/episodes_recent'] == 6
+    values = np.concatenate([np.asarray(m.data) for m in commands])
+    assert values.size >= 100 and np.all(np.abs(values) <= 2.0)
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)

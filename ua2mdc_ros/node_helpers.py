@@ -66,8 +66,9 @@ def qos(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
 # control: the newest observation / command is all that matters; reliable so no lock-step
 #   step is silently lost.
 CONTROL_QOS = qos(depth=1)
-# transitions: every one is training data; a deep queue absorbs trainer stalls.
-TRANSITION_QOS = qos(depth=2000)
+# transitions: every one is training data; a deep queue absorbs bursts beyond what the
+#   trainer's ROS thread takes (measured: about 1,500 per second beside its learner thread).
+TRANSITION_QOS = qos(depth=10000)
 # events: rare and each one counts (outcomes, statistics).
 EVENT_QOS = qos(depth=100)
 # conditions and weights: state, not a stream; transient-local hands a late joiner the latest.

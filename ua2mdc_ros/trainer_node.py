@@ -40,6 +40,9 @@ from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.weights_auth import load_or_create_key
 
 
+SWITCH_INTERVAL_S = 0.0002
+
+
 class TrainerNode(Node):
     def __init__(self):
         super().__init__('trainer_node')
@@ -106,6 +109,10 @@ class TrainerNode(Node):
         self.key, key_path, created = load_or_create_key(key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
+        # the learner thread holds the GIL between torch ops; the ROS thread takes each
+        # message only when it gets the GIL back, so it must not wait the default 5 ms for it
+        # (at 5 ms a burst of transitions outran the reader's queue)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
         options = dict(vehicles=self.vehicles, max_updates_owed=max_owed,
                        max_observation_abs=max_observation_abs, max_reward_abs=max_reward_abs)
@@ -174,16 +181,25 @@ class TrainerNode(Node):
         self.learner_errors = 0
         self.publish_weights()
         self.stop_learning = threading.Event()
+        self.checkpoint_due = threading.Event()
         self.learner = threading.Thread(target=self.learn, name='learner', daemon=True)
         self.learner.start()
 
     def learn(self) -> None:
-        """The learner thread: store what arrived, pay owed updates; idle briefly when there is
-        nothing to do. An exception is logged and counted, and learning goes on."""
+        """The learner thread: store what arrived, pay owed updates, ship weights and write
+        checkpoints when due (so the ROS thread never waits on them); idle briefly when there
+        is nothing to do. An exception is logged and counted, and learning goes on."""
         while not self.stop_learning.is_set():
             try:
                 if not self.runtime.learn_step():
                     self.stop_learning.wait(0.001)
+                updates = self.runtime.agent.num_updates
+                if updates - self.last_published >= self.publish_every:
+                    self.publish_weights()
+                if updates - self.last_checkpoint >= self.checkpoint_every or \
+                        (self.checkpoint_due.is_set() and updates > self.last_checkpoint):
+                    self.checkpoint_due.clear()
+                    self.checkpoint()
             except Exception as error:  # noqa: B902 -- the learner must not die silently
                 self.learner_errors += 1
                 self.get_logger().error(f'update failed ({self.learner_errors} so far), going '
@@ -234,7 +250,7 @@ class TrainerNode(Node):
 
     def on_progress(self) -> None:
         """Tell each paced vehicle how far learning has come (on change, and every second so
-        that a vehicle knows the trainer is there); ship weights and checkpoint when due."""
+        that a vehicle knows the trainer is there)."""
         now = time.monotonic()
         for vehicle, publisher in self.learned_pubs.items():
             handled = self.runtime.vehicles[vehicle].handled
@@ -242,15 +258,9 @@ class TrainerNode(Node):
             if last is None or last[0] != handled or now - last[1] >= 1.0:
                 publisher.publish(UInt64(data=handled))
                 self.reported[vehicle] = (handled, now)
-        updates = self.runtime.agent.num_updates
-        if updates - self.last_published >= self.publish_every:
-            self.publish_weights()
-        if updates - self.last_checkpoint >= self.checkpoint_every:
-            self.checkpoint()
 
     def on_checkpoint_timer(self) -> None:
-        if self.runtime.agent.num_updates > self.last_checkpoint:
-            self.checkpoint()
+        self.checkpoint_due.set()   # the learner thread writes it
 
     def checkpoint(self) -> None:
         try:

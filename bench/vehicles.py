@@ -1,0 +1,98 @@
+"""Many vehicles, one trainer: transitions collected, stored and learned per second.
+
+    python bench/vehicles.py                 # 1, 2 and 4 landers, paced and unpaced
+    python bench/vehicles.py --seconds 20    # shorter windows
+
+Each vehicle is a lock-step sim_bridge with its own policy_node (explore, untrained TD3
+weights: random actions, so the policy's cost is the same for every N) in its own namespace;
+one trainer_node (UA2-MDC, 1 update per transition) learns from all. Paced: the bridges wait
+for the trainer (max_unlearned 4), the default. Unpaced: they step as fast as their policies
+answer (max_unlearned 0), so the trainer's intake is what is measured. The rates are read off
+/ua2mdc/training over a window after a warm-up: collected = transitions received (plus those
+lost, which the seq numbers count), stored, and updates. Stores the 'vehicles' section of
+results.json; run it on a quiet machine.
+"""
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))
+sys.path.insert(0, str(HERE))
+
+
+def measure(bench, vehicles: int, paced: bool, seconds: float, warmup: float) -> dict:
+    from std_msgs.msg import Float32MultiArray
+    from ua2mdc_ros.node_helpers import TELEMETRY_QOS
+    names = [f'/lander_{i}' for i in range(vehicles)]
+    stats = []
+    sub = bench.node.create_subscription(
+        Float32MultiArray, '/ua2mdc/training',
+        lambda m: stats.append((time.perf_counter(),
+                                dict(zip([d.label for d in m.layout.dim], m.data)))),
+        TELEMETRY_QOS)
+    bench.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
+                '-p', f'vehicle_namespaces:=[{", ".join(names)}]')
+    for index, name in enumerate(names):
+        bench.start('policy_node', '-r', f'__ns:={name}', '-p', 'mode:=explore', '-p',
+                    'checkpoint:=none', '-p', 'algorithm:=td3', '-p', f'seed:={index}')
+        bench.start('sim_bridge', '-r', f'__ns:={name}', '-p', f'seed:={index}', '-p',
+                    f'max_unlearned:={4 if paced else 0}', '-p', 'command_timeout_s:=5.0')
+    if not bench.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 0, 90):
+        raise RuntimeError('the trainer did not start updating')
+    bench.spin_until(lambda: False, warmup)
+    first = stats[-1]
+    bench.spin_until(lambda: False, seconds)
+    last = stats[-1]
+    bench.node.destroy_subscription(sub)
+    bench.stop_all()
+    dt = last[0] - first[0]
+
+    def rate(key):
+        return sum(last[1][f'{n}/{key}'] - first[1][f'{n}/{key}'] for n in names) / dt
+    return {'vehicles': vehicles, 'paced': paced, 'seconds': dt,
+            'collected_per_s': rate('received') + rate('lost'),
+            'stored_per_s': rate('stored'), 'lost_per_s': rate('lost'),
+            'updates_per_s': (last[1]['updates'] - first[1]['updates']) / dt,
+            'updates_owed_end': last[1]['updates_owed'],
+            'updates_forgone_per_s':
+                (last[1]['updates_forgone'] - first[1]['updates_forgone']) / dt,
+            'per_vehicle_collected_per_s': [
+                (last[1][f'{n}/received'] - first[1][f'{n}/received']) / dt for n in names]}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--seconds', type=float, default=30.0)
+    parser.add_argument('--warmup', type=float, default=10.0)
+    parser.add_argument('--counts', type=int, nargs='+', default=[1, 2, 4])
+    parser.add_argument('--output', type=Path, default=HERE / 'results.json')
+    args = parser.parse_args(argv)
+    import report
+    from machine import machine
+    from ros_loop import RosBench
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        bench = RosBench(Path(tmp))
+        try:
+            for paced in (True, False):
+                for count in args.counts:
+                    rows.append(measure(bench, count, paced, args.seconds, args.warmup))
+                    print(json.dumps(rows[-1]), flush=True)
+        finally:
+            bench.close()
+    results = json.loads(args.output.read_text()) if args.output.exists() else {}
+    results['vehicles'] = {'machine': machine(), 'rows': rows}
+    args.output.write_text(json.dumps(results, indent=1) + '\n')
+    if 'floor' in results:
+        args.output.with_name('RESULTS.md').write_text(report.render(results))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

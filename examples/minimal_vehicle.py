@@ -1,0 +1,111 @@
+"""A minimal vehicle for ua2mdc_ros: copy it and put your vehicle where `Cart` is.
+
+A cart on a rail (observation [position, velocity], one command: a force in [-2, 2]) that
+should stop at 0. It speaks the whole contract of the README's "Your own vehicle" (which shows
+how to run it beside a policy and a trainer of its sizes): observation, transition with seq,
+episode events declaring its sizes, one step per command, pacing on the trainer's `learned`.
+"""
+
+import json
+
+import numpy as np
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from std_msgs.msg import (Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String,
+                          UInt64)
+
+MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
+
+
+class Cart:
+    """Your vehicle: reset() -> observation; step(command) -> (observation, reward, done)."""
+
+    def reset(self, rng):
+        self.x, self.v, self.t = rng.uniform(-1, 1), 0.0, 0
+        return [self.x, self.v]
+
+    def step(self, force):
+        self.v += 0.1 * float(np.clip(force[0], -2, 2))
+        self.x += 0.1 * self.v
+        self.t += 1
+        return [self.x, self.v], -(self.x ** 2 + 0.1 * self.v ** 2), self.t >= 50
+
+
+def segments(*named):
+    """A Float32MultiArray whose layout names each segment (label, size, stride = size)."""
+    dims = [MultiArrayDimension(label=k, size=len(v), stride=len(v)) for k, v in named]
+    return Float32MultiArray(layout=MultiArrayLayout(dim=dims),
+                             data=[float(x) for _, v in named for x in v])
+
+
+class VehicleNode(Node):
+    def __init__(self):
+        super().__init__('minimal_vehicle')
+        self.episodes = self.declare_parameter('episodes', 10).value
+        reliable = QoSProfile(depth=1)  # deep queues for transitions and events: each counts
+        self.obs_pub = self.create_publisher(Float32MultiArray, 'observation', reliable)
+        self.transition_pub = self.create_publisher(Float32MultiArray, 'transition', 2000)
+        self.episode_pub = self.create_publisher(String, 'episode', 100)
+        self.create_subscription(Float32MultiArray, 'command', self.on_command, reliable)
+        self.create_subscription(UInt64, 'learned', self.on_learned, reliable)
+        self.cart, self.rng = Cart(), np.random.default_rng(0)
+        self.sent, self.learned = 0, None          # learned: None until a trainer reports
+        self.episode, self.held, self.done = 0, False, False
+        self.create_timer(0.5, self.start)         # until a policy listens
+
+    def start(self):
+        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0:
+            self.begin_episode()
+            self.obs_pub.publish(segments(('observation', self.obs)))
+
+    def begin_episode(self):
+        self.episode += 1
+        self.ret, self.obs = 0.0, self.cart.reset(self.rng)
+        self.event('start', episode=self.episode, observation_size=2, action_low=[-2.0],
+                   action_high=[2.0])      # the sizes it declares: a trainer checks them
+
+    def event(self, kind, **fields):
+        self.episode_pub.publish(String(data=json.dumps({'event': kind, **fields})))
+
+    def on_command(self, msg):
+        if self.done or self.episode == 0 or self.held:
+            return
+        command = list(msg.data)
+        next_obs, reward, truncated = self.cart.step(command)
+        self.ret += reward
+        self.transition_pub.publish(segments(
+            ('obs', self.obs), ('action', command), ('reward', [reward]),
+            ('next_obs', next_obs), ('terminated', [0.0]), ('truncated', [float(truncated)]),
+            ('seq', [self.sent % (1 << 24)])))
+        self.sent, self.obs = self.sent + 1, next_obs
+        if truncated:
+            self.event('end', episode=self.episode, outcome='timed_out', success=False,
+                       steps=self.cart.t, **{'return': self.ret})
+            self.done = self.episode >= self.episodes
+            if self.done:
+                return
+            self.begin_episode()
+        # a real vehicle also steps on when the trainer goes silent (sim_bridge: after 10 s)
+        self.held = self.learned is not None and self.sent - self.learned > MAX_UNLEARNED
+        if not self.held:
+            self.obs_pub.publish(segments(('observation', self.obs)))
+
+    def on_learned(self, msg):
+        # the trainer counts from its own start: enough for a vehicle that starts after it
+        self.learned = msg.data
+        if self.held and self.sent - self.learned <= MAX_UNLEARNED:
+            self.held = False
+            self.obs_pub.publish(segments(('observation', self.obs)))
+
+
+def main():
+    rclpy.init()
+    node = VehicleNode()
+    while rclpy.ok() and not node.done:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

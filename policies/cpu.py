@@ -44,5 +44,11 @@ def configure_cpu(threads: int = 1) -> None:
     if threads < 1:
         raise ValueError(f'threads must be >= 1, got {threads}')
     torch.set_num_threads(threads)
-    torch.set_flush_denormal(True)
+    flush_denormals()
     keep_freed_memory()
+
+
+def flush_denormals() -> None:
+    """Flush denormals in the calling thread: the flag lives in each thread's floating-point
+    control register, so a thread that trains (trainer_node's learner) must set it itself."""
+    torch.set_flush_denormal(True)

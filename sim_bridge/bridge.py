@@ -127,9 +127,10 @@ class TrainerPacing:
     The trainer reports how many of this vehicle's transitions it has learned from since *it*
     started (<vehicle>/learned). Until its first report nothing is held (no trainer may be
     listening: the demo), and the trainer stores every transition whatever the pace; what was
-    sent before that first report is not waited for. Either side can restart on its own, so the report is read as a count
-    from an anchor: whenever it cannot belong to our count (it fell, or it exceeds what we
-    have sent) the anchor moves so that nothing counts as outstanding at that moment.
+    sent before that first report is not waited for. Either side can restart on its own, so
+    the report is read as a count from an anchor: whenever it cannot belong to our count (it
+    fell, or it exceeds what we have sent) the anchor moves so that nothing counts as
+    outstanding at that moment.
     """
 
     def __init__(self, max_unlearned: int):

@@ -14,7 +14,7 @@ def test_flake8():
     pytest.importorskip('flake8')
     result = subprocess.run(
         [sys.executable, '-m', 'flake8', '--max-line-length', '99', 'policies', 'sim_bridge',
-         'ua2mdc_ros', 'test', 'bench', 'launch', 'scripts', 'setup.py'],
+         'ua2mdc_ros', 'test', 'bench', 'launch', 'scripts', 'examples', 'setup.py'],
         cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
 

@@ -536,7 +536,7 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
         while time.monotonic() < started + seq / RATE_HZ:
             rclpy.spin_once(node, timeout_sec=0)
     assert spin_until(node, lambda: training_stats(training).get('/lander/stored') == count,
-                      60), str({k: v for k, v in training_stats(training).items() if "lander" in k or "trans" in k})
+                      60), training_stats(training)
     stats = training_stats(training)
     assert stats['/lander/received'] == count and stats['/lander/lost'] == 0
     assert stats['/lander/refused'] == 0 and stats['transitions'] == count
@@ -633,8 +633,8 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
         processes.log('sim_bridge')
     returns = [e['return'] for e in end_events(events)]
     assert len(returns) >= 50    # the probe may miss the first episodes while discovering
-    first, last, chance = (float(np.median(r)) for r in (returns[:10], returns[-10:],
-                                                          random_returns))
+    first, last, chance = (float(np.median(r))
+                           for r in (returns[:10], returns[-10:], random_returns))
     assert last > first and last > 0.5 * chance, (first, last, chance, returns,
                                                   training_stats(training))
     for sub in (s1, s2):

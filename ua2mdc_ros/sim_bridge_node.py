@@ -2,9 +2,9 @@
 
 Publishes (relative to the vehicle namespace, default /lander): observation, transition (with
 its seq), episode, conditions (lander), odom. Subscribes: command, and learned (the trainer's
-count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the command for the
-latest observation arrives; for training) and realtime (a timer at rate_hz holds the latest
-command). A command timeout applies fallback_command and counts it.
+count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the
+command for the latest observation arrives; for training) and realtime (a timer at rate_hz
+holds the latest command). A command timeout applies fallback_command and counts it.
 """
 
 import math

@@ -25,7 +25,7 @@ from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
 from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
-from policies.cpu import configure_cpu
+from policies.cpu import configure_cpu, flush_denormals
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (MAX_EVENT_CHARS, UNCERTAINTY_LABELS, InterfaceError,
                                   decode_segments, encode_segments, parse_episode_event)
@@ -40,7 +40,10 @@ from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.weights_auth import load_or_create_key
 
 
-SWITCH_INTERVAL_S = 0.0002
+# how often the ROS thread tells paced vehicles what was learned: each wake-up of the ROS
+# thread takes the GIL from the learner (measured with one paced lander: 23 updates/s at
+# 2 ms, 28-29 at 10 ms; a paced vehicle has 4 transitions of slack, about 100 ms)
+PROGRESS_PERIOD_S = 0.01
 
 
 class TrainerNode(Node):
@@ -109,10 +112,6 @@ class TrainerNode(Node):
         self.key, key_path, created = load_or_create_key(key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
-        # the learner thread holds the GIL between torch ops; the ROS thread takes each
-        # message only when it gets the GIL back, so it must not wait the default 5 ms for it
-        # (at 5 ms a burst of transitions outran the reader's queue)
-        sys.setswitchinterval(SWITCH_INTERVAL_S)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
         options = dict(vehicles=self.vehicles, max_updates_owed=max_owed,
                        max_observation_abs=max_observation_abs, max_reward_abs=max_reward_abs)
@@ -171,7 +170,7 @@ class TrainerNode(Node):
                     guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
                     TELEMETRY_QOS)
             self.logged_episodes = 0
-        self.create_timer(0.002, guard('progress', self.on_progress))
+        self.create_timer(PROGRESS_PERIOD_S, guard('progress', self.on_progress))
         self.create_timer(checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
         self.checkpoint_failures = 0
         self.create_timer(1.0, guard('status', self.publish_status))
@@ -189,6 +188,7 @@ class TrainerNode(Node):
         """The learner thread: store what arrived, pay owed updates, ship weights and write
         checkpoints when due (so the ROS thread never waits on them); idle briefly when there
         is nothing to do. An exception is logged and counted, and learning goes on."""
+        flush_denormals()   # a per-thread setting: configure_cpu set it for the ROS thread only
         while not self.stop_learning.is_set():
             try:
                 if not self.runtime.learn_step():

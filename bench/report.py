@@ -250,12 +250,15 @@ def render(r: dict) -> str:
                 f"{row['lost_per_s']:.1f} | {row['updates_per_s']:.0f} | "
                 f"{row['updates_forgone_per_s']:.0f} | "
                 + ', '.join(f'{x:.0f}' for x in row['per_vehicle_collected_per_s']) + ' |')
-        out += ['', 'What limits it: paced, every vehicle waits for its updates, so the '
-                'vehicles share the learner\'s update rate (collected = updates per second, '
-                'split between them); unpaced, the vehicles step at their own pace and the '
-                'trainer stores every transition while its learner falls behind: the owed '
-                'updates beyond max_updates_owed are forgone and counted. On two cores the '
-                'processes (2 per vehicle, and the trainer) also compete for the CPU.']
+        out += ['', 'What limits it: the learner, and the two cores it shares with the '
+                'vehicles. Paced, every vehicle waits for its updates, so they share the '
+                'learner\'s update rate (collected = updates per second, split between them), '
+                'and that rate falls as each vehicle\'s two processes take CPU from it. '
+                'Unpaced, the vehicles step at their own pace, the trainer stores every '
+                'transition (stored = collected, none lost) and its learner, starved of CPU, '
+                'falls behind: the owed updates grow (beyond max_updates_owed they are forgone '
+                'and counted). Training through ROS should be paced; an unpaced vehicle is '
+                'for collecting.']
     mem = r['replay_memory']
     out += ['', '## 5. Replay memory', '',
             f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "

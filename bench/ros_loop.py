@@ -57,6 +57,19 @@ class RosBench:
                 return True
         return False
 
+    def training_stats(self):
+        """-> (list that fills with (time, {label: value}) per /ua2mdc/training message,
+        the subscription)."""
+        from std_msgs.msg import Float32MultiArray
+        from ua2mdc_ros.node_helpers import TELEMETRY_QOS
+        stats = []
+        sub = self.node.create_subscription(
+            Float32MultiArray, '/ua2mdc/training',
+            lambda m: stats.append((time.perf_counter(),
+                                    dict(zip([d.label for d in m.layout.dim], m.data)))),
+            TELEMETRY_QOS)
+        return stats, sub
+
     # -- measurements ------------------------------------------------------------------------
     def round_trips(self, count: int, rate_hz: float = 0.0) -> dict:
         """A probe vehicle sends an observation and waits for its command; rate_hz 0 sends the
@@ -160,14 +173,7 @@ class RosBench:
     def ros_training_rate(self, seconds: float = 60.0, warmup: float = 20.0) -> dict:
         """sim_bridge (lock-step, paced by the trainer) + policy_node (explore) + trainer_node
         (1 update per transition): training steps per second, read off /ua2mdc/training."""
-        from std_msgs.msg import Float32MultiArray
-        from ua2mdc_ros.node_helpers import TELEMETRY_QOS
-        stats = []
-        sub = self.node.create_subscription(
-            Float32MultiArray, '/ua2mdc/training',
-            lambda m: stats.append((time.perf_counter(),
-                                    dict(zip([d.label for d in m.layout.dim], m.data)))),
-            TELEMETRY_QOS)
+        stats, sub = self.training_stats()
         self.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
                    '-p', 'publish_every_updates:=250')
         self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none')

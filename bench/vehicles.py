@@ -17,7 +17,6 @@ import argparse
 import json
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -26,15 +25,8 @@ sys.path.insert(0, str(HERE))
 
 
 def measure(bench, vehicles: int, paced: bool, seconds: float, warmup: float) -> dict:
-    from std_msgs.msg import Float32MultiArray
-    from ua2mdc_ros.node_helpers import TELEMETRY_QOS
     names = [f'/lander_{i}' for i in range(vehicles)]
-    stats = []
-    sub = bench.node.create_subscription(
-        Float32MultiArray, '/ua2mdc/training',
-        lambda m: stats.append((time.perf_counter(),
-                                dict(zip([d.label for d in m.layout.dim], m.data)))),
-        TELEMETRY_QOS)
+    stats, sub = bench.training_stats()
     bench.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
                 '-p', f'vehicle_namespaces:=[{", ".join(names)}]')
     for index, name in enumerate(names):

@@ -1,14 +1,22 @@
-"""Regenerate results/README.md's tables and plots from the committed logs:
-results/<algorithm>_seed0/{episodes.csv, evaluation.json, config.json} (the in-process runs)
-and results/ros_training/train_ros.log (the raw output of training through ROS).
+"""Regenerate results/README.md's tables and plots from the committed logs of
+results/runs/<name>/ (episodes.csv, config.json, evaluation.json and, for UA2-MDC,
+evaluation_actor.json: see scripts/run_experiments.py) and results/ros_training/train_ros.log.
 
     python scripts/make_results.py
 
-The hand-written discussion in results/notes.md is appended verbatim.
+Statistics over seeds (issue: one seed is an anecdote):
+- crash and success rates pool every evaluation episode of every seed of an algorithm, as a
+  proportion with its 95 % Wilson score interval;
+- rewards and steps: the mean over seeds of each seed's mean, +- the std over seeds;
+- training-time crashes (over the 1000 training episodes): mean +- std over finished seeds.
+Only runs that finished (1000 episodes; evaluated, for the tables) are counted, and each table
+says how many seeds it holds. The hand-written discussion in results/notes.md is appended.
 """
 
+import argparse
 import csv
 import json
+import math
 import re
 import sys
 from pathlib import Path
@@ -17,31 +25,105 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'results'
-RUNS = (('ua2mdc', 'UA2-MDC (alpha = 0.25)'), ('ddpg', 'DDPG'), ('td3', 'TD3'))
-# Tables III and IV of the paper (mean of its runs; parameters as it reports them)
+SEEDS = tuple(range(5))
+TRAINING_EPISODES = 1000
+# (row key, label, run-name prefix, evaluation file)
+ROWS = (('ua2mdc', 'UA2-MDC (alpha = 0.25), deployment rule', 'ua2mdc', 'evaluation.json'),
+        ('ua2mdc_actor', 'UA2-MDC (alpha = 0.25), noise-free actor alone', 'ua2mdc',
+         'evaluation_actor.json'),
+        ('td3', 'TD3', 'td3', 'evaluation.json'),
+        ('ddpg', 'DDPG', 'ddpg', 'evaluation.json'),
+        ('sb3_td3', 'Stable-Baselines3 TD3 (public peer, our TD3 settings)', 'sb3_td3',
+         'evaluation.json'))
+ALGORITHMS = (('ua2mdc', 'UA2-MDC (alpha = 0.25)'), ('td3', 'TD3'), ('ddpg', 'DDPG'),
+              ('sb3_td3', 'SB3 TD3 (peer)'))
+ALPHA_RUNS = (('0.1', 'ua2mdc_alpha0.1'), ('0.25', 'ua2mdc'), ('0.5', 'ua2mdc_alpha0.5'),
+              ('1.0', 'ua2mdc_alpha1.0'))
+ALPHA_SEEDS = (0, 1)
+# Tables III and IV of the paper: rewards, steps, crashes and successes of 100 episodes
 PAPER = {
     'variable': {'ua2mdc': (232, 318, 0, 83), 'ddpg': (206, 518, 3, 74), 'td3': (248, 349, 8, 90)},
     'extreme': {'ua2mdc': (214, 307, 0, 78), 'ddpg': (171, 616, 5, 57), 'td3': (190, 437, 8, 73)},
-    'parameters': {'ua2mdc': 413_449, 'ddpg': 137_475, 'td3': 206_340},
 }
+SCENARIOS = (('variable', 'Table III: variable landing conditions (Table I schedule)'),
+             ('extreme', 'Table IV: extreme landing conditions, wind 20 / turbulence 2'))
+Z_95 = 1.959963984540054
 
 
-def load_run(algorithm: str):
-    folder = RESULTS / f'{algorithm}_seed0'
+def wilson_interval(count: int, n: int, z: float = Z_95):
+    """The Wilson score interval of the proportion count / n (Newcombe 1998, method 3)."""
+    if n == 0:
+        return (float('nan'), float('nan'))
+    p = count / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (max(0.0, centre - half), min(1.0, centre + half))
+
+
+def load_run(folder: Path):
+    """A run folder -> {'rows', 'config', 'evaluations': {file name: dict}} or None."""
     if not (folder / 'episodes.csv').exists():
         return None
     rows = list(csv.DictReader((folder / 'episodes.csv').open()))
-    evaluation = folder / 'evaluation.json'
-    config = json.loads((folder / 'config.json').read_text())
-    return {'rows': rows, 'config': config,
-            'evaluation': json.loads(evaluation.read_text()) if evaluation.exists() else None}
+    evaluations = {}
+    for name in ('evaluation.json', 'evaluation_actor.json'):
+        if (folder / name).exists():
+            evaluations[name] = json.loads((folder / name).read_text())
+    return {'rows': rows, 'config': json.loads((folder / 'config.json').read_text()),
+            'evaluations': evaluations, 'finished': len(rows) >= TRAINING_EPISODES}
 
 
-def running_rates(rows):
-    crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
-    success = np.array([int(r['success']) for r in rows], dtype=float)
-    n = np.arange(1, len(rows) + 1)
-    return np.cumsum(crashed) / n, np.cumsum(success) / n
+def load_runs(runs_dir: Path) -> dict:
+    """{run name: run} for every run folder that has an episodes.csv."""
+    found = {}
+    for folder in sorted(runs_dir.glob('*_seed*')):
+        run = load_run(folder)
+        if run is not None:
+            found[folder.name] = run
+    return found
+
+
+def evaluated(runs: dict, prefix: str, file: str, seeds=SEEDS) -> list:
+    """[(seed, evaluation)] of the finished runs <prefix>_seed<k> that have `file`."""
+    out = []
+    for seed in seeds:
+        run = runs.get(f'{prefix}_seed{seed}')
+        if run and run['finished'] and file in run['evaluations']:
+            out.append((seed, run['evaluations'][file]))
+    return out
+
+
+def summary(evaluations: list, scenario: str) -> dict:
+    """Pooled rates with intervals, and means +- std over seeds, of one scenario."""
+    parts = [e[scenario] for _, e in evaluations]
+    n = sum(p['episodes'] for p in parts)
+    crashes = sum(p['crashes'] for p in parts)
+    successes = sum(p['successes'] for p in parts)
+    rewards = np.array([p['rewards'] for p in parts], dtype=float)
+    steps = np.array([p['steps'] for p in parts], dtype=float)
+
+    def spread(values):
+        return float(values.std(ddof=1)) if len(values) > 1 else float('nan')
+    return {'seeds': len(parts), 'episodes': n, 'crashes': crashes, 'successes': successes,
+            'crash_rate': crashes / n if n else float('nan'),
+            'crash_interval': wilson_interval(crashes, n),
+            'success_rate': successes / n if n else float('nan'),
+            'success_interval': wilson_interval(successes, n),
+            'rewards': float(rewards.mean()) if n else float('nan'),
+            'rewards_std': spread(rewards),
+            'steps': float(steps.mean()) if n else float('nan'), 'steps_std': spread(steps)}
+
+
+def percent(rate, interval) -> str:
+    if math.isnan(rate):
+        return '-'
+    return f'{100 * rate:.1f} % [{100 * interval[0]:.1f}, {100 * interval[1]:.1f}]'
+
+
+def mean_std(mean, std, digits=0) -> str:
+    if math.isnan(mean):
+        return '-'
+    return f'{mean:.{digits}f}' + ('' if math.isnan(std) else f' +- {std:.{digits}f}')
 
 
 def rolling(values: np.ndarray, window: int = 100) -> np.ndarray:
@@ -50,41 +132,6 @@ def rolling(values: np.ndarray, window: int = 100) -> np.ndarray:
     ends = np.arange(1, len(values) + 1)
     starts = np.maximum(ends - window, 0)
     return (sums[ends] - sums[starts]) / (ends - starts)
-
-
-def plot(runs, path: Path) -> None:
-    """Top row: running rates over all episodes so far (the paper's Fig. 1); bottom row: the
-    same over the last 100 episodes."""
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for algorithm, label in RUNS:
-        run = runs.get(algorithm)
-        if run is None:
-            continue
-        rows = run['rows']
-        crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
-        success = np.array([int(r['success']) for r in rows], dtype=float)
-        episodes = np.arange(1, len(rows) + 1)
-        collision_rate, success_rate = running_rates(rows)
-        axes[0, 0].plot(episodes, collision_rate, label=label)
-        axes[0, 1].plot(episodes, success_rate, label=label)
-        axes[1, 0].plot(episodes, rolling(crashed), label=label)
-        axes[1, 1].plot(episodes, rolling(success), label=label)
-    titles = (('Collision rate, running', 'Success rate, running'),
-              ('Collision rate, last 100 episodes', 'Success rate, last 100 episodes'))
-    for row in range(2):
-        for col in range(2):
-            ax = axes[row, col]
-            ax.set_title(f'{titles[row][col]} (seed 0)')
-            ax.set_ylim(0, 1)
-            ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
-            if row == 1:
-                ax.set_xlabel('training episode')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
 
 
 # one line of the monitor's log per landing (ua2mdc_ros/monitor_node.py)
@@ -139,7 +186,7 @@ def ros_training_section(rows, in_process, path: Path) -> list:
              '(lock-step sim_bridge, seed 0, Table I schedule; policy_node in explore mode; '
              'trainer_node at 1 update per transition shipping weights every 250 updates). '
              'Read from the monitor lines of `ros_training/train_ros.log`; the in-process '
-             'columns are the first episodes of `ua2mdc_seed0/episodes.csv`.', '',
+             'columns are the first episodes of `runs/ua2mdc_seed0/episodes.csv`.', '',
              '| episodes | ROS: successes | ROS: crashes | ROS: mean return | '
              'ROS: mean epistemic spread | in-process: successes | in-process: crashes |',
              '|---|---|---|---|---|---|---|']
@@ -157,86 +204,181 @@ def ros_training_section(rows, in_process, path: Path) -> list:
     return lines + ['', f'![training through ROS]({path.name})', '']
 
 
-def fmt(value, digits=0):
-    return '-' if value is None else f'{value:.{digits}f}'
-
-
-def table(runs, scenario: str) -> list:
-    title = {'variable': 'Table III: variable landing conditions (100 episodes)',
-             'extreme': 'Table IV: extreme landing conditions, wind 20 / turbulence 2 (100 '
-                        'episodes)'}[scenario]
-    header = '| | ' + ' | '.join(f'{label} ours | paper' for _, label in RUNS) + ' |'
-    lines = [f'### {title}', '', header, '|---|' + '---|---|' * len(RUNS)]
-    for index, (key, name) in enumerate((('rewards', 'Rewards'), ('steps', 'Steps'),
-                                         ('crashes', 'Crashes'), ('successes', 'Success'))):
-        cells = []
-        for algorithm, _ in RUNS:
-            run = runs.get(algorithm)
-            ours = None
-            if run and run['evaluation']:
-                ours = run['evaluation'][scenario][key]
-            cells += [fmt(ours), str(PAPER[scenario][algorithm][index])]
-        lines.append(f'| {name} | ' + ' | '.join(cells) + ' |')
-    if scenario == 'variable':
-        cells = []
-        for algorithm, _ in RUNS:
-            run = runs.get(algorithm)
-            cells += [f"{run['config']['parameter_count']:,}" if run else '-',
-                      f"{PAPER['parameters'][algorithm]:,}"]
-        lines.append('| Parameters | ' + ' | '.join(cells) + ' |')
-    return lines + ['']
-
-
-def training_table(runs) -> list:
-    lines = ['### Training runs (1000 episodes, Table I schedule, seed 0)', '',
-             '| | episodes | env steps | wall time | steps/s | crashes | successes | '
-             'last 100: crash / success |', '|---|---|---|---|---|---|---|---|']
-    for algorithm, label in RUNS:
-        run = runs.get(algorithm)
-        if run is None:
-            lines.append(f'| {label} | not run | | | | | | |')
+def plot_learning_curves(runs: dict, path: Path) -> None:
+    """The paper's Fig. 1 over seeds: crash and success rates over the last 100 training
+    episodes, mean over the finished seeds with a band from the lowest to the highest seed."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    for prefix, label in ALGORITHMS:
+        curves = {'crash': [], 'success': []}
+        for seed in SEEDS:
+            run = runs.get(f'{prefix}_seed{seed}')
+            if not run or not run['finished']:
+                continue
+            rows = run['rows'][:TRAINING_EPISODES]
+            curves['crash'].append(rolling(np.array([r['outcome'] == 'crashed' for r in rows],
+                                                    dtype=float)))
+            curves['success'].append(rolling(np.array([int(r['success']) for r in rows],
+                                                      dtype=float)))
+        if not curves['crash']:
             continue
-        rows = run['rows']
-        steps = int(rows[-1]['total_steps'])
-        wall = float(rows[-1]['wall_time_s'])
-        last = rows[-100:]
-        planned = int(run['config'].get('episodes', len(rows)))
-        done = f'{len(rows)}' if len(rows) >= planned else f'{len(rows)} (in progress)'
-        lines.append(
-            f"| {label} | {done} | {steps:,} | {wall / 60:.0f} min | {steps / wall:.0f} | "
-            f"{sum(r['outcome'] == 'crashed' for r in rows)} | "
-            f"{sum(int(r['success']) for r in rows)} | "
-            f"{sum(r['outcome'] == 'crashed' for r in last)} / "
-            f"{sum(int(r['success']) for r in last)} |")
+        episodes = np.arange(1, TRAINING_EPISODES + 1)
+        for ax, key in zip(axes, ('crash', 'success')):
+            stack = np.stack(curves[key])
+            line, = ax.plot(episodes, stack.mean(axis=0),
+                            label=f'{label} ({len(stack)} seeds)')
+            ax.fill_between(episodes, stack.min(axis=0), stack.max(axis=0),
+                            color=line.get_color(), alpha=0.2)
+    for ax, title in zip(axes, ('Crash rate', 'Success rate')):
+        ax.set_title(f'{title}, last 100 training episodes (mean, band: min-max over seeds)',
+                     fontsize=9)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel('training episode')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def alpha_sweep(runs: dict, path: Path) -> list:
+    """The paper's Fig. 2: crash rate per CVaR level, pooled over seeds 0-1, with intervals."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    lines = [f'### CVaR level (the paper\'s Fig. 2), seeds {ALPHA_SEEDS[0]}-{ALPHA_SEEDS[-1]}',
+             '', '| alpha | seeds | variable: crash rate | variable: success rate | '
+             'extreme: crash rate | extreme: success rate |', '|---|---|---|---|---|---|']
+    points = {'variable': [], 'extreme': []}
+    for alpha, prefix in ALPHA_RUNS:
+        found = evaluated(runs, prefix, 'evaluation.json', ALPHA_SEEDS)
+        if not found:
+            lines.append(f'| {alpha} | 0 | - | - | - | - |')
+            continue
+        cells = []
+        for scenario in ('variable', 'extreme'):
+            s = summary(found, scenario)
+            cells += [percent(s['crash_rate'], s['crash_interval']),
+                      percent(s['success_rate'], s['success_interval'])]
+            points[scenario].append((float(alpha), s['crash_rate'], *s['crash_interval']))
+        lines.append(f'| {alpha} | {len(found)} | ' + ' | '.join(cells) + ' |')
+    fig, ax = plt.subplots(figsize=(5.5, 3.6))
+    for scenario, marker in (('variable', 'o'), ('extreme', 's')):
+        if points[scenario]:
+            x, rate, low, high = map(np.array, zip(*points[scenario]))
+            ax.errorbar(x, rate, yerr=[rate - low, high - rate], marker=marker, capsize=3,
+                        label=scenario)
+    ax.set_xlabel('CVaR alpha (training and decisions)')
+    ax.set_ylabel('crash rate (95 % Wilson interval)')
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return lines + ['', f'![crash rate per alpha]({path.name})', '']
+
+
+def evaluation_tables(runs: dict) -> list:
+    lines = []
+    for scenario, title in SCENARIOS:
+        lines += [f'### {title}', '',
+                  '| | seeds | rewards | steps | crash rate | success rate | paper: rewards, '
+                  'steps, crashes, successes (of 100) |', '|---|---|---|---|---|---|---|']
+        for key, label, prefix, file in ROWS:
+            found = evaluated(runs, prefix, file)
+            paper = PAPER[scenario].get(key)
+            paper_cells = ', '.join(map(str, paper)) if paper else '-'
+            if not found:
+                lines.append(f'| {label} | 0 | - | - | - | - | {paper_cells} |')
+                continue
+            s = summary(found, scenario)
+            lines.append(
+                f"| {label} | {s['seeds']} ({s['episodes']:,} episodes) | "
+                f"{mean_std(s['rewards'], s['rewards_std'])} | "
+                f"{mean_std(s['steps'], s['steps_std'])} | "
+                f"{percent(s['crash_rate'], s['crash_interval'])} | "
+                f"{percent(s['success_rate'], s['success_interval'])} | {paper_cells} |")
+        lines += ['']
+    lines += ['Per seed (rewards, steps, crashes and successes of 500 + 500 episodes):', '',
+              '| | seed | variable: rewards | steps | crashes | successes | extreme: rewards | '
+              'steps | crashes | successes |', '|---|---|---|---|---|---|---|---|---|---|']
+    for key, label, prefix, file in ROWS:
+        for seed, evaluation in evaluated(runs, prefix, file):
+            cells = []
+            for scenario, _ in SCENARIOS:
+                e = evaluation[scenario]
+                cells += [f"{e['rewards']:.0f}", f"{e['steps']:.0f}", str(e['crashes']),
+                          f"{e['successes']} / {e['episodes']}"]
+            lines.append(f'| {label} | {seed} | ' + ' | '.join(cells) + ' |')
     return lines + ['']
 
 
-def main() -> int:
-    runs = {algorithm: load_run(algorithm) for algorithm, _ in RUNS}
-    runs = {k: v for k, v in runs.items() if v is not None}
+def training_table(runs: dict) -> list:
+    """Training-time safety (the paper's Fig. 1 claim) and the state of every run."""
+    lines = ['### Training (1000 episodes each, Table I schedule)', '',
+             '| | finished seeds | crashes in training: mean +- std over seeds | successes '
+             'in training | env steps | in progress |', '|---|---|---|---|---|---|']
+    for prefix, label in ALGORITHMS:
+        finished = [runs[f'{prefix}_seed{s}'] for s in SEEDS
+                    if runs.get(f'{prefix}_seed{s}', {}).get('finished')]
+        running = [f'seed {s} (episode {len(runs[f"{prefix}_seed{s}"]["rows"])})'
+                   for s in SEEDS if f'{prefix}_seed{s}' in runs and
+                   not runs[f'{prefix}_seed{s}']['finished']]
+        crashes = np.array([sum(r['outcome'] == 'crashed' for r in run['rows']
+                                [:TRAINING_EPISODES]) for run in finished], dtype=float)
+        successes = np.array([sum(int(r['success']) for r in run['rows'][:TRAINING_EPISODES])
+                              for run in finished], dtype=float)
+        steps = np.array([int(run['rows'][TRAINING_EPISODES - 1]['total_steps'])
+                          for run in finished], dtype=float)
+        std = (lambda v: float(v.std(ddof=1)) if len(v) > 1 else float('nan'))
+        lines.append(
+            f"| {label} | {len(finished)} | "
+            f"{mean_std(crashes.mean() if len(crashes) else float('nan'), std(crashes))} | "
+            f"{mean_std(successes.mean() if len(successes) else float('nan'), std(successes))}"
+            f" | {mean_std(steps.mean() if len(steps) else float('nan'), std(steps))} | "
+            f"{', '.join(running) or '-'} |")
+    return lines + ['']
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--results', type=Path, default=RESULTS,
+                        help='the results folder (runs/ inside it)')
+    args = parser.parse_args(argv)
+    results = args.results
+    runs = load_runs(results / 'runs')
     if not runs:
-        print('make_results: no runs under results/', file=sys.stderr)
+        print(f'make_results: no runs under {results / "runs"}', file=sys.stderr)
         return 1
-    plot(runs, RESULTS / 'learning_curves.png')
-    lines = ['# Results: UA2-MDC, DDPG and TD3 on the windy Lunar Lander, seed 0', '',
-             'Generated by `python scripts/make_results.py` from the logs in this folder; '
-             'the discussion below the tables is `results/notes.md`.', '']
+    plot_learning_curves(runs, results / 'learning_curves.png')
+    lines = ['# Results: UA2-MDC, TD3 and DDPG on the windy Lunar Lander, over seeds', '',
+             'Generated by `python scripts/make_results.py` from the logs in `runs/`; the '
+             'discussion below the tables is `results/notes.md`. Definitions: a crash is '
+             "the -100 terminal (hull on the ground or out of bounds); a success is a landing "
+             '(the lander came to rest) with return >= 200; a timed-out episode is never a '
+             'success.', '']
     lines += training_table(runs)
-    lines += ['![running collision and success rates](learning_curves.png)', '']
-    lines += ['Evaluation: the final checkpoint in deployment mode (no learning), evaluation '
-              'seeds 1000 (variable) and 1001 (extreme), disjoint from the training seed 0. '
-              'Rewards and steps are means over the episodes; crashes and successes counts. '
-              "The paper's numbers are its Tables III and IV.", '']
-    lines += table(runs, 'variable') + table(runs, 'extreme')
-    ros_rows = load_ros_training(RESULTS / 'ros_training' / 'train_ros.log')
+    lines += ['![crash and success rates over training](learning_curves.png)', '']
+    lines += ['Evaluation: each finished run\'s final checkpoint, no learning, 500 variable-wind '
+              'episodes (evaluation seed 5000) and 500 extreme-wind episodes (seed 5001), each '
+              'episode seeded on its own (env, wind schedule, torch), disjoint from the '
+              'training seeds 0-4. Crash and success rates pool all episodes of all seeds '
+              '(95 % Wilson interval); rewards and steps are means over seeds +- the std over '
+              "seeds. The paper's numbers are its Tables III and IV (100 episodes).", '']
+    lines += evaluation_tables(runs)
+    lines += alpha_sweep(runs, results / 'alpha_sweep.png')
+    ros_rows = load_ros_training(results / 'ros_training' / 'train_ros.log')
     if ros_rows:
-        lines += ros_training_section(ros_rows, runs.get('ua2mdc', {}).get('rows'),
-                                      RESULTS / 'ros_training.png')
-    notes = RESULTS / 'notes.md'
+        reference = runs.get('ua2mdc_seed0', {}).get('rows')
+        lines += ros_training_section(ros_rows, reference, results / 'ros_training.png')
+    notes = results / 'notes.md'
     if notes.exists():
         lines += [notes.read_text()]
-    (RESULTS / 'README.md').write_text('\n'.join(lines) + '\n')
-    print(f"make_results: wrote {RESULTS / 'README.md'} and learning_curves.png")
+    (results / 'README.md').write_text('\n'.join(lines) + '\n')
+    print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, alpha_sweep.png")
     return 0
 
 

@@ -8,6 +8,8 @@ Each run lives in results/runs/<name>/: train.log (raw progress), episodes.csv, 
 final.pt, evaluate.log, evaluation.json (the deployment rule) and, for UA2-MDC,
 evaluation_actor.json (the noise-free actor alone, one candidate). A run with a resume.pt is
 continued from it (`train --resume`), never patched; a run with final.pt is only evaluated.
+The public peer, Stable-Baselines3 TD3 on seeds 0-2 (scripts/sb3_peer.py, which trains and
+evaluates in one go), is not resumable: an interrupted peer run starts again.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
 Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
 
@@ -26,6 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / 'results' / 'runs'
 EPISODES = 1000
 CHECKPOINT_EVERY = 25
+SB3_SEEDS = 3
+SB3_PEER = ROOT / 'scripts' / 'sb3_peer.py'
 
 
 def plan():
@@ -36,6 +40,8 @@ def plan():
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
             runs.append((f'{algorithm}_seed{seed}',
                          ['--algorithm', algorithm, '--seed', str(seed)]))
+        if seed < SB3_SEEDS:
+            runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
     for alpha in ('0.1', '0.5', '1.0'):
         for seed in range(2):
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
@@ -55,12 +61,14 @@ def state(name: str) -> str:
 
 
 def python_module(module: str, args, log: Path) -> subprocess.Popen:
+    """`python -m module args` (or, for a path, `python path args`), its output on `log`."""
     env = {**os.environ, 'OMP_NUM_THREADS': '1', 'PYTHONUNBUFFERED': '1'}
     handle = log.open('a')
-    handle.write(f'# {time.strftime("%Y-%m-%d %H:%M:%S")} python -m {module} '
+    target = ['-m', module] if not module.endswith('.py') else [module]
+    handle.write(f'# {time.strftime("%Y-%m-%d %H:%M:%S")} python {" ".join(target)} '
                  f'{" ".join(map(str, args))}\n')
     handle.flush()
-    return subprocess.Popen([sys.executable, '-m', module, *map(str, args)], cwd=ROOT, env=env,
+    return subprocess.Popen([sys.executable, *target, *map(str, args)], cwd=ROOT, env=env,
                             stdout=handle, stderr=subprocess.STDOUT)
 
 
@@ -68,6 +76,10 @@ def steps(name: str, train_args):
     """The commands still owed by one run, in order."""
     folder = RUNS / name
     current = state(name)
+    if name.startswith('sb3_td3'):
+        if current != 'done':
+            yield str(SB3_PEER), [*train_args, '--output-dir', folder], folder / 'train.log'
+        return
     if current in ('to do', 'in progress'):
         resume = ['--resume'] if current == 'in progress' else []
         yield 'ua2mdc_ros.train', [*train_args, '--episodes', EPISODES, '--torch-threads', 1,

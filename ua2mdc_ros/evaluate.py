@@ -80,6 +80,34 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
     return records
 
 
+def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Optional[int],
+                   episodes: int, extreme_episodes: int, seed: int, overrides: dict,
+                   record_dir: Optional[Path] = None) -> dict:
+    """Both scenarios -> the contents of evaluation.json. `agent` needs act(obs, explore,
+    **overrides) -> (action, DecisionDiagnostics) and parameter_count() (scripts/sb3_peer.py
+    evaluates a Stable-Baselines3 model through this too)."""
+    started = time.monotonic()
+    variable = evaluate_scenario(agent, 'variable', episodes, seed, 'variable', overrides,
+                                 record_dir)
+    extreme = evaluate_scenario(agent, 'extreme', extreme_episodes, seed + 1, 'extreme',
+                                overrides, record_dir)
+    return {
+        'checkpoint': checkpoint,
+        'algorithm': algorithm,
+        'parameters': agent.parameter_count(),
+        'training_seed': training_seed,
+        'evaluation_seeds': {'variable': seed, 'extreme': seed + 1},
+        'decision_overrides': overrides,
+        'variable': summarise(variable),
+        'extreme': summarise(extreme),
+        'episodes': {
+            'variable': [r._asdict() for r in variable],
+            'extreme': [r._asdict() for r in extreme],
+        },
+        'wall_time_s': time.monotonic() - started,
+    }
+
+
 def format_table(name: str, rows: dict, parameters: int) -> str:
     lines = [f'{name}', f"{'':<12}{'value':>10}"]
     for key, label in (('rewards', 'Rewards'), ('steps', 'Steps'), ('crashes', 'Crashes'),
@@ -136,26 +164,9 @@ def main(argv=None) -> int:
         if args.num_candidates < 1:
             raise SystemExit('evaluate: --num-candidates must be >= 1')
         overrides['num_candidates'] = args.num_candidates
-    started = time.monotonic()
-    variable = evaluate_scenario(agent, 'variable', args.episodes, args.seed, 'variable',
-                                 overrides, args.record)
-    extreme = evaluate_scenario(agent, 'extreme', args.extreme_episodes, args.seed + 1,
-                                'extreme', overrides, args.record)
-    result = {
-        'checkpoint': str(args.checkpoint),
-        'algorithm': checkpoint['algorithm'],
-        'parameters': agent.parameter_count(),
-        'training_seed': training_seed,
-        'evaluation_seeds': {'variable': args.seed, 'extreme': args.seed + 1},
-        'decision_overrides': overrides,
-        'variable': summarise(variable),
-        'extreme': summarise(extreme),
-        'episodes': {
-            'variable': [r._asdict() for r in variable],
-            'extreme': [r._asdict() for r in extreme],
-        },
-        'wall_time_s': time.monotonic() - started,
-    }
+    result = evaluate_agent(agent, str(args.checkpoint), checkpoint['algorithm'],
+                            training_seed, args.episodes, args.extreme_episodes, args.seed,
+                            overrides, args.record)
     output = args.output or args.checkpoint.with_name('evaluation.json')
     output.write_text(json.dumps(result, indent=1) + '\n')
     print(format_table(f"Variable landing conditions ({checkpoint['algorithm']}, "

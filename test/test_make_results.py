@@ -1,0 +1,58 @@
+"""scripts/make_results.py: intervals against published values, pooling over seeds."""
+
+import csv
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+spec = importlib.util.spec_from_file_location('make_results', ROOT / 'scripts' / 'make_results.py')
+make_results = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(make_results)
+
+
+@pytest.mark.parametrize('count, n, low, high', [
+    # Newcombe (1998), Statistics in Medicine 17:857-872, Table I, method 3 (Wilson score)
+    (81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611),
+    (1, 29, 0.0061, 0.1718)])
+def test_wilson_interval_matches_newcombe_1998(count, n, low, high):
+    interval = make_results.wilson_interval(count, n)
+    assert interval == pytest.approx((low, high), abs=5e-5)
+
+
+def write_run(folder: Path, episodes: int, crashes_variable: int, crashes_extreme: int,
+              rewards: float):
+    folder.mkdir(parents=True)
+    with (folder / 'episodes.csv').open('w', newline='') as handle:
+        writer = csv.writer(handle)
+        writer.writerow(['episode', 'return', 'steps', 'outcome', 'success', 'total_steps'])
+        for i in range(episodes):
+            writer.writerow([i + 1, 0.0, 10, 'crashed' if i % 4 == 0 else 'landed',
+                             int(i % 4 != 0), 10 * (i + 1)])
+    (folder / 'config.json').write_text(json.dumps({'episodes': 1000}))
+
+    def scenario(crashes):
+        return {'episodes': 500, 'rewards': rewards, 'rewards_std': 1.0, 'steps': 300.0,
+                'crashes': crashes, 'successes': 400, 'landed': 450, 'timed_out': 0}
+    (folder / 'evaluation.json').write_text(json.dumps(
+        {'variable': scenario(crashes_variable), 'extreme': scenario(crashes_extreme)}))
+
+
+def test_rates_pool_every_episode_of_every_finished_seed(tmp_path):
+    runs = tmp_path / 'runs'
+    write_run(runs / 'td3_seed0', 1000, 10, 50, rewards=200.0)
+    write_run(runs / 'td3_seed1', 1000, 30, 70, rewards=100.0)
+    write_run(runs / 'td3_seed2', 400, 0, 0, rewards=999.0)       # unfinished: not counted
+    assert make_results.main(['--results', str(tmp_path)]) == 0
+    text = (tmp_path / 'README.md').read_text()
+    td3 = [line for line in text.splitlines() if line.startswith('| TD3 | 2 (1,000')]
+    # variable: 40 crashes of 1,000 episodes; rewards 150 +- 70.7 (std over the two seeds)
+    assert '4.0 % [3.0, 5.4]' in td3[0] and '150 +- 71' in td3[0]
+    assert '12.0 % [10.1, 14.2]' in td3[1]                      # extreme: 120 of 1,000
+    # training: 250 crashes per finished seed (every 4th episode), the unfinished one in
+    # progress
+    assert '| TD3 | 2 | 250 +- 0 |' in text and 'seed 2 (episode 400)' in text
+    assert (tmp_path / 'learning_curves.png').exists()
+    assert (tmp_path / 'alpha_sweep.png').exists()

@@ -342,6 +342,50 @@ def training_table(runs: dict) -> list:
     return lines + ['']
 
 
+def shipped_line(results: Path) -> str:
+    """The shipped policy's evaluation on the fixed episodes, for the README beside the demo."""
+    path = results / 'shipped_training' / 'evaluation.json'
+    if not path.exists():
+        return 'Its evaluation on the fixed 500 + 500 episodes is not yet committed.'
+    evaluation = json.loads(path.read_text())
+    parts = []
+    for scenario, name in (('variable', 'variable wind'), ('extreme', 'extreme wind')):
+        s = summary([(0, evaluation)], scenario)
+        parts.append(f"{name}: crashes {percent(s['crash_rate'], s['crash_interval'])}, "
+                     f"successes {percent(s['success_rate'], s['success_interval'])}")
+    return (f"On the fixed evaluation episodes ({evaluation['variable']['episodes']} + "
+            f"{evaluation['extreme']['episodes']}, `results/shipped_training/evaluation.json`) "
+            f"it gives {parts[0]}; {parts[1]} (95 % Wilson intervals).")
+
+
+def seeds_line(runs: dict) -> str:
+    """What the finished seeds say so far, for the README's results paragraph."""
+    parts = []
+    for key, label, prefix, file in ROWS:
+        found = evaluated(runs, prefix, file)
+        if not found:
+            continue
+        v, e = summary(found, 'variable'), summary(found, 'extreme')
+        parts.append(f"{label}, {len(found)} seed{'s' if len(found) > 1 else ''}: crashes "
+                     f"{percent(v['crash_rate'], v['crash_interval'])} (variable) / "
+                     f"{percent(e['crash_rate'], e['crash_interval'])} (extreme), successes "
+                     f"{percent(v['success_rate'], v['success_interval'])} / "
+                     f"{percent(e['success_rate'], e['success_interval'])}")
+    if not parts:
+        return 'No run is evaluated yet.'
+    return 'So far: ' + '; '.join(parts) + '. The paper: 0 crashes for UA2-MDC in both.'
+
+
+def replace_between_markers(path: Path, name: str, text: str) -> None:
+    """Put `text` between <!-- name --> and <!-- /name --> in the file at `path`."""
+    content = path.read_text()
+    start, end = f'<!-- {name} -->', f'<!-- /{name} -->'
+    if start not in content or end not in content:
+        raise SystemExit(f'make_results: {path} lacks the markers {start} ... {end}')
+    head, rest = content.split(start, 1)
+    path.write_text(head + start + '\n' + text + '\n' + end + rest.split(end, 1)[1])
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -369,6 +413,10 @@ def main(argv=None) -> int:
               '(95 % Wilson interval); rewards and steps are means over seeds +- the std over '
               "seeds. The paper's numbers are its Tables III and IV (100 episodes).", '']
     lines += evaluation_tables(runs)
+    if (results / 'landing.gif').exists():
+        lines += ['The shipped policy\'s first extreme-wind evaluation episode, with the chosen '
+                  'action\'s mean CVaR and its epistemic spread (`scripts/make_landing_gif.py`):',
+                  '', '![one extreme-wind landing](landing.gif)', '']
     lines += alpha_sweep(runs, results / 'alpha_sweep.png')
     ros_rows = load_ros_training(results / 'ros_training' / 'train_ros.log')
     if ros_rows:
@@ -378,6 +426,9 @@ def main(argv=None) -> int:
     if notes.exists():
         lines += [notes.read_text()]
     (results / 'README.md').write_text('\n'.join(lines) + '\n')
+    if results == RESULTS:  # the package's README quotes these lines
+        replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
+        replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
     print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, alpha_sweep.png")
     return 0
 

@@ -56,3 +56,18 @@ def test_rates_pool_every_episode_of_every_finished_seed(tmp_path):
     assert '| TD3 | 2 | 250 +- 0 |' in text and 'seed 2 (episode 400)' in text
     assert (tmp_path / 'learning_curves.png').exists()
     assert (tmp_path / 'alpha_sweep.png').exists()
+
+
+def test_the_landing_gif_shows_the_first_extreme_evaluation_episode(tmp_path):
+    from PIL import Image
+    spec = importlib.util.spec_from_file_location('make_landing_gif',
+                                                  ROOT / 'scripts' / 'make_landing_gif.py')
+    gif = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(gif)
+    frames, terms, _ = gif.fly(ROOT / 'models' / 'ua2mdc_lander.pt', max_steps=6)
+    again = gif.fly(ROOT / 'models' / 'ua2mdc_lander.pt', max_steps=6)[1]
+    assert terms == again                  # the same seeded episode every time
+    assert len(terms) == 6 and len(frames) == 3 and all(s > 0 for _, s in terms)
+    assert gif.make_gif(ROOT / 'models' / 'ua2mdc_lander.pt', tmp_path / 'a.gif', 6) == 3
+    image = Image.open(tmp_path / 'a.gif')
+    assert image.n_frames == 3 and image.size == ((600 + gif.PANEL_WIDTH) // 2, 200)

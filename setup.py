@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """ament_python package ua2mdc_ros: nodes (ua2mdc_ros), simulator (sim_bridge), core (policies)."""
 
 from glob import glob

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A/B timing of one update between two checkouts, in alternating subprocesses.
 
     python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """In-process benchmarks of the core: the update's floor, decision latency, replay memory."""
 
 import os

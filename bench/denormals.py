@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Update time from a long run's real training state, with and without denormals flushed.
 
     python bench/denormals.py RUN_FOLDER/resume.pt [--rounds 4] [--output FILE.json]

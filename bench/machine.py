@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The machine a benchmark ran on, recorded beside every number."""
 
 import os

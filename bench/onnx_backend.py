@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The policy node's two backends side by side: decision latency and resident memory.
 
     python bench/onnx_backend.py          # measure, store in results.json, re-render RESULTS.md

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Where one update's time goes: torch.profiler over updates of a filled agent, self time
 grouped by kind of op.
 

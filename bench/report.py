@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Render bench/RESULTS.md from bench/results.json (python bench/report.py regenerates it).
 
 The hand-written analysis (profiles, why a target is missed, optimisation history) lives in

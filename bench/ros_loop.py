@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The ROS loop, measured between separate processes of the installed executables:
 observation -> command round trips, weight shipping, and lock-step training through ROS."""
 

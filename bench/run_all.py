@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Run every benchmark and write bench/results.json and bench/RESULTS.md.
 
     python bench/run_all.py            # the full suite (about 15 min on 2 cores)

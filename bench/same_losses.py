@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Check that a speed change kept the maths: a fixed-seed short training run of each algorithm
 in two checkouts gives the same losses (up to float reassociation).
 

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Soak: the policy node at 50 Hz for 10 minutes, with a slow subscriber on its uncertainty.
 
     python bench/soak.py                    # 600 s; stores the 'soak' section of results.json

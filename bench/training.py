@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Training throughput: environment steps per second with one gradient update per step.
 
 Ours (UA2-MDC, TD3, DDPG) against Stable-Baselines3 TD3 / DDPG and sb3-contrib TQC

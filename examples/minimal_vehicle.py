@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A minimal vehicle for ua2mdc_ros: copy it and put your vehicle where `Cart` is.
 
 A cart on a rail (observation [position, velocity], one command: a force in [-2, 2]) that

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Fly the windy lander with the shipped policy (for ROS 2 installs that have ros2 launch)."""
 
 import os

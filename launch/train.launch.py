@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Train through ROS: sim_bridge (lock-step) + policy_node (explore) + trainer_node."""
 
 import os

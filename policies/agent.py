@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """What every learner here shares: the push-based interface a trainer (in-process or ROS) drives.
 
     agent.store(transition)            # one environment step, vehicle units

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Replay memory with bootstrap masks (UA2-MDC Sec. IV-B, Osband et al. 2016).
 
 Storage is preallocated NumPy arrays; sampling is one vectorised index per field.

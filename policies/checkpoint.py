@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Checkpoints: weights plus the metadata needed to rebuild the agent, never arbitrary pickle.
 
 A checkpoint is a dict of tensors and plain Python values, written with torch.save and read

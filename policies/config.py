@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Hyperparameters: one frozen dataclass per algorithm. Defaults follow the papers.
 
 UA2-MDC defaults are Table II of the paper. Where the paper is silent the standard choice is

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Process-wide CPU settings, applied once by every entry point that trains or decides
 (`train`, `evaluate`, `trainer_node`, `policy_node`, the benchmarks).
 

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Input checks shared by every decision path (torch-free, for the ONNX policy backend too)."""
 
 import numpy as np

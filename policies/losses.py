@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Pure loss and risk functions of UA2-MDC (paper Section III-IV).
 
 Shape convention, used everywhere in this package and asserted here:

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Networks: the noisy actor, the plain actor, and the vectorised critic ensemble.
 
 Shape convention (written once, asserted in the losses):

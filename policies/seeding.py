@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The one seeding function, and named random streams for the parts that own a generator."""
 
 import random

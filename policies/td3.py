@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """TD3 (Fujimoto et al., 2018) and, with one critic and no delay or smoothing, DDPG
 (Lillicrap et al., 2015): the paper's baselines, on the same networks, buffer and loop."""
 
@@ -43,11 +45,13 @@ class TD3(OffPolicyAgent):
     def generators(self):
         return {**super().generators(), 'actions': self.action_rng}
 
-    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+    def critic_loss(self, batch: ReplaySamples) -> Tuple[torch.Tensor, torch.Tensor]:
+        """The sum over the E critics of each one's mean squared TD error against the clipped
+        double-Q target, y = r + gamma (1 - terminated) min_e Q'_e(s', a') with the smoothed
+        a' = clip(mu'(s') + clip(eps, -c, c), -1, 1). -> (loss, Q(s, a) of shape (E, K, 1))."""
         c = self.config
         k = batch.obs.shape[0]
         with torch.no_grad():
-            # target policy smoothing: a' = clip(mu'(s') + clip(eps, -c, c), -1, 1)
             noise = (torch.randn_like(batch.action) * c.target_policy_noise).clamp(
                 -c.target_noise_clip, c.target_noise_clip)
             next_action = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
@@ -55,7 +59,16 @@ class TD3(OffPolicyAgent):
             not_done = 1.0 - batch.terminated.view(k, 1)  # truncation still bootstraps
             target = batch.reward.view(k, 1) + c.gamma * not_done * next_q
         q = self.critic(batch.obs, batch.action)                                 # (E, K, 1)
-        critic_loss = ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum()  # sum of E MSEs
+        return ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum(), q
+
+    def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
+        """The actor ascends the first critic: -Q_1(s, mu(s)), mean over the batch."""
+        return -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
+
+    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+        """The critics every update; the actor and all targets every policy_delay updates."""
+        c = self.config
+        critic_loss, q = self.critic_loss(batch)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         if gradients_finite(critic_loss, self.critic_parameters):
@@ -67,9 +80,9 @@ class TD3(OffPolicyAgent):
         if self.num_updates % c.policy_delay == 0:
             # targets move every policy_delay updates; the critic's while it is still in cache
             self.critic_soft_update(c.tau)
-            # the actor ascends the first critic, Q_1(s, mu(s)); gradients for the actor only
-            actor_loss = -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
+            actor_loss = self.actor_loss(batch)
             self.actor_optimizer.zero_grad(set_to_none=True)
+            # gradients for the actor's parameters only
             actor_loss.backward(inputs=self.actor_parameters)
             if gradients_finite(actor_loss, self.actor_parameters):
                 self.actor_optimizer.step()

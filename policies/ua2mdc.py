@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """UA2-MDC: Uncertainty-Aware Actor with Multiple Distributional Critics (paper Sec. IV, Alg. 1).
 
 One noisy actor mu_theta~ proposes candidate actions; M quantile critics Z_phi_k, each trained
@@ -52,10 +54,12 @@ class UA2MDC(OffPolicyAgent):
     def optimizers(self):
         return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
 
-    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+    def critic_loss(self, batch: ReplaySamples) -> Tuple[torch.Tensor, torch.Tensor]:
+        """Eq. (6) with the targets of eq. (7): each critic's quantile Huber loss on its own
+        bootstrap-masked samples, E_{D_K}[m_k x loss_k], summed over the M critics (so each
+        critic gets exactly the gradient of its own loss). -> (loss, masks (M, K))."""
         c = self.config
         k, m = batch.obs.shape[0], c.num_critics
-        # ---- critics: eq. (6) with targets of eq. (7) --------------------------------------
         with torch.no_grad():
             next_action = self.actor_target(batch.next_obs)                      # mu_theta~'(s')
             next_quantiles = self.critic_target(batch.next_obs, next_action)     # (M, K, N)
@@ -65,10 +69,20 @@ class UA2MDC(OffPolicyAgent):
         per_sample = quantile_huber_loss(quantiles, target, self.tau_hat, c.kappa)  # (M, K)
         mask = batch.mask.t()                                                    # (M, K)
         assert per_sample.shape == mask.shape == (m, k)
-        # E_{D_K}[m_k x loss_k] per critic; summing the M independent losses gives each critic
-        # exactly the gradient of its own loss.
-        critic_loss_per_critic = (mask * per_sample).mean(dim=1)                 # (M,)
-        critic_loss = critic_loss_per_critic.sum()
+        return (mask * per_sample).mean(dim=1).sum(), mask
+
+    def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
+        """Eq. (8): the actor ascends the mean over critics (and samples) of CVaR_alpha of
+        Z(s, mu_theta~(s)); -> minus that mean."""
+        action = self.actor(batch.obs)                                           # mu_theta~(s)
+        cvar = cvar_from_quantiles(self.critic(batch.obs, action), self.config.cvar_alpha)
+        return -cvar.mean()                                                      # over (M, K)
+
+    def update(self, batch: ReplaySamples) -> Dict[str, float]:
+        """One step of Algorithm 1's learning: the critics, then the actor, each followed by
+        its soft target update."""
+        c = self.config
+        critic_loss, mask = self.critic_loss(batch)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         if gradients_finite(critic_loss, self.critic_parameters):
@@ -79,10 +93,7 @@ class UA2MDC(OffPolicyAgent):
         else:
             self.skipped_updates += 1
 
-        # ---- actor: ascend the mean over critics of CVaR_alpha, eq. (8) --------------------
-        action = self.actor(batch.obs)                                           # mu_theta~(s)
-        cvar = cvar_from_quantiles(self.critic(batch.obs, action), c.cvar_alpha)  # (M, K)
-        actor_loss = -cvar.mean()
+        actor_loss = self.actor_loss(batch)
         self.actor_optimizer.zero_grad(set_to_none=True)
         # gradients for the actor's parameters only: the critic's weight gradients are skipped
         actor_loss.backward(inputs=self.actor_parameters)
@@ -93,7 +104,7 @@ class UA2MDC(OffPolicyAgent):
             self.skipped_updates += 1
         self.num_updates += 1
         return {
-            'losses/critic': critic_loss.item() / m,
+            'losses/critic': critic_loss.item() / c.num_critics,
             'losses/actor': actor_loss.item(),
             'values/cvar': -actor_loss.item(),
             'values/mask_fraction': mask.mean().item(),

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # The main job: set up, then fly the windy lander under ROS 2 with the shipped policy.
 # sim_bridge (real time, 50 Hz), policy_node and monitor run as separate processes, started from
 # where `ros2 run ua2mdc_ros <exe>` finds them. EPISODES (default 5) landings, then a summary.

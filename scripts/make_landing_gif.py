@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """An animated GIF of one extreme-wind landing, with what the policy felt drawn beside it.
 
     python scripts/make_landing_gif.py            # the shipped policy -> results/landing.gif

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Regenerate results/README.md's tables and plots from the committed logs of
 results/runs/<name>/ (episodes.csv, config.json, evaluation.json and, for UA2-MDC,
 evaluation_actor.json: see scripts/run_experiments.py) and results/ros_training/train_ros.log.

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # Sourced by demo.sh and train_ros.sh: set up, enter the venv and the colcon install, pick a
 # private ROS domain, and find the executables where `ros2 run ua2mdc_ros <exe>` looks.
 bash scripts/setup.sh

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Run the experiments of results/ (training, then evaluation), a few at a time, resumably.
 
     python scripts/run_experiments.py                 # everything not yet done, 2 at a time

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A public peer on this package's environment: Stable-Baselines3 TD3 with our TD3's settings.
 
     python scripts/sb3_peer.py --seed 0       # 1000 episodes, then 500 + 500 evaluation episodes

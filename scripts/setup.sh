@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # Set up everything from the repository: a venv in .venv, the pinned packages, a colcon build.
 # Idempotent: a second run reuses the venv and rebuilds the package.
 set -euo pipefail

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # The test command: set up, then run the whole suite (unit and ROS integration tests).
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -1,4 +1,6 @@
 #!/usr/bin/env bash
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 # Train through ROS 2: sim_bridge (lock-step) + policy_node (explore) + trainer_node, as separate
 # processes, from scratch. EPISODES (default 600) episodes; the monitor prints each outcome, the
 # trainer its success and crash rate on /diagnostics and /ua2mdc/training. Checkpoints go to

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Simulator side: the windy Lunar Lander (gymnasium) and its condition schedule."""
 
 from sim_bridge.windy_lander import (ENV_ID, ConditionSchedule, WindConditions,

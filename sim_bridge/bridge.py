@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbacks.
 
 `VehicleBridge.step(command)` advances a simulated vehicle (the windy lander, or the point

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A second vehicle: a point mass under gravity that must come to rest at a goal.
 
 Not a lander: 5 observations, 2 actions with bounds other than [-1, 1], an episode of at most

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The in-process episode loop: an agent flies one episode of a gymnasium env.
 
 The agent is driven through its push interface (act / store / train_step), exactly as the ROS

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Gymnasium's continuous Lunar Lander with the paper's variable wind (Table I).
 
 Per episode, wind power W and turbulence power T come from a condition schedule:

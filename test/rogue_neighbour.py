@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A hostile or clumsy participant on the same ROS domain (run by test_ros_nodes.py).
 
 Publishes at the lander and the learner, for `seconds`: forged, unsigned, wrongly signed,

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """UA2-MDC, TD3 and DDPG behaviour: masks, UCB choice, noise, parameter counts, checkpoints."""
 
 import numpy as np
@@ -60,13 +62,7 @@ def test_masked_sample_gives_zero_gradient_to_its_critic():
         rewards[3] = reward3
         fresh = small_ua2mdc()
         fresh.critic.load_state_dict(agent.critic.state_dict())
-        b = batch._replace(reward=rewards)
-        from policies.losses import quantile_huber_loss
-        with torch.no_grad():
-            target = b.reward.view(1, -1, 1) + 0.99 * fresh.critic_target(
-                b.next_obs, fresh.actor_target(b.next_obs))
-        q = fresh.critic(b.obs, b.action)
-        loss = (b.mask.t() * quantile_huber_loss(q, target, fresh.tau_hat)).mean(1).sum()
+        loss, _ = fresh.critic_loss(batch._replace(reward=rewards))   # eq. (6), the real one
         loss.backward()
         return [p.grad[0].clone() for p in fresh.critic.parameters()]
     g1, g2 = critic0_grad(0.0), critic0_grad(1000.0)
@@ -126,19 +122,30 @@ def test_act_returns_action_in_bounds_and_finite_diagnostics():
 
 
 def test_truncation_bootstraps_and_termination_does_not():
-    """Target for a terminated transition is the reward alone (TD3 with gamma=1 check)."""
+    """A truncated transition (a time limit) keeps the bootstrap term gamma Q'(s', mu'(s'));
+    a terminated one's target is the reward alone. Both built through store() and sample()."""
     seed_everything(0)
     agent = make_agent('td3', 8, LOW, HIGH, default_config(
-        'td3', hidden_sizes=(16,), batch_size=2, buffer_size=10, learning_starts=1))
-    batch = random_batch(k=2, num_masks=0)
+        'td3', hidden_sizes=(16,), batch_size=1, buffer_size=1, learning_starts=1,
+        target_policy_noise=0.0, target_noise_clip=0.0))
+    rng = np.random.default_rng(0)
+    obs, next_obs = rng.normal(size=(2, 8)).astype(np.float32)
+    agent.store(Transition(obs, [0.5, -0.5], 1.5, next_obs, terminated=False, truncated=True))
+    truncated = agent.buffer.sample(1)
+    assert truncated.terminated.tolist() == [0.0]
+    # a one-slot memory: this transition replaces the truncated one
+    agent.store(Transition(obs, [0.5, -0.5], 1.5, next_obs, terminated=True, truncated=False))
+    terminated = agent.buffer.sample(1)
+    assert terminated.terminated.tolist() == [1.0]
     with torch.no_grad():
-        next_q = agent.critic_target(batch.next_obs, agent.actor_target(batch.next_obs))
-    assert next_q.abs().sum() > 0
-    # reach into the target computation by comparing losses with terminated on vs off
-    term = batch._replace(terminated=torch.ones(2))
-    q = agent.critic(batch.obs, batch.action).detach()
-    expected_term = ((q - batch.reward.view(1, 2, 1)) ** 2).mean(dim=(1, 2)).sum().item() / 2
-    assert agent.update(term)['losses/critic'] == pytest.approx(expected_term, rel=1e-5)
+        s, a, s2 = (torch.from_numpy(x).view(1, -1) for x in
+                    (obs, np.array([0.5, -0.5], np.float32), next_obs))
+        q = agent.critic(s, a)[:, 0, 0]                                    # (2 critics,)
+        next_q = agent.critic_target(s2, agent.actor_target(s2))[:, 0, 0].min()
+        for batch, target in ((truncated, 1.5 + 0.99 * next_q), (terminated, 1.5)):
+            loss, _ = agent.critic_loss(batch)
+            assert next_q.abs() > 0
+            assert float(loss) == pytest.approx(float(((q - target) ** 2).sum()), rel=1e-5)
 
 
 def test_store_rejects_bad_transitions_and_keeps_buffer():

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Linters, as ROS 2 Python packages run them: flake8 at 99 columns, and well-formed XML."""
 
 import subprocess
@@ -35,3 +37,20 @@ def test_policies_never_import_rclpy():
     result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                             text=True)
     assert result.returncode == 0, result.stderr
+
+
+def test_every_source_file_carries_the_license_of_package_xml():
+    """A copyright / license check of our own (ament_copyright is not on the registry): each
+    Python and shell file names its license by SPDX identifier in its first lines, and it is
+    the one package.xml declares and LICENSE holds."""
+    declared = ElementTree.parse(ROOT / 'package.xml').getroot().find('license').text
+    assert declared == 'Apache-2.0'
+    assert 'Apache License' in (ROOT / 'LICENSE').read_text()[:200]
+    folders = ('policies', 'sim_bridge', 'ua2mdc_ros', 'test', 'bench', 'scripts', 'launch',
+               'examples')
+    files = [p for folder in folders for p in (ROOT / folder).rglob('*')
+             if p.suffix in ('.py', '.sh') and p.is_file()] + [ROOT / 'setup.py']
+    missing = [str(p.relative_to(ROOT)) for p in files
+               if f'SPDX-License-Identifier: {declared}' not in
+               '\n'.join(p.read_text().splitlines()[:4])]
+    assert len(files) > 50 and not missing, missing

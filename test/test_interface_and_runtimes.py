@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The vehicle interface and the nodes' ROS-free logic (bridge, policy, trainer runtimes)."""
 
 import numpy as np

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The operator's and researcher's views: landing lines, TensorBoard rows, the run plot."""
 
 import csv

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Quantile Huber loss and CVaR against independent references: scalar loops of eq. (2)-(5)
 and a brute-force integral of the quantile function."""
 

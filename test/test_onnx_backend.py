@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The decision exported as one ONNX graph, run by onnxruntime, against the torch backend.
 
 The referee is the same decision evaluated in float64. Float32 implementations round

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Integration: the installed executables as separate processes on an isolated ROS domain.
 
 Needs rclpy and a colcon build of this package (scripts/test.sh does both). Without them the

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Short end-to-end training runs through the train and evaluate commands."""
 
 import csv

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The windy Lunar Lander: Table I schedule, seeding, outcomes, gymnasium compliance."""
 
 import gymnasium as gym

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """`evaluate`: fly a checkpoint through variable and extreme wind; print a Table III/IV table.
 
     evaluate runs/ua2mdc_seed0/final.pt                  # 500 variable + 500 extreme episodes

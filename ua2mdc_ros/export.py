@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """`export`: write a checkpoint's whole decision as one ONNX graph (policies.export).
 
     export models/ua2mdc_lander.pt policy.onnx

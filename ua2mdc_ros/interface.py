@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The vehicle interface, ROS-free: how flat float vectors describe themselves.
 
 Every Float32MultiArray of this package follows one convention: each entry of layout.dim names

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The operator's log of landings, ROS-free: what `monitor` prints live and what
 `ua2mdc_ros.recording` prints again from a flight recording.
 

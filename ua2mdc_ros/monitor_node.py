@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """monitor: an operator's view. Each landing's outcome with the uncertainty the policy felt
 during it, and a summary after `episodes` landings (0: run until Ctrl-C).
 

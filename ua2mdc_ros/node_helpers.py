@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS,
 callbacks that nothing can kill, and main()."""
 

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The decision without PyTorch: an exported ONNX graph run by onnxruntime (torch-free).
 
 `OnnxPolicy` offers what the policy node asks of an agent (act, check_obs, sizes, bounds,

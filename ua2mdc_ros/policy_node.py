@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
 
 Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health.
 
 Torch is imported only by the torch backend's functions, so a policy node with the onnx

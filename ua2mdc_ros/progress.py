@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """A dependency-free progress line for long runs: episodes done, rates, speed, time left."""
 
 import sys

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Flight recordings: MCAP files with ROS 2 message schemas, as rosbag2 writes them.
 
 Foxglove opens them, and so do `ros2 bag info` and `ros2 bag play` (rosbag2 reads MCAP):

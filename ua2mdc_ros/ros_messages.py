@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """std_msgs conversions for the vehicle interface (see ua2mdc_ros.interface)."""
 
 from typing import Tuple

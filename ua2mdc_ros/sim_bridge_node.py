@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
 
 Publishes (relative to the vehicle namespace, default /lander): observation, transition (with

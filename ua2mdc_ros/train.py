@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """`train`: train UA2-MDC, TD3 or DDPG on the windy Lunar Lander, in-process.
 
     train --algorithm ua2mdc --seed 0 --episodes 1000 --output-dir runs/ua2mdc_seed0

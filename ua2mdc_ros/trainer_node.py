@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """trainer_node: learns from the transitions of one or several vehicles, ships weights.
 
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
@@ -178,6 +180,7 @@ class TrainerNode(Node):
         self.last_checkpoint = self.runtime.agent.num_updates
         self.reported = {}          # vehicle -> (handled count, time) last sent on learned
         self.learner_errors = 0
+        self.last_learner_error = None   # (time, text): diagnostics ERROR for 10 s after it
         self.publish_weights()
         self.stop_learning = threading.Event()
         self.checkpoint_due = threading.Event()
@@ -202,6 +205,7 @@ class TrainerNode(Node):
                     self.checkpoint()
             except Exception as error:  # noqa: B902 -- the learner must not die silently
                 self.learner_errors += 1
+                self.last_learner_error = (time.monotonic(), f'{type(error).__name__}: {error}')
                 self.get_logger().error(f'update failed ({self.learner_errors} so far), going '
                                         f'on: {type(error).__name__}: {error}',
                                         throttle_duration_sec=5.0)
@@ -285,7 +289,10 @@ class TrainerNode(Node):
         stats = self.runtime.stats()
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [float(v)]) for k, v in stats.items())))
-        level, message = self.guard.worst(*self.runtime.health(), time.monotonic())
+        now = time.monotonic()
+        level, message = self.guard.worst(*self.runtime.health(), now)
+        if self.last_learner_error is not None and now - self.last_learner_error[0] <= 10.0:
+            level, message = 'ERROR', f'update failed: {self.last_learner_error[1][:200]}'
         overall = {k: float(v) for k, v in stats.items() if not k.startswith('/')}
         statuses = [('ua2mdc: trainer_node', level, message,
                      {**overall, 'callback_errors': self.guard.total,

@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """The trainer node's logic, ROS-free: take every vehicle's transitions, owe updates, ship
 weights, resume.
 

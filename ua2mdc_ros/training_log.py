@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Per-episode training scalars, ROS-free: the rates over recent episodes and TensorBoard.
 
 `train` writes these scalars to episodes.csv and, with --tensorboard DIR, to TensorBoard event

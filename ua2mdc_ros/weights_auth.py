@@ -1,3 +1,5 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
 """Signed weights: only a trainer holding the shared key can change what a policy flies.
 
 A weights message (std_msgs/UInt8MultiArray) has three segments:

@@ -19,10 +19,8 @@
   ros__parameters:
     checkpoint: ""            # "": the shipped pretrained policy
     mode: deploy              # deploy | explore
-    alpha: 0.25
-    ucb_lambda: 1.0
-    deploy_lambda: 0.0
-    num_candidates: 5
+    # alpha, ucb_lambda, deploy_lambda, num_candidates: the checkpoint's (what it was trained
+    # with) unless set here or with -p; all four change at run time (ros2 param set)
     epistemic_warn_threshold: 50.0
     max_observation_abs: 10000.0
     weights_key_file: ""      # "": $ROS_HOME/ua2mdc/weights.key (created on first use)

@@ -704,3 +704,36 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     assert values.size >= 100 and np.all(np.abs(values) <= 2.0)
     for sub in (s1, s2):
         node.destroy_subscription(sub)
+
+
+def test_a_policy_flies_its_checkpoints_alpha_unless_the_operator_sets_one(processes,
+                                                                           ros_domain):
+    """policy_node's decision settings default to the checkpoint's, as evaluate's do."""
+    from policies import make_agent, save_checkpoint
+    from policies.config import UA2MDCConfig
+    node = ros_domain
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1],
+                       UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, cvar_alpha=0.5,
+                                    num_candidates=3))
+    path = processes.tmp_path / 'alpha_half.pt'
+    save_checkpoint(path, agent, {'weights_version': 1})
+    observation = to_float32_multiarray(*encode_segments([('observation', np.zeros(8))]))
+    publisher = node.create_publisher(Float32MultiArray, '/lander/observation',
+                                      QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    alphas = {}
+    for name, extra in (('checkpoint', ()), ('operator', ('-p', 'alpha:=0.1'))):
+        received, sub = collect(node, '/lander/uncertainty', Float32MultiArray)
+        policy = processes.start('policy_node', '-p', f'checkpoint:={path}', *extra,
+                                 name=f'policy_{name}')
+
+        def answered():
+            publisher.publish(observation)
+            return bool(received)
+        assert spin_until(node, answered, 60), processes.log(f'policy_{name}')
+        values = decode_segments(*from_multiarray(received[-1]), UNCERTAINTY_LABELS)
+        alphas[name] = float(values['alpha'][0])
+        policy.send_signal(2)
+        policy.wait(10)
+        node.destroy_subscription(sub)
+    node.destroy_publisher(publisher)
+    assert alphas == {'checkpoint': 0.5, 'operator': pytest.approx(0.1)}

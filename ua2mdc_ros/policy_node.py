@@ -24,7 +24,8 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceErr
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, CallbackGuard,
                                      declare, diagnostic_array, run_node)
 from ua2mdc_ros.policy_runtime import (BACKENDS, MODES, DecisionSettings, LatencyWindow,
-                                       PolicyRuntime, load_policy)
+                                       PolicyRuntime, checkpoint_decision_settings,
+                                       load_policy)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -52,17 +53,6 @@ class PolicyNode(Node):
         action_high = declare(self, 'action_high', [1.0, 1.0], 'command upper bounds',
                               read_only=True)
         seed = declare(self, 'seed', 0, 'seed of the parameter noise', read_only=True)
-        settings = DecisionSettings(
-            alpha=declare(self, 'alpha', 0.25, 'CVaR level of the decisions', 0.001, 1.0),
-            ucb_lambda=declare(self, 'ucb_lambda', 1.0, 'UCB lambda in explore mode',
-                               -10.0, 10.0),
-            deploy_lambda=declare(self, 'deploy_lambda', 0.0,
-                                  'lambda in deploy mode (< 0 penalises disagreement)',
-                                  -10.0, 10.0),
-            num_candidates=declare(self, 'num_candidates', 5, 'candidate actions per decision',
-                                   1, 256),
-            mode=declare(self, 'mode', 'deploy', 'explore (training) or deploy', choices=MODES),
-        )
         warn = declare(self, 'epistemic_warn_threshold', 50.0,
                        'diagnostics WARN above this epistemic spread', 0.0, 1e9,
                        read_only=True)
@@ -89,6 +79,23 @@ class PolicyNode(Node):
         key, key_path, _ = load_or_create_key(key_file or None)
         agent, version, source, untrained = load_policy(checkpoint, algorithm, obs_dim,
                                                         action_low, action_high, seed, backend)
+        # the decision settings default to the checkpoint's (what it was trained and is
+        # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
+        trained = checkpoint_decision_settings(agent)
+        settings = DecisionSettings(
+            alpha=declare(self, 'alpha', trained.alpha, "CVaR level of the decisions (default: "
+                          "the checkpoint's)", 0.001, 1.0),
+            ucb_lambda=declare(self, 'ucb_lambda', trained.ucb_lambda,
+                               "UCB lambda in explore mode (default: the checkpoint's)",
+                               -10.0, 10.0),
+            deploy_lambda=declare(self, 'deploy_lambda', trained.deploy_lambda,
+                                  'lambda in deploy mode, < 0 penalises disagreement (default: '
+                                  "the checkpoint's)", -10.0, 10.0),
+            num_candidates=declare(self, 'num_candidates', trained.num_candidates,
+                                   "candidate actions per decision (default: the checkpoint's)",
+                                   1, 256),
+            mode=declare(self, 'mode', 'deploy', 'explore (training) or deploy', choices=MODES),
+        )
         self.runtime = PolicyRuntime(agent, version, settings, warn, key=key,
                                      fallback_command=fallback_command or None,
                                      max_observation_abs=max_observation_abs,

@@ -16,7 +16,7 @@ from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
 
-from policies.config import default_config
+from policies.config import UA2MDCConfig, default_config
 from policies.diagnostics import DecisionDiagnostics
 from ua2mdc_ros.weights_auth import WeightsVersion, verify_weights
 
@@ -46,10 +46,10 @@ def shipped_model_path(name: str = DEFAULT_MODEL_NAME) -> Optional[Path]:
 class DecisionSettings:
     """What `ros2 param set` may change while the node runs."""
 
-    alpha: float = 0.25
-    ucb_lambda: float = 1.0
-    deploy_lambda: float = 0.0
-    num_candidates: int = 5
+    alpha: float = UA2MDCConfig.cvar_alpha          # the defaults are Table II's, written once
+    ucb_lambda: float = UA2MDCConfig.ucb_lambda
+    deploy_lambda: float = UA2MDCConfig.deploy_lambda
+    num_candidates: int = UA2MDCConfig.num_candidates
     mode: str = 'deploy'
 
     def validate(self) -> None:
@@ -69,6 +69,21 @@ class DecisionSettings:
     @property
     def lambda_in_force(self) -> float:
         return self.ucb_lambda if self.explore else self.deploy_lambda
+
+
+def checkpoint_decision_settings(agent) -> DecisionSettings:
+    """The decision settings a policy was trained with (UA2-MDC's config; a dict for the onnx
+    backend), defaulting to DecisionSettings' own for what it does not set (TD3 / DDPG)."""
+    config = getattr(agent, 'config', None)
+    if config is not None and not isinstance(config, dict):
+        config = dataclasses.asdict(config)
+    config = config or {}
+    defaults = DecisionSettings()
+    return DecisionSettings(
+        alpha=float(config.get('cvar_alpha', defaults.alpha)),
+        ucb_lambda=float(config.get('ucb_lambda', defaults.ucb_lambda)),
+        deploy_lambda=float(config.get('deploy_lambda', defaults.deploy_lambda)),
+        num_candidates=int(config.get('num_candidates', defaults.num_candidates)))
 
 
 class LoadedPolicy(NamedTuple):

@@ -18,12 +18,12 @@ class UA2MDCConfig:
 
     buffer_size: int = 1_000_000        # memory size T
     gamma: float = 0.99                 # discount factor
-    hidden_sizes: Tuple[int, ...] = (256, 256)  # 2 hidden layers of 256 (actor and critics)
-    num_quantiles: int = 16             # N
-    batch_size: int = 128               # K
-    actor_lr: float = 5e-4              # beta_1
-    critic_lr: float = 5e-4             # beta_2
-    num_critics: int = 5                # M
+    hidden_sizes: Tuple[int, ...] = (256, 256)  # hidden layer widths, actor and critics
+    num_quantiles: int = 16             # N, quantiles per critic
+    batch_size: int = 128               # K, samples per minibatch
+    actor_lr: float = 5e-4              # beta_1, the actor's Adam learning rate
+    critic_lr: float = 5e-4             # beta_2, the critics' Adam learning rate
+    num_critics: int = 5                # M, distributional critics in the ensemble
     num_candidates: int = 5             # candidates per decision; the paper uses M
     ucb_lambda: float = 1.0             # lambda of eq. (9) while exploring (training)
     deploy_lambda: float = 0.0          # lambda when deployed: 0 = pure CVaR, < 0 = pessimistic
@@ -32,7 +32,7 @@ class UA2MDCConfig:
     kappa: float = 1.0                  # quantile Huber threshold (QR-DQN's choice)
     tau: float = 0.005                  # soft target update rate: not in the paper
     noise_sigma0: float = 0.5           # NoisyNet factorised sigma_0 (Fortunato et al.)
-    learning_starts: int = 128          # updates begin once the buffer holds one batch
+    learning_starts: int = 128          # transitions stored before updates begin
 
     def __post_init__(self):
         _check_common(self)
@@ -55,9 +55,9 @@ class TD3Config:
     actor_lr: float = 5e-4
     critic_lr: float = 5e-4
     num_critics: int = 2                # twin critics; min over them in the target
-    policy_delay: int = 2               # actor and targets updated every 2 critic updates
+    policy_delay: int = 2               # critic updates per actor and target update
     target_policy_noise: float = 0.2    # target policy smoothing noise std (unit actions)
-    target_noise_clip: float = 0.5
+    target_noise_clip: float = 0.5      # that noise clipped to +- this (unit actions)
     exploration_noise: float = 0.1      # Gaussian action noise std (unit actions)
     tau: float = 0.005
     learning_starts: int = 128          # uniform random actions before this many steps
@@ -89,6 +89,20 @@ def default_config(algorithm: str, **overrides) -> AgentConfig:
     if algorithm == 'ddpg':
         return ddpg_config(**overrides)
     raise ValueError(f"unknown algorithm {algorithm!r}: choose 'ua2mdc', 'td3' or 'ddpg'")
+
+
+def field_meanings() -> dict:
+    """{hyperparameter: its meaning}, read from the comments beside the fields above (the one
+    place they are written), UA2-MDC's first; for `train --help`."""
+    import inspect
+    import re
+    meanings = {}
+    for cls in (UA2MDCConfig, TD3Config):
+        for line in inspect.getsource(cls).splitlines():
+            match = re.match(r'\s+(\w+): [^#]*#\s*(.+)$', line)
+            if match and match[1] not in meanings:
+                meanings[match[1]] = match[2].strip()
+    return meanings
 
 
 def config_to_dict(config: AgentConfig) -> dict:

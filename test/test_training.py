@@ -167,3 +167,15 @@ def test_a_fresh_run_never_overwrites_a_trained_one(tmp_path):
         train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
     train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out),
                 '--overwrite', *SMALL])
+
+
+def test_train_help_gives_every_hyperparameter_its_meaning_and_defaults():
+    from ua2mdc_ros.train import build_parser, hyperparameter_fields
+    helps = {a.dest: a.help for a in build_parser()._actions}
+    for name in hyperparameter_fields():
+        text = helps[name]
+        meaning = text.split(' (default: ')[0]
+        assert meaning and meaning != name, name            # a comment in policies/config.py
+        assert '(default: ' in text and ('ua2mdc' in text or 'td3' in text), name
+    assert helps['cvar_alpha'].startswith('CVaR level alpha (default: ua2mdc 0.25)')
+    assert 'td3 2, ddpg 1' in helps['num_critics']

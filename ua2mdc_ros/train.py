@@ -27,7 +27,7 @@ import torch
 
 from policies.checkpoint import (load_resume_state, make_agent, save_checkpoint,
                                  save_resume_state)
-from policies.config import TD3Config, UA2MDCConfig, default_config
+from policies.config import TD3Config, UA2MDCConfig, default_config, field_meanings
 from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
@@ -75,13 +75,19 @@ def build_parser() -> argparse.ArgumentParser:
                         help='also log the per-episode scalars to TensorBoard event files')
     group = parser.add_argument_group(
         'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
+    meanings = field_meanings()
+    defaults = {algorithm: dataclasses.asdict(default_config(algorithm))
+                for algorithm in ('ua2mdc', 'td3', 'ddpg')}
     for name, field in hyperparameter_fields().items():
         flag = '--' + name.replace('_', '-')
+        shown = ', '.join(f'{algorithm} {values[name]}' for algorithm, values in defaults.items()
+                          if name in values)
+        text = f"{meanings.get(name, name)} (default: {shown})".replace('%', '%%')
         if name == 'hidden_sizes':
-            group.add_argument(flag, type=int, nargs='+', default=None)
+            group.add_argument(flag, type=int, nargs='+', default=None, help=text)
         else:
             group.add_argument(flag, type=field.type if field.type in (int, float) else float,
-                               default=None)
+                               default=None, help=text)
     return parser
 
 

@@ -54,3 +54,17 @@ def test_every_source_file_carries_the_license_of_package_xml():
                if f'SPDX-License-Identifier: {declared}' not in
                '\n'.join(p.read_text().splitlines()[:4])]
     assert len(files) > 50 and not missing, missing
+
+
+def test_the_architecture_note_names_only_what_exists():
+    """docs/ARCHITECTURE.md says where each equation lives: each `file.py`: `name` it names
+    must be there, so the note cannot drift from the code unnoticed."""
+    import re
+    text = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
+    pairs = re.findall(r'`([\w/]+\.py)`: ((?:`[\w.]+`(?:, )?)+)', text)
+    assert len(pairs) >= 8
+    for path, names in pairs:
+        source = (ROOT / path).read_text()
+        for name in re.findall(r'`([\w.]+)`', names):
+            assert re.search(rf'(def|class) {name.split(".")[-1]}\b|^{name} = ', source,
+                             re.MULTILINE), (path, name)

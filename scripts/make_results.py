@@ -136,6 +136,16 @@ def rolling(values: np.ndarray, window: int = 100) -> np.ndarray:
     return (sums[ends] - sums[starts]) / (ends - starts)
 
 
+def style_rate_axes(axes, titles) -> None:
+    """Axes of rates over training episodes: titles, [0, 1], grid, legend."""
+    for ax, title in zip(axes, titles):
+        ax.set_title(title, fontsize=9)
+        ax.set_ylim(0, 1)
+        ax.set_xlabel('training episode')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+
+
 # one line of the monitor's log per landing (ua2mdc_ros/monitor_node.py)
 LANDING = re.compile(
     r'landing (?P<episode>\d+): (?P<outcome>[A-Z_]+)(?P<success> \(success\))?, return '
@@ -175,12 +185,8 @@ def ros_training_section(rows, in_process, path: Path) -> list:
         success = np.array([int(r['success']) for r in run], dtype=float)
         axes[0].plot(episodes, rolling(crashed), label=label)
         axes[1].plot(episodes, rolling(success), label=label)
-    for ax, title in zip(axes, ('Collision rate', 'Success rate')):
-        ax.set_title(f'UA2-MDC {title.lower()}, last 100 episodes')
-        ax.set_ylim(0, 1)
-        ax.set_xlabel('training episode')
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    style_rate_axes(axes, [f'UA2-MDC {title}, last 100 episodes'
+                           for title in ('collision rate', 'success rate')])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     lines = ['### Training through ROS (UA2-MDC, `scripts/train_ros.sh`)', '',
@@ -233,13 +239,8 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
                             label=f'{label} ({len(stack)} seeds)')
             ax.fill_between(episodes, stack.min(axis=0), stack.max(axis=0),
                             color=line.get_color(), alpha=0.2)
-    for ax, title in zip(axes, ('Crash rate', 'Success rate')):
-        ax.set_title(f'{title}, last 100 training episodes (mean, band: min-max over seeds)',
-                     fontsize=9)
-        ax.set_ylim(0, 1)
-        ax.set_xlabel('training episode')
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    style_rate_axes(axes, [f'{title}, last 100 training episodes (mean, band: min-max over '
+                           'seeds)' for title in ('Crash rate', 'Success rate')])
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

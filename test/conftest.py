@@ -10,3 +10,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 os.environ.setdefault('SDL_VIDEODRIVER', 'dummy')
 torch.set_num_threads(1)
+
+
+def load_script(name: str):
+    """A script of scripts/ as a module (they are not a package), for the tests of it."""
+    import importlib.util
+    path = Path(__file__).resolve().parents[1] / 'scripts' / f'{name}.py'
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -3,23 +3,17 @@
 """The operator's and researcher's views: landing lines, TensorBoard rows, the run plot."""
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import load_script
+
 from ua2mdc_ros.landing_log import LandingLog
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / 'scripts' / f'{name}.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_landing_line_means_the_decisions_of_its_episode_only():

@@ -3,16 +3,15 @@
 """scripts/make_results.py: intervals against published values, pooling over seeds."""
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+from conftest import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
-spec = importlib.util.spec_from_file_location('make_results', ROOT / 'scripts' / 'make_results.py')
-make_results = importlib.util.module_from_spec(spec)
-spec.loader.exec_module(make_results)
+make_results = load_script('make_results')
 
 
 @pytest.mark.parametrize('count, n, low, high', [
@@ -62,10 +61,7 @@ def test_rates_pool_every_episode_of_every_finished_seed(tmp_path):
 
 def test_the_landing_gif_shows_the_first_extreme_evaluation_episode(tmp_path):
     from PIL import Image
-    spec = importlib.util.spec_from_file_location('make_landing_gif',
-                                                  ROOT / 'scripts' / 'make_landing_gif.py')
-    gif = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(gif)
+    gif = load_script('make_landing_gif')
     frames, terms, _ = gif.fly(ROOT / 'models' / 'ua2mdc_lander.pt', max_steps=6)
     again = gif.fly(ROOT / 'models' / 'ua2mdc_lander.pt', max_steps=6)[1]
     assert terms == again                  # the same seeded episode every time

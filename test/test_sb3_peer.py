@@ -3,20 +3,14 @@
 """scripts/sb3_peer.py: the public peer writes what our runs write, through evaluate's code."""
 
 import csv
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
 
+from conftest import load_script
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / 'scripts' / f'{name}.py')
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_the_peer_logs_and_evaluates_as_our_runs_do(tmp_path):

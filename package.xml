@@ -19,7 +19,10 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-pytorch-pip</exec_depend>
+  <!-- rosdistro keys: python3-torch is the distribution's CPU build (apt on Ubuntu 24.04);
+       python3-pytorch-pip would pip-install a multi-GB CUDA build. gymnasium has a pip key
+       only, and Box2D none: `pip install "gymnasium[box2d]"` (requirements.txt pins both). -->
+  <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-gymnasium-pip</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -19,7 +19,8 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/models', glob('models/*.pt') + glob('models/*.onnx')),
     ],
-    install_requires=['setuptools', 'numpy', 'torch==2.13.0', 'gymnasium[box2d]'],
+    # no exact pins here: a ROS user's environment provides these; requirements.txt pins them
+    install_requires=['setuptools', 'numpy', 'torch', 'gymnasium[box2d]'],
     zip_safe=True,
     maintainer='ua2mdc_ros maintainers',
     maintainer_email='maintainers@ua2mdc-ros.org',

@@ -61,10 +61,12 @@ class OffPolicyAgent:
     """Replay memory, action scaling, input checks and (de)serialisation for all algorithms."""
 
     algorithm: str = ''
-    num_masks: int = 0
 
     def __init__(self, config, obs_dim: int, action_low: Sequence[float],
-                 action_high: Sequence[float], seed: int = 0):
+                 action_high: Sequence[float], seed: int = 0, num_masks: int = 0,
+                 mask_probability: float = 1.0):
+        """num_masks Bernoulli(mask_probability) bits are stored with each transition (an
+        ensemble's bootstrap masks; none by default)."""
         if obs_dim < 1:
             raise ValueError(f'obs_dim must be >= 1, got {obs_dim}')
         self.config = config
@@ -73,9 +75,9 @@ class OffPolicyAgent:
         self.action_dim = int(self.scaler.low.numel())
         self.action_low = [float(v) for v in self.scaler.low]
         self.action_high = [float(v) for v in self.scaler.high]
-        self.buffer = ReplayBuffer(
-            config.buffer_size, self.obs_dim, self.action_dim, self.num_masks,
-            getattr(config, 'mask_probability', 1.0), rng_for(seed, 'replay'))
+        self.num_masks = int(num_masks)
+        self.buffer = ReplayBuffer(config.buffer_size, self.obs_dim, self.action_dim,
+                                   self.num_masks, mask_probability, rng_for(seed, 'replay'))
         self.num_updates = 0
         self.skipped_updates = 0      # updates whose loss or gradient was not finite
 

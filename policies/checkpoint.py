@@ -21,20 +21,18 @@ import torch
 
 from policies.agent import OffPolicyAgent
 from policies.config import AgentConfig, config_from_dict, config_to_dict, default_config
-from policies.td3 import TD3
-from policies.ua2mdc import UA2MDC
+from policies.registry import ALGORITHMS, algorithm_spec
 
 FORMAT_VERSION = 1
-ALGORITHMS = ('ua2mdc', 'td3', 'ddpg')
 
 
 def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
                config: Optional[AgentConfig] = None, seed: int = 0) -> OffPolicyAgent:
-    """Build 'ua2mdc', 'td3' or 'ddpg' for a vehicle with obs_dim observations and bounds."""
+    """Build a registered algorithm's agent for a vehicle with obs_dim observations and
+    bounds."""
     config = default_config(algorithm) if config is None else config
-    if algorithm == 'ua2mdc':
-        return UA2MDC(config, obs_dim, action_low, action_high, seed)
-    agent = TD3(config, obs_dim, action_low, action_high, seed)
+    agent = algorithm_spec(algorithm).agent_class()(config, obs_dim, action_low, action_high,
+                                                    seed)
     if agent.algorithm != algorithm:
         raise ValueError(f'a {algorithm} agent needs its own configuration, got one for '
                          f'{agent.algorithm}')

@@ -81,14 +81,9 @@ AgentConfig = Union[UA2MDCConfig, TD3Config]
 
 
 def default_config(algorithm: str, **overrides) -> AgentConfig:
-    """The default configuration of 'ua2mdc', 'td3' or 'ddpg', with field overrides."""
-    if algorithm == 'ua2mdc':
-        return UA2MDCConfig(**overrides)
-    if algorithm == 'td3':
-        return TD3Config(**overrides)
-    if algorithm == 'ddpg':
-        return ddpg_config(**overrides)
-    raise ValueError(f"unknown algorithm {algorithm!r}: choose 'ua2mdc', 'td3' or 'ddpg'")
+    """The default configuration of a registered algorithm, with field overrides."""
+    from policies.registry import algorithm_spec   # the registry imports this module
+    return algorithm_spec(algorithm).default_config(**overrides)
 
 
 def field_meanings() -> dict:
@@ -119,7 +114,8 @@ LIMITS = {'hidden_size': 4096, 'hidden_layers': 8, 'ensemble': 64, 'num_quantile
 
 def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
     """The configuration saved in a checkpoint, type- and range-checked (ValueError)."""
-    cls = UA2MDCConfig if algorithm == 'ua2mdc' else TD3Config
+    from policies.registry import algorithm_spec
+    cls = algorithm_spec(algorithm).config_class
     if not isinstance(values, dict):
         raise ValueError(f'config must be a mapping, got {type(values).__name__}')
     fields = {f.name: f for f in dataclasses.fields(cls)}

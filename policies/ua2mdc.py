@@ -31,8 +31,9 @@ class UA2MDC(OffPolicyAgent):
 
     def __init__(self, config: UA2MDCConfig, obs_dim: int, action_low: Sequence[float],
                  action_high: Sequence[float], seed: int = 0):
-        self.num_masks = config.num_critics
-        super().__init__(config, obs_dim, action_low, action_high, seed)
+        # one bootstrap mask per critic (Sec. IV-B), drawn as each transition is stored
+        super().__init__(config, obs_dim, action_low, action_high, seed,
+                         num_masks=config.num_critics, mask_probability=config.mask_probability)
         c = config
         self.actor = NoisyActor(obs_dim, self.action_dim, c.hidden_sizes, c.noise_sigma0)
         self.actor_target = make_target(

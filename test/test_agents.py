@@ -226,3 +226,21 @@ def test_an_update_with_non_finite_loss_is_skipped_and_counted(algorithm):
     assert set(actor_before) == set(agent.actor.state_dict())
     for state in agent.critic_optimizer.state.values():
         assert all(torch.isfinite(t).all() for t in state.values() if torch.is_tensor(t))
+
+
+def test_the_registry_is_the_one_list_of_algorithms():
+    from policies.checkpoint import agent_from_checkpoint, checkpoint_dict
+    from policies.registry import ALGORITHMS, algorithm_spec
+    assert ALGORITHMS == ('ua2mdc', 'td3', 'ddpg')
+    for name in ALGORITHMS:
+        spec = algorithm_spec(name)
+        agent = make_agent(name, 8, LOW, HIGH, spec.default_config(hidden_sizes=(8,)))
+        assert agent.algorithm == name and isinstance(agent.config, spec.config_class)
+        # a checkpoint names its algorithm, and the registry builds it back
+        assert agent_from_checkpoint(checkpoint_dict(agent)).algorithm == name
+    assert make_agent('ddpg', 8, LOW, HIGH).config.num_critics == 1
+    with pytest.raises(ValueError, match='choose one of ua2mdc, td3, ddpg'):
+        algorithm_spec('sac')
+    # the base agent stores no masks unless told: TD3 / DDPG carry none, UA2-MDC one per critic
+    assert make_agent('td3', 8, LOW, HIGH).buffer.mask.shape[1] == 0
+    assert make_agent('ua2mdc', 8, LOW, HIGH).buffer.mask.shape[1] == 5

@@ -19,6 +19,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 
+from policies.registry import ALGORITHMS
 from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
                                   decode_vector, encode_segments, encode_uncertainty)
 from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, CallbackGuard,
@@ -45,7 +46,7 @@ class PolicyNode(Node):
                           choices=BACKENDS, read_only=True)
         algorithm = declare(self, 'algorithm', 'ua2mdc',
                             'algorithm for fresh weights when no checkpoint exists',
-                            choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)
+                            choices=ALGORITHMS, read_only=True)
         obs_dim = declare(self, 'observation_size', 8, 'observation values per message', 1,
                           10_000, read_only=True)
         action_low = declare(self, 'action_low', [-1.0, -1.0], 'command lower bounds',

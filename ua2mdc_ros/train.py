@@ -27,7 +27,8 @@ import torch
 
 from policies.checkpoint import (load_resume_state, make_agent, save_checkpoint,
                                  save_resume_state)
-from policies.config import TD3Config, UA2MDCConfig, default_config, field_meanings
+from policies.config import default_config, field_meanings
+from policies.registry import ALGORITHMS, REGISTRY, algorithm_spec
 from policies.cpu import configure_cpu
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
@@ -45,7 +46,7 @@ LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
 def hyperparameter_fields():
     """Every hyperparameter of any algorithm, as (name, type, help)."""
     fields = {}
-    for cls in (UA2MDCConfig, TD3Config):
+    for cls in dict.fromkeys(spec.config_class for spec in REGISTRY.values()):
         for field in dataclasses.fields(cls):
             fields.setdefault(field.name, field)
     return fields
@@ -54,7 +55,7 @@ def hyperparameter_fields():
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='train', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--algorithm', choices=('ua2mdc', 'td3', 'ddpg'), default='ua2mdc')
+    parser.add_argument('--algorithm', choices=ALGORITHMS, default='ua2mdc')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--episodes', type=int, default=1000)
     parser.add_argument('--output-dir', type=Path, default=None,
@@ -77,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
         'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
     meanings = field_meanings()
     defaults = {algorithm: dataclasses.asdict(default_config(algorithm))
-                for algorithm in ('ua2mdc', 'td3', 'ddpg')}
+                for algorithm in ALGORITHMS}
     for name, field in hyperparameter_fields().items():
         flag = '--' + name.replace('_', '-')
         shown = ', '.join(f'{algorithm} {values[name]}' for algorithm, values in defaults.items()
@@ -97,7 +98,7 @@ def config_from_args(args):
         value = getattr(args, name)
         if value is not None:
             overrides[name] = tuple(value) if name == 'hidden_sizes' else value
-    base = dataclasses.fields(UA2MDCConfig if args.algorithm == 'ua2mdc' else TD3Config)
+    base = dataclasses.fields(algorithm_spec(args.algorithm).config_class)
     valid = {f.name for f in base}
     wrong = sorted(set(overrides) - valid)
     if wrong:

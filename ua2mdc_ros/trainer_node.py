@@ -27,6 +27,7 @@ from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
 
 from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
+from policies.registry import ALGORITHMS
 from policies.cpu import configure_cpu, flush_denormals
 from policies.seeding import seed_everything
 from ua2mdc_ros.interface import (MAX_EVENT_CHARS, UNCERTAINTY_LABELS, InterfaceError,
@@ -52,7 +53,7 @@ class TrainerNode(Node):
     def __init__(self):
         super().__init__('trainer_node')
         algorithm = declare(self, 'algorithm', 'ua2mdc', 'algorithm to train',
-                            choices=('ua2mdc', 'td3', 'ddpg'), read_only=True)
+                            choices=ALGORITHMS, read_only=True)
         vehicles = declare(self, 'vehicle_namespaces', ['/lander'],
                            'namespaces whose transitions are learned from', read_only=True)
         obs_dim = declare(self, 'observation_size', 8, 'observation values', 1, 10_000,

@@ -1,0 +1,48 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""The one list of algorithms: name -> configuration and agent class.
+
+    from policies.registry import ALGORITHMS, algorithm_spec
+    spec = algorithm_spec('td3')
+    agent = spec.agent_class()(spec.default_config(batch_size=64), obs_dim, low, high, seed)
+
+Checkpoints, the command line and the nodes all read it. Importing this module does not import
+torch (the agent classes are imported when asked for), so a node that never trains, such as
+policy_node with the onnx backend, can list the algorithms without PyTorch.
+"""
+
+import importlib
+from typing import Callable, NamedTuple
+
+from policies.config import TD3Config, UA2MDCConfig, ddpg_config
+
+
+class AlgorithmSpec(NamedTuple):
+    name: str
+    description: str
+    config_class: type                 # what its checkpoint's config is read back into
+    default_config: Callable           # (**overrides) -> its configuration
+    agent_path: str                    # 'module:Class' of its agent
+
+    def agent_class(self):
+        module, name = self.agent_path.split(':')
+        return getattr(importlib.import_module(module), name)
+
+
+_SPECS = (
+    AlgorithmSpec('ua2mdc', 'UA2-MDC: noisy actor, M bootstrapped quantile critics (Table II)',
+                  UA2MDCConfig, UA2MDCConfig, 'policies.ua2mdc:UA2MDC'),
+    AlgorithmSpec('td3', 'TD3 (Fujimoto et al., 2018)', TD3Config, TD3Config,
+                  'policies.td3:TD3'),
+    AlgorithmSpec('ddpg', "DDPG (Lillicrap et al., 2015) in TD3's code: one critic, no delay",
+                  TD3Config, ddpg_config, 'policies.td3:TD3'),
+)
+REGISTRY = {spec.name: spec for spec in _SPECS}
+ALGORITHMS = tuple(REGISTRY)
+
+
+def algorithm_spec(name: str) -> AlgorithmSpec:
+    """The registered algorithm called `name` (ValueError naming the choices otherwise)."""
+    if name not in REGISTRY:
+        raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(ALGORITHMS)}')
+    return REGISTRY[name]

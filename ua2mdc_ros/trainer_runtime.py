@@ -37,6 +37,14 @@ class SizeMismatch(ValueError):
         self.first = first
 
 
+def outcome_rates(episodes) -> Dict[str, float]:
+    """Episodes [(outcome, success)] -> their count, success rate and crash rate."""
+    n = len(episodes)
+    return {'episodes_recent': n,
+            'success_rate': sum(s for _, s in episodes) / n if n else 0.0,
+            'crash_rate': sum(o == 'crashed' for o, _ in episodes) / n if n else 0.0}
+
+
 class VehicleStats:
     """What the trainer knows of one vehicle (one namespace), counted from this process's
     start: every transition that arrived is received, then either refused or stored; gaps in
@@ -75,17 +83,10 @@ class VehicleStats:
         done with, learned from or refused (a refused one has nothing left to wait for)."""
         return self.learned + self.refused
 
-    def rates(self) -> Dict[str, float]:
-        n = len(self.recent_episodes)
-        return {'episodes_recent': n,
-                'success_rate': sum(s for _, s in self.recent_episodes) / n if n else 0.0,
-                'crash_rate': sum(o == 'crashed' for o, _ in self.recent_episodes) / n
-                if n else 0.0}
-
     def stats(self) -> Dict[str, float]:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
                 'lost': self.lost, 'learned': self.learned, 'restarts': self.restarts,
-                **self.rates()}
+                **outcome_rates(self.recent_episodes)}
 
     def health(self) -> tuple:
         """-> (level, message): ERROR while its sizes do not match, WARN when transitions were
@@ -123,7 +124,6 @@ class TrainerRuntime:
         # this process's run, for the weights' versions: a restarted trainer is a later run,
         # so its weights are newer than anything the last run sent, whatever the counter
         self.run = time.time_ns()
-        self.rejected = 0           # all vehicles' refusals (and unreadable messages)
         self.alarms_seen = (0, 0.0)
         self.vehicles: Dict[str, VehicleStats] = {v: VehicleStats(v, window) for v in vehicles}
         self.intake = deque()       # (vehicle, Transition), received, not yet stored
@@ -149,7 +149,6 @@ class TrainerRuntime:
             transition = self.check_transition(stats, *decoded[:6])
         except ValueError:
             stats.refused += 1
-            self.rejected += 1
             raise
         stats.size_error = None
         self.intake.append((stats, transition))
@@ -159,7 +158,6 @@ class TrainerRuntime:
         stats = self.vehicle(vehicle)
         stats.received += 1
         stats.refused += 1
-        self.rejected += 1
 
     def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
         """Raise SizeMismatch unless the vehicle's sizes (and bounds, when given) are ours."""
@@ -266,6 +264,11 @@ class TrainerRuntime:
                 stats.learned += 1
 
     @property
+    def rejected(self) -> int:
+        """Transitions refused, all vehicles together."""
+        return sum(v.refused for v in self.vehicles.values())
+
+    @property
     def learned(self) -> int:
         """Transitions stored by this process whose owed updates are all paid."""
         return max(self.stored_here - math.ceil(self.owed), 0)
@@ -291,14 +294,11 @@ class TrainerRuntime:
         times = self.update_times
         rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and \
             times[-1] > times[0] else 0.0
-        n = len(self.recent_episodes)
         overall = {
             'transitions': self.transitions, 'buffer_size': len(self.agent.buffer),
             'updates': self.agent.num_updates, 'updates_owed': self.owed,
             'updates_forgone': self.updates_forgone, 'update_rate_hz': rate,
-            'weights_version': self.weights_version, 'episodes_recent': n,
-            'success_rate': sum(s for _, s in self.recent_episodes) / n if n else 0.0,
-            'crash_rate': sum(o == 'crashed' for o, _ in self.recent_episodes) / n if n else 0.0,
+            'weights_version': self.weights_version, **outcome_rates(self.recent_episodes),
             'rejected_transitions': self.rejected, 'queued_transitions': len(self.intake),
             'lost_transitions': sum(v.lost for v in self.vehicles.values()),
             'updates_skipped': self.agent.skipped_updates,

@@ -671,7 +671,9 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     assert spin_until(node, both_say_so, 60), [getattr(x, 'message', None) for x in levels()]
     trainer, policy = levels()
     assert level_of(trainer) == 2 and 'sends 5 observations' in trainer.message
-    assert {kv.key: kv.value for kv in trainer.values}['stored'] == '0'
+    counts = {kv.key: kv.value for kv in trainer.values}
+    # every transition refused, and every start event that declared the other sizes
+    assert counts['stored'] == '0' and float(counts['events_refused']) >= 1
     assert level_of(policy) == 2 and 'flying untrained weights' in policy.message
     assert processes.log('trainer_node').count('sends 5 observations') == 1
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')

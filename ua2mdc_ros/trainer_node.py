@@ -233,10 +233,12 @@ class TrainerNode(Node):
             event = parse_episode_event(deserialize_message(data, String).data)
             self.runtime.record_episode(vehicle, event)
         except SizeMismatch as error:
+            self.runtime.vehicle(vehicle).events_refused += 1
             if error.first:
                 self.get_logger().error(str(error))
             return
         except ValueError as error:  # InterfaceError is a ValueError
+            self.runtime.vehicle(vehicle).events_refused += 1
             self.get_logger().warn(f'rejected episode event from {vehicle}: {error}',
                                    throttle_duration_sec=2.0)
             return

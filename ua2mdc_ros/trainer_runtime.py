@@ -59,6 +59,7 @@ class VehicleStats:
         self.lost = 0
         self.restarts = 0           # its seq started again: the vehicle restarted
         self.unsequenced = 0        # transitions without seq: losses not countable
+        self.events_refused = 0     # episode events that were malformed or declared other sizes
         self.next_seq: Optional[int] = None
         self.pending = deque()      # global store index of each stored, not yet learned
         self.recent_episodes = deque(maxlen=window)
@@ -86,6 +87,7 @@ class VehicleStats:
     def stats(self) -> Dict[str, float]:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
                 'lost': self.lost, 'learned': self.learned, 'restarts': self.restarts,
+                'events_refused': self.events_refused,
                 **outcome_rates(self.recent_episodes)}
 
     def health(self) -> tuple:

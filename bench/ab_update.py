@@ -14,10 +14,10 @@ tuned, measures the settings; two checkouts both tuned measure the code alone.
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import subprocess
 import sys
-from pathlib import Path
 
 from machine import machine
 

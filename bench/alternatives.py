@@ -24,23 +24,22 @@ policies/, because they lost:
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import sys
 import time
 import warnings
-from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-import numpy as np  # noqa: E402
-import torch  # noqa: E402
-
 import core  # noqa: E402
 from machine import machine  # noqa: E402
+import numpy as np  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.losses import cvar_from_quantiles  # noqa: E402
 from policies.networks import EnsembleCritic, NoisyLinear  # noqa: E402
+import torch  # noqa: E402
 
 
 def alternate(adopted, alternative, rounds: int, reps: int) -> dict:

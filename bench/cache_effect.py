@@ -14,19 +14,18 @@ is the price of a cold cache.
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import sys
 import time
-from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-import torch  # noqa: E402
-
 import core  # noqa: E402
 from machine import machine  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
+import torch  # noqa: E402
 
 
 def main() -> int:

@@ -6,13 +6,12 @@ import os
 import time
 
 import numpy as np
+from policies import make_agent, seed_everything, Transition
+from policies.buffer import ReplayBuffer
+from policies.seeding import rng_for
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
-
-from policies import Transition, make_agent, seed_everything
-from policies.buffer import ReplayBuffer
-from policies.seeding import rng_for
 
 
 def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0):

@@ -12,10 +12,10 @@ times updates in alternating fresh interpreters with `torch.set_flush_denormal` 
 
 import argparse
 import json
+from pathlib import Path
 import statistics
 import subprocess
 import sys
-from pathlib import Path
 
 from machine import machine
 

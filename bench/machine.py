@@ -3,10 +3,10 @@
 """The machine a benchmark ran on, recorded beside every number."""
 
 import os
+from pathlib import Path
 import platform
 import subprocess
 import time
-from pathlib import Path
 
 import torch
 

@@ -12,11 +12,11 @@ answered 500 lock-step observations; each backend started twice, alternating, me
 """
 
 import json
+from pathlib import Path
 import statistics
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -29,7 +29,7 @@ BACKENDS = ('torch', 'onnx')
 
 def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
     from policies.cpu import configure_cpu
-    from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime, load_policy
+    from ua2mdc_ros.policy_runtime import DecisionSettings, load_policy, PolicyRuntime
     configure_cpu(1)
     rng = np.random.default_rng(0)
     observations = rng.normal(0.0, 0.5, size=(per_round, 8)).astype(np.float32)
@@ -106,8 +106,8 @@ def measure(quick: bool = False) -> dict:
 
 
 def main() -> int:
-    import report
     from machine import machine
+    import report
     path = HERE / 'results.json'
     results = json.loads(path.read_text())
     results['onnx_backend'] = {'machine': machine(), **measure()}

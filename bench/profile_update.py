@@ -10,19 +10,18 @@ bench/report.py renders (bench/records/).
 """
 
 import argparse
-import json
-import sys
 from collections import defaultdict
+import json
 from pathlib import Path
+import sys
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from torch.profiler import ProfilerActivity, profile  # noqa: E402
-
 import core  # noqa: E402
 from machine import machine  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
+from torch.profiler import profile, ProfilerActivity  # noqa: E402
 
 GROUPS = (
     ('matmul', ('aten::mm', 'aten::bmm', 'aten::addmm', 'aten::baddbmm')),

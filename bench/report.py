@@ -7,9 +7,9 @@ bench/analysis.md and is appended verbatim.
 """
 
 import json
+from pathlib import Path
 import statistics
 import sys
-from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 

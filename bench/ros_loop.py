@@ -4,10 +4,10 @@
 observation -> command round trips, weight shipping, and lock-step training through ROS."""
 
 import os
+from pathlib import Path
 import random
 import subprocess
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -130,9 +130,9 @@ class RosBench:
     def weight_shipping(self, repeats: int = 10) -> dict:
         """Publish a full UA2-MDC weight set (what trainer_node ships) and time until the
         policy_node decides with it: transport, signature check, validation and load included."""
-        from std_msgs.msg import Float32MultiArray, UInt8MultiArray
         from policies import make_agent
-        from ua2mdc_ros.interface import UNCERTAINTY_LABELS, decode_segments, encode_segments
+        from std_msgs.msg import Float32MultiArray, UInt8MultiArray
+        from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
         from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
         from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                              to_uint8_multiarray)

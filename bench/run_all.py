@@ -11,18 +11,17 @@ Run it on a quiet machine: nothing else should be using the cores.
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import tempfile
-from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-import torch  # noqa: E402
-
 from machine import machine  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
+import torch  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -67,8 +66,8 @@ def main(argv=None) -> int:
     results['replay_memory'] = core.replay_memory()
     log(f"replay memory: {results['replay_memory']}")
     if not args.skip_ros:
-        import onnx_backend
         from machine import machine as this_machine
+        import onnx_backend
         results['onnx_backend'] = {'machine': this_machine(), **onnx_backend.measure(quick)}
         log(f"onnx backend: {results['onnx_backend']}")
     if not args.skip_training:

@@ -15,12 +15,12 @@ resident memory (VmRSS, with its children) is sampled every 10 s: it must stay f
 import argparse
 import json
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
@@ -51,8 +51,8 @@ print(count[0], flush=True)
 
 
 def soak(seconds: float) -> dict:
-    import ros_loop
     from onnx_backend import resident_mb
+    import ros_loop
     from std_msgs.msg import Float32MultiArray
     from ua2mdc_ros.interface import encode_segments
     from ua2mdc_ros.node_helpers import CONTROL_QOS
@@ -116,8 +116,8 @@ def main(argv=None) -> int:
     parser.add_argument('--seconds', type=float, default=600.0)
     parser.add_argument('--output', type=Path, default=HERE / 'results.json')
     args = parser.parse_args(argv)
-    import report
     from machine import machine
+    import report
     result = {'machine': machine(), **soak(args.seconds)}
     results = json.loads(args.output.read_text()) if args.output.exists() else {}
     results['soak'] = result

@@ -9,10 +9,9 @@ Ours (UA2-MDC, TD3, DDPG) against Stable-Baselines3 TD3 / DDPG and sb3-contrib T
 import time
 
 import numpy as np
-import torch
-
-from policies import Transition, make_agent, seed_everything
+from policies import make_agent, seed_everything, Transition
 from sim_bridge.windy_lander import WindyLunarLander
+import torch
 
 
 class OursRunner:

@@ -17,9 +17,9 @@ results.json; run it on a quiet machine.
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import tempfile
-from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
@@ -67,8 +67,8 @@ def main(argv=None) -> int:
     parser.add_argument('--counts', type=int, nargs='+', default=[1, 2, 4])
     parser.add_argument('--output', type=Path, default=HERE / 'results.json')
     args = parser.parse_args(argv)
-    import report
     from machine import machine
+    import report
     from ros_loop import RosBench
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -14,8 +14,7 @@ import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
-from std_msgs.msg import (Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String,
-                          UInt64)
+from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String, UInt64
 
 MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
 

@@ -14,14 +14,13 @@ import math
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
-import torch
-from torch import nn
-
 from policies.buffer import ReplayBuffer, ReplaySamples, Transition
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
 from policies.networks import ActionScaler, count_parameters
 from policies.seeding import rng_for
+import torch
+from torch import nn
 
 
 class SoftUpdate:

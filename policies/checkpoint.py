@@ -13,15 +13,14 @@ import hashlib
 import io
 import math
 import os
-import tempfile
 from pathlib import Path
+import tempfile
 from typing import Optional, Union
-
-import torch
 
 from policies.agent import OffPolicyAgent
 from policies.config import AgentConfig, config_from_dict, config_to_dict, default_config
-from policies.registry import ALGORITHMS, algorithm_spec
+from policies.registry import algorithm_spec, ALGORITHMS
+import torch
 
 FORMAT_VERSION = 1
 

@@ -7,8 +7,8 @@ taken and marked "not in the paper".
 """
 
 import dataclasses
-import math
 from dataclasses import dataclass
+import math
 from typing import Tuple, Union
 
 
@@ -82,7 +82,7 @@ AgentConfig = Union[UA2MDCConfig, TD3Config]
 
 def default_config(algorithm: str, **overrides) -> AgentConfig:
     """The default configuration of a registered algorithm, with field overrides."""
-    from policies.registry import algorithm_spec   # the registry imports this module
+    from policies.registry import algorithm_spec  # the registry imports this module
     return algorithm_spec(algorithm).default_config(**overrides)
 
 

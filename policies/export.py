@@ -23,14 +23,13 @@ bounds, the decision defaults of the configuration, parameter count, weights ver
 """
 
 import json
-import warnings
 from typing import List, Tuple
-
-import torch
-from torch import nn
+import warnings
 
 from policies.agent import OffPolicyAgent
 from policies.config import config_to_dict
+import torch
+from torch import nn
 
 OUTPUTS = ('command', 'cvar_mean', 'epistemic_std', 'ucb_score', 'aleatoric_spread',
            'candidate_spread')

@@ -14,7 +14,7 @@ policy_node with the onnx backend, can list the algorithms without PyTorch.
 import importlib
 from typing import Callable, NamedTuple
 
-from policies.config import TD3Config, UA2MDCConfig, ddpg_config
+from policies.config import ddpg_config, TD3Config, UA2MDCConfig
 
 
 class AlgorithmSpec(NamedTuple):

@@ -6,14 +6,13 @@
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
-import torch
-
-from policies.agent import (DecisionDiagnostics, OffPolicyAgent, gradients_finite, make_adam,
-                            make_target)
+from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, make_target,
+                            OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import TD3Config
 from policies.networks import Actor, EnsembleCritic
 from policies.seeding import rng_for
+import torch
 
 
 class TD3(OffPolicyAgent):

@@ -16,14 +16,13 @@ Choices where the paper is silent (also in the README):
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
-import torch
-
-from policies.agent import (DecisionDiagnostics, OffPolicyAgent, gradients_finite, make_adam,
-                            make_target)
+from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, make_target,
+                            OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
 from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
 from policies.networks import EnsembleCritic, NoisyActor
+import torch
 
 
 class UA2MDC(OffPolicyAgent):

@@ -12,11 +12,10 @@ every second step (25 frames/s: real time at the env's 50 Hz), at half size.
 """
 
 import argparse
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
-import torch
 from PIL import Image, ImageDraw
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,6 +24,7 @@ sys.path.insert(0, str(ROOT))
 from policies.checkpoint import agent_from_checkpoint, read_checkpoint  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from sim_bridge.windy_lander import WindyLunarLander  # noqa: E402
+import torch  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EVAL_SEED, episode_seed  # noqa: E402
 
 PANEL_WIDTH = 300

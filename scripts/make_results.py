@@ -19,9 +19,9 @@ import argparse
 import csv
 import json
 import math
+from pathlib import Path
 import re
 import sys
-from pathlib import Path
 
 import numpy as np
 

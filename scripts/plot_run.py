@@ -12,8 +12,8 @@ Reads RUN_DIR/episodes.csv (written by `train`): episode return with its mean ov
 
 import argparse
 import csv
-import sys
 from pathlib import Path
+import sys
 
 import numpy as np
 

@@ -20,11 +20,11 @@ Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of T
 
 import argparse
 import os
+from pathlib import Path
 import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / 'results' / 'runs'

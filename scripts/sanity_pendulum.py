@@ -7,17 +7,17 @@
 Prints the mean return of the last 5 episodes every 5 episodes (1000 steps).
 """
 
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from policies import Transition, make_agent, seed_everything  # noqa: E402
+from policies import make_agent, seed_everything, Transition  # noqa: E402
+import torch  # noqa: E402
 
 
 def main(algorithm: str, steps: int) -> int:

@@ -23,12 +23,11 @@ Needs the bench extra (requirements-bench.txt).
 import argparse
 import csv
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
-import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -36,9 +35,9 @@ sys.path.insert(0, str(ROOT))
 from policies.config import TD3Config  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.diagnostics import DecisionDiagnostics  # noqa: E402
+import torch  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
 from ua2mdc_ros.train import LOG_FIELDS  # noqa: E402
-
 
 # our TD3Config's settings that the peer takes over, recorded in its config.json
 PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr', 'critic_lr',
@@ -139,7 +138,6 @@ def main(argv=None) -> int:
         raise SystemExit('sb3_peer: needs stable-baselines3 (pip install -r '
                          'requirements-bench.txt)') from None
     import gymnasium as gym
-
     import sim_bridge.windy_lander  # noqa: F401 -- registers the environment
     configure_cpu(1)
     out = args.output_dir or ROOT / 'results' / 'runs' / f'sb3_td3_seed{args.seed}'

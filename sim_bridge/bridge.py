@@ -11,7 +11,6 @@ transition, and episode events. The node only converts messages and decides when
 from typing import List, NamedTuple, Optional
 
 import numpy as np
-
 from sim_bridge.point_mass import PointMass
 from sim_bridge.windy_lander import WindyLunarLander
 

@@ -19,8 +19,8 @@ alternative. Starts are uniform in [-1, 1]^2 at rest.
 from typing import Optional
 
 import gymnasium as gym
-import numpy as np
 from gymnasium import spaces
+import numpy as np
 
 DT = 0.1
 GRAVITY = 1.0

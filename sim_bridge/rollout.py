@@ -10,7 +10,6 @@ import math
 from typing import Dict, List, NamedTuple, Optional
 
 import numpy as np
-
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 

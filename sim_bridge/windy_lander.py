@@ -23,7 +23,6 @@ steps is not landing.
 from typing import NamedTuple, Optional
 
 import gymnasium as gym
-
 from policies.seeding import rng_for
 
 ENV_ID = 'ua2mdc/WindyLunarLander-v0'

@@ -1,8 +1,8 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 import os
-import sys
 from pathlib import Path
+import sys
 
 import torch
 

@@ -3,13 +3,12 @@
 """UA2-MDC, TD3 and DDPG behaviour: masks, UCB choice, noise, parameter counts, checkpoints."""
 
 import numpy as np
+from policies import load_agent, make_agent, save_checkpoint, seed_everything, Transition
+from policies.buffer import ReplaySamples
+from policies.checkpoint import checkpoint_dict, from_bytes, to_bytes
+from policies.config import default_config, UA2MDCConfig
 import pytest
 import torch
-
-from policies import Transition, load_agent, make_agent, save_checkpoint, seed_everything
-from policies.buffer import ReplaySamples
-from policies.checkpoint import from_bytes, to_bytes, checkpoint_dict
-from policies.config import UA2MDCConfig, default_config
 
 LOW, HIGH = [-1.0, -1.0], [1.0, 1.0]
 
@@ -230,7 +229,7 @@ def test_an_update_with_non_finite_loss_is_skipped_and_counted(algorithm):
 
 def test_the_registry_is_the_one_list_of_algorithms():
     from policies.checkpoint import agent_from_checkpoint, checkpoint_dict
-    from policies.registry import ALGORITHMS, algorithm_spec
+    from policies.registry import algorithm_spec, ALGORITHMS
     assert ALGORITHMS == ('ua2mdc', 'td3', 'ddpg')
     for name in ALGORITHMS:
         spec = algorithm_spec(name)

@@ -2,10 +2,10 @@
 # SPDX-License-Identifier: Apache-2.0
 """Linters, as ROS 2 Python packages run them: flake8 at 99 columns, and well-formed XML."""
 
+from pathlib import Path
 import subprocess
 import sys
 import xml.etree.ElementTree as ElementTree
-from pathlib import Path
 
 import pytest
 

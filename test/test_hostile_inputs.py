@@ -6,23 +6,22 @@ allocating what a message asks for."""
 
 import json
 import math
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 hypothesis = pytest.importorskip('hypothesis')
-from hypothesis import given, settings  # noqa: E402
+from hypothesis import given, settings  # noqa: E402, I100 -- after importorskip
 from hypothesis import strategies as st  # noqa: E402
-
 from policies.checkpoint import (checkpoint_dict, estimated_parameters, from_bytes,  # noqa
                                  make_agent, to_bytes, validate_checkpoint)
-from policies.config import UA2MDCConfig, ddpg_config  # noqa: E402
-from ua2mdc_ros.interface import (InterfaceError, decode_segments,  # noqa: E402
-                                  decode_transition, parse_episode_event)
+from policies.config import ddpg_config, UA2MDCConfig  # noqa: E402
+import torch  # noqa: E402
+from ua2mdc_ros.interface import (decode_segments, decode_transition, InterfaceError,  # noqa: E402
+                                  parse_episode_event)
 from ua2mdc_ros.landing_log import LandingLog  # noqa: E402
 from ua2mdc_ros.weights_auth import sign_weights, verify_weights, WeightsVersion  # noqa: E402
 

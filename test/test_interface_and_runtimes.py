@@ -3,14 +3,13 @@
 """The vehicle interface and the nodes' ROS-free logic (bridge, policy, trainer runtimes)."""
 
 import numpy as np
-import pytest
-
 from policies import make_agent
 from policies.config import UA2MDCConfig
-from sim_bridge.bridge import TrainerPacing, VehicleBridge, make_vehicle
-from ua2mdc_ros.interface import (SEQUENCE_MODULUS, InterfaceError, decode_segments,
-                                  decode_transition, decode_vector, encode_segments,
-                                  encode_transition, encode_uncertainty, parse_episode_event,
+import pytest
+from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge
+from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vector,
+                                  encode_segments, encode_transition, encode_uncertainty,
+                                  InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
                                   vehicle_of)
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
 from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
@@ -66,6 +65,7 @@ def test_vector_accepts_plain_publishers_and_checks_size():
 
 def test_weights_key_is_created_owner_only_and_checked(tmp_path):
     import os
+
     from ua2mdc_ros.weights_auth import load_or_create_key
     path = tmp_path / 'keys' / 'weights.key'
     key, where, created = load_or_create_key(path)
@@ -392,9 +392,9 @@ def test_pacing_survives_either_side_restarting():
 
 
 def test_corrupted_tensor_bytes_and_non_finite_weights_never_load_or_save(tmp_path):
+    from policies.checkpoint import (checkpoint_dict, from_bytes, read_checkpoint, save_checkpoint,
+                                     to_bytes)
     import torch
-    from policies.checkpoint import (checkpoint_dict, from_bytes, read_checkpoint,
-                                     save_checkpoint, to_bytes)
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     save_checkpoint(tmp_path / 'good.pt', agent)
     assert read_checkpoint(tmp_path / 'good.pt')['digest']

@@ -5,11 +5,9 @@
 import csv
 from pathlib import Path
 
+from conftest import load_script
 import numpy as np
 import pytest
-
-from conftest import load_script
-
 from ua2mdc_ros.landing_log import LandingLog
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow
 

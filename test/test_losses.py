@@ -5,12 +5,11 @@ and a brute-force integral of the quantile function."""
 
 import math
 
-import pytest
-import torch
-
 from policies import losses
 from policies.losses import (cvar_from_quantiles, cvar_weights, quantile_huber_loss,
                              quantile_midpoints)
+import pytest
+import torch
 
 
 @pytest.fixture(params=['compiled', 'eager'])

@@ -2,12 +2,11 @@
 # SPDX-License-Identifier: Apache-2.0
 """The helpers that carry the maths, against their formulas computed in float64."""
 
+from policies.agent import SoftUpdate
+from policies.networks import ActionScaler, EnsembleLinear, NoisyLinear
 import pytest
 import torch
 from torch import nn
-
-from policies.agent import SoftUpdate
-from policies.networks import ActionScaler, EnsembleLinear, NoisyLinear
 
 
 def f(eps: torch.Tensor) -> torch.Tensor:

@@ -15,23 +15,22 @@ within 1e-3 of the best) may go either way by rounding, and is counted.
 
 import copy
 import os
+from pathlib import Path
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 pytest.importorskip('onnxruntime')
 pytest.importorskip('onnx')
 
-from policies.checkpoint import load_agent, make_agent  # noqa: E402
-from policies.export import UA2MDCDecision, export_onnx  # noqa: E402
+from policies.checkpoint import load_agent, make_agent  # noqa: E402, I100 -- after importorskip
+from policies.export import export_onnx, UA2MDCDecision  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
+import torch  # noqa: E402
 from ua2mdc_ros.onnx_policy import OnnxPolicy  # noqa: E402
-from ua2mdc_ros.policy_runtime import (DecisionSettings, PolicyRuntime,  # noqa: E402
-                                       load_policy)
+from ua2mdc_ros.policy_runtime import DecisionSettings, load_policy, PolicyRuntime  # noqa: E402
 from ua2mdc_ros.trainer_runtime import TrainerRuntime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -5,9 +5,8 @@
 
 import numpy as np
 import pytest
-
 from sim_bridge import point_mass
-from sim_bridge.bridge import VehicleBridge, make_vehicle
+from sim_bridge.bridge import make_vehicle, VehicleBridge
 from sim_bridge.point_mass import PointMass
 
 

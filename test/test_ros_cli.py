@@ -4,9 +4,9 @@
 where those are absent, as on a machine with only the PyPI wheels."""
 
 import importlib.util
+from pathlib import Path
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 

@@ -8,25 +8,24 @@ tests skip, except under CI (CI=true), where a missing build is a failure.
 
 import json
 import os
+from pathlib import Path
 import random
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
+from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402, I100 -- after importorskip
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue  # noqa: E402
 from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
-from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
-from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-
 from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
-from ua2mdc_ros.interface import UNCERTAINTY_LABELS, decode_segments, encode_segments  # noqa
+from std_msgs.msg import Float32MultiArray, String  # noqa: E402
+from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
 
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
@@ -35,7 +34,7 @@ EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder
 
 def executable_dir() -> Path:
     """Where `ros2 run ua2mdc_ros <exe>` looks: <prefix from the ament index>/lib/ua2mdc_ros."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+    from ament_index_python.packages import get_package_prefix, PackageNotFoundError
     try:
         return Path(get_package_prefix('ua2mdc_ros')) / 'lib' / 'ua2mdc_ros'
     except (PackageNotFoundError, OSError):  # OSError: AMENT_PREFIX_PATH not set
@@ -322,6 +321,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     """A rogue process on the domain floods every input; the nodes survive, refuse and count
     it all, adopt only the trainer's signed weights, and store and command nothing bad."""
     import sys
+
     from diagnostic_msgs.msg import DiagnosticArray
     node = ros_domain
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
@@ -519,7 +519,6 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
     """4,000 transitions at 500 per second (an unpaced lock-step lander's pace), far faster
     than the learner's updates: every one is stored, and the trainer says none were lost."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
-
     from ua2mdc_ros.interface import encode_transition
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)

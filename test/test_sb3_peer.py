@@ -6,9 +6,8 @@ import csv
 import json
 from pathlib import Path
 
-import pytest
-
 from conftest import load_script
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 

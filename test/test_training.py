@@ -6,7 +6,6 @@ import csv
 import json
 
 import pytest
-
 from ua2mdc_ros import evaluate, train
 
 SMALL = ['--buffer-size', '5000', '--hidden-sizes', '32', '32', '--batch-size', '32',

@@ -3,12 +3,11 @@
 """The windy Lunar Lander: Table I schedule, seeding, outcomes, gymnasium compliance."""
 
 import gymnasium as gym
+from gymnasium.utils.env_checker import check_env
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
-from sim_bridge.windy_lander import (ENV_ID, ConditionSchedule, WindyLunarLander,
-                                     classify_outcome, is_success)
+from sim_bridge.windy_lander import (classify_outcome, ConditionSchedule, ENV_ID, is_success,
+                                     WindyLunarLander)
 
 
 def test_table_one_proportions_and_ranges():

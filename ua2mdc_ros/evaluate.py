@@ -18,20 +18,19 @@ policies are compared on the very same episodes.
 
 import argparse
 import json
+from pathlib import Path
 import sys
 import time
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
-import torch
-
 from policies.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.cpu import configure_cpu
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
-from ua2mdc_ros.progress import EpisodeProgress
+import torch
 from ua2mdc_ros.cli import one_line_errors
+from ua2mdc_ros.progress import EpisodeProgress
 
 DEFAULT_EVAL_SEED = 5000   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
 DEFAULT_EPISODES = 500

@@ -10,8 +10,9 @@ vehicle's computer (pip install onnxruntime numpy, or the package's `onnx` extra
 """
 
 import argparse
-import sys
 from pathlib import Path
+import sys
+
 from ua2mdc_ros.cli import one_line_errors
 
 

@@ -27,7 +27,6 @@ import math
 from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
-
 from policies.diagnostics import DecisionDiagnostics
 
 OBSERVATION_LABEL = 'observation'

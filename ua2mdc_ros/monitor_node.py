@@ -10,12 +10,10 @@ import sys
 
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
-
-from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
-                                  parse_episode_event)
-from ua2mdc_ros.landing_log import SHOWN, LandingLog
-from ua2mdc_ros.node_helpers import (EVENT_QOS, TELEMETRY_QOS, CallbackGuard, declare,
-                                     run_node)
+from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
+                                  UNCERTAINTY_LABELS)
+from ua2mdc_ros.landing_log import LandingLog, SHOWN
+from ua2mdc_ros.node_helpers import CallbackGuard, declare, EVENT_QOS, run_node, TELEMETRY_QOS
 from ua2mdc_ros.ros_messages import from_multiarray
 
 

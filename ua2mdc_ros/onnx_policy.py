@@ -15,7 +15,6 @@ from pathlib import Path
 from typing import Tuple
 
 import numpy as np
-
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
 

@@ -10,23 +10,21 @@ alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ro
 backend:=onnx runs an exported decision graph with onnxruntime and never imports torch.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 from diagnostic_msgs.msg import DiagnosticArray
+from policies.registry import ALGORITHMS
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
-
-from policies.registry import ALGORITHMS
-from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, InterfaceError,
-                                  decode_vector, encode_segments, encode_uncertainty)
-from ua2mdc_ros.node_helpers import (CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS, CallbackGuard,
-                                     declare, diagnostic_array, run_node)
-from ua2mdc_ros.policy_runtime import (BACKENDS, MODES, DecisionSettings, LatencyWindow,
-                                       PolicyRuntime, checkpoint_decision_settings,
-                                       load_policy)
+from ua2mdc_ros.interface import (COMMAND_LABEL, decode_vector, encode_segments,
+                                  encode_uncertainty, InterfaceError, OBSERVATION_LABEL)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, diagnostic_array,
+                                     LATCHED_QOS, run_node, TELEMETRY_QOS)
+from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
+                                       LatencyWindow, load_policy, MODES, PolicyRuntime)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -72,9 +70,8 @@ class PolicyNode(Node):
                            read_only=True)
 
         if backend == 'torch':
-            import torch
-
             from policies.cpu import configure_cpu
+            import torch
             configure_cpu(1)
             torch.manual_seed(seed)
         key, key_path, _ = load_or_create_key(key_file or None)

@@ -8,17 +8,16 @@ backend (ua2mdc_ros.onnx_policy) runs without PyTorch installed.
 
 import collections
 import dataclasses
-import math
-import time
 from dataclasses import dataclass
+import math
 from pathlib import Path
+import time
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
-
-from policies.config import UA2MDCConfig, default_config
+from policies.config import default_config, UA2MDCConfig
 from policies.diagnostics import DecisionDiagnostics
-from ua2mdc_ros.weights_auth import WeightsVersion, verify_weights
+from ua2mdc_ros.weights_auth import verify_weights, WeightsVersion
 
 MODES = ('explore', 'deploy')
 BACKENDS = ('torch', 'onnx')

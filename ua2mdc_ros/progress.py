@@ -2,9 +2,9 @@
 # SPDX-License-Identifier: Apache-2.0
 """A dependency-free progress line for long runs: episodes done, rates, speed, time left."""
 
+from collections import deque
 import sys
 import time
-from collections import deque
 
 
 class EpisodeProgress:

@@ -15,9 +15,8 @@ import sys
 import time
 
 from rclpy.node import Node
-
-from ua2mdc_ros.node_helpers import LATCHED_QOS, CallbackGuard, declare, qos, run_node
-from ua2mdc_ros.recording import RECORDED_TOPICS, FlightWriter
+from ua2mdc_ros.node_helpers import CallbackGuard, declare, LATCHED_QOS, qos, run_node
+from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
 RECORDING_QOS = qos(depth=1000)

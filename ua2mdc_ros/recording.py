@@ -18,14 +18,14 @@ rclpy), which is what a tool that knows nothing of this package does.
 """
 
 import argparse
+from pathlib import Path
 import re
 import sys
-from pathlib import Path
 from typing import Dict, Iterator, NamedTuple, Optional
 
-from ua2mdc_ros.interface import (UNCERTAINTY_LABELS, InterfaceError, decode_segments,
-                                  parse_episode_event)
-from ua2mdc_ros.landing_log import SHOWN, LandingLog
+from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
+                                  UNCERTAINTY_LABELS)
+from ua2mdc_ros.landing_log import LandingLog, SHOWN
 
 # the topics a flight recording holds: relative names live under the vehicle namespace
 RECORDED_TOPICS = (
@@ -47,7 +47,7 @@ _SEPARATOR = '=' * 80
 def _msg_file(package: str, name: str) -> Path:
     """The installed .msg file: from the ament index (a ROS install), else from the Python
     environment's share/ (the ROS 2 wheels install interface packages there, unindexed)."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
+    from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
     folders = [Path(sys.prefix) / 'share' / package]
     try:
         folders.insert(0, Path(get_package_share_directory(package)))
@@ -162,7 +162,7 @@ class EpisodeRecorder:
         self._write(f'{self.base}/episode', String(data=episode_event(**fields)))
 
     def on_reset(self, obs, info) -> None:
-        from ua2mdc_ros.interface import CONDITION_LABELS, OBSERVATION_LABEL, encode_segments
+        from ua2mdc_ros.interface import CONDITION_LABELS, encode_segments, OBSERVATION_LABEL
         from ua2mdc_ros.ros_messages import to_float32_multiarray
         self.episode += 1
         self.start_info = {'episode': self.episode, 'wind_power': info['wind_power'],
@@ -175,8 +175,8 @@ class EpisodeRecorder:
 
     def on_step(self, obs, action, diagnostics, reward, next_obs, terminated, truncated,
                 info) -> None:
-        from ua2mdc_ros.interface import (COMMAND_LABEL, OBSERVATION_LABEL, encode_segments,
-                                          encode_transition, encode_uncertainty)
+        from ua2mdc_ros.interface import (COMMAND_LABEL, encode_segments, encode_transition,
+                                          encode_uncertainty, OBSERVATION_LABEL)
         from ua2mdc_ros.ros_messages import to_float32_multiarray
         self._write('/ua2mdc/uncertainty', to_float32_multiarray(
             *encode_uncertainty(diagnostics, self.weights_version, explore=False,

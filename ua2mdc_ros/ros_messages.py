@@ -6,7 +6,6 @@ from typing import Tuple
 
 import numpy as np
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, UInt8MultiArray
-
 from ua2mdc_ros.interface import Segments
 
 

@@ -16,15 +16,14 @@ import time
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from std_msgs.msg import Float32MultiArray, String, UInt64
-
-from sim_bridge.bridge import VEHICLES, TrainerPacing, VehicleBridge, make_vehicle
+from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge, VEHICLES
 from sim_bridge.windy_lander import SCENARIOS
-from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, OBSERVATION_LABEL,
-                                  InterfaceError, decode_vector, encode_segments,
-                                  encode_transition, episode_event)
-from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, CallbackGuard, declare, run_node)
+from std_msgs.msg import Float32MultiArray, String, UInt64
+from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_vector, encode_segments,
+                                  encode_transition, episode_event, InterfaceError,
+                                  OBSERVATION_LABEL)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, EVENT_QOS, LATCHED_QOS,
+                                     run_node, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 MODES = ('lockstep', 'realtime')

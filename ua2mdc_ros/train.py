@@ -18,24 +18,22 @@ import csv
 import dataclasses
 import json
 import os
+from pathlib import Path
 import signal
 import sys
 import time
-from pathlib import Path
 
-import torch
-
-from policies.checkpoint import (load_resume_state, make_agent, save_checkpoint,
-                                 save_resume_state)
+from policies.checkpoint import load_resume_state, make_agent, save_checkpoint, save_resume_state
 from policies.config import default_config, field_meanings
-from policies.registry import ALGORITHMS, REGISTRY, algorithm_spec
 from policies.cpu import configure_cpu
+from policies.registry import algorithm_spec, ALGORITHMS, REGISTRY
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
+import torch
+from ua2mdc_ros.cli import one_line_errors
 from ua2mdc_ros.progress import EpisodeProgress
 from ua2mdc_ros.training_log import OutcomeWindow, TensorBoardLog
-from ua2mdc_ros.cli import one_line_errors
 
 LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
               'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',

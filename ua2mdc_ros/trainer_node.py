@@ -15,33 +15,30 @@ Updates run on a learner thread of their own, so every transition is stored as i
 resumes from resume.pt there.
 """
 
+from pathlib import Path
 import sys
 import threading
 import time
-from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.node import Node
-from rclpy.serialization import deserialize_message
-from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray, UInt64
-
 from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
 from policies.config import default_config
-from policies.registry import ALGORITHMS
 from policies.cpu import configure_cpu, flush_denormals
+from policies.registry import ALGORITHMS
 from policies.seeding import seed_everything
-from ua2mdc_ros.interface import (MAX_EVENT_CHARS, UNCERTAINTY_LABELS, InterfaceError,
-                                  decode_segments, encode_segments, parse_episode_event)
+from rclpy.node import Node
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
+from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
+                                  MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, diagnostic_array,
+                                     EVENT_QOS, LATCHED_QOS, run_node, TELEMETRY_QOS,
+                                     TRANSITION_QOS)
 from ua2mdc_ros.policy_runtime import check_vehicle
-from ua2mdc_ros.node_helpers import (CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TELEMETRY_QOS,
-                                     TRANSITION_QOS, CallbackGuard, declare, diagnostic_array,
-                                     run_node)
-from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
-                                     to_uint8_multiarray)
+from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.weights_auth import load_or_create_key
-
 
 # how often the ROS thread tells paced vehicles what was learned: each wake-up of the ROS
 # thread takes the GIL from the learner (measured with one paced lander: 23 updates/s at

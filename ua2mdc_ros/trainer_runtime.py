@@ -12,21 +12,20 @@ Owed updates beyond `max_updates_owed` (vehicles faster than the learner) are fo
 counted, never silently skipped. Everything that touches the agent holds `lock`.
 """
 
+from collections import deque
 import math
+from pathlib import Path
 import threading
 import time
-from collections import deque
-from pathlib import Path
 from typing import Dict, Optional
 
 import numpy as np
-
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_path,
                                  save_checkpoint, save_resume_state, to_bytes, weights_digest)
-from ua2mdc_ros.interface import SEQUENCE_MODULUS, decode_transition
-from ua2mdc_ros.weights_auth import WeightsVersion, sign_weights
+from ua2mdc_ros.interface import decode_transition, SEQUENCE_MODULUS
+from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
 
 
 class SizeMismatch(ValueError):

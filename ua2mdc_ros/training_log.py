@@ -8,8 +8,8 @@ files under the same names; `trainer_node` (parameter tensorboard_dir) writes th
     tensorboard --logdir DIR
 """
 
-import math
 from collections import deque
+import math
 from typing import Optional
 
 # scalar name (= the episodes.csv column) -> what it is

@@ -24,8 +24,8 @@ import hashlib
 import hmac
 import json
 import os
-import secrets
 from pathlib import Path
+import secrets
 from typing import NamedTuple, Tuple
 
 from ua2mdc_ros.interface import InterfaceError

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""A/B timing of one update between two checkouts, in alternating subprocesses.
+"""
+A/B timing of one update between two checkouts, in alternating subprocesses.
 
     python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]
         [--threads 1] [--rounds 4] [--old-settings default|tuned] [--new-settings default|tuned]
@@ -21,7 +22,7 @@ import sys
 
 from machine import machine
 
-RUN = r'''
+RUN = r"""
 import importlib.util, sys, time, torch, numpy as np
 sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + '/bench')
 torch.set_num_threads(int(sys.argv[2]))
@@ -40,7 +41,7 @@ for _ in range(200):
     agent.train_step()
     times.append(time.perf_counter() - started)
 print(np.median(times) * 1000)
-'''
+"""
 
 
 def main() -> int:

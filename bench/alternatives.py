@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Speed-ups that were tried and not adopted, each measured against the code as it is.
+"""
+Speed-ups that were tried and not adopted, each measured against the code as it is.
 
     python bench/alternatives.py [--rounds 5] [--output bench/records/NN_alternatives.json]
 

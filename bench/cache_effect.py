@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""How much slower the pieces of an update run inside it than alone, on the same inputs.
+"""
+How much slower the pieces of an update run inside it than alone, on the same inputs.
 
     python bench/cache_effect.py [--algorithm ua2mdc] [--updates 200] [--output FILE.json]
 

@@ -15,7 +15,7 @@ from torch.utils.flop_counter import FlopCounterMode
 
 
 def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0):
-    """A fresh agent with `transitions` random transitions stored, after `warmup_updates`."""
+    """Return a fresh agent with `transitions` random transitions, after `warmup_updates`."""
     seed_everything(0)
     agent = make_agent(algorithm, 8, [-1, -1], [1, 1])
     rng = np.random.default_rng(0)
@@ -52,7 +52,7 @@ class _MatmulRecorder(TorchDispatchMode):
 
 
 def _copy_keeping_layout(a: torch.Tensor) -> torch.Tensor:
-    """A copy of a with a's strides; a broadcast (stride-0) view stays a broadcast view."""
+    """Return a copy of a with a's strides; a broadcast (stride-0) view stays a broadcast view."""
     broadcast = [size > 1 and stride == 0 for size, stride in zip(a.shape, a.stride())]
     if any(broadcast):
         viewed = a[tuple(slice(0, 1) if b else slice(None) for b in broadcast)]
@@ -73,22 +73,30 @@ def median_seconds(fn, reps: int, warmup: int = 10) -> float:
 
 
 def dominant_matmul_rate(threads: int, reps: int = 2000) -> float:
-    """FLOP/s of the update's dominant matmul, the critics' hidden layer (5x128x256 @
-    5x256x256), alone; also the bench's gauge of how fast the machine is running."""
+    """
+    Measure FLOP/s of the critics' hidden-layer matmul.
+
+    FLOP/s of the update's dominant matmul, the critics' hidden layer (5x128x256 @
+    5x256x256), alone; also the bench's gauge of how fast the machine is running.
+    """
     torch.set_num_threads(threads)
     a, b, c = torch.randn(5, 128, 256), torch.randn(5, 256, 256), torch.empty(5, 128, 256)
     return 2 * 5 * 128 * 256 * 256 / median_seconds(lambda: torch.bmm(a, b, out=c), reps)
 
 
 def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
-    """The floor of one UA2-MDC update: its matmuls alone, each timed by itself at the very
-    shapes and memory layouts the update gives it (inputs recorded from a real update), summed.
-    FLOPs come from torch's flop counter; everything that is not a matmul (elementwise work,
-    Adam, the loss, autograd) is what the measured update spends above this floor.
+    """
+    Return the floor of one UA2-MDC update.
+
+    Its matmuls alone, each timed by itself at the very shapes and memory layouts the update gives
+    it (inputs recorded from a real update), summed. FLOPs come from torch's flop counter;
+    everything that is not a matmul (elementwise work, Adam, the loss, autograd) is what the
+    measured update spends above this floor.
 
     The update and the floor are timed in alternating rounds and the ratio is the median of
     the rounds' ratios, so that a slow spell of the machine lands on both sides of one round
-    (as the throughput pairs do) rather than on one side of the ratio."""
+    (as the throughput pairs do) rather than on one side of the ratio.
+    """
     torch.set_num_threads(threads)
     agent = filled_agent(warmup_updates=20)
     counter = FlopCounterMode(display=False)
@@ -155,8 +163,12 @@ def rss_bytes() -> int:
 
 
 def replay_memory() -> dict:
-    """Resident size of a full 1e6-transition buffer with 5 masks per transition, measured in
-    a fresh interpreter (a process that already freed memory would refill it unseen)."""
+    """
+    Measure the resident size of a full replay buffer.
+
+    Resident size of a full 1e6-transition buffer with 5 masks per transition, measured in
+    a fresh interpreter (a process that already freed memory would refill it unseen).
+    """
     import json
     import subprocess
     import sys

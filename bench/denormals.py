@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Update time from a long run's real training state, with and without denormals flushed.
+"""
+Update time from a long run's real training state, with and without denormals flushed.
 
     python bench/denormals.py RUN_FOLDER/resume.pt [--rounds 4] [--output FILE.json]
 
@@ -21,7 +22,7 @@ from machine import machine
 
 ROOT = Path(__file__).resolve().parents[1]
 
-RUN = r'''
+RUN = r"""
 import json, sys, torch
 sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + '/bench')
 torch.set_num_threads(1)
@@ -31,7 +32,7 @@ from policies.checkpoint import load_resume_state
 agent, _ = load_resume_state(sys.argv[2], 0)
 print(json.dumps({'update_ms': median_seconds(agent.train_step, 100) * 1e3,
                   'critic_adam_ms': median_seconds(agent.critic_optimizer.step, 100) * 1e3}))
-'''
+"""
 
 
 def count_denormals(path: Path) -> dict:

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The policy node's two backends side by side: decision latency and resident memory.
+"""
+The policy node's two backends side by side: decision latency and resident memory.
 
     python bench/onnx_backend.py          # measure, store in results.json, re-render RESULTS.md
 
@@ -60,7 +61,7 @@ def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
 
 
 def process_tree(pid: int) -> list:
-    """pid and its descendants (a launcher may start the interpreter as a child)."""
+    """Pid and its descendants (a launcher may start the interpreter as a child)."""
     pids, pending = [], [pid]
     while pending:
         current = pending.pop()
@@ -72,7 +73,7 @@ def process_tree(pid: int) -> list:
 
 
 def resident_mb(pid: int) -> float:
-    """VmRSS of a process and its descendants, MB."""
+    """Return the VmRSS of a process and its descendants, MB."""
     total = 0
     for member in process_tree(pid):
         for line in Path(f'/proc/{member}/status').read_text().splitlines():

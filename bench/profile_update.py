@@ -1,7 +1,9 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Where one update's time goes: torch.profiler over updates of a filled agent, self time
-grouped by kind of op.
+"""
+Where one update's time goes.
+
+torch.profiler over updates of a filled agent, self time grouped by kind of op.
 
     python bench/profile_update.py [--algorithm ua2mdc] [--updates 100] [--output FILE.json]
 
@@ -41,8 +43,12 @@ GROUPS = (
 
 
 def group_of(name: str) -> str:
-    """The first group with a pattern inside the op's name (groups are tried in order, so
-    aten::addmm is a matmul before aten::add can claim it)."""
+    """
+    Name the op group an op belongs to.
+
+    The first group with a pattern inside the op's name (groups are tried in order, so
+    aten::addmm is a matmul before aten::add can claim it).
+    """
     for group, patterns in GROUPS:
         if any(pattern in name for pattern in patterns):
             return group

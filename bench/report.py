@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Render bench/RESULTS.md from bench/results.json (python bench/report.py regenerates it).
+"""
+Render bench/RESULTS.md from bench/results.json (python bench/report.py regenerates it).
 
 The hand-written analysis (profiles, why a target is missed, optimisation history) lives in
 bench/analysis.md and is appended verbatim.
@@ -39,7 +40,7 @@ def records_section(paths) -> list:
             state = rec['optimizer_state']
             rows.append(f"| denormals flushed, update from a 1000-episode run's state "
                         f"({state['denormal']:,} of {state['values']:,} Adam values denormal) | "
-                        f"`denormals.py`, 1 thread, alternating fresh processes | "
+                        f'`denormals.py`, 1 thread, alternating fresh processes | '
                         f"{rec['keep']['update_ms']:.2f} ms | {rec['flush']['update_ms']:.2f} ms "
                         f"| {rec['update_speedup']:.2f}x | {when} |")
     out = []
@@ -85,12 +86,12 @@ ALTERNATIVES = {
     'compiled_actor_loss': ('torch.compile of the actor loss (noisy actor, critics, CVaR) vs '
                             'eager', 'actor loss forward and backward'),
     'compiled_target': ('torch.compile of the no-grad target path vs eager',
-                        'target actor, target critics, r + gamma (1 - d) Z\''),
+                        "target actor, target critics, r + gamma (1 - d) Z'"),
 }
 
 
 def alternatives_table(rec: dict) -> list:
-    """Tried and not adopted (bench/alternatives.py): the adopted way against the alternative."""
+    """Tabulate what was tried and not adopted (bench/alternatives.py) against the adopted way."""
     out = [f"## Tried and not adopted (`alternatives.py`, {rec['threads']} thread, "
            f"{rec['machine']['date']}, {rec['machine']['git_commit']})", '',
            'Each pair timed in one process, alternating rounds; a ratio above 1 means the '
@@ -105,7 +106,7 @@ def alternatives_table(rec: dict) -> list:
 
 
 def in_node(round_trips: dict) -> str:
-    """The part of a round trip spent inside policy_node, where the run measured it."""
+    """Return the part of a round trip spent inside policy_node, where the run measured it."""
     node = round_trips.get('in_node')
     if not node:
         return ''
@@ -141,15 +142,15 @@ def render(r: dict) -> str:
             for pair, rounds in pairs.items():
                 ours, peer = pair.split('/')
                 ratio = statistics.median(a / b for a, b in rounds)
-                out.append(f"| {threads} | {ours} | {peer} | "
-                           f"{statistics.median(a for a, _ in rounds):.1f} | "
-                           f"{statistics.median(b for _, b in rounds):.1f} | {ratio:.2f} | "
-                           f">= {targets[pair]} | {verdict(ratio, targets[pair])} |")
+                out.append(f'| {threads} | {ours} | {peer} | '
+                           f'{statistics.median(a for a, _ in rounds):.1f} | '
+                           f'{statistics.median(b for _, b in rounds):.1f} | {ratio:.2f} | '
+                           f'>= {targets[pair]} | {verdict(ratio, targets[pair])} |')
         out.append('')
     out += ['## 2. The floor of one UA2-MDC update', '',
             'Floor: every matmul of one update (recorded from a real update: its shapes, strides '
             'and data) timed alone and summed. The update (median of 300) and the floor are '
-            'timed in alternating rounds; the ratio is the median of the rounds\' ratios, with '
+            "timed in alternating rounds; the ratio is the median of the rounds' ratios, with "
             'their range. For reference, the FLOPs over the rate of the dominant matmul alone '
             '(bmm 5x128x256 @ 5x256x256) give a second figure, usually lower.', '',
             '| threads | FLOPs / update | matmuls | floor ms (GFLOP/s) | dominant-rate floor ms '
@@ -161,7 +162,7 @@ def render(r: dict) -> str:
                    f"{f['matmul_calls']} | {f['floor_ms']:.2f} ({f['floor_gflops']:.0f}) | "
                    f"{f['dominant_rate_floor_ms']:.2f} ({f['dominant_matmul_gflops']:.0f}) | "
                    f"{f['update_ms']:.2f} | {f['update_over_floor']:.2f} ({len(rounds)} rounds: "
-                   f"{min(rounds):.2f}-{max(rounds):.2f}) | "
+                   f'{min(rounds):.2f}-{max(rounds):.2f}) | '
                    f"{verdict(f['update_over_floor'], 2.0, False)} |")
     peers = r['floor'][0].get('baseline_flops_per_update', {})
     if peers:
@@ -208,11 +209,11 @@ def render(r: dict) -> str:
                 f"with them | {ros['weights']['ship_to_first_decision_ms_p50']:.1f} ms | "
                 f"{ros['weights']['ship_to_first_decision_ms_max']:.1f} ms | <= 100 ms | "
                 f"{verdict(ros['weights']['ship_to_first_decision_ms_p50'], 100.0, False)} |",
-                '', f"Lock-step training through ROS (sim_bridge paced by the trainer, policy "
-                f"exploring, trainer 1 update per transition): "
+                '', f'Lock-step training through ROS (sim_bridge paced by the trainer, policy '
+                f'exploring, trainer 1 update per transition): '
                 f"{ros['training']['updates_per_s']:.1f} training steps/s against "
                 f"{ros['in_process_ua2mdc_steps_per_s']:.1f} in-process (1 thread): "
-                f"{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)})."]
+                f'{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)}).']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']
@@ -233,7 +234,7 @@ def render(r: dict) -> str:
                 f"{k['round_trip_ms_p50']:.2f} / {k['round_trip_ms_p99']:.2f} / "
                 f"{k['round_trip_ms_max']:.1f} | {k['rss_mb']['start']:.0f} / "
                 f"{k['rss_mb']['end']:.0f} / {k['rss_mb']['max']:.0f} "
-                f"({growth:+.1f} MB) |"]
+                f'({growth:+.1f} MB) |']
     if 'vehicles' in r:
         v = r['vehicles']
         vm = v['machine']
@@ -254,8 +255,8 @@ def render(r: dict) -> str:
                 + ', '.join(f'{x:.0f}' for x in row['per_vehicle_collected_per_s']) + ' |')
         out += ['', 'What limits it: the learner, and the two cores it shares with the '
                 'vehicles. Paced, every vehicle waits for its updates, so they share the '
-                'learner\'s update rate (collected = updates per second, split between them), '
-                'and that rate falls as each vehicle\'s two processes take CPU from it. '
+                "learner's update rate (collected = updates per second, split between them), "
+                "and that rate falls as each vehicle's two processes take CPU from it. "
                 'Unpaced, the vehicles step at their own pace, the trainer stores every '
                 'transition (stored = collected, none lost) and its learner, starved of CPU, '
                 'falls behind: the owed updates grow (beyond max_updates_owed they are forgone '

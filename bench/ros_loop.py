@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The ROS loop, measured between separate processes of the installed executables:
-observation -> command round trips, weight shipping, and lock-step training through ROS."""
+"""
+The ROS loop, measured between separate processes of the installed executables.
+
+Observation -> command round trips, weight shipping, and lock-step training through ROS.
+"""
 
 import os
 from pathlib import Path
@@ -60,8 +63,12 @@ class RosBench:
         return False
 
     def training_stats(self):
-        """-> (list that fills with (time, {label: value}) per /ua2mdc/training message,
-        the subscription)."""
+        """
+        Collect the /ua2mdc/training messages.
+
+        -> (list that fills with (time, {label: value}) per /ua2mdc/training message,
+        the subscription).
+        """
         from std_msgs.msg import Float32MultiArray
         from ua2mdc_ros.node_helpers import TELEMETRY_QOS
         stats = []
@@ -74,8 +81,11 @@ class RosBench:
 
     # -- measurements ------------------------------------------------------------------------
     def round_trips(self, count: int, rate_hz: float = 0.0) -> dict:
-        """A probe vehicle sends an observation and waits for its command; rate_hz 0 sends the
-        next at once (lock-step at full speed)."""
+        """
+        Send an observation as a probe vehicle would and wait for its command.
+
+        rate_hz 0 sends the next at once (lock-step at full speed).
+        """
         from std_msgs.msg import Float32MultiArray
         from ua2mdc_ros.interface import encode_segments
         from ua2mdc_ros.node_helpers import CONTROL_QOS
@@ -110,8 +120,12 @@ class RosBench:
                 'in_node': self.policy_in_node_latency()}
 
     def policy_in_node_latency(self) -> dict:
-        """policy_node's own observation -> command time over its last 500 observations, from
-        its next /diagnostics message (nothing is sent meanwhile, so the window is this run)."""
+        """
+        Read policy_node's own decision latency.
+
+        policy_node's own observation -> command time over its last 500 observations, from
+        its next /diagnostics message (nothing is sent meanwhile, so the window is this run).
+        """
         from diagnostic_msgs.msg import DiagnosticArray
         found = {}
 
@@ -128,8 +142,12 @@ class RosBench:
         return found
 
     def weight_shipping(self, repeats: int = 10) -> dict:
-        """Publish a full UA2-MDC weight set (what trainer_node ships) and time until the
-        policy_node decides with it: transport, signature check, validation and load included."""
+        """
+        Time a weight set from publication to its first decision.
+
+        Publish a full UA2-MDC weight set (what trainer_node ships) and time until the
+        policy_node decides with it: transport, signature check, validation and load included.
+        """
         from policies import make_agent
         from std_msgs.msg import Float32MultiArray, UInt8MultiArray
         from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
@@ -173,8 +191,12 @@ class RosBench:
                 'ship_to_first_decision_ms_max': float(np.max(times))}
 
     def ros_training_rate(self, seconds: float = 60.0, warmup: float = 20.0) -> dict:
-        """sim_bridge (lock-step, paced by the trainer) + policy_node (explore) + trainer_node
-        (1 update per transition): training steps per second, read off /ua2mdc/training."""
+        """
+        Measure training steps per second through the three nodes.
+
+        sim_bridge (lock-step, paced by the trainer) + policy_node (explore) + trainer_node
+        (1 update per transition): training steps per second, read off /ua2mdc/training.
+        """
         stats, sub = self.training_stats()
         self.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
                    '-p', 'publish_every_updates:=250')

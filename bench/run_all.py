@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Run every benchmark and write bench/results.json and bench/RESULTS.md.
+"""
+Run every benchmark and write bench/results.json and bench/RESULTS.md.
 
     python bench/run_all.py            # the full suite (about 15 min on 2 cores)
     python bench/run_all.py --quick    # a smoke run with tiny counts (numbers meaningless)

@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Check that a speed change kept the maths: a fixed-seed short training run of each algorithm
-in two checkouts gives the same losses (up to float reassociation).
+"""
+Check that a speed change kept the maths.
+
+A fixed-seed short training run of each algorithm in two checkouts gives the same losses (up to
+float reassociation).
 
     python bench/same_losses.py OLD_CHECKOUT NEW_CHECKOUT [--episodes 3]
 """
@@ -11,7 +14,7 @@ import json
 import subprocess
 import sys
 
-RUN = r'''
+RUN = r"""
 import json, sys
 sys.path.insert(0, sys.argv[1])
 import torch
@@ -35,7 +38,7 @@ for algorithm in ('ua2mdc', 'td3', 'ddpg'):
         obs = env.reset()[0] if terminated or truncated else next_obs
     out[algorithm] = losses
 print(json.dumps(out))
-'''
+"""
 
 
 def main() -> int:

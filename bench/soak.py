@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Soak: the policy node at 50 Hz for 10 minutes, with a slow subscriber on its uncertainty.
+"""
+Soak: the policy node at 50 Hz for 10 minutes, with a slow subscriber on its uncertainty.
 
     python bench/soak.py                    # 600 s; stores the 'soak' section of results.json
     python bench/soak.py --seconds 60       # a shorter look
@@ -28,7 +29,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
-SLOW_SUBSCRIBER = r'''
+SLOW_SUBSCRIBER = r"""
 import sys, time
 import rclpy
 from std_msgs.msg import Float32MultiArray
@@ -47,7 +48,7 @@ try:
 except KeyboardInterrupt:
     pass
 print(count[0], flush=True)
-'''
+"""
 
 
 def soak(seconds: float) -> dict:

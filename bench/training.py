@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Training throughput: environment steps per second with one gradient update per step.
+"""
+Training throughput: environment steps per second with one gradient update per step.
 
 Ours (UA2-MDC, TD3, DDPG) against Stable-Baselines3 TD3 / DDPG and sb3-contrib TQC
 (5 critics x 16 quantiles), all 2x256, batch 128, lr 5e-4, on the windy Lunar Lander.
@@ -25,7 +26,7 @@ class OursRunner:
         self.obs, _ = self.env.reset(seed=seed)
 
     def run(self, steps: int) -> float:
-        """Steps `steps` env steps (with an update each) and returns the seconds it took."""
+        """Step `steps` env steps (with an update each) and return the seconds it took."""
         agent, env = self.agent, self.env
         started = time.perf_counter()
         obs = self.obs
@@ -48,21 +49,21 @@ class SB3Runner:
         from stable_baselines3 import DDPG, TD3
         from stable_baselines3.common.noise import NormalActionNoise
         env = WindyLunarLander()
-        common = dict(learning_rate=5e-4, buffer_size=1_000_000, batch_size=128,
-                      learning_starts=128, train_freq=1, gradient_steps=1, seed=seed,
-                      device='cpu', verbose=0)
+        common = {'learning_rate': 5e-4, 'buffer_size': 1_000_000, 'batch_size': 128,
+                  'learning_starts': 128, 'train_freq': 1, 'gradient_steps': 1, 'seed': seed,
+                  'device': 'cpu', 'verbose': 0}
         noise = NormalActionNoise(np.zeros(2), 0.1 * np.ones(2))
         if name == 'sb3_td3':
             self.model = TD3('MlpPolicy', env, action_noise=noise,
-                             policy_kwargs=dict(net_arch=[256, 256]), **common)
+                             policy_kwargs={'net_arch': [256, 256]}, **common)
         elif name == 'sb3_ddpg':
             self.model = DDPG('MlpPolicy', env, action_noise=noise,
-                              policy_kwargs=dict(net_arch=[256, 256]), **common)
+                              policy_kwargs={'net_arch': [256, 256]}, **common)
         elif name == 'sb3_tqc':
             from sb3_contrib import TQC
             self.model = TQC('MlpPolicy', env, top_quantiles_to_drop_per_net=2,
-                             policy_kwargs=dict(net_arch=[256, 256], n_critics=5,
-                                                n_quantiles=16), **common)
+                             policy_kwargs={'net_arch': [256, 256], 'n_critics': 5,
+                                            'n_quantiles': 16}, **common)
         else:
             raise ValueError(name)
         self.first = True
@@ -85,9 +86,13 @@ PAIRS = (('ua2mdc', 'sb3_td3'), ('ua2mdc', 'sb3_tqc'), ('td3', 'sb3_td3'),
 
 
 def measure(threads: int, rounds: int, steps: dict, warmup: int, log=print) -> dict:
-    """Alternating pairs: each round times ours and the peer back to back, the order flipped
-    every round, so machine drift hits both alike. Returns, per pair, a list of
-    (ours steps/s, peer steps/s), one per round."""
+    """
+    Alternating pairs.
+
+    Each round times ours and the peer back to back, the order flipped every round, so machine
+    drift hits both alike. Returns, per pair, a list of (ours steps/s, peer steps/s), one per
+    round.
+    """
     torch.set_num_threads(threads)
     runners = {}
     for name in sorted({n for pair in PAIRS for n in pair}):

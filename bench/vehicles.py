@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Many vehicles, one trainer: transitions collected, stored and learned per second.
+"""
+Many vehicles, one trainer: transitions collected, stored and learned per second.
 
     python bench/vehicles.py                 # 1, 2 and 4 landers, paced and unpaced
     python bench/vehicles.py --seconds 20    # shorter windows

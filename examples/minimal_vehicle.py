@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""A minimal vehicle for ua2mdc_ros: copy it and put your vehicle where `Cart` is.
+"""
+A minimal vehicle for ua2mdc_ros: copy it and put your vehicle where `Cart` is.
 
 A cart on a rail (observation [position, velocity], one command: a force in [-2, 2]) that
 should stop at 0. It speaks the whole contract of the README's "Your own vehicle" (which shows
@@ -34,7 +35,7 @@ class Cart:
 
 
 def segments(*named):
-    """A Float32MultiArray whose layout names each segment (label, size, stride = size)."""
+    """Return a Float32MultiArray whose layout names each segment (label, size, stride = size)."""
     dims = [MultiArrayDimension(label=k, size=len(v), stride=len(v)) for k, v in named]
     return Float32MultiArray(layout=MultiArrayLayout(dim=dims),
                              data=[float(x) for _, v in named for x in v])

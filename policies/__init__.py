@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""ROS-free learning core of ua2mdc_ros: UA2-MDC, TD3 and DDPG.
+"""
+ROS-free learning core of ua2mdc_ros: UA2-MDC, TD3 and DDPG.
 
 Importing this package never imports rclpy, and imports torch only when a name that needs it
 is used (`policies.diagnostics` stays torch-free, for the ONNX policy backend).

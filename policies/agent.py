@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""What every learner here shares: the push-based interface a trainer (in-process or ROS) drives.
+"""
+What every learner here shares: the push-based interface a trainer (in-process or ROS) drives.
 
     agent.store(transition)            # one environment step, vehicle units
     metrics = agent.train_step()       # one gradient update on a sampled batch (or None)
@@ -24,8 +25,12 @@ from torch import nn
 
 
 class SoftUpdate:
-    """phi' <- (1 - tau) phi' + tau phi for a target network, in place over all its parameters
-    in one call (the parameter lists are collected once, not at every update)."""
+    """
+    Polyak averaging of a target network.
+
+    phi' <- (1 - tau) phi' + tau phi for a target network, in place over all its parameters
+    in one call (the parameter lists are collected once, not at every update).
+    """
 
     def __init__(self, target: nn.Module, online: nn.Module):
         self.target = list(target.parameters())
@@ -37,8 +42,12 @@ class SoftUpdate:
 
 
 def gradients_finite(loss: torch.Tensor, parameters) -> bool:
-    """True when the loss and every gradient are finite. An update that fails this is skipped
-    (and counted) instead of writing NaN into the weights and Adam's moments for good."""
+    """
+    Check that the loss and every gradient are finite.
+
+    An update that fails this is skipped (and counted) instead of writing NaN into the weights and
+    Adam's moments for good.
+    """
     if not bool(torch.isfinite(loss)):
         return False
     grads = [p.grad for p in parameters if p.grad is not None]
@@ -64,8 +73,12 @@ class OffPolicyAgent:
     def __init__(self, config, obs_dim: int, action_low: Sequence[float],
                  action_high: Sequence[float], seed: int = 0, num_masks: int = 0,
                  mask_probability: float = 1.0):
-        """num_masks Bernoulli(mask_probability) bits are stored with each transition (an
-        ensemble's bootstrap masks; none by default)."""
+        """
+        Build the buffer, networks and optimisers of an agent.
+
+        num_masks Bernoulli(mask_probability) bits are stored with each transition (an
+        ensemble's bootstrap masks; none by default).
+        """
         if obs_dim < 1:
             raise ValueError(f'obs_dim must be >= 1, got {obs_dim}')
         self.config = config
@@ -96,8 +109,12 @@ class OffPolicyAgent:
 
     # -- shared behaviour --------------------------------------------------------------------
     def prepare_updates(self) -> None:
-        """Called once the networks exist: the soft target updates and the actor's parameter
-        list (the actor loss back-propagates into these only)."""
+        """
+        Prepare the updates once the networks exist.
+
+        The soft target updates and the actor's parameter list (the actor loss back-propagates into
+        these only).
+        """
         self.critic_soft_update = SoftUpdate(self.critic_target, self.critic)
         self.actor_soft_update = SoftUpdate(self.actor_target, self.actor)
         self.actor_parameters = list(self.actor.parameters())
@@ -139,7 +156,8 @@ class OffPolicyAgent:
 
     def load_state_dict(self, state: Dict[str, Dict[str, torch.Tensor]],
                         networks: Optional[Sequence[str]] = None) -> None:
-        """Load weights after checking every tensor's name, shape and finiteness.
+        """
+        Load weights after checking every tensor's name, shape and finiteness.
 
         networks: the networks to load (default all; a policy that only decides needs
         ('actor', 'critic')). Nothing is changed unless the whole set is valid, so a bad set of
@@ -177,7 +195,7 @@ class OffPolicyAgent:
         }
 
     def generators(self) -> Dict[str, np.random.Generator]:
-        """The NumPy generators this agent owns, saved with a resumable training state."""
+        """Return the NumPy generators this agent owns, saved with a resumable training state."""
         return {'replay': self.buffer.rng}
 
     def load_training_state_dict(self, state: dict) -> None:

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Replay memory with bootstrap masks (UA2-MDC Sec. IV-B, Osband et al. 2016).
+"""
+Replay memory with bootstrap masks (UA2-MDC Sec. IV-B, Osband et al. 2016).
 
 Storage is preallocated NumPy arrays; sampling is one vectorised index per field.
 Actions are stored in the agent's [-1, 1] scale.
@@ -24,8 +25,12 @@ class Transition(NamedTuple):
 
 
 class ReplaySamples(NamedTuple):
-    """A batch of K transitions as tensors: obs (K, obs_dim), action (K, act_dim),
-    reward (K,), next_obs (K, obs_dim), terminated (K,) as 0/1 floats, mask (K, num_masks)."""
+    """
+    A batch of K transitions as tensors.
+
+    obs (K, obs_dim), action (K, act_dim), reward (K,), next_obs (K, obs_dim), terminated (K,) as
+    0/1 floats, mask (K, num_masks).
+    """
 
     obs: torch.Tensor
     action: torch.Tensor
@@ -92,7 +97,7 @@ class ReplayBuffer:
                                       self.terminated, self.truncated, self.mask))
 
     def state_dict(self) -> dict:
-        """The filled part as tensors (loadable with torch.load(weights_only=True))."""
+        """Return the filled part as tensors (loadable with torch.load(weights_only=True))."""
         n = self.size
         return {
             'obs': torch.from_numpy(self.obs[:n].copy()),

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Checkpoints: weights plus the metadata needed to rebuild the agent, never arbitrary pickle.
+"""
+Checkpoints: weights plus the metadata needed to rebuild the agent, never arbitrary pickle.
 
 A checkpoint is a dict of tensors and plain Python values, written with torch.save and read
 with torch.load(weights_only=True). Files are written atomically: temporary file in the same
@@ -27,8 +28,7 @@ FORMAT_VERSION = 1
 
 def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
                config: Optional[AgentConfig] = None, seed: int = 0) -> OffPolicyAgent:
-    """Build a registered algorithm's agent for a vehicle with obs_dim observations and
-    bounds."""
+    """Build a registered algorithm's agent for a vehicle of obs_dim observations and bounds."""
     config = default_config(algorithm) if config is None else config
     agent = algorithm_spec(algorithm).agent_class()(config, obs_dim, action_low, action_high,
                                                     seed)
@@ -39,8 +39,12 @@ def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
 
 
 def weights_digest(weights: dict) -> str:
-    """SHA-256 over every tensor's name, shape and bytes, in name order: a checkpoint carries it
-    and loading recomputes it, so corrupted tensor bytes are refused (a zip can stay intact)."""
+    """
+    SHA-256 over every tensor's name, shape and bytes, in name order.
+
+    A checkpoint carries it and loading recomputes it, so corrupted tensor bytes are refused (a zip
+    can stay intact).
+    """
     digest = hashlib.sha256()
     for network in sorted(weights):
         for name in sorted(weights[network]):
@@ -140,9 +144,12 @@ MAX_PARAMETERS = 50_000_000
 
 
 def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) -> int:
-    """Parameters the networks will have, computed from sizes alone (before building them):
-    an MLP's weights and biases, times 2 for the noisy actor's sigmas, times the critics;
-    targets included."""
+    """
+    Parameters the networks will have, computed from sizes alone (before building them).
+
+    An MLP's weights and biases, times 2 for the noisy actor's sigmas, times the critics; targets
+    included.
+    """
     def mlp(sizes):
         return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
     hidden = list(config.hidden_sizes)
@@ -154,8 +161,11 @@ def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) 
 
 def agent_from_checkpoint(obj: dict, seed: int = 0,
                           buffer_size: Optional[int] = None) -> OffPolicyAgent:
-    """The saved agent with its weights; buffer_size overrides the saved replay capacity
-    (a policy that only decides needs 1)."""
+    """
+    Return the saved agent with its weights.
+
+    buffer_size overrides the saved replay capacity (a policy that only decides needs 1).
+    """
     obj = validate_checkpoint(obj)
     config = config_from_dict(obj['algorithm'], obj['config'])
     if buffer_size is not None:
@@ -191,8 +201,11 @@ def atomic_write_bytes(path: Union[str, Path], data: bytes) -> None:
 
 def save_checkpoint(path: Union[str, Path], agent: OffPolicyAgent,
                     metadata: Optional[dict] = None) -> None:
-    """Write atomically; refuses (ValueError) weights that are not finite, so the last good
-    file stays."""
+    """
+    Write atomically.
+
+    Refuses (ValueError) weights that are not finite, so the last good file stays.
+    """
     saved = checkpoint_dict(agent, metadata)
     check_finite(saved['weights'])
     atomic_write_bytes(path, to_bytes(saved))
@@ -210,8 +223,12 @@ def load_agent(path: Union[str, Path], seed: int = 0,
 
 def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
                       extra: Optional[dict] = None, metadata: Optional[dict] = None) -> None:
-    """Everything a run needs to continue exactly: weights, optimisers, replay memory, the
-    agent's generators and torch's RNG, plus the caller's own entries (`extra`)."""
+    """
+    Everything a run needs to continue exactly.
+
+    Weights, optimisers, replay memory, the agent's generators and torch's RNG, plus the caller's
+    own entries (`extra`).
+    """
     state = {
         'checkpoint': checkpoint_dict(agent, metadata),
         'training': agent.training_state_dict(),
@@ -236,7 +253,7 @@ def previous_path(path: Union[str, Path]) -> Path:
 
 
 def read_resume_state(path: Union[str, Path]) -> dict:
-    """The state dict saved by save_resume_state, its digest checked (ValueError)."""
+    """Return the state dict saved by save_resume_state, its digest checked (ValueError)."""
     outer = torch.load(path, weights_only=True)
     if isinstance(outer, dict) and outer.get('resume_format') == 1:
         payload = outer['state'].numpy().tobytes()
@@ -248,10 +265,13 @@ def read_resume_state(path: Union[str, Path]) -> dict:
 
 def load_resume_state(path: Union[str, Path], seed: int = 0, fallback: bool = True,
                       warn=None):
-    """-> (agent restored exactly, the whole state dict for the caller's own entries).
-    Restores torch's RNG as a side effect, as the run had it. A resume state that cannot be
-    read or does not verify is refused with its file named; with fallback, the previous one
-    (resume.prev.pt) is tried, and warn(message) says so."""
+    """
+    -> (agent restored exactly, the whole state dict for the caller's own entries).
+
+    Restores torch's RNG as a side effect, as the run had it. A resume state that cannot be read or
+    does not verify is refused with its file named; with fallback, the previous one
+    (resume.prev.pt) is tried, and warn(message) says so.
+    """
     path = Path(path)
     try:
         state = read_resume_state(path)

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Hyperparameters: one frozen dataclass per algorithm. Defaults follow the papers.
+"""
+Hyperparameters: one frozen dataclass per algorithm. Defaults follow the papers.
 
 UA2-MDC defaults are Table II of the paper. Where the paper is silent the standard choice is
 taken and marked "not in the paper".
@@ -71,8 +72,8 @@ class TD3Config:
 
 def ddpg_config(**overrides) -> TD3Config:
     """DDPG (Lillicrap et al., 2015) in TD3's code: one critic, actor every step, no smoothing."""
-    settings = dict(num_critics=1, policy_delay=1, target_policy_noise=0.0,
-                    target_noise_clip=0.0)
+    settings = {'num_critics': 1, 'policy_delay': 1, 'target_policy_noise': 0.0,
+                'target_noise_clip': 0.0}
     settings.update(overrides)
     return TD3Config(**settings)
 
@@ -81,14 +82,18 @@ AgentConfig = Union[UA2MDCConfig, TD3Config]
 
 
 def default_config(algorithm: str, **overrides) -> AgentConfig:
-    """The default configuration of a registered algorithm, with field overrides."""
+    """Return the default configuration of a registered algorithm, with field overrides."""
     from policies.registry import algorithm_spec  # the registry imports this module
     return algorithm_spec(algorithm).default_config(**overrides)
 
 
 def field_meanings() -> dict:
-    """{hyperparameter: its meaning}, read from the comments beside the fields above (the one
-    place they are written), UA2-MDC's first; for `train --help`."""
+    """
+    {hyperparameter.
+
+    Its meaning}, read from the comments beside the fields above (the one place they are written),
+    UA2-MDC's first; for `train --help`.
+    """
     import inspect
     import re
     meanings = {}
@@ -113,7 +118,7 @@ LIMITS = {'hidden_size': 4096, 'hidden_layers': 8, 'ensemble': 64, 'num_quantile
 
 
 def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
-    """The configuration saved in a checkpoint, type- and range-checked (ValueError)."""
+    """Return the configuration saved in a checkpoint, type- and range-checked (ValueError)."""
     from policies.registry import algorithm_spec
     cls = algorithm_spec(algorithm).config_class
     if not isinstance(values, dict):

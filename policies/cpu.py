@@ -1,6 +1,9 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Process-wide CPU settings, applied once by every entry point that trains or decides
+"""
+Process-wide CPU settings.
+
+Process-wide CPU settings, applied once by every entry point that trains or decides
 (`train`, `evaluate`, `trainer_node`, `policy_node`, the benchmarks).
 
     configure_cpu(threads=1)
@@ -51,6 +54,10 @@ def configure_cpu(threads: int = 1) -> None:
 
 
 def flush_denormals() -> None:
-    """Flush denormals in the calling thread: the flag lives in each thread's floating-point
-    control register, so a thread that trains (trainer_node's learner) must set it itself."""
+    """
+    Flush denormals in the calling thread.
+
+    The flag lives in each thread's floating-point control register, so a thread that trains
+    (trainer_node's learner) must set it itself.
+    """
     torch.set_flush_denormal(True)

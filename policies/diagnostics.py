@@ -1,7 +1,11 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""What one decision knew: the terms published on /ua2mdc/uncertainty (torch-free, so a policy
-that runs without PyTorch reports the same fields)."""
+"""
+What one decision knew.
+
+The terms published on /ua2mdc/uncertainty (torch-free, so a policy that runs without PyTorch
+reports the same fields).
+"""
 
 from typing import NamedTuple
 

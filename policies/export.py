@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The whole decision as one ONNX graph, for a vehicle computer without PyTorch.
+"""
+The whole decision as one ONNX graph, for a vehicle computer without PyTorch.
 
     export_onnx(agent, 'policy.onnx', weights_version=0)
 

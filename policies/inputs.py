@@ -6,7 +6,7 @@ import numpy as np
 
 
 def check_observation(obs, obs_dim: int, name: str = 'observation') -> np.ndarray:
-    """obs as a flat float32 array of obs_dim finite values, or ValueError saying why not."""
+    """Obs as a flat float32 array of obs_dim finite values, or ValueError saying why not."""
     array = np.asarray(obs, dtype=np.float32).reshape(-1)
     if array.shape != (obs_dim,):
         raise ValueError(f'{name} must have {obs_dim} values, got {array.size}')

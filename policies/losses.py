@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Pure loss and risk functions of UA2-MDC (paper Section III-IV).
+"""
+Pure loss and risk functions of UA2-MDC (paper Section III-IV).
 
 Shape convention, used everywhere in this package and asserted here:
     quantiles: (ensemble, batch, num_quantiles)  -- E critics, B samples, N quantiles
@@ -22,7 +23,8 @@ def quantile_midpoints(num_quantiles: int) -> torch.Tensor:
 
 
 def _loss_and_gradient(predicted, target, tau_hat, kappa: float):
-    """Eq. (2)-(4) per sample, and its gradient with respect to the predicted quantiles.
+    """
+    Eq. (2)-(4) per sample, and its gradient with respect to the predicted quantiles.
 
     loss[k, b] = (1/N') sum_i sum_j |tau_hat_i - 1{u_ij < 0}| L_kappa(u_ij)
     grad[k, b, i] = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
@@ -42,10 +44,14 @@ def _loss_and_gradient(predicted, target, tau_hat, kappa: float):
 
 
 class _Fused:
-    """`_loss_and_gradient` through torch.compile, which turns its dozen elementwise passes
+    """
+    The quantile loss and its gradient, compiled when possible.
+
+    `_loss_and_gradient` through torch.compile, which turns its dozen elementwise passes
     over u into one loop (bench/RESULTS.md has the before/after). Compiled on first use;
     where compiling fails (no C++ compiler, say) it warns once and runs eagerly from then on.
-    UA2MDC_COMPILE=0 in the environment, or `set_compiled(False)`, chooses eager throughout."""
+    UA2MDC_COMPILE=0 in the environment, or `set_compiled(False)`, chooses eager throughout.
+    """
 
     def __init__(self):
         self.enabled = os.environ.get('UA2MDC_COMPILE', '1') != '0'
@@ -74,8 +80,12 @@ def set_compiled(enabled: bool) -> None:
 
 
 class _QuantileHuberLoss(torch.autograd.Function):
-    """Eq. (2)-(4) with its gradient formed in the forward pass, so the backward pass is one
-    multiply instead of a replay of every elementwise op on the (E, B, N, N') tensor."""
+    """
+    Quantile Huber loss with its gradient formed in the forward pass.
+
+    Eq. (2)-(4) with its gradient formed in the forward pass, so the backward pass is one
+    multiply instead of a replay of every elementwise op on the (E, B, N, N') tensor.
+    """
 
     @staticmethod
     def forward(ctx, predicted, target, tau_hat, kappa):
@@ -95,7 +105,8 @@ def quantile_huber_loss(
     tau_hat: torch.Tensor,
     kappa: float = 1.0,
 ) -> torch.Tensor:
-    """Per-sample quantile regression loss of eq. (2)-(4), one value per critic and sample.
+    """
+    Per-sample quantile regression loss of eq. (2)-(4), one value per critic and sample.
 
     loss[k, b] = sum_i (1/N') sum_j rho^kappa_{tau_hat_i}(target[k, b, j] - predicted[k, b, i])
 
@@ -121,7 +132,8 @@ def quantile_huber_loss(
 
 @functools.lru_cache(maxsize=64)
 def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
-    """Weights w such that CVaR_alpha = sum_i w_i z_i for the piecewise-constant quantile function.
+    """
+    Weights w such that CVaR_alpha = sum_i w_i z_i for the piecewise-constant quantile function.
 
     The quantile function takes value z_i on [(i-1)/N, i/N). CVaR_alpha is its integral over
     [0, alpha] divided by alpha (eq. 5), so quantile i gets the length of
@@ -136,7 +148,8 @@ def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
 
 
 def cvar_from_quantiles(quantiles: torch.Tensor, alpha: float) -> torch.Tensor:
-    """CVaR_alpha (eq. 5) of each distribution in (..., N) quantiles -> (...).
+    """
+    CVaR_alpha (eq. 5) of each distribution in (..., N) quantiles -> (...).
 
     The quantiles are read in critic output order (output i is the tau_hat_i quantile), as
     quantile-regression critics are trained; they are not re-sorted.

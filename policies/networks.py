@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Networks: the noisy actor, the plain actor, and the vectorised critic ensemble.
+"""
+Networks: the noisy actor, the plain actor, and the vectorised critic ensemble.
 
 Shape convention (written once, asserted in the losses):
     critic outputs are (ensemble, batch, outputs): E critics, B state-action pairs, N quantiles
@@ -16,7 +17,8 @@ from torch import nn
 
 
 class NoisyLinear(nn.Module):
-    """Linear layer with factorised Gaussian parameter noise (Fortunato et al., 2017, Sec. 3).
+    """
+    Linear layer with factorised Gaussian parameter noise (Fortunato et al., 2017, Sec. 3).
 
     w = mu_w + sigma_w * (f(eps_out) f(eps_in)^T),  b = mu_b + sigma_b * f(eps_out),
     f(x) = sign(x) sqrt(|x|). Initialisation as in the paper's factorised case:
@@ -36,14 +38,15 @@ class NoisyLinear(nn.Module):
 
     @staticmethod
     def scaled_noise(shape: Sequence[int]) -> torch.Tensor:
-        """f(eps) = sign(eps) sqrt(|eps|), eps ~ N(0, 1)."""
+        """F(eps) = sign(eps) sqrt(|eps|), eps ~ N(0, 1)."""
         eps = torch.randn(*shape)
         return torch.copysign(eps.abs().sqrt_(), eps)  # = sign(eps) sqrt(|eps|), in 3 ops
 
     def forward(
         self, x: torch.Tensor, eps_in: Optional[torch.Tensor], eps_out: Optional[torch.Tensor]
     ) -> torch.Tensor:
-        """x: (S, B, in) with noise (S, 1, in) and (S, 1, out) -- S noise draws; or no noise.
+        """
+        X: (S, B, in) with noise (S, 1, in) and (S, 1, out) -- S noise draws; or no noise.
 
         The factorised noise never materialises S weight matrices:
         x (sigma_w * eps_out eps_in^T)^T = ((x * eps_in) sigma_w^T) * eps_out.
@@ -72,7 +75,7 @@ class NoisyActor(nn.Module):
             NoisyLinear(n_in, n_out, sigma0) for n_in, n_out in zip(sizes[:-1], sizes[1:]))
 
     def _forward(self, obs: torch.Tensor, num_draws: int) -> torch.Tensor:
-        """obs (B, obs_dim) -> (S, B, action_dim) with S = num_draws fresh draws (0: no noise)."""
+        """Obs (B, obs_dim) -> (S, B, action_dim) with S = num_draws fresh draws (0: no noise)."""
         x = obs.unsqueeze(0)
         last = len(self.layers) - 1
         for index, layer in enumerate(self.layers):
@@ -121,7 +124,8 @@ class Actor(nn.Module):
 
 
 class EnsembleLinear(nn.Module):
-    """E independent linear layers held in one weight (E, in, out), applied in one batched matmul.
+    """
+    E independent linear layers held in one weight (E, in, out), applied in one batched matmul.
 
     Each member is initialised like torch.nn.Linear: U[-1/sqrt(in), 1/sqrt(in)].
     """
@@ -135,14 +139,15 @@ class EnsembleLinear(nn.Module):
             torch.empty(ensemble_size, 1, out_features).uniform_(-bound, bound))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """x: (B, in), shared by all members, or (E, B, in) -> (E, B, out)."""
+        """X: (B, in), shared by all members, or (E, B, in) -> (E, B, out)."""
         if x.dim() == 2:
             x = x.expand(self.weight.shape[0], -1, -1)  # a broadcast view, not E copies
         return torch.baddbmm(self.bias, x, self.weight)
 
 
 class EnsembleCritic(nn.Module):
-    """E critics Z_phi_k(s, a) in one module, one forward for the whole ensemble.
+    """
+    E critics Z_phi_k(s, a) in one module, one forward for the whole ensemble.
 
     Returns (ensemble, batch, num_outputs): quantiles z_1..z_N for UA2-MDC, one Q for TD3/DDPG.
     """
@@ -158,7 +163,7 @@ class EnsembleCritic(nn.Module):
             for n_in, n_out in zip(sizes[:-1], sizes[1:]))
 
     def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """obs (B, obs_dim), action (B, action_dim) -> (E, B, num_outputs)."""
+        """Obs (B, obs_dim), action (B, action_dim) -> (E, B, num_outputs)."""
         x = torch.cat([obs, action], dim=-1)
         last = len(self.layers) - 1
         for index, layer in enumerate(self.layers):

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The one list of algorithms: name -> configuration and agent class.
+"""
+The one list of algorithms: name -> configuration and agent class.
 
     from policies.registry import ALGORITHMS, algorithm_spec
     spec = algorithm_spec('td3')
@@ -42,7 +43,7 @@ ALGORITHMS = tuple(REGISTRY)
 
 
 def algorithm_spec(name: str) -> AlgorithmSpec:
-    """The registered algorithm called `name` (ValueError naming the choices otherwise)."""
+    """Return the registered algorithm called `name` (ValueError naming the choices otherwise)."""
     if name not in REGISTRY:
         raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(ALGORITHMS)}')
     return REGISTRY[name]

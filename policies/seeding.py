@@ -17,6 +17,10 @@ def seed_everything(seed: int) -> None:
 
 
 def rng_for(seed: int, stream: str) -> np.random.Generator:
-    """An independent generator per (seed, stream): the replay buffer and the condition
-    schedule each own one, so adding draws to one never shifts the other."""
+    """
+    Return an independent generator per (seed, stream).
+
+    The replay buffer and the condition schedule each own one, so adding draws to one never shifts
+    the other.
+    """
     return np.random.default_rng([seed % 2**63, zlib.crc32(stream.encode())])

@@ -1,7 +1,11 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""TD3 (Fujimoto et al., 2018) and, with one critic and no delay or smoothing, DDPG
-(Lillicrap et al., 2015): the paper's baselines, on the same networks, buffer and loop."""
+"""
+TD3 and DDPG, the paper's baselines.
+
+TD3 (Fujimoto et al., 2018) and, with one critic and no delay or smoothing, DDPG
+(Lillicrap et al., 2015): the paper's baselines, on the same networks, buffer and loop.
+"""
 
 from typing import Dict, Sequence, Tuple
 
@@ -45,9 +49,13 @@ class TD3(OffPolicyAgent):
         return {**super().generators(), 'actions': self.action_rng}
 
     def critic_loss(self, batch: ReplaySamples) -> Tuple[torch.Tensor, torch.Tensor]:
-        """The sum over the E critics of each one's mean squared TD error against the clipped
+        """
+        Return the critics' loss: mean squared TD error to a clipped double-Q target.
+
+        The sum over the E critics of each one's mean squared TD error against the clipped
         double-Q target, y = r + gamma (1 - terminated) min_e Q'_e(s', a') with the smoothed
-        a' = clip(mu'(s') + clip(eps, -c, c), -1, 1). -> (loss, Q(s, a) of shape (E, K, 1))."""
+        a' = clip(mu'(s') + clip(eps, -c, c), -1, 1). -> (loss, Q(s, a) of shape (E, K, 1)).
+        """
         c = self.config
         k = batch.obs.shape[0]
         with torch.no_grad():
@@ -61,11 +69,11 @@ class TD3(OffPolicyAgent):
         return ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum(), q
 
     def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
-        """The actor ascends the first critic: -Q_1(s, mu(s)), mean over the batch."""
+        """Return -Q_1(s, mu(s)) over the batch: the actor ascends the first critic."""
         return -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
-        """The critics every update; the actor and all targets every policy_delay updates."""
+        """Update the critics every step; the actor and all targets every policy_delay steps."""
         c = self.config
         critic_loss, q = self.critic_loss(batch)
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -99,9 +107,11 @@ class TD3(OffPolicyAgent):
     @torch.no_grad()
     def act(self, obs, explore: bool = True, random_warmup: bool = None,
             **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
-        """mu(s), plus Gaussian noise while exploring; uniform random before learning starts
-        (random_warmup None: while this agent's buffer holds too few transitions to learn; a
-        policy node that trains nothing itself says True or False).
+        """
+        Mu(s), plus Gaussian noise while exploring.
+
+        Uniform random before learning starts (random_warmup None: while this agent's buffer holds
+        too few transitions to learn; a policy node that trains nothing itself says True or False).
 
         Diagnostics: the critics' mean and std of Q at the chosen action (alpha = 1: a mean;
         scalar critics model no return distribution, so the aleatoric spread is 0).

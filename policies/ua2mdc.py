@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""UA2-MDC: Uncertainty-Aware Actor with Multiple Distributional Critics (paper Sec. IV, Alg. 1).
+"""
+UA2-MDC: Uncertainty-Aware Actor with Multiple Distributional Critics (paper Sec. IV, Alg. 1).
 
 One noisy actor mu_theta~ proposes candidate actions; M quantile critics Z_phi_k, each trained
 on its own bootstrap-masked samples, score them with CVaR_alpha; the action is the UCB argmax.
@@ -55,9 +56,13 @@ class UA2MDC(OffPolicyAgent):
         return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
 
     def critic_loss(self, batch: ReplaySamples) -> Tuple[torch.Tensor, torch.Tensor]:
-        """Eq. (6) with the targets of eq. (7): each critic's quantile Huber loss on its own
-        bootstrap-masked samples, E_{D_K}[m_k x loss_k], summed over the M critics (so each
-        critic gets exactly the gradient of its own loss). -> (loss, masks (M, K))."""
+        """
+        Eq. (6) with the targets of eq. (7).
+
+        Each critic's quantile Huber loss on its own bootstrap-masked samples, E_{D_K}[m_k x
+        loss_k], summed over the M critics (so each critic gets exactly the gradient of its own
+        loss). -> (loss, masks (M, K)).
+        """
         c = self.config
         k, m = batch.obs.shape[0], c.num_critics
         with torch.no_grad():
@@ -72,15 +77,22 @@ class UA2MDC(OffPolicyAgent):
         return (mask * per_sample).mean(dim=1).sum(), mask
 
     def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
-        """Eq. (8): the actor ascends the mean over critics (and samples) of CVaR_alpha of
-        Z(s, mu_theta~(s)); -> minus that mean."""
+        """
+        Eq. (8).
+
+        The actor ascends the mean over critics (and samples) of CVaR_alpha of Z(s, mu_theta~(s));
+        -> minus that mean.
+        """
         action = self.actor(batch.obs)                                           # mu_theta~(s)
         cvar = cvar_from_quantiles(self.critic(batch.obs, action), self.config.cvar_alpha)
         return -cvar.mean()                                                      # over (M, K)
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
-        """One step of Algorithm 1's learning: the critics, then the actor, each followed by
-        its soft target update."""
+        """
+        One step of Algorithm 1's learning.
+
+        The critics, then the actor, each followed by its soft target update.
+        """
         c = self.config
         critic_loss, mask = self.critic_loss(batch)
         self.critic_optimizer.zero_grad(set_to_none=True)
@@ -125,7 +137,8 @@ class UA2MDC(OffPolicyAgent):
     @torch.no_grad()
     def act(self, obs, explore: bool = True, alpha: float = None, ucb_lambda: float = None,
             num_candidates: int = None) -> Tuple[np.ndarray, DecisionDiagnostics]:
-        """UCB choice among noisy candidates (Algorithm 1, eq. 9).
+        """
+        UCB choice among noisy candidates (Algorithm 1, eq. 9).
 
         explore=True: num_candidates noisy draws scored with ucb_lambda (training).
         explore=False (deploy): the noise-free action plus num_candidates - 1 noisy draws,

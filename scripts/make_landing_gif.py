@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""An animated GIF of one extreme-wind landing, with what the policy felt drawn beside it.
+"""
+An animated GIF of one extreme-wind landing, with what the policy felt drawn beside it.
 
     python scripts/make_landing_gif.py            # the shipped policy -> results/landing.gif
     python scripts/make_landing_gif.py CHECKPOINT --output my.gif
@@ -54,7 +55,7 @@ def fly(checkpoint: Path, max_steps: int = 1000):
 
 
 def panel(terms, upto: int, height: int, info: dict) -> Image.Image:
-    """The CVaR line with its epistemic band over the steps so far, and the current values."""
+    """Draw the CVaR line with its epistemic band over the steps so far, and the values now."""
     image = Image.new('RGB', (PANEL_WIDTH, height), 'white')
     draw = ImageDraw.Draw(image)
     values = np.array(terms)

@@ -1,6 +1,9 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Regenerate results/README.md's tables and plots from the committed logs of
+"""
+Regenerate results/README.md's tables and plots from the logs.
+
+Regenerate results/README.md's tables and plots from the committed logs of
 results/runs/<name>/ (episodes.csv, config.json, evaluation.json and, for UA2-MDC,
 evaluation_actor.json: see scripts/run_experiments.py) and results/ros_training/train_ros.log.
 
@@ -53,7 +56,7 @@ Z_95 = 1.959963984540054
 
 
 def wilson_interval(count: int, n: int, z: float = Z_95):
-    """The Wilson score interval of the proportion count / n (Newcombe 1998, method 3)."""
+    """Return the Wilson score interval of the proportion count / n (Newcombe 1998, method 3)."""
     if n == 0:
         return (float('nan'), float('nan'))
     p = count / n
@@ -63,7 +66,7 @@ def wilson_interval(count: int, n: int, z: float = Z_95):
 
 
 def load_run(folder: Path):
-    """A run folder -> {'rows', 'config', 'evaluations': {file name: dict}} or None."""
+    """Return a run folder -> {'rows', 'config', 'evaluations': {file name: dict}} or None."""
     if not (folder / 'episodes.csv').exists():
         return None
     rows = list(csv.DictReader((folder / 'episodes.csv').open()))
@@ -155,7 +158,7 @@ LANDING = re.compile(
 
 
 def load_ros_training(path: Path):
-    """The landings the monitor logged while training through ROS, in episode order."""
+    """Return the landings the monitor logged while training through ROS, in episode order."""
     if not path.exists():
         return None
     rows = []
@@ -169,8 +172,12 @@ def load_ros_training(path: Path):
 
 
 def ros_training_section(rows, in_process, path: Path) -> list:
-    """Success and crash rates per block of 100 episodes through ROS, beside the in-process
-    UA2-MDC run over the same episodes, and a plot of both."""
+    """
+    Compare training through ROS with the in-process run.
+
+    Success and crash rates per block of 100 episodes through ROS, beside the in-process
+    UA2-MDC run over the same episodes, and a plot of both.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -213,8 +220,12 @@ def ros_training_section(rows, in_process, path: Path) -> list:
 
 
 def plot_learning_curves(runs: dict, path: Path) -> None:
-    """The paper's Fig. 1 over seeds: crash and success rates over the last 100 training
-    episodes, mean over the finished seeds with a band from the lowest to the highest seed."""
+    """
+    Return the paper's Fig. 1 over seeds.
+
+    Crash and success rates over the last 100 training episodes, mean over the finished seeds with
+    a band from the lowest to the highest seed.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -247,11 +258,11 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
 
 
 def alpha_sweep(runs: dict, path: Path) -> list:
-    """The paper's Fig. 2: crash rate per CVaR level, pooled over seeds 0-1, with intervals."""
+    """Plot the paper's Fig. 2: crash rate per CVaR level, pooled over seeds 0-1."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    lines = [f'### CVaR level (the paper\'s Fig. 2), seeds {ALPHA_SEEDS[0]}-{ALPHA_SEEDS[-1]}',
+    lines = [f"### CVaR level (the paper's Fig. 2), seeds {ALPHA_SEEDS[0]}-{ALPHA_SEEDS[-1]}",
              '', '| alpha | seeds | variable: crash rate | variable: success rate | '
              'extreme: crash rate | extreme: success rate |', '|---|---|---|---|---|---|']
     points = {'variable': [], 'extreme': []}
@@ -337,7 +348,7 @@ def training_table(runs: dict) -> list:
                           for run in finished], dtype=float)
         std = (lambda v: float(v.std(ddof=1)) if len(v) > 1 else float('nan'))
         lines.append(
-            f"| {label} | {len(finished)} | "
+            f'| {label} | {len(finished)} | '
             f"{mean_std(crashes.mean() if len(crashes) else float('nan'), std(crashes))} | "
             f"{mean_std(successes.mean() if len(successes) else float('nan'), std(successes))}"
             f" | {mean_std(steps.mean() if len(steps) else float('nan'), std(steps))} | "
@@ -346,7 +357,7 @@ def training_table(runs: dict) -> list:
 
 
 def shipped_line(results: Path) -> str:
-    """The shipped policy's evaluation on the fixed episodes, for the README beside the demo."""
+    """Return the shipped policy's evaluation, for the README beside the demo."""
     path = results / 'shipped_training' / 'evaluation.json'
     if not path.exists():
         return 'Its evaluation on the fixed 500 + 500 episodes is not yet committed.'
@@ -358,11 +369,11 @@ def shipped_line(results: Path) -> str:
                      f"successes {percent(s['success_rate'], s['success_interval'])}")
     return (f"On the fixed evaluation episodes ({evaluation['variable']['episodes']} + "
             f"{evaluation['extreme']['episodes']}, `results/shipped_training/evaluation.json`) "
-            f"it gives {parts[0]}; {parts[1]} (95 % Wilson intervals).")
+            f'it gives {parts[0]}; {parts[1]} (95 % Wilson intervals).')
 
 
 def seeds_line(runs: dict) -> str:
-    """What the finished seeds say so far, for the README's results paragraph."""
+    """Return what the finished seeds say so far, for the README's results paragraph."""
     parts = []
     for key, label, prefix, file in ROWS:
         found = evaluated(runs, prefix, file)
@@ -404,12 +415,12 @@ def main(argv=None) -> int:
     lines = ['# Results: UA2-MDC, TD3 and DDPG on the windy Lunar Lander, over seeds', '',
              'Generated by `python scripts/make_results.py` from the logs in `runs/`; the '
              'discussion below the tables is `results/notes.md`. Definitions: a crash is '
-             "the -100 terminal (hull on the ground or out of bounds); a success is a landing "
+             'the -100 terminal (hull on the ground or out of bounds); a success is a landing '
              '(the lander came to rest) with return >= 200; a timed-out episode is never a '
              'success.', '']
     lines += training_table(runs)
     lines += ['![crash and success rates over training](learning_curves.png)', '']
-    lines += ['Evaluation: each finished run\'s final checkpoint, no learning, 500 variable-wind '
+    lines += ["Evaluation: each finished run's final checkpoint, no learning, 500 variable-wind "
               'episodes (evaluation seed 5000) and 500 extreme-wind episodes (seed 5001), each '
               'episode seeded on its own (env, wind schedule, torch), disjoint from the '
               'training seeds 0-4. Crash and success rates pool all episodes of all seeds '
@@ -417,8 +428,8 @@ def main(argv=None) -> int:
               "seeds. The paper's numbers are its Tables III and IV (100 episodes).", '']
     lines += evaluation_tables(runs)
     if (results / 'landing.gif').exists():
-        lines += ['The shipped policy\'s first extreme-wind evaluation episode, with the chosen '
-                  'action\'s mean CVaR and its epistemic spread (`scripts/make_landing_gif.py`):',
+        lines += ["The shipped policy's first extreme-wind evaluation episode, with the chosen "
+                  "action's mean CVaR and its epistemic spread (`scripts/make_landing_gif.py`):",
                   '', '![one extreme-wind landing](landing.gif)', '']
     lines += alpha_sweep(runs, results / 'alpha_sweep.png')
     ros_rows = load_ros_training(results / 'ros_training' / 'train_ros.log')

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Draw one training run's learning curves to a PNG, for people who do not run TensorBoard.
+"""
+Draw one training run's learning curves to a PNG, for people who do not run TensorBoard.
 
     python scripts/plot_run.py results/runs/ua2mdc_seed0            # -> <run>/curves.png
     python scripts/plot_run.py RUN_DIR --output curves.png

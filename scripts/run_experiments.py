@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Run the experiments of results/ (training, then evaluation), a few at a time, resumably.
+"""
+Run the experiments of results/ (training, then evaluation), a few at a time, resumably.
 
     python scripts/run_experiments.py                 # everything not yet done, 2 at a time
     python scripts/run_experiments.py --list          # what is done, in progress, to do
@@ -35,8 +36,12 @@ SB3_PEER = ROOT / 'scripts' / 'sb3_peer.py'
 
 
 def plan():
-    """(name, train arguments) in the order they run: all algorithms of a seed together, so
-    a partial set is still a like-for-like comparison; the alpha sweep last."""
+    """
+    (name, train arguments) in the order they run.
+
+    All algorithms of a seed together, so a partial set is still a like-for-like comparison; the
+    alpha sweep last.
+    """
     runs = []
     for seed in range(5):
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
@@ -75,7 +80,7 @@ def python_module(module: str, args, log: Path) -> subprocess.Popen:
 
 
 def steps(name: str, train_args):
-    """The commands still owed by one run, in order."""
+    """Return the commands still owed by one run, in order."""
     folder = RUNS / name
     current = state(name)
     if name.startswith('sb3_td3'):

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Sanity check that a learner learns at all: Pendulum-v1, seed 0, one update per step.
+"""
+Sanity check that a learner learns at all: Pendulum-v1, seed 0, one update per step.
 
     python scripts/sanity_pendulum.py ua2mdc 12000 > results/sanity_pendulum/ua2mdc.log
 

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""A public peer on this package's environment: Stable-Baselines3 TD3 with our TD3's settings.
+"""
+A public peer on this package's environment: Stable-Baselines3 TD3 with our TD3's settings.
 
     python scripts/sb3_peer.py --seed 0       # 1000 episodes, then 500 + 500 evaluation episodes
 
@@ -46,8 +47,12 @@ PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr
 
 
 class SB3Policy:
-    """evaluate's agent interface over an SB3 TD3 model: the deterministic actor, and the twin
-    critics' mean and std of Q as the decision's terms (as our TD3 reports them)."""
+    """
+    Evaluate's agent interface over an SB3 TD3 model.
+
+    The deterministic actor, and the twin critics' mean and std of Q as the decision's terms (as
+    our TD3 reports them).
+    """
 
     algorithm = 'sb3_td3'
 
@@ -88,7 +93,7 @@ def make_model(env, seed: int, config: TD3Config):
 
 
 def episode_logger(path: Path, episodes: int, progress):
-    """An SB3 callback: one row of episodes.csv per finished episode; stops after `episodes`."""
+    """Return an SB3 callback: a row of episodes.csv per episode; stops after `episodes`."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EpisodeLogger(BaseCallback):

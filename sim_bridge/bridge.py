@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbacks.
+"""
+The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbacks.
 
 `VehicleBridge.step(command)` advances a simulated vehicle (the windy lander, or the point
 mass: VEHICLES) one step and returns what the node must publish: the next observation, the
@@ -19,7 +20,7 @@ VEHICLES = ('lander', 'point_mass')
 
 def make_vehicle(vehicle: str = 'lander', scenario: str = 'variable',
                  wind_power: Optional[float] = None, turbulence_power: Optional[float] = None):
-    """The simulated vehicle's gymnasium env; the wind settings apply to the lander only."""
+    """Return the simulated vehicle's gymnasium env; the wind settings apply to the lander only."""
     if vehicle == 'lander':
         return WindyLunarLander(scenario, wind_power, turbulence_power)
     if vehicle == 'point_mass':
@@ -36,8 +37,12 @@ class StepOutput(NamedTuple):
 
 
 class VehicleBridge:
-    """One simulated vehicle. Its env reports each episode's end in info ('outcome',
-    'episode_return', 'episode_steps', 'success'); the lander's also its wind conditions."""
+    """
+    One simulated vehicle.
+
+    Its env reports each episode's end in info ('outcome', 'episode_return', 'episode_steps',
+    'success'); the lander's also its wind conditions.
+    """
 
     def __init__(self, env, seed: int = 0, episode_limit: int = 0, fallback_command=None):
         self.env = env
@@ -108,8 +113,12 @@ class VehicleBridge:
         return StepOutput(self.observation, transition, events, finished, self.transitions - 1)
 
     def odometry(self):
-        """(x, y, angle, vx, vy, angular velocity) of the vehicle (the lander's hull in Box2D
-        world units)."""
+        """
+        Pose and velocity of the vehicle.
+
+        (x, y, angle, vx, vy, angular velocity) of the vehicle (the lander's hull in Box2D
+        world units).
+        """
         if hasattr(self.env, 'odometry'):
             return self.env.odometry()
         body = self.env.unwrapped.lander
@@ -122,8 +131,11 @@ class VehicleBridge:
 
 
 class TrainerPacing:
-    """Lock-step pacing: hold the next observation while more than `max_unlearned` of the
-    transitions sent still await the trainer's updates (0: never hold).
+    """
+    Lock-step pacing.
+
+    Hold the next observation while more than `max_unlearned` of the transitions sent still await
+    the trainer's updates (0: never hold).
 
     The trainer reports how many of this vehicle's transitions it has learned from since *it*
     started (<vehicle>/learned). Until its first report nothing is held (no trainer may be
@@ -166,8 +178,12 @@ class TrainerPacing:
             not self.trainer_gone and self.unlearned > self.max_unlearned
 
     def give_up_waiting(self) -> None:
-        """The trainer went silent: count everything sent so far as learned, and step at full
-        rate (no more holds) until the trainer reports again."""
+        """
+        Stop waiting for a trainer that went silent.
+
+        Count everything sent so far as learned, and step at full rate (no more holds) until the
+        trainer reports again.
+        """
         self.reported = self.reported or 0
         self.anchor = self.reported - self.sent
         self.trainer_gone = True

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""A second vehicle: a point mass under gravity that must come to rest at a goal.
+"""
+A second vehicle: a point mass under gravity that must come to rest at a goal.
 
 Not a lander: 5 observations, 2 actions with bounds other than [-1, 1], an episode of at most
 60 steps. It exists to show that the nodes serve any vehicle that speaks the interface (and to
@@ -33,8 +34,11 @@ ACTION_HIGH = np.array([2.0, 3.0], dtype=np.float32)
 
 
 class PointMass(gym.Env):
-    """info at the end of an episode: 'outcome', 'episode_return', 'episode_steps', 'success',
-    as WindyLunarLander gives them."""
+    """
+    Info at the end of an episode.
+
+    'outcome', 'episode_return', 'episode_steps', 'success', as WindyLunarLander gives them.
+    """
 
     def __init__(self):
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)

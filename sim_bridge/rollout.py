@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The in-process episode loop: an agent flies one episode of a gymnasium env.
+"""
+The in-process episode loop: an agent flies one episode of a gymnasium env.
 
 The agent is driven through its push interface (act / store / train_step), exactly as the ROS
 trainer drives it, so in-process training and training through ROS run the same algorithm.
@@ -29,11 +30,15 @@ class EpisodeRecord(NamedTuple):
 def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
                 seed: Optional[int] = None, decision_overrides: Optional[dict] = None,
                 observer=None) -> EpisodeRecord:
-    """Fly one episode. learn=True stores every transition and runs one update per step
-    (Algorithm 1); explore selects the agent's exploration (training) or deployment mode.
-    observer (optional) sees the flight: observer.on_reset(obs, info) once, then
-    observer.on_step(obs, action, diagnostics, reward, next_obs, terminated, truncated, info)
-    each step (ua2mdc_ros.recording.EpisodeRecorder writes it to a recording)."""
+    """
+    Fly one episode.
+
+    learn=True stores every transition and runs one update per step (Algorithm 1); explore selects
+    the agent's exploration (training) or deployment mode. observer (optional) sees the flight:
+    observer.on_reset(obs, info) once, then observer.on_step(obs, action, diagnostics, reward,
+    next_obs, terminated, truncated, info) each step (ua2mdc_ros.recording.EpisodeRecorder writes
+    it to a recording).
+    """
     obs, info = env.reset(seed=seed)
     if observer is not None:
         observer.on_reset(obs, info)

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Gymnasium's continuous Lunar Lander with the paper's variable wind (Table I).
+"""
+Gymnasium's continuous Lunar Lander with the paper's variable wind (Table I).
 
 Per episode, wind power W and turbulence power T come from a condition schedule:
 - 'variable' (Table I): one of four bins, W in [0,5]/[5,10]/[10,15]/[15,20] with T in
@@ -87,8 +88,12 @@ class ConditionSchedule:
 
 
 def classify_outcome(terminated: bool, truncated: bool, lander_awake: bool) -> Optional[str]:
-    """Outcome of a finished episode, None while it runs. Gymnasium terminates only on a crash
-    or on coming to rest, and the rest check comes second, so it wins on a tie."""
+    """
+    Outcome of a finished episode, None while it runs.
+
+    Gymnasium terminates only on a crash or on coming to rest, and the rest check comes second, so
+    it wins on a tie.
+    """
     if terminated:
         return 'crashed' if lander_awake else 'landed'
     if truncated:
@@ -101,7 +106,8 @@ def is_success(outcome: str, episode_return: float) -> bool:
 
 
 class WindyLunarLander(gym.Wrapper):
-    """LunarLanderContinuous-v3 whose wind conditions change per episode (see module doc).
+    """
+    LunarLanderContinuous-v3 whose wind conditions change per episode (see module doc).
 
     info after reset: 'wind_power', 'turbulence_power'. info at the end of an episode adds
     'outcome', 'episode_return', 'episode_steps', 'success'.
@@ -121,7 +127,7 @@ class WindyLunarLander(gym.Wrapper):
         self._steps = 0
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict] = None):
-        """options may carry 'wind_power' and 'turbulence_power' to override the schedule."""
+        """Options may carry 'wind_power' and 'turbulence_power' to override the schedule."""
         if seed is not None:
             self.schedule.reseed(seed)
         options = dict(options or {})

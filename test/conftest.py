@@ -13,10 +13,15 @@ torch.set_num_threads(1)
 
 
 def load_script(name: str):
-    """A script of scripts/ as a module (they are not a package), for the tests of it."""
+    """Return a script of scripts/ as a module (they are not a package), for the tests of it."""
     import importlib.util
     path = Path(__file__).resolve().parents[1] / 'scripts' / f'{name}.py'
     spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+def pytest_configure(config):
+    # ament_lint's pytest plugin registers these where it is installed; it is not on the registry
+    config.addinivalue_line('markers', 'linter: a code style check (ament_flake8, ament_pep257)')

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""A hostile or clumsy participant on the same ROS domain (run by test_ros_nodes.py).
+"""
+A hostile or clumsy participant on the same ROS domain (run by test_ros_nodes.py).
 
 Publishes at the lander and the learner, for `seconds`: forged, unsigned, wrongly signed,
 replayed, oversized and malformed weights; non-finite, huge and misshapen observations,
@@ -56,7 +57,7 @@ def main() -> int:
     node.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
                              lambda m: first_real.append(m) if not first_real else None,
                              LATCHED_QOS)
-    sent = {k: 0 for k in pubs}
+    sent = dict.fromkeys(pubs, 0)
 
     def array(label, values):
         return to_float32_multiarray(*encode_segments([(label, values)]))

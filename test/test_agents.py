@@ -14,8 +14,8 @@ LOW, HIGH = [-1.0, -1.0], [1.0, 1.0]
 
 
 def small_ua2mdc(**overrides):
-    settings = dict(hidden_sizes=(32, 32), num_quantiles=8, batch_size=16, buffer_size=1000,
-                    learning_starts=16)
+    settings = {'hidden_sizes': (32, 32), 'num_quantiles': 8, 'batch_size': 16,
+                'buffer_size': 1000, 'learning_starts': 16}
     settings.update(overrides)
     return make_agent('ua2mdc', 8, LOW, HIGH, UA2MDCConfig(**settings), seed=0)
 
@@ -121,8 +121,11 @@ def test_act_returns_action_in_bounds_and_finite_diagnostics():
 
 
 def test_truncation_bootstraps_and_termination_does_not():
-    """A truncated transition (a time limit) keeps the bootstrap term gamma Q'(s', mu'(s'));
-    a terminated one's target is the reward alone. Both built through store() and sample()."""
+    """
+    A truncated transition (a time limit) keeps the bootstrap term gamma Q'(s', mu'(s')).
+
+    A terminated one's target is the reward alone. Both built through store() and sample().
+    """
     seed_everything(0)
     agent = make_agent('td3', 8, LOW, HIGH, default_config(
         'td3', hidden_sizes=(16,), batch_size=1, buffer_size=1, learning_starts=1,

@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Linters, as ROS 2 Python packages run them: flake8 at 99 columns, and well-formed XML."""
+"""Linters as ROS 2 Python packages run them (ament_flake8, ament_pep257), and our own."""
 
 from pathlib import Path
 import subprocess
@@ -12,13 +12,25 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# what the linters check: every Python file of the package (build/, install/ and .venv/ are
+# not the package's and hold files ament's defaults would otherwise walk into)
+LINTED = ['policies', 'sim_bridge', 'ua2mdc_ros', 'test', 'bench', 'launch', 'scripts',
+          'examples', 'setup.py']
+
+
+@pytest.mark.linter
 def test_flake8():
-    pytest.importorskip('flake8')
-    result = subprocess.run(
-        [sys.executable, '-m', 'flake8', '--max-line-length', '99', 'policies', 'sim_bridge',
-         'ua2mdc_ros', 'test', 'bench', 'launch', 'scripts', 'examples', 'setup.py'],
-        cwd=ROOT, capture_output=True, text=True)
-    assert result.returncode == 0, result.stdout + result.stderr
+    """Run ament_flake8 with its Jazzy configuration, as a ROS package's test_flake8.py does."""
+    from ament_flake8.main import main_with_errors
+    rc, errors = main_with_errors(argv=[str(ROOT / path) for path in LINTED])
+    assert rc == 0, f'{len(errors)} code style errors:\n' + '\n'.join(errors)
+
+
+@pytest.mark.linter
+def test_pep257():
+    """Run ament_pep257 with its Jazzy ('ament') convention, as a ROS package's test does."""
+    from ament_pep257.main import main
+    assert main(argv=[str(ROOT / path) for path in LINTED]) == 0, 'docstring style errors'
 
 
 def test_package_xml_is_format_3_ament_python():
@@ -40,9 +52,12 @@ def test_policies_never_import_rclpy():
 
 
 def test_every_source_file_carries_the_license_of_package_xml():
-    """A copyright / license check of our own (ament_copyright is not on the registry): each
-    Python and shell file names its license by SPDX identifier in its first lines, and it is
-    the one package.xml declares and LICENSE holds."""
+    """
+    A copyright / license check of our own (ament_copyright is not on the registry).
+
+    Each Python and shell file names its license by SPDX identifier in its first lines, and it is
+    the one package.xml declares and LICENSE holds.
+    """
     declared = ElementTree.parse(ROOT / 'package.xml').getroot().find('license').text
     assert declared == 'Apache-2.0'
     assert 'Apache License' in (ROOT / 'LICENSE').read_text()[:200]
@@ -57,8 +72,12 @@ def test_every_source_file_carries_the_license_of_package_xml():
 
 
 def test_the_architecture_note_names_only_what_exists():
-    """docs/ARCHITECTURE.md says where each equation lives: each `file.py`: `name` it names
-    must be there, so the note cannot drift from the code unnoticed."""
+    """
+    Docs/ARCHITECTURE.md says where each equation lives.
+
+    Each `file.py`: `name` it names must be there, so the note cannot drift from the code
+    unnoticed.
+    """
     import re
     text = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
     pairs = re.findall(r'`([\w/]+\.py)`: ((?:`[\w.]+`(?:, )?)+)', text)

@@ -1,8 +1,12 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Property tests: whatever arrives, decoding and validation either accept it or refuse it with
-the package's own error (InterfaceError / ValueError), never with anything else, and never by
-allocating what a message asks for."""
+"""
+Property tests.
+
+Whatever arrives, decoding and validation either accept it or refuse it with the package's own
+error (InterfaceError / ValueError), never with anything else, and never by allocating what a
+message asks for.
+"""
 
 import json
 import math

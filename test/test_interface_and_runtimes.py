@@ -199,7 +199,7 @@ def test_policy_health_levels():
 
 
 def send(runtime, obs, action, reward=0.0, next_obs=None, seq=None, vehicle='/lander'):
-    """A transition as a vehicle publishes it, received by the trainer runtime."""
+    """Return a transition as a vehicle publishes it, received by the trainer runtime."""
     next_obs = obs if next_obs is None else next_obs
     runtime.receive(vehicle, *encode_transition(obs, action, reward, next_obs, False, False,
                                                 seq=seq))
@@ -314,8 +314,12 @@ def test_owed_updates_beyond_the_cap_are_forgone_and_counted():
 
 
 def test_learner_thread_stores_every_transition_of_a_flood():
-    """The receiving side never waits for updates: a vehicle far faster than the learner
-    loses nothing (the trainer node's learner thread, without ROS)."""
+    """
+    The receiving side never waits for updates.
+
+    A vehicle far faster than the learner loses nothing (the trainer node's learner thread, without
+    ROS).
+    """
     import threading
     import time
     runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),

@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Quantile Huber loss and CVaR against independent references: scalar loops of eq. (2)-(5)
-and a brute-force integral of the quantile function."""
+"""
+Quantile Huber loss and CVaR against independent references.
+
+Scalar loops of eq. (2)-(5) and a brute-force integral of the quantile function.
+"""
 
 import math
 
@@ -103,8 +106,12 @@ def test_quantile_huber_loss_rejects_wrong_shapes():
 
 
 def brute_force_cvar(sorted_quantiles, alpha, steps=200_000):
-    """(1/alpha) * integral_0^alpha F^-1(t) dt by the midpoint rule on a fine grid, where
-    F^-1 is piecewise constant: value z_i on [(i-1)/N, i/N)."""
+    """
+    CVaR_alpha by brute-force integration of the quantile function.
+
+    (1/alpha) * integral_0^alpha F^-1(t) dt by the midpoint rule on a fine grid, where
+    F^-1 is piecewise constant: value z_i on [(i-1)/N, i/N).
+    """
     n = len(sorted_quantiles)
     total = 0.0
     h = alpha / steps

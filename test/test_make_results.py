@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""scripts/make_results.py: intervals against published values, pooling over seeds."""
+"""Scripts/make_results.py: intervals against published values, pooling over seeds."""
 
 import csv
 import json

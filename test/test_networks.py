@@ -10,7 +10,7 @@ from torch import nn
 
 
 def f(eps: torch.Tensor) -> torch.Tensor:
-    """Fortunato et al.'s f(x) = sign(x) sqrt(|x|), written plainly."""
+    """Compute Fortunato et al.'s noise transform, sign(x) sqrt(|x|), written plainly."""
     return eps.sign() * eps.abs().sqrt()
 
 
@@ -24,7 +24,7 @@ def noisy_layer(seed=0):
 
 
 def reference(layer, x, eps_in, eps_out):
-    """y = x w^T + b, w = mu_w + sigma_w * (eps_out eps_in^T), b = mu_b + sigma_b * eps_out."""
+    """Y = x w^T + b, w = mu_w + sigma_w * (eps_out eps_in^T), b = mu_b + sigma_b * eps_out."""
     d = {k: v.detach().double() for k, v in layer.state_dict().items()}
     out = []
     for s in range(eps_in.shape[0]):

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The decision exported as one ONNX graph, run by onnxruntime, against the torch backend.
+"""
+The decision exported as one ONNX graph, run by onnxruntime, against the torch backend.
 
 The referee is the same decision evaluated in float64. Float32 implementations round
 differently, and on N(0, 1) observations (far outside the lander's states for some inputs) the
@@ -40,8 +41,12 @@ COMMAND_TOLERANCE = 5e-5
 
 
 def close(a, b, rtol, scale=1.0):
-    """|a - b| <= rtol * max(1, |b|, scale), elementwise. scale: the magnitude of what was
-    summed to make b (a mean CVaR near 0 of quantiles near 300 carries their rounding)."""
+    """
+    Check |a - b| <= rtol * max(1, |b|, scale), elementwise.
+
+    scale: the magnitude of what was summed to make b (a mean CVaR near 0 of quantiles near 300
+    carries their rounding).
+    """
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
     return bool(np.all(np.abs(a - b) <= rtol * np.maximum(max(1.0, scale), np.abs(b))))
 
@@ -68,7 +73,7 @@ class NoiseRecorder:
         monkeypatch.setattr(NoisyLinear, 'scaled_noise', staticmethod(recording))
 
     def feed(self, policy, explore):
-        """The recorded draws as the graph's noise inputs (zero row 0 in deployment)."""
+        """Return the recorded draws as the graph's noise inputs (zero row 0 in deployment)."""
         feed = {}
         for index, (name, width) in enumerate(policy.noise_inputs):
             # no draws: deployment with one candidate, the noise-free action alone
@@ -121,9 +126,13 @@ def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monke
 
 
 def tie_and_scale(reference, feed, obs, lam):
-    """Float64: whether the best candidate ties (another candidate of a distinct action, more
-    than 1e-5 away, scores within TIE_GAP of it), and the largest |quantile| of the
-    candidates (the scale of the sums behind each term)."""
+    """
+    Float64.
+
+    Whether the best candidate ties (another candidate of a distinct action, more than 1e-5 away,
+    scores within TIE_GAP of it), and the largest |quantile| of the candidates (the scale of the
+    sums behind each term).
+    """
     with torch.no_grad():
         module = reference
         x = torch.from_numpy(obs).double().view(1, -1)

@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Checks that need the ROS 2 command-line tools or launch (a real ROS 2 install); they skip
-where those are absent, as on a machine with only the PyPI wheels."""
+"""
+Checks that need the ROS 2 command-line tools or launch (a real ROS 2 install).
+
+They skip where those are absent, as on a machine with only the PyPI wheels.
+"""
 
 import importlib.util
 from pathlib import Path

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Integration: the installed executables as separate processes on an isolated ROS domain.
+"""
+Integration: the installed executables as separate processes on an isolated ROS domain.
 
 Needs rclpy and a colcon build of this package (scripts/test.sh does both). Without them the
 tests skip, except under CI (CI=true), where a missing build is a failure.
@@ -46,8 +47,12 @@ def executable_dir() -> Path:
 
 @pytest.fixture(scope='module')
 def ros_domain(tmp_path_factory):
-    """A private ROS domain for this module's processes and its test node, and a private
-    ROS_HOME (where the nodes create and find their weights key)."""
+    """
+    Give this module a private ROS domain and ROS_HOME.
+
+    A private ROS domain for this module's processes and its test node, and a private
+    ROS_HOME (where the nodes create and find their weights key).
+    """
     os.environ['ROS_HOME'] = str(tmp_path_factory.mktemp('ros_home'))
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -133,7 +138,7 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     spin_until(node, lambda: False, 1.0)
     assert bridge.returncode == 0
-    ends = [e for e in map(lambda m: __import__('json').loads(m.data), events)
+    ends = [e for e in (__import__('json').loads(m.data) for m in events)
             if e['event'] == 'end']
     assert 1 <= len(ends) <= episodes
     for end in ends:
@@ -290,8 +295,11 @@ def fly_lockstep(processes, node, episodes, *policy_args, name):
 
 
 def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain):
-    """Deployment with the noise-free action alone (num_candidates 1): no random draw, so
-    both backends must fly the same episodes (same seeds, same conditions)."""
+    """
+    Deployment with the noise-free action alone (num_candidates 1).
+
+    No random draw, so both backends must fly the same episodes (same seeds, same conditions).
+    """
     pytest.importorskip('onnxruntime')
     node = ros_domain
     runs = {backend: fly_lockstep(processes, node, 3, '-p', f'backend:={backend}', '-p',
@@ -307,7 +315,7 @@ def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain):
 
 
 def diagnostics_values(messages, name):
-    """The newest /diagnostics status of `name` as a dict (values, plus 'level')."""
+    """Return the newest /diagnostics status of `name` as a dict (values, plus 'level')."""
     for msg in reversed(messages):
         for status in msg.status:
             if status.name == name:
@@ -318,8 +326,12 @@ def diagnostics_values(messages, name):
 
 
 def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
-    """A rogue process on the domain floods every input; the nodes survive, refuse and count
-    it all, adopt only the trainer's signed weights, and store and command nothing bad."""
+    """
+    A rogue process on the domain floods every input.
+
+    The nodes survive, refuse and count it all, adopt only the trainer's signed weights, and store
+    and command nothing bad.
+    """
     import sys
 
     from diagnostic_msgs.msg import DiagnosticArray
@@ -387,9 +399,13 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
 
 def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
         processes, ros_domain):
-    """kill -9 of the trainer: the paced bridge steps on at full rate after its hold timeout,
-    the restarted trainer resumes from its last timed checkpoint, and the policy takes the new
-    run's weights (a later run is newer, whatever the counters)."""
+    """
+    Kill -9 of the trainer.
+
+    The paced bridge steps on at full rate after its hold timeout, the restarted trainer resumes
+    from its last timed checkpoint, and the policy takes the new run's weights (a later run is
+    newer, whatever the counters).
+    """
     import re
     import signal
     node = ros_domain
@@ -444,7 +460,7 @@ def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, 
 
 
 def resident_mb(pid):
-    """VmRSS of a process and its descendants, MB (Linux)."""
+    """Return the VmRSS of a process and its descendants, MB (Linux)."""
     total, pending = 0, [pid]
     while pending:
         current = pending.pop()
@@ -457,11 +473,14 @@ def resident_mb(pid):
 
 
 def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
-    """10 s of 400 KB transition messages: refused by size before they are deserialised, all
-    counted, nothing stored, the trainer alive and its memory flat (344 -> 345 MB measured at
-    about 80 messages a second). At a rate faster than the node takes messages (about 250 a
-    second, 100 MB/s) it still grew by about 290 MB: DDS fills the reader's 2000-sample
-    history, which rclpy's QoS cannot bound by size."""
+    """
+    10 s of 400 KB transition messages.
+
+    Refused by size before they are deserialised, all counted, nothing stored, the trainer alive
+    and its memory flat (344 -> 345 MB measured at about 80 messages a second). At a rate faster
+    than the node takes messages (about 250 a second, 100 MB/s) it still grew by about 290 MB: DDS
+    fills the reader's 2000-sample history, which rclpy's QoS cannot bound by size.
+    """
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
     trainer = processes.start('trainer_node', '-p', 'buffer_size:=20000', '-p',
@@ -491,14 +510,14 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
 
 # -- any vehicle, many vehicles --------------------------------------------------------------
 def training_stats(messages):
-    """The newest /ua2mdc/training message as {label: value}."""
+    """Return the newest /ua2mdc/training message as {label: value}."""
     if not messages:
         return {}
     return dict(zip([d.label for d in messages[-1].layout.dim], messages[-1].data))
 
 
 def status_of(messages, name, hardware_id=None):
-    """The newest /diagnostics status called `name` (of that node namespace, when given)."""
+    """Return the newest /diagnostics status called `name` (of that node namespace, when given)."""
     for msg in reversed(messages):
         for status in msg.status:
             if status.name == name and hardware_id in (None, status.hardware_id):
@@ -516,8 +535,12 @@ def end_events(messages):
 
 
 def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
-    """4,000 transitions at 500 per second (an unpaced lock-step lander's pace), far faster
-    than the learner's updates: every one is stored, and the trainer says none were lost."""
+    """
+    An unpaced flood of transitions is stored in full.
+
+    4,000 transitions at 500 per second (an unpaced lock-step lander's pace), far faster
+    than the learner's updates: every one is stored, and the trainer says none were lost.
+    """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
     from ua2mdc_ros.interface import encode_transition
     node = ros_domain
@@ -605,8 +628,12 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
 
 
 def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain):
-    """A vehicle with 5 observations and 2 actions in [-2, 2] x [-1, 3] (integers on the
-    command line) trains through the same nodes: returns rise far above a random policy."""
+    """
+    A vehicle of other sizes trains through the same nodes.
+
+    A vehicle with 5 observations and 2 actions in [-2, 2] x [-1, 3] (integers on the
+    command line) trains through the same nodes: returns rise far above a random policy.
+    """
     from sim_bridge.point_mass import PointMass
     node = ros_domain
     env, random_returns = PointMass(), []
@@ -643,9 +670,12 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
 
 
 def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros_domain):
-    """A point mass (5 observations) beside a lander trainer (8): the trainer refuses its
-    transitions with one ERROR, not one per message, and its policy, which refuses the
-    trainer's weights, says that it flies untrained weights."""
+    """
+    A point mass (5 observations) beside a lander trainer (8).
+
+    The trainer refuses its transitions with one ERROR, not one per message, and its policy, which
+    refuses the trainer's weights, says that it flies untrained weights.
+    """
     node = ros_domain
     diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
     processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",

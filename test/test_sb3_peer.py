@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""scripts/sb3_peer.py: the public peer writes what our runs write, through evaluate's code."""
+"""Scripts/sb3_peer.py: the public peer writes what our runs write, through evaluate's code."""
 
 import csv
 import json

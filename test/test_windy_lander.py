@@ -81,8 +81,12 @@ def test_outcome_rules():
 
 
 def test_crash_is_the_minus_100_terminal():
-    """Engines off from the start: the lander falls and the episode ends as a crash, with
-    the -100 terminal reward, or comes to rest as a landing with +100."""
+    """
+    Engines off from the start.
+
+    The lander falls and the episode ends as a crash, with the -100 terminal reward, or comes to
+    rest as a landing with +100.
+    """
     env = WindyLunarLander('fixed', wind_power=0.0, turbulence_power=0.0)
     env.reset(seed=0)
     while True:

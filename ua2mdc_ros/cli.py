@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Command-line entry points: a user's mistake is one line naming the problem, not a traceback.
+"""
+Command-line entry points: a user's mistake is one line naming the problem, not a traceback.
 
     @one_line_errors('train')
     def main(argv=None) -> int: ...

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""`evaluate`: fly a checkpoint through variable and extreme wind; print a Table III/IV table.
+"""
+`evaluate`: fly a checkpoint through variable and extreme wind; print a Table III/IV table.
 
     evaluate runs/ua2mdc_seed0/final.pt                  # 500 variable + 500 extreme episodes
     evaluate runs/ua2mdc_seed0/final.pt --num-candidates 1   # UA2-MDC's noise-free actor alone
@@ -37,8 +38,12 @@ DEFAULT_EPISODES = 500
 
 
 def episode_seed(scenario_seed: int, episode: int) -> int:
-    """The seed of evaluation episode `episode` of a scenario: independent streams per
-    (scenario seed, episode), never equal to a small training seed in practice."""
+    """
+    Return the seed of evaluation episode `episode` of a scenario.
+
+    Independent streams per (scenario seed, episode), never equal to a small training seed in
+    practice.
+    """
     return int(np.random.SeedSequence([scenario_seed, episode]).generate_state(1)[0])
 
 
@@ -84,9 +89,12 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
 def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Optional[int],
                    episodes: int, extreme_episodes: int, seed: int, overrides: dict,
                    record_dir: Optional[Path] = None) -> dict:
-    """Both scenarios -> the contents of evaluation.json. `agent` needs act(obs, explore,
-    **overrides) -> (action, DecisionDiagnostics) and parameter_count() (scripts/sb3_peer.py
-    evaluates a Stable-Baselines3 model through this too)."""
+    """
+    Both scenarios -> the contents of evaluation.json.
+
+    `agent` needs act(obs, explore, **overrides) -> (action, DecisionDiagnostics) and
+    parameter_count() (scripts/sb3_peer.py evaluates a Stable-Baselines3 model through this too).
+    """
     started = time.monotonic()
     variable = evaluate_scenario(agent, 'variable', episodes, seed, 'variable', overrides,
                                  record_dir)
@@ -132,14 +140,14 @@ def build_parser() -> argparse.ArgumentParser:
                         help='env seed of the variable scenario; the extreme one uses seed + 1')
     parser.add_argument('--alpha', type=float, default=None, help='CVaR level for decisions')
     parser.add_argument('--deploy-lambda', type=float, default=None,
-                        help='lambda for decisions (UA2-MDC; default: the checkpoint\'s)')
+                        help="lambda for decisions (UA2-MDC; default: the checkpoint's)")
     parser.add_argument('--num-candidates', type=int, default=None,
                         help='candidates per decision (UA2-MDC; 1: the noise-free actor alone)')
     parser.add_argument('--output', type=Path, default=None,
                         help='JSON file (default: evaluation.json beside the checkpoint)')
     parser.add_argument('--record', type=Path, default=None, metavar='DIR',
                         help='also write each scenario as a flight recording, DIR/<scenario>'
-                             '.mcap (the nodes\' topics, simulated time; needs rclpy, mcap)')
+                             ".mcap (the nodes' topics, simulated time; needs rclpy, mcap)")
     parser.add_argument('--torch-threads', type=int, default=1)
     return parser
 

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""`export`: write a checkpoint's whole decision as one ONNX graph (policies.export).
+"""
+`export`: write a checkpoint's whole decision as one ONNX graph (policies.export).
 
     export models/ua2mdc_lander.pt policy.onnx
     ros2 run ua2mdc_ros policy_node --ros-args -p backend:=onnx -p checkpoint:=policy.onnx

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The vehicle interface, ROS-free: how flat float vectors describe themselves.
+"""
+The vehicle interface, ROS-free: how flat float vectors describe themselves.
 
 Every Float32MultiArray of this package follows one convention: each entry of layout.dim names
 one consecutive segment of `data`, dim.label = the segment's name, dim.size = its length,
@@ -82,8 +83,12 @@ def decode_segments(layout: Segments, data: Sequence[float], required: Sequence[
 
 def decode_vector(layout: Segments, data: Sequence[float], label: str,
                   expected_size: int = None) -> np.ndarray:
-    """A single-segment message (observation, command). An empty layout is accepted as one
-    unnamed segment, so plain publishers (ros2 topic pub) can speak to the nodes."""
+    """
+    Decode a single-segment message (observation, command).
+
+    An empty layout is accepted as one unnamed segment, so plain publishers (ros2 topic pub) can
+    speak to the nodes.
+    """
     if not layout:
         layout = [(label, len(data))]
     vector = decode_segments(layout, data, [label])[label]
@@ -104,8 +109,11 @@ class DecodedTransition(NamedTuple):
 
 def encode_transition(obs, action, reward: float, next_obs, terminated: bool,
                       truncated: bool, seq: Optional[int] = None) -> Tuple[Segments, np.ndarray]:
-    """A transition message; seq (the vehicle's count of transitions sent before this one) is
-    sent modulo SEQUENCE_MODULUS."""
+    """
+    Encode a transition message.
+
+    seq (the vehicle's count of transitions sent before this one) is sent modulo SEQUENCE_MODULUS.
+    """
     values = [obs, action, [reward], next_obs, [float(terminated)], [float(truncated)]]
     labels = list(TRANSITION_LABELS)
     if seq is not None:
@@ -115,7 +123,7 @@ def encode_transition(obs, action, reward: float, next_obs, terminated: bool,
 
 
 def decode_transition(layout: Segments, data: Sequence[float]) -> DecodedTransition:
-    """A transition message -> DecodedTransition; raises InterfaceError."""
+    """Decode a transition message into a DecodedTransition; raises InterfaceError."""
     s = decode_segments(layout, data, TRANSITION_LABELS)
     for flag in ('reward', 'terminated', 'truncated'):
         if s[flag].size != 1:
@@ -147,7 +155,7 @@ def encode_uncertainty(diagnostics: DecisionDiagnostics, weights_version: int,
 
 
 def vehicle_of(layout: Segments) -> Optional[str]:
-    """The vehicle an uncertainty message names, or None."""
+    """Return the vehicle an uncertainty message names, or None."""
     for label, _ in layout:
         if label.startswith(VEHICLE_PREFIX):
             return label[len(VEHICLE_PREFIX):]
@@ -165,9 +173,13 @@ MAX_EVENT_CHARS = 4096
 
 
 def parse_episode_event(text: str) -> dict:
-    """One episode event; refused (InterfaceError) when over MAX_EVENT_CHARS, not a JSON
-    object, or with an 'event' other than 'start' or 'end'. Other fields are the reader's to
-    check (they are optional; ua2mdc_ros.landing_log shows how)."""
+    """
+    One episode event.
+
+    Refused (InterfaceError) when over MAX_EVENT_CHARS, not a JSON object, or with an 'event' other
+    than 'start' or 'end'. Other fields are the reader's to check (they are optional;
+    ua2mdc_ros.landing_log shows how).
+    """
     if not isinstance(text, str) or len(text) > MAX_EVENT_CHARS:
         raise InterfaceError(f'episode event over {MAX_EVENT_CHARS} characters, refused')
     try:

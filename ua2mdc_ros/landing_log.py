@@ -1,7 +1,9 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The operator's log of landings, ROS-free: what `monitor` prints live and what
-`ua2mdc_ros.recording` prints again from a flight recording.
+"""
+The operator's log of landings, ROS-free.
+
+What `monitor` prints live and what `ua2mdc_ros.recording` prints again from a flight recording.
 
     log = LandingLog()
     log.on_uncertainty(values)        # each decision: {'cvar_mean': ..., 'epistemic_std': ...}
@@ -79,7 +81,7 @@ class LandingLog:
             return float(np.mean(values)) if values else float('nan')
         return (f"summary of {len(e)} landings: {sum(x['success'] for x in e)} successes, "
                 f"{count['landed']} landed, {count['crashed']} crashed, {count['timed_out']} "
-                f"timed out; mean return "
+                f'timed out; mean return '
                 f"{np.mean(returns) if returns else float('nan'):.1f}; mean epistemic spread "
                 f"{mean('epistemic_std'):.2f}, mean aleatoric spread "
                 f"{mean('aleatoric_spread'):.2f}, mean CVaR {mean('cvar_mean'):.1f}")

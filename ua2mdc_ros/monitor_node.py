@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""monitor: an operator's view. Each landing's outcome with the uncertainty the policy felt
-during it, and a summary after `episodes` landings (0: run until Ctrl-C).
+"""
+Monitor.
+
+An operator's view. Each landing's outcome with the uncertainty the policy felt during it, and a
+summary after `episodes` landings (0: run until Ctrl-C).
 
 Subscribes: <vehicle>/uncertainty and <vehicle>/episode.
 """

@@ -1,7 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Small rclpy helpers shared by the nodes: parameter declaration with descriptors, QoS,
-callbacks that nothing can kill, and main()."""
+"""
+Small rclpy helpers shared by the nodes.
+
+Parameter declaration with descriptors, QoS, callbacks that nothing can kill, and main().
+"""
 
 import array
 import sys
@@ -18,11 +21,13 @@ _TYPES = {
 
 def declare(node, name: str, default, description: str, low=None, high=None,
             read_only: bool = False, choices=None):
-    """Declare a parameter with a descriptor: description, range (step 0: continuous).
+    """
+    Declare a parameter with a descriptor: description, range (step 0: continuous).
 
     A list-of-numbers parameter (an empty or float list default) takes integers too, as a user
     types them (`-p "action_low:=[0, -2]"`): it is declared with dynamic typing and its value
-    checked and returned as floats here (ValueError, one line, for anything else)."""
+    checked and returned as floats here (ValueError, one line, for anything else).
+    """
     numeric_list = isinstance(default, list) and (not default or isinstance(default[0], float))
     if isinstance(default, list):
         kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if numeric_list
@@ -48,7 +53,7 @@ def declare(node, name: str, default, description: str, low=None, high=None,
 
 
 def number_list(name: str, value) -> list:
-    """A parameter's value as a list of floats, or ValueError naming the parameter."""
+    """Return a parameter's value as a list of floats, or ValueError naming the parameter."""
     if not isinstance(value, (list, tuple, array.array)) or \
             any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
         raise ValueError(f'parameter {name} must be a list of numbers such as [0.0, -2.0], '
@@ -80,9 +85,13 @@ TELEMETRY_QOS = qos(depth=10)
 
 
 class CallbackGuard:
-    """Wraps a node's callbacks so that nothing they receive ends the node: an exception the
-    callback did not handle is logged (at most every 5 s per callback), counted, and makes the
-    node's diagnostics ERROR for hold_s seconds; the node goes on with the next message."""
+    """
+    Wraps a node's callbacks so that nothing they receive ends the node.
+
+    An exception the callback did not handle is logged (at most every 5 s per callback), counted,
+    and makes the node's diagnostics ERROR for hold_s seconds; the node goes on with the next
+    message.
+    """
 
     def __init__(self, logger, hold_s: float = 10.0):
         self.logger = logger
@@ -108,14 +117,15 @@ class CallbackGuard:
         return guarded
 
     def worst(self, level: str, message: str, now: float):
-        """The node's (level, message), raised to ERROR while a callback failure is recent."""
+        """Return the (level, message), raised to ERROR while a callback failure is recent."""
         if self.last is not None and now - self.last[0] <= self.hold_s:
             return 'ERROR', f'{self.last[1]} callback failed: {self.last[2]}'
         return level, message
 
 
 def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) -> int:
-    """The nodes' main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
+    """
+    Run a node as main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
 
     A mistake in the node's set-up (a parameter, a checkpoint or key file: ValueError or
     OSError while it is built) ends it with one line naming the problem and exit code 2.
@@ -164,8 +174,11 @@ def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) ->
 
 
 def diagnostic_array(node, statuses):
-    """A stamped DiagnosticArray of statuses [(name, level, message, values)]; level is 'OK',
-    'WARN' or 'ERROR'."""
+    """
+    Return a stamped DiagnosticArray of statuses [(name, level, message, values)].
+
+    level is 'OK', 'WARN' or 'ERROR'.
+    """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     levels = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
               'ERROR': DiagnosticStatus.ERROR}

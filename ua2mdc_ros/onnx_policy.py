@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The decision without PyTorch: an exported ONNX graph run by onnxruntime (torch-free).
+"""
+The decision without PyTorch: an exported ONNX graph run by onnxruntime (torch-free).
 
 `OnnxPolicy` offers what the policy node asks of an agent (act, check_obs, sizes, bounds,
 parameter_count), so `PolicyRuntime` and every parameter, topic, safety check and diagnostic
@@ -57,8 +58,12 @@ class OnnxPolicy:
         return np.copysign(np.sqrt(np.abs(eps)), eps)
 
     def candidate_noise(self, explore: bool, num_candidates: int) -> dict:
-        """Exploration: num_candidates noisy draws. Deployment: the noise-free action (zero
-        noise) plus num_candidates - 1 noisy draws, as UA2MDC.act."""
+        """
+        Exploration.
+
+        num_candidates noisy draws. Deployment: the noise-free action (zero noise) plus
+        num_candidates - 1 noisy draws, as UA2MDC.act.
+        """
         noisy = num_candidates if explore else num_candidates - 1
         feed = {}
         for name, width in self.noise_inputs:
@@ -71,9 +76,13 @@ class OnnxPolicy:
     def act(self, obs, explore: bool = True, alpha: float = None, ucb_lambda: float = None,
             num_candidates: int = None, noise: dict = None, random_warmup: bool = False
             ) -> Tuple[np.ndarray, DecisionDiagnostics]:
-        """As UA2MDC.act / TD3.act (deployment and exploration); `noise` overrides the drawn
-        noise (UA2-MDC: {input name: (C, width)}; TD3/DDPG: {'action_noise': (A,)}).
-        random_warmup does not arise: exported weights are trained weights."""
+        """
+        Decide as UA2MDC.act / TD3.act do (deployment and exploration).
+
+        `noise` overrides the drawn noise (UA2-MDC: {input name: (C, width)}; TD3/DDPG:
+        {'action_noise': (A,)}). random_warmup does not arise: exported weights are trained
+        weights.
+        """
         c = self.config
         obs = self.check_obs(obs)
         if self.algorithm == 'ua2mdc':

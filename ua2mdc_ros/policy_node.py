@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
+"""
+policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
 
 Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,
 uncertainty (self-describing Float32MultiArray, in the vehicle namespace) and the same on
@@ -81,7 +82,7 @@ class PolicyNode(Node):
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
         settings = DecisionSettings(
-            alpha=declare(self, 'alpha', trained.alpha, "CVaR level of the decisions (default: "
+            alpha=declare(self, 'alpha', trained.alpha, 'CVaR level of the decisions (default: '
                           "the checkpoint's)", 0.001, 1.0),
             ucb_lambda=declare(self, 'ucb_lambda', trained.ucb_lambda,
                                "UCB lambda in explore mode (default: the checkpoint's)",

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health.
+"""
+The policy node's logic, ROS-free: decisions, run-time settings, weight hot-swap, health.
 
 Torch is imported only by the torch backend's functions, so a policy node with the onnx
 backend (ua2mdc_ros.onnx_policy) runs without PyTorch installed.
@@ -26,8 +27,12 @@ DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_lander.onnx'  # the same policy, exported (`ex
 
 
 def shipped_model_path(name: str = DEFAULT_MODEL_NAME) -> Optional[Path]:
-    """The pretrained policy installed with the package (share/ua2mdc_ros/models), or the
-    checkout's models/ folder; None when neither holds it."""
+    """
+    Find the pretrained policy shipped with the package.
+
+    The pretrained policy installed with the package (share/ua2mdc_ros/models), or the
+    checkout's models/ folder; None when neither holds it.
+    """
     candidates = []
     try:
         from ament_index_python.packages import get_package_share_directory
@@ -71,8 +76,12 @@ class DecisionSettings:
 
 
 def checkpoint_decision_settings(agent) -> DecisionSettings:
-    """The decision settings a policy was trained with (UA2-MDC's config; a dict for the onnx
-    backend), defaulting to DecisionSettings' own for what it does not set (TD3 / DDPG)."""
+    """
+    Return the decision settings a policy was trained with.
+
+    The decision settings a policy was trained with (UA2-MDC's config; a dict for the onnx
+    backend), defaulting to DecisionSettings' own for what it does not set (TD3 / DDPG).
+    """
     config = getattr(agent, 'config', None)
     if config is not None and not isinstance(config, dict):
         config = dataclasses.asdict(config)
@@ -94,10 +103,13 @@ class LoadedPolicy(NamedTuple):
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int, backend: str = 'torch') -> LoadedPolicy:
-    """-> (agent, weights version, where it came from, untrained). '' means the shipped model
-    when it exists, otherwise freshly initialised weights for `algorithm`; 'none' always means
-    fresh weights (to train from scratch through ROS). backend 'onnx': an exported .onnx file
-    ('' the shipped one), run by onnxruntime without torch."""
+    """
+    -> (agent, weights version, where it came from, untrained).
+
+    '' means the shipped model when it exists, otherwise freshly initialised weights for
+    `algorithm`; 'none' always means fresh weights (to train from scratch through ROS). backend
+    'onnx': an exported .onnx file ('' the shipped one), run by onnxruntime without torch.
+    """
     if backend not in BACKENDS:
         raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
     if backend == 'onnx':
@@ -119,8 +131,8 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
     from ua2mdc_ros.onnx_policy import OnnxPolicy
     if checkpoint == 'none':
-        raise ValueError("the onnx backend flies exported weights: give checkpoint:=FILE.onnx "
-                         "(fresh weights need backend:=torch)")
+        raise ValueError('the onnx backend flies exported weights: give checkpoint:=FILE.onnx '
+                         '(fresh weights need backend:=torch)')
     path = Path(checkpoint) if checkpoint else shipped_model_path(DEFAULT_ONNX_MODEL_NAME)
     if path is None or not path.is_file():
         raise ValueError(f'no ONNX policy at {path or DEFAULT_ONNX_MODEL_NAME!r}; make one with '
@@ -131,7 +143,7 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
 
 
 def check_command_fits(command, low, high, name: str) -> np.ndarray:
-    """A command of the vehicle's size, finite and within its bounds, or ValueError."""
+    """Return a command of the vehicle's size, finite and within its bounds, or ValueError."""
     array = np.asarray(command, dtype=np.float32).reshape(-1)
     if array.shape != np.shape(low) or not np.all(np.isfinite(array)) or \
             np.any(array < low) or np.any(array > high):
@@ -151,8 +163,12 @@ def check_vehicle(agent, obs_dim: int, action_low, action_high) -> None:
 
 
 class LatencyWindow:
-    """The last `size` observation-to-command times inside the node, for the p50 / p99 that
-    the diagnostics report (what the node itself adds to a vehicle's control loop)."""
+    """
+    A window of decision latencies inside the node.
+
+    The last `size` observation-to-command times inside the node, for the p50 / p99 that
+    the diagnostics report (what the node itself adds to a vehicle's control loop).
+    """
 
     def __init__(self, size: int = 500):
         self.samples = collections.deque(maxlen=size)
@@ -177,7 +193,8 @@ class PreparedWeights(NamedTuple):
 
 
 class PolicyRuntime:
-    """Decisions with every safety check, and weights that only a key holder can change.
+    """
+    Decisions with every safety check, and weights that only a key holder can change.
 
     A command that is not finite or not within the vehicle's bounds is never returned: the
     fallback is, and it is counted (bad_commands) and reported as ERROR for error_hold_s.
@@ -215,8 +232,11 @@ class PolicyRuntime:
         self.last_observation_time: Optional[float] = None
 
     def decide(self, observation, now: Optional[float] = None):
-        """-> (command in vehicle units, diagnostics). Raises ValueError on a bad observation
-        (and counts it); the agent is untouched."""
+        """
+        -> (command in vehicle units, diagnostics).
+
+        Raises ValueError on a bad observation (and counts it); the agent is untouched.
+        """
         now = time.monotonic() if now is None else now
         try:
             obs = self.agent.check_obs(observation)
@@ -229,13 +249,13 @@ class PolicyRuntime:
         s = self.settings
         overrides = {}
         if self.agent.algorithm == 'ua2mdc':
-            overrides = dict(alpha=s.alpha, ucb_lambda=s.lambda_in_force,
-                             num_candidates=s.num_candidates)
+            overrides = {'alpha': s.alpha, 'ucb_lambda': s.lambda_in_force,
+                         'num_candidates': s.num_candidates}
         elif s.explore:
             # TD3 / DDPG: uniform random actions while the policy flies untrained weights
             # (until a trainer's first weights arrive), as in-process training does before
             # learning starts; the policy's own one-slot buffer says nothing about that
-            overrides = dict(random_warmup=self.untrained)
+            overrides = {'random_warmup': self.untrained}
         command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
         command = np.asarray(command, dtype=np.float32)
         if not (np.all(np.isfinite(command)) and np.all(np.isfinite(diagnostics))
@@ -257,9 +277,12 @@ class PolicyRuntime:
 
     # -- weights -----------------------------------------------------------------------------
     def prepare_weights(self, layout, payload: bytes) -> PreparedWeights:
-        """Verify the signature, then the version, then parse and build the new agent. Touches
-        nothing that decisions read, so it may run on another thread. Raises ValueError (and
-        counts it) for anything unsigned, wrongly signed, old, malformed or unfit."""
+        """
+        Verify the signature, then the version, then parse and build the new agent.
+
+        Touches nothing that decisions read, so it may run on another thread. Raises ValueError
+        (and counts it) for anything unsigned, wrongly signed, old, malformed or unfit.
+        """
         try:
             if self.key is None:
                 raise ValueError('no weights key: this policy takes no weights')
@@ -303,8 +326,12 @@ class PolicyRuntime:
         return self.install(self.prepare_weights(layout, payload))
 
     def health(self, now: float, input_timeout: float) -> Tuple[str, str]:
-        """-> (level 'OK' | 'WARN' | 'ERROR', message) for /diagnostics. Errors age out after
-        error_hold_s, so one bad message does not leave the node at WARN for good."""
+        """
+        -> (level 'OK' | 'WARN' | 'ERROR', message) for /diagnostics.
+
+        Errors age out after error_hold_s, so one bad message does not leave the node at WARN for
+        good.
+        """
         if self.last_observation_time is None:
             return 'ERROR', 'no observation received yet'
         silent = now - self.last_observation_time

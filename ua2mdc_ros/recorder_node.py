@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""recorder: writes a flight to an MCAP file that Foxglove and `ros2 bag` open.
+"""
+Recorder: writes a flight to an MCAP file that Foxglove and `ros2 bag` open.
 
 Records the vehicle's observation, command, transition, episode, conditions and odom, and
 /ua2mdc/uncertainty, /ua2mdc/training and /diagnostics (ua2mdc_ros.recording.RECORDED_TOPICS),

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Flight recordings: MCAP files with ROS 2 message schemas, as rosbag2 writes them.
+"""
+Flight recordings: MCAP files with ROS 2 message schemas, as rosbag2 writes them.
 
 Foxglove opens them, and so do `ros2 bag info` and `ros2 bag play` (rosbag2 reads MCAP):
 each channel carries serialised CDR messages, each schema the message definition in the
@@ -45,8 +46,12 @@ _SEPARATOR = '=' * 80
 
 
 def _msg_file(package: str, name: str) -> Path:
-    """The installed .msg file: from the ament index (a ROS install), else from the Python
-    environment's share/ (the ROS 2 wheels install interface packages there, unindexed)."""
+    """
+    Return the installed .msg file.
+
+    From the ament index (a ROS install), else from the Python environment's share/ (the ROS 2
+    wheels install interface packages there, unindexed).
+    """
     from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
     folders = [Path(sys.prefix) / 'share' / package]
     try:
@@ -62,7 +67,7 @@ def _msg_file(package: str, name: str) -> Path:
 
 
 def _field_types(text: str, package: str):
-    """The message types a .msg text uses as fields, as 'pkg/Name' (constants skipped)."""
+    """Return the message types a .msg text uses as fields, as 'pkg/Name' (constants skipped)."""
     for line in text.splitlines():
         line = line.split('#', 1)[0].strip()
         if not line:
@@ -78,8 +83,12 @@ def _field_types(text: str, package: str):
 
 
 def message_definition(type_name: str) -> str:
-    """The ros2msg schema text of 'pkg/msg/Name': its .msg text, then each type it uses
-    (depth first, once each) after a separator line and 'MSG: pkg/Name'."""
+    """
+    Return the ros2msg schema text of 'pkg/msg/Name'.
+
+    Its .msg text, then each type it uses (depth first, once each) after a separator line and 'MSG:
+    pkg/Name'.
+    """
     package, _, name = type_name.split('/')
     main_text = _msg_file(package, name).read_text()
     parts, seen, pending = [main_text.strip()], set(), list(_field_types(main_text, package))
@@ -124,7 +133,7 @@ class FlightWriter:
         self.counts[topic] += 1
 
     def write_message(self, topic: str, message, time_ns: int) -> None:
-        """A ROS message object (rclpy's serialisation gives the CDR bytes)."""
+        """Write a ROS message object (rclpy's serialisation gives the CDR bytes)."""
         from rclpy.serialization import serialize_message
         module = type(message).__module__.split('.')
         type_name = f'{module[0]}/msg/{type(message).__name__}'
@@ -138,9 +147,12 @@ class FlightWriter:
 
 
 class EpisodeRecorder:
-    """Writes in-process episodes (`evaluate --record`) as the nodes would publish them:
-    the same topics, messages and episode events, stamped with simulated time (one step of
-    1 / step_hz seconds, continuing across episodes). An observer for run_episode."""
+    """
+    Writes in-process episodes (`evaluate --record`) as the nodes would publish them.
+
+    The same topics, messages and episode events, stamped with simulated time (one step of 1 /
+    step_hz seconds, continuing across episodes). An observer for run_episode.
+    """
 
     def __init__(self, writer: FlightWriter, namespace: str = '/lander', step_hz: float = 50.0,
                  weights_version: int = 0):
@@ -215,7 +227,7 @@ def read_flight(path, topics=None) -> Iterator[RecordedMessage]:
 
 
 def segments_of(message) -> Dict[str, list]:
-    """A decoded Float32MultiArray's segments by label (the package's array convention)."""
+    """Return a decoded Float32MultiArray's segments by label (the package's array convention)."""
     layout = [(dim.label, int(dim.size)) for dim in message.layout.dim]
     return {k: v.tolist() for k, v in decode_segments(layout, list(message.data), ()).items()}
 

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
+"""
+sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
 
 Publishes (relative to the vehicle namespace, default /lander): observation, transition (with
 its seq), episode, conditions (lander), odom. Subscribes: command, and learned (the trainer's

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""`train`: train UA2-MDC, TD3 or DDPG on the windy Lunar Lander, in-process.
+"""
+`train`: train UA2-MDC, TD3 or DDPG on the windy Lunar Lander, in-process.
 
     train --algorithm ua2mdc --seed 0 --episodes 1000 --output-dir runs/ua2mdc_seed0
 
@@ -61,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--torch-threads', type=int, default=1,
                         help='torch intra-op threads (1 lets two runs share 2 cores)')
     parser.add_argument('--scenario', choices=SCENARIOS, default='variable')
-    parser.add_argument('--wind-power', type=float, default=None, help="with --scenario fixed")
+    parser.add_argument('--wind-power', type=float, default=None, help='with --scenario fixed')
     parser.add_argument('--turbulence-power', type=float, default=None,
                         help='with --scenario fixed')
     parser.add_argument('--checkpoint-every', type=int, default=50, help='episodes')
@@ -81,7 +82,7 @@ def build_parser() -> argparse.ArgumentParser:
         flag = '--' + name.replace('_', '-')
         shown = ', '.join(f'{algorithm} {values[name]}' for algorithm, values in defaults.items()
                           if name in values)
-        text = f"{meanings.get(name, name)} (default: {shown})".replace('%', '%%')
+        text = f'{meanings.get(name, name)} (default: {shown})'.replace('%', '%%')
         if name == 'hidden_sizes':
             group.add_argument(flag, type=int, nargs='+', default=None, help=text)
         else:
@@ -105,7 +106,7 @@ def config_from_args(args):
 
 
 class EpisodeLog:
-    """episodes.csv, flushed every row so a long run's log is readable while it runs."""
+    """Episodes.csv, flushed every row so a long run's log is readable while it runs."""
 
     def __init__(self, path: Path, keep_rows: int):
         rows = []
@@ -128,8 +129,12 @@ class EpisodeLog:
 
 
 class StopRequest:
-    """SIGINT (Ctrl-C) or SIGTERM asks the run to stop at the end of the current episode,
-    where its resume state can be saved exactly; a second signal stops it at once."""
+    """
+    Stop a run at the end of an episode on SIGINT or SIGTERM.
+
+    SIGINT (Ctrl-C) or SIGTERM asks the run to stop at the end of the current episode,
+    where its resume state can be saved exactly; a second signal stops it at once.
+    """
 
     def __init__(self):
         self.requested = False
@@ -149,7 +154,7 @@ class StopRequest:
 
 
 def env_generators(env) -> dict:
-    """The env's own generators, saved beside the agent's in resume.pt."""
+    """Return the env's own generators, saved beside the agent's in resume.pt."""
     return {'env_rng': env.unwrapped.np_random.bit_generator.state,
             'schedule_rng': env.schedule.rng.bit_generator.state}
 

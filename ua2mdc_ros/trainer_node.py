@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""trainer_node: learns from the transitions of one or several vehicles, ships weights.
+"""
+trainer_node: learns from the transitions of one or several vehicles, ships weights.
 
 Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
 <vehicle>/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic
@@ -113,8 +114,9 @@ class TrainerNode(Node):
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
         folder = Path(checkpoint_dir) if checkpoint_dir else None
-        options = dict(vehicles=self.vehicles, max_updates_owed=max_owed,
-                       max_observation_abs=max_observation_abs, max_reward_abs=max_reward_abs)
+        options = {'vehicles': self.vehicles, 'max_updates_owed': max_owed,
+                   'max_observation_abs': max_observation_abs,
+                   'max_reward_abs': max_reward_abs}
         self.runtime = TrainerRuntime.resume(
             folder, ratio, seed, self.get_logger().warn,
             vehicle_sizes=(obs_dim, action_low, action_high), **options) \
@@ -186,9 +188,13 @@ class TrainerNode(Node):
         self.learner.start()
 
     def learn(self) -> None:
-        """The learner thread: store what arrived, pay owed updates, ship weights and write
-        checkpoints when due (so the ROS thread never waits on them); idle briefly when there
-        is nothing to do. An exception is logged and counted, and learning goes on."""
+        """
+        Run the learner thread.
+
+        Store what arrived, pay owed updates, ship weights and write checkpoints when due (so the
+        ROS thread never waits on them); idle briefly when there is nothing to do. An exception is
+        logged and counted, and learning goes on.
+        """
         flush_denormals()   # a per-thread setting: configure_cpu set it for the ROS thread only
         while not self.stop_learning.is_set():
             try:
@@ -253,8 +259,12 @@ class TrainerNode(Node):
             self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
 
     def on_progress(self) -> None:
-        """Tell each paced vehicle how far learning has come (on change, and every second so
-        that a vehicle knows the trainer is there)."""
+        """
+        Publish each paced vehicle's learned count.
+
+        Tell each paced vehicle how far learning has come (on change, and every second so
+        that a vehicle knows the trainer is there).
+        """
         now = time.monotonic()
         for vehicle, publisher in self.learned_pubs.items():
             handled = self.runtime.vehicles[vehicle].handled

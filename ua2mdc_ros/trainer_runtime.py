@@ -1,7 +1,9 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The trainer node's logic, ROS-free: take every vehicle's transitions, owe updates, ship
-weights, resume.
+"""
+The trainer node's logic, ROS-free.
+
+Take every vehicle's transitions, owe updates, ship weights, resume.
 
 Two sides, so that no transition is ever dropped because the learner is busy:
 - `receive(vehicle, layout, data)` (the ROS thread, as each message arrives) decodes and checks
@@ -45,9 +47,12 @@ def outcome_rates(episodes) -> Dict[str, float]:
 
 
 class VehicleStats:
-    """What the trainer knows of one vehicle (one namespace), counted from this process's
-    start: every transition that arrived is received, then either refused or stored; gaps in
-    its seq are lost; stored ones become learned once their owed updates are paid."""
+    """
+    What the trainer knows of one vehicle (one namespace), counted from this process's start.
+
+    Every transition that arrived is received, then either refused or stored; gaps in its seq are
+    lost; stored ones become learned once their owed updates are paid.
+    """
 
     def __init__(self, name: str, window: int = 100):
         self.name = name
@@ -79,8 +84,12 @@ class VehicleStats:
 
     @property
     def handled(self) -> int:
-        """What a paced vehicle waits for (<vehicle>/learned): its transitions the trainer is
-        done with, learned from or refused (a refused one has nothing left to wait for)."""
+        """
+        Return what a paced vehicle waits for (<vehicle>/learned).
+
+        Its transitions the trainer is done with, learned from or refused (a refused one has
+        nothing left to wait for).
+        """
         return self.learned + self.refused
 
     def stats(self) -> Dict[str, float]:
@@ -90,8 +99,12 @@ class VehicleStats:
                 **outcome_rates(self.recent_episodes)}
 
     def health(self) -> tuple:
-        """-> (level, message): ERROR while its sizes do not match, WARN when transitions were
-        lost or refused since the last look."""
+        """
+        -> (level, message).
+
+        ERROR while its sizes do not match, WARN when transitions were lost or refused since the
+        last look.
+        """
         if self.size_error:
             return 'ERROR', self.size_error
         alarms, self.alarms_seen = self.alarms_seen, (self.lost, self.refused)
@@ -139,9 +152,12 @@ class TrainerRuntime:
 
     # -- the receiving side (ROS thread) -----------------------------------------------------
     def receive(self, vehicle: str, layout, data) -> None:
-        """A transition message as received from `vehicle`: decoded, checked, counted and
-        queued for the learner. A refusal is counted and raised (SizeMismatch when the
-        vehicle's sizes are not the trainer's, ValueError otherwise)."""
+        """
+        Receive a transition message from `vehicle`.
+
+        Decoded, checked, counted and queued for the learner. A refusal is counted and raised
+        (SizeMismatch when the vehicle's sizes are not the trainer's, ValueError otherwise).
+        """
         stats = self.vehicle(vehicle)
         stats.received += 1
         try:
@@ -181,7 +197,7 @@ class TrainerRuntime:
 
     def check_transition(self, stats: VehicleStats, obs, action, reward, next_obs,
                          terminated, truncated) -> Transition:
-        """The transition, checked against the vehicle's sizes and the poison limits."""
+        """Check a transition against the vehicle's sizes and the poison limits."""
         action = np.asarray(action, dtype=np.float64)
         self.check_sizes(stats, np.size(obs), action)
         for name, values in (('obs', obs), ('next_obs', next_obs)):
@@ -192,15 +208,19 @@ class TrainerRuntime:
         slack = 1e-6 * (high - low)
         if not np.all((action >= low - slack) & (action <= high + slack)):
             # the replay memory would clamp it silently: not what the vehicle did
-            raise ValueError(f'action {action.tolist()} outside the vehicle\'s bounds')
+            raise ValueError(f"action {action.tolist()} outside the vehicle's bounds")
         if not abs(float(reward)) <= self.max_reward_abs:
             raise ValueError(f'reward {reward} beyond +-{self.max_reward_abs:g} '
                              '(max_reward_abs)')
         return Transition(obs, action, reward, next_obs, terminated, truncated)
 
     def record_episode(self, vehicle: str, event: dict) -> None:
-        """An episode event: an end counts for the outcome rates; a start that declares the
-        vehicle's sizes is checked against ours (SizeMismatch)."""
+        """
+        Record an episode event.
+
+        An end counts for the outcome rates; a start that declares the vehicle's sizes is checked
+        against ours (SizeMismatch).
+        """
         stats = self.vehicle(vehicle)
         if event.get('event') == 'start' and 'observation_size' in event:
             try:
@@ -276,8 +296,12 @@ class TrainerRuntime:
 
     # -- reporting ---------------------------------------------------------------------------
     def health(self) -> tuple:
-        """-> (level, message) for /diagnostics: ERROR when the last update's losses are not
-        finite, WARN while transitions are being refused or updates forgone."""
+        """
+        -> (level, message) for /diagnostics.
+
+        ERROR when the last update's losses are not finite, WARN while transitions are being
+        refused or updates forgone.
+        """
         bad = [k for k, v in self.last_metrics.items() if not math.isfinite(v)]
         if bad:
             return 'ERROR', f'non-finite {", ".join(bad)} in the last update'
@@ -290,8 +314,11 @@ class TrainerRuntime:
         return 'OK', f'{self.agent.num_updates} updates'
 
     def stats(self) -> Dict[str, float]:
-        """The statistics of /ua2mdc/training: the learner's, then each vehicle's under
-        '<vehicle>/<name>'."""
+        """
+        Return the statistics of /ua2mdc/training.
+
+        The learner's, then each vehicle's under '<vehicle>/<name>'.
+        """
         times = self.update_times
         rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and \
             times[-1] > times[0] else 0.0
@@ -310,9 +337,13 @@ class TrainerRuntime:
         return overall
 
     def export_weights(self, key: bytes):
-        """The actor and critics (what a policy needs), signed with `key`, under a new version
+        """
+        Sign and serialise the weights a policy needs.
+
+        The actor and critics (what a policy needs), signed with `key`, under a new version
         (this run, a higher counter) -> (layout, payload) of the weights message. Serialised
-        under the lock: the learner never changes weights halfway through a shipment."""
+        under the lock: the learner never changes weights halfway through a shipment.
+        """
         with self.lock:
             self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
             full = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
@@ -325,9 +356,12 @@ class TrainerRuntime:
 
     # -- persistence -------------------------------------------------------------------------
     def save(self) -> None:
-        """latest.pt (a policy checkpoint) and resume.pt (all training state), atomically.
-        Raises ValueError, writing nothing, when the weights are not finite: the files of the
-        last good save stay (and resume.pt keeps its predecessor, resume.prev.pt)."""
+        """
+        Latest.pt (a policy checkpoint) and resume.pt (all training state), atomically.
+
+        Raises ValueError, writing nothing, when the weights are not finite: the files of the last
+        good save stay (and resume.pt keeps its predecessor, resume.prev.pt).
+        """
         if self.checkpoint_dir is None:
             return
         with self.lock:
@@ -339,7 +373,7 @@ class TrainerRuntime:
 
     @staticmethod
     def check_fresh_start(checkpoint_dir: Optional[Path], overwrite: bool) -> None:
-        """A fresh start must not overwrite a trained run's files unless asked (ValueError)."""
+        """Refuse a fresh start over a trained run's files unless asked (ValueError)."""
         if checkpoint_dir is None or overwrite:
             return
         folder = Path(checkpoint_dir)
@@ -356,10 +390,14 @@ class TrainerRuntime:
     @classmethod
     def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0,
                warn=None, vehicle_sizes=None, **options) -> Optional['TrainerRuntime']:
-        """The runtime saved in checkpoint_dir/resume.pt (or, when that one is unusable, in
+        """
+        Load the runtime saved in checkpoint_dir.
+
+        The runtime saved in checkpoint_dir/resume.pt (or, when that one is unusable, in
         resume.prev.pt, and warn(message) says so), or None when neither exists.
         vehicle_sizes (observation size, action low, action high), when given, must be the
-        saved agent's (ValueError otherwise); options go to the constructor."""
+        saved agent's (ValueError otherwise); options go to the constructor.
+        """
         path = Path(checkpoint_dir) / 'resume.pt'
         if not path.exists() and not previous_path(path).exists():
             return None

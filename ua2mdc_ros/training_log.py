@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Per-episode training scalars, ROS-free: the rates over recent episodes and TensorBoard.
+"""
+Per-episode training scalars, ROS-free: the rates over recent episodes and TensorBoard.
 
 `train` writes these scalars to episodes.csv and, with --tensorboard DIR, to TensorBoard event
 files under the same names; `trainer_node` (parameter tensorboard_dir) writes them too.
@@ -20,7 +21,7 @@ SCALARS = {
     'crash_rate_100': 'share of crashes over the last 100 episodes',
     'critic_loss': "mean critic loss over the episode's updates",
     'actor_loss': "mean actor loss over the episode's updates",
-    'cvar_mean': 'mean over decisions of the chosen action\'s mean CVaR (TD3/DDPG: mean Q)',
+    'cvar_mean': "mean over decisions of the chosen action's mean CVaR (TD3/DDPG: mean Q)",
     'epistemic_std': 'mean over decisions of the std of CVaR across critics',
     'steps_per_s': 'env steps (each with its update) per second of wall time',
 }
@@ -74,8 +75,12 @@ def _number(value) -> Optional[float]:
 
 
 class DecisionMeans:
-    """The trainer's view of an episode (trainer_node with tensorboard_dir): the policy's
-    decisions (/ua2mdc/uncertainty) since the last end event, and the episode's wall time."""
+    """
+    The trainer's view of an episode (trainer_node with tensorboard_dir).
+
+    The policy's decisions (/ua2mdc/uncertainty) since the last end event, and the episode's wall
+    time.
+    """
 
     def __init__(self, clock):
         self.clock = clock
@@ -89,7 +94,7 @@ class DecisionMeans:
         self.count += 1
 
     def end_episode(self, event: dict, metrics: dict, rates: dict) -> dict:
-        """The SCALARS of the episode that `event` ends; starts the next one."""
+        """Return the SCALARS of the episode that `event` ends; start the next one."""
         elapsed = self.clock() - self.started
         steps = _number(event.get('steps'))
         row = {'return': event.get('return'), 'steps': steps, **rates,

@@ -1,6 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Signed weights: only a trainer holding the shared key can change what a policy flies.
+"""
+Signed weights: only a trainer holding the shared key can change what a policy flies.
 
 A weights message (std_msgs/UInt8MultiArray) has three segments:
 
@@ -49,8 +50,12 @@ def default_key_path() -> Path:
 
 
 def load_or_create_key(path=None) -> Tuple[bytes, Path, bool]:
-    """-> (key, its file, whether it was created now). A missing key file is created with a
-    fresh random key, readable by its owner only; an existing one must be owner-only too."""
+    """
+    -> (key, its file, whether it was created now).
+
+    A missing key file is created with a fresh random key, readable by its owner only; an existing
+    one must be owner-only too.
+    """
     path = Path(path) if path else default_key_path()
     created = False
     if not path.exists():
@@ -91,8 +96,12 @@ def sign_weights(key: bytes, version: WeightsVersion, updates: int,
 
 
 def verify_weights(key: bytes, layout, payload: bytes) -> Tuple[WeightsVersion, bytes]:
-    """Check the signature first, then the header; -> (version, checkpoint bytes).
-    Raises InterfaceError for anything unsigned, wrongly signed or malformed."""
+    """
+    Check the signature first, then the header.
+
+    -> (version, checkpoint bytes). Raises InterfaceError for anything unsigned, wrongly signed or
+    malformed.
+    """
     if [label for label, _ in layout] != list(WEIGHTS_LABELS):
         raise InterfaceError(f'weights must be signed: layout {[l for l, _ in layout]!r}, '
                              f'expected {list(WEIGHTS_LABELS)}')

@@ -39,20 +39,21 @@ def plan():
     """
     (name, train arguments) in the order they run.
 
-    All algorithms of a seed together, so a partial set is still a like-for-like comparison; the
-    alpha sweep last.
+    All algorithms of a seed together, so a partial set is still a like-for-like comparison; then
+    the alpha sweep; the Stable-Baselines3 peer last.
     """
     runs = []
     for seed in range(5):
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
             runs.append((f'{algorithm}_seed{seed}',
                          ['--algorithm', algorithm, '--seed', str(seed)]))
-        if seed < SB3_SEEDS:
-            runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
     for alpha in ('0.1', '0.5', '1.0'):
         for seed in range(2):
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
+    # the peer last: it cannot resume, so it needs a stretch of hours no session stop cuts
+    for seed in range(SB3_SEEDS):
+        runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
     return runs
 
 

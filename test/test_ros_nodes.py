@@ -50,8 +50,8 @@ def ros_domain(tmp_path_factory):
     """
     Give this module a private ROS domain and ROS_HOME.
 
-    A private ROS domain for this module's processes and its test node, and a private
-    ROS_HOME (where the nodes create and find their weights key).
+    The domain holds this module's processes and its test node; ROS_HOME is where the nodes
+    create and find their weights key.
     """
     os.environ['ROS_HOME'] = str(tmp_path_factory.mktemp('ros_home'))
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
@@ -119,6 +119,20 @@ def test_executables_are_where_ros2_run_looks():
     folder = executable_dir()
     for exe in EXECUTABLES:
         assert os.access(folder / exe, os.X_OK), exe
+
+
+def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_domain):
+    """Run the demo's nodes as scripts/demo.sh starts them; all exit after the summary."""
+    executable_dir()  # skips where the package is not installed
+    flight = tmp_path / 'flight.mcap'
+    result = subprocess.run(
+        [sys.executable, '-m', 'ua2mdc_ros.setups', 'demo', 'episodes:=2', 'mode:=lockstep',
+         f'record:={flight}'], capture_output=True, text=True, timeout=240, cwd=tmp_path,
+        env=dict(os.environ, OMP_NUM_THREADS='1'))
+    output = result.stdout + result.stderr
+    assert result.returncode == 0, output[-3000:]
+    assert 'summary of 2 landings' in output, output[-3000:]
+    assert flight.stat().st_size > 10_000
 
 
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):

@@ -1,0 +1,158 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The launch files and the scripts start the same nodes with the same parameters.
+
+launch cannot run here (it is not on the registry), so each launch file is executed against
+stand-ins of launch / launch_ros that record what it asks for; a recorded description is then
+evaluated for given arguments as launch would (conditions, substitutions) and compared with the
+command lines `python -m ua2mdc_ros.setups` starts, which are what the scripts run.
+"""
+
+from pathlib import Path
+import re
+import sys
+import types
+
+import pytest
+from ua2mdc_ros import setups
+
+ROOT = Path(__file__).resolve().parents[1]
+PAIRS = [('lander_demo.launch.py', 'demo.sh'), ('train.launch.py', 'train_ros.sh')]
+PARAMS_FILE = '/share/ua2mdc_ros/config/lander.yaml'
+
+
+class Recorded:
+    """A stand-in launch class: remembers its arguments."""
+
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def stand_in_modules():
+    names = {'launch': ['LaunchDescription'],
+             'launch.actions': ['DeclareLaunchArgument', 'Shutdown'],
+             'launch.conditions': ['IfCondition'],
+             'launch.substitutions': ['LaunchConfiguration', 'NotEqualsSubstitution'],
+             'launch_ros': [], 'launch_ros.actions': ['Node']}
+    modules = {}
+    for module_name, classes in names.items():
+        module = types.ModuleType(module_name)
+        for name in classes:
+            setattr(module, name, type(name, (Recorded,), {}))
+        modules[module_name] = module
+    index = types.ModuleType('ament_index_python.packages')
+    index.get_package_share_directory = lambda package: f'/share/{package}'
+    modules['ament_index_python.packages'] = index
+    return modules
+
+
+def substitute(value, arguments):
+    """Evaluate a recorded substitution as launch would."""
+    name = type(value).__name__
+    if name == 'LaunchConfiguration':
+        return arguments[value.args[0]]
+    if name == 'NotEqualsSubstitution':
+        left, right = (substitute(v, arguments) for v in value.args)
+        return 'true' if left != right else 'false'
+    return value
+
+
+def launched_nodes(launch_file: str, given: dict, monkeypatch):
+    """Return (executable, namespace, [params file], {overrides}, ends) per started node."""
+    for name, module in stand_in_modules().items():
+        monkeypatch.setitem(sys.modules, name, module)
+    code = (ROOT / 'launch' / launch_file).read_text()
+    namespace = {}
+    exec(compile(code, launch_file, 'exec'), namespace)
+    description = namespace['generate_launch_description']()
+    entities = description.args[0]
+    arguments = {e.args[0]: e.kwargs['default_value'] for e in entities
+                 if type(e).__name__ == 'DeclareLaunchArgument'}
+    unknown = set(given) - set(arguments)
+    assert not unknown, f'{launch_file} declares no {unknown}'
+    arguments.update(given)
+    nodes = []
+    for e in entities:
+        if type(e).__name__ != 'Node':
+            continue
+        condition = e.kwargs.get('condition')
+        if condition is not None and substitute(condition.args[0], arguments) != 'true':
+            continue
+        files = [p for p in e.kwargs['parameters'] if isinstance(p, str)]
+        overrides = {}
+        for p in e.kwargs['parameters']:
+            if isinstance(p, dict):
+                overrides.update({k: str(substitute(v, arguments)) for k, v in p.items()})
+        assert e.kwargs['package'] == 'ua2mdc_ros'
+        nodes.append((e.kwargs['executable'],
+                      '/' + substitute(e.kwargs['namespace'], arguments).strip('/'), files,
+                      overrides, type(e.kwargs.get('on_exit')).__name__ == 'Shutdown'))
+    return nodes
+
+
+def script_nodes(setup_name: str, given: dict):
+    """Return the same tuples read back from the command lines the setups runner starts."""
+    setup = setups.SETUPS[setup_name]
+    nodes = []
+    for node, line in setups.command_lines(setup, setups.argument_values(
+            setup, [f'{k}:={v}' for k, v in given.items()]), Path('/bin'), Path(PARAMS_FILE)):
+        assert line[:2] == [f'/bin/{node.executable}', '--ros-args']
+        options = line[2:]
+        namespace = options[options.index('-r') + 1].removeprefix('__ns:=')
+        files = [options[i + 1] for i, o in enumerate(options) if o == '--params-file']
+        overrides = dict(options[i + 1].split(':=', 1) for i, o in enumerate(options)
+                         if o == '-p')
+        overrides = {k: '' if v == '""' else v for k, v in overrides.items()}
+        nodes.append((node.executable, namespace, files, overrides, node.ends_setup))
+    return nodes
+
+
+def script_invocation(script: str):
+    """Return (setup name, {argument: the script's default}) of `python -m ua2mdc_ros.setups`."""
+    text = (ROOT / 'scripts' / script).read_text()
+    call = re.search(r'python -m ua2mdc_ros\.setups (\w+)(.*)', text)
+    assert call, f'{script} does not run ua2mdc_ros.setups'
+    defaults = {}
+    for name, value in re.findall(r'(\w+):="([^"]*)"', call.group(2)):
+        variable = re.fullmatch(r'\$\{?(\w+)(?::-([^}]*))?\}?', value)
+        default = variable.group(2)
+        if default is None:     # VAR=${VAR:-default} earlier in the script
+            earlier = re.search(rf'^{variable.group(1)}=\$\{{{variable.group(1)}:-([^}}]*)\}}',
+                                text, re.M)
+            default = earlier.group(1) if earlier else ''
+        defaults[name] = default
+    return call.group(1), defaults
+
+
+@pytest.mark.parametrize('launch_file,script', PAIRS)
+def test_a_launch_file_starts_what_its_script_starts(launch_file, script, monkeypatch):
+    setup_name, script_defaults = script_invocation(script)
+    setup = setups.SETUPS[setup_name]
+    assert setup_name in (ROOT / 'launch' / launch_file).read_text()
+    # the script's own defaults are the setup's (no second default that could drift)
+    assert script_defaults == {a.name: a.default for a in setup.arguments
+                               if a.name in script_defaults}
+    assert launched_nodes(launch_file, {}, monkeypatch) == script_nodes(setup_name, {})
+    # every argument changed at once, the optional nodes included
+    changed = {a.name: (a.default + '7' if a.default else 'flight.mcap')
+               for a in setup.arguments}
+    launched = launched_nodes(launch_file, changed, monkeypatch)
+    assert launched == script_nodes(setup_name, changed)
+    assert len(launched) == len(setup.nodes)
+
+
+def test_training_setups_pace_the_vehicle_and_stop_with_the_monitor(monkeypatch):
+    """The trainer paces the lander (lander.yaml's max_unlearned reaches sim_bridge)."""
+    nodes = {n[0]: n for n in launched_nodes('train.launch.py', {}, monkeypatch)}
+    assert set(nodes) == {'trainer_node', 'policy_node', 'monitor', 'sim_bridge'}
+    assert nodes['sim_bridge'][2] == [PARAMS_FILE]
+    assert 'max_unlearned: 4' in (ROOT / 'config' / 'lander.yaml').read_text()
+    assert nodes['policy_node'][3] == {'mode': 'explore', 'checkpoint': 'none'}
+    assert [n[0] for n in nodes.values() if n[4]] == ['monitor']
+
+
+def test_an_unknown_argument_is_one_line_naming_the_choices(capsys):
+    assert setups.main(['demo', 'episode:=3', '--print']) == 2
+    err = capsys.readouterr().err.strip()
+    assert '\n' not in err and "'episode:=3'" in err and 'episodes:=...' in err

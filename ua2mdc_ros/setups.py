@@ -105,7 +105,7 @@ def argument_values(setup: Setup, given: List[str]) -> Dict[str, str]:
     for item in given:
         name, sep, value = item.partition(':=')
         if not sep or name not in values:
-            raise ValueError(f'{item!r} is not one of this setup\'s arguments: '
+            raise ValueError(f"{item!r} is not one of this setup's arguments: "
                              + ', '.join(f'{n}:=...' for n in values))
         values[name] = value
     return values

@@ -1,57 +1,139 @@
 # Parameters of the lander setup: `--ros-args --params-file <share>/config/lander.yaml`.
-# Node names are matched with a wildcard namespace, so the file works under any vehicle namespace.
+# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.parameters --write):
+# every parameter at its default. Node names are matched with a wildcard namespace, so the
+# file works under any vehicle namespace.
+
 /**/sim_bridge:
   ros__parameters:
-    vehicle: lander           # lander | point_mass (a second vehicle: 5 observations, 2 actions)
+    # `lander` (windy Lunar Lander) or `point_mass` (the second vehicle:
+    # sim_bridge/point_mass.py)
+    vehicle: lander
+    # env seed of the first episode; seeds the condition schedule too
     seed: 0
-    scenario: variable        # variable (Table I) | extreme (20 / 2) | fixed
-    wind_power: 10.0          # with scenario fixed
-    turbulence_power: 1.0     # with scenario fixed
-    episodes: 0               # 0: run until stopped
-    mode: lockstep            # lockstep (training, as fast as the loop allows) | realtime
+    # wind conditions per episode (lander): `variable` (Table I), `extreme` (wind 20,
+    # turbulence 2), `fixed`
+    scenario: variable
+    # wind power with scenario `fixed`
+    wind_power: 10.0
+    # turbulence power with scenario `fixed`
+    turbulence_power: 1.0
+    # stop after this many episodes (0: never)
+    episodes: 0
+    # `lockstep` (step on each command; training) or `realtime` (a timer at `rate_hz` holds the
+    # latest command)
+    mode: lockstep
+    # real-time step rate (the env runs at 50 Hz)
     rate_hz: 50.0
+    # no command for this long: apply `fallback_command`, count it
     command_timeout_s: 0.5
-    fallback_command: [0.0, 0.0]   # engines off
-    max_unlearned: 4          # lockstep: wait for the trainer (when one reports) beyond this
+    # applied on a command timeout; [] the middle of the vehicle's bounds (the lander's [0, 0],
+    # engines off); checked against the vehicle's size and bounds at start
+    fallback_command: []
+    # frame of the odometry
     frame_id: world
+    # lockstep: hold the next observation while more than this many transitions await the
+    # trainer's updates (`learned`), so training through ROS keeps one update per step; only
+    # once a trainer has reported (no trainer, no wait); 0: never wait. It steps on after 10 s
+    # of trainer silence
+    max_unlearned: 4
 
 /**/policy_node:
   ros__parameters:
-    checkpoint: ""            # "": the shipped pretrained policy
-    mode: deploy              # deploy | explore
-    # alpha, ucb_lambda, deploy_lambda, num_candidates: the checkpoint's (what it was trained
-    # with) unless set here or with -p; all four change at run time (ros2 param set)
-    epistemic_warn_threshold: 50.0
-    max_observation_abs: 10000.0
-    weights_key_file: ""      # "": $ROS_HOME/ua2mdc/weights.key (created on first use)
-    input_timeout_s: 1.0
-    fallback_command: [0.0, 0.0]
+    # checkpoint file; "" the shipped policy (fresh weights if none ships), `none` fresh
+    # weights; with `backend` onnx an exported `.onnx` ("" the shipped one)
+    checkpoint: ""
+    # `torch` (a checkpoint; takes weights from a trainer) or `onnx` (an exported graph run by
+    # onnxruntime, never imports torch, flies fixed weights)
+    backend: torch
+    # algorithm for fresh weights
+    algorithm: ua2mdc
+    # observation values per message (a checkpoint must match)
     observation_size: 8
+    # command lower bounds (a checkpoint must match)
     action_low: [-1.0, -1.0]
+    # command upper bounds (a checkpoint must match)
     action_high: [1.0, 1.0]
+    # `explore` (training: noisy candidates, `ucb_lambda`) or `deploy` (noise-free action among
+    # the candidates, `deploy_lambda`) (run-time)
+    mode: deploy
+    # CVaR level of the decisions (run-time)
+    # alpha: the checkpoint's unless set here or with -p
+    # UCB lambda while exploring (run-time)
+    # ucb_lambda: the checkpoint's unless set here or with -p
+    # lambda when deployed; negative penalises critic disagreement (pessimistic) (run-time)
+    # deploy_lambda: the checkpoint's unless set here or with -p
+    # candidate actions per decision (run-time)
+    # num_candidates: the checkpoint's unless set here or with -p
+    # diagnostics WARN above this epistemic spread
+    epistemic_warn_threshold: 50.0
+    # an observation with a value beyond +- this is refused (counted)
+    max_observation_abs: 10000.0
+    # the key weights must be signed with ("": $ROS_HOME/ua2mdc/weights.key, created on first
+    # use)
+    weights_key_file: ""
+    # no observation for this long: fallback command, diagnostics ERROR
+    input_timeout_s: 1.0
+    # published when input stops, and in place of any non-finite or out-of-bounds decision; []
+    # the middle of the bounds; checked against the vehicle's size and bounds at start
+    fallback_command: []
+    # seed of the parameter noise
+    seed: 0
 
 /**/trainer_node:
   ros__parameters:
+    # ua2mdc, td3 or ddpg (Table II defaults)
     algorithm: ua2mdc
+    # one or several vehicles to learn from (absolute names)
     vehicle_namespaces: ["/lander"]
-    updates_per_transition: 1.0
-    publish_every_updates: 250
-    checkpoint_every_updates: 5000
-    checkpoint_dir: trainer_checkpoints
-    resume: true
-    tensorboard_dir: ""       # "": no TensorBoard logging
-    checkpoint_every_s: 300.0
-    overwrite_checkpoints: false
-    max_observation_abs: 10000.0
-    max_reward_abs: 10000.0
-    max_message_bytes: 65536
-    weights_key_file: ""
-    max_updates_owed: 10000.0
+    # the observation size every vehicle must have (checked per vehicle, and against
+    # `resume.pt` at start)
     observation_size: 8
+    # command lower bounds every vehicle must have
     action_low: [-1.0, -1.0]
+    # command upper bounds every vehicle must have
     action_high: [1.0, 1.0]
+    # owed updates beyond this are forgone and counted (`updates_forgone`, diagnostics WARN):
+    # vehicles faster than the learner should be paced
+    max_updates_owed: 10000.0
+    # gradient updates owed per stored transition
+    updates_per_transition: 1.0
+    # ship weights after this many updates
+    publish_every_updates: 250
+    # write `latest.pt` and `resume.pt` this often (and at shutdown)
+    checkpoint_every_updates: 5000
+    # and at least this often (seconds) while learning
+    checkpoint_every_s: 300.0
+    # let a fresh start overwrite a trained run's files in `checkpoint_dir` (refused otherwise)
+    overwrite_checkpoints: false
+    # folder for `latest.pt` and `resume.pt` ("": none)
+    checkpoint_dir: trainer_checkpoints
+    # continue from `checkpoint_dir/resume.pt` when present
+    resume: true
+    # replay memory T
+    buffer_size: 1000000
+    # start from these weights (and their algorithm) when not resuming
+    initial_checkpoint: ""
+    # transitions with an observation value beyond +- this are refused (counted)
+    max_observation_abs: 10000.0
+    # transitions with a reward beyond +- this are refused (counted)
+    max_reward_abs: 10000.0
+    # transition messages larger than this are refused before they are deserialised (counted)
+    max_message_bytes: 65536
+    # the key that signs the weights ("": $ROS_HOME/ua2mdc/weights.key, created on first use)
+    weights_key_file: ""
+    # log per-episode scalars to TensorBoard here ("": off)
+    tensorboard_dir: ""
+    # seed of initialisation, masks and sampling
+    seed: 0
+
+/**/monitor:
+  ros__parameters:
+    # stop after this many landings with a summary (0: never)
+    episodes: 0
 
 /**/recorder:
   ros__parameters:
-    output: ""                # "": flight_<date>_<time>.mcap in the working folder
-    episodes: 0               # 0: record until Ctrl-C
+    # MCAP file ("": `flight_<date>_<time>.mcap` in the working folder)
+    output: ""
+    # stop (and close the file) after this many landings (0: at Ctrl-C)
+    episodes: 0

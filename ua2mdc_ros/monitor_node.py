@@ -16,15 +16,21 @@ from std_msgs.msg import Float32MultiArray, String
 from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
                                   UNCERTAINTY_LABELS)
 from ua2mdc_ros.landing_log import LandingLog, SHOWN
-from ua2mdc_ros.node_helpers import CallbackGuard, declare, EVENT_QOS, run_node, TELEMETRY_QOS
+from ua2mdc_ros.node_helpers import CallbackGuard, EVENT_QOS, run_node, TELEMETRY_QOS
+from ua2mdc_ros.parameters import declare_parameters, Parameter
 from ua2mdc_ros.ros_messages import from_multiarray
+
+
+PARAMETERS = (
+    Parameter('episodes', 0, 'stop after this many landings with a summary (0: never)', 0,
+              1_000_000),
+)
 
 
 class MonitorNode(Node):
     def __init__(self):
         super().__init__('monitor', namespace='lander')
-        self.expected = declare(self, 'episodes', 0, 'stop after this many landings (0: never)',
-                                0, 1_000_000, read_only=True)
+        self.expected = declare_parameters(self, PARAMETERS).episodes
         guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'uncertainty',
                                  guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)

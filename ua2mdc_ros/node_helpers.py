@@ -3,62 +3,13 @@
 """
 Small rclpy helpers shared by the nodes.
 
-Parameter declaration with descriptors, QoS, callbacks that nothing can kill, and main().
+QoS, callbacks that nothing can kill, diagnostics and main(); parameters: parameters.py.
 """
 
-import array
 import sys
 import time
 
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-_TYPES = {
-    bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
-    float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
-}
-
-
-def declare(node, name: str, default, description: str, low=None, high=None,
-            read_only: bool = False, choices=None):
-    """
-    Declare a parameter with a descriptor: description, range (step 0: continuous).
-
-    A list-of-numbers parameter (an empty or float list default) takes integers too, as a user
-    types them (`-p "action_low:=[0, -2]"`): it is declared with dynamic typing and its value
-    checked and returned as floats here (ValueError, one line, for anything else).
-    """
-    numeric_list = isinstance(default, list) and (not default or isinstance(default[0], float))
-    if isinstance(default, list):
-        kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if numeric_list
-                else ParameterType.PARAMETER_STRING_ARRAY)
-    else:
-        kind = _TYPES[type(default)]
-    descriptor = ParameterDescriptor(name=name, type=kind, description=description,
-                                     read_only=read_only)
-    if numeric_list:
-        descriptor.dynamic_typing = True
-        descriptor.additional_constraints = 'a list of numbers'
-    if choices:
-        descriptor.additional_constraints = 'one of: ' + ', '.join(choices)
-    if low is not None and kind == ParameterType.PARAMETER_DOUBLE:
-        descriptor.floating_point_range = [
-            FloatingPointRange(from_value=float(low), to_value=float(high), step=0.0)]
-    elif low is not None and kind == ParameterType.PARAMETER_INTEGER:
-        descriptor.integer_range = [IntegerRange(from_value=int(low), to_value=int(high), step=1)]
-    value = node.declare_parameter(name, default, descriptor).value
-    if numeric_list:
-        return number_list(name, value)
-    return value
-
-
-def number_list(name: str, value) -> list:
-    """Return a parameter's value as a list of floats, or ValueError naming the parameter."""
-    if not isinstance(value, (list, tuple, array.array)) or \
-            any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
-        raise ValueError(f'parameter {name} must be a list of numbers such as [0.0, -2.0], '
-                         f'got {value!r}')
-    return [float(v) for v in value]
 
 
 def qos(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:

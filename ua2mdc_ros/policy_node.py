@@ -22,82 +22,80 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
 from ua2mdc_ros.interface import (COMMAND_LABEL, decode_vector, encode_segments,
                                   encode_uncertainty, InterfaceError, OBSERVATION_LABEL)
-from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, diagnostic_array,
-                                     LATCHED_QOS, run_node, TELEMETRY_QOS)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, LATCHED_QOS,
+                                     run_node, TELEMETRY_QOS)
+from ua2mdc_ros.parameters import declare_parameters, FromCheckpoint, Parameter
 from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
                                        LatencyWindow, load_policy, MODES, PolicyRuntime)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
 
-RUNTIME_PARAMETERS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'mode')
+PARAMETERS = (
+    Parameter('checkpoint', '', 'checkpoint file; "" the shipped policy (fresh weights if none '
+              'ships), `none` fresh weights; with `backend` onnx an exported `.onnx` ("" the '
+              'shipped one)'),
+    Parameter('backend', 'torch', '`torch` (a checkpoint; takes weights from a trainer) or '
+              '`onnx` (an exported graph run by onnxruntime, never imports torch, flies fixed '
+              'weights)', choices=BACKENDS),
+    Parameter('algorithm', 'ua2mdc', 'algorithm for fresh weights', choices=ALGORITHMS),
+    Parameter('observation_size', 8, 'observation values per message (a checkpoint must match)',
+              1, 10_000),
+    Parameter('action_low', [-1.0, -1.0], 'command lower bounds (a checkpoint must match)'),
+    Parameter('action_high', [1.0, 1.0], 'command upper bounds (a checkpoint must match)'),
+    Parameter('mode', 'deploy', '`explore` (training: noisy candidates, `ucb_lambda`) or '
+              '`deploy` (noise-free action among the candidates, `deploy_lambda`)',
+              choices=MODES, runtime=True),
+    Parameter('alpha', FromCheckpoint(float), 'CVaR level of the decisions', 0.001, 1.0,
+              runtime=True),
+    Parameter('ucb_lambda', FromCheckpoint(float), 'UCB lambda while exploring', -10.0, 10.0,
+              runtime=True),
+    Parameter('deploy_lambda', FromCheckpoint(float), 'lambda when deployed; negative '
+              'penalises critic disagreement (pessimistic)', -10.0, 10.0, runtime=True),
+    Parameter('num_candidates', FromCheckpoint(int), 'candidate actions per decision', 1, 256,
+              runtime=True),
+    Parameter('epistemic_warn_threshold', 50.0, 'diagnostics WARN above this epistemic spread',
+              0.0, 1e9),
+    Parameter('max_observation_abs', 1e4, 'an observation with a value beyond +- this is '
+              'refused (counted)', 0.0, 1e30),
+    Parameter('weights_key_file', '', 'the key weights must be signed with ("": '
+              '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
+    Parameter('input_timeout_s', 1.0, 'no observation for this long: fallback command, '
+              'diagnostics ERROR', 0.01, 3600.0),
+    Parameter('fallback_command', [], 'published when input stops, and in place of any '
+              'non-finite or out-of-bounds decision; [] the middle of the bounds; checked '
+              "against the vehicle's size and bounds at start"),
+    Parameter('seed', 0, 'seed of the parameter noise'),
+)
+SPEC = {p.name: p for p in PARAMETERS}
+RUNTIME_PARAMETERS = tuple(p.name for p in PARAMETERS if p.runtime)
+DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint))
 
 
 class PolicyNode(Node):
     def __init__(self):
         super().__init__('policy_node', namespace='lander')
-        checkpoint = declare(self, 'checkpoint', '',
-                             "checkpoint file ('': the shipped pretrained policy, 'none': "
-                             'fresh weights; an .onnx file with backend onnx)', read_only=True)
-        backend = declare(self, 'backend', 'torch',
-                          'torch (the checkpoint, takes trainer weights) or onnx (an exported '
-                          'graph run by onnxruntime, no torch, fixed weights)',
-                          choices=BACKENDS, read_only=True)
-        algorithm = declare(self, 'algorithm', 'ua2mdc',
-                            'algorithm for fresh weights when no checkpoint exists',
-                            choices=ALGORITHMS, read_only=True)
-        obs_dim = declare(self, 'observation_size', 8, 'observation values per message', 1,
-                          10_000, read_only=True)
-        action_low = declare(self, 'action_low', [-1.0, -1.0], 'command lower bounds',
-                             read_only=True)
-        action_high = declare(self, 'action_high', [1.0, 1.0], 'command upper bounds',
-                              read_only=True)
-        seed = declare(self, 'seed', 0, 'seed of the parameter noise', read_only=True)
-        warn = declare(self, 'epistemic_warn_threshold', 50.0,
-                       'diagnostics WARN above this epistemic spread', 0.0, 1e9,
-                       read_only=True)
-        self.input_timeout = declare(self, 'input_timeout_s', 1.0,
-                                     'no observation for this long: fallback and ERROR',
-                                     0.01, 3600.0, read_only=True)
-        fallback_command = declare(self, 'fallback_command', [],
-                                   'command published when input stops or a decision is bad '
-                                   "([]: the middle of the vehicle's bounds)", read_only=True)
-        max_observation_abs = declare(self, 'max_observation_abs', 1e4,
-                                      'observations with a value beyond +- this are refused',
-                                      0.0, 1e30, read_only=True)
-        key_file = declare(self, 'weights_key_file', '',
-                           "key that weights must be signed with ('': "
-                           '$ROS_HOME/ua2mdc/weights.key, created on first use)',
-                           read_only=True)
-
-        if backend == 'torch':
+        p = declare_parameters(self, PARAMETERS,
+                               names=[n for n in SPEC if n not in DECISION_SETTINGS])
+        self.input_timeout = p.input_timeout_s
+        if p.backend == 'torch':
             from policies.cpu import configure_cpu
             import torch
             configure_cpu(1)
-            torch.manual_seed(seed)
-        key, key_path, _ = load_or_create_key(key_file or None)
-        agent, version, source, untrained = load_policy(checkpoint, algorithm, obs_dim,
-                                                        action_low, action_high, seed, backend)
+            torch.manual_seed(p.seed)
+        key, key_path, _ = load_or_create_key(p.weights_key_file or None)
+        agent, version, source, untrained = load_policy(
+            p.checkpoint, p.algorithm, p.observation_size, p.action_low, p.action_high, p.seed,
+            p.backend)
         # the decision settings default to the checkpoint's (what it was trained and is
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
-        settings = DecisionSettings(
-            alpha=declare(self, 'alpha', trained.alpha, 'CVaR level of the decisions (default: '
-                          "the checkpoint's)", 0.001, 1.0),
-            ucb_lambda=declare(self, 'ucb_lambda', trained.ucb_lambda,
-                               "UCB lambda in explore mode (default: the checkpoint's)",
-                               -10.0, 10.0),
-            deploy_lambda=declare(self, 'deploy_lambda', trained.deploy_lambda,
-                                  'lambda in deploy mode, < 0 penalises disagreement (default: '
-                                  "the checkpoint's)", -10.0, 10.0),
-            num_candidates=declare(self, 'num_candidates', trained.num_candidates,
-                                   "candidate actions per decision (default: the checkpoint's)",
-                                   1, 256),
-            mode=declare(self, 'mode', 'deploy', 'explore (training) or deploy', choices=MODES),
-        )
-        self.runtime = PolicyRuntime(agent, version, settings, warn, key=key,
-                                     fallback_command=fallback_command or None,
-                                     max_observation_abs=max_observation_abs,
+        decision = declare_parameters(self, PARAMETERS, names=DECISION_SETTINGS,
+                                      defaults=vars(trained))
+        settings = DecisionSettings(**vars(decision), mode=p.mode)
+        self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
+                                     key=key, fallback_command=p.fallback_command or None,
+                                     max_observation_abs=p.max_observation_abs,
                                      untrained=untrained)
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
@@ -197,10 +195,10 @@ class PolicyNode(Node):
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """Validate run-time changes as a whole before any is applied."""
         trial = DecisionSettings(**vars(self.runtime.settings))
-        for p in parameters:
-            if p.name in RUNTIME_PARAMETERS:
-                setattr(trial, p.name, p.value)
         try:
+            for p in parameters:
+                if p.name in RUNTIME_PARAMETERS:
+                    setattr(trial, p.name, SPEC[p.name].check(p.value))
             trial.validate()
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))

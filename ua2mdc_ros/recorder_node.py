@@ -16,7 +16,8 @@ import sys
 import time
 
 from rclpy.node import Node
-from ua2mdc_ros.node_helpers import CallbackGuard, declare, LATCHED_QOS, qos, run_node
+from ua2mdc_ros.node_helpers import CallbackGuard, LATCHED_QOS, qos, run_node
+from ua2mdc_ros.parameters import declare_parameters, Parameter
 from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
@@ -29,16 +30,19 @@ def message_class(type_name: str):
     return getattr(importlib.import_module(f'{package}.msg'), name)
 
 
+PARAMETERS = (
+    Parameter('output', '', 'MCAP file ("": `flight_<date>_<time>.mcap` in the working folder)'),
+    Parameter('episodes', 0, 'stop (and close the file) after this many landings (0: at '
+              'Ctrl-C)', 0, 1_000_000),
+)
+
+
 class RecorderNode(Node):
     def __init__(self):
         super().__init__('recorder', namespace='lander')
-        output = declare(self, 'output', '',
-                         "MCAP file to write ('': flight_<date>_<time>.mcap here)",
-                         read_only=True)
-        self.expected = declare(self, 'episodes', 0,
-                                'stop after this many landings (0: never)', 0, 1_000_000,
-                                read_only=True)
-        path = output or time.strftime('flight_%Y%m%d_%H%M%S.mcap')
+        p = declare_parameters(self, PARAMETERS)
+        self.expected = p.episodes
+        path = p.output or time.strftime('flight_%Y%m%d_%H%M%S.mcap')
         self.writer = FlightWriter(path)
         self.landings = 0
         self.done = False

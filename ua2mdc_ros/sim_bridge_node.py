@@ -23,49 +23,49 @@ from std_msgs.msg import Float32MultiArray, String, UInt64
 from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_vector, encode_segments,
                                   encode_transition, episode_event, InterfaceError,
                                   OBSERVATION_LABEL)
-from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, EVENT_QOS, LATCHED_QOS,
-                                     run_node, TELEMETRY_QOS, TRANSITION_QOS)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, EVENT_QOS, LATCHED_QOS, run_node,
+                                     TELEMETRY_QOS, TRANSITION_QOS)
+from ua2mdc_ros.parameters import declare_parameters, Parameter
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 MODES = ('lockstep', 'realtime')
 HOLD_LIMIT_S = 10.0  # a paced bridge waits this long for the trainer, then steps on
 
+PARAMETERS = (
+    Parameter('vehicle', 'lander', '`lander` (windy Lunar Lander) or `point_mass` (the second '
+              'vehicle: sim_bridge/point_mass.py)', choices=VEHICLES),
+    Parameter('seed', 0, 'env seed of the first episode; seeds the condition schedule too'),
+    Parameter('scenario', 'variable', 'wind conditions per episode (lander): `variable` '
+              '(Table I), `extreme` (wind 20, turbulence 2), `fixed`', choices=SCENARIOS),
+    Parameter('wind_power', 10.0, 'wind power with scenario `fixed`', 0.0, 20.0),
+    Parameter('turbulence_power', 1.0, 'turbulence power with scenario `fixed`', 0.0, 2.0),
+    Parameter('episodes', 0, 'stop after this many episodes (0: never)', 0, 1_000_000),
+    Parameter('mode', 'lockstep', '`lockstep` (step on each command; training) or `realtime` '
+              '(a timer at `rate_hz` holds the latest command)', choices=MODES),
+    Parameter('rate_hz', 50.0, 'real-time step rate (the env runs at 50 Hz)', 1.0, 1000.0),
+    Parameter('command_timeout_s', 0.5, 'no command for this long: apply `fallback_command`, '
+              'count it', 0.001, 60.0),
+    Parameter('fallback_command', [], 'applied on a command timeout; [] the middle of the '
+              "vehicle's bounds (the lander's [0, 0], engines off); checked against the "
+              "vehicle's size and bounds at start"),
+    Parameter('frame_id', 'world', 'frame of the odometry'),
+    Parameter('max_unlearned', 4, 'lockstep: hold the next observation while more than this '
+              "many transitions await the trainer's updates (`learned`), so training through "
+              'ROS keeps one update per step; only once a trainer has reported (no trainer, no '
+              'wait); 0: never wait. It steps on after 10 s of trainer silence', 0, 1_000_000),
+)
+
 
 class SimBridgeNode(Node):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
-        vehicle = declare(self, 'vehicle', 'lander', 'the simulated vehicle',
-                          choices=VEHICLES, read_only=True)
-        seed = declare(self, 'seed', 0, 'env seed of the first episode (conditions too)',
-                       read_only=True)
-        scenario = declare(self, 'scenario', 'variable', 'wind conditions per episode (lander)',
-                           choices=SCENARIOS, read_only=True)
-        wind = declare(self, 'wind_power', 10.0, "wind power with scenario 'fixed'", 0.0, 20.0,
-                       read_only=True)
-        turbulence = declare(self, 'turbulence_power', 1.0,
-                             "turbulence power with scenario 'fixed'", 0.0, 2.0, read_only=True)
-        self.episode_limit = declare(self, 'episodes', 0, 'stop after this many (0: never)',
-                                     0, 1_000_000, read_only=True)
-        self.mode = declare(self, 'mode', 'lockstep', 'stepping mode', choices=MODES,
-                            read_only=True)
-        rate = declare(self, 'rate_hz', 50.0, 'realtime step rate (the env runs at 50 Hz)',
-                       1.0, 1000.0, read_only=True)
-        self.command_timeout = declare(self, 'command_timeout_s', 0.5,
-                                       'no command for this long: apply the fallback',
-                                       0.001, 60.0, read_only=True)
-        fallback = declare(self, 'fallback_command', [],
-                           "command applied on timeout ([]: the middle of the vehicle's "
-                           'bounds; the lander: engines off)', read_only=True)
-        self.frame_id = declare(self, 'frame_id', 'world', 'odometry frame', read_only=True)
-        self.max_unlearned = declare(
-            self, 'max_unlearned', 4, 'lockstep: hold while more transitions than this await '
-            "the trainer's updates (learned); 0: never wait", 0, 1_000_000, read_only=True)
-        if scenario not in SCENARIOS or self.mode not in MODES:
-            raise ValueError(f'scenario must be one of {SCENARIOS}, mode one of {MODES}')
-
-        env = make_vehicle(vehicle, scenario, wind if scenario == 'fixed' else None,
-                           turbulence if scenario == 'fixed' else None)
-        self.bridge = VehicleBridge(env, seed, self.episode_limit, fallback)
+        p = declare_parameters(self, PARAMETERS)
+        self.episode_limit, self.mode, self.frame_id = p.episodes, p.mode, p.frame_id
+        self.command_timeout, self.max_unlearned = p.command_timeout_s, p.max_unlearned
+        fixed = p.scenario == 'fixed'
+        env = make_vehicle(p.vehicle, p.scenario, p.wind_power if fixed else None,
+                           p.turbulence_power if fixed else None)
+        self.bridge = VehicleBridge(env, p.seed, self.episode_limit, p.fallback_command)
         self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
                                                      CONTROL_QOS)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
@@ -89,10 +89,10 @@ class SimBridgeNode(Node):
         self.latest_command = None  # realtime: (command, receive time)
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.successes = 0
-        period = 1.0 / rate if self.mode == 'realtime' else 0.01
+        period = 1.0 / p.rate_hz if self.mode == 'realtime' else 0.01
         self.timer = self.create_timer(period, self.guard('step', self.on_timer))
         self.get_logger().info(
-            f'{self.mode} bridge, {vehicle}, scenario {scenario}, seed {seed}, episodes '
+            f'{self.mode} bridge, {p.vehicle}, scenario {p.scenario}, seed {p.seed}, episodes '
             f'{self.episode_limit or "unlimited"}; waiting for a policy on '
             f'{self.resolve_topic_name("command")}')
 

@@ -32,9 +32,9 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
                                   MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
-from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, declare, diagnostic_array,
-                                     EVENT_QOS, LATCHED_QOS, run_node, TELEMETRY_QOS,
-                                     TRANSITION_QOS)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
+                                     LATCHED_QOS, run_node, TELEMETRY_QOS, TRANSITION_QOS)
+from ua2mdc_ros.parameters import declare_parameters, Parameter
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
@@ -47,92 +47,85 @@ from ua2mdc_ros.weights_auth import load_or_create_key
 PROGRESS_PERIOD_S = 0.01
 
 
+PARAMETERS = (
+    Parameter('algorithm', 'ua2mdc', 'ua2mdc, td3 or ddpg (Table II defaults)',
+              choices=ALGORITHMS),
+    Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
+              '(absolute names)'),
+    Parameter('observation_size', 8, 'the observation size every vehicle must have (checked '
+              'per vehicle, and against `resume.pt` at start)', 1, 10_000),
+    Parameter('action_low', [-1.0, -1.0], 'command lower bounds every vehicle must have'),
+    Parameter('action_high', [1.0, 1.0], 'command upper bounds every vehicle must have'),
+    Parameter('max_updates_owed', 10_000.0, 'owed updates beyond this are forgone and counted '
+              '(`updates_forgone`, diagnostics WARN): vehicles faster than the learner should '
+              'be paced', 1.0, 1e12),
+    Parameter('updates_per_transition', 1.0, 'gradient updates owed per stored transition',
+              0.0, 64.0),
+    Parameter('publish_every_updates', 250, 'ship weights after this many updates', 1,
+              10_000_000),
+    Parameter('checkpoint_every_updates', 5000, 'write `latest.pt` and `resume.pt` this often '
+              '(and at shutdown)', 1, 100_000_000),
+    Parameter('checkpoint_every_s', 300.0, 'and at least this often (seconds) while learning',
+              1.0, 1e6),
+    Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
+              'files in `checkpoint_dir` (refused otherwise)'),
+    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt` and `resume.pt` '
+              '("": none)'),
+    Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
+    Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
+    Parameter('initial_checkpoint', '', 'start from these weights (and their algorithm) when '
+              'not resuming'),
+    Parameter('max_observation_abs', 1e4, 'transitions with an observation value beyond +- '
+              'this are refused (counted)', 0.0, 1e30),
+    Parameter('max_reward_abs', 1e4, 'transitions with a reward beyond +- this are refused '
+              '(counted)', 0.0, 1e30),
+    Parameter('max_message_bytes', 65536, 'transition messages larger than this are refused '
+              'before they are deserialised (counted)', 256, 1 << 30),
+    Parameter('weights_key_file', '', 'the key that signs the weights ("": '
+              '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
+    Parameter('tensorboard_dir', '', 'log per-episode scalars to TensorBoard here ("": off)'),
+    Parameter('seed', 0, 'seed of initialisation, masks and sampling'),
+)
+
+
 class TrainerNode(Node):
     def __init__(self):
         super().__init__('trainer_node')
-        algorithm = declare(self, 'algorithm', 'ua2mdc', 'algorithm to train',
-                            choices=ALGORITHMS, read_only=True)
-        vehicles = declare(self, 'vehicle_namespaces', ['/lander'],
-                           'namespaces whose transitions are learned from', read_only=True)
-        obs_dim = declare(self, 'observation_size', 8, 'observation values', 1, 10_000,
-                          read_only=True)
-        action_low = declare(self, 'action_low', [-1.0, -1.0], 'command lower bounds',
-                             read_only=True)
-        action_high = declare(self, 'action_high', [1.0, 1.0], 'command upper bounds',
-                              read_only=True)
-        seed = declare(self, 'seed', 0, 'seed of initialisation, masks and sampling',
-                       read_only=True)
-        ratio = declare(self, 'updates_per_transition', 1.0,
-                        'gradient updates owed per stored transition', 0.0, 64.0,
-                        read_only=True)
-        self.publish_every = declare(self, 'publish_every_updates', 250,
-                                     'ship weights after this many updates', 1, 10_000_000,
-                                     read_only=True)
-        self.checkpoint_every = declare(self, 'checkpoint_every_updates', 5000,
-                                        'write checkpoints after this many updates', 1,
-                                        100_000_000, read_only=True)
-        checkpoint_every_s = declare(self, 'checkpoint_every_s', 300.0,
-                                     'and at least this often (seconds) while learning',
-                                     1.0, 1e6, read_only=True)
-        overwrite = declare(self, 'overwrite_checkpoints', False,
-                            'let a fresh start overwrite the files of a trained run in '
-                            'checkpoint_dir', read_only=True)
-        checkpoint_dir = declare(self, 'checkpoint_dir', 'trainer_checkpoints',
-                                 "folder for latest.pt and resume.pt ('' : none)",
-                                 read_only=True)
-        resume = declare(self, 'resume', True, 'continue from checkpoint_dir/resume.pt',
-                         read_only=True)
-        buffer_size = declare(self, 'buffer_size', 1_000_000, 'replay memory T', 1,
-                              100_000_000, read_only=True)
-        initial = declare(self, 'initial_checkpoint', '',
-                          'start from these weights (and their algorithm) when not resuming',
-                          read_only=True)
-        max_observation_abs = declare(self, 'max_observation_abs', 1e4,
-                                      'transitions with an observation value beyond +- this '
-                                      'are refused', 0.0, 1e30, read_only=True)
-        self.max_message_bytes = declare(self, 'max_message_bytes', 65536,
-                                         'transition messages larger than this are refused '
-                                         'unread', 256, 1 << 30, read_only=True)
-        max_reward_abs = declare(self, 'max_reward_abs', 1e4,
-                                 'transitions with a reward beyond +- this are refused',
-                                 0.0, 1e30, read_only=True)
-        key_file = declare(self, 'weights_key_file', '',
-                           "key that signs the weights ('': $ROS_HOME/ua2mdc/weights.key, "
-                           'created on first use)', read_only=True)
-        tensorboard_dir = declare(self, 'tensorboard_dir', '',
-                                  "log per-episode scalars to TensorBoard here ('': off)",
-                                  read_only=True)
-        max_owed = declare(self, 'max_updates_owed', 10_000.0,
-                           'owed updates beyond this are forgone and counted (vehicles '
-                           'faster than the learner)', 1.0, 1e12, read_only=True)
+        p = declare_parameters(self, PARAMETERS)
+        vehicles = p.vehicle_namespaces
+        self.publish_every = p.publish_every_updates
+        self.checkpoint_every = p.checkpoint_every_updates
+        self.max_message_bytes = p.max_message_bytes
         self.vehicles = [ns.rstrip('/') or '/' for ns in vehicles]
         if not vehicles or any(not ns.startswith('/') for ns in vehicles):
             raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
                              f'got {vehicles}')
 
-        self.key, key_path, created = load_or_create_key(key_file or None)
+        self.key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
-        folder = Path(checkpoint_dir) if checkpoint_dir else None
-        options = {'vehicles': self.vehicles, 'max_updates_owed': max_owed,
-                   'max_observation_abs': max_observation_abs,
-                   'max_reward_abs': max_reward_abs}
+        folder = Path(p.checkpoint_dir) if p.checkpoint_dir else None
+        options = {'vehicles': self.vehicles, 'max_updates_owed': p.max_updates_owed,
+                   'max_observation_abs': p.max_observation_abs,
+                   'max_reward_abs': p.max_reward_abs}
         self.runtime = TrainerRuntime.resume(
-            folder, ratio, seed, self.get_logger().warn,
-            vehicle_sizes=(obs_dim, action_low, action_high), **options) \
-            if (resume and folder) else None
+            folder, p.updates_per_transition, p.seed, self.get_logger().warn,
+            vehicle_sizes=(p.observation_size, p.action_low, p.action_high), **options) \
+            if (p.resume and folder) else None
         if self.runtime is None:
-            TrainerRuntime.check_fresh_start(folder, overwrite)
-            seed_everything(seed)
-            if initial:
-                agent = agent_from_checkpoint(read_checkpoint(initial), seed, buffer_size)
-                check_vehicle(agent, obs_dim, action_low, action_high)
-                origin = f'{agent.algorithm} from {initial}'
+            TrainerRuntime.check_fresh_start(folder, p.overwrite_checkpoints)
+            seed_everything(p.seed)
+            if p.initial_checkpoint:
+                agent = agent_from_checkpoint(read_checkpoint(p.initial_checkpoint), p.seed,
+                                              p.buffer_size)
+                check_vehicle(agent, p.observation_size, p.action_low, p.action_high)
+                origin = f'{agent.algorithm} from {p.initial_checkpoint}'
             else:
-                config = default_config(algorithm, buffer_size=buffer_size)
-                agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
-                origin = f'a fresh {algorithm}'
-            self.runtime = TrainerRuntime(agent, ratio, folder, **options)
+                config = default_config(p.algorithm, buffer_size=p.buffer_size)
+                agent = make_agent(p.algorithm, p.observation_size, p.action_low,
+                                   p.action_high, config, p.seed)
+                origin = f'a fresh {p.algorithm}'
+            self.runtime = TrainerRuntime(agent, p.updates_per_transition, folder, **options)
             self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters)')
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
@@ -159,9 +152,9 @@ class TrainerNode(Node):
                 guard('episode', lambda data, v=base: self.on_episode(v, data)),
                 EVENT_QOS, raw=True)
         self.tensorboard = None
-        if tensorboard_dir:
+        if p.tensorboard_dir:
             try:
-                self.tensorboard = TensorBoardLog(tensorboard_dir)
+                self.tensorboard = TensorBoardLog(p.tensorboard_dir)
             except RuntimeError as error:
                 raise SystemExit(f'trainer_node: {error}')
             self.outcomes = OutcomeWindow()
@@ -173,7 +166,7 @@ class TrainerNode(Node):
                     TELEMETRY_QOS)
             self.logged_episodes = 0
         self.create_timer(PROGRESS_PERIOD_S, guard('progress', self.on_progress))
-        self.create_timer(checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
+        self.create_timer(p.checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
         self.checkpoint_failures = 0
         self.create_timer(1.0, guard('status', self.publish_status))
         self.last_published = self.runtime.agent.num_updates

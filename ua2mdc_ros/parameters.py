@@ -1,0 +1,210 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The nodes' parameters, declared from one spec per node.
+
+Each node module holds a `PARAMETERS` tuple of `Parameter` (name, default, description, range
+or choices, run-time or read-only). `declare_parameters` declares them with their descriptors
+and checks the values the node starts with; a run-time parameter's new value is checked by the
+same `Parameter.check`. config/lander.yaml and the README's parameter table are generated from
+the specs, and a test keeps both equal to what this module writes:
+
+    python -m ua2mdc_ros.parameters --write     # regenerate config/lander.yaml and the table
+"""
+
+import argparse
+import array
+from dataclasses import dataclass
+from pathlib import Path
+import sys
+import textwrap
+from types import SimpleNamespace
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+ROOT = Path(__file__).resolve().parents[1]
+NODES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder')
+TABLE_BEGIN, TABLE_END = '<!-- parameters: generated -->', '<!-- parameters: end -->'
+
+
+class FromCheckpoint:
+    """A default that comes from the checkpoint a policy flies (what it was trained with)."""
+
+    def __init__(self, kind: type):
+        self.kind = kind
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    default: Any          # its type is the parameter's; a list of floats takes integers too
+    description: str      # the descriptor's text, the YAML comment and the README's meaning
+    low: Optional[float] = None
+    high: Optional[float] = None
+    choices: Tuple[str, ...] = ()
+    runtime: bool = False  # changes with `ros2 param set`; otherwise read-only after start
+
+    @property
+    def kind(self) -> type:
+        if isinstance(self.default, FromCheckpoint):
+            return self.default.kind
+        return type(self.default)
+
+    @property
+    def number_list(self) -> bool:
+        return self.kind is list and (not self.default or isinstance(self.default[0], float))
+
+    def check(self, value):
+        """Return `value` as the node uses it, or ValueError: one line naming the parameter."""
+        if self.number_list:
+            if value is None:   # a params file's `[]` arrives as "not set"
+                return []
+            if not isinstance(value, (list, tuple, array.array)) or \
+                    any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value):
+                raise ValueError(f'parameter {self.name} must be a list of numbers such as '
+                                 f'[0.0, -2.0], got {value!r}')
+            return [float(v) for v in value]
+        if self.choices and value not in self.choices:
+            raise ValueError(f'parameter {self.name} must be one of {", ".join(self.choices)}, '
+                             f'got {value!r}')
+        if self.low is not None and not self.low <= value <= self.high:
+            raise ValueError(f'parameter {self.name} must be in [{self.low}, {self.high}], '
+                             f'got {value!r}')
+        return list(value) if self.kind is list else value
+
+    def shown_default(self) -> str:
+        if isinstance(self.default, FromCheckpoint):
+            return "the checkpoint's"
+        if isinstance(self.default, bool):
+            return str(self.default).lower()
+        if isinstance(self.default, str):
+            return f'"{self.default}"' if self.default == '' else self.default
+        if isinstance(self.default, list):
+            return '[' + ', '.join(f'"{v}"' if isinstance(v, str) else str(v)
+                                   for v in self.default) + ']'
+        return str(self.default)
+
+    def shown_values(self) -> str:
+        if self.choices:
+            return ' \\| '.join(self.choices)
+        if self.low is not None:
+            shown = '{:,}' if self.kind is int else '{:g}'
+            return f'[{shown.format(self.low)}, {shown.format(self.high)}]'
+        return ''
+
+
+def declare_parameters(node, spec: Sequence[Parameter], names: Sequence[str] = None,
+                       defaults: Dict[str, Any] = None) -> SimpleNamespace:
+    """
+    Declare the parameters of `spec` (or those called `names`) on a node and check them.
+
+    defaults gives FromCheckpoint parameters their value. Returns the values by name
+    (`values.seed`), each checked (ValueError, one line), a number list as floats.
+    """
+    from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                    ParameterType)
+    types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
+    values = {}
+    for p in spec:
+        if names is not None and p.name not in names:
+            continue
+        default = defaults[p.name] if isinstance(p.default, FromCheckpoint) else p.default
+        if p.kind is list:
+            kind = (ParameterType.PARAMETER_DOUBLE_ARRAY if p.number_list
+                    else ParameterType.PARAMETER_STRING_ARRAY)
+        else:
+            kind = types[p.kind]
+        descriptor = ParameterDescriptor(name=p.name, type=kind, description=p.description,
+                                         read_only=not p.runtime)
+        if p.number_list:
+            # declared with dynamic typing so that [0, -2] (integers) is taken too
+            descriptor.dynamic_typing = True
+            descriptor.additional_constraints = 'a list of numbers'
+        if p.choices:
+            descriptor.additional_constraints = 'one of: ' + ', '.join(p.choices)
+        if p.low is not None and kind == ParameterType.PARAMETER_DOUBLE:
+            descriptor.floating_point_range = [
+                FloatingPointRange(from_value=float(p.low), to_value=float(p.high), step=0.0)]
+        elif p.low is not None and kind == ParameterType.PARAMETER_INTEGER:
+            descriptor.integer_range = [
+                IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+        values[p.name] = p.check(node.declare_parameter(p.name, default, descriptor).value)
+    return SimpleNamespace(**values)
+
+
+def node_specs() -> Dict[str, Tuple[Parameter, ...]]:
+    """Return every node's spec, by executable name."""
+    from ua2mdc_ros import monitor_node, policy_node, recorder_node, sim_bridge_node, trainer_node
+    modules = {'sim_bridge': sim_bridge_node, 'policy_node': policy_node,
+               'trainer_node': trainer_node, 'monitor': monitor_node, 'recorder': recorder_node}
+    return {name: modules[name].PARAMETERS for name in NODES}
+
+
+def yaml_value(p: Parameter) -> str:
+    if isinstance(p.default, bool):
+        return str(p.default).lower()
+    if isinstance(p.default, str):
+        return f'"{p.default}"' if p.default == '' or p.default == 'none' else p.default
+    if isinstance(p.default, list):
+        return '[' + ', '.join(f'"{v}"' if isinstance(v, str) else repr(v)
+                               for v in p.default) + ']'
+    return repr(p.default)
+
+
+def lander_yaml(specs) -> str:
+    """Return config/lander.yaml: every parameter at its default, described."""
+    lines = ['# Parameters of the lander setup: `--ros-args --params-file '
+             '<share>/config/lander.yaml`.',
+             "# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.parameters --write):",
+             '# every parameter at its default. Node names are matched with a wildcard '
+             'namespace, so the',
+             '# file works under any vehicle namespace.']
+    for node, spec in specs.items():
+        lines += ['', f'/**/{node}:', '  ros__parameters:']
+        for p in spec:
+            comment = p.description + (' (run-time)' if p.runtime else '')
+            lines += textwrap.wrap(comment, 95, initial_indent='    # ',
+                                   subsequent_indent='    # ')
+            if isinstance(p.default, FromCheckpoint):
+                lines.append(f"    # {p.name}: the checkpoint's unless set here or with -p")
+            else:
+                lines.append(f'    {p.name}: {yaml_value(p)}')
+    return '\n'.join(lines) + '\n'
+
+
+def readme_table(specs) -> str:
+    """Return the README's parameter table."""
+    rows = ['| node | parameter | default | values | meaning |', '|---|---|---|---|---|']
+    for node, spec in specs.items():
+        for i, p in enumerate(spec):
+            name = f'`{p.name}`' + (' (run-time)' if p.runtime else '')
+            rows.append(f'| {node if i == 0 else ""} | {name} | {p.shown_default()} | '
+                        f'{p.shown_values()} | {p.description} |')
+    return '\n'.join(rows)
+
+
+def with_table(readme: str, table: str) -> str:
+    begin, end = readme.index(TABLE_BEGIN) + len(TABLE_BEGIN), readme.index(TABLE_END)
+    return readme[:begin] + '\n' + table + '\n' + readme[end:]
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--write', action='store_true',
+                        help='rewrite config/lander.yaml and the README table (else print)')
+    args = parser.parse_args(argv)
+    specs = node_specs()
+    if not args.write:
+        print(lander_yaml(specs) + '\n' + readme_table(specs))
+        return 0
+    (ROOT / 'config' / 'lander.yaml').write_text(lander_yaml(specs))
+    readme = ROOT / 'README.md'
+    readme.write_text(with_table(readme.read_text(), readme_table(specs)))
+    return 0
+
+
+if __name__ == '__main__':
+    # the nodes' specs hold ua2mdc_ros.parameters' classes, not those of this __main__ copy
+    from ua2mdc_ros.parameters import main as package_main
+    sys.exit(package_main())

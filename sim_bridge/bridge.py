@@ -5,8 +5,7 @@ The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbac
 
 `VehicleBridge.step(command)` advances a simulated vehicle (the windy lander, or the point
 mass: VEHICLES) one step and returns what the node must publish: the next observation, the
-transition, and episode events. The node only converts messages and decides when to call step
-(lock-step: on each command; real-time: on a timer).
+transition, and episode events. When to call step is sim_bridge/stepping.py's `Stepper`.
 """
 
 from typing import List, NamedTuple, Optional

@@ -292,12 +292,14 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
 def fly_lockstep(processes, node, episodes, *policy_args, name):
     """Lock-step flight of `episodes` with a policy node; -> the bridge's end events."""
     events, sub = collect(node, '/lander/episode', String)
-    policy = processes.start('policy_node', *policy_args, name=f'policy_{name}')
-    watch, s1 = collect(node, '/lander/command', Float32MultiArray)
-    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
     assert spin_until(node, lambda: sub.get_publisher_count() == 0, 10)  # earlier bridge gone
+    # the bridge first: it waits for a policy, and this node hears its first episode's end
+    # only once discovery has matched them (a busy machine can take longer than an episode)
     bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}', '-p',
                              'command_timeout_s:=5.0', name=f'bridge_{name}')
+    assert spin_until(node, lambda: sub.get_publisher_count() > 0, 30)
+    policy = processes.start('policy_node', *policy_args, name=f'policy_{name}')
+    watch, s1 = collect(node, '/lander/command', Float32MultiArray)
     assert spin_until(node, lambda: bridge.poll() is not None, 180), \
         processes.log(f'bridge_{name}')
     spin_until(node, lambda: False, 0.5)

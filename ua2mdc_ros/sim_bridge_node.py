@@ -7,7 +7,9 @@ Publishes (relative to the vehicle namespace, default /lander): observation, tra
 its seq), episode, conditions (lander), odom. Subscribes: command, and learned (the trainer's
 count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the
 command for the latest observation arrives; for training) and realtime (a timer at rate_hz
-holds the latest command). A command timeout applies fallback_command and counts it.
+holds the latest command). A command timeout applies fallback_command and counts it. When to
+step is decided by sim_bridge/stepping.py, what a step does by sim_bridge/bridge.py; this node
+only converts messages.
 """
 
 import math
@@ -17,7 +19,8 @@ import time
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge, VEHICLES
+from sim_bridge.bridge import make_vehicle, VehicleBridge, VEHICLES
+from sim_bridge.stepping import Stepper, STEPPING_MODES
 from sim_bridge.windy_lander import SCENARIOS
 from std_msgs.msg import Float32MultiArray, String, UInt64
 from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_vector, encode_segments,
@@ -27,9 +30,6 @@ from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, EVENT_QOS, LATC
                                      TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
-
-MODES = ('lockstep', 'realtime')
-HOLD_LIMIT_S = 10.0  # a paced bridge waits this long for the trainer, then steps on
 
 PARAMETERS = (
     Parameter('vehicle', 'lander', '`lander` (windy Lunar Lander) or `point_mass` (the second '
@@ -41,7 +41,7 @@ PARAMETERS = (
     Parameter('turbulence_power', 1.0, 'turbulence power with scenario `fixed`', 0.0, 2.0),
     Parameter('episodes', 0, 'stop after this many episodes (0: never)', 0, 1_000_000),
     Parameter('mode', 'lockstep', '`lockstep` (step on each command; training) or `realtime` '
-              '(a timer at `rate_hz` holds the latest command)', choices=MODES),
+              '(a timer at `rate_hz` holds the latest command)', choices=STEPPING_MODES),
     Parameter('rate_hz', 50.0, 'real-time step rate (the env runs at 50 Hz)', 1.0, 1000.0),
     Parameter('command_timeout_s', 0.5, 'no command for this long: apply `fallback_command`, '
               'count it', 0.001, 60.0),
@@ -60,12 +60,15 @@ class SimBridgeNode(Node):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
         p = declare_parameters(self, PARAMETERS)
-        self.episode_limit, self.mode, self.frame_id = p.episodes, p.mode, p.frame_id
-        self.command_timeout, self.max_unlearned = p.command_timeout_s, p.max_unlearned
+        self.frame_id = p.frame_id
         fixed = p.scenario == 'fixed'
         env = make_vehicle(p.vehicle, p.scenario, p.wind_power if fixed else None,
                            p.turbulence_power if fixed else None)
-        self.bridge = VehicleBridge(env, p.seed, self.episode_limit, p.fallback_command)
+        self.bridge = VehicleBridge(env, p.seed, p.episodes, p.fallback_command)
+        self.stepper = Stepper(self.bridge, p.mode, p.command_timeout_s, p.max_unlearned,
+                               self.publish_observation, self.publish_step,
+                               lambda text: self.get_logger().warn(text,
+                                                                   throttle_duration_sec=2.0))
         self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
                                                      CONTROL_QOS)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
@@ -76,25 +79,22 @@ class SimBridgeNode(Node):
         self.guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
-        self.pacing = TrainerPacing(self.max_unlearned)
-        self.held_observation = None  # paced: the observation waiting for the trainer
-        if self.max_unlearned:
+        if p.max_unlearned:
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
-
         self.started = False
-        self.answered = False       # has the policy sent any command yet?
-        self.finished = False
-        self.waiting_since = None   # lockstep: when the unanswered observation went out
-        self.latest_command = None  # realtime: (command, receive time)
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.successes = 0
-        period = 1.0 / p.rate_hz if self.mode == 'realtime' else 0.01
+        period = 1.0 / p.rate_hz if p.mode == 'realtime' else 0.01
         self.timer = self.create_timer(period, self.guard('step', self.on_timer))
         self.get_logger().info(
-            f'{self.mode} bridge, {p.vehicle}, scenario {p.scenario}, seed {p.seed}, episodes '
-            f'{self.episode_limit or "unlimited"}; waiting for a policy on '
+            f'{p.mode} bridge, {p.vehicle}, scenario {p.scenario}, seed {p.seed}, episodes '
+            f'{p.episodes or "unlimited"}; waiting for a policy on '
             f'{self.resolve_topic_name("command")}')
+
+    @property
+    def finished(self) -> bool:
+        return self.stepper.finished
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_command(self, msg: Float32MultiArray) -> None:
@@ -106,50 +106,18 @@ class SimBridgeNode(Node):
             self.bridge.rejected_commands += 1
             self.get_logger().warn(f'rejected command: {error}', throttle_duration_sec=2.0)
             return
-        self.answered = True
-        if self.mode == 'lockstep':
-            if self.waiting_since is not None:
-                self.advance(command)
-        else:
-            self.latest_command = (command, time.monotonic())
+        self.stepper.on_command(command, time.monotonic())
 
     def on_learned(self, msg: UInt64) -> None:
-        self.pacing.on_learned(msg.data)
-        if self.held_observation is not None and not self.pacing.behind():
-            observation, self.held_observation = self.held_observation, None
-            self.publish_observation(observation)
+        self.stepper.on_learned(msg.data, time.monotonic())
 
     def on_timer(self) -> None:
-        if self.finished:
-            return
         if not self.started:
             self.try_start()
-            return
-        if self.mode == 'lockstep':
-            if self.held_observation is not None:
-                if time.monotonic() - self.held_since > HOLD_LIMIT_S:
-                    self.get_logger().warn(f'trainer silent for {HOLD_LIMIT_S} s: stepping on',
-                                           throttle_duration_sec=10.0)
-                    observation, self.held_observation = self.held_observation, None
-                    self.pacing.give_up_waiting()
-                    self.publish_observation(observation)
-                return
-            if self.waiting_since is None:
-                return
-            waited = time.monotonic() - self.waiting_since
-            if not self.answered:
-                # discovery can match the policy's reader after our first observation went
-                # out: until the policy has answered once, repeat the observation
-                if waited > 0.5:
-                    self.publish_observation(self.bridge.observation)
-            elif waited > self.command_timeout:
-                self.advance(None)
         else:
-            fresh = (self.latest_command is not None
-                     and time.monotonic() - self.latest_command[1] <= self.command_timeout)
-            self.advance(self.latest_command[0] if fresh else None)
+            self.stepper.on_tick(time.monotonic())
 
-    # -- logic -------------------------------------------------------------------------------
+    # -- publishing --------------------------------------------------------------------------
     def try_start(self) -> None:
         """Begin once a policy listens and speaks, so the first observation is not lost."""
         if (self.observation_pub.get_subscription_count() == 0
@@ -157,35 +125,20 @@ class SimBridgeNode(Node):
             return
         self.started = True
         self.publish_event(self.bridge.start_episode())
-        self.publish_observation(self.bridge.observation)
+        self.stepper.start(time.monotonic())
 
-    def advance(self, command) -> None:
-        self.waiting_since = None
-        if command is None:
-            self.get_logger().warn(
-                f'no command within {self.command_timeout} s: fallback applied '
-                f'({self.bridge.fallbacks + 1} so far)', throttle_duration_sec=2.0)
-        output = self.bridge.step(command)
+    def publish_step(self, output) -> None:
         self.transition_pub.publish(to_float32_multiarray(
             *encode_transition(*output.transition, seq=output.seq)))
-        self.pacing.on_sent()
         for event in output.events:
             self.publish_event(event)
         if output.finished:
-            self.finish()
-            return
-        if self.mode == 'lockstep' and self.pacing.behind():
-            self.held_observation = output.observation  # on_learned releases it
-            self.held_since = time.monotonic()
-            return
-        self.publish_observation(output.observation)
+            self.log_summary()
 
     def publish_observation(self, observation) -> None:
         self.observation_pub.publish(
             to_float32_multiarray(*encode_segments([(OBSERVATION_LABEL, observation)])))
         self.publish_odometry()
-        if self.mode == 'lockstep':
-            self.waiting_since = time.monotonic()
 
     def publish_event(self, event: dict) -> None:
         fields = {k: v for k, v in event.items() if k != 'event'}
@@ -215,8 +168,7 @@ class SimBridgeNode(Node):
         msg.twist.twist.angular.z = wz
         self.odom_pub.publish(msg)
 
-    def finish(self) -> None:
-        self.finished = True
+    def log_summary(self) -> None:
         n = sum(self.outcomes.values())
         self.get_logger().info(
             f'{n} episodes: {self.outcomes["landed"]} landed, {self.outcomes["crashed"]} crashed, '

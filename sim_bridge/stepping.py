@@ -1,0 +1,107 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+When the sim_bridge node steps its vehicle, ROS-free: lock-step or real-time, holds, repeats.
+
+The node hands `Stepper` what arrives (commands, the trainer's learned counts, timer ticks) with
+the time, and the stepper calls back what to publish: `send_observation(observation)` and
+`send_step(output)` (a `StepOutput`: the transition and episode events). The rules:
+- lock-step: one step per command that answers the observation sent; no command within
+  `command_timeout_s` applies the fallback. Until the policy has answered once, the observation
+  is repeated every DISCOVERY_REPEAT_S (discovery can match the policy's reader after the
+  first observation went out).
+- real-time: one step per tick with the latest command, or the fallback when it is older than
+  `command_timeout_s`.
+- paced (lock-step, max_unlearned > 0): the next observation is held while the trainer is
+  behind (`TrainerPacing`), released when it catches up, or after HOLD_LIMIT_S of trainer
+  silence, when the bridge steps on at full rate until the trainer reports again.
+"""
+
+from typing import Callable, Optional, Tuple
+
+import numpy as np
+from sim_bridge.bridge import StepOutput, TrainerPacing, VehicleBridge
+
+STEPPING_MODES = ('lockstep', 'realtime')
+HOLD_LIMIT_S = 10.0          # a paced bridge waits this long for a silent trainer, then steps on
+DISCOVERY_REPEAT_S = 0.5     # lock-step: repeat the first observation this often until answered
+
+
+class Stepper:
+    def __init__(self, bridge: VehicleBridge, mode: str, command_timeout_s: float,
+                 max_unlearned: int, send_observation: Callable[[np.ndarray], None],
+                 send_step: Callable[[StepOutput], None], warn: Callable[[str], None]):
+        if mode not in STEPPING_MODES:
+            raise ValueError(f'mode must be one of {STEPPING_MODES}, got {mode!r}')
+        self.bridge = bridge
+        self.lockstep = mode == 'lockstep'
+        self.command_timeout_s = command_timeout_s
+        self.pacing = TrainerPacing(max_unlearned)
+        self.send_observation, self.send_step, self.warn = send_observation, send_step, warn
+        self.answered = False                   # has the policy sent any command yet?
+        self.finished = False                   # the episode limit has been reached
+        self.waiting_since: Optional[float] = None   # lock-step: the observation awaiting its
+        self.held: Optional[np.ndarray] = None       # paced: the observation held back
+        self.held_since = 0.0
+        self.latest_command: Optional[Tuple[np.ndarray, float]] = None   # real-time
+
+    def start(self, now: float) -> None:
+        """Send the first episode's first observation (the bridge has started the episode)."""
+        self._send(self.bridge.observation, now)
+
+    def on_command(self, command: np.ndarray, now: float) -> None:
+        """Take a checked command: lock-step steps on it, real-time keeps it for the next tick."""
+        self.answered = True
+        if not self.lockstep:
+            self.latest_command = (command, now)
+        elif self.waiting_since is not None and not self.finished:
+            self._advance(command, now)
+
+    def on_learned(self, reported: int, now: float) -> None:
+        """Take the trainer's count of this vehicle's transitions learned; release a hold."""
+        self.pacing.on_learned(reported)
+        if self.held is not None and not self.pacing.behind():
+            observation, self.held = self.held, None
+            self._send(observation, now)
+
+    def on_tick(self, now: float) -> None:
+        """Step in real time; in lock-step, repeat, time out or give up a hold when due."""
+        if self.finished:
+            return
+        if not self.lockstep:
+            fresh = (self.latest_command is not None
+                     and now - self.latest_command[1] <= self.command_timeout_s)
+            self._advance(self.latest_command[0] if fresh else None, now)
+        elif self.held is not None:
+            if now - self.held_since > HOLD_LIMIT_S:
+                self.warn(f'trainer silent for {HOLD_LIMIT_S} s: stepping on')
+                observation, self.held = self.held, None
+                self.pacing.give_up_waiting()
+                self._send(observation, now)
+        elif self.waiting_since is not None:
+            waited = now - self.waiting_since
+            if not self.answered:
+                if waited > DISCOVERY_REPEAT_S:
+                    self._send(self.bridge.observation, now)
+            elif waited > self.command_timeout_s:
+                self._advance(None, now)
+
+    def _advance(self, command: Optional[np.ndarray], now: float) -> None:
+        self.waiting_since = None
+        if command is None:
+            self.warn(f'no command within {self.command_timeout_s} s: fallback applied '
+                      f'({self.bridge.fallbacks + 1} so far)')
+        output = self.bridge.step(command)
+        self.pacing.on_sent()
+        self.send_step(output)
+        if output.finished:
+            self.finished = True
+        elif self.lockstep and self.pacing.behind():
+            self.held, self.held_since = output.observation, now   # on_learned releases it
+        else:
+            self._send(output.observation, now)
+
+    def _send(self, observation: np.ndarray, now: float) -> None:
+        self.send_observation(observation)
+        if self.lockstep:
+            self.waiting_since = now

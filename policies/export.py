@@ -134,7 +134,7 @@ def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0) -> None:
         shapes = noise_shapes(agent)
         count = 3  # any example count: the candidate axis is dynamic
         noise = tuple(torch.zeros(count, width) for _, width in shapes)
-        args = (obs, torch.tensor(0.25), torch.tensor(0.0), *noise)
+        args = (obs, torch.tensor(agent.config.cvar_alpha), torch.tensor(0.0), *noise)  # examples
         names = ['observation', 'alpha', 'ucb_lambda', *(name for name, _ in shapes)]
         dynamic = {name: {0: 'candidates'} for name, _ in shapes}
     else:

@@ -11,8 +11,8 @@ Each run lives in results/runs/<name>/: train.log (raw progress), episodes.csv, 
 final.pt, evaluate.log, evaluation.json (the deployment rule) and, for UA2-MDC,
 evaluation_actor.json (the noise-free actor alone, one candidate). A run with a resume.pt is
 continued from it (`train --resume`), never patched; a run with final.pt is only evaluated.
-The public peer, Stable-Baselines3 TD3 on seeds 0-2 (scripts/sb3_peer.py, which trains and
-evaluates in one go), is not resumable: an interrupted peer run starts again.
+The public peer, Stable-Baselines3 TD3 on seeds 0-2 (scripts/sb3_peer.py), trains and evaluates
+in one go, and resumes as the others do.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
 Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
 
@@ -39,21 +39,20 @@ def plan():
     """
     (name, train arguments) in the order they run.
 
-    All algorithms of a seed together, so a partial set is still a like-for-like comparison; then
-    the alpha sweep; the Stable-Baselines3 peer last.
+    All algorithms of a seed together (the Stable-Baselines3 peer for seeds 0-2), so a partial set
+    is still a like-for-like comparison; the alpha sweep last.
     """
     runs = []
     for seed in range(5):
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
             runs.append((f'{algorithm}_seed{seed}',
                          ['--algorithm', algorithm, '--seed', str(seed)]))
+        if seed < SB3_SEEDS:
+            runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
     for alpha in ('0.1', '0.5', '1.0'):
         for seed in range(2):
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
-    # the peer last: it cannot resume, so it needs a stretch of hours no session stop cuts
-    for seed in range(SB3_SEEDS):
-        runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
     return runs
 
 
@@ -84,9 +83,11 @@ def steps(name: str, train_args):
     """Return the commands still owed by one run, in order."""
     folder = RUNS / name
     current = state(name)
-    if name.startswith('sb3_td3'):
+    if name.startswith('sb3_td3'):   # trains and evaluates in one go
         if current != 'done':
-            yield str(SB3_PEER), [*train_args, '--output-dir', folder], folder / 'train.log'
+            resume = ['--resume'] if current == 'in progress' else []
+            yield str(SB3_PEER), [*train_args, '--output-dir', folder, *resume], \
+                folder / 'train.log'
         return
     if current in ('to do', 'in progress'):
         resume = ['--resume'] if current == 'in progress' else []

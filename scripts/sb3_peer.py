@@ -16,8 +16,11 @@ Writes results/runs/sb3_td3_seed<k>/ as our runs write theirs: train.log (progre
 episodes.csv (train's columns; the ones SB3 does not report are empty), config.json,
 final.zip (the SB3 model) and evaluation.json, made by `evaluate`'s own code
 (ua2mdc_ros.evaluate.evaluate_agent: the same episodes, seeds and summary) through a thin
-adapter. Not resumable: SB3's learn loop cannot stop at an episode's end and continue later
-as one run (its stop drops that step's transition and update), so an interrupted run restarts.
+adapter. Resumable as our runs are: SIGINT or SIGTERM stops it at the end of an episode and
+saves resume.zip (the model and its optimisers) and resume.pt (the filled replay memory, every
+generator SB3 and the env draw from, the env's generators before its last reset); `--resume`
+continues as if it had not stopped. SB3's own stop (a callback returning False) would drop
+that step's transition and update, so the run stops instead before the next step's action.
 Needs the bench extra (requirements-bench.txt).
 """
 
@@ -25,6 +28,7 @@ import argparse
 import csv
 import json
 from pathlib import Path
+import random
 import sys
 import time
 
@@ -38,7 +42,7 @@ from policies.cpu import configure_cpu  # noqa: E402
 from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
-from ua2mdc_ros.train import LOG_FIELDS  # noqa: E402
+from ua2mdc_ros.train import env_generators, LOG_FIELDS, StopRequest  # noqa: E402
 
 # our TD3Config's settings that the peer takes over, recorded in its config.json
 PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr', 'critic_lr',
@@ -75,34 +79,125 @@ class SB3Policy:
                    for p in module.parameters())
 
 
-def make_model(env, seed: int, config: TD3Config):
+def stoppable_td3():
+    """Return SB3's TD3 with a stop that takes effect before the next step's action."""
     from stable_baselines3 import TD3
+    from stable_baselines3.common.type_aliases import RolloutReturn
+
+    class StoppableTD3(TD3):
+        stop_requested = False
+
+        def collect_rollouts(self, *args, **kwargs):
+            # the finished episode's last transition is stored and learned from; nothing of
+            # the next step has happened (no action drawn, no env step)
+            if self.stop_requested:
+                return RolloutReturn(0, 0, continue_training=False)
+            return super().collect_rollouts(*args, **kwargs)
+    return StoppableTD3
+
+
+def make_model(env, seed: int, config: TD3Config):
     from stable_baselines3.common.noise import NormalActionNoise
     dim = env.action_space.shape[0]
     # our exploration noise is in unit actions; the lander's bounds are [-1, 1], so the same
     noise = NormalActionNoise(np.zeros(dim), config.exploration_noise * np.ones(dim))
-    return TD3('MlpPolicy', env, learning_rate=config.actor_lr,
-               buffer_size=config.buffer_size, learning_starts=config.learning_starts,
-               batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
-               train_freq=1, gradient_steps=1, action_noise=noise,
-               policy_delay=config.policy_delay,
-               target_policy_noise=config.target_policy_noise,
-               target_noise_clip=config.target_noise_clip,
-               policy_kwargs={'net_arch': list(config.hidden_sizes)}, seed=seed, device='cpu',
-               verbose=0)
+    return stoppable_td3()(
+        'MlpPolicy', env, learning_rate=config.actor_lr, buffer_size=config.buffer_size,
+        learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau,
+        gamma=config.gamma, train_freq=1, gradient_steps=1, action_noise=noise,
+        policy_delay=config.policy_delay, target_policy_noise=config.target_policy_noise,
+        target_noise_clip=config.target_noise_clip,
+        policy_kwargs={'net_arch': list(config.hidden_sizes)}, seed=seed, device='cpu',
+        verbose=0)
 
 
-def episode_logger(path: Path, episodes: int, progress):
-    """Return an SB3 callback: a row of episodes.csv per episode; stops after `episodes`."""
+def lander_of(env):
+    """Return the WindyLunarLander inside gym.make's wrappers (it owns the schedule)."""
+    while not hasattr(env, 'schedule'):
+        env = env.env
+    return env
+
+
+def recording_resets(env):
+    """Return env wrapped so that it keeps its generators' state from before each reset."""
+    import gymnasium as gym
+
+    class RecordingResets(gym.Wrapper):
+        before_reset = None
+
+        def reset(self, **kwargs):
+            self.before_reset = env_generators(lander_of(self.env))
+            return self.env.reset(**kwargs)
+    return RecordingResets(env)
+
+
+def restore_generators(env, state: dict) -> None:
+    lander = lander_of(env)
+    lander.unwrapped.np_random.bit_generator.state = state['env_rng']
+    lander.schedule.rng.bit_generator.state = state['schedule_rng']
+
+
+def save_resume(out: Path, model, env, logger) -> None:
+    """Write resume.zip and resume.pt at an episode's end (the env has just been reset)."""
+    import torch
+    buffer = model.replay_buffer
+    filled = buffer.buffer_size if buffer.full else buffer.pos
+    model.save(out / 'resume.zip')
+    torch.save({
+        'buffer': {name: getattr(buffer, name)[:filled].copy() for name in
+                   ('observations', 'next_observations', 'actions', 'rewards', 'dones',
+                    'timeouts')},
+        'buffer_pos': buffer.pos, 'buffer_full': buffer.full,
+        'torch_rng': torch.get_rng_state(), 'numpy_rng': np.random.get_state(),
+        'python_rng': random.getstate(),
+        'action_space_rng': model.action_space.np_random.bit_generator.state,
+        'env_before_reset': env.before_reset, 'last_obs': model._last_obs,
+        'episodes_done': logger.done, 'wall_time_s': logger.elapsed()}, out / 'resume.pt')
+
+
+def load_resume(out: Path, env):
+    """Return the model of resume.zip with everything of resume.pt restored, and that state."""
+    import torch
+    model = stoppable_td3().load(out / 'resume.zip', env=env, device='cpu')
+    state = torch.load(out / 'resume.pt', weights_only=False)   # our own file, not a download
+    buffer = model.replay_buffer
+    for name, values in state['buffer'].items():
+        getattr(buffer, name)[:len(values)] = values
+    buffer.pos, buffer.full = state['buffer_pos'], state['buffer_full']
+    vec_env = model.get_env()
+    vec_env._seeds = [None]                 # load() seeded the next reset; this one must not
+    restore_generators(vec_env.envs[0], state['env_before_reset'])
+    first = vec_env.reset()                 # the next episode's start, as the run had it
+    if not np.array_equal(first, state['last_obs']):
+        raise ValueError(f'{out}/resume.pt does not continue resume.zip (the next episode '
+                         'starts elsewhere): start the run afresh')
+    model._last_obs = first                 # load() drops it; learn() would reset again
+    model.stop_requested = False            # saved with the model as it stopped
+    # load() reseeded every generator from the seed; put each back where the run left it
+    torch.set_rng_state(state['torch_rng'])
+    np.random.set_state(state['numpy_rng'])
+    random.setstate(state['python_rng'])
+    model.action_space.np_random.bit_generator.state = state['action_space_rng']
+    return model, state
+
+
+def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_after: int,
+                   done: int = 0, elapsed: float = 0.0):
+    """Return an SB3 callback: a row of episodes.csv per episode; stops after an episode."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EpisodeLogger(BaseCallback):
         def _on_training_start(self):
-            self.file = path.open('w', newline='')
+            fresh = done == 0
+            self.file = path.open('w' if fresh else 'a', newline='')
             self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
-            self.writer.writeheader()
-            self.done = 0
-            self.started = time.monotonic()
+            if fresh:
+                self.writer.writeheader()
+            self.done = done
+            self.started = time.monotonic() - elapsed
+
+        def elapsed(self) -> float:
+            return time.monotonic() - self.started
 
         def _on_step(self) -> bool:
             for info, finished in zip(self.locals['infos'], self.locals['dones']):
@@ -114,13 +209,15 @@ def episode_logger(path: Path, episodes: int, progress):
                        'success': int(info['success']),
                        'wind_power': f"{info['wind_power']:.4f}",
                        'turbulence_power': f"{info['turbulence_power']:.4f}",
-                       'wall_time_s': f'{time.monotonic() - self.started:.2f}',
+                       'wall_time_s': f'{self.elapsed():.2f}',
                        'total_steps': self.num_timesteps,
                        'updates': self.model._n_updates}
                 self.writer.writerow(row)
                 self.file.flush()
                 progress(row)
-            return self.done < episodes
+                if self.done >= episodes or stop.requested or self.done == stop_after:
+                    self.model.stop_requested = True
+            return True
 
         def _on_training_end(self):
             self.file.close()
@@ -136,6 +233,10 @@ def main(argv=None) -> int:
                         help='variable-wind and extreme-wind evaluation episodes each')
     parser.add_argument('--output-dir', type=Path, default=None,
                         help='default: results/runs/sb3_td3_seed<seed>')
+    parser.add_argument('--resume', action='store_true',
+                        help='continue the run in --output-dir from its resume.zip / resume.pt')
+    parser.add_argument('--stop-after', type=int, default=0,
+                        help='stop resumably after this many episodes in all (0: never)')
     args = parser.parse_args(argv)
     try:
         import stable_baselines3
@@ -143,29 +244,53 @@ def main(argv=None) -> int:
         raise SystemExit('sb3_peer: needs stable-baselines3 (pip install -r '
                          'requirements-bench.txt)') from None
     import gymnasium as gym
+
     import sim_bridge.windy_lander  # noqa: F401 -- registers the environment
     configure_cpu(1)
     out = args.output_dir or ROOT / 'results' / 'runs' / f'sb3_td3_seed{args.seed}'
     out.mkdir(parents=True, exist_ok=True)
     config = TD3Config()
-    env = gym.make(sim_bridge.windy_lander.ENV_ID)
-    env.reset(seed=args.seed)   # seeds the wind schedule as train does; SB3 seeds it again
-    model = make_model(env, args.seed, config)
-    (out / 'config.json').write_text(json.dumps({
-        'algorithm': 'sb3_td3', 'seed': args.seed, 'episodes': args.episodes,
-        'stable_baselines3': stable_baselines3.__version__, 'torch_threads': 1,
-        'config': {k: getattr(config, k) for k in PEER_SETTINGS},
-        'parameter_count': SB3Policy(model).parameter_count()}, indent=1) + '\n')
+    env = recording_resets(gym.make(sim_bridge.windy_lander.ENV_ID))
+    if args.resume:
+        if not (out / 'resume.pt').exists():
+            raise SystemExit(f'sb3_peer: --resume given but {out}/resume.pt does not exist')
+        model, state = load_resume(out, env)
+        done, elapsed = state['episodes_done'], state['wall_time_s']
+    else:
+        env.reset(seed=args.seed)   # seeds the wind schedule as train does; SB3 seeds it again
+        model = make_model(env, args.seed, config)
+        done, elapsed = 0, 0.0
+        (out / 'config.json').write_text(json.dumps({
+            'algorithm': 'sb3_td3', 'seed': args.seed, 'episodes': args.episodes,
+            'stable_baselines3': stable_baselines3.__version__, 'torch_threads': 1,
+            'config': {k: getattr(config, k) for k in PEER_SETTINGS},
+            'parameter_count': SB3Policy(model).parameter_count()}, indent=1) + '\n')
     log = (out / 'train.log').open('a')
+    if args.resume:
+        log.write(f'sb3_peer: resuming {out} at episode {done}\n')
 
     def progress(row):
         if int(row['episode']) % 10 == 0 or int(row['episode']) == args.episodes:
             log.write(f"episode {row['episode']}/{args.episodes} | return {row['return']} | "
                       f"{row['outcome']} | {row['total_steps']} steps\n")
             log.flush()
-    model.learn(total_timesteps=10 ** 9, callback=episode_logger(out / 'episodes.csv',
-                                                                 args.episodes, progress))
+    stop = StopRequest()
+    logger = episode_logger(out / 'episodes.csv', args.episodes, progress, stop,
+                            args.stop_after, done, elapsed)
+    try:
+        model.learn(total_timesteps=10 ** 9, callback=logger, reset_num_timesteps=not args.resume)
+    finally:
+        stop.restore()
+    if logger.done < args.episodes:
+        save_resume(out, model, env, logger)
+        log.write(f'sb3_peer: stopped after episode {logger.done}; continue with --resume\n')
+        log.close()
+        print(f'sb3_peer: stopped after episode {logger.done}; continue with --resume',
+              file=sys.stderr)
+        return 130
     model.save(out / 'final.zip')
+    for name in ('resume.zip', 'resume.pt'):
+        (out / name).unlink(missing_ok=True)
     env.close()
     result = evaluate_agent(SB3Policy(model), str(out / 'final.zip'), 'sb3_td3', args.seed,
                             args.eval_episodes, args.eval_episodes, DEFAULT_EVAL_SEED, {})

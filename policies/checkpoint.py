@@ -153,9 +153,10 @@ def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) 
     def mlp(sizes):
         return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
     hidden = list(config.hidden_sizes)
-    actor = mlp([obs_dim, *hidden, action_dim]) * (2 if algorithm == 'ua2mdc' else 1)
+    inputs = obs_dim + int(getattr(config, 'risk_conditioned', False))   # alpha is an input
+    actor = mlp([inputs, *hidden, action_dim]) * (2 if algorithm == 'ua2mdc' else 1)
     outputs = config.num_quantiles if algorithm == 'ua2mdc' else 1
-    critics = mlp([obs_dim + action_dim, *hidden, outputs]) * config.num_critics
+    critics = mlp([inputs + action_dim, *hidden, outputs]) * config.num_critics
     return 2 * (actor + critics)
 
 

@@ -34,6 +34,10 @@ class UA2MDCConfig:
     tau: float = 0.005                  # soft target update rate: not in the paper
     noise_sigma0: float = 0.5           # NoisyNet factorised sigma_0 (Fortunato et al.)
     learning_starts: int = 128          # transitions stored before updates begin
+    # risk-conditioned (not in the paper; off by default): one actor and critic ensemble for
+    # every CVaR level, alpha an input of both, drawn per sample ~ Uniform[risk_alpha_min, 1]
+    risk_conditioned: bool = False      # train for a range of alpha (Choi et al., 2021)
+    risk_alpha_min: float = 0.05        # the lowest alpha a risk-conditioned agent learns
 
     def __post_init__(self):
         _check_common(self)
@@ -42,6 +46,7 @@ class UA2MDCConfig:
         _check(self.num_candidates >= 1, 'num_candidates must be >= 1')
         _check(0.0 < self.mask_probability <= 1.0, 'mask_probability must lie in (0, 1]')
         _check(0.0 < self.cvar_alpha <= 1.0, 'cvar_alpha must lie in (0, 1]')
+        _check(0.0 < self.risk_alpha_min <= 1.0, 'risk_alpha_min must lie in (0, 1]')
         _check(self.kappa > 0.0, 'kappa must be > 0')
 
 
@@ -137,6 +142,9 @@ def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
                 raise ValueError(f'hidden_sizes must be 1-{LIMITS["hidden_layers"]} integers in '
                                  f'[1, {LIMITS["hidden_size"]}], got {value!r}'[:200])
             value = tuple(value)
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f'{name} must be true or false, got {value!r}'[:200])
         elif isinstance(default, int):
             if not _is_int(value):
                 raise ValueError(f'{name} must be an integer, got {value!r}'[:200])

@@ -55,11 +55,15 @@ class UA2MDCDecision(nn.Module):
         self.actor = agent.actor
         self.critic = agent.critic
         self.num_quantiles = agent.config.num_quantiles
+        self.risk_conditioned = agent.config.risk_conditioned   # alpha is a network input too
         self.register_buffer('centre', agent.scaler.centre.clone())
         self.register_buffer('half_range', agent.scaler.half_range.clone())
 
     def forward(self, observation, alpha, ucb_lambda, *noise):
         x = observation.view(1, -1)
+        if self.risk_conditioned:
+            x = torch.cat([x, alpha.view(1, 1).to(x.dtype)], dim=-1)
+        inputs = x
         last = len(self.actor.layers) - 1
         for index, layer in enumerate(self.actor.layers):
             eps_in, eps_out = noise[2 * index], noise[2 * index + 1]
@@ -70,7 +74,7 @@ class UA2MDCDecision(nn.Module):
             x = torch.tanh(x) if index == last else torch.relu(x)
         candidates = x                                                         # (C, A)
         count = candidates.shape[0]
-        obs = observation.view(1, -1).expand(count, -1)
+        obs = inputs.expand(count, -1)
         quantiles = _critic_forward(self.critic, torch.cat([obs, candidates], dim=-1))
         # CVaR weights of eq. (5) for this alpha (policies.losses.cvar_weights)
         i = torch.arange(self.num_quantiles, dtype=quantiles.dtype)

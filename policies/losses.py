@@ -147,12 +147,22 @@ def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
     return (covered / (alpha * num_quantiles)).to(torch.float32)  # cached: do not modify
 
 
-def cvar_from_quantiles(quantiles: torch.Tensor, alpha: float) -> torch.Tensor:
+def cvar_from_quantiles(quantiles: torch.Tensor, alpha) -> torch.Tensor:
     """
     CVaR_alpha (eq. 5) of each distribution in (..., N) quantiles -> (...).
 
     The quantiles are read in critic output order (output i is the tau_hat_i quantile), as
-    quantile-regression critics are trained; they are not re-sorted.
+    quantile-regression critics are trained; they are not re-sorted. alpha is one level, or a
+    tensor of levels that broadcasts against the leading dimensions (a risk-conditioned
+    agent's level per sample: (K,) for (M, K, N) quantiles).
     """
-    weights = cvar_weights(alpha, quantiles.shape[-1]).to(quantiles.device, quantiles.dtype)
-    return quantiles @ weights
+    if not torch.is_tensor(alpha):
+        weights = cvar_weights(alpha, quantiles.shape[-1]).to(quantiles.device, quantiles.dtype)
+        return quantiles @ weights
+    if not bool(((alpha > 0) & (alpha <= 1)).all()):
+        raise ValueError('CVaR levels alpha must lie in (0, 1]')
+    n = quantiles.shape[-1]
+    i = torch.arange(n, dtype=quantiles.dtype, device=quantiles.device)
+    level = alpha.to(quantiles.dtype).unsqueeze(-1)                      # (..., 1)
+    weights = (level * n - i).clamp(0.0, 1.0) / (level * n)              # as cvar_weights
+    return (quantiles * weights).sum(dim=-1)

@@ -23,6 +23,7 @@ from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
 from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
 from policies.networks import EnsembleCritic, NoisyActor
+from policies.seeding import rng_for
 import torch
 
 
@@ -35,14 +36,18 @@ class UA2MDC(OffPolicyAgent):
         super().__init__(config, obs_dim, action_low, action_high, seed,
                          num_masks=config.num_critics, mask_probability=config.mask_probability)
         c = config
-        self.actor = NoisyActor(obs_dim, self.action_dim, c.hidden_sizes, c.noise_sigma0)
+        # a risk-conditioned agent's networks see alpha as one more input (after the state)
+        inputs = obs_dim + 1 if c.risk_conditioned else obs_dim
+        self.actor = NoisyActor(inputs, self.action_dim, c.hidden_sizes, c.noise_sigma0)
         self.actor_target = make_target(
-            NoisyActor(obs_dim, self.action_dim, c.hidden_sizes, c.noise_sigma0), self.actor)
-        self.critic = EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics,
+            NoisyActor(inputs, self.action_dim, c.hidden_sizes, c.noise_sigma0), self.actor)
+        self.critic = EnsembleCritic(inputs, self.action_dim, c.hidden_sizes, c.num_critics,
                                      c.num_quantiles)
         self.critic_target = make_target(
-            EnsembleCritic(obs_dim, self.action_dim, c.hidden_sizes, c.num_critics,
+            EnsembleCritic(inputs, self.action_dim, c.hidden_sizes, c.num_critics,
                            c.num_quantiles), self.critic)
+        if c.risk_conditioned:
+            self.risk_rng = rng_for(seed, 'risk_levels')
         self.actor_optimizer = make_adam(self.actor, c.actor_lr)
         self.critic_optimizer = make_adam(self.critic, c.critic_lr)
         self.prepare_updates()
@@ -55,36 +60,58 @@ class UA2MDC(OffPolicyAgent):
     def optimizers(self):
         return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
 
-    def critic_loss(self, batch: ReplaySamples) -> Tuple[torch.Tensor, torch.Tensor]:
+    def generators(self):
+        if not self.config.risk_conditioned:
+            return super().generators()
+        return {**super().generators(), 'risk_levels': self.risk_rng}
+
+    def conditioned(self, obs: torch.Tensor, alpha) -> torch.Tensor:
+        """Return the networks' input: obs (B, obs_dim), and alpha if risk-conditioned."""
+        if not self.config.risk_conditioned:
+            return obs
+        level = torch.as_tensor(alpha, dtype=obs.dtype).reshape(-1, 1).expand(obs.shape[0], 1)
+        return torch.cat([obs, level], dim=-1)
+
+    def sample_risk_levels(self, k: int) -> torch.Tensor:
+        """Draw a risk-conditioned update's alpha per sample, ~ Uniform[risk_alpha_min, 1]."""
+        low = self.config.risk_alpha_min
+        return torch.from_numpy(self.risk_rng.uniform(low, 1.0, k).astype(np.float32))
+
+    def critic_loss(self, batch: ReplaySamples,
+                    alpha: torch.Tensor = None) -> Tuple[torch.Tensor, torch.Tensor]:
         """
         Eq. (6) with the targets of eq. (7).
 
         Each critic's quantile Huber loss on its own bootstrap-masked samples, E_{D_K}[m_k x
         loss_k], summed over the M critics (so each critic gets exactly the gradient of its own
-        loss). -> (loss, masks (M, K)).
+        loss). -> (loss, masks (M, K)). A risk-conditioned agent's alpha (K,) is each sample's
+        level: the critics and the target actor see the sample's own.
         """
         c = self.config
         k, m = batch.obs.shape[0], c.num_critics
+        obs, next_obs = self.conditioned(batch.obs, alpha), self.conditioned(batch.next_obs, alpha)
         with torch.no_grad():
-            next_action = self.actor_target(batch.next_obs)                      # mu_theta~'(s')
-            next_quantiles = self.critic_target(batch.next_obs, next_action)     # (M, K, N)
+            next_action = self.actor_target(next_obs)                            # mu_theta~'(s')
+            next_quantiles = self.critic_target(next_obs, next_action)           # (M, K, N)
             not_done = (1.0 - batch.terminated).view(1, k, 1)  # truncation still bootstraps
             target = batch.reward.view(1, k, 1) + c.gamma * not_done * next_quantiles
-        quantiles = self.critic(batch.obs, batch.action)                         # (M, K, N)
+        quantiles = self.critic(obs, batch.action)                               # (M, K, N)
         per_sample = quantile_huber_loss(quantiles, target, self.tau_hat, c.kappa)  # (M, K)
         mask = batch.mask.t()                                                    # (M, K)
         assert per_sample.shape == mask.shape == (m, k)
         return (mask * per_sample).mean(dim=1).sum(), mask
 
-    def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
+    def actor_loss(self, batch: ReplaySamples, alpha: torch.Tensor = None) -> torch.Tensor:
         """
         Eq. (8).
 
         The actor ascends the mean over critics (and samples) of CVaR_alpha of Z(s, mu_theta~(s));
-        -> minus that mean.
+        -> minus that mean. A risk-conditioned agent ascends each sample's CVaR at its own alpha.
         """
-        action = self.actor(batch.obs)                                           # mu_theta~(s)
-        cvar = cvar_from_quantiles(self.critic(batch.obs, action), self.config.cvar_alpha)
+        alpha = self.config.cvar_alpha if alpha is None else alpha
+        obs = self.conditioned(batch.obs, alpha)
+        action = self.actor(obs)                                                 # mu_theta~(s)
+        cvar = cvar_from_quantiles(self.critic(obs, action), alpha)
         return -cvar.mean()                                                      # over (M, K)
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
@@ -94,7 +121,8 @@ class UA2MDC(OffPolicyAgent):
         The critics, then the actor, each followed by its soft target update.
         """
         c = self.config
-        critic_loss, mask = self.critic_loss(batch)
+        alpha = self.sample_risk_levels(batch.obs.shape[0]) if c.risk_conditioned else None
+        critic_loss, mask = self.critic_loss(batch, alpha)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         if gradients_finite(critic_loss, self.critic_parameters):
@@ -105,7 +133,7 @@ class UA2MDC(OffPolicyAgent):
         else:
             self.skipped_updates += 1
 
-        actor_loss = self.actor_loss(batch)
+        actor_loss = self.actor_loss(batch, alpha)
         self.actor_optimizer.zero_grad(set_to_none=True)
         # gradients for the actor's parameters only: the critic's weight gradients are skipped
         actor_loss.backward(inputs=self.actor_parameters)
@@ -126,7 +154,7 @@ class UA2MDC(OffPolicyAgent):
     @torch.no_grad()
     def score_candidates(self, obs: torch.Tensor, candidates: torch.Tensor, alpha: float,
                          ucb_lambda: float):
-        """Eq. (9) terms for C candidate actions (C, A) at one state obs (1, obs_dim)."""
+        """Eq. (9) terms for C candidate actions (C, A) at one network input obs (1, inputs)."""
         num = candidates.shape[0]
         quantiles = self.critic(obs.expand(num, -1), candidates)                 # (M, C, N)
         cvar = cvar_from_quantiles(quantiles, alpha)                             # (M, C)
@@ -152,7 +180,7 @@ class UA2MDC(OffPolicyAgent):
         num = c.num_candidates if num_candidates is None else int(num_candidates)
         if num < 1:
             raise ValueError(f'num_candidates must be >= 1, got {num}')
-        obs_t = self._obs_tensor(obs)
+        obs_t = self.conditioned(self._obs_tensor(obs), alpha)   # the dial: alpha retunes it
         if explore:
             candidates = self.actor.candidates(obs_t, num)[:, 0]                 # (C, A)
         else:

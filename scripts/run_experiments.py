@@ -33,6 +33,8 @@ EPISODES = 1000
 CHECKPOINT_EVERY = 25
 SB3_SEEDS = 3
 SB3_PEER = ROOT / 'scripts' / 'sb3_peer.py'
+# a risk-conditioned agent is evaluated at each of these (evaluation.json: the trained 0.25)
+RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
 
 
 def plan():
@@ -40,7 +42,8 @@ def plan():
     (name, train arguments) in the order they run.
 
     All algorithms of a seed together (the Stable-Baselines3 peer for seeds 0-2), so a partial set
-    is still a like-for-like comparison; the alpha sweep last.
+    is still a like-for-like comparison; then the alpha sweep; then the risk-conditioned agents
+    (the run-time risk dial), evaluated at each of RISK_LEVELS as well.
     """
     runs = []
     for seed in range(5):
@@ -53,6 +56,9 @@ def plan():
         for seed in range(2):
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
+    for seed in range(5):
+        runs.append((f'ua2mdc_risk_seed{seed}',
+                     ['--algorithm', 'ua2mdc', '--seed', str(seed), '--risk-conditioned']))
     return runs
 
 
@@ -101,6 +107,11 @@ def steps(name: str, train_args):
             yield 'ua2mdc_ros.evaluate', [final, '--num-candidates', 1, '--output',
                                           folder / 'evaluation_actor.json'], \
                 folder / 'evaluate_actor.log'
+        if '--risk-conditioned' in train_args:
+            for alpha in RISK_LEVELS:
+                yield 'ua2mdc_ros.evaluate', [final, '--alpha', alpha, '--output',
+                                              folder / f'evaluation_alpha{alpha}.json'], \
+                    folder / f'evaluate_alpha{alpha}.log'
         yield 'ua2mdc_ros.evaluate', [final], folder / 'evaluate.log'
 
 

@@ -85,6 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
         text = f'{meanings.get(name, name)} (default: {shown})'.replace('%', '%%')
         if name == 'hidden_sizes':
             group.add_argument(flag, type=int, nargs='+', default=None, help=text)
+        elif field.type is bool:
+            group.add_argument(flag, action=argparse.BooleanOptionalAction, default=None,
+                               help=text)
         else:
             group.add_argument(flag, type=field.type if field.type in (int, float) else float,
                                default=None, help=text)

@@ -37,7 +37,7 @@ def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
     samples = {(b, m): [] for b in BACKENDS for m in ('explore', 'deploy')}
     runtimes = {}
     for backend in BACKENDS:
-        policy, version, _, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend)
+        policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend)[:2]
         runtimes[backend] = PolicyRuntime(policy, version, DecisionSettings(), 50.0)
     for round_index in range(rounds):
         order = BACKENDS if round_index % 2 == 0 else BACKENDS[::-1]

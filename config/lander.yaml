@@ -64,6 +64,17 @@
     # deploy_lambda: the checkpoint's unless set here or with -p
     # candidate actions per decision (run-time)
     # num_candidates: the checkpoint's unless set here or with -p
+    # deployed decisions go through the uncertainty shield: where the chosen action's epistemic
+    # spread exceeds `shield_threshold`, decide again at `shield_alpha` with `shield_lambda`
+    # (README: the uncertainty shield) (run-time)
+    shield: false
+    # epistemic spread above which the shield decides (the checkpoint's calibration, python -m
+    # ua2mdc_ros.shield; 0: not calibrated, the shield stays off) (run-time)
+    # shield_threshold: the checkpoint's unless set here or with -p
+    # the shield's CVaR level (never above `alpha`) (run-time)
+    shield_alpha: 0.1
+    # the shield's lambda (negative: penalise critic disagreement) (run-time)
+    shield_lambda: -1.0
     # diagnostics WARN above this epistemic spread
     epistemic_warn_threshold: 50.0
     # an observation with a value beyond +- this is refused (counted)

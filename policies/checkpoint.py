@@ -125,6 +125,11 @@ def validate_checkpoint(obj) -> dict:
     metadata = obj.get('metadata', {})
     if not isinstance(metadata, dict):
         raise ValueError(f'metadata must be a mapping, got {type(metadata).__name__}')
+    threshold = metadata.get('shield_threshold', 0.0)   # policies.shield.THRESHOLD_KEY
+    if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or \
+            not math.isfinite(threshold) or threshold < 0:
+        raise ValueError(f'shield_threshold must be a finite number >= 0, got {threshold!r}'
+                         [:200])
     version = metadata.get('weights_version', 0)
     if not isinstance(version, int) or isinstance(version, bool) or not 0 <= version < 2**63:
         raise ValueError(f'weights_version must be an integer in [0, 2^63), got {version!r}')

@@ -20,3 +20,4 @@ class DecisionDiagnostics(NamedTuple):
     candidate_spread: float   # std of the candidate actions across candidates, mean over axes
     alpha: float              # CVaR level in force
     ucb_lambda: float         # lambda in force
+    shield: float = 0.0       # 1 when the uncertainty shield made this decision (policies/shield)

@@ -35,6 +35,7 @@ SB3_SEEDS = 3
 SB3_PEER = ROOT / 'scripts' / 'sb3_peer.py'
 # a risk-conditioned agent is evaluated at each of these (evaluation.json: the trained 0.25)
 RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
+HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_lander 'heavy')
 
 
 def plan():
@@ -62,9 +63,25 @@ def plan():
     return runs
 
 
-def state(name: str) -> str:
+def evaluations(name: str, train_args) -> list:
+    """Return (output file, evaluate arguments) owed by a trained run, evaluation.json last."""
+    owed = []
+    if train_args[train_args.index('--algorithm') + 1] == 'ua2mdc':
+        owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
+    if '--risk-conditioned' in train_args:
+        owed += [(f'evaluation_alpha{alpha}.json', ['--alpha', alpha]) for alpha in RISK_LEVELS]
+    if name.startswith('ua2mdc_seed'):   # the uncertainty shield (calibrated first), off and on
+        heavy = ['--heavy-episodes', HEAVY_EPISODES]
+        owed.append(('evaluation_heavy.json', ['--episodes', 0, '--extreme-episodes', 0, *heavy]))
+        owed.append(('evaluation_shield.json', ['--shield', *heavy]))
+    return owed + [('evaluation.json', [])]
+
+
+def state(name: str, train_args=None) -> str:
     folder = RUNS / name
-    if (folder / 'evaluation.json').exists():
+    outputs = ['evaluation.json'] if train_args is None or name.startswith('sb3_td3') else \
+        [output for output, _ in evaluations(name, train_args)]
+    if all((folder / output).exists() for output in outputs):
         return 'done'
     if (folder / 'final.pt').exists():
         return 'trained'
@@ -88,7 +105,7 @@ def python_module(module: str, args, log: Path) -> subprocess.Popen:
 def steps(name: str, train_args):
     """Return the commands still owed by one run, in order."""
     folder = RUNS / name
-    current = state(name)
+    current = state(name, train_args)
     if name.startswith('sb3_td3'):   # trains and evaluates in one go
         if current != 'done':
             resume = ['--resume'] if current == 'in progress' else []
@@ -100,19 +117,14 @@ def steps(name: str, train_args):
         yield 'ua2mdc_ros.train', [*train_args, '--episodes', EPISODES, '--torch-threads', 1,
                                    '--checkpoint-every', CHECKPOINT_EVERY,
                                    '--output-dir', folder, *resume], folder / 'train.log'
-    if current != 'done':
-        final = folder / 'final.pt'
-        if '--algorithm' in train_args and train_args[train_args.index('--algorithm') + 1] == \
-                'ua2mdc':
-            yield 'ua2mdc_ros.evaluate', [final, '--num-candidates', 1, '--output',
-                                          folder / 'evaluation_actor.json'], \
-                folder / 'evaluate_actor.log'
-        if '--risk-conditioned' in train_args:
-            for alpha in RISK_LEVELS:
-                yield 'ua2mdc_ros.evaluate', [final, '--alpha', alpha, '--output',
-                                              folder / f'evaluation_alpha{alpha}.json'], \
-                    folder / f'evaluate_alpha{alpha}.log'
-        yield 'ua2mdc_ros.evaluate', [final], folder / 'evaluate.log'
+    final = folder / 'final.pt'
+    for output, arguments in evaluations(name, train_args):
+        if (folder / output).exists():
+            continue
+        log = folder / output.replace('evaluation', 'evaluate').replace('.json', '.log')
+        if '--shield' in arguments:
+            yield 'ua2mdc_ros.shield', [final], folder / 'shield.log'
+        yield 'ua2mdc_ros.evaluate', [final, *arguments, '--output', folder / output], log
 
 
 def main(argv=None) -> int:
@@ -124,11 +136,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     runs = [(n, a) for n, a in plan() if args.only is None or n in args.only]
     if args.list:
-        for name, _ in runs:
-            print(f'{state(name):<12} {name}')
+        for name, train_args in runs:
+            print(f'{state(name, train_args):<12} {name}')
         return 0
     queue = [(name, list(steps(name, train_args))) for name, train_args in runs
-             if state(name) != 'done']
+             if state(name, train_args) != 'done']
     running = {}  # name -> (process, remaining steps)
     stopping = False
 

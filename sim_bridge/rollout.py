@@ -25,6 +25,7 @@ class EpisodeRecord(NamedTuple):
     mean_epistemic_std: float
     mean_cvar: float               # mean over decisions of the chosen action's mean CVaR (Q)
     metrics: Dict[str, float]      # mean of each update metric over the episode
+    shield_fraction: float = 0.0   # decisions the uncertainty shield made, over all decisions
 
 
 def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
@@ -45,12 +46,14 @@ def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
     overrides = decision_overrides or {}
     epistemic: List[float] = []
     cvar: List[float] = []
+    shielded = 0
     sums: Dict[str, float] = {}
     counts: Dict[str, int] = {}
     while True:
         action, diagnostics = agent.act(obs, explore=explore, **overrides)
         epistemic.append(diagnostics.epistemic_std)
         cvar.append(diagnostics.cvar_mean)
+        shielded += int(diagnostics.shield > 0)
         next_obs, reward, terminated, truncated, info = env.step(action)
         if observer is not None:
             observer.on_step(obs, action, diagnostics, reward, next_obs, terminated, truncated,
@@ -75,4 +78,5 @@ def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
         mean_epistemic_std=float(np.mean(epistemic)),
         mean_cvar=float(np.mean(cvar)),
         metrics={key: sums[key] / counts[key] for key in sums},
+        shield_fraction=shielded / len(epistemic),
     )

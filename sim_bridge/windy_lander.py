@@ -8,7 +8,10 @@ Per episode, wind power W and turbulence power T come from a condition schedule:
   [0,0.5]/[0.5,1]/[1,1.5]/[1.5,2], chosen with probability 50/25/12.5/12.5 %; W and T are then
   uniform inside the bin;
 - 'extreme': W = 20, T = 2 (the top of gymnasium's ranges);
-- 'fixed': the W and T given.
+- 'fixed': the W and T given;
+- 'heavy': extreme wind on a heavier world, gravity HEAVY_GRAVITY (-11.5, a 15 % stronger pull
+  than gymnasium's -10 with the same engines), a condition no training episode meets (the
+  uncertainty shield's test, README).
 The schedule has its own generator, seeded from the reset seed, so two agents trained with the
 same seed meet the same conditions in the same episodes, whatever they do.
 
@@ -30,7 +33,8 @@ ENV_ID = 'ua2mdc/WindyLunarLander-v0'
 MAX_EPISODE_STEPS = 1000
 SUCCESS_RETURN = 200.0
 OUTCOMES = ('crashed', 'landed', 'timed_out')
-SCENARIOS = ('variable', 'extreme', 'fixed')
+SCENARIOS = ('variable', 'extreme', 'fixed', 'heavy')
+HEAVY_GRAVITY = -11.5          # gymnasium's gravity must lie in (-12, 0); its default is -10
 MAX_WIND_POWER = 20.0
 MAX_TURBULENCE_POWER = 2.0
 
@@ -69,7 +73,7 @@ class ConditionSchedule:
             if wind_power is None or turbulence_power is None:
                 raise ValueError("scenario 'fixed' needs wind_power and turbulence_power")
             self.fixed = check_conditions(wind_power, turbulence_power)
-        elif scenario == 'extreme':
+        elif scenario in ('extreme', 'heavy'):
             self.fixed = WindConditions(MAX_WIND_POWER, MAX_TURBULENCE_POWER)
         else:
             self.fixed = None
@@ -117,9 +121,10 @@ class WindyLunarLander(gym.Wrapper):
                  turbulence_power: Optional[float] = None,
                  max_episode_steps: int = MAX_EPISODE_STEPS, render_mode: Optional[str] = None):
         # wind must be enabled at construction; its strength is set per episode in reset()
+        heavier = {'gravity': HEAVY_GRAVITY} if scenario == 'heavy' else {}
         env = gym.make('LunarLanderContinuous-v3', enable_wind=True, wind_power=15.0,
                        turbulence_power=1.5, max_episode_steps=max_episode_steps,
-                       render_mode=render_mode)
+                       render_mode=render_mode, **heavier)
         super().__init__(env)
         self.schedule = ConditionSchedule(scenario, 0, wind_power, turbulence_power)
         self.conditions = self.schedule.sample()

@@ -46,9 +46,9 @@ def test_transition_round_trip_and_errors():
 
 def test_uncertainty_names_its_vehicle_in_an_empty_segment():
     from policies.diagnostics import DecisionDiagnostics
-    terms = DecisionDiagnostics(*range(7))
+    terms = DecisionDiagnostics(*range(8))
     layout, data = encode_uncertainty(terms, 3, True, vehicle='/lander_b')
-    assert layout[-1] == ('vehicle:/lander_b', 0) and data.size == 9
+    assert layout[-1] == ('vehicle:/lander_b', 0) and data.size == 10
     assert vehicle_of(layout) == '/lander_b'
     assert decode_segments(layout, data, ['cvar_mean'])['weights_version'][0] == 3
     assert vehicle_of(encode_uncertainty(terms, 3, True)[0]) is None

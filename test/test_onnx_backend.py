@@ -203,7 +203,7 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
 
 
 def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
-    policy, version, _, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')
+    policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')[:2]
     key = b'k' * 32
     runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0, key=key)
     command, _ = runtime.decide(np.zeros(8, np.float32))
@@ -223,7 +223,7 @@ def test_onnx_backend_never_imports_torch():
         'import sys, numpy as np\n'
         'import ua2mdc_ros.policy_node\n'
         'from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime, load_policy\n'
-        "policy, version, _, _ = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')\n"
+        "policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')[:2]\n"
         'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="explore"), 50.0)\n'
         'runtime.decide(np.zeros(8, np.float32))\n'
         "assert 'torch' not in sys.modules, 'torch was imported'\n"

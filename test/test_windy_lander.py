@@ -95,3 +95,21 @@ def test_crash_is_the_minus_100_terminal():
             break
     assert terminated
     assert (info['outcome'], reward) in (('crashed', -100), ('landed', 100))
+
+
+def test_the_heavy_scenario_is_extreme_wind_under_stronger_gravity():
+    from sim_bridge.windy_lander import HEAVY_GRAVITY, WindyLunarLander
+    speeds = {}
+    for scenario in ('extreme', 'heavy'):
+        env = WindyLunarLander(scenario)
+        _, info = env.reset(seed=1)
+        assert (info['wind_power'], info['turbulence_power']) == (20.0, 2.0)
+        for _ in range(30):
+            obs, *_ = env.step(np.zeros(2, np.float32))
+        speeds[scenario] = obs[3]          # vertical velocity, engines off
+        assert env.unwrapped.world.gravity[1] == (HEAVY_GRAVITY if scenario == 'heavy'
+                                                  else -10.0)
+        env.close()
+    # free fall for 30 steps: the heavier world falls faster, by about its gravity's ratio
+    assert speeds['heavy'] < speeds['extreme'] < 0
+    assert speeds['heavy'] / speeds['extreme'] == pytest.approx(HEAVY_GRAVITY / -10.0, rel=0.1)

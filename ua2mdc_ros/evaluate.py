@@ -27,6 +27,7 @@ from typing import Optional
 import numpy as np
 from policies.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.cpu import configure_cpu
+from policies.shield import Shield, ShieldedAgent, THRESHOLD_KEY
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
@@ -60,6 +61,8 @@ def summarise(records) -> dict:
         'timed_out': sum(r.outcome == 'timed_out' for r in records),
         'mean_epistemic_std': float(np.mean([r.mean_epistemic_std for r in records]))
         if records else float('nan'),
+        'shield_fraction': float(np.mean([r.shield_fraction for r in records]))
+        if records else float('nan'),
     }
 
 
@@ -88,7 +91,7 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
 
 def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Optional[int],
                    episodes: int, extreme_episodes: int, seed: int, overrides: dict,
-                   record_dir: Optional[Path] = None) -> dict:
+                   record_dir: Optional[Path] = None, heavy_episodes: int = 0) -> dict:
     """
     Both scenarios -> the contents of evaluation.json.
 
@@ -100,7 +103,10 @@ def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Option
                                  record_dir)
     extreme = evaluate_scenario(agent, 'extreme', extreme_episodes, seed + 1, 'extreme',
                                 overrides, record_dir)
-    return {
+    # the harder condition no training episode met (windy_lander's 'heavy'), on request
+    heavy = evaluate_scenario(agent, 'heavy', heavy_episodes, seed + 2, 'heavy', overrides,
+                              record_dir) if heavy_episodes else None
+    result = {
         'checkpoint': checkpoint,
         'algorithm': algorithm,
         'parameters': agent.parameter_count(),
@@ -115,6 +121,11 @@ def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Option
         },
         'wall_time_s': time.monotonic() - started,
     }
+    if heavy is not None:
+        result['evaluation_seeds']['heavy'] = seed + 2
+        result['heavy'] = summarise(heavy)
+        result['episodes']['heavy'] = [r._asdict() for r in heavy]
+    return result
 
 
 def format_table(name: str, rows: dict, parameters: int) -> str:
@@ -136,8 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help='variable-wind episodes')
     parser.add_argument('--extreme-episodes', type=int, default=DEFAULT_EPISODES,
                         help='extreme-wind episodes (wind 20, turbulence 2)')
+    parser.add_argument('--heavy-episodes', type=int, default=0,
+                        help="episodes of the harder 'heavy' scenario (extreme wind, gravity "
+                             '-11.5), after the others; 0: none')
     parser.add_argument('--seed', type=int, default=DEFAULT_EVAL_SEED,
-                        help='env seed of the variable scenario; the extreme one uses seed + 1')
+                        help='env seed of the variable scenario; the extreme one uses seed + 1, '
+                             'the heavy one seed + 2')
     parser.add_argument('--alpha', type=float, default=None, help='CVaR level for decisions')
     parser.add_argument('--deploy-lambda', type=float, default=None,
                         help="lambda for decisions (UA2-MDC; default: the checkpoint's)")
@@ -148,8 +163,31 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--record', type=Path, default=None, metavar='DIR',
                         help='also write each scenario as a flight recording, DIR/<scenario>'
                              ".mcap (the nodes' topics, simulated time; needs rclpy, mcap)")
+    parser.add_argument('--shield', action='store_true',
+                        help='decide through the uncertainty shield, at the threshold the '
+                             'checkpoint was calibrated with (python -m ua2mdc_ros.shield)')
+    parser.add_argument('--shield-threshold', type=float, default=None,
+                        help='the shield at this epistemic spread instead (implies --shield)')
+    parser.add_argument('--shield-alpha', type=float, default=Shield.alpha,
+                        help="the shield's CVaR level")
+    parser.add_argument('--shield-lambda', type=float, default=Shield.ucb_lambda,
+                        help="the shield's lambda")
     parser.add_argument('--torch-threads', type=int, default=1)
     return parser
+
+
+def shield_from(args, checkpoint: dict) -> Optional[Shield]:
+    """Return the shield the flags ask for (None: no shield), or ValueError."""
+    if not args.shield and args.shield_threshold is None:
+        return None
+    threshold = args.shield_threshold
+    if threshold is None:
+        threshold = checkpoint.get('metadata', {}).get(THRESHOLD_KEY)
+        if threshold is None:
+            raise ValueError(f'{args.checkpoint} has no calibrated shield threshold: run '
+                             f'python -m ua2mdc_ros.shield {args.checkpoint}, or give '
+                             '--shield-threshold')
+    return Shield(threshold, args.shield_alpha, args.shield_lambda)
 
 
 @one_line_errors('evaluate')
@@ -158,9 +196,9 @@ def main(argv=None) -> int:
     configure_cpu(args.torch_threads)
     checkpoint = read_checkpoint(args.checkpoint)
     training_seed = checkpoint.get('metadata', {}).get('seed')
-    if training_seed is not None and training_seed in (args.seed, args.seed + 1):
-        raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1) must differ from the '
-                         f'training seed {training_seed}')
+    if training_seed is not None and training_seed in (args.seed, args.seed + 1, args.seed + 2):
+        raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1, +2) must differ from '
+                         f'the training seed {training_seed}')
     agent = agent_from_checkpoint(checkpoint, seed=args.seed, buffer_size=1)  # never learns
     overrides = {}
     if args.alpha is not None:
@@ -173,9 +211,13 @@ def main(argv=None) -> int:
         if args.num_candidates < 1:
             raise SystemExit('evaluate: --num-candidates must be >= 1')
         overrides['num_candidates'] = args.num_candidates
+    shield = shield_from(args, checkpoint)
+    if shield is not None:
+        agent = ShieldedAgent(agent, shield)
     result = evaluate_agent(agent, str(args.checkpoint), checkpoint['algorithm'],
                             training_seed, args.episodes, args.extreme_episodes, args.seed,
-                            overrides, args.record)
+                            overrides, args.record, args.heavy_episodes)
+    result['shield'] = None if shield is None else vars(shield)
     output = args.output or args.checkpoint.with_name('evaluation.json')
     output.write_text(json.dumps(result, indent=1) + '\n')
     print(format_table(f"Variable landing conditions ({checkpoint['algorithm']}, "
@@ -184,6 +226,11 @@ def main(argv=None) -> int:
     print(format_table(f"Extreme landing conditions ({checkpoint['algorithm']}, "
                        f'{args.extreme_episodes} episodes)', result['extreme'],
                        result['parameters']))
+    if 'heavy' in result:
+        print()
+        print(format_table(f"Heavy lander in extreme wind ({checkpoint['algorithm']}, "
+                           f'{args.heavy_episodes} episodes)', result['heavy'],
+                           result['parameters']))
     print(f'\nevaluate: wrote {output}')
     return 0
 

@@ -17,6 +17,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.registry import ALGORITHMS
+from policies.shield import Shield
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, UInt8MultiArray
@@ -54,6 +55,17 @@ PARAMETERS = (
               'penalises critic disagreement (pessimistic)', -10.0, 10.0, runtime=True),
     Parameter('num_candidates', FromCheckpoint(int), 'candidate actions per decision', 1, 256,
               runtime=True),
+    Parameter('shield', False, 'deployed decisions go through the uncertainty shield: where the '
+              "chosen action's epistemic spread exceeds `shield_threshold`, decide again at "
+              '`shield_alpha` with `shield_lambda` (README: the uncertainty shield)',
+              runtime=True),
+    Parameter('shield_threshold', FromCheckpoint(float), 'epistemic spread above which the '
+              "shield decides (the checkpoint's calibration, python -m ua2mdc_ros.shield; 0: "
+              'not calibrated, the shield stays off)', 0.0, 1e9, runtime=True),
+    Parameter('shield_alpha', Shield.alpha, "the shield's CVaR level (never above `alpha`)",
+              0.001, 1.0, runtime=True),
+    Parameter('shield_lambda', Shield.ucb_lambda, "the shield's lambda (negative: penalise "
+              'critic disagreement)', -10.0, 10.0, runtime=True),
     Parameter('epistemic_warn_threshold', 50.0, 'diagnostics WARN above this epistemic spread',
               0.0, 1e9),
     Parameter('max_observation_abs', 1e4, 'an observation with a value beyond +- this is '
@@ -84,15 +96,17 @@ class PolicyNode(Node):
             configure_cpu(1)
             torch.manual_seed(p.seed)
         key, key_path, _ = load_or_create_key(p.weights_key_file or None)
-        agent, version, source, untrained = load_policy(
+        agent, version, source, untrained, calibrated = load_policy(
             p.checkpoint, p.algorithm, p.observation_size, p.action_low, p.action_high, p.seed,
             p.backend)
         # the decision settings default to the checkpoint's (what it was trained and is
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
         decision = declare_parameters(self, PARAMETERS, names=DECISION_SETTINGS,
-                                      defaults=vars(trained))
-        settings = DecisionSettings(**vars(decision), mode=p.mode)
+                                      defaults={**vars(trained), 'shield_threshold': calibrated})
+        settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
+                                    shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
+        settings.validate()
         self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
                                      key=key, fallback_command=p.fallback_command or None,
                                      max_observation_abs=p.max_observation_abs,
@@ -217,6 +231,8 @@ class PolicyNode(Node):
         values = {'weights_version': self.runtime.weights_version,
                   'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
                   'weights_refused': self.runtime.weights_refused,
+                  'shielded_decisions': self.runtime.shielded,
+                  'shield': self.runtime.settings.shield_rule() is not None,
                   'weights_superseded': self.weights_superseded,
                   'bad_commands': self.runtime.bad_commands,
                   'callback_errors': self.guard.total,

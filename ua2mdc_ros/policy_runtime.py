@@ -18,6 +18,7 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 from policies.config import default_config, UA2MDCConfig
 from policies.diagnostics import DecisionDiagnostics
+from policies.shield import Shield, shielded_act, THRESHOLD_KEY
 from ua2mdc_ros.weights_auth import verify_weights, WeightsVersion
 
 MODES = ('explore', 'deploy')
@@ -55,6 +56,10 @@ class DecisionSettings:
     deploy_lambda: float = UA2MDCConfig.deploy_lambda
     num_candidates: int = UA2MDCConfig.num_candidates
     mode: str = 'deploy'
+    shield: bool = False                # deployed decisions go through the uncertainty shield
+    shield_threshold: float = 0.0       # its epistemic spread (0: not calibrated, shield off)
+    shield_alpha: float = Shield.alpha
+    shield_lambda: float = Shield.ucb_lambda
 
     def validate(self) -> None:
         if not 0.0 < self.alpha <= 1.0:
@@ -65,6 +70,14 @@ class DecisionSettings:
             raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
         if not (math.isfinite(self.ucb_lambda) and math.isfinite(self.deploy_lambda)):
             raise ValueError('lambdas must be finite')
+        self.shield_rule()   # its own checks
+
+    def shield_rule(self) -> Optional[Shield]:
+        """Return the shield in force (None: off, exploring, or no threshold)."""
+        shield = Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)
+        if not self.shield or self.explore or self.shield_threshold <= 0.0:
+            return None
+        return shield
 
     @property
     def explore(self) -> bool:
@@ -99,6 +112,7 @@ class LoadedPolicy(NamedTuple):
     version: int
     source: str           # where it came from, for the log
     untrained: bool       # freshly initialised weights
+    shield_threshold: float = 0.0   # calibrated (policies/shield.py); 0: not calibrated
 
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
@@ -124,8 +138,9 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     saved = read_checkpoint(path)
     agent = agent_from_checkpoint(saved, seed=seed, buffer_size=1)
     check_vehicle(agent, obs_dim, action_low, action_high)
-    return LoadedPolicy(agent, int(saved.get('metadata', {}).get('weights_version', 0)),
-                        str(path), False)
+    metadata = saved.get('metadata', {})
+    return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
+                        float(metadata.get(THRESHOLD_KEY, 0.0)))
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -221,6 +236,7 @@ class PolicyRuntime:
         self.max_observation_abs = float(max_observation_abs)
         self.error_hold_s = float(error_hold_s)
         self.decisions = 0
+        self.shielded = 0             # decisions the uncertainty shield made
         self.bad_inputs = 0
         self.bad_commands = 0
         self.weights_refused = 0
@@ -256,7 +272,12 @@ class PolicyRuntime:
             # (until a trainer's first weights arrive), as in-process training does before
             # learning starts; the policy's own one-slot buffer says nothing about that
             overrides = {'random_warmup': self.untrained}
-        command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
+        shield = s.shield_rule() if self.agent.algorithm == 'ua2mdc' else None
+        if shield is None:
+            command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
+        else:
+            command, diagnostics = shielded_act(self.agent, obs, shield, **overrides)
+            self.shielded += int(diagnostics.shield > 0)
         command = np.asarray(command, dtype=np.float32)
         if not (np.all(np.isfinite(command)) and np.all(np.isfinite(diagnostics))
                 and np.all(command >= self.low) and np.all(command <= self.high)):
@@ -344,6 +365,12 @@ class PolicyRuntime:
             return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
                              f'refused, the last because {self.last_refusal[1]}')
         d = self.last_diagnostics
+        if d is not None and d.shield:
+            return 'WARN', (f'uncertainty shield deciding ({self.shielded} decisions so far): '
+                            f'epistemic spread above {self.settings.shield_threshold:.3g}')
+        if self.settings.shield and self.settings.shield_threshold <= 0.0:
+            return 'WARN', ('shield asked for but not calibrated (shield_threshold 0): off; '
+                            'python -m ua2mdc_ros.shield CHECKPOINT calibrates it')
         if d is not None and d.epistemic_std > self.epistemic_warn_threshold:
             return 'WARN', (f'epistemic spread {d.epistemic_std:.3g} above '
                             f'{self.epistemic_warn_threshold:.3g}')

@@ -1,0 +1,39 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""scripts/run_experiments.py: the plan the results issue asks for, and what each run owes."""
+
+from conftest import load_script
+
+
+def test_the_plan_holds_every_run_of_the_results():
+    names = [name for name, _ in load_script('run_experiments').plan()]
+    expected = ([f'{a}_seed{s}' for s in range(5) for a in ('ua2mdc', 'td3', 'ddpg')]
+                + [f'sb3_td3_seed{s}' for s in range(3)]
+                + [f'ua2mdc_alpha{a}_seed{s}' for a in ('0.1', '0.5', '1.0') for s in (0, 1)]
+                + [f'ua2mdc_risk_seed{s}' for s in range(5)])
+    assert sorted(names) == sorted(expected) and len(names) == len(set(names))
+
+
+def test_a_run_owes_only_what_is_missing(tmp_path, monkeypatch):
+    runner = load_script('run_experiments')
+    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+    args = ['--algorithm', 'ua2mdc', '--seed', '0']
+    folder = tmp_path / 'ua2mdc_seed0'
+    folder.mkdir()
+    assert runner.state('ua2mdc_seed0', args) == 'to do'
+    assert [m for m, _, _ in runner.steps('ua2mdc_seed0', args)][0] == 'ua2mdc_ros.train'
+    (folder / 'resume.pt').write_bytes(b'')
+    first = next(runner.steps('ua2mdc_seed0', args))
+    assert runner.state('ua2mdc_seed0', args) == 'in progress' and '--resume' in first[1]
+    for name in ('final.pt', 'evaluation.json', 'evaluation_actor.json'):
+        (folder / name).write_bytes(b'')
+    # trained and evaluated before the shield existed: calibrate, then evaluate with it
+    assert runner.state('ua2mdc_seed0', args) == 'trained'
+    owed = list(runner.steps('ua2mdc_seed0', args))
+    assert [m for m, _, _ in owed] == ['ua2mdc_ros.evaluate', 'ua2mdc_ros.shield',
+                                       'ua2mdc_ros.evaluate']
+    assert '--heavy-episodes' in owed[0][1] and '--shield' in owed[2][1]
+    (folder / 'evaluation_heavy.json').write_bytes(b'')
+    (folder / 'evaluation_shield.json').write_bytes(b'')
+    assert runner.state('ua2mdc_seed0', args) == 'done'
+    assert list(runner.steps('ua2mdc_seed0', args)) == []

@@ -25,6 +25,7 @@ import math
 from pathlib import Path
 import re
 import sys
+from typing import Optional
 
 import numpy as np
 
@@ -71,9 +72,8 @@ def load_run(folder: Path):
         return None
     rows = list(csv.DictReader((folder / 'episodes.csv').open()))
     evaluations = {}
-    for name in ('evaluation.json', 'evaluation_actor.json'):
-        if (folder / name).exists():
-            evaluations[name] = json.loads((folder / name).read_text())
+    for path in sorted(folder.glob('evaluation*.json')):   # see run_experiments.evaluations
+        evaluations[path.name] = json.loads(path.read_text())
     return {'rows': rows, 'config': json.loads((folder / 'config.json').read_text()),
             'evaluations': evaluations, 'finished': len(rows) >= TRAINING_EPISODES}
 
@@ -294,6 +294,101 @@ def alpha_sweep(runs: dict, path: Path) -> list:
     return lines + ['', f'![crash rate per alpha]({path.name})', '']
 
 
+RISK_DIAL = (('0.05', 'evaluation_alpha0.05.json', None),
+             ('0.1', 'evaluation_alpha0.1.json', 'ua2mdc_alpha0.1'),
+             ('0.25', 'evaluation.json', 'ua2mdc'),
+             ('0.5', 'evaluation_alpha0.5.json', 'ua2mdc_alpha0.5'),
+             ('1.0', 'evaluation_alpha1.0.json', 'ua2mdc_alpha1.0'))
+# the shield's goal: (crash rate at most, success rate at least) per scenario
+SHIELD_GOAL = {'variable': (0.005, 0.95), 'extreme': (0.01, 0.86)}
+
+
+def dial_monotone(runs: dict, seed: int) -> Optional[bool]:
+    """Return whether a risk-conditioned seed crashes no more at each lower alpha (None: unrun)."""
+    found = [evaluated(runs, 'ua2mdc_risk', file, (seed,)) for _, file, _ in RISK_DIAL]
+    if not all(found):
+        return None
+    crashes = [[e[0][1][scenario]['crashes'] for e in found]
+               for scenario in ('variable', 'extreme')]
+    return all(all(a <= b for a, b in zip(c, c[1:])) for c in crashes)
+
+
+def safety_sections(runs: dict, path: Path) -> list:
+    """Tabulate the risk dial and the uncertainty shield over seeds, and plot both."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    lines = ['### The risk dial: one risk-conditioned agent per seed, evaluated at each alpha', '',
+             'Risk-conditioned UA2-MDC (`train --risk-conditioned`), seeds 0-4, against the '
+             'fixed-alpha runs of the same alpha (seeds 0-1; 0.25: seeds 0-4).', '',
+             '| alpha | agent | seeds | variable: crash rate | variable: success rate | '
+             'extreme: crash rate | extreme: success rate |', '|---|---|---|---|---|---|---|']
+    points = {'risk-conditioned': [], 'fixed alpha': []}
+    for alpha, file, fixed in RISK_DIAL:
+        for label, found in (('risk-conditioned', evaluated(runs, 'ua2mdc_risk', file)),
+                             ('fixed alpha', evaluated(runs, fixed, 'evaluation.json')
+                              if fixed else [])):
+            if not found:
+                continue
+            cells = []
+            for scenario in ('variable', 'extreme'):
+                s = summary(found, scenario)
+                cells += [percent(s['crash_rate'], s['crash_interval']),
+                          percent(s['success_rate'], s['success_interval'])]
+            points[label].append((float(alpha), summary(found, 'extreme')['crash_rate']))
+            lines.append(f'| {alpha} | {label} | {len(found)} | ' + ' | '.join(cells) + ' |')
+    monotone = [dial_monotone(runs, seed) for seed in SEEDS]
+    done = [m for m in monotone if m is not None]
+    if done:
+        lines += ['', 'Lower alpha, no more crashes (both scenarios, at every step of the dial): '
+                  f'{sum(done)} of {len(done)} evaluated seeds.', '']
+    else:
+        lines += ['', 'No risk-conditioned seed is evaluated yet.', '']
+    lines += ['### The uncertainty shield, off and on (UA2-MDC alpha = 0.25, seeds 0-4)', '',
+              '| scenario | shield | seeds | crash rate | success rate | decisions shielded | '
+              'goal |', '|---|---|---|---|---|---|---|']
+    bars = []
+    for scenario in ('variable', 'extreme', 'heavy'):
+        off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+        for shield, file in (('off', off_file), ('on', 'evaluation_shield.json')):
+            found = [(seed, e) for seed, e in evaluated(runs, 'ua2mdc', file)
+                     if scenario in e and e[scenario]['episodes']]
+            if not found:
+                continue
+            s = summary(found, scenario)
+            fraction = np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
+            goal = SHIELD_GOAL.get(scenario)
+            met = '-' if goal is None else (
+                'met' if s['crash_rate'] <= goal[0] and s['success_rate'] >= goal[1] else
+                f'missed (<= {goal[0]:.1%} crashes, >= {goal[1]:.0%} successes)')
+            lines.append(f'| {scenario} | {shield} | {len(found)} | '
+                         f"{percent(s['crash_rate'], s['crash_interval'])} | "
+                         f"{percent(s['success_rate'], s['success_interval'])} | "
+                         f'{fraction:.1%} | {met} |')
+            bars.append((f'{scenario}\n{shield}', s['crash_rate'], *s['crash_interval']))
+    fig, (dial, shield_axes) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for label, marker in (('risk-conditioned', 'o'), ('fixed alpha', 's')):
+        if points[label]:
+            x, rate = map(np.array, zip(*points[label]))
+            dial.plot(x, rate, marker=marker, label=label)
+    dial.set_xlabel('CVaR alpha at decision time')
+    dial.set_ylabel('extreme-wind crash rate')
+    dial.set_xscale('log')
+    dial.grid(alpha=0.3)
+    dial.legend(fontsize=8)
+    if bars:
+        names, rate, low, high = zip(*bars)
+        rate, low, high = map(np.array, (rate, low, high))
+        shield_axes.bar(range(len(names)), rate, yerr=[rate - low, high - rate], capsize=3)
+        shield_axes.set_xticks(range(len(names)), names, fontsize=8)
+    shield_axes.set_ylabel('crash rate (95 % Wilson interval)')
+    shield_axes.grid(alpha=0.3, axis='y')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return lines + ['', f'![the risk dial and the shield]({path.name})', '']
+
+
 def evaluation_tables(runs: dict) -> list:
     lines = []
     for scenario, title in SCENARIOS:
@@ -432,6 +527,7 @@ def main(argv=None) -> int:
                   "action's mean CVaR and its epistemic spread (`scripts/make_landing_gif.py`):",
                   '', '![one extreme-wind landing](landing.gif)', '']
     lines += alpha_sweep(runs, results / 'alpha_sweep.png')
+    lines += safety_sections(runs, results / 'safety.png')
     ros_rows = load_ros_training(results / 'ros_training' / 'train_ros.log')
     if ros_rows:
         reference = runs.get('ua2mdc_seed0', {}).get('rows')
@@ -443,7 +539,8 @@ def main(argv=None) -> int:
     if results == RESULTS:  # the package's README quotes these lines
         replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
         replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
-    print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, alpha_sweep.png")
+    print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, alpha_sweep.png, "
+          'safety.png')
     return 0
 
 

@@ -68,3 +68,41 @@ def test_the_landing_gif_shows_the_first_extreme_evaluation_episode(tmp_path):
     assert gif.make_gif(ROOT / 'models' / 'ua2mdc_lander.pt', tmp_path / 'a.gif', 6) == 3
     image = Image.open(tmp_path / 'a.gif')
     assert image.n_frames == 3 and image.size == ((600 + gif.PANEL_WIDTH) // 2, 200)
+
+
+def add_evaluation(folder: Path, name: str, crashes: dict, shield_fraction: float = 0.0):
+    """Write one more evaluation file of a run: {scenario: crashes of 500}."""
+    def scenario(count):
+        return {'episodes': 500, 'rewards': 100.0, 'rewards_std': 1.0, 'steps': 300.0,
+                'crashes': count, 'successes': 400, 'landed': 450, 'timed_out': 0,
+                'shield_fraction': shield_fraction}
+    (folder / name).write_text(json.dumps({s: scenario(c) for s, c in crashes.items()}))
+
+
+def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
+    runs = tmp_path / 'runs'
+    for seed in (0, 1):
+        folder = runs / f'ua2mdc_risk_seed{seed}'
+        write_run(folder, 1000, 6, 6, rewards=100.0)               # evaluation.json: 0.25
+        # seed 0 crashes less at every lower alpha; seed 1 breaks it at 0.05
+        for alpha, crashes in (('0.05', 2 if seed == 0 else 9), ('0.1', 4), ('0.5', 8),
+                               ('1.0', 10)):
+            add_evaluation(folder, f'evaluation_alpha{alpha}.json',
+                           {'variable': crashes, 'extreme': crashes})
+        shielded = runs / f'ua2mdc_seed{seed}'
+        write_run(shielded, 1000, 10, 40, rewards=100.0)
+        add_evaluation(shielded, 'evaluation_heavy.json', {'heavy': 100})
+        add_evaluation(shielded, 'evaluation_shield.json',
+                       {'variable': 2, 'extreme': 10, 'heavy': 50}, shield_fraction=0.05)
+    assert make_results.main(['--results', str(tmp_path)]) == 0
+    text = (tmp_path / 'README.md').read_text()
+    assert 'no more crashes (both scenarios, at every step of the dial): 1 of 2' in text
+    # 0.05: (2 + 9) of 1,000 crashes pooled over the two risk-conditioned seeds
+    assert '| 0.05 | risk-conditioned | 2 | 1.1 % [0.6, 2.0]' in text
+    heavy = [line for line in text.splitlines() if line.startswith('| heavy |')]
+    # heavy: 2 x 100 of 1,000 crashes with the shield off, 2 x 50 with it on
+    assert heavy[0].startswith('| heavy | off | 2 | 20.0 % [17.6, 22.6]')
+    assert heavy[1].startswith('| heavy | on | 2 | 10.0 % [8.3, 12.0]') and '5.0%' in heavy[1]
+    extreme_on = [line for line in text.splitlines() if line.startswith('| extreme | on |')]
+    assert 'missed' in extreme_on[0]                        # 1.0 % crashes, 80 % successes
+    assert (tmp_path / 'safety.png').exists()

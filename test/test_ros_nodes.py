@@ -255,6 +255,9 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     # the recorder must have matched the policy's publishers before the first decision
     watch, s1 = collect(node, '/lander/command', Float32MultiArray)
     assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
+    # and the recorder's readers are in the graph (on a busy machine discovery takes a while)
+    assert spin_until(node, lambda: node.count_subscribers('/ua2mdc/uncertainty') > 0 and
+                      node.count_subscribers('/lander/command') > 1, 30)
     spin_until(node, lambda: False, 2.0)
     bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}', '-p',
                              'command_timeout_s:=5.0')

@@ -257,6 +257,16 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
     plt.close(fig)
 
 
+def rate_cells(found: list) -> list:
+    """Return the crash and success rates with intervals, variable then extreme wind."""
+    cells = []
+    for scenario in ('variable', 'extreme'):
+        s = summary(found, scenario)
+        cells += [percent(s['crash_rate'], s['crash_interval']),
+                  percent(s['success_rate'], s['success_interval'])]
+    return cells
+
+
 def alpha_sweep(runs: dict, path: Path) -> list:
     """Plot the paper's Fig. 2: crash rate per CVaR level, pooled over seeds 0-1."""
     import matplotlib
@@ -271,13 +281,10 @@ def alpha_sweep(runs: dict, path: Path) -> list:
         if not found:
             lines.append(f'| {alpha} | 0 | - | - | - | - |')
             continue
-        cells = []
         for scenario in ('variable', 'extreme'):
             s = summary(found, scenario)
-            cells += [percent(s['crash_rate'], s['crash_interval']),
-                      percent(s['success_rate'], s['success_interval'])]
             points[scenario].append((float(alpha), s['crash_rate'], *s['crash_interval']))
-        lines.append(f'| {alpha} | {len(found)} | ' + ' | '.join(cells) + ' |')
+        lines.append(f'| {alpha} | {len(found)} | ' + ' | '.join(rate_cells(found)) + ' |')
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for scenario, marker in (('variable', 'o'), ('extreme', 's')):
         if points[scenario]:
@@ -330,13 +337,9 @@ def safety_sections(runs: dict, path: Path) -> list:
                               if fixed else [])):
             if not found:
                 continue
-            cells = []
-            for scenario in ('variable', 'extreme'):
-                s = summary(found, scenario)
-                cells += [percent(s['crash_rate'], s['crash_interval']),
-                          percent(s['success_rate'], s['success_interval'])]
             points[label].append((float(alpha), summary(found, 'extreme')['crash_rate']))
-            lines.append(f'| {alpha} | {label} | {len(found)} | ' + ' | '.join(cells) + ' |')
+            lines.append(f'| {alpha} | {label} | {len(found)} | ' + ' | '.join(rate_cells(found))
+                         + ' |')
     monotone = [dial_monotone(runs, seed) for seed in SEEDS]
     done = [m for m in monotone if m is not None]
     if done:

@@ -13,6 +13,7 @@ import statistics
 import sys
 
 HERE = Path(__file__).resolve().parent
+EXPERIMENTS = HERE / 'experiments'
 
 
 def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
@@ -24,7 +25,7 @@ def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
 
 
 def records_section(paths) -> list:
-    """Before/after records of optimisations (bench/ab_update.py, bench/denormals.py)."""
+    """Tabulate the optimisation experiments' records (bench/experiments/records/)."""
     records = [json.loads(path.read_text()) for path in paths]
     rows = []
     for rec in records:
@@ -69,8 +70,8 @@ def records_section(paths) -> list:
     if not rows:
         return out
     return out + [
-        '## 6. Optimisation records (before / after, side by side on this machine)', '',
-        'One row per before/after record in `bench/records/`.', '',
+        '## Before / after records (side by side on this machine)', '',
+        'One row per before/after record in `records/`.', '',
         '| change | measured with | before | after | speedup | when, commit |',
         '|---|---|---|---|---|---|'] + rows + ['']
 
@@ -91,7 +92,7 @@ ALTERNATIVES = {
 
 
 def alternatives_table(rec: dict) -> list:
-    """Tabulate what was tried and not adopted (bench/alternatives.py) against the adopted way."""
+    """Tabulate what was tried and not adopted (experiments/alternatives.py)."""
     out = [f"## Tried and not adopted (`alternatives.py`, {rec['threads']} thread, "
            f"{rec['machine']['date']}, {rec['machine']['git_commit']})", '',
            'Each pair timed in one process, alternating rounds; a ratio above 1 means the '
@@ -268,14 +269,27 @@ def render(r: dict) -> str:
             f"terminated, truncated, 5 mask bits): arrays {mem['array_bytes'] / 1e6:.1f} MB, "
             f"resident growth {mem['rss_growth_mb']:.1f} MB (target <= 120 MB: "
             f"{verdict(mem['rss_growth_mb'], 120.0, False)}).", '']
-    out += records_section(sorted((HERE / 'records').glob('*.json')))
     analysis = HERE / 'analysis.md'
     if analysis.exists():
         out += [analysis.read_text()]
     return '\n'.join(out) + '\n'
 
 
+def render_records() -> str:
+    """Return bench/experiments/RECORDS.md: the optimisation experiments, as they ran."""
+    out = ['# Optimisation experiments: the records', '',
+           'Rendered by `python bench/report.py` from `records/` (each with its machine and '
+           'commit); `README.md` here says what each script measures. History, not the '
+           'current results: those are `bench/RESULTS.md`.', '']
+    out += records_section(sorted(EXPERIMENTS.glob('records/*.json')))
+    history = EXPERIMENTS / 'history.md'
+    if history.exists():
+        out += [history.read_text()]
+    return '\n'.join(out) + '\n'
+
+
 if __name__ == '__main__':
     results = json.loads((HERE / 'results.json').read_text())
     (HERE / 'RESULTS.md').write_text(render(results))
+    (EXPERIMENTS / 'RECORDS.md').write_text(render_records())
     sys.exit(0)

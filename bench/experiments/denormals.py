@@ -3,7 +3,7 @@
 """
 Update time from a long run's real training state, with and without denormals flushed.
 
-    python bench/denormals.py RUN_FOLDER/resume.pt [--rounds 4] [--output FILE.json]
+    python bench/experiments/denormals.py RUN_FOLDER/resume.pt [--rounds 4] [--output FILE.json]
 
 A fresh agent (what bench/run_all.py times) has no denormal floats; a long run does: Adam's
 moment estimates of weights whose gradient stays zero decay into the denormal range. This loads
@@ -18,9 +18,10 @@ import statistics
 import subprocess
 import sys
 
-from machine import machine
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # bench/: machine
+from machine import machine  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 RUN = r"""
 import json, sys, torch
@@ -61,7 +62,7 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('resume', type=Path)
     parser.add_argument('--rounds', type=int, default=4)
-    parser.add_argument('--output', type=Path, help='write the record here (bench/records/)')
+    parser.add_argument('--output', type=Path, help='write the record here (records/)')
     args = parser.parse_args()
     times = {'keep': [], 'flush': []}
     for r in range(args.rounds):

@@ -3,7 +3,7 @@
 """
 Speed-ups that were tried and not adopted, each measured against the code as it is.
 
-    python bench/alternatives.py [--rounds 5] [--output bench/records/NN_alternatives.json]
+    python bench/experiments/alternatives.py [--rounds 5] [--output records/NN_alternatives.json]
 
 Each row times the adopted way and the alternative on the same inputs in one process, in
 alternating rounds (median of each round's median), with one thread and policies.cpu's
@@ -32,7 +32,8 @@ import time
 import warnings
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+# the package (the repository root) and bench/ (core, machine)
+sys.path[:0] = [str(HERE.parents[1]), str(HERE.parent)]
 
 import core  # noqa: E402
 from machine import machine  # noqa: E402

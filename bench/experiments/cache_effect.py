@@ -3,7 +3,7 @@
 """
 How much slower the pieces of an update run inside it than alone, on the same inputs.
 
-    python bench/cache_effect.py [--algorithm ua2mdc] [--updates 200] [--output FILE.json]
+    python bench/experiments/cache_effect.py [--algorithm ua2mdc] [--updates 200] [--output F]
 
 Forward hooks on the four networks and step hooks on the two optimisers time each piece
 inside real updates (one thread, policies.cpu settings). Then each piece is called alone,
@@ -21,7 +21,8 @@ import sys
 import time
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+# the package (the repository root) and bench/ (core, machine)
+sys.path[:0] = [str(HERE.parents[1]), str(HERE.parent)]
 
 import core  # noqa: E402
 from machine import machine  # noqa: E402

@@ -3,9 +3,9 @@
 """
 A/B timing of one update between two checkouts, in alternating subprocesses.
 
-    python bench/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]
+    python bench/experiments/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]
         [--threads 1] [--rounds 4] [--old-settings default|tuned] [--new-settings default|tuned]
-        [--label "what changed" --output bench/records/NAME.json]
+        [--label "what changed" --output bench/experiments/records/NAME.json]
 
 Prints the median update time (ms) of each; used for the before/after rows of RESULTS.md.
 `tuned` applies the process settings of policies/cpu.py (loaded from NEW_CHECKOUT, so an old
@@ -20,7 +20,8 @@ import statistics
 import subprocess
 import sys
 
-from machine import machine
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # bench/: machine
+from machine import machine  # noqa: E402
 
 RUN = r"""
 import importlib.util, sys, time, torch, numpy as np
@@ -54,7 +55,7 @@ def main() -> int:
     parser.add_argument('--old-settings', choices=('default', 'tuned'), default='default')
     parser.add_argument('--new-settings', choices=('default', 'tuned'), default='default')
     parser.add_argument('--label', default='', help='what changed, for the record')
-    parser.add_argument('--output', type=Path, help='write the record here (bench/records/)')
+    parser.add_argument('--output', type=Path, help='write the record here (records/)')
     args = parser.parse_args()
     settings = {'old': args.new if args.old_settings == 'tuned' else '',
                 'new': args.new if args.new_settings == 'tuned' else ''}

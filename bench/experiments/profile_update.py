@@ -5,10 +5,10 @@ Where one update's time goes.
 
 torch.profiler over updates of a filled agent, self time grouped by kind of op.
 
-    python bench/profile_update.py [--algorithm ua2mdc] [--updates 100] [--output FILE.json]
+    python bench/experiments/profile_update.py [--algorithm ua2mdc] [--updates 100] [--output F]
 
 Prints the top ops and the grouped shares; --output writes them as a record that
-bench/report.py renders (bench/records/).
+bench/report.py renders (bench/experiments/records/).
 """
 
 import argparse
@@ -18,7 +18,8 @@ from pathlib import Path
 import sys
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE.parent))
+# the package (the repository root) and bench/ (core, machine)
+sys.path[:0] = [str(HERE.parents[1]), str(HERE.parent)]
 
 import core  # noqa: E402
 from machine import machine  # noqa: E402

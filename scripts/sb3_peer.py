@@ -27,6 +27,7 @@ Needs the bench extra (requirements-bench.txt).
 import argparse
 import csv
 import json
+import os
 from pathlib import Path
 import random
 import sys
@@ -142,7 +143,9 @@ def save_resume(out: Path, model, env, logger) -> None:
     import torch
     buffer = model.replay_buffer
     filled = buffer.buffer_size if buffer.full else buffer.pos
-    model.save(out / 'resume.zip')
+    # each file written aside and renamed into place, so a kill never leaves half a file;
+    # a pair that does not match is refused at resume (the next episode's first observation)
+    model.save(out / 'resume.zip.tmp')
     torch.save({
         'buffer': {name: getattr(buffer, name)[:filled].copy() for name in
                    ('observations', 'next_observations', 'actions', 'rewards', 'dones',
@@ -152,7 +155,9 @@ def save_resume(out: Path, model, env, logger) -> None:
         'python_rng': random.getstate(),
         'action_space_rng': model.action_space.np_random.bit_generator.state,
         'env_before_reset': env.before_reset, 'last_obs': model._last_obs,
-        'episodes_done': logger.done, 'wall_time_s': logger.elapsed()}, out / 'resume.pt')
+        'episodes_done': logger.done, 'wall_time_s': logger.elapsed()}, out / 'resume.pt.tmp')
+    os.replace(out / 'resume.zip.tmp', out / 'resume.zip')
+    os.replace(out / 'resume.pt.tmp', out / 'resume.pt')
 
 
 def load_resume(out: Path, env):
@@ -285,8 +290,6 @@ def main(argv=None) -> int:
         save_resume(out, model, env, logger)
         log.write(f'sb3_peer: stopped after episode {logger.done}; continue with --resume\n')
         log.close()
-        print(f'sb3_peer: stopped after episode {logger.done}; continue with --resume',
-              file=sys.stderr)
         return 130
     model.save(out / 'final.zip')
     for name in ('resume.zip', 'resume.pt'):

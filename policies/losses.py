@@ -142,9 +142,15 @@ def cvar_weights(alpha: float, num_quantiles: int) -> torch.Tensor:
     """
     if not 0.0 < alpha <= 1.0:
         raise ValueError(f'CVaR level alpha must lie in (0, 1], got {alpha}')
-    i = torch.arange(num_quantiles, dtype=torch.float64)
-    covered = (alpha * num_quantiles - i).clamp(0.0, 1.0)  # in units of 1/N
-    return (covered / (alpha * num_quantiles)).to(torch.float32)  # cached: do not modify
+    level = torch.tensor(alpha, dtype=torch.float64)
+    return _cvar_weights(level, num_quantiles).to(torch.float32)  # cached: do not modify
+
+
+def _cvar_weights(level: torch.Tensor, num_quantiles: int) -> torch.Tensor:
+    """Return cvar_weights' w for levels (..., 1) -> (..., N), in the levels' dtype."""
+    i = torch.arange(num_quantiles, dtype=level.dtype, device=level.device)
+    covered = (level * num_quantiles - i).clamp(0.0, 1.0)  # in units of 1/N
+    return covered / (level * num_quantiles)
 
 
 def cvar_from_quantiles(quantiles: torch.Tensor, alpha) -> torch.Tensor:
@@ -161,8 +167,5 @@ def cvar_from_quantiles(quantiles: torch.Tensor, alpha) -> torch.Tensor:
         return quantiles @ weights
     if not bool(((alpha > 0) & (alpha <= 1)).all()):
         raise ValueError('CVaR levels alpha must lie in (0, 1]')
-    n = quantiles.shape[-1]
-    i = torch.arange(n, dtype=quantiles.dtype, device=quantiles.device)
-    level = alpha.to(quantiles.dtype).unsqueeze(-1)                      # (..., 1)
-    weights = (level * n - i).clamp(0.0, 1.0) / (level * n)              # as cvar_weights
-    return (quantiles * weights).sum(dim=-1)
+    level = alpha.to(quantiles.device, quantiles.dtype).unsqueeze(-1)   # (..., 1)
+    return (quantiles * _cvar_weights(level, quantiles.shape[-1])).sum(dim=-1)

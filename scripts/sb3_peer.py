@@ -42,6 +42,7 @@ from policies.config import TD3Config  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
+from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
 from ua2mdc_ros.train import env_generators, LOG_FIELDS, StopRequest  # noqa: E402
 
@@ -229,6 +230,7 @@ def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_
     return EpisodeLogger()
 
 
+@one_line_errors('sb3_peer')
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -70,14 +70,13 @@ class DecisionSettings:
             raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
         if not (math.isfinite(self.ucb_lambda) and math.isfinite(self.deploy_lambda)):
             raise ValueError('lambdas must be finite')
-        self.shield_rule()   # its own checks
+        Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)   # its checks
 
     def shield_rule(self) -> Optional[Shield]:
         """Return the shield in force (None: off, exploring, or no threshold)."""
-        shield = Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)
         if not self.shield or self.explore or self.shield_threshold <= 0.0:
             return None
-        return shield
+        return Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)
 
     @property
     def explore(self) -> bool:

@@ -619,7 +619,9 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
     def all_stored():
         stats = training_stats(training)
         return all(stats.get(f'{v}/stored') == steps[v] for v in vehicles)
-    assert spin_until(node, all_stored, 30), (steps, training_stats(training))
+    assert spin_until(node, all_stored, 30), \
+        f'{steps} {training_stats(training)}\n' + '\n'.join(
+            processes.log(n) for n in ('trainer_node', 'bridge_lander_a', 'bridge_lander_b'))
     stats = training_stats(training)
     for vehicle in vehicles:
         # every transition sent arrived (seq complete), none refused, and its outcomes are

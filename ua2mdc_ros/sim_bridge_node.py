@@ -79,7 +79,8 @@ class SimBridgeNode(Node):
         self.guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
-        if p.max_unlearned:
+        self.paced = p.mode == 'lockstep' and p.max_unlearned > 0
+        if self.paced:
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
         self.started = False
@@ -119,13 +120,27 @@ class SimBridgeNode(Node):
 
     # -- publishing --------------------------------------------------------------------------
     def try_start(self) -> None:
-        """Begin once a policy listens and speaks, so the first observation is not lost."""
+        """
+        Begin once a policy listens and speaks, so the first observation is not lost.
+
+        Paced, also once a trainer on the graph (a node publishing `learned`) listens to
+        `transition`: what is sent before discovery matches the two never reaches it.
+        """
         if (self.observation_pub.get_subscription_count() == 0
-                or self.count_publishers(self.resolve_topic_name('command')) == 0):
+                or self.count_publishers(self.resolve_topic_name('command')) == 0
+                or self.paced and self.trainer_not_listening()):
             return
         self.started = True
         self.publish_event(self.bridge.start_episode())
         self.stepper.start(time.monotonic())
+
+    def trainer_not_listening(self) -> bool:
+        def nodes(infos):
+            return {(info.node_namespace, info.node_name) for info in infos}
+        trainers = nodes(self.get_publishers_info_by_topic(self.resolve_topic_name('learned')))
+        listeners = nodes(self.get_subscriptions_info_by_topic(
+            self.resolve_topic_name('transition')))
+        return bool(trainers) and not trainers & listeners
 
     def publish_step(self, output) -> None:
         self.transition_pub.publish(to_float32_multiarray(

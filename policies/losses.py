@@ -30,16 +30,16 @@ def _loss_and_gradient(predicted, target, tau_hat, kappa: float):
     grad[k, b, i] = -(1/N') sum_j |tau_hat_i - 1{u_ij < 0}| clamp(u_ij, -kappa, kappa)
     Plain elementwise tensor code over the (E, B, N, N') tensor u; `_fused` runs it compiled.
     """
-    u = target.unsqueeze(2) - predicted.unsqueeze(3)   # u_ij = T z_j - z_i (eq. 7)
-    weight = (tau_hat.view(1, 1, -1, 1) - (u < 0).to(u.dtype)).abs()           # eq. (3)
+    u = target.unsqueeze(-2) - predicted.unsqueeze(-1)  # u_ij = T z_j - z_i (eq. 7)
+    weight = (tau_hat.view(-1, 1) - (u < 0).to(u.dtype)).abs()                  # eq. (3)
     abs_u = u.abs()
     inside = abs_u.clamp(max=kappa)
     # eq. (4): u^2 / 2 for |u| <= kappa, kappa (|u| - kappa / 2) beyond
     huber = inside * (abs_u - 0.5 * inside)
-    num_targets = u.shape[3]
-    loss = (weight * huber).sum(dim=(2, 3)) / num_targets
+    num_targets = u.shape[-1]
+    loss = (weight * huber).sum(dim=(-2, -1)) / num_targets
     # dL_kappa/du = clamp(u, -kappa, kappa), and du_ij/dz_i = -1
-    grad = (weight * u.clamp(-kappa, kappa)).sum(dim=3) / -num_targets
+    grad = (weight * u.clamp(-kappa, kappa)).sum(dim=-1) / -num_targets
     return loss, grad
 
 
@@ -84,19 +84,26 @@ class _QuantileHuberLoss(torch.autograd.Function):
     Quantile Huber loss with its gradient formed in the forward pass.
 
     Eq. (2)-(4) with its gradient formed in the forward pass, so the backward pass is one
-    multiply instead of a replay of every elementwise op on the (E, B, N, N') tensor.
+    multiply instead of a replay of every elementwise op on the (E, B, N, N') tensor. Written in
+    the forward/setup_context form so that torch.func.vmap (a population's update) can batch it.
     """
 
-    @staticmethod
-    def forward(ctx, predicted, target, tau_hat, kappa):
-        loss, grad_predicted = _fused(predicted, target, tau_hat, kappa)
-        ctx.save_for_backward(grad_predicted)
-        return loss
+    generate_vmap_rule = True
 
     @staticmethod
-    def backward(ctx, grad_output):
+    def forward(predicted, target, tau_hat, kappa):
+        return _fused(predicted, target, tau_hat, kappa)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        _, grad_predicted = output
+        ctx.mark_non_differentiable(grad_predicted)
+        ctx.save_for_backward(grad_predicted)
+
+    @staticmethod
+    def backward(ctx, grad_loss, _):
         (grad_predicted,) = ctx.saved_tensors
-        return grad_output.unsqueeze(2) * grad_predicted, None, None, None
+        return grad_loss.unsqueeze(-1) * grad_predicted, None, None, None
 
 
 def quantile_huber_loss(
@@ -127,7 +134,8 @@ def quantile_huber_loss(
             f'tau_hat has shape {tuple(tau_hat.shape)}, expected ({predicted.shape[2]},)')
     if kappa <= 0:
         raise ValueError(f'kappa must be > 0, got {kappa}')
-    return _QuantileHuberLoss.apply(predicted, target.detach(), tau_hat, float(kappa))
+    loss, _ = _QuantileHuberLoss.apply(predicted, target.detach(), tau_hat, float(kappa))
+    return loss
 
 
 @functools.lru_cache(maxsize=64)

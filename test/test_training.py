@@ -178,3 +178,84 @@ def test_train_help_gives_every_hyperparameter_its_meaning_and_defaults():
         assert '(default: ' in text and ('ua2mdc' in text or 'td3' in text), name
     assert helps['cvar_alpha'].startswith('CVaR level alpha (default: ua2mdc 0.25)')
     assert 'td3 2, ddpg 1' in helps['num_critics']
+
+
+def run_rows(folder):
+    """episodes.csv without its timing columns: what a run computed, not how fast."""
+    return [{k: v for k, v in row.items() if k not in ('wall_time_s', 'steps_per_s')}
+            for row in csv.DictReader((folder / 'episodes.csv').open())]
+
+
+def training_state(folder):
+    """Return the resume state's weights digest, Adam moments, replay memory and generators."""
+    from policies.checkpoint import read_resume_state
+    state = read_resume_state(folder / 'resume.pt')
+    moments = [tensor for optimizer in state['training']['optimizers'].values()
+               for slot in optimizer['state'].values() for tensor in slot.values()]
+    return (state['checkpoint']['digest'], [t.numpy().tobytes() for t in moments],
+            state['training']['buffer']['obs'].numpy().tobytes(),
+            state['training']['generators'], state['env_rng'], state['run']['episodes'],
+            state['torch_rng'].numpy().tobytes())
+
+
+@pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3'])
+def test_a_seed_of_a_population_is_that_seed_trained_alone(tmp_path, algorithm):
+    common = ['--algorithm', algorithm, '--episodes', '3', '--checkpoint-every', '2', *SMALL]
+    assert train.main([*common, '--seeds', '5', '2', '--output-dir',
+                       str(tmp_path / 'population_{seed}')]) == 0
+    assert train.main([*common, '--seed', '2', '--output-dir', str(tmp_path / 'alone')]) == 0
+    member, alone = tmp_path / 'population_2', tmp_path / 'alone'
+    # the same episodes, updates, losses, weights, Adam moments and replay memory: each update
+    # of the population's seed-2 agent saw the batches and noise the lone agent saw
+    assert run_rows(member) == run_rows(alone) and int(run_rows(alone)[-1]['updates']) > 0
+    assert training_state(member) == training_state(alone)
+    assert json.loads((member / 'config.json').read_text()) == \
+        json.loads((alone / 'config.json').read_text())
+    # and the other seed is a different run, not a copy
+    assert run_rows(tmp_path / 'population_5') != run_rows(alone)
+
+
+def test_a_population_resumes_and_its_seeds_resume_alone(tmp_path):
+    common = ['--algorithm', 'ua2mdc', '--checkpoint-every', '2', *SMALL]
+    whole, split = str(tmp_path / 'whole_{seed}'), str(tmp_path / 'split_{seed}')
+    train.main([*common, '--episodes', '4', '--seeds', '0', '1', '--output-dir', whole])
+    train.main([*common, '--episodes', '2', '--seeds', '0', '1', '--output-dir', split])
+    train.main([*common, '--episodes', '4', '--seeds', '0', '1', '--output-dir', split,
+                '--resume'])
+    for seed in (0, 1):
+        assert run_rows(tmp_path / f'whole_{seed}') == run_rows(tmp_path / f'split_{seed}')
+    # a population's folder is a plain run's folder: one seed goes on alone from it
+    alone = ['--algorithm', 'ua2mdc', '--checkpoint-every', '2', *SMALL, '--seed', '1']
+    train.main([*common, '--episodes', '2', '--seeds', '0', '1', '--output-dir',
+                str(tmp_path / 'then_{seed}')])
+    train.main([*alone, '--episodes', '4', '--output-dir', str(tmp_path / 'then_1'),
+                '--resume'])
+    assert run_rows(tmp_path / 'then_1') == run_rows(tmp_path / 'whole_1')
+
+
+def test_population_arguments_a_user_can_get_wrong(tmp_path, capsys):
+    with pytest.raises(SystemExit, match=r'needs \{seed\}'):
+        train.main(['--seeds', '0', '1', '--episodes', '1', '--output-dir', str(tmp_path)])
+    with pytest.raises(SystemExit, match='repeats a seed'):
+        train.main(['--seeds', '0', '0', '--episodes', '1'])
+
+
+def test_sigterm_stops_a_population_with_every_seed_resumable(tmp_path):
+    import subprocess
+    import sys
+    pattern = str(tmp_path / 'run_{seed}')
+    process = subprocess.Popen(
+        [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'td3', '--episodes', '500',
+         '--seeds', '3', '4', '--output-dir', pattern, *SMALL], stderr=subprocess.PIPE,
+        text=True)
+    for line in process.stderr:  # a progress line: episodes are done
+        if line.startswith('seed 3: episode '):
+            break
+    process.terminate()
+    rest = process.stderr.read()
+    assert process.wait(timeout=60) == 130, rest
+    from policies.checkpoint import read_resume_state
+    for seed in (3, 4):
+        folder = tmp_path / f'run_{seed}'
+        saved = read_resume_state(folder / 'resume.pt')['run']['episodes']
+        assert 0 < saved == len(run_rows(folder)) < 500

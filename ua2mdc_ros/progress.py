@@ -11,13 +11,14 @@ class EpisodeProgress:
     """Prints one line per `every` episodes (or rewrites it in place on a terminal)."""
 
     def __init__(self, total: int, start: int = 0, window: int = 100, every: int = 1,
-                 stream=None):
+                 stream=None, label: str = ''):
         self.total = total
+        self.label = label      # a population's 'seed 3: ' (interleaved lines: never rewritten)
         self.done = start
         self.start_done = start
         self.every = max(1, every)
         self.stream = stream or sys.stderr
-        self.tty = hasattr(self.stream, 'isatty') and self.stream.isatty()
+        self.tty = not label and hasattr(self.stream, 'isatty') and self.stream.isatty()
         self.recent = deque(maxlen=window)
         self.started = time.monotonic()
         self.steps = 0
@@ -32,7 +33,8 @@ class EpisodeProgress:
         elapsed = time.monotonic() - self.started
         per_episode = elapsed / max(1, self.done - self.start_done)
         left = per_episode * (self.total - self.done)
-        line = (f'episode {self.done}/{self.total} | return {record.episode_return:8.1f} '
+        line = (f'{self.label}episode {self.done}/{self.total} '
+                f'| return {record.episode_return:8.1f} '
                 f'| last {n}: success {success:5.1%} crash {crash:5.1%} '
                 f'| {self.steps / max(elapsed, 1e-9):6.0f} steps/s | left {left / 60:5.1f} min')
         if self.tty:

@@ -4,8 +4,10 @@
 `train`: train UA2-MDC, TD3 or DDPG on the windy Lunar Lander, in-process.
 
     train --algorithm ua2mdc --seed 0 --episodes 1000 --output-dir runs/ua2mdc_seed0
+    train --algorithm ua2mdc --seeds 0 1 2 3 4 --output-dir 'runs/ua2mdc_seed{seed}'
 
-Writes to the output directory:
+The second trains five seeds in one process (a population), each exactly as the first command
+would train it alone, into its own folder. Writes to each output directory:
     episodes.csv          one row per episode (return, steps, outcome, wind, turbulence, time)
     config.json           the run's settings and hyperparameters
     checkpoints/episode_NNNN.pt   periodic checkpoints; final.pt at the end
@@ -15,6 +17,7 @@ episodes.csv columns; see ua2mdc_ros.training_log.SCALARS).
 """
 
 import argparse
+import contextlib
 import csv
 import dataclasses
 import json
@@ -56,9 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
         prog='train', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--algorithm', choices=ALGORITHMS, default='ua2mdc')
     parser.add_argument('--seed', type=int, default=0)
+    parser.add_argument('--seeds', type=int, nargs='+', default=None, metavar='SEED',
+                        help='train these seeds in one process (a population), each in its '
+                             'own --output-dir, written as a --seed run writes it')
     parser.add_argument('--episodes', type=int, default=1000)
     parser.add_argument('--output-dir', type=Path, default=None,
-                        help='default: runs/<algorithm>_seed<seed>')
+                        help='default: runs/<algorithm>_seed<seed>; {seed} in it is replaced '
+                             'by the seed (needed with several --seeds)')
     parser.add_argument('--torch-threads', type=int, default=1,
                         help='torch intra-op threads (1 lets two runs share 2 cores)')
     parser.add_argument('--scenario', choices=SCENARIOS, default='variable')
@@ -162,117 +169,188 @@ def env_generators(env) -> dict:
             'schedule_rng': env.schedule.rng.bit_generator.state}
 
 
+def output_dir(args, seed: int) -> Path:
+    """Return a seed's folder: --output-dir, {seed} filled in; runs/<algorithm>_seed<seed>."""
+    if args.output_dir is None:
+        return Path('runs') / f'{args.algorithm}_seed{seed}'
+    return Path(str(args.output_dir).replace('{seed}', str(seed)))
+
+
+class SeedRun:
+    """
+    One seed's training run, in its own folder.
+
+    Its env, agent, episodes.csv, checkpoints and resume.pt. The global torch generator (parameter
+    noise, TD3's smoothing noise) is this run's own: its state is swapped in while the run
+    flies, learns or saves, so the seeds of a population do not share one stream and each seed
+    of a population is exactly that seed trained alone.
+    """
+
+    def __init__(self, args, seed: int, out: Path, label: str = ''):
+        self.args, self.seed, self.out = args, seed, out
+        out.mkdir(parents=True, exist_ok=True)
+        self.env = env = WindyLunarLander(args.scenario, args.wind_power, args.turbulence_power)
+        obs_dim = env.observation_space.shape[0]
+        low, high = env.action_space.low.tolist(), env.action_space.high.tolist()
+        self.resume_path = out / 'resume.pt'
+        if args.resume:
+            if not self.resume_path.exists():
+                raise SystemExit(f'train: --resume given but {self.resume_path} does not exist')
+            self.agent, state = load_resume_state(self.resume_path, seed)
+            run = state['run']
+            if run['algorithm'] != args.algorithm or run['seed'] != seed:
+                raise SystemExit(f"train: {self.resume_path} is a {run['algorithm']} seed "
+                                 f"{run['seed']} run")
+            env.reset(seed=seed)  # builds the world; the generators are then restored
+            env.unwrapped.np_random.bit_generator.state = state['env_rng']
+            env.schedule.rng.bit_generator.state = state['schedule_rng']
+            self.done, self.total_steps = run['episodes'], run['total_steps']
+            self.wall_before = run['wall_time_s']
+            print(f'train: resuming {out} at episode {self.done}', file=sys.stderr)
+        else:
+            existing = [n for n in ('final.pt', 'resume.pt', 'episodes.csv')
+                        if (out / n).exists()]
+            if existing and not args.overwrite:
+                raise SystemExit(f'train: {out} holds a run ({", ".join(existing)}): continue '
+                                 'it with --resume, or start afresh with --overwrite')
+            seed_everything(seed)
+            self.agent = make_agent(args.algorithm, obs_dim, low, high, config_from_args(args),
+                                    seed)
+            self.done, self.total_steps, self.wall_before = 0, 0, 0.0
+        self.torch_rng = torch.get_rng_state()
+        agent = self.agent
+        settings = {
+            'algorithm': args.algorithm, 'seed': seed, 'episodes': args.episodes,
+            'scenario': args.scenario, 'wind_power': args.wind_power,
+            'turbulence_power': args.turbulence_power, 'torch_threads': args.torch_threads,
+            'config': dataclasses.asdict(agent.config),
+            'parameter_count': agent.parameter_count(), 'torch_version': torch.__version__,
+        }
+        (out / 'config.json').write_text(json.dumps(settings, indent=2) + '\n')
+        print(f'train: {args.algorithm}, seed {seed}, {agent.parameter_count():,} trainable '
+              f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
+        self.log = EpisodeLog(out / 'episodes.csv', keep_rows=self.done)
+        self.outcomes = OutcomeWindow()
+        for row in self.log.kept_rows:
+            self.outcomes.add(row['outcome'], row['success'] == '1')
+        self.progress = EpisodeProgress(args.episodes, start=self.done, every=10, label=label)
+        self.started = time.monotonic()
+        self.saved_at = self.done if args.resume else None   # episodes when last saved
+
+    @property
+    def finished(self) -> bool:
+        return self.done >= self.args.episodes
+
+    @contextlib.contextmanager
+    def own_torch_generator(self):
+        torch.set_rng_state(self.torch_rng)
+        try:
+            yield
+        finally:
+            self.torch_rng = torch.get_rng_state()
+
+    def wall_time(self) -> float:
+        return self.wall_before + time.monotonic() - self.started
+
+    def fly_episode(self, tensorboard=None) -> None:
+        """Train one episode, log its row, and checkpoint when due."""
+        episode_started = time.monotonic()
+        with self.own_torch_generator():
+            # only the first reset is seeded: later episodes continue the env's own generator
+            record = run_episode(self.env, self.agent, explore=True, learn=True,
+                                 seed=self.seed if self.done == 0 else None)
+        self.total_steps += record.steps
+        self.outcomes.add(record.outcome, record.success)
+        rates = self.outcomes.rates()
+        self.done += 1
+        row = {
+            'episode': self.done, 'return': f'{record.episode_return:.3f}',
+            'steps': record.steps, 'outcome': record.outcome, 'success': int(record.success),
+            'wind_power': f'{record.wind_power:.4f}',
+            'turbulence_power': f'{record.turbulence_power:.4f}',
+            'wall_time_s': f'{self.wall_time():.2f}', 'total_steps': self.total_steps,
+            'updates': self.agent.num_updates,
+            'epistemic_std': f'{record.mean_epistemic_std:.5f}',
+            'critic_loss': f"{record.metrics.get('losses/critic', float('nan')):.5f}",
+            'actor_loss': f"{record.metrics.get('losses/actor', float('nan')):.5f}",
+            'cvar_mean': f'{record.mean_cvar:.5f}',
+            'success_rate_100': f"{rates['success_rate_100']:.2f}",
+            'crash_rate_100': f"{rates['crash_rate_100']:.2f}",
+            'steps_per_s': f'{record.steps / (time.monotonic() - episode_started):.1f}',
+        }
+        self.log.write(row)
+        if tensorboard is not None:
+            tensorboard.log(self.done, row)
+        self.progress.update(record)
+        if self.done % self.args.checkpoint_every == 0 or self.finished:
+            self.save()
+
+    def save(self) -> None:
+        """Write the periodic checkpoint and the resume state, at an episode's end."""
+        if self.saved_at == self.done:
+            return
+        self.saved_at = self.done
+        meta = {'seed': self.seed, 'scenario': self.args.scenario, 'episodes': self.done,
+                'total_steps': self.total_steps}
+        save_checkpoint(self.out / 'checkpoints' / f'episode_{self.done:04d}.pt', self.agent,
+                        meta)
+        with self.own_torch_generator():  # resume.pt holds this run's torch generator
+            save_resume_state(self.resume_path, self.agent, {
+                **env_generators(self.env), 'run': {
+                    'algorithm': self.args.algorithm, 'seed': self.seed, 'episodes': self.done,
+                    'total_steps': self.total_steps, 'wall_time_s': self.wall_time()}})
+
+    def finish(self) -> None:
+        save_checkpoint(self.out / 'final.pt', self.agent,
+                        {'seed': self.seed, 'scenario': self.args.scenario,
+                         'episodes': self.done, 'total_steps': self.total_steps})
+        wall = self.wall_time()
+        print(f'train: done, {self.total_steps} steps in {wall / 60:.1f} min '
+              f'({self.total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '
+              f"{self.out / 'final.pt'}", file=sys.stderr)
+
+
 @one_line_errors('train')
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    out = args.output_dir or Path('runs') / f'{args.algorithm}_seed{args.seed}'
-    out.mkdir(parents=True, exist_ok=True)
+    seeds = args.seeds or [args.seed]
+    if len(set(seeds)) != len(seeds):
+        raise SystemExit(f'train: --seeds repeats a seed: {seeds}')
+    if len(seeds) > 1 and args.output_dir is not None and '{seed}' not in str(args.output_dir):
+        raise SystemExit('train: with several --seeds, --output-dir needs {seed} in it '
+                         '(for example runs/ua2mdc_seed{seed})')
+    if len(seeds) > 1 and args.tensorboard is not None:
+        raise SystemExit('train: --tensorboard logs one seed; give one --seed')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
-
-    env = WindyLunarLander(args.scenario, args.wind_power, args.turbulence_power)
-    obs_dim = env.observation_space.shape[0]
-    low, high = env.action_space.low.tolist(), env.action_space.high.tolist()
-    resume_path = out / 'resume.pt'
-    if args.resume:
-        if not resume_path.exists():
-            raise SystemExit(f'train: --resume given but {resume_path} does not exist')
-        agent, state = load_resume_state(resume_path, args.seed)
-        config = agent.config
-        run = state['run']
-        if run['algorithm'] != args.algorithm or run['seed'] != args.seed:
-            raise SystemExit(f"train: {resume_path} is a {run['algorithm']} seed "
-                             f"{run['seed']} run")
-        env.reset(seed=args.seed)  # builds the world; the generators are then restored
-        env.unwrapped.np_random.bit_generator.state = state['env_rng']
-        env.schedule.rng.bit_generator.state = state['schedule_rng']
-        first_episode, total_steps = run['episodes'], run['total_steps']
-        wall_before = run['wall_time_s']
-        print(f'train: resuming {out} at episode {first_episode}', file=sys.stderr)
-    else:
-        existing = [n for n in ('final.pt', 'resume.pt', 'episodes.csv') if (out / n).exists()]
-        if existing and not args.overwrite:
-            raise SystemExit(f'train: {out} holds a run ({", ".join(existing)}): continue it '
-                             'with --resume, or start afresh with --overwrite')
-        seed_everything(args.seed)
-        config = config_from_args(args)
-        agent = make_agent(args.algorithm, obs_dim, low, high, config, args.seed)
-        first_episode, total_steps, wall_before = 0, 0, 0.0
-    settings = {
-        'algorithm': args.algorithm, 'seed': args.seed, 'episodes': args.episodes,
-        'scenario': args.scenario, 'wind_power': args.wind_power,
-        'turbulence_power': args.turbulence_power, 'torch_threads': args.torch_threads,
-        'config': dataclasses.asdict(config), 'parameter_count': agent.parameter_count(),
-        'torch_version': torch.__version__,
-    }
-    (out / 'config.json').write_text(json.dumps(settings, indent=2) + '\n')
-    print(f'train: {args.algorithm}, seed {args.seed}, {agent.parameter_count():,} trainable '
-          f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
-
-    log = EpisodeLog(out / 'episodes.csv', keep_rows=first_episode)
-    outcomes = OutcomeWindow()
-    for row in log.kept_rows:
-        outcomes.add(row['outcome'], row['success'] == '1')
+    population = len(seeds) > 1
+    runs = [SeedRun(args, seed, output_dir(args, seed), f'seed {seed}: ' if population else '')
+            for seed in seeds]
     try:
         tensorboard = TensorBoardLog(args.tensorboard) if args.tensorboard else None
     except RuntimeError as error:
         raise SystemExit(f'train: {error}')
-    progress = EpisodeProgress(args.episodes, start=first_episode, every=10)
-    started = time.monotonic()
-    metadata = {'seed': args.seed, 'scenario': args.scenario}
     stop = StopRequest()
-    done = first_episode
     try:
-        for episode in range(first_episode, args.episodes):
-            episode_started = time.monotonic()
-            # only the first reset is seeded: later episodes continue the env's own generator
-            record = run_episode(env, agent, explore=True, learn=True,
-                                 seed=args.seed if episode == 0 else None)
-            total_steps += record.steps
-            wall = wall_before + time.monotonic() - started
-            outcomes.add(record.outcome, record.success)
-            rates = outcomes.rates()
-            row = {
-                'episode': episode + 1, 'return': f'{record.episode_return:.3f}',
-                'steps': record.steps, 'outcome': record.outcome, 'success': int(record.success),
-                'wind_power': f'{record.wind_power:.4f}',
-                'turbulence_power': f'{record.turbulence_power:.4f}',
-                'wall_time_s': f'{wall:.2f}', 'total_steps': total_steps,
-                'updates': agent.num_updates,
-                'epistemic_std': f'{record.mean_epistemic_std:.5f}',
-                'critic_loss': f"{record.metrics.get('losses/critic', float('nan')):.5f}",
-                'actor_loss': f"{record.metrics.get('losses/actor', float('nan')):.5f}",
-                'cvar_mean': f'{record.mean_cvar:.5f}',
-                'success_rate_100': f"{rates['success_rate_100']:.2f}",
-                'crash_rate_100': f"{rates['crash_rate_100']:.2f}",
-                'steps_per_s': f'{record.steps / (time.monotonic() - episode_started):.1f}',
-            }
-            log.write(row)
-            if tensorboard is not None:
-                tensorboard.log(episode + 1, row)
-            progress.update(record)
-            done = episode + 1
-            if done % args.checkpoint_every == 0 or done == args.episodes or stop.requested:
-                meta = {**metadata, 'episodes': done, 'total_steps': total_steps}
-                save_checkpoint(out / 'checkpoints' / f'episode_{done:04d}.pt', agent, meta)
-                save_resume_state(resume_path, agent, {**env_generators(env), 'run': {
-                    'algorithm': args.algorithm, 'seed': args.seed, 'episodes': done,
-                    'total_steps': total_steps, 'wall_time_s': wall}})
-            if stop.requested and done < args.episodes:
-                print(f'train: stopped after episode {done}; continue with the same command '
-                      'and --resume', file=sys.stderr)
-                return 130
-        save_checkpoint(out / 'final.pt', agent,
-                        {**metadata, 'episodes': args.episodes, 'total_steps': total_steps})
+        # a population flies its seeds' episodes in turn: each seed sees only its own env,
+        # agent and generators, so the order changes nothing but the interleaving in time
+        while not all(run.finished for run in runs):
+            for run in (run for run in runs if not run.finished):
+                if stop.requested:
+                    for unfinished in (run for run in runs if not run.finished):
+                        unfinished.save()
+                    print(f'train: stopped after episode {", ".join(str(r.done) for r in runs)}'
+                          '; continue with the same command and --resume', file=sys.stderr)
+                    return 130
+                run.fly_episode(tensorboard)
+        for run in runs:
+            run.finish()
     finally:
         stop.restore()
-        log.close()
+        for run in runs:
+            run.log.close()
         if tensorboard is not None:
             tensorboard.close()
-    wall = wall_before + time.monotonic() - started
-    print(f'train: done, {total_steps} steps in {wall / 60:.1f} min '
-          f'({total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '
-          f"{out / 'final.pt'}", file=sys.stderr)
     return 0
 
 

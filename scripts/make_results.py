@@ -29,9 +29,12 @@ from typing import Optional
 
 import numpy as np
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
+from run_experiments import (ALPHA_SEEDS, ALPHA_SWEEP, risk_evaluation, RISK_LEVELS,  # noqa: E402
+                             SEEDS)
+
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'results'
-SEEDS = tuple(range(5))
 TRAINING_EPISODES = 1000
 # (row key, label, run-name prefix, evaluation file)
 ROWS = (('ua2mdc', 'UA2-MDC (alpha = 0.25), deployment rule', 'ua2mdc', 'evaluation.json'),
@@ -43,9 +46,9 @@ ROWS = (('ua2mdc', 'UA2-MDC (alpha = 0.25), deployment rule', 'ua2mdc', 'evaluat
          'evaluation.json'))
 ALGORITHMS = (('ua2mdc', 'UA2-MDC (alpha = 0.25)'), ('td3', 'TD3'), ('ddpg', 'DDPG'),
               ('sb3_td3', 'SB3 TD3 (peer)'))
-ALPHA_RUNS = (('0.1', 'ua2mdc_alpha0.1'), ('0.25', 'ua2mdc'), ('0.5', 'ua2mdc_alpha0.5'),
-              ('1.0', 'ua2mdc_alpha1.0'))
-ALPHA_SEEDS = (0, 1)
+# the fixed-alpha runs of each CVaR level: (alpha, run name prefix)
+ALPHA_RUNS = tuple(sorted([('0.25', 'ua2mdc')] + [(a, f'ua2mdc_alpha{a}') for a in ALPHA_SWEEP],
+                          key=lambda run: float(run[0])))
 # Tables III and IV of the paper: rewards, steps, crashes and successes of 100 episodes
 PAPER = {
     'variable': {'ua2mdc': (232, 318, 0, 83), 'ddpg': (206, 518, 3, 74), 'td3': (248, 349, 8, 90)},
@@ -301,11 +304,9 @@ def alpha_sweep(runs: dict, path: Path) -> list:
     return lines + ['', f'![crash rate per alpha]({path.name})', '']
 
 
-RISK_DIAL = (('0.05', 'evaluation_alpha0.05.json', None),
-             ('0.1', 'evaluation_alpha0.1.json', 'ua2mdc_alpha0.1'),
-             ('0.25', 'evaluation.json', 'ua2mdc'),
-             ('0.5', 'evaluation_alpha0.5.json', 'ua2mdc_alpha0.5'),
-             ('1.0', 'evaluation_alpha1.0.json', 'ua2mdc_alpha1.0'))
+# the risk dial: (alpha, the risk-conditioned agent's evaluation there, fixed-alpha runs or None)
+RISK_DIAL = tuple((alpha, risk_evaluation(alpha), dict(ALPHA_RUNS).get(alpha))
+                  for alpha in sorted(('0.25', *RISK_LEVELS), key=float))
 # the shield's goal: (crash rate at most, success rate at least) per scenario
 SHIELD_GOAL = {'variable': (0.005, 0.95), 'extreme': (0.01, 0.86)}
 

@@ -33,6 +33,9 @@ EPISODES = 1000
 CHECKPOINT_EVERY = 25
 SB3_SEEDS = 3
 SB3_PEER = ROOT / 'scripts' / 'sb3_peer.py'
+SEEDS = tuple(range(5))
+ALPHA_SWEEP = ('0.1', '0.5', '1.0')   # fixed-alpha UA2-MDC runs beside the paper's 0.25
+ALPHA_SEEDS = (0, 1)
 # a risk-conditioned agent is evaluated at each of these (evaluation.json: the trained 0.25)
 RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
 HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_lander 'heavy')
@@ -47,20 +50,25 @@ def plan():
     (the run-time risk dial), evaluated at each of RISK_LEVELS as well.
     """
     runs = []
-    for seed in range(5):
+    for seed in SEEDS:
         for algorithm in ('ua2mdc', 'td3', 'ddpg'):
             runs.append((f'{algorithm}_seed{seed}',
                          ['--algorithm', algorithm, '--seed', str(seed)]))
         if seed < SB3_SEEDS:
             runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
-    for alpha in ('0.1', '0.5', '1.0'):
-        for seed in range(2):
+    for alpha in ALPHA_SWEEP:
+        for seed in ALPHA_SEEDS:
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
-    for seed in range(5):
+    for seed in SEEDS:
         runs.append((f'ua2mdc_risk_seed{seed}',
                      ['--algorithm', 'ua2mdc', '--seed', str(seed), '--risk-conditioned']))
     return runs
+
+
+def risk_evaluation(alpha: str) -> str:
+    """Return the evaluation file of a risk-conditioned agent flown at alpha."""
+    return 'evaluation.json' if alpha == '0.25' else f'evaluation_alpha{alpha}.json'
 
 
 def evaluations(name: str, train_args) -> list:
@@ -69,7 +77,7 @@ def evaluations(name: str, train_args) -> list:
     if train_args[train_args.index('--algorithm') + 1] == 'ua2mdc':
         owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
     if '--risk-conditioned' in train_args:
-        owed += [(f'evaluation_alpha{alpha}.json', ['--alpha', alpha]) for alpha in RISK_LEVELS]
+        owed += [(risk_evaluation(alpha), ['--alpha', alpha]) for alpha in RISK_LEVELS]
     if name.startswith('ua2mdc_seed'):   # the uncertainty shield (calibrated first), off and on
         heavy = ['--heavy-episodes', HEAVY_EPISODES]
         owed.append(('evaluation_heavy.json', ['--episodes', 0, '--extreme-episodes', 0, *heavy]))

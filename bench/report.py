@@ -67,6 +67,17 @@ def records_section(paths) -> list:
                 f"{row['alone_ms']:.3f} | {row['inside_over_alone']:.2f} |"
                 for name, row in rec['rows'].items()]
         out += ['']
+    for rec in (r for r in records if r['kind'] == 'population_update'):
+        out += [f"## A population's update batched (`population_update.py`, {rec['agents']} "
+                f"UA2-MDC agents; {rec['machine']['date']}, {rec['machine']['git_commit']})",
+                '', "The agents' updates through torch.func.vmap on stacked parameters against "
+                'their own updates one after another; after one update from the same '
+                'batches and noise the parameters differ by at most '
+                f"{rec['largest_parameter_difference']:.1e}.", '',
+                '| threads | one after another ms | batched ms | speedup |', '|---|---|---|---|']
+        out += [f"| {threads} | {row['one_after_another_ms']:.1f} | {row['batched_ms']:.1f} | "
+                f"{row['speedup']:.2f}x |" for threads, row in rec['threads'].items()]
+        out += ['']
     if not rows:
         return out
     return out + [
@@ -113,6 +124,42 @@ def in_node(round_trips: dict) -> str:
         return ''
     return (f" (inside policy_node, last {node['in_node_samples']:.0f}: p50 "
             f"{node['in_node_ms_p50']:.2f} / p99 {node['in_node_ms_p99']:.2f} ms)")
+
+
+def population_section(p: dict) -> list:
+    """Section 4d: five seeds as one population against five single runs."""
+    pm, seeds = p['machine'], len(p['seeds'])
+    reference = p['rows']['one_after_another']
+    one_seed = reference['wall_s'] / seeds   # the mean seed, alone
+    out = ['', '## 4d. A five-seed sweep: one population against single runs', '',
+           f"`bench/population.py` ({pm['date']}, commit {pm['git_commit']}, {pm['cpu']}): "
+           f"UA2-MDC seeds {', '.join(map(str, p['seeds']))}, {p['episodes_per_seed']} "
+           'episodes each, every way from fresh processes (start-up included). A seed of a '
+           'population is that seed trained alone, bit for bit, so every way flies the same '
+           "episodes with 1 torch thread (2 threads sum in another order, so that way's "
+           "wall time is scaled to the same number of steps). One seed's wall time: a fifth "
+           'of the five single runs one after another.', '',
+           f"| way | wall s | env steps/s | wall / one seed's (target <= 2) | |",
+           '|---|---|---|---|---|']
+    names = {'one_after_another': f'{seeds} single runs, one after another',
+             'two_at_a_time': f'{seeds} single runs, 2 at a time (1 thread each)',
+             'population_1_thread': f'one population of {seeds} (`train --seeds`, 1 thread)',
+             'population_2_threads': f'one population of {seeds} (2 threads)'}
+    for name, row in p['rows'].items():
+        walls = row['wall_s'] * reference['steps'] / row['steps'] / one_seed
+        out.append(f"| {names[name]} | {row['wall_s']:.1f} | "
+                   f"{row['steps'] / row['wall_s']:.1f} | {walls:.2f} | "
+                   f"{'(the unit)' if row is reference else verdict(walls, 2.0, False)} |")
+    batched = sorted(EXPERIMENTS.glob('records/*population_update.json'))
+    if batched:
+        rec = json.loads(batched[-1].read_text())
+        speedups = ' and '.join(f"{row['speedup']:.2f}x ({threads} thread(s))"
+                                for threads, row in rec['threads'].items())
+        out += ['', f"A population's agents learn one after another. Batching their updates "
+                f"(`bench/experiments/population_update.py`, {rec['agents']} agents, "
+                f"{rec['machine']['date']}, {rec['machine']['cpu']}) was timed at {speedups} "
+                'against one after another: not worth its code, so not adopted.']
+    return out
 
 
 def render(r: dict) -> str:
@@ -263,6 +310,8 @@ def render(r: dict) -> str:
                 'falls behind: the owed updates grow (beyond max_updates_owed they are forgone '
                 'and counted). Training through ROS should be paced; an unpaced vehicle is '
                 'for collecting.']
+    if 'population' in r:
+        out += population_section(r['population'])
     mem = r['replay_memory']
     out += ['', '## 5. Replay memory', '',
             f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "

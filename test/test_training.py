@@ -238,6 +238,13 @@ def test_population_arguments_a_user_can_get_wrong(tmp_path, capsys):
         train.main(['--seeds', '0', '1', '--episodes', '1', '--output-dir', str(tmp_path)])
     with pytest.raises(SystemExit, match='repeats a seed'):
         train.main(['--seeds', '0', '0', '--episodes', '1'])
+    # one seed's folder holds a run: refused before any other seed's folder is written
+    (tmp_path / 'run_1').mkdir()
+    (tmp_path / 'run_1' / 'final.pt').write_bytes(b'')
+    with pytest.raises(SystemExit, match='holds a run'):
+        train.main(['--seeds', '0', '1', '--episodes', '1', '--output-dir',
+                    str(tmp_path / 'run_{seed}')])
+    assert not (tmp_path / 'run_0').exists()
 
 
 def test_sigterm_stops_a_population_with_every_seed_resumable(tmp_path):

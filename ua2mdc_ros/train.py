@@ -176,6 +176,18 @@ def output_dir(args, seed: int) -> Path:
     return Path(str(args.output_dir).replace('{seed}', str(seed)))
 
 
+def check_output_dir(args, out: Path) -> None:
+    """Refuse, before any folder is written, a --resume without resume.pt or a run overwritten."""
+    if args.resume:
+        if not (out / 'resume.pt').exists():
+            raise SystemExit(f"train: --resume given but {out / 'resume.pt'} does not exist")
+        return
+    existing = [n for n in ('final.pt', 'resume.pt', 'episodes.csv') if (out / n).exists()]
+    if existing and not args.overwrite:
+        raise SystemExit(f'train: {out} holds a run ({", ".join(existing)}): continue it with '
+                         '--resume, or start afresh with --overwrite')
+
+
 class SeedRun:
     """
     One seed's training run, in its own folder.
@@ -194,8 +206,6 @@ class SeedRun:
         low, high = env.action_space.low.tolist(), env.action_space.high.tolist()
         self.resume_path = out / 'resume.pt'
         if args.resume:
-            if not self.resume_path.exists():
-                raise SystemExit(f'train: --resume given but {self.resume_path} does not exist')
             self.agent, state = load_resume_state(self.resume_path, seed)
             run = state['run']
             if run['algorithm'] != args.algorithm or run['seed'] != seed:
@@ -208,11 +218,6 @@ class SeedRun:
             self.wall_before = run['wall_time_s']
             print(f'train: resuming {out} at episode {self.done}', file=sys.stderr)
         else:
-            existing = [n for n in ('final.pt', 'resume.pt', 'episodes.csv')
-                        if (out / n).exists()]
-            if existing and not args.overwrite:
-                raise SystemExit(f'train: {out} holds a run ({", ".join(existing)}): continue '
-                                 'it with --resume, or start afresh with --overwrite')
             seed_everything(seed)
             self.agent = make_agent(args.algorithm, obs_dim, low, high, config_from_args(args),
                                     seed)
@@ -323,6 +328,8 @@ def main(argv=None) -> int:
         raise SystemExit('train: --tensorboard logs one seed; give one --seed')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
+    for seed in seeds:
+        check_output_dir(args, output_dir(args, seed))
     population = len(seeds) > 1
     runs = [SeedRun(args, seed, output_dir(args, seed), f'seed {seed}: ' if population else '')
             for seed in seeds]

@@ -21,7 +21,6 @@ Stores the 'population' section of results.json; run it on a quiet machine.
 
 import argparse
 import csv
-import json
 import os
 from pathlib import Path
 import shutil
@@ -100,14 +99,10 @@ def main(argv=None) -> int:
     parser.add_argument('--output', type=Path, default=HERE / 'results.json')
     args = parser.parse_args(argv)
     from machine import machine
-    import report
+    from report import store_section
     with tempfile.TemporaryDirectory() as tmp:
         result = measure(args.episodes, Path(tmp))
-    results = json.loads(args.output.read_text()) if args.output.exists() else {}
-    results['population'] = {'machine': machine(), **result}
-    args.output.write_text(json.dumps(results, indent=1) + '\n')
-    if 'floor' in results:
-        args.output.with_name('RESULTS.md').write_text(report.render(results))
+    store_section(args.output, 'population', {'machine': machine(), **result})
     return 0
 
 

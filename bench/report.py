@@ -139,7 +139,7 @@ def population_section(p: dict) -> list:
            "episodes with 1 torch thread (2 threads sum in another order, so that way's "
            "wall time is scaled to the same number of steps). One seed's wall time: a fifth "
            'of the five single runs one after another.', '',
-           f"| way | wall s | env steps/s | wall / one seed's (target <= 2) | |",
+           "| way | wall s | env steps/s | wall / one seed's (target <= 2) | |",
            '|---|---|---|---|---|']
     names = {'one_after_another': f'{seeds} single runs, one after another',
              'two_at_a_time': f'{seeds} single runs, 2 at a time (1 thread each)',
@@ -322,6 +322,15 @@ def render(r: dict) -> str:
     if analysis.exists():
         out += [analysis.read_text()]
     return '\n'.join(out) + '\n'
+
+
+def store_section(output: Path, name: str, section: dict) -> None:
+    """Put one benchmark's section into results.json at output; RESULTS.md again beside it."""
+    results = json.loads(output.read_text()) if output.exists() else {}
+    results[name] = section
+    output.write_text(json.dumps(results, indent=1) + '\n')
+    if 'floor' in results:   # a full run's results: the rest of RESULTS.md is there
+        output.with_name('RESULTS.md').write_text(render(results))
 
 
 def render_records() -> str:

@@ -120,11 +120,7 @@ def main(argv=None) -> int:
     from machine import machine
     import report
     result = {'machine': machine(), **soak(args.seconds)}
-    results = json.loads(args.output.read_text()) if args.output.exists() else {}
-    results['soak'] = result
-    args.output.write_text(json.dumps(results, indent=1) + '\n')
-    if 'floor' in results:
-        args.output.with_name('RESULTS.md').write_text(report.render(results))
+    report.store_section(args.output, 'soak', result)
     print(json.dumps({k: v for k, v in result.items() if k != 'machine'}, indent=1))
     return 0
 

@@ -81,11 +81,7 @@ def main(argv=None) -> int:
                     print(json.dumps(rows[-1]), flush=True)
         finally:
             bench.close()
-    results = json.loads(args.output.read_text()) if args.output.exists() else {}
-    results['vehicles'] = {'machine': machine(), 'rows': rows}
-    args.output.write_text(json.dumps(results, indent=1) + '\n')
-    if 'floor' in results:
-        args.output.with_name('RESULTS.md').write_text(report.render(results))
+    report.store_section(args.output, 'vehicles', {'machine': machine(), 'rows': rows})
     return 0
 
 

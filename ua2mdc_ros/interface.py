@@ -98,6 +98,8 @@ def decode_vector(layout: Segments, data: Sequence[float], label: str,
 
 
 class DecodedTransition(NamedTuple):
+    # policies.buffer.Transition's fields, then seq: a type of its own because that module
+    # imports torch, and this one must not (the onnx policy node runs without it)
     obs: np.ndarray
     action: np.ndarray
     reward: float

@@ -370,6 +370,7 @@ def safety_sections(runs: dict, path: Path) -> list:
                          f"{percent(s['success_rate'], s['success_interval'])} | "
                          f'{fraction:.1%} | {met} |')
             bars.append((f'{scenario}\n{shield}', s['crash_rate'], *s['crash_interval']))
+    lines += spread_foresight(runs)
     fig, (dial, shield_axes) = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, marker in (('risk-conditioned', 'o'), ('fixed alpha', 's')):
         if points[label]:
@@ -391,6 +392,45 @@ def safety_sections(runs: dict, path: Path) -> list:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return lines + ['', f'![the risk dial and the shield]({path.name})', '']
+
+
+def crash_auroc(spread: np.ndarray, crashed: np.ndarray) -> Optional[float]:
+    """
+    P(a crashed episode's spread > another episode's), ties counted half: the AUROC.
+
+    The Mann-Whitney form; None without both kinds of episode.
+    """
+    crash, other = spread[crashed], spread[~crashed]
+    if not crash.size or not other.size:
+        return None
+    difference = crash[:, None] - other[None, :]
+    return float(((difference > 0) + 0.5 * (difference == 0)).mean())
+
+
+def spread_foresight(runs: dict) -> list:
+    """Tabulate how well an episode's mean epistemic spread singles out crashes (shield off)."""
+    lines = ['', "Does the critics' disagreement single out the crashes? An episode's mean "
+             'epistemic spread, crashed episodes against the others, shield off (AUROC: 0.5 '
+             'is chance, 1 a perfect separation; mean over seeds, with the range):', '',
+             '| scenario | seeds | AUROC | mean spread, crashed / other episodes |',
+             '|---|---|---|---|']
+    for scenario in ('variable', 'extreme', 'heavy'):
+        file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+        aurocs, crashed_spread, other_spread = [], [], []
+        for _, evaluation in evaluated(runs, 'ua2mdc', file):
+            episodes = evaluation.get('episodes', {}).get(scenario) or []
+            spread = np.array([e['mean_epistemic_std'] for e in episodes])
+            crashed = np.array([e['outcome'] == 'crashed' for e in episodes], dtype=bool)
+            auroc = crash_auroc(spread, crashed) if episodes else None
+            if auroc is not None:
+                aurocs.append(auroc)
+                crashed_spread.append(spread[crashed].mean())
+                other_spread.append(spread[~crashed].mean())
+        if aurocs:
+            lines.append(f'| {scenario} | {len(aurocs)} | {np.mean(aurocs):.2f} '
+                         f'({min(aurocs):.2f}-{max(aurocs):.2f}) | '
+                         f'{np.mean(crashed_spread):.2f} / {np.mean(other_spread):.2f} |')
+    return lines
 
 
 def evaluation_tables(runs: dict) -> list:

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from conftest import load_script
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -106,3 +107,12 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
     extreme_on = [line for line in text.splitlines() if line.startswith('| extreme | on |')]
     assert 'missed' in extreme_on[0]                        # 1.0 % crashes, 80 % successes
     assert (tmp_path / 'safety.png').exists()
+
+
+def test_crash_auroc_counts_pairs_and_half_ties():
+    make_results = load_script('make_results')
+    spread = np.array([3.0, 4.0, 1.0, 2.0, 3.0])
+    crashed = np.array([True, True, False, False, False])
+    # crashed {3, 4} against others {1, 2, 3}: 5 pairs above, 1 tie, of 6 -> 5.5 / 6
+    assert make_results.crash_auroc(spread, crashed) == pytest.approx(5.5 / 6)
+    assert make_results.crash_auroc(spread, np.zeros(5, dtype=bool)) is None

@@ -590,6 +590,36 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
     node.destroy_subscription(s1)
 
 
+def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, ros_domain):
+    """
+    A node that publishes <vehicle>/learned is a trainer.
+
+    The bridge sends nothing until that node also subscribes to <vehicle>/transition (what it
+    sent before would be lost to discovery), so the first transition it hears is seq 0.
+    """
+    from std_msgs.msg import UInt64
+    from ua2mdc_ros.interface import decode_transition
+    node = ros_domain   # this test's node plays the trainer
+    learned = node.create_publisher(UInt64, '/lander/learned',
+                                    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', 'algorithm:=td3', '-p',
+                    'checkpoint:=none')
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
+                      node.count_publishers('/lander/observation') > 0, 60)
+    # the policy listens and speaks, the trainer does not listen yet: the bridge waits
+    spin_until(node, lambda: False, 3.0)
+    assert observations == [], processes.log('sim_bridge')
+    transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
+    assert spin_until(node, lambda: len(transitions) >= 5, 60), processes.log('sim_bridge')
+    assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
+        [0, 1, 2, 3, 4]
+    for entity in (s1, s2):
+        node.destroy_subscription(entity)
+    node.destroy_publisher(learned)
+
+
 def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_domain):
     node = ros_domain
     vehicles = ('/lander_a', '/lander_b')

@@ -14,11 +14,11 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 
-def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0):
+def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0, seed=0):
     """Return a fresh agent with `transitions` random transitions, after `warmup_updates`."""
-    seed_everything(0)
-    agent = make_agent(algorithm, 8, [-1, -1], [1, 1])
-    rng = np.random.default_rng(0)
+    seed_everything(seed)
+    agent = make_agent(algorithm, 8, [-1, -1], [1, 1], seed=seed)
+    rng = np.random.default_rng(seed)
     for _ in range(transitions):
         agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), rng.normal(),
                                rng.normal(size=8), False, False))

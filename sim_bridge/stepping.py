@@ -35,6 +35,7 @@ class Stepper:
             raise ValueError(f'mode must be one of {STEPPING_MODES}, got {mode!r}')
         self.bridge = bridge
         self.lockstep = mode == 'lockstep'
+        self.paced = self.lockstep and max_unlearned > 0   # holds for the trainer
         self.command_timeout_s = command_timeout_s
         self.pacing = TrainerPacing(max_unlearned)
         self.send_observation, self.send_step, self.warn = send_observation, send_step, warn

@@ -79,8 +79,7 @@ class SimBridgeNode(Node):
         self.guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
-        self.paced = p.mode == 'lockstep' and p.max_unlearned > 0
-        if self.paced:
+        if self.stepper.paced:
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
         self.started = False
@@ -128,7 +127,7 @@ class SimBridgeNode(Node):
         """
         if (self.observation_pub.get_subscription_count() == 0
                 or self.count_publishers(self.resolve_topic_name('command')) == 0
-                or self.paced and self.trainer_not_listening()):
+                or self.stepper.paced and self.trainer_not_listening()):
             return
         self.started = True
         self.publish_event(self.bridge.start_episode())
@@ -140,7 +139,12 @@ class SimBridgeNode(Node):
         trainers = nodes(self.get_publishers_info_by_topic(self.resolve_topic_name('learned')))
         listeners = nodes(self.get_subscriptions_info_by_topic(
             self.resolve_topic_name('transition')))
-        return bool(trainers) and not trainers & listeners
+        waiting = bool(trainers) and not trainers & listeners
+        if waiting:   # said once, so a trainer that never listens is not a silent stall
+            self.get_logger().info(
+                f'waiting for the trainer ({", ".join(name for _, name in sorted(trainers))}) '
+                f'to listen on {self.resolve_topic_name("transition")}', once=True)
+        return waiting
 
     def publish_step(self, output) -> None:
         self.transition_pub.publish(to_float32_multiarray(

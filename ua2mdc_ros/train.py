@@ -328,11 +328,12 @@ def main(argv=None) -> int:
         raise SystemExit('train: --tensorboard logs one seed; give one --seed')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
-    for seed in seeds:
-        check_output_dir(args, output_dir(args, seed))
+    folders = [output_dir(args, seed) for seed in seeds]
+    for folder in folders:   # all checked before any is written
+        check_output_dir(args, folder)
     population = len(seeds) > 1
-    runs = [SeedRun(args, seed, output_dir(args, seed), f'seed {seed}: ' if population else '')
-            for seed in seeds]
+    runs = [SeedRun(args, seed, folder, f'seed {seed}: ' if population else '')
+            for seed, folder in zip(seeds, folders)]
     try:
         tensorboard = TensorBoardLog(args.tensorboard) if args.tensorboard else None
     except RuntimeError as error:

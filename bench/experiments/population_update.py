@@ -30,28 +30,16 @@ sys.path[:0] = [str(HERE.parents[1]), str(HERE.parent)]
 
 import core  # noqa: E402
 from machine import machine  # noqa: E402
-import numpy as np  # noqa: E402
-from policies.buffer import ReplaySamples, Transition  # noqa: E402
-from policies.checkpoint import make_agent  # noqa: E402
+from policies.buffer import ReplaySamples  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
-from policies.seeding import seed_everything  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 from torch.func import functional_call, stack_module_state, vmap  # noqa: E402
 
 
-def filled_agents(count: int, transitions: int = 2000) -> list:
-    agents = []
-    for seed in range(count):
-        seed_everything(seed)
-        agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], seed=seed)
-        rng = np.random.default_rng(seed)
-        for _ in range(transitions):
-            agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), rng.normal(),
-                                   rng.normal(size=8), False, False))
-        agents.append(agent)
-    return agents
+def filled_agents(count: int) -> list:
+    return [core.filled_agent('ua2mdc', seed=seed) for seed in range(count)]
 
 
 class Networks(nn.Module):

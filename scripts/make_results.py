@@ -321,6 +321,23 @@ def dial_monotone(runs: dict, seed: int) -> Optional[bool]:
     return all(all(a <= b for a, b in zip(c, c[1:])) for c in crashes)
 
 
+# the agents whose shield is evaluated: (label, run prefix)
+SHIELDED_AGENTS = (('alpha 0.25', 'ua2mdc'), ('risk-conditioned', 'ua2mdc_risk'))
+
+
+def shield_row(scenario: str, agent: str, shield: str, found: list) -> str:
+    """One row of the shield's table: rates over the seeds found, and the goal met or missed."""
+    s = summary(found, scenario)
+    fraction = np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
+    goal = SHIELD_GOAL.get(scenario)
+    met = '-' if goal is None else (
+        'met' if s['crash_rate'] <= goal[0] and s['success_rate'] >= goal[1] else
+        f'missed (<= {goal[0]:.1%} crashes, >= {goal[1]:.0%} successes)')
+    return (f'| {scenario} | {agent} | {shield} | {len(found)} | '
+            f"{percent(s['crash_rate'], s['crash_interval'])} | "
+            f"{percent(s['success_rate'], s['success_interval'])} | {fraction:.1%} | {met} |")
+
+
 def safety_sections(runs: dict, path: Path) -> list:
     """Tabulate the risk dial and the uncertainty shield over seeds, and plot both."""
     import matplotlib
@@ -348,28 +365,24 @@ def safety_sections(runs: dict, path: Path) -> list:
                   f'{sum(done)} of {len(done)} evaluated seeds.', '']
     else:
         lines += ['', 'No risk-conditioned seed is evaluated yet.', '']
-    lines += ['### The uncertainty shield, off and on (UA2-MDC alpha = 0.25, seeds 0-4)', '',
-              '| scenario | shield | seeds | crash rate | success rate | decisions shielded | '
-              'goal |', '|---|---|---|---|---|---|---|']
+    lines += ['### The uncertainty shield, off and on (UA2-MDC, seeds 0-4)', '',
+              'The fixed-alpha agent (0.25) re-ranks its candidates when shielded; the '
+              "risk-conditioned agent's actor also proposes them at the shield's alpha.", '',
+              '| scenario | agent | shield | seeds | crash rate | success rate | '
+              'decisions shielded | goal |', '|---|---|---|---|---|---|---|---|']
     bars = []
     for scenario in ('variable', 'extreme', 'heavy'):
         off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
-        for shield, file in (('off', off_file), ('on', 'evaluation_shield.json')):
-            found = [(seed, e) for seed, e in evaluated(runs, 'ua2mdc', file)
-                     if scenario in e and e[scenario]['episodes']]
-            if not found:
-                continue
-            s = summary(found, scenario)
-            fraction = np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
-            goal = SHIELD_GOAL.get(scenario)
-            met = '-' if goal is None else (
-                'met' if s['crash_rate'] <= goal[0] and s['success_rate'] >= goal[1] else
-                f'missed (<= {goal[0]:.1%} crashes, >= {goal[1]:.0%} successes)')
-            lines.append(f'| {scenario} | {shield} | {len(found)} | '
-                         f"{percent(s['crash_rate'], s['crash_interval'])} | "
-                         f"{percent(s['success_rate'], s['success_interval'])} | "
-                         f'{fraction:.1%} | {met} |')
-            bars.append((f'{scenario}\n{shield}', s['crash_rate'], *s['crash_interval']))
+        for agent, prefix in SHIELDED_AGENTS:
+            for shield, file in (('off', off_file), ('on', 'evaluation_shield.json')):
+                found = [(seed, e) for seed, e in evaluated(runs, prefix, file)
+                         if scenario in e and e[scenario]['episodes']]
+                if found:
+                    lines.append(shield_row(scenario, agent, shield, found))
+                    s = summary(found, scenario)
+                    short = '' if prefix == 'ua2mdc' else ' (rc)'
+                    bars.append((f'{scenario}{short}\n{shield}', s['crash_rate'],
+                                 *s['crash_interval']))
     lines += spread_foresight(runs)
     fig, (dial, shield_axes) = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, marker in (('risk-conditioned', 'o'), ('fixed alpha', 's')):

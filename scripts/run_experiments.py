@@ -45,24 +45,33 @@ def plan():
     """
     (name, train arguments) in the order they run.
 
-    All algorithms of a seed together (the Stable-Baselines3 peer for seeds 0-2), so a partial set
-    is still a like-for-like comparison; then the alpha sweep; then the risk-conditioned agents
-    (the run-time risk dial), evaluated at each of RISK_LEVELS as well.
+    Our three algorithms of a seed together, so a partial set is still a like-for-like
+    comparison, with the Stable-Baselines3 peer for seeds 0-2. The risk-conditioned agents (the
+    run-time risk dial) of ALPHA_SEEDS come right after those seeds' own runs, so the safety
+    features are measured while the other seeds train; the alpha sweep and the remaining
+    risk-conditioned agents come last. A risk-conditioned agent is evaluated at each of
+    RISK_LEVELS too.
     """
-    runs = []
-    for seed in SEEDS:
-        for algorithm in ('ua2mdc', 'td3', 'ddpg'):
-            runs.append((f'{algorithm}_seed{seed}',
-                         ['--algorithm', algorithm, '--seed', str(seed)]))
-        if seed < SB3_SEEDS:
-            runs.append((f'sb3_td3_seed{seed}', ['--seed', str(seed)]))
+    def ours(seed):
+        return [(f'{algorithm}_seed{seed}', ['--algorithm', algorithm, '--seed', str(seed)])
+                for algorithm in ('ua2mdc', 'td3', 'ddpg')]
+
+    def peer(seed):
+        return [(f'sb3_td3_seed{seed}', ['--seed', str(seed)])] if seed < SB3_SEEDS else []
+
+    def risk_conditioned(seed):
+        return [(f'ua2mdc_risk_seed{seed}',
+                 ['--algorithm', 'ua2mdc', '--seed', str(seed), '--risk-conditioned'])]
+
+    later_seeds = [seed for seed in SEEDS if seed not in ALPHA_SEEDS]
+    runs = [run for seed in ALPHA_SEEDS for run in ours(seed)]
+    runs += [run for seed in ALPHA_SEEDS for run in risk_conditioned(seed) + peer(seed)]
+    runs += [run for seed in later_seeds for run in ours(seed) + peer(seed)]
     for alpha in ALPHA_SWEEP:
         for seed in ALPHA_SEEDS:
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
-    for seed in SEEDS:
-        runs.append((f'ua2mdc_risk_seed{seed}',
-                     ['--algorithm', 'ua2mdc', '--seed', str(seed), '--risk-conditioned']))
+    runs += [run for seed in later_seeds for run in risk_conditioned(seed)]
     return runs
 
 
@@ -78,7 +87,7 @@ def evaluations(name: str, train_args) -> list:
         owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
     if '--risk-conditioned' in train_args:
         owed += [(risk_evaluation(alpha), ['--alpha', alpha]) for alpha in RISK_LEVELS]
-    if name.startswith('ua2mdc_seed'):   # the uncertainty shield (calibrated first), off and on
+    if name.startswith(('ua2mdc_seed', 'ua2mdc_risk')):   # the shield (calibrated first), off, on
         heavy = ['--heavy-episodes', HEAVY_EPISODES]
         owed.append(('evaluation_heavy.json', ['--episodes', 0, '--extreme-episodes', 0, *heavy]))
         owed.append(('evaluation_shield.json', ['--shield', *heavy]))

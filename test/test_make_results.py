@@ -90,6 +90,9 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
                                ('1.0', 10)):
             add_evaluation(folder, f'evaluation_alpha{alpha}.json',
                            {'variable': crashes, 'extreme': crashes})
+        add_evaluation(folder, 'evaluation_heavy.json', {'heavy': 30})
+        add_evaluation(folder, 'evaluation_shield.json',
+                       {'variable': 1, 'extreme': 3, 'heavy': 20}, shield_fraction=0.1)
         shielded = runs / f'ua2mdc_seed{seed}'
         write_run(shielded, 1000, 10, 40, rewards=100.0)
         add_evaluation(shielded, 'evaluation_heavy.json', {'heavy': 100})
@@ -101,10 +104,16 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
     # 0.05: (2 + 9) of 1,000 crashes pooled over the two risk-conditioned seeds
     assert '| 0.05 | risk-conditioned | 2 | 1.1 % [0.6, 2.0]' in text
     heavy = [line for line in text.splitlines() if line.startswith('| heavy |')]
-    # heavy: 2 x 100 of 1,000 crashes with the shield off, 2 x 50 with it on
-    assert heavy[0].startswith('| heavy | off | 2 | 20.0 % [17.6, 22.6]')
-    assert heavy[1].startswith('| heavy | on | 2 | 10.0 % [8.3, 12.0]') and '5.0%' in heavy[1]
-    extreme_on = [line for line in text.splitlines() if line.startswith('| extreme | on |')]
+    # heavy: 2 x 100 of 1,000 crashes with the shield off, 2 x 50 with it on; the
+    # risk-conditioned agents 2 x 30 and 2 x 20
+    assert heavy[0].startswith('| heavy | alpha 0.25 | off | 2 | 20.0 % [17.6, 22.6]')
+    assert heavy[1].startswith('| heavy | alpha 0.25 | on | 2 | 10.0 % [8.3, 12.0]')
+    assert '5.0%' in heavy[1]
+    assert heavy[2].startswith('| heavy | risk-conditioned | off | 2 | 6.0 % [4.7, 7.6]')
+    assert heavy[3].startswith('| heavy | risk-conditioned | on | 2 | 4.0 % [3.0, 5.4]')
+    assert '10.0%' in heavy[3]
+    extreme_on = [line for line in text.splitlines()
+                  if line.startswith('| extreme | alpha 0.25 | on |')]
     assert 'missed' in extreme_on[0]                        # 1.0 % crashes, 80 % successes
     assert (tmp_path / 'safety.png').exists()
 

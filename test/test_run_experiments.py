@@ -37,3 +37,24 @@ def test_a_run_owes_only_what_is_missing(tmp_path, monkeypatch):
     (folder / 'evaluation_shield.json').write_bytes(b'')
     assert runner.state('ua2mdc_seed0', args) == 'done'
     assert list(runner.steps('ua2mdc_seed0', args)) == []
+
+
+def test_a_risk_conditioned_run_owes_each_risk_level_and_the_shield(tmp_path, monkeypatch):
+    runner = load_script('run_experiments')
+    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+    args = dict(runner.plan())['ua2mdc_risk_seed0']
+    assert '--risk-conditioned' in args
+    (tmp_path / 'ua2mdc_risk_seed0').mkdir()
+    (tmp_path / 'ua2mdc_risk_seed0' / 'final.pt').write_bytes(b'')
+    owed = [(module, args) for module, args, _ in runner.steps('ua2mdc_risk_seed0', args)]
+    levels = [a[a.index('--alpha') + 1] for m, a in owed if '--alpha' in a]
+    assert levels == ['0.05', '0.1', '0.5', '1.0']
+    assert [m for m, _ in owed].count('ua2mdc_ros.shield') == 1
+    assert owed[-1][1][-1].name == 'evaluation.json'
+    assert any('--shield' in a for _, a in owed) and any('--heavy-episodes' in a for _, a in owed)
+
+
+def test_the_risk_conditioned_agents_of_the_alpha_seeds_run_before_the_later_seeds():
+    names = [name for name, _ in load_script('run_experiments').plan()]
+    assert names.index('ua2mdc_risk_seed1') < names.index('ua2mdc_seed2')
+    assert names.index('ua2mdc_seed4') < names.index('ua2mdc_risk_seed2')

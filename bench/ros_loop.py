@@ -79,6 +79,22 @@ class RosBench:
             TELEMETRY_QOS)
         return stats, sub
 
+    def training_window(self, stats, sub, warmup: float, seconds: float):
+        """
+        Wait for the trainer's first update, skip `warmup` s, then watch `seconds` s of training.
+
+        Stops every node afterwards. -> (first, last) of the stats in the window, and its length.
+        """
+        if not self.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 0, 90):
+            raise RuntimeError('the trainer did not start updating')
+        self.spin_until(lambda: False, warmup)
+        first = stats[-1]
+        self.spin_until(lambda: False, seconds)
+        last = stats[-1]
+        self.node.destroy_subscription(sub)
+        self.stop_all()
+        return first[1], last[1], last[0] - first[0]
+
     # -- measurements ------------------------------------------------------------------------
     def round_trips(self, count: int, rate_hz: float = 0.0) -> dict:
         """
@@ -202,14 +218,7 @@ class RosBench:
                    '-p', 'publish_every_updates:=250')
         self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none')
         self.start('sim_bridge', '-p', 'max_unlearned:=4', '-p', 'command_timeout_s:=5.0')
-        self.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 0, 60)
-        self.spin_until(lambda: False, warmup)
-        first = stats[-1]
-        self.spin_until(lambda: False, seconds)
-        last = stats[-1]
-        self.node.destroy_subscription(sub)
-        self.stop_all()
-        dt = last[0] - first[0]
+        first, last, dt = self.training_window(stats, sub, warmup, seconds)
         return {'seconds': dt,
-                'updates_per_s': (last[1]['updates'] - first[1]['updates']) / dt,
-                'transitions_per_s': (last[1]['transitions'] - first[1]['transitions']) / dt}
+                'updates_per_s': (last['updates'] - first['updates']) / dt,
+                'transitions_per_s': (last['transitions'] - first['transitions']) / dt}

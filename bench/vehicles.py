@@ -37,27 +37,18 @@ def measure(bench, vehicles: int, paced: bool, seconds: float, warmup: float) ->
                     'checkpoint:=none', '-p', 'algorithm:=td3', '-p', f'seed:={index}')
         bench.start('sim_bridge', '-r', f'__ns:={name}', '-p', f'seed:={index}', '-p',
                     f'max_unlearned:={4 if paced else 0}', '-p', 'command_timeout_s:=5.0')
-    if not bench.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 0, 90):
-        raise RuntimeError('the trainer did not start updating')
-    bench.spin_until(lambda: False, warmup)
-    first = stats[-1]
-    bench.spin_until(lambda: False, seconds)
-    last = stats[-1]
-    bench.node.destroy_subscription(sub)
-    bench.stop_all()
-    dt = last[0] - first[0]
+    first, last, dt = bench.training_window(stats, sub, warmup, seconds)
 
     def rate(key):
-        return sum(last[1][f'{n}/{key}'] - first[1][f'{n}/{key}'] for n in names) / dt
+        return sum(last[f'{n}/{key}'] - first[f'{n}/{key}'] for n in names) / dt
     return {'vehicles': vehicles, 'paced': paced, 'seconds': dt,
             'collected_per_s': rate('received') + rate('lost'),
             'stored_per_s': rate('stored'), 'lost_per_s': rate('lost'),
-            'updates_per_s': (last[1]['updates'] - first[1]['updates']) / dt,
-            'updates_owed_end': last[1]['updates_owed'],
-            'updates_forgone_per_s':
-                (last[1]['updates_forgone'] - first[1]['updates_forgone']) / dt,
+            'updates_per_s': (last['updates'] - first['updates']) / dt,
+            'updates_owed_end': last['updates_owed'],
+            'updates_forgone_per_s': (last['updates_forgone'] - first['updates_forgone']) / dt,
             'per_vehicle_collected_per_s': [
-                (last[1][f'{n}/received'] - first[1][f'{n}/received']) / dt for n in names]}
+                (last[f'{n}/received'] - first[f'{n}/received']) / dt for n in names]}
 
 
 def main(argv=None) -> int:

@@ -714,8 +714,10 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
     assert len(returns) >= 50    # the probe may miss the first episodes while discovering
     first, last, chance = (float(np.median(r))
                            for r in (returns[:10], returns[-10:], random_returns))
-    assert last > first and last > 0.5 * chance, (first, last, chance, returns,
-                                                  training_stats(training))
+    assert last > first and last > 0.5 * chance, (
+        f'first {first:.0f} last {last:.0f} chance {chance:.0f}\n'
+        f'returns {[round(r) for r in returns]}\n{training_stats(training)}\n'
+        + processes.log('policy_node'))
     for sub in (s1, s2):
         node.destroy_subscription(sub)
 

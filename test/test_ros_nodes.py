@@ -706,12 +706,14 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
     processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
-                             'vehicle:=point_mass', '-p', 'episodes:=60', '-p',
+                             'vehicle:=point_mass', '-p', 'episodes:=90', '-p',
                              'command_timeout_s:=5.0')
     assert spin_until(node, lambda: bridge.poll() is not None, 400), \
         processes.log('sim_bridge')
     returns = [e['return'] for e in end_events(events)]
-    assert len(returns) >= 50    # the probe may miss the first episodes while discovering
+    # the probe may miss the first episodes while discovering; 90 episodes, because one run in
+    # about 15 of 60 episodes was still learning at the end (median of its last 10: -156)
+    assert len(returns) >= 80
     first, last, chance = (float(np.median(r))
                            for r in (returns[:10], returns[-10:], random_returns))
     assert last > first and last > 0.5 * chance, (

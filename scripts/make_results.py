@@ -260,6 +260,60 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
     plt.close(fig)
 
 
+# a seed has learned to land once its running crash rate (last 100 episodes) falls below this
+LEARNED_CRASH_RATE = 0.2
+
+
+def seed_traces(runs: dict, path: Path) -> list:
+    """
+    Per UA2-MDC seed: running crash rate and epistemic spread over training, table and plot.
+
+    The why behind the spread over seeds: when each seed learned to land, and how much its
+    critics disagreed while it did.
+    """
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    found = [(label, seed, runs[f'{prefix}_seed{seed}']['rows'][:TRAINING_EPISODES])
+             for prefix, label in (('ua2mdc', 'alpha 0.25'), ('ua2mdc_risk', 'risk-conditioned'))
+             for seed in SEEDS
+             if runs.get(f'{prefix}_seed{seed}', {}).get('finished')]
+    if not found:
+        return []
+    lines = ["### Per seed: crashes and the critics' disagreement over training (UA2-MDC)", '',
+             f'Learned to land: the first training episode after which the crash rate of the '
+             f'last 100 episodes stays below {LEARNED_CRASH_RATE:.0%}. Epistemic spread: the '
+             "episode's mean std of CVaR across critics, averaged over the episodes named.", '',
+             '| agent | seed | learned to land | crashes in training | epistemic spread, episodes '
+             '1-300 | 701-1000 |', '|---|---|---|---|---|---|']
+    fig, (crash_axes, spread_axes) = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
+    episodes = np.arange(1, TRAINING_EPISODES + 1)
+    for label, seed, rows in found:
+        crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
+        spread = np.array([float(r['epistemic_std']) for r in rows])
+        crash_rate = rolling(crashed)
+        above = np.flatnonzero(crash_rate[99:] >= LEARNED_CRASH_RATE)   # full windows only
+        learned = '-' if above.size and above[-1] == crash_rate.size - 100 else \
+            str(100 + (int(above[-1]) + 1 if above.size else 0))
+        lines.append(f'| {label} | {seed} | {learned} | {int(crashed.sum())} | '
+                     f'{spread[:300].mean():.2f} | {spread[700:].mean():.2f} |')
+        style = '-' if label == 'alpha 0.25' else '--'
+        line, = crash_axes.plot(episodes[:len(rows)], crash_rate, style,
+                                label=f'{label}, seed {seed}')
+        spread_axes.plot(episodes[:len(rows)], rolling(spread), style, color=line.get_color(),
+                         label=f'{label}, seed {seed}')
+    style_rate_axes([crash_axes], ['Crash rate, last 100 training episodes'])
+    spread_axes.set_title('Epistemic spread (std of CVaR across critics), last 100 episodes',
+                          fontsize=9)
+    spread_axes.set_xlabel('training episode')
+    spread_axes.grid(alpha=0.3)
+    spread_axes.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return lines + ['', f'![crashes and epistemic spread per seed]({path.name})', '']
+
+
 def rate_cells(found: list) -> list:
     """Return the crash and success rates with intervals, variable then extreme wind."""
     cells = []
@@ -572,6 +626,7 @@ def main(argv=None) -> int:
              'success.', '']
     lines += training_table(runs)
     lines += ['![crash and success rates over training](learning_curves.png)', '']
+    lines += seed_traces(runs, results / 'seed_traces.png')
     lines += ["Evaluation: each finished run's final checkpoint, no learning, 500 variable-wind "
               'episodes (evaluation seed 5000) and 500 extreme-wind episodes (seed 5001), each '
               'episode seeded on its own (env, wind schedule, torch), disjoint from the '
@@ -596,8 +651,8 @@ def main(argv=None) -> int:
     if results == RESULTS:  # the package's README quotes these lines
         replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
         replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
-    print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, alpha_sweep.png, "
-          'safety.png')
+    print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, seed_traces.png, "
+          'alpha_sweep.png, safety.png')
     return 0
 
 

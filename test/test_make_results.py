@@ -24,14 +24,17 @@ def test_wilson_interval_matches_newcombe_1998(count, n, low, high):
 
 
 def write_run(folder: Path, episodes: int, crashes_variable: int, crashes_extreme: int,
-              rewards: float):
+              rewards: float, crashed_at=None):
+    """A run folder; training episode i (from 0) crashed if crashed_at(i), else every 4th."""
     folder.mkdir(parents=True)
     with (folder / 'episodes.csv').open('w', newline='') as handle:
         writer = csv.writer(handle)
-        writer.writerow(['episode', 'return', 'steps', 'outcome', 'success', 'total_steps'])
+        writer.writerow(['episode', 'return', 'steps', 'outcome', 'success', 'total_steps',
+                         'epistemic_std'])
         for i in range(episodes):
-            writer.writerow([i + 1, 0.0, 10, 'crashed' if i % 4 == 0 else 'landed',
-                             int(i % 4 != 0), 10 * (i + 1)])
+            crashed = crashed_at(i) if crashed_at else i % 4 == 0
+            writer.writerow([i + 1, 0.0, 10, 'crashed' if crashed else 'landed',
+                             int(not crashed), 10 * (i + 1), 2.0 if i < 500 else 1.0])
     (folder / 'config.json').write_text(json.dumps({'episodes': 1000}))
 
     def scenario(crashes):
@@ -125,3 +128,19 @@ def test_crash_auroc_counts_pairs_and_half_ties():
     # crashed {3, 4} against others {1, 2, 3}: 5 pairs above, 1 tie, of 6 -> 5.5 / 6
     assert make_results.crash_auroc(spread, crashed) == pytest.approx(5.5 / 6)
     assert make_results.crash_auroc(spread, np.zeros(5, dtype=bool)) is None
+
+
+def test_each_seed_says_when_it_learned_to_land(tmp_path):
+    runs = tmp_path / 'runs'
+    # seed 0 crashes in episodes 1-300, then never: the window of the 100 episodes ending at
+    # episode e (300 <= e <= 400) holds 400 - e crashes, >= 20 up to e = 380, so from episode
+    # 381 on the running rate stays below 20 %
+    write_run(runs / 'ua2mdc_seed0', 1000, 10, 50, rewards=200.0, crashed_at=lambda i: i < 300)
+    write_run(runs / 'ua2mdc_seed1', 1000, 10, 50, rewards=200.0,
+              crashed_at=lambda i: i % 2 == 0)                        # never learns
+    assert make_results.main(['--results', str(tmp_path)]) == 0
+    text = (tmp_path / 'README.md').read_text()
+    # spread 2.0 in episodes 1-500 and 1.0 after (write_run)
+    assert '| alpha 0.25 | 0 | 381 | 300 | 2.00 | 1.00 |' in text
+    assert '| alpha 0.25 | 1 | - | 500 | 2.00 | 1.00 |' in text
+    assert (tmp_path / 'seed_traces.png').exists()

@@ -25,7 +25,7 @@ def test_wilson_interval_matches_newcombe_1998(count, n, low, high):
 
 def write_run(folder: Path, episodes: int, crashes_variable: int, crashes_extreme: int,
               rewards: float, crashed_at=None):
-    """A run folder; training episode i (from 0) crashed if crashed_at(i), else every 4th."""
+    """Write a run folder; training episode i (from 0) crashed if crashed_at(i), else every 4th."""
     folder.mkdir(parents=True)
     with (folder / 'episodes.csv').open('w', newline='') as handle:
         writer = csv.writer(handle)

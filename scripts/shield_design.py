@@ -70,12 +70,17 @@ def thresholds(run: str) -> dict:
     return found
 
 
+def resolved(run: str, arguments: list) -> list:
+    """Return a rule's evaluate arguments with each '{q0.8}' replaced by the run's threshold."""
+    return [str(thresholds(run)[a[1:-1]]) if a.startswith('{') else a for a in arguments]
+
+
 def evaluate(run: str, rule: str, arguments: list) -> None:
     """Fly one run under one rule (skipped when its JSON exists)."""
     output = OUTPUT / run / f'{rule}.json'
     if output.exists():
         return
-    arguments = [a.format(**thresholds(run)) if a.startswith('{') else a for a in arguments]
+    arguments = resolved(run, arguments)
     command = [sys.executable, '-m', 'ua2mdc_ros.evaluate', str(RUNS / run / 'final.pt'),
                '--seed', str(DEVELOPMENT_SEED), '--episodes', str(EPISODES),
                '--extreme-episodes', str(EPISODES), '--torch-threads', '1', *arguments,

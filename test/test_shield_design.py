@@ -27,8 +27,8 @@ def write(folder, rule, outcomes, shielded=0.0):
         {'episodes': {scenario: episodes for scenario in shield_design.SCENARIOS}}))
 
 
-def test_a_rule_counts_the_crashes_it_avoids_and_adds_on_the_same_episodes(tmp_path,
-                                                                             monkeypatch):
+def test_a_rule_counts_the_crashes_it_avoids_and_adds_on_the_same_episodes(
+        tmp_path, monkeypatch):
     monkeypatch.setattr(shield_design, 'OUTPUT', tmp_path)
     base = ['crashed', 'crashed', 'crashed', 'landed', 'landed', 'timed_out']
     rule = ['landed', 'crashed', 'timed_out', 'crashed', 'landed', 'timed_out']
@@ -47,3 +47,16 @@ def test_a_rule_counts_the_crashes_it_avoids_and_adds_on_the_same_episodes(tmp_p
     # a rule without its deployment run beside it is not tabulated
     write(tmp_path / 'ua2mdc_seed2', 'alpha0.1', rule)
     assert not any('| alpha0.1 |' in r for r in shield_design.table(['ua2mdc_seed2']))
+
+
+def test_a_shield_rule_flies_at_the_runs_own_threshold(tmp_path, monkeypatch):
+    monkeypatch.setattr(shield_design, 'OUTPUT', tmp_path)
+    (tmp_path / 'ua2mdc_seed0').mkdir()
+    (tmp_path / 'ua2mdc_seed0' / 'thresholds.json').write_text(
+        json.dumps({'q0.5': 3.5, 'q0.8': 5.25, 'q0.95': 8.0}))
+    rules = {name: arguments for name, _, arguments in shield_design.RULES}
+    assert shield_design.resolved('ua2mdc_seed0', rules['shield_q0.95']) == \
+        ['--shield-threshold', '8.0']
+    assert shield_design.resolved('ua2mdc_seed0', rules['shield_q0.8']) == \
+        ['--shield-threshold', '5.25']
+    assert shield_design.resolved('ua2mdc_seed0', rules['alpha0.1']) == ['--alpha', '0.1']

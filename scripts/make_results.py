@@ -152,6 +152,14 @@ def style_rate_axes(axes, titles) -> None:
         ax.legend(fontsize=8)
 
 
+def save_figure(fig, path: Path) -> None:
+    """Write a figure of these results (tight layout, 110 dpi) and free it."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 # one line of the monitor's log per landing (ua2mdc_ros/monitor_node.py)
 LANDING = re.compile(
     r'landing (?P<episode>\d+): (?P<outcome>[A-Z_]+)(?P<success> \(success\))?, return '
@@ -197,8 +205,7 @@ def ros_training_section(rows, in_process, path: Path) -> list:
         axes[1].plot(episodes, rolling(success), label=label)
     style_rate_axes(axes, [f'UA2-MDC {title}, last 100 episodes'
                            for title in ('collision rate', 'success rate')])
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path)
     lines = ['### Training through ROS (UA2-MDC, `scripts/train_ros.sh`)', '',
              f'{len(rows)} episodes from scratch through the three nodes as separate processes '
              '(lock-step sim_bridge, seed 0, Table I schedule; policy_node in explore mode; '
@@ -255,9 +262,7 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
                             color=line.get_color(), alpha=0.2)
     style_rate_axes(axes, [f'{title}, last 100 training episodes (mean, band: min-max over '
                            'seeds)' for title in ('Crash rate', 'Success rate')])
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 # a seed has learned to land once its running crash rate (last 100 episodes) falls below this
@@ -308,9 +313,7 @@ def seed_traces(runs: dict, path: Path) -> list:
     spread_axes.set_xlabel('training episode')
     spread_axes.grid(alpha=0.3)
     spread_axes.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return lines + ['', f'![crashes and epistemic spread per seed]({path.name})', '']
 
 
@@ -352,9 +355,7 @@ def alpha_sweep(runs: dict, path: Path) -> list:
     ax.set_ylabel('crash rate (95 % Wilson interval)')
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return lines + ['', f'![crash rate per alpha]({path.name})', '']
 
 
@@ -455,9 +456,7 @@ def safety_sections(runs: dict, path: Path) -> list:
         shield_axes.set_xticks(range(len(names)), names, fontsize=8)
     shield_axes.set_ylabel('crash rate (95 % Wilson interval)')
     shield_axes.grid(alpha=0.3, axis='y')
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    save_figure(fig, path)
     return lines + ['', f'![the risk dial and the shield]({path.name})', '']
 
 

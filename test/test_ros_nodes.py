@@ -643,8 +643,13 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
                                        'command_timeout_s:=5.0', name=f'bridge_{name}'))
     assert spin_until(node, lambda: all(b.poll() is not None for b in bridges), 240), \
         processes.log('trainer_node')
+
+    def episodes_heard():   # this probe may still be working through its backlog of messages
+        return [len(end_events(events[v][0])) for v in vehicles]
+    assert spin_until(node, lambda: episodes_heard() == [4, 4], 30), (
+        f'{episodes_heard()}\n' + '\n'.join(processes.log(f'bridge_{v.strip("/")}')
+                                             for v in vehicles))
     steps = {v: sum(e['steps'] for e in end_events(events[v][0])) for v in vehicles}
-    assert all(len(end_events(events[v][0])) == 4 for v in vehicles)
 
     def all_stored():
         stats = training_stats(training)

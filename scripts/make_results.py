@@ -265,8 +265,25 @@ def plot_learning_curves(runs: dict, path: Path) -> None:
     save_figure(fig, path)
 
 
+# the UA2-MDC agents traced per seed and shielded: (label, run prefix)
+UA2MDC_AGENTS = (('alpha 0.25', 'ua2mdc'), ('risk-conditioned', 'ua2mdc_risk'))
 # a seed has learned to land once its running crash rate (last 100 episodes) falls below this
 LEARNED_CRASH_RATE = 0.2
+
+
+def learned_to_land(crashed: np.ndarray) -> Optional[int]:
+    """
+    Return the first episode (from 1) after which every full 100-episode window is below the bar.
+
+    None: the last window is still at or above LEARNED_CRASH_RATE.
+    """
+    windows = rolling(crashed)[99:]           # windows ending at episodes 100, 101, ...
+    above = np.flatnonzero(windows >= LEARNED_CRASH_RATE)
+    if not above.size:
+        return 100
+    if above[-1] == windows.size - 1:
+        return None
+    return 101 + int(above[-1])              # the episode after the last window above the bar
 
 
 def seed_traces(runs: dict, path: Path) -> list:
@@ -280,8 +297,7 @@ def seed_traces(runs: dict, path: Path) -> list:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     found = [(label, seed, runs[f'{prefix}_seed{seed}']['rows'][:TRAINING_EPISODES])
-             for prefix, label in (('ua2mdc', 'alpha 0.25'), ('ua2mdc_risk', 'risk-conditioned'))
-             for seed in SEEDS
+             for label, prefix in UA2MDC_AGENTS for seed in SEEDS
              if runs.get(f'{prefix}_seed{seed}', {}).get('finished')]
     if not found:
         return []
@@ -296,14 +312,12 @@ def seed_traces(runs: dict, path: Path) -> list:
     for label, seed, rows in found:
         crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
         spread = np.array([float(r['epistemic_std']) for r in rows])
-        crash_rate = rolling(crashed)
-        above = np.flatnonzero(crash_rate[99:] >= LEARNED_CRASH_RATE)   # full windows only
-        learned = '-' if above.size and above[-1] == crash_rate.size - 100 else \
-            str(100 + (int(above[-1]) + 1 if above.size else 0))
-        lines.append(f'| {label} | {seed} | {learned} | {int(crashed.sum())} | '
+        learned = learned_to_land(crashed)
+        lines.append(f"| {label} | {seed} | {'-' if learned is None else learned} | "
+                     f'{int(crashed.sum())} | '
                      f'{spread[:300].mean():.2f} | {spread[700:].mean():.2f} |')
         style = '-' if label == 'alpha 0.25' else '--'
-        line, = crash_axes.plot(episodes[:len(rows)], crash_rate, style,
+        line, = crash_axes.plot(episodes[:len(rows)], rolling(crashed), style,
                                 label=f'{label}, seed {seed}')
         spread_axes.plot(episodes[:len(rows)], rolling(spread), style, color=line.get_color(),
                          label=f'{label}, seed {seed}')
@@ -376,10 +390,6 @@ def dial_monotone(runs: dict, seed: int) -> Optional[bool]:
     return all(all(a <= b for a, b in zip(c, c[1:])) for c in crashes)
 
 
-# the agents whose shield is evaluated: (label, run prefix)
-SHIELDED_AGENTS = (('alpha 0.25', 'ua2mdc'), ('risk-conditioned', 'ua2mdc_risk'))
-
-
 def shield_row(scenario: str, agent: str, shield: str, found: list) -> str:
     """One row of the shield's table: rates over the seeds found, and the goal met or missed."""
     s = summary(found, scenario)
@@ -428,7 +438,7 @@ def safety_sections(runs: dict, path: Path) -> list:
     bars = []
     for scenario in ('variable', 'extreme', 'heavy'):
         off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
-        for agent, prefix in SHIELDED_AGENTS:
+        for agent, prefix in UA2MDC_AGENTS:
             for shield, file in (('off', off_file), ('on', 'evaluation_shield.json')):
                 found = [(seed, e) for seed, e in evaluated(runs, prefix, file)
                          if scenario in e and e[scenario]['episodes']]

@@ -108,12 +108,12 @@ def load(run: str, rule: str):
 def table(runs) -> list:
     """Markdown rows: each rule pooled over the runs that have it and the deployment rule."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from make_results import percent, wilson_interval
+    from make_results import percent, UA2MDC_AGENTS, wilson_interval
     lines = ['| agents | rule | seeds | scenario | crash rate | success rate | decisions '
              'shielded | crashes avoided / added (sign test p) |',
              '|---|---|---|---|---|---|---|---|']
-    for agents, prefix in (('alpha 0.25', 'ua2mdc_seed'), ('risk-conditioned', 'ua2mdc_risk')):
-        members = [run for run in runs if run.startswith(prefix)]
+    for agents, prefix in UA2MDC_AGENTS:
+        members = [run for run in runs if run.startswith(f'{prefix}_seed')]
         for rule, _, _ in RULES:
             pairs = [(load(run, 'deployment'), load(run, rule)) for run in members]
             pairs = [(base, found) for base, found in pairs if base and found]

@@ -56,6 +56,9 @@ PARAMETERS = (
 )
 
 
+DISCOVERY_SETTLE_S = 1.0   # paced: the graph must look ready this long before the first step
+
+
 class SimBridgeNode(Node):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
@@ -83,6 +86,7 @@ class SimBridgeNode(Node):
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
         self.started = False
+        self.ready_since = None   # when a policy (and, paced, the trainer) was first all there
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.successes = 0
         period = 1.0 / p.rate_hz if p.mode == 'realtime' else 0.01
@@ -123,15 +127,24 @@ class SimBridgeNode(Node):
         Begin once a policy listens and speaks, so the first observation is not lost.
 
         Paced, also once a trainer on the graph (a node publishing `learned`) listens to
-        `transition`: what is sent before discovery matches the two never reaches it.
+        `transition`: what is sent before discovery matches the two never reaches it. Discovery
+        announces a node's publishers and subscriptions separately, so a trainer can appear a
+        moment after the policy: paced, the bridge begins only once all this has held for
+        DISCOVERY_SETTLE_S.
         """
+        now = time.monotonic()
         if (self.observation_pub.get_subscription_count() == 0
                 or self.count_publishers(self.resolve_topic_name('command')) == 0
                 or self.stepper.paced and self.trainer_not_listening()):
+            self.ready_since = None
+            return
+        if self.ready_since is None:
+            self.ready_since = now
+        if self.stepper.paced and now - self.ready_since < DISCOVERY_SETTLE_S:
             return
         self.started = True
         self.publish_event(self.bridge.start_episode())
-        self.stepper.start(time.monotonic())
+        self.stepper.start(now)
 
     def trainer_not_listening(self) -> bool:
         def nodes(infos):

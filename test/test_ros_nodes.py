@@ -250,7 +250,9 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     from ua2mdc_ros.recording import landing_lines, read_flight, segments_of
     episodes = 2
     processes.start('recorder', '-p', 'output:=flight.mcap', '-p', f'episodes:={episodes}')
-    processes.start('policy_node')
+    # once the bridge has finished, the policy's watchdog would publish a fallback command
+    # (one without an uncertainty message) while the recorder drains: not in this flight
+    processes.start('policy_node', '-p', 'input_timeout_s:=60.0')
     node = ros_domain
     # the recorder must have matched the policy's publishers before the first decision
     watch, s1 = collect(node, '/lander/command', Float32MultiArray)

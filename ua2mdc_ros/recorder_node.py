@@ -22,6 +22,11 @@ from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
 RECORDING_QOS = qos(depth=1000)
+# After the last landing the recorder drains what is still queued for it (a loaded machine can
+# leave it seconds behind; the policy's last uncertainty message comes after the end event):
+# it stops once no message came for QUIET_S, but not before LINGER_MIN_S nor after LINGER_MAX_S
+# (1 Hz statistics and diagnostics never go quiet for long).
+QUIET_S, LINGER_MIN_S, LINGER_MAX_S = 0.5, 1.0, 10.0
 
 
 def message_class(type_name: str):
@@ -45,7 +50,8 @@ class RecorderNode(Node):
         path = p.output or time.strftime('flight_%Y%m%d_%H%M%S.mcap')
         self.writer = FlightWriter(path)
         self.landings = 0
-        self.done = False
+        self.landed_all_at = None   # monotonic time the last expected landing was recorded
+        self.last_message_at = time.monotonic()
         guard = CallbackGuard(self.get_logger())
         for topic, type_name in RECORDED_TOPICS:
             name = self.resolve_topic_name(topic)
@@ -58,12 +64,23 @@ class RecorderNode(Node):
     def make_callback(self, topic: str, type_name: str):
         def on_message(data: bytes) -> None:
             self.writer.write(topic, type_name, data, self.get_clock().now().nanoseconds)
+            self.last_message_at = time.monotonic()
             # an end event's JSON holds "event": "end" (no other field has that value), so the
             # CDR bytes tell without decoding them
             if topic.endswith('/episode') and b'"end"' in data:
                 self.landings += 1
-                self.done = bool(self.expected) and self.landings >= self.expected
+                if self.expected and self.landings == self.expected:
+                    self.landed_all_at = self.last_message_at
         return on_message
+
+    @property
+    def done(self) -> bool:
+        if self.landed_all_at is None:
+            return False
+        now = time.monotonic()
+        lingered = now - self.landed_all_at
+        return lingered >= LINGER_MAX_S or (lingered >= LINGER_MIN_S and
+                                            now - self.last_message_at >= QUIET_S)
 
     def close(self) -> None:
         self.writer.close()
@@ -72,9 +89,8 @@ class RecorderNode(Node):
 
 
 def main(args=None) -> int:
-    # linger: the policy's last uncertainty message may arrive just after the end event
     return run_node(args, RecorderNode, done=lambda node: node.done,
-                    on_exit=lambda node: node.close(), linger_s=1.0)
+                    on_exit=lambda node: node.close())
 
 
 if __name__ == '__main__':

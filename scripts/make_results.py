@@ -429,7 +429,7 @@ def safety_sections(runs: dict, path: Path) -> list:
         lines += ['', 'Lower alpha, no more crashes (both scenarios, at every step of the dial): '
                   f'{sum(done)} of {len(done)} evaluated seeds.', '']
     else:
-        lines += ['', 'No risk-conditioned seed is evaluated yet.', '']
+        lines += ['', 'No risk-conditioned seed is evaluated at every alpha yet.', '']
     lines += ['### The uncertainty shield, off and on (UA2-MDC, seeds 0-4)', '',
               'The fixed-alpha agent (0.25) re-ranks its candidates when shielded; the '
               "risk-conditioned agent's actor also proposes them at the shield's alpha.", '',

@@ -648,9 +648,9 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
 
     def episodes_heard():   # this probe may still be working through its backlog of messages
         return [len(end_events(events[v][0])) for v in vehicles]
-    bridge_logs = '\n'.join(processes.log(f'bridge_{v.strip("/")}') for v in vehicles)
     assert spin_until(node, lambda: episodes_heard() == [4, 4], 30), \
-        f'{episodes_heard()}\n{bridge_logs}'
+        '\n'.join([str(episodes_heard()),   # the bridges' logs are read only on a failure
+                   *(processes.log(f'bridge_{v.strip("/")}') for v in vehicles)])
     steps = {v: sum(e['steps'] for e in end_events(events[v][0])) for v in vehicles}
 
     def all_stored():

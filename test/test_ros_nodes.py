@@ -605,9 +605,12 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     learned = node.create_publisher(UInt64, '/lander/learned',
                                     QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    # the bridge first, and the policy only once the bridge and this node have matched: a
+    # bridge that has not yet discovered the trainer when the policy appears cannot wait for it
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 60), processes.log('sim_bridge')
     processes.start('policy_node', '-p', 'mode:=explore', '-p', 'algorithm:=td3', '-p',
                     'checkpoint:=none')
-    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
                       node.count_publishers('/lander/observation') > 0, 60)
     # the policy listens and speaks, the trainer does not listen yet: the bridge waits

@@ -16,16 +16,17 @@ Writes results/runs/sb3_td3_seed<k>/ as our runs write theirs: train.log (progre
 episodes.csv (train's columns; the ones SB3 does not report are empty), config.json,
 final.zip (the SB3 model) and evaluation.json, made by `evaluate`'s own code
 (ua2mdc_ros.evaluate.evaluate_agent: the same episodes, seeds and summary) through a thin
-adapter. Resumable as our runs are: SIGINT or SIGTERM stops it at the end of an episode and
-saves resume.zip (the model and its optimisers) and resume.pt (the filled replay memory, every
-generator SB3 and the env draw from, the env's generators before its last reset); `--resume`
-continues as if it had not stopped. SB3's own stop (a callback returning False) would drop
-that step's transition and update, so the run stops instead before the next step's action.
+adapter. Resumable as our runs are: every --save-every episodes, and when SIGINT or SIGTERM
+stops it at the end of an episode, it saves resume.zip (the model and its optimisers) and
+resume.pt (the filled replay memory, every generator SB3 and the env draw from, the env's
+generators before its last reset); `--resume` continues as if it had not stopped, so a killed
+run loses only the episodes since its last save. SB3's own stop (a callback returning False)
+would drop that step's transition and update, so the run saves and stops instead before the
+next step's action.
 Needs the bench extra (requirements-bench.txt).
 """
 
 import argparse
-import csv
 import json
 import os
 from pathlib import Path
@@ -44,7 +45,8 @@ from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
-from ua2mdc_ros.train import env_generators, LOG_FIELDS, StopRequest  # noqa: E402
+from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
+from ua2mdc_ros.train import env_generators, EpisodeLog, StopRequest  # noqa: E402
 
 # our TD3Config's settings that the peer takes over, recorded in its config.json
 PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr', 'critic_lr',
@@ -82,16 +84,24 @@ class SB3Policy:
 
 
 def stoppable_td3():
-    """Return SB3's TD3 with a stop that takes effect before the next step's action."""
+    """Return SB3's TD3 with a save and a stop that take effect before the next step's action."""
     from stable_baselines3 import TD3
     from stable_baselines3.common.type_aliases import RolloutReturn
 
     class StoppableTD3(TD3):
         stop_requested = False
+        save_requested = False
+        write_resume = None     # writes the resume files; set by main
+
+        def _excluded_save_params(self):
+            return [*super()._excluded_save_params(), 'write_resume']   # holds open files
 
         def collect_rollouts(self, *args, **kwargs):
             # the finished episode's last transition is stored and learned from; nothing of
             # the next step has happened (no action drawn, no env step)
+            if self.save_requested:
+                self.save_requested = False
+                self.write_resume()
             if self.stop_requested:
                 return RolloutReturn(0, 0, continue_training=False)
             return super().collect_rollouts(*args, **kwargs)
@@ -178,7 +188,7 @@ def load_resume(out: Path, env):
         raise ValueError(f'{out}/resume.pt does not continue resume.zip (the next episode '
                          'starts elsewhere): start the run afresh')
     model._last_obs = first                 # load() drops it; learn() would reset again
-    model.stop_requested = False            # saved with the model as it stopped
+    model.stop_requested = model.save_requested = False   # saved with the model as it stopped
     # load() reseeded every generator from the seed; put each back where the run left it
     torch.set_rng_state(state['torch_rng'])
     np.random.set_state(state['numpy_rng'])
@@ -188,17 +198,14 @@ def load_resume(out: Path, env):
 
 
 def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_after: int,
-                   done: int = 0, elapsed: float = 0.0):
-    """Return an SB3 callback: a row of episodes.csv per episode; stops after an episode."""
+                   save_every: int, done: int = 0, elapsed: float = 0.0):
+    """Return an SB3 callback: a row of episodes.csv per episode; saves and stops after one."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class EpisodeLogger(BaseCallback):
         def _on_training_start(self):
-            fresh = done == 0
-            self.file = path.open('w' if fresh else 'a', newline='')
-            self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
-            if fresh:
-                self.writer.writeheader()
+            # a killed run's rows after its last save are dropped: the resumed run flies them
+            self.log = EpisodeLog(path, keep_rows=done)
             self.done = done
             self.started = time.monotonic() - elapsed
 
@@ -218,15 +225,16 @@ def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_
                        'wall_time_s': f'{self.elapsed():.2f}',
                        'total_steps': self.num_timesteps,
                        'updates': self.model._n_updates}
-                self.writer.writerow(row)
-                self.file.flush()
+                self.log.write(row)
                 progress(row)
                 if self.done >= episodes or stop.requested or self.done == stop_after:
                     self.model.stop_requested = True
+                elif self.done % save_every == 0:
+                    self.model.save_requested = True
             return True
 
         def _on_training_end(self):
-            self.file.close()
+            self.log.close()
     return EpisodeLogger()
 
 
@@ -244,6 +252,9 @@ def main(argv=None) -> int:
                         help='continue the run in --output-dir from its resume.zip / resume.pt')
     parser.add_argument('--stop-after', type=int, default=0,
                         help='stop resumably after this many episodes in all (0: never)')
+    parser.add_argument('--save-every', type=int,
+                        default=train_parser().get_default('checkpoint_every'),
+                        help="save the resume files this often (episodes; train's default)")
     args = parser.parse_args(argv)
     try:
         import stable_baselines3
@@ -283,7 +294,8 @@ def main(argv=None) -> int:
             log.flush()
     stop = StopRequest()
     logger = episode_logger(out / 'episodes.csv', args.episodes, progress, stop,
-                            args.stop_after, done, elapsed)
+                            args.stop_after, args.save_every, done, elapsed)
+    model.write_resume = lambda: save_resume(out, model, env, logger)
     try:
         model.learn(total_timesteps=10 ** 9, callback=logger, reset_num_timesteps=not args.resume)
     finally:

@@ -33,27 +33,53 @@ def test_the_peer_logs_and_evaluates_as_our_runs_do(tmp_path):
     assert config['config']['actor_lr'] == 5e-4 and config['config']['batch_size'] == 128
 
 
-def test_a_stopped_peer_resumes_as_if_it_had_not_stopped(tmp_path):
-    """Stopped after episode 2 (learning under way) and resumed: the run is the same run."""
+def test_a_stopped_or_killed_peer_resumes_as_if_it_had_not_stopped(tmp_path, monkeypatch):
+    """
+    Stopped after episode 2 (learning under way) and resumed: the run is the same run.
+
+    The straight run saves its resume files after episode 2 as it goes on (--save-every 2); a
+    copy of them, with the episodes.csv of the whole run (a run killed after episode 3), resumes
+    to the same run as well.
+    """
     pytest.importorskip('stable_baselines3')
-    import torch
-    from stable_baselines3 import TD3
+    import shutil
     peer = load_script('sb3_peer')
-    straight, stopped = tmp_path / 'straight', tmp_path / 'stopped'
+    straight, stopped, killed = tmp_path / 'straight', tmp_path / 'stopped', tmp_path / 'killed'
+    saved = []
+
+    def save_and_keep_a_copy(out, *args):
+        save_resume(out, *args)
+        killed.mkdir()
+        for name in ('resume.zip', 'resume.pt', 'config.json'):
+            shutil.copy(out / name, killed / name)
+        saved.append(len(rows(out)))
+    save_resume = peer.save_resume
+    monkeypatch.setattr(peer, 'save_resume', save_and_keep_a_copy)
     common = ['--seed', '3', '--episodes', '3', '--eval-episodes', '1']
-    assert peer.main([*common, '--output-dir', str(straight)]) == 0
+    assert peer.main([*common, '--output-dir', str(straight), '--save-every', '2']) == 0
+    assert saved == [2]     # after episode 2 only: never for the last episode
+    monkeypatch.setattr(peer, 'save_resume', save_resume)
+    shutil.copy(straight / 'episodes.csv', killed / 'episodes.csv')
     assert peer.main([*common, '--output-dir', str(stopped), '--stop-after', '2']) == 130
     assert (stopped / 'resume.pt').exists() and not (stopped / 'final.zip').exists()
-    assert peer.main([*common, '--output-dir', str(stopped), '--resume']) == 0
-    assert not (stopped / 'resume.pt').exists()
-
-    def rows(folder):
-        return [{k: v for k, v in row.items() if k != 'wall_time_s'}
-                for row in csv.DictReader((folder / 'episodes.csv').open())]
-    assert rows(straight) == rows(stopped) and len(rows(stopped)) == 3
+    for resumed in (stopped, killed):
+        assert peer.main([*common, '--output-dir', str(resumed), '--resume']) == 0
+        assert not (resumed / 'resume.pt').exists()
+        assert rows(resumed) == rows(straight) and len(rows(resumed)) == 3
+        assert_same_model(straight / 'final.zip', resumed / 'final.zip')
     assert int(rows(stopped)[1]['updates']) > 0        # it stopped with learning under way
-    a = TD3.load(straight / 'final.zip').get_parameters()
-    b = TD3.load(stopped / 'final.zip').get_parameters()
+
+
+def rows(folder):
+    return [{k: v for k, v in row.items() if k != 'wall_time_s'}
+            for row in csv.DictReader((folder / 'episodes.csv').open())]
+
+
+def assert_same_model(path_a, path_b):
+    """Assert two SB3 TD3 files hold the same networks and optimiser states, to the bit."""
+    import torch
+    from stable_baselines3 import TD3
+    a, b = TD3.load(path_a).get_parameters(), TD3.load(path_b).get_parameters()
     for part in ('policy', 'actor.optimizer', 'critic.optimizer'):
         flat_a = torch.cat([t.flatten() for t in _tensors(a[part])])
         flat_b = torch.cat([t.flatten() for t in _tensors(b[part])])

@@ -380,14 +380,40 @@ RISK_DIAL = tuple((alpha, risk_evaluation(alpha), dict(ALPHA_RUNS).get(alpha))
 SHIELD_GOAL = {'variable': (0.005, 0.95), 'extreme': (0.01, 0.86)}
 
 
-def dial_monotone(runs: dict, seed: int) -> Optional[bool]:
-    """Return whether a risk-conditioned seed crashes no more at each lower alpha (None: unrun)."""
-    found = [evaluated(runs, 'ua2mdc_risk', file, (seed,)) for _, file, _ in RISK_DIAL]
-    if not all(found):
+def dial_crashes(runs: dict, seeds) -> Optional[dict]:
+    """{scenario: crashes at each alpha of RISK_DIAL, summed over seeds}; None if one is unrun."""
+    found = [evaluated(runs, 'ua2mdc_risk', file, seeds) for _, file, _ in RISK_DIAL]
+    if not all(len(f) == len(seeds) for f in found):
         return None
-    crashes = [[e[0][1][scenario]['crashes'] for e in found]
-               for scenario in ('variable', 'extreme')]
-    return all(all(a <= b for a, b in zip(c, c[1:])) for c in crashes)
+    return {scenario: [sum(e[scenario]['crashes'] for _, e in f) for f in found]
+            for scenario in ('variable', 'extreme')}
+
+
+def dial_rises(crashes: dict) -> list:
+    """Return the dial's steps where the lower alpha crashes more: (scenario, alphas, crashes)."""
+    alphas = [alpha for alpha, _, _ in RISK_DIAL]
+    return [(scenario, f'{alphas[i + 1]} -> {alphas[i]}', f'{c[i + 1]} -> {c[i]}')
+            for scenario, c in crashes.items() for i in range(len(c) - 1) if c[i] > c[i + 1]]
+
+
+def dial_summary(runs: dict) -> str:
+    """Whether lower alpha gives no more crashes, per seed and pooled over the seeds."""
+    per_seed = {seed: dial_crashes(runs, (seed,)) for seed in SEEDS}
+    seeds = tuple(seed for seed, crashes in per_seed.items() if crashes is not None)
+    if not seeds:
+        return 'No risk-conditioned seed is evaluated at every alpha yet.'
+    rises = {seed: dial_rises(per_seed[seed]) for seed in seeds}
+    text = ('Lower alpha, no more crashes (both scenarios, at every step of the dial): '
+            f'{sum(not r for r in rises.values())} of {len(seeds)} evaluated seeds')
+    where = [f'seed {seed}, {scenario}, alpha {step}: {counts} crashes'
+             for seed, found in rises.items() for scenario, step, counts in found]
+    text += f" (where not: {'; '.join(where)})." if where else '.'
+    pooled = dial_rises(dial_crashes(runs, seeds))
+    text += (f' Pooled over {len(seeds)} seeds: ' + (
+        'no more crashes at every step in both scenarios.' if not pooled else
+        'more crashes at ' + '; '.join(f'{scenario}, alpha {step} ({counts} crashes)'
+                                       for scenario, step, counts in pooled) + '.'))
+    return text
 
 
 def shield_row(scenario: str, agent: str, shield: str, found: list) -> str:
@@ -423,13 +449,7 @@ def safety_sections(runs: dict, path: Path) -> list:
             points[label].append((float(alpha), summary(found, 'extreme')['crash_rate']))
             lines.append(f'| {alpha} | {label} | {len(found)} | ' + ' | '.join(rate_cells(found))
                          + ' |')
-    monotone = [dial_monotone(runs, seed) for seed in SEEDS]
-    done = [m for m in monotone if m is not None]
-    if done:
-        lines += ['', 'Lower alpha, no more crashes (both scenarios, at every step of the dial): '
-                  f'{sum(done)} of {len(done)} evaluated seeds.', '']
-    else:
-        lines += ['', 'No risk-conditioned seed is evaluated at every alpha yet.', '']
+    lines += ['', dial_summary(runs), '']
     lines += ['### The uncertainty shield, off and on (UA2-MDC, seeds 0-4)', '',
               'The fixed-alpha agent (0.25) re-ranks its candidates when shielded; the '
               "risk-conditioned agent's actor also proposes them at the shield's alpha.", '',

@@ -103,7 +103,11 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
                        {'variable': 2, 'extreme': 10, 'heavy': 50}, shield_fraction=0.05)
     assert make_results.main(['--results', str(tmp_path)]) == 0
     text = (tmp_path / 'README.md').read_text()
-    assert 'no more crashes (both scenarios, at every step of the dial): 1 of 2' in text
+    assert ('no more crashes (both scenarios, at every step of the dial): 1 of 2 evaluated '
+            'seeds (where not: seed 1, variable, alpha 0.1 -> 0.05: 4 -> 9 crashes; seed 1, '
+            'extreme, alpha 0.1 -> 0.05: 4 -> 9 crashes). Pooled over 2 seeds: more crashes '
+            'at variable, alpha 0.1 -> 0.05 (8 -> 11 crashes); extreme, alpha 0.1 -> 0.05 '
+            '(8 -> 11 crashes).') in text
     # 0.05: (2 + 9) of 1,000 crashes pooled over the two risk-conditioned seeds
     assert '| 0.05 | risk-conditioned | 2 | 1.1 % [0.6, 2.0]' in text
     heavy = [line for line in text.splitlines() if line.startswith('| heavy |')]

@@ -105,39 +105,53 @@ def load(run: str, rule: str):
     return json.loads(path.read_text()) if path.exists() else None
 
 
-def table(runs) -> list:
-    """Markdown rows: each rule pooled over the runs that have it and the deployment rule."""
+TABLE_HEADER = ['| agents | rule | seeds | scenario | crash rate | success rate | decisions '
+                'shielded | crashes avoided / added (sign test p) |',
+                '|---|---|---|---|---|---|---|---|']
+
+
+def table(runs, per_seed: bool = False) -> list:
+    """Markdown rows: each rule against the deployment rule, pooled over seeds or per seed."""
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from make_results import percent, UA2MDC_AGENTS, wilson_interval
-    lines = ['| agents | rule | seeds | scenario | crash rate | success rate | decisions '
-             'shielded | crashes avoided / added (sign test p) |',
-             '|---|---|---|---|---|---|---|---|']
+    from make_results import UA2MDC_AGENTS
+    lines = list(TABLE_HEADER)
     for agents, prefix in UA2MDC_AGENTS:
         members = [run for run in runs if run.startswith(f'{prefix}_seed')]
-        for rule, _, _ in RULES:
-            pairs = [(load(run, 'deployment'), load(run, rule)) for run in members]
-            pairs = [(base, found) for base, found in pairs if base and found]
-            if not pairs:
-                continue
-            for scenario in SCENARIOS:
-                base = [e for b, _ in pairs for e in b['episodes'][scenario]]
-                this = [e for _, f in pairs for e in f['episodes'][scenario]]
-                n = len(this)
-                crashes = sum(e['outcome'] == 'crashed' for e in this)
-                successes = sum(bool(e['success']) for e in this)
-                shielded = sum(e['shield_fraction'] * e['steps'] for e in this) / \
-                    sum(e['steps'] for e in this)
-                avoided = sum(b['outcome'] == 'crashed' and t['outcome'] != 'crashed'
-                              for b, t in zip(base, this))
-                added = sum(b['outcome'] != 'crashed' and t['outcome'] == 'crashed'
-                            for b, t in zip(base, this))
-                paired = '-' if rule == 'deployment' else \
-                    f'{avoided} / {added} (p = {sign_test(avoided, added):.2g})'
-                lines.append(
-                    f'| {agents} | {rule} | {len(pairs)} | {scenario} | '
-                    f'{percent(crashes / n, wilson_interval(crashes, n))} | '
-                    f'{percent(successes / n, wilson_interval(successes, n))} | '
-                    f'{shielded:.1%} | {paired} |')
+        groups = [[run] for run in members] if per_seed else [members]
+        for group in groups:
+            label = f"{agents}, seed {group[0].rsplit('seed', 1)[1]}" if per_seed else agents
+            for rule, _, _ in RULES:
+                lines += rule_rows(label, group, rule)
+    return lines
+
+
+def rule_rows(label: str, runs, rule: str) -> list:
+    """Return a rule's row per scenario, pooled over the runs that have it and deployment's."""
+    from make_results import percent, wilson_interval
+    pairs = [(load(run, 'deployment'), load(run, rule)) for run in runs]
+    pairs = [(base, found) for base, found in pairs if base and found]
+    if not pairs:
+        return []
+    lines = []
+    for scenario in SCENARIOS:
+        base = [e for b, _ in pairs for e in b['episodes'][scenario]]
+        this = [e for _, f in pairs for e in f['episodes'][scenario]]
+        n = len(this)
+        crashes = sum(e['outcome'] == 'crashed' for e in this)
+        successes = sum(bool(e['success']) for e in this)
+        shielded = sum(e['shield_fraction'] * e['steps'] for e in this) / \
+            sum(e['steps'] for e in this)
+        avoided = sum(b['outcome'] == 'crashed' and t['outcome'] != 'crashed'
+                      for b, t in zip(base, this))
+        added = sum(b['outcome'] != 'crashed' and t['outcome'] == 'crashed'
+                    for b, t in zip(base, this))
+        paired = '-' if rule == 'deployment' else \
+            f'{avoided} / {added} (p = {sign_test(avoided, added):.2g})'
+        lines.append(
+            f'| {label} | {rule} | {len(pairs)} | {scenario} | '
+            f'{percent(crashes / n, wilson_interval(crashes, n))} | '
+            f'{percent(successes / n, wilson_interval(successes, n))} | '
+            f'{shielded:.1%} | {paired} |')
     return lines
 
 
@@ -152,7 +166,8 @@ def write_table(runs) -> Path:
             'interval). Crashes avoided / added: episodes that crashed under the deployment '
             'rule and not under this rule, and the reverse (the same seeded episodes), with an '
             'exact two-sided sign test. Decisions shielded: the fraction of decisions the '
-            'shield made.', '', 'Rules:', rules, '', *table(runs), '']
+            'shield made.', '', 'Rules:', rules, '', *table(runs), '', '## Per seed', '',
+            *table(runs, per_seed=True), '']
     path = OUTPUT / 'README.md'
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text('\n'.join(text))

@@ -44,6 +44,13 @@ def test_a_rule_counts_the_crashes_it_avoids_and_adds_on_the_same_episodes(
     assert '| 33.3 % [13.8, 60.9] | 33.3 % [13.8, 60.9] | 25.0% |' in lambda_rows[0]
     deployment = [r for r in rows if '| deployment |' in r][0]
     assert '| 50.0 % [25.4, 74.6] |' in deployment and deployment.endswith('| - |')
+    # per seed: 2 / 1 each, crashes 2 of 6
+    per_seed = [r for r in shield_design.table(['ua2mdc_seed0', 'ua2mdc_seed1'], per_seed=True)
+                if '| lambda-1 |' in r]
+    assert [r.split(' |')[0] for r in per_seed] == \
+        ['| alpha 0.25, seed 0'] * 2 + ['| alpha 0.25, seed 1'] * 2
+    assert all('| 1 |' in r and '| 2 / 1 (p = 1) |' in r and '| 33.3 % [9.7, 70.0] |' in r
+               for r in per_seed)
     # a rule without its deployment run beside it is not tabulated
     write(tmp_path / 'ua2mdc_seed2', 'alpha0.1', rule)
     assert not any('| alpha0.1 |' in r for r in shield_design.table(['ua2mdc_seed2']))

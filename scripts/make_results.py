@@ -416,14 +416,25 @@ def dial_summary(runs: dict) -> str:
     return text
 
 
+def goal_verdict(crash_rate: float, success_rate: float, most_crashes: float,
+                 least_successes: float) -> str:
+    """Return 'met', or by how many percentage points each part of the goal is missed."""
+    misses = []
+    if crash_rate > most_crashes:
+        misses.append(f'crashes {100 * (crash_rate - most_crashes):.1f} points above '
+                      f'{most_crashes:.1%}')
+    if success_rate < least_successes:
+        misses.append(f'successes {100 * (least_successes - success_rate):.1f} points below '
+                      f'{least_successes:.0%}')
+    return 'missed: ' + ', '.join(misses) if misses else 'met'
+
+
 def shield_row(scenario: str, agent: str, shield: str, found: list) -> str:
     """One row of the shield's table: rates over the seeds found, and the goal met or missed."""
     s = summary(found, scenario)
     fraction = np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
     goal = SHIELD_GOAL.get(scenario)
-    met = '-' if goal is None else (
-        'met' if s['crash_rate'] <= goal[0] and s['success_rate'] >= goal[1] else
-        f'missed (<= {goal[0]:.1%} crashes, >= {goal[1]:.0%} successes)')
+    met = '-' if goal is None else goal_verdict(s['crash_rate'], s['success_rate'], *goal)
     return (f'| {scenario} | {agent} | {shield} | {len(found)} | '
             f"{percent(s['crash_rate'], s['crash_interval'])} | "
             f"{percent(s['success_rate'], s['success_interval'])} | {fraction:.1%} | {met} |")

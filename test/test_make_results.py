@@ -121,8 +121,19 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
     assert '10.0%' in heavy[3]
     extreme_on = [line for line in text.splitlines()
                   if line.startswith('| extreme | alpha 0.25 | on |')]
-    assert 'missed' in extreme_on[0]                        # 1.0 % crashes, 80 % successes
+    # 2 x 10 of 1,000 crashes (goal <= 1 %), 80 % successes (goal >= 86 %)
+    assert extreme_on[0].endswith(
+        '| missed: crashes 1.0 points above 1.0%, successes 6.0 points below 86% |')
     assert (tmp_path / 'safety.png').exists()
+
+
+@pytest.mark.parametrize('crash_rate, success_rate, verdict', [
+    (0.005, 0.95, 'met'), (0.0, 1.0, 'met'),
+    (0.076, 0.79, 'missed: crashes 7.1 points above 0.5%, successes 16.0 points below 95%'),
+    (0.02, 0.99, 'missed: crashes 1.5 points above 0.5%')])
+def test_the_goal_verdict_says_by_how_much_it_is_missed(crash_rate, success_rate, verdict):
+    make_results = load_script('make_results')
+    assert make_results.goal_verdict(crash_rate, success_rate, 0.005, 0.95) == verdict
 
 
 def test_crash_auroc_counts_pairs_and_half_ties():

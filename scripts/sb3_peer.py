@@ -188,7 +188,7 @@ def load_resume(out: Path, env):
         raise ValueError(f'{out}/resume.pt does not continue resume.zip (the next episode '
                          'starts elsewhere): start the run afresh')
     model._last_obs = first                 # load() drops it; learn() would reset again
-    model.stop_requested = model.save_requested = False   # saved with the model as it stopped
+    model.stop_requested = False            # saved with the model as it stopped
     # load() reseeded every generator from the seed; put each back where the run left it
     torch.set_rng_state(state['torch_rng'])
     np.random.set_state(state['numpy_rng'])

@@ -429,15 +429,94 @@ def goal_verdict(crash_rate: float, success_rate: float, most_crashes: float,
     return 'missed: ' + ', '.join(misses) if misses else 'met'
 
 
-def shield_row(scenario: str, agent: str, shield: str, found: list) -> str:
+def sign_test(avoided: int, added: int) -> float:
+    """Exact two-sided sign test: P(a split of the discordant episodes this uneven | p = 1/2)."""
+    n = avoided + added
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(avoided, added) + 1)) / 2 ** n
+    return min(1.0, 2 * tail)
+
+
+def crash_changes(before: list, after: list) -> tuple:
+    """(avoided, added): of the same seeded episodes, crashed before and not after, and back."""
+    avoided = sum(b['outcome'] == 'crashed' and a['outcome'] != 'crashed'
+                  for b, a in zip(before, after))
+    added = sum(b['outcome'] != 'crashed' and a['outcome'] == 'crashed'
+                for b, a in zip(before, after))
+    return avoided, added
+
+
+def changes_cell(avoided: int, added: int) -> str:
+    return f'{avoided} / {added} (p = {sign_test(avoided, added):.2g})'
+
+
+def decisions_shielded(episodes: list) -> float:
+    """Return the fraction of the episodes' decisions that the shield made."""
+    steps = sum(e['steps'] for e in episodes)
+    shielded = sum(e.get('shield_fraction', 0.0) * e['steps'] for e in episodes)
+    return shielded / steps if steps else 0.0
+
+
+def shield_pairs(runs: dict, prefix: str, scenario: str) -> list:
+    """
+    [(seed, off, on)]: a seed's episodes of `scenario` with the shield off and on.
+
+    Only where both evaluations flew every episode of the same evaluation seed: evaluate seeds
+    each episode on its own, so episode i off and episode i on start alike, and the shield's
+    effect is read episode by episode.
+    """
+    off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+    shielded = dict(evaluated(runs, prefix, 'evaluation_shield.json'))
+    pairs = []
+    for seed, off in evaluated(runs, prefix, off_file):
+        on = shielded.get(seed)
+        if on is None or off.get('evaluation_seeds', {}).get(scenario) is None or \
+                off['evaluation_seeds'][scenario] != on.get('evaluation_seeds', {}).get(scenario):
+            continue
+        off_episodes = off.get('episodes', {}).get(scenario) or []
+        on_episodes = on.get('episodes', {}).get(scenario) or []
+        if off_episodes and len(off_episodes) == len(on_episodes):
+            pairs.append((seed, off_episodes, on_episodes))
+    return pairs
+
+
+def shield_row(scenario: str, agent: str, shield: str, found: list, pairs: list) -> str:
     """One row of the shield's table: rates over the seeds found, and the goal met or missed."""
     s = summary(found, scenario)
-    fraction = np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
+    episodes = [e.get('episodes', {}).get(scenario) for _, e in found]
+    fraction = decisions_shielded([x for part in episodes for x in part]) if all(episodes) \
+        else np.mean([e[scenario].get('shield_fraction', 0.0) for _, e in found])
     goal = SHIELD_GOAL.get(scenario)
     met = '-' if goal is None else goal_verdict(s['crash_rate'], s['success_rate'], *goal)
+    changes = '-'
+    if shield == 'on' and pairs:
+        avoided, added = np.sum([crash_changes(off, on) for _, off, on in pairs], axis=0)
+        changes = f'{changes_cell(int(avoided), int(added))}, {len(pairs)} seeds'
     return (f'| {scenario} | {agent} | {shield} | {len(found)} | '
             f"{percent(s['crash_rate'], s['crash_interval'])} | "
-            f"{percent(s['success_rate'], s['success_interval'])} | {fraction:.1%} | {met} |")
+            f"{percent(s['success_rate'], s['success_interval'])} | {fraction:.1%} | "
+            f'{changes} | {met} |')
+
+
+def shield_per_seed(runs: dict) -> list:
+    """Per seed and scenario: crashes and successes with the shield off -> on, paired."""
+    lines = ['', 'Per seed, the same seeded episodes with the shield off and on (crashes '
+             'avoided / added: crashed off and not on, and the reverse, with an exact '
+             'two-sided sign test):', '',
+             '| agent | seed | scenario | crashes, off -> on | successes, off -> on | '
+             'decisions shielded | crashes avoided / added (sign test p) |',
+             '|---|---|---|---|---|---|---|']
+    for agent, prefix in UA2MDC_AGENTS:
+        for scenario in ('variable', 'extreme', 'heavy'):
+            for seed, off, on in shield_pairs(runs, prefix, scenario):
+                crashes = [sum(e['outcome'] == 'crashed' for e in eps) for eps in (off, on)]
+                successes = [sum(bool(e['success']) for e in eps) for eps in (off, on)]
+                lines.append(f'| {agent} | {seed} | {scenario} | {crashes[0]} -> {crashes[1]} '
+                             f'of {len(on)} | {successes[0]} -> {successes[1]} | '
+                             f'{decisions_shielded(on):.1%} | '
+                             f'{changes_cell(*crash_changes(off, on))} |')
+    return lines
 
 
 def safety_sections(runs: dict, path: Path) -> list:
@@ -465,7 +544,8 @@ def safety_sections(runs: dict, path: Path) -> list:
               'The fixed-alpha agent (0.25) re-ranks its candidates when shielded; the '
               "risk-conditioned agent's actor also proposes them at the shield's alpha.", '',
               '| scenario | agent | shield | seeds | crash rate | success rate | '
-              'decisions shielded | goal |', '|---|---|---|---|---|---|---|---|']
+              'decisions shielded | crashes avoided / added, paired (sign test p) | goal |',
+              '|---|---|---|---|---|---|---|---|---|']
     bars = []
     for scenario in ('variable', 'extreme', 'heavy'):
         off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
@@ -474,11 +554,13 @@ def safety_sections(runs: dict, path: Path) -> list:
                 found = [(seed, e) for seed, e in evaluated(runs, prefix, file)
                          if scenario in e and e[scenario]['episodes']]
                 if found:
-                    lines.append(shield_row(scenario, agent, shield, found))
+                    lines.append(shield_row(scenario, agent, shield, found,
+                                            shield_pairs(runs, prefix, scenario)))
                     s = summary(found, scenario)
                     short = '' if prefix == 'ua2mdc' else ' (rc)'
                     bars.append((f'{scenario}{short}\n{shield}', s['crash_rate'],
                                  *s['crash_interval']))
+    lines += shield_per_seed(runs)
     lines += spread_foresight(runs)
     fig, (dial, shield_axes) = plt.subplots(1, 2, figsize=(10, 3.6))
     for label, marker in (('risk-conditioned', 'o'), ('fixed alpha', 's')):

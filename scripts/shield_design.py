@@ -22,10 +22,13 @@ table, regenerated from those files.
 
 import argparse
 import json
-import math
 from pathlib import Path
 import subprocess
 import sys
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics and agents
+from make_results import (changes_cell, crash_changes, decisions_shielded,  # noqa: E402
+                          percent, UA2MDC_AGENTS, wilson_interval)
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / 'results' / 'shield_design'
@@ -91,15 +94,6 @@ def evaluate(run: str, rule: str, arguments: list) -> None:
         subprocess.run(command, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, check=True)
 
 
-def sign_test(avoided: int, added: int) -> float:
-    """Exact two-sided sign test: P(a split of the discordant episodes this uneven | p = 1/2)."""
-    n = avoided + added
-    if n == 0:
-        return 1.0
-    tail = sum(math.comb(n, k) for k in range(min(avoided, added) + 1)) / 2 ** n
-    return min(1.0, 2 * tail)
-
-
 def load(run: str, rule: str):
     path = OUTPUT / run / f'{rule}.json'
     return json.loads(path.read_text()) if path.exists() else None
@@ -112,8 +106,6 @@ TABLE_HEADER = ['| agents | rule | seeds | scenario | crash rate | success rate 
 
 def table(runs, per_seed: bool = False) -> list:
     """Markdown rows: each rule against the deployment rule, pooled over seeds or per seed."""
-    sys.path.insert(0, str(Path(__file__).resolve().parent))
-    from make_results import UA2MDC_AGENTS
     lines = list(TABLE_HEADER)
     for agents, prefix in UA2MDC_AGENTS:
         members = [run for run in runs if run.startswith(f'{prefix}_seed')]
@@ -127,7 +119,6 @@ def table(runs, per_seed: bool = False) -> list:
 
 def rule_rows(label: str, runs, rule: str) -> list:
     """Return a rule's row per scenario, pooled over the runs that have it and deployment's."""
-    from make_results import percent, wilson_interval
     pairs = [(load(run, 'deployment'), load(run, rule)) for run in runs]
     pairs = [(base, found) for base, found in pairs if base and found]
     if not pairs:
@@ -139,19 +130,12 @@ def rule_rows(label: str, runs, rule: str) -> list:
         n = len(this)
         crashes = sum(e['outcome'] == 'crashed' for e in this)
         successes = sum(bool(e['success']) for e in this)
-        shielded = sum(e['shield_fraction'] * e['steps'] for e in this) / \
-            sum(e['steps'] for e in this)
-        avoided = sum(b['outcome'] == 'crashed' and t['outcome'] != 'crashed'
-                      for b, t in zip(base, this))
-        added = sum(b['outcome'] != 'crashed' and t['outcome'] == 'crashed'
-                    for b, t in zip(base, this))
-        paired = '-' if rule == 'deployment' else \
-            f'{avoided} / {added} (p = {sign_test(avoided, added):.2g})'
+        paired = '-' if rule == 'deployment' else changes_cell(*crash_changes(base, this))
         lines.append(
             f'| {label} | {rule} | {len(pairs)} | {scenario} | '
             f'{percent(crashes / n, wilson_interval(crashes, n))} | '
             f'{percent(successes / n, wilson_interval(successes, n))} | '
-            f'{shielded:.1%} | {paired} |')
+            f'{decisions_shielded(this):.1%} | {paired} |')
     return lines
 
 

@@ -127,6 +127,47 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
     assert (tmp_path / 'safety.png').exists()
 
 
+@pytest.mark.parametrize('avoided, added, p', [
+    # exact binomial, two-sided, p = 1/2 (by hand: 2 x sum_{k <= min} C(n, k) / 2^n)
+    (0, 6, 2 / 64), (6, 0, 2 / 64), (1, 5, 14 / 64), (3, 3, 1.0), (0, 0, 1.0),
+    (2, 10, 2 * (1 + 12 + 66) / 4096)])
+def test_the_sign_test_is_the_exact_binomial_one(avoided, added, p):
+    assert make_results.sign_test(avoided, added) == pytest.approx(p)
+
+
+def flown(outcomes, evaluation_seed, shield_fraction=0.0):
+    """Return an evaluation of extreme wind only, with one 10-step episode per outcome."""
+    episodes = [{'outcome': o, 'success': o == 'landed', 'steps': 10,
+                 'shield_fraction': shield_fraction} for o in outcomes]
+    return {'evaluation_seeds': {'extreme': evaluation_seed}, 'episodes': {'extreme': episodes},
+            'extreme': {'episodes': len(outcomes), 'rewards': 0.0, 'steps': 10.0,
+                        'crashes': outcomes.count('crashed'),
+                        'successes': outcomes.count('landed'),
+                        'shield_fraction': shield_fraction}}
+
+
+def test_the_shield_is_read_episode_by_episode_against_the_same_episodes_unshielded():
+    off = ['crashed', 'crashed', 'crashed', 'landed', 'landed', 'timed_out']
+    on = ['landed', 'crashed', 'timed_out', 'crashed', 'landed', 'timed_out']
+
+    def run(off_seed, on_seed):
+        return {'finished': True, 'evaluations': {
+            'evaluation.json': flown(off, off_seed),
+            'evaluation_shield.json': flown(on, on_seed, shield_fraction=0.5)}}
+    # seed 2 flew its shielded episodes on another evaluation seed: nothing to pair
+    runs = {'ua2mdc_seed0': run(5001, 5001), 'ua2mdc_seed1': run(5001, 5001),
+            'ua2mdc_seed2': run(5001, 9999)}
+    assert [seed for seed, _, _ in make_results.shield_pairs(runs, 'ua2mdc', 'extreme')] == [0, 1]
+    # episodes 1 and 3 avoid a crash, episode 4 adds one
+    rows = [r for r in make_results.shield_per_seed(runs) if r.startswith('| alpha 0.25 |')]
+    assert rows == [f'| alpha 0.25 | {seed} | extreme | 3 -> 2 of 6 | 2 -> 2 | 50.0% | '
+                    '2 / 1 (p = 1) |' for seed in (0, 1)]
+    found = make_results.evaluated(runs, 'ua2mdc', 'evaluation_shield.json')
+    pooled = make_results.shield_row('extreme', 'alpha 0.25', 'on', found,
+                                     make_results.shield_pairs(runs, 'ua2mdc', 'extreme'))
+    assert '| 4 / 2 (p = 0.69), 2 seeds |' in pooled
+
+
 @pytest.mark.parametrize('crash_rate, success_rate, verdict', [
     (0.005, 0.95, 'met'), (0.0, 1.0, 'met'),
     (0.076, 0.79, 'missed: crashes 7.1 points above 0.5%, successes 16.0 points below 95%'),

@@ -5,17 +5,8 @@
 import json
 
 from conftest import load_script
-import pytest
 
 shield_design = load_script('shield_design')
-
-
-@pytest.mark.parametrize('avoided, added, p', [
-    # exact binomial, two-sided, p = 1/2 (by hand: 2 x sum_{k <= min} C(n, k) / 2^n)
-    (0, 6, 2 / 64), (6, 0, 2 / 64), (1, 5, 14 / 64), (3, 3, 1.0), (0, 0, 1.0),
-    (2, 10, 2 * (1 + 12 + 66) / 4096)])
-def test_the_sign_test_is_the_exact_binomial_one(avoided, added, p):
-    assert shield_design.sign_test(avoided, added) == pytest.approx(p)
 
 
 def write(folder, rule, outcomes, shielded=0.0):

@@ -458,6 +458,14 @@ def decisions_shielded(episodes: list) -> float:
     return shielded / steps if steps else 0.0
 
 
+SHIELD_SCENARIOS = ('variable', 'extreme', 'heavy')
+
+
+def unshielded_file(scenario: str) -> str:
+    """Return the evaluation file with the shield off that holds `scenario`'s episodes."""
+    return 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+
+
 def shield_pairs(runs: dict, prefix: str, scenario: str) -> list:
     """
     [(seed, off, on)]: a seed's episodes of `scenario` with the shield off and on.
@@ -466,13 +474,13 @@ def shield_pairs(runs: dict, prefix: str, scenario: str) -> list:
     each episode on its own, so episode i off and episode i on start alike, and the shield's
     effect is read episode by episode.
     """
-    off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
     shielded = dict(evaluated(runs, prefix, 'evaluation_shield.json'))
     pairs = []
-    for seed, off in evaluated(runs, prefix, off_file):
+    for seed, off in evaluated(runs, prefix, unshielded_file(scenario)):
         on = shielded.get(seed)
-        if on is None or off.get('evaluation_seeds', {}).get(scenario) is None or \
-                off['evaluation_seeds'][scenario] != on.get('evaluation_seeds', {}).get(scenario):
+        evaluation_seed = off.get('evaluation_seeds', {}).get(scenario)
+        if on is None or evaluation_seed is None or \
+                evaluation_seed != on.get('evaluation_seeds', {}).get(scenario):
             continue
         off_episodes = off.get('episodes', {}).get(scenario) or []
         on_episodes = on.get('episodes', {}).get(scenario) or []
@@ -508,7 +516,7 @@ def shield_per_seed(runs: dict) -> list:
              'decisions shielded | crashes avoided / added (sign test p) |',
              '|---|---|---|---|---|---|---|']
     for agent, prefix in UA2MDC_AGENTS:
-        for scenario in ('variable', 'extreme', 'heavy'):
+        for scenario in SHIELD_SCENARIOS:
             for seed, off, on in shield_pairs(runs, prefix, scenario):
                 crashes = [sum(e['outcome'] == 'crashed' for e in eps) for eps in (off, on)]
                 successes = [sum(bool(e['success']) for e in eps) for eps in (off, on)]
@@ -547,15 +555,15 @@ def safety_sections(runs: dict, path: Path) -> list:
               'decisions shielded | crashes avoided / added, paired (sign test p) | goal |',
               '|---|---|---|---|---|---|---|---|---|']
     bars = []
-    for scenario in ('variable', 'extreme', 'heavy'):
-        off_file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+    for scenario in SHIELD_SCENARIOS:
         for agent, prefix in UA2MDC_AGENTS:
-            for shield, file in (('off', off_file), ('on', 'evaluation_shield.json')):
+            pairs = shield_pairs(runs, prefix, scenario)
+            for shield, file in (('off', unshielded_file(scenario)),
+                                 ('on', 'evaluation_shield.json')):
                 found = [(seed, e) for seed, e in evaluated(runs, prefix, file)
                          if scenario in e and e[scenario]['episodes']]
                 if found:
-                    lines.append(shield_row(scenario, agent, shield, found,
-                                            shield_pairs(runs, prefix, scenario)))
+                    lines.append(shield_row(scenario, agent, shield, found, pairs))
                     s = summary(found, scenario)
                     short = '' if prefix == 'ua2mdc' else ' (rc)'
                     bars.append((f'{scenario}{short}\n{shield}', s['crash_rate'],
@@ -603,10 +611,9 @@ def spread_foresight(runs: dict) -> list:
              'is chance, 1 a perfect separation; mean over seeds, with the range):', '',
              '| scenario | seeds | AUROC | mean spread, crashed / other episodes |',
              '|---|---|---|---|']
-    for scenario in ('variable', 'extreme', 'heavy'):
-        file = 'evaluation_heavy.json' if scenario == 'heavy' else 'evaluation.json'
+    for scenario in SHIELD_SCENARIOS:
         aurocs, crashed_spread, other_spread = [], [], []
-        for _, evaluation in evaluated(runs, 'ua2mdc', file):
+        for _, evaluation in evaluated(runs, 'ua2mdc', unshielded_file(scenario)):
             episodes = evaluation.get('episodes', {}).get(scenario) or []
             spread = np.array([e['mean_epistemic_std'] for e in episodes])
             crashed = np.array([e['outcome'] == 'crashed' for e in episodes], dtype=bool)

@@ -16,10 +16,18 @@ in one go, and resumes as the others do.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
 Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
 
+resume.pt is not committed (tens of MB). To carry unfinished runs to another machine (a fresh
+clone), stop the runner, then `--park`: each unfinished run's resume.pt is split into pieces
+under the repository's 20 MB file limit (resume.pt.000, ...) with their digest
+(resume.pt.parked); commit those with the run's episodes.csv and train.log. The runner joins
+them back into resume.pt before it resumes the run, and removes them once the run is trained.
+
 Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
 """
 
 import argparse
+import hashlib
+import json
 import os
 from pathlib import Path
 import signal
@@ -39,6 +47,8 @@ ALPHA_SEEDS = (0, 1)
 # a risk-conditioned agent is evaluated at each of these (evaluation.json: the trained 0.25)
 RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
 HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_lander 'heavy')
+PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
+PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
 
 
 def plan():
@@ -102,9 +112,52 @@ def state(name: str, train_args=None) -> str:
         return 'done'
     if (folder / 'final.pt').exists():
         return 'trained'
-    if (folder / 'resume.pt').exists():
+    if (folder / 'resume.pt').exists() or (folder / PARKED).exists():
         return 'in progress'
     return 'to do'
+
+
+def park(folder: Path, piece_bytes: int = PIECE_BYTES) -> list:
+    """Split folder/resume.pt into pieces that can be committed; return the files written."""
+    data = (folder / 'resume.pt').read_bytes()
+    remove_parked(folder)
+    pieces = []
+    for index, start in enumerate(range(0, len(data), piece_bytes)):
+        pieces.append(folder / f'resume.pt.{index:03d}')
+        pieces[-1].write_bytes(data[start:start + piece_bytes])
+    manifest = {'sha256': hashlib.sha256(data).hexdigest(), 'pieces': [p.name for p in pieces]}
+    (folder / PARKED).write_text(json.dumps(manifest, indent=1) + '\n')
+    return [folder / PARKED, *pieces]
+
+
+def unpark(folder: Path) -> bool:
+    """
+    Join a parked resume.pt back together, unless the folder has its own; True if it did.
+
+    The joined bytes must match the digest taken when they were parked (SystemExit otherwise,
+    the pieces left as they are).
+    """
+    if not (folder / PARKED).exists() or (folder / 'resume.pt').exists():
+        return False
+    manifest = json.loads((folder / PARKED).read_text())
+    try:
+        data = b''.join((folder / name).read_bytes() for name in manifest['pieces'])
+    except FileNotFoundError as error:
+        raise SystemExit(f'run_experiments: {folder.name}: a parked piece is missing: {error}')
+    if hashlib.sha256(data).hexdigest() != manifest['sha256']:
+        raise SystemExit(f'run_experiments: {folder.name}: the parked pieces do not match '
+                         f'their digest in {PARKED}; not resuming from them')
+    partial = folder / 'resume.pt.joining'
+    partial.write_bytes(data)
+    os.replace(partial, folder / 'resume.pt')   # a half-joined file is never taken for one
+    return True
+
+
+def remove_parked(folder: Path) -> None:
+    """Remove a parked resume.pt's pieces and digest."""
+    for piece in folder.glob('resume.pt.[0-9][0-9][0-9]'):
+        piece.unlink()
+    (folder / PARKED).unlink(missing_ok=True)
 
 
 def python_module(module: str, args, log: Path) -> subprocess.Popen:
@@ -150,12 +203,28 @@ def main(argv=None) -> int:
     parser.add_argument('--jobs', type=int, default=2, help='runs at once')
     parser.add_argument('--only', nargs='+', default=None, help='run names')
     parser.add_argument('--list', action='store_true')
+    parser.add_argument('--park', action='store_true',
+                        help="split each unfinished run's resume.pt into pieces to commit "
+                             '(stop the runner first)')
     args = parser.parse_args(argv)
     runs = [(n, a) for n, a in plan() if args.only is None or n in args.only]
     if args.list:
         for name, train_args in runs:
             print(f'{state(name, train_args):<12} {name}')
         return 0
+    if args.park:
+        for name, train_args in runs:
+            if (RUNS / name / 'resume.pt').exists() and state(name, train_args) == 'in progress':
+                written = park(RUNS / name)
+                print(f'run_experiments: parked {name} in {len(written) - 1} pieces: commit '
+                      f'{", ".join(p.name for p in written)}, episodes.csv and train.log')
+        return 0
+    for name, train_args in runs:
+        if state(name, train_args) == 'in progress':
+            if unpark(RUNS / name):
+                print(f'run_experiments: {name}: joined its parked resume.pt', flush=True)
+        else:
+            remove_parked(RUNS / name)   # trained: the pieces are of no more use
     queue = [(name, list(steps(name, train_args))) for name, train_args in runs
              if state(name, train_args) != 'done']
     running = {}  # name -> (process, remaining steps)

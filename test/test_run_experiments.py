@@ -3,6 +3,7 @@
 """scripts/run_experiments.py: the plan the results issue asks for, and what each run owes."""
 
 from conftest import load_script
+import pytest
 
 
 def test_the_plan_holds_every_run_of_the_results():
@@ -58,3 +59,32 @@ def test_the_risk_conditioned_agents_of_the_alpha_seeds_run_before_the_later_see
     names = [name for name, _ in load_script('run_experiments').plan()]
     assert names.index('ua2mdc_risk_seed1') < names.index('ua2mdc_seed2')
     assert names.index('ua2mdc_seed4') < names.index('ua2mdc_risk_seed2')
+
+
+def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(tmp_path, monkeypatch):
+    runner = load_script('run_experiments')
+    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+    args = ['--algorithm', 'td3', '--seed', '0']
+    folder = tmp_path / 'td3_seed0'
+    folder.mkdir()
+    state = bytes(range(256)) * 10   # 2560 bytes: pieces of 1000, 1000 and 560
+    (folder / 'resume.pt').write_bytes(state)
+    written = runner.park(folder, piece_bytes=1000)
+    assert [p.name for p in written] == ['resume.pt.parked', 'resume.pt.000', 'resume.pt.001',
+                                         'resume.pt.002']
+    assert [p.stat().st_size for p in written[1:]] == [1000, 1000, 560]
+    (folder / 'resume.pt').unlink()   # what a fresh clone has: the pieces, no resume.pt
+    assert runner.state('td3_seed0', args) == 'in progress'
+    assert '--resume' in next(runner.steps('td3_seed0', args))[1]
+    assert runner.unpark(folder) and (folder / 'resume.pt').read_bytes() == state
+    assert not runner.unpark(folder)   # the folder's own resume.pt is never overwritten
+    (folder / 'resume.pt').unlink()
+    (folder / 'resume.pt.001').write_bytes(b'x' * 1000)   # a piece of another park
+    with pytest.raises(SystemExit, match='do not match their digest'):
+        runner.unpark(folder)
+    assert not (folder / 'resume.pt').exists()
+    (folder / 'resume.pt.002').unlink()
+    with pytest.raises(SystemExit, match='a parked piece is missing'):
+        runner.unpark(folder)
+    runner.remove_parked(folder)
+    assert list(folder.iterdir()) == [] and runner.state('td3_seed0', args) == 'to do'

@@ -19,8 +19,9 @@ Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CO
 resume.pt is not committed (tens of MB). To carry unfinished runs to another machine (a fresh
 clone), stop the runner, then `--park`: each unfinished run's resume.pt is split into pieces
 under the repository's 20 MB file limit (resume.pt.000, ...) with their digest
-(resume.pt.parked); commit those with the run's episodes.csv and train.log. The runner joins
-them back into resume.pt before it resumes the run, and removes them once the run is trained.
+(resume.pt.parked); commit those with the run's config.json, episodes.csv and train.log.
+The runner joins them back into resume.pt before it resumes the run, and removes them once the
+run is trained.
 
 Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
 """
@@ -216,8 +217,9 @@ def main(argv=None) -> int:
         for name, train_args in runs:
             if (RUNS / name / 'resume.pt').exists() and state(name, train_args) == 'in progress':
                 written = park(RUNS / name)
-                print(f'run_experiments: parked {name} in {len(written) - 1} pieces: commit '
-                      f'{", ".join(p.name for p in written)}, episodes.csv and train.log')
+                print(f'run_experiments: parked {name}: commit '
+                      f'{", ".join(p.name for p in written)}, config.json, episodes.csv and '
+                      'train.log')
         return 0
     for name, train_args in runs:
         if state(name, train_args) == 'in progress':

@@ -265,7 +265,10 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
                              'command_timeout_s:=5.0')
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     recorder = processes.procs[0][0]
-    assert recorder.wait(30) == 0, processes.log('recorder')
+    # it stops once it has both episodes' ends and has written the file; on a busy machine that
+    # can take a while, and a recorder still running is shown with its log, not a traceback
+    assert spin_until(node, lambda: recorder.poll() is not None, 60), processes.log('recorder')
+    assert recorder.returncode == 0, processes.log('recorder')
     node.destroy_subscription(s1)
 
     records = list(read_flight(processes.tmp_path / 'flight.mcap'))

@@ -6,6 +6,14 @@ from conftest import load_script
 import pytest
 
 
+@pytest.fixture
+def runner(tmp_path, monkeypatch):
+    """Load the runner script with its runs folder in tmp_path."""
+    script = load_script('run_experiments')
+    monkeypatch.setattr(script, 'RUNS', tmp_path)
+    return script
+
+
 def test_the_plan_holds_every_run_of_the_results():
     names = [name for name, _ in load_script('run_experiments').plan()]
     expected = ([f'{a}_seed{s}' for s in range(5) for a in ('ua2mdc', 'td3', 'ddpg')]
@@ -15,9 +23,7 @@ def test_the_plan_holds_every_run_of_the_results():
     assert sorted(names) == sorted(expected) and len(names) == len(set(names))
 
 
-def test_a_run_owes_only_what_is_missing(tmp_path, monkeypatch):
-    runner = load_script('run_experiments')
-    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+def test_a_run_owes_only_what_is_missing(runner, tmp_path):
     args = ['--algorithm', 'ua2mdc', '--seed', '0']
     folder = tmp_path / 'ua2mdc_seed0'
     folder.mkdir()
@@ -40,9 +46,7 @@ def test_a_run_owes_only_what_is_missing(tmp_path, monkeypatch):
     assert list(runner.steps('ua2mdc_seed0', args)) == []
 
 
-def test_a_risk_conditioned_run_owes_each_risk_level_and_the_shield(tmp_path, monkeypatch):
-    runner = load_script('run_experiments')
-    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+def test_a_risk_conditioned_run_owes_each_risk_level_and_the_shield(runner, tmp_path):
     args = dict(runner.plan())['ua2mdc_risk_seed0']
     assert '--risk-conditioned' in args
     (tmp_path / 'ua2mdc_risk_seed0').mkdir()
@@ -61,9 +65,7 @@ def test_the_risk_conditioned_agents_of_the_alpha_seeds_run_before_the_later_see
     assert names.index('ua2mdc_seed4') < names.index('ua2mdc_risk_seed2')
 
 
-def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(tmp_path, monkeypatch):
-    runner = load_script('run_experiments')
-    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(runner, tmp_path):
     args = ['--algorithm', 'td3', '--seed', '0']
     folder = tmp_path / 'td3_seed0'
     folder.mkdir()

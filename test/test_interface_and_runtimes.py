@@ -261,12 +261,21 @@ def test_trainer_counts_lost_transitions_by_seq_and_vehicle_restarts():
         send(runtime, np.zeros(8), [0, 0], seq=seq)
     for seq in (SEQUENCE_MODULUS - 1, 0):    # a wrap of the modulus is not a loss either
         send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/other')
+    for seq in (3, 4):                       # heard from seq 3: 0-2 went out before we listened
+        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
+    for seq in (2, 3):                       # it restarted, and we missed its first two again
+        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
     lander, other = runtime.vehicles['/lander'], runtime.vehicles['/other']
     assert (lander.lost, lander.restarts, other.lost, other.restarts) == (5, 1, 0, 0)
+    late = runtime.vehicles['/late']
+    assert (lander.unheard, late.unheard, late.lost, late.restarts) == (0, 5, 0, 1)
     assert runtime.stats()['lost_transitions'] == 5
+    assert runtime.stats()['/late/unheard'] == 5
     assert lander.health() == ('WARN', '5 transitions lost (gaps in seq) so far')
     learn_all(runtime)
     assert lander.stored == 8 and other.stored == 2
+    assert late.health() == ('OK', '4 transitions stored, none lost, 5 sent before it heard '
+                             'the vehicle')
 
 
 def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():

@@ -671,6 +671,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
         # its own
         assert stats[f'{vehicle}/received'] == steps[vehicle]
         assert stats[f'{vehicle}/lost'] == 0 and stats[f'{vehicle}/refused'] == 0
+        assert stats[f'{vehicle}/unheard'] == 0   # nothing sent before the two had matched
         assert stats[f'{vehicle}/episodes_recent'] == 4
         assert 'trainer silent' not in processes.log(f'bridge_{vehicle.strip("/")}')
     assert stats['updates_forgone'] == 0

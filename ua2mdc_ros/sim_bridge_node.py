@@ -127,7 +127,8 @@ class SimBridgeNode(Node):
         Begin once a policy listens and speaks, so the first observation is not lost.
 
         Paced, also once a trainer on the graph (a node publishing `learned`) listens to
-        `transition`: what is sent before discovery matches the two never reaches it. Discovery
+        `transition` and our writer has matched its reader: what is sent before discovery
+        matches the two never reaches it (the trainer counts it as `unheard`). Discovery
         announces a node's publishers and subscriptions separately, so a trainer can appear a
         moment after the policy: paced, the bridge begins only once all this has held for
         DISCOVERY_SETTLE_S.
@@ -149,14 +150,18 @@ class SimBridgeNode(Node):
     def trainer_not_listening(self) -> bool:
         def nodes(infos):
             return {(info.node_namespace, info.node_name) for info in infos}
+        topic = self.resolve_topic_name('transition')
         trainers = nodes(self.get_publishers_info_by_topic(self.resolve_topic_name('learned')))
-        listeners = nodes(self.get_subscriptions_info_by_topic(
-            self.resolve_topic_name('transition')))
-        waiting = bool(trainers) and not trainers & listeners
+        readers = self.get_subscriptions_info_by_topic(topic)
+        trainer_readers = sum((r.node_namespace, r.node_name) in trainers for r in readers)
+        # the graph lists a reader before our writer has matched it (DDS discovers endpoints on
+        # its own): what is published in between never reaches that reader
+        waiting = bool(trainers) and (
+            trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers)
         if waiting:   # said once, so a trainer that never listens is not a silent stall
             self.get_logger().info(
                 f'waiting for the trainer ({", ".join(name for _, name in sorted(trainers))}) '
-                f'to listen on {self.resolve_topic_name("transition")}', once=True)
+                f'to listen on {topic}', once=True)
         return waiting
 
     def publish_step(self, output) -> None:

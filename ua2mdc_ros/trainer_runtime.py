@@ -51,7 +51,9 @@ class VehicleStats:
     What the trainer knows of one vehicle (one namespace), counted from this process's start.
 
     Every transition that arrived is received, then either refused or stored; gaps in its seq are
-    lost; stored ones become learned once their owed updates are paid.
+    lost; stored ones become learned once their owed updates are paid. The first seq heard from a
+    run of the vehicle counts what it sent before this trainer heard it (`unheard`): sent before
+    the trainer started, or before the two had discovered each other.
     """
 
     def __init__(self, name: str, window: int = 100):
@@ -61,6 +63,7 @@ class VehicleStats:
         self.stored = 0
         self.learned = 0
         self.lost = 0
+        self.unheard = 0
         self.restarts = 0           # its seq started again: the vehicle restarted
         self.unsequenced = 0        # transitions without seq: losses not countable
         self.events_refused = 0     # episode events that were malformed or declared other sizes
@@ -74,10 +77,13 @@ class VehicleStats:
         if seq is None:
             self.unsequenced += 1
             return
-        if self.next_seq is not None:
+        if self.next_seq is None:
+            self.unheard += seq     # the first we hear of the vehicle
+        else:
             gap = (seq - self.next_seq) % SEQUENCE_MODULUS
             if gap >= SEQUENCE_MODULUS // 2:
                 self.restarts += 1  # seq went back: a new run of the vehicle, nothing lost
+                self.unheard += seq     # ... but what it sent before we heard it
             else:
                 self.lost += gap
         self.next_seq = (seq + 1) % SEQUENCE_MODULUS
@@ -94,7 +100,8 @@ class VehicleStats:
 
     def stats(self) -> Dict[str, float]:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
-                'lost': self.lost, 'learned': self.learned, 'restarts': self.restarts,
+                'lost': self.lost, 'unheard': self.unheard, 'learned': self.learned,
+                'restarts': self.restarts,
                 'events_refused': self.events_refused,
                 **outcome_rates(self.recent_episodes)}
 
@@ -112,7 +119,8 @@ class VehicleStats:
             return 'WARN', f'{self.lost} transitions lost (gaps in seq) so far'
         if self.refused > alarms[1]:
             return 'WARN', f'{self.refused} transitions refused so far'
-        return 'OK', f'{self.stored} transitions stored, none lost'
+        unheard = f', {self.unheard} sent before it heard the vehicle' if self.unheard else ''
+        return 'OK', f'{self.stored} transitions stored, none lost{unheard}'
 
 
 class TrainerRuntime:

@@ -20,8 +20,8 @@ resume.pt is not committed (tens of MB). To carry unfinished runs to another mac
 clone), stop the runner, then `--park`: each unfinished run's resume.pt is split into pieces
 under the repository's 20 MB file limit (resume.pt.000, ...) with their digest
 (resume.pt.parked); commit those with the run's config.json, episodes.csv and train.log.
-The runner joins them back into resume.pt before it resumes the run, and removes them once the
-run is trained.
+The runner joins them back into resume.pt before it resumes the run (unfinished runs go
+before new ones), and removes them once the run is trained.
 
 Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
 """
@@ -59,9 +59,9 @@ def plan():
     Our three algorithms of a seed together, so a partial set is still a like-for-like
     comparison, with the Stable-Baselines3 peer for seeds 0-2. The risk-conditioned agents (the
     run-time risk dial) of ALPHA_SEEDS come right after those seeds' own runs, so the safety
-    features are measured while the other seeds train; the alpha sweep and the remaining
-    risk-conditioned agents come last. A risk-conditioned agent is evaluated at each of
-    RISK_LEVELS too.
+    features are measured while the other seeds train; the remaining risk-conditioned agents
+    come next (the safety features are judged on all five seeds), the alpha sweep last. A
+    risk-conditioned agent is evaluated at each of RISK_LEVELS too.
     """
     def ours(seed):
         return [(f'{algorithm}_seed{seed}', ['--algorithm', algorithm, '--seed', str(seed)])
@@ -78,11 +78,11 @@ def plan():
     runs = [run for seed in ALPHA_SEEDS for run in ours(seed)]
     runs += [run for seed in ALPHA_SEEDS for run in risk_conditioned(seed) + peer(seed)]
     runs += [run for seed in later_seeds for run in ours(seed) + peer(seed)]
+    runs += [run for seed in later_seeds for run in risk_conditioned(seed)]
     for alpha in ALPHA_SWEEP:
         for seed in ALPHA_SEEDS:
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
-    runs += [run for seed in later_seeds for run in risk_conditioned(seed)]
     return runs
 
 
@@ -227,8 +227,10 @@ def main(argv=None) -> int:
                 print(f'run_experiments: {name}: joined its parked resume.pt', flush=True)
         else:
             remove_parked(RUNS / name)   # trained: the pieces are of no more use
-    queue = [(name, list(steps(name, train_args))) for name, train_args in runs
-             if state(name, train_args) != 'done']
+    # unfinished runs first, in plan order: fewer runs are left to park at the end of a session
+    owing = [(name, train_args) for name, train_args in runs if state(name, train_args) != 'done']
+    owing.sort(key=lambda run: state(*run) != 'in progress')
+    queue = [(name, list(steps(name, train_args))) for name, train_args in owing]
     running = {}  # name -> (process, remaining steps)
     stopping = False
 

@@ -59,10 +59,11 @@ def test_a_risk_conditioned_run_owes_each_risk_level_and_the_shield(runner, tmp_
     assert any('--shield' in a for _, a in owed) and any('--heavy-episodes' in a for _, a in owed)
 
 
-def test_the_risk_conditioned_agents_of_the_alpha_seeds_run_before_the_later_seeds():
+def test_the_risk_conditioned_agents_run_after_their_seeds_and_before_the_alpha_sweep():
     names = [name for name, _ in load_script('run_experiments').plan()]
     assert names.index('ua2mdc_risk_seed1') < names.index('ua2mdc_seed2')
     assert names.index('ua2mdc_seed4') < names.index('ua2mdc_risk_seed2')
+    assert names.index('ua2mdc_risk_seed4') < names.index('ua2mdc_alpha0.1_seed0')
 
 
 def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(runner, tmp_path):
@@ -90,3 +91,27 @@ def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(runner, tm
         runner.unpark(folder)
     runner.remove_parked(folder)
     assert list(folder.iterdir()) == [] and runner.state('td3_seed0', args) == 'to do'
+
+
+def test_an_unfinished_run_resumes_before_a_new_one_starts(runner, tmp_path, monkeypatch):
+    unfinished = tmp_path / 'ua2mdc_alpha0.1_seed0'
+    unfinished.mkdir()
+    (unfinished / 'resume.pt').write_bytes(b'')
+    started = []
+
+    class Finished:
+        def poll(self):
+            return 0
+
+    def start(module, args, log):
+        started.append((log.parent.name, module, '--resume' in args))
+        return Finished()
+    monkeypatch.setattr(runner, 'python_module', start)
+    monkeypatch.setattr(runner.time, 'sleep', lambda seconds: None)
+    monkeypatch.setattr(runner.signal, 'signal', lambda *args: None)
+    # the new run comes first in the plan, the unfinished one goes first all the same
+    assert runner.main(['--jobs', '1', '--only', 'ua2mdc_risk_seed2',
+                        'ua2mdc_alpha0.1_seed0']) == 0
+    firsts = [(name, resumed) for name, module, resumed in started
+              if module == 'ua2mdc_ros.train']
+    assert firsts == [('ua2mdc_alpha0.1_seed0', True), ('ua2mdc_risk_seed2', False)]

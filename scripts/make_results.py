@@ -708,7 +708,7 @@ def shipped_line(results: Path) -> str:
 
 
 def seeds_line(runs: dict) -> str:
-    """Return what the finished seeds say so far, for the README's results paragraph."""
+    """Return what the finished seeds say, for the README's results paragraph."""
     parts = []
     for key, label, prefix, file in ROWS:
         found = evaluated(runs, prefix, file)
@@ -722,7 +722,8 @@ def seeds_line(runs: dict) -> str:
                      f"{percent(e['success_rate'], e['success_interval'])}")
     if not parts:
         return 'No run is evaluated yet.'
-    return 'So far: ' + '; '.join(parts) + '. The paper: 0 crashes for UA2-MDC in both.'
+    return ('Pooled over the finished seeds (95 % Wilson intervals): ' + '; '.join(parts)
+            + '. The paper: 0 crashes for UA2-MDC in both.')
 
 
 def replace_between_markers(path: Path, name: str, text: str) -> None:

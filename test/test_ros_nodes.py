@@ -599,8 +599,9 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     """
     A node that publishes <vehicle>/learned is a trainer.
 
-    The bridge sends nothing until that node also subscribes to <vehicle>/transition (what it
-    sent before would be lost to discovery), so the first transition it hears is seq 0.
+    The bridge sends nothing until that node also subscribes to <vehicle>/transition and
+    reports on learned, as a trainer does once its reader has matched the bridge's writer (what
+    it sent before would be lost to discovery), so the first transition it hears is seq 0.
     """
     from std_msgs.msg import UInt64
     from ua2mdc_ros.interface import decode_transition
@@ -620,7 +621,15 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     spin_until(node, lambda: False, 3.0)
     assert observations == [], processes.log('sim_bridge')
     transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
-    assert spin_until(node, lambda: len(transitions) >= 5, 60), processes.log('sim_bridge')
+    assert spin_until(node, lambda: s2.get_publisher_count() > 0, 60)
+    # listening, matched, not yet reporting: still nothing
+    spin_until(node, lambda: False, 2.0)
+    assert transitions == [], processes.log('sim_bridge')
+
+    def learned_so_far():   # this node learns from nothing: it only reports
+        learned.publish(UInt64(data=0))
+        return len(transitions) >= 5
+    assert spin_until(node, learned_so_far, 60), processes.log('sim_bridge')
     assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
         [0, 1, 2, 3, 4]
     for entity in (s1, s2):

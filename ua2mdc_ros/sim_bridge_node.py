@@ -127,8 +127,9 @@ class SimBridgeNode(Node):
         Begin once a policy listens and speaks, so the first observation is not lost.
 
         Paced, also once a trainer on the graph (a node publishing `learned`) listens to
-        `transition` and our writer has matched its reader: what is sent before discovery
-        matches the two never reaches it (the trainer counts it as `unheard`). Discovery
+        `transition`, our writer has matched its reader and the trainer has reported on
+        `learned` (which it does once its reader has matched our writer): what is sent before
+        discovery matches the two never reaches it (the trainer counts it as `unheard`). Discovery
         announces a node's publishers and subscriptions separately, so a trainer can appear a
         moment after the policy: paced, the bridge begins only once all this has held for
         DISCOVERY_SETTLE_S.
@@ -156,8 +157,11 @@ class SimBridgeNode(Node):
         trainer_readers = sum((r.node_namespace, r.node_name) in trainers for r in readers)
         # the graph lists a reader before our writer has matched it (DDS discovers endpoints on
         # its own): what is published in between never reaches that reader
+        # ... and the other way round: the trainer reports on `learned` only once its reader
+        # has matched our writer, so a paced bridge starts on its first report
         waiting = bool(trainers) and (
-            trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers)
+            trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers
+            or self.stepper.pacing.reported is None)
         if waiting:   # said once, so a trainer that never listens is not a silent stall
             self.get_logger().info(
                 f'waiting for the trainer ({", ".join(name for _, name in sorted(trainers))}) '

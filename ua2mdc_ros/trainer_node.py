@@ -137,13 +137,13 @@ class TrainerNode(Node):
                                                   TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
-        self.learned_pubs = {}
+        self.learned_pubs, self.transition_subs = {}, {}
         for base in self.vehicles:
             self.learned_pubs[base] = self.create_publisher(UInt64, f'{base}/learned',
                                                             CONTROL_QOS)
             # raw: a message's size is checked before it is turned into Python objects, so a
             # flood of huge messages is refused cheaply and never held in memory
-            self.create_subscription(
+            self.transition_subs[base] = self.create_subscription(
                 Float32MultiArray, f'{base}/transition',
                 guard('transition', lambda data, v=base: self.on_transition(v, data)),
                 TRANSITION_QOS, raw=True)
@@ -256,10 +256,13 @@ class TrainerNode(Node):
         Publish each paced vehicle's learned count.
 
         Tell each paced vehicle how far learning has come (on change, and every second so
-        that a vehicle knows the trainer is there).
+        that a vehicle knows the trainer is there), once our reader has matched its writer:
+        a paced vehicle starts only on a report, so nothing it sends goes unheard.
         """
         now = time.monotonic()
         for vehicle, publisher in self.learned_pubs.items():
+            if self.transition_subs[vehicle].get_publisher_count() == 0:
+                continue
             handled = self.runtime.vehicles[vehicle].handled
             last = self.reported.get(vehicle)
             if last is None or last[0] != handled or now - last[1] >= 1.0:

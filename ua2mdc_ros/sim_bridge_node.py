@@ -126,18 +126,16 @@ class SimBridgeNode(Node):
         """
         Begin once a policy listens and speaks, so the first observation is not lost.
 
-        Paced, also once a trainer on the graph (a node publishing `learned`) listens to
-        `transition`, our writer has matched its reader and the trainer has reported on
-        `learned` (which it does once its reader has matched our writer): what is sent before
-        discovery matches the two never reaches it (the trainer counts it as `unheard`). Discovery
-        announces a node's publishers and subscriptions separately, so a trainer can appear a
-        moment after the policy: paced, the bridge begins only once all this has held for
-        DISCOVERY_SETTLE_S.
+        Paced, also once a trainer on the graph (a node publishing `learned`) can hear
+        `transition` (`trainer_not_ready`): what is sent before discovery matches the two never
+        reaches it (the trainer counts it as `unheard`). Discovery announces a node's
+        publishers and subscriptions separately, so a trainer can appear a moment after the
+        policy: paced, the bridge begins only once all this has held for DISCOVERY_SETTLE_S.
         """
         now = time.monotonic()
         if (self.observation_pub.get_subscription_count() == 0
                 or self.count_publishers(self.resolve_topic_name('command')) == 0
-                or self.stepper.paced and self.trainer_not_listening()):
+                or self.stepper.paced and self.trainer_not_ready()):
             self.ready_since = None
             return
         if self.ready_since is None:
@@ -148,24 +146,28 @@ class SimBridgeNode(Node):
         self.publish_event(self.bridge.start_episode())
         self.stepper.start(now)
 
-    def trainer_not_listening(self) -> bool:
+    def trainer_not_ready(self) -> bool:
+        """
+        Whether a trainer is on the graph but could still miss what we send.
+
+        Ready once discovery has matched its reader and our writer both ways: the graph lists a
+        reader before our writer has matched it, so our side is checked by the writer's match
+        count, and the trainer reports on `learned` only once its reader has matched a writer,
+        so its side by that first report.
+        """
         def nodes(infos):
             return {(info.node_namespace, info.node_name) for info in infos}
         topic = self.resolve_topic_name('transition')
         trainers = nodes(self.get_publishers_info_by_topic(self.resolve_topic_name('learned')))
         readers = self.get_subscriptions_info_by_topic(topic)
         trainer_readers = sum((r.node_namespace, r.node_name) in trainers for r in readers)
-        # the graph lists a reader before our writer has matched it (DDS discovers endpoints on
-        # its own): what is published in between never reaches that reader
-        # ... and the other way round: the trainer reports on `learned` only once its reader
-        # has matched our writer, so a paced bridge starts on its first report
         waiting = bool(trainers) and (
             trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers
             or self.stepper.pacing.reported is None)
         if waiting:   # said once, so a trainer that never listens is not a silent stall
             self.get_logger().info(
                 f'waiting for the trainer ({", ".join(name for _, name in sorted(trainers))}) '
-                f'to listen on {topic}', once=True)
+                f'to listen on {topic} and report on learned', once=True)
         return waiting
 
     def publish_step(self, output) -> None:

@@ -662,8 +662,8 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
         processes.log('trainer_node')
 
     def episodes_heard():   # this probe may still be working through its backlog of messages
-        return [len(end_events(events[v][0])) for v in vehicles]
-    assert spin_until(node, lambda: episodes_heard() == [4, 4], 30), \
+        return [[e['episode'] for e in end_events(events[v][0])] for v in vehicles]
+    assert spin_until(node, lambda: episodes_heard() == [[1, 2, 3, 4]] * 2, 30), \
         '\n'.join([str(episodes_heard()),   # the bridges' logs are read only on a failure
                    *(processes.log(f'bridge_{v.strip("/")}') for v in vehicles)])
     steps = {v: sum(e['steps'] for e in end_events(events[v][0])) for v in vehicles}
@@ -846,3 +846,38 @@ def test_a_policy_flies_its_checkpoints_alpha_unless_the_operator_sets_one(proce
         node.destroy_subscription(sub)
     node.destroy_publisher(publisher)
     assert alphas == {'checkpoint': 0.5, 'operator': pytest.approx(0.1)}
+
+
+READER = '''
+import sys, rclpy
+from std_msgs.msg import String
+from ua2mdc_ros.node_helpers import EVENT_QOS
+rclpy.init(args=sys.argv)
+node = rclpy.create_node('delivery_reader')
+node.create_subscription(String, '/delivery_check', lambda m: print(m.data, flush=True), EVENT_QOS)
+rclpy.spin(node)
+'''
+
+
+def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_domain):
+    """
+    wait_until_delivered reports a reader that has not acknowledged, then one that has.
+
+    The reader is a separate process, frozen with SIGSTOP: it cannot acknowledge until resumed.
+    """
+    import signal
+    from ua2mdc_ros.node_helpers import EVENT_QOS, wait_until_delivered
+    node = ros_domain
+    publisher = node.create_publisher(String, '/delivery_check', EVENT_QOS)
+    reader = processes.start('', command=[sys.executable, '-c', READER], name='reader')
+    assert spin_until(node, lambda: publisher.get_subscription_count() == 1, 30)
+    try:
+        reader.send_signal(signal.SIGSTOP)
+        publisher.publish(String(data='last words'))
+        assert wait_until_delivered(node, 1.0) == 1
+        reader.send_signal(signal.SIGCONT)
+        assert wait_until_delivered(node, 10.0) == 0
+    finally:
+        reader.send_signal(signal.SIGCONT)
+        node.destroy_publisher(publisher)
+    assert spin_until(node, lambda: 'last words' in processes.log('reader'), 10)

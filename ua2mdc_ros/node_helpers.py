@@ -74,13 +74,33 @@ class CallbackGuard:
         return level, message
 
 
-def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) -> int:
+def wait_until_delivered(node, timeout_s: float) -> int:
+    """
+    Wait up to timeout_s for the readers of each reliable publisher to acknowledge its messages.
+
+    A node that stops just after its last publish would otherwise take with it what a busy
+    reader had not yet received: a lost sample is resent only at the writer's next heartbeat,
+    which can come after the process is gone. Returns how many publishers were left
+    unacknowledged.
+    """
+    from rclpy.duration import Duration
+    end = time.monotonic() + timeout_s
+    unacknowledged = 0
+    for publisher in node.publishers:
+        if publisher.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+            left = max(0.0, end - time.monotonic())
+            unacknowledged += not publisher.wait_for_all_acked(Duration(seconds=left))
+    return unacknowledged
+
+
+def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -> int:
     """
     Run a node as main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
 
     A mistake in the node's set-up (a parameter, a checkpoint or key file: ValueError or
     OSError while it is built) ends it with one line naming the problem and exit code 2.
-    linger_s keeps spinning a moment after done, so subscribers take the last messages.
+    deliver_s, once done, waits that long at most for readers to acknowledge the last
+    messages (wait_until_delivered), and says so if some never did.
     """
     from pathlib import Path
 
@@ -106,9 +126,12 @@ def run_node(args, make_node, done=None, on_exit=None, linger_s: float = 0.0) ->
             return 2
         while rclpy.ok() and not (done and done(node)):
             rclpy.spin_once(node, timeout_sec=0.1)
-        end = time.monotonic() + linger_s
-        while rclpy.ok() and time.monotonic() < end:
-            rclpy.spin_once(node, timeout_sec=0.05)
+        if deliver_s > 0 and rclpy.ok():
+            unacknowledged = wait_until_delivered(node, deliver_s)
+            if unacknowledged:
+                node.get_logger().warning(
+                    f'{unacknowledged} publishers still had unacknowledged messages after '
+                    f'{deliver_s:g} s: a reader may have missed the last of them')
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except Exception:

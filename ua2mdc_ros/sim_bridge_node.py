@@ -221,7 +221,7 @@ class SimBridgeNode(Node):
 
 def main(args=None) -> int:
     return run_node(args, SimBridgeNode, done=lambda node: node.finished,
-                    on_exit=lambda node: node.bridge.close(), linger_s=0.5)
+                    on_exit=lambda node: node.bridge.close(), deliver_s=3.0)
 
 
 if __name__ == '__main__':

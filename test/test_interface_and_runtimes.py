@@ -278,6 +278,26 @@ def test_trainer_counts_lost_transitions_by_seq_and_vehicle_restarts():
                              'the vehicle')
 
 
+def test_trainer_counts_episode_events_it_missed():
+    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+
+    def end(episode, vehicle='/lander'):
+        runtime.record_episode(vehicle, {'event': 'end', 'episode': episode,
+                                         'outcome': 'landed', 'success': True})
+    for episode in (1, 2, 5, 6, 9):          # 3, 4, 7 and 8 never arrived
+        end(episode)
+    for episode in (1, 2):                   # the vehicle started again: nothing missed
+        end(episode)
+    for episode in (3, 4):                   # heard from 3: 1-2 ended before we listened
+        end(episode, '/late')
+    lander, late = runtime.vehicles['/lander'], runtime.vehicles['/late']
+    assert (lander.episodes_missed, late.episodes_missed) == (4, 0)
+    assert runtime.stats()['/lander/episodes_missed'] == 4
+    assert runtime.stats()['/lander/episodes_recent'] == 7
+    assert lander.health() == ('WARN', '4 episode events missed so far')
+    assert lander.health()[0] == 'OK'        # said once per new miss, as for lost transitions
+
+
 def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():
     runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),
                              vehicles=('/lander', '/small'))

@@ -681,6 +681,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
         assert stats[f'{vehicle}/received'] == steps[vehicle]
         assert stats[f'{vehicle}/lost'] == 0 and stats[f'{vehicle}/refused'] == 0
         assert stats[f'{vehicle}/unheard'] == 0   # nothing sent before the two had matched
+        assert stats[f'{vehicle}/episodes_missed'] == 0
         assert stats[f'{vehicle}/episodes_recent'] == 4
         assert 'trainer silent' not in processes.log(f'bridge_{vehicle.strip("/")}')
     assert stats['updates_forgone'] == 0
@@ -848,7 +849,7 @@ def test_a_policy_flies_its_checkpoints_alpha_unless_the_operator_sets_one(proce
     assert alphas == {'checkpoint': 0.5, 'operator': pytest.approx(0.1)}
 
 
-READER = '''
+READER = """
 import sys, rclpy
 from std_msgs.msg import String
 from ua2mdc_ros.node_helpers import EVENT_QOS
@@ -856,7 +857,7 @@ rclpy.init(args=sys.argv)
 node = rclpy.create_node('delivery_reader')
 node.create_subscription(String, '/delivery_check', lambda m: print(m.data, flush=True), EVENT_QOS)
 rclpy.spin(node)
-'''
+"""
 
 
 def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_domain):

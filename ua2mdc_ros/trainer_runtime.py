@@ -53,7 +53,9 @@ class VehicleStats:
     Every transition that arrived is received, then either refused or stored; gaps in its seq are
     lost; stored ones become learned once their owed updates are paid. The first seq heard from a
     run of the vehicle counts what it sent before this trainer heard it (`unheard`): sent before
-    the trainer started, or before the two had discovered each other.
+    the trainer started, or before the two had discovered each other. Episode ends are
+    numbered too: a number skipped between two heard is an episode event lost
+    (`episodes_missed`), so its outcome is missing from the rates.
     """
 
     def __init__(self, name: str, window: int = 100):
@@ -67,11 +69,13 @@ class VehicleStats:
         self.restarts = 0           # its seq started again: the vehicle restarted
         self.unsequenced = 0        # transitions without seq: losses not countable
         self.events_refused = 0     # episode events that were malformed or declared other sizes
+        self.episodes_missed = 0
+        self.last_episode: Optional[int] = None
         self.next_seq: Optional[int] = None
         self.pending = deque()      # global store index of each stored, not yet learned
         self.recent_episodes = deque(maxlen=window)
         self.size_error: Optional[str] = None
-        self.alarms_seen = (0, 0)   # (lost, refused) when health last looked
+        self.alarms_seen = (0, 0, 0)    # (lost, refused, episodes missed) at the last look
 
     def note_sequence(self, seq: Optional[int]) -> None:
         if seq is None:
@@ -88,6 +92,13 @@ class VehicleStats:
                 self.lost += gap
         self.next_seq = (seq + 1) % SEQUENCE_MODULUS
 
+    def note_episode_end(self, episode) -> None:
+        if not isinstance(episode, int) or isinstance(episode, bool):
+            return                  # unnumbered: nothing to check
+        if self.last_episode is not None and episode > self.last_episode:
+            self.episodes_missed += episode - self.last_episode - 1
+        self.last_episode = episode  # a number that went back: the vehicle started again
+
     @property
     def handled(self) -> int:
         """
@@ -102,7 +113,7 @@ class VehicleStats:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
                 'lost': self.lost, 'unheard': self.unheard, 'learned': self.learned,
                 'restarts': self.restarts,
-                'events_refused': self.events_refused,
+                'events_refused': self.events_refused, 'episodes_missed': self.episodes_missed,
                 **outcome_rates(self.recent_episodes)}
 
     def health(self) -> tuple:
@@ -114,11 +125,14 @@ class VehicleStats:
         """
         if self.size_error:
             return 'ERROR', self.size_error
-        alarms, self.alarms_seen = self.alarms_seen, (self.lost, self.refused)
+        alarms = self.alarms_seen
+        self.alarms_seen = (self.lost, self.refused, self.episodes_missed)
         if self.lost > alarms[0]:
             return 'WARN', f'{self.lost} transitions lost (gaps in seq) so far'
         if self.refused > alarms[1]:
             return 'WARN', f'{self.refused} transitions refused so far'
+        if self.episodes_missed > alarms[2]:
+            return 'WARN', f'{self.episodes_missed} episode events missed so far'
         unheard = f', {self.unheard} sent before it heard the vehicle' if self.unheard else ''
         return 'OK', f'{self.stored} transitions stored, none lost{unheard}'
 
@@ -241,6 +255,7 @@ class TrainerRuntime:
                 raise ValueError(f'bad size declaration: {error}') from None
             return
         if event.get('event') == 'end':
+            stats.note_episode_end(event.get('episode'))
             outcome = (event.get('outcome'), event.get('success') is True)
             stats.recent_episodes.append(outcome)
             self.recent_episodes.append(outcome)

@@ -286,6 +286,30 @@ def learned_to_land(crashed: np.ndarray) -> Optional[int]:
     return 101 + int(above[-1])              # the episode after the last window above the bar
 
 
+def average_ranks(values) -> np.ndarray:
+    """Rank the values from 1, giving tied values the mean of the ranks they span."""
+    values = np.asarray(values, dtype=float)
+    order = np.argsort(values, kind='stable')
+    ranks = np.empty(values.size)
+    ranks[order] = np.arange(1, values.size + 1)
+    for value in np.unique(values):
+        tied = values == value
+        ranks[tied] = ranks[tied].mean()
+    return ranks
+
+
+def spearman(x, y) -> Optional[float]:
+    """Return Spearman's rank correlation: Pearson's on the average ranks (None: a constant)."""
+    x, y = average_ranks(x), average_ranks(y)
+    if np.ptp(x) == 0 or np.ptp(y) == 0:
+        return None
+    return float(np.corrcoef(x, y)[0, 1])
+
+
+# what a seed's training says of its evaluation needs a few seeds to say it
+MIN_RUNS_FOR_CORRELATION = 4
+
+
 def seed_traces(runs: dict, path: Path) -> list:
     """
     Per UA2-MDC seed: running crash rate and epistemic spread over training, table and plot.
@@ -296,7 +320,7 @@ def seed_traces(runs: dict, path: Path) -> list:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    found = [(label, seed, runs[f'{prefix}_seed{seed}']['rows'][:TRAINING_EPISODES])
+    found = [(label, seed, runs[f'{prefix}_seed{seed}'])
              for label, prefix in UA2MDC_AGENTS for seed in SEEDS
              if runs.get(f'{prefix}_seed{seed}', {}).get('finished')]
     if not found:
@@ -305,17 +329,27 @@ def seed_traces(runs: dict, path: Path) -> list:
              f'Learned to land: the first training episode after which the crash rate of the '
              f'last 100 episodes stays below {LEARNED_CRASH_RATE:.0%}. Epistemic spread: the '
              "episode's mean std of CVaR across critics, averaged over the episodes named.", '',
-             '| agent | seed | learned to land | crashes in training | epistemic spread, episodes '
-             '1-300 | 701-1000 |', '|---|---|---|---|---|---|']
+             '| agent | seed | learned to land | crashes in training | crashes, episodes 901-1000 '
+             '| epistemic spread, episodes 1-300 | 701-1000 | evaluation crashes, variable / '
+             'extreme (of 500 each) |', '|---|---|---|---|---|---|---|---|']
+    measures = []   # (crashes in training, in 901-1000, late spread, evaluation crashes)
     fig, (crash_axes, spread_axes) = plt.subplots(1, 2, figsize=(11, 4), sharex=True)
     episodes = np.arange(1, TRAINING_EPISODES + 1)
-    for label, seed, rows in found:
+    for label, seed, run in found:
+        rows = run['rows'][:TRAINING_EPISODES]
         crashed = np.array([r['outcome'] == 'crashed' for r in rows], dtype=float)
         spread = np.array([float(r['epistemic_std']) for r in rows])
         learned = learned_to_land(crashed)
+        evaluation = run['evaluations'].get('evaluation.json')
+        crashes = None if evaluation is None else [evaluation[scenario]['crashes']
+                                                   for scenario, _ in SCENARIOS]
         lines.append(f"| {label} | {seed} | {'-' if learned is None else learned} | "
-                     f'{int(crashed.sum())} | '
-                     f'{spread[:300].mean():.2f} | {spread[700:].mean():.2f} |')
+                     f'{int(crashed.sum())} | {int(crashed[900:].sum())} | '
+                     f'{spread[:300].mean():.2f} | {spread[700:].mean():.2f} | '
+                     f"{'-' if crashes is None else ' / '.join(map(str, crashes))} |")
+        if crashes is not None:
+            measures.append((crashed.sum(), crashed[900:].sum(), spread[700:].mean(),
+                             sum(crashes)))
         style = '-' if label == 'alpha 0.25' else '--'
         line, = crash_axes.plot(episodes[:len(rows)], rolling(crashed), style,
                                 label=f'{label}, seed {seed}')
@@ -328,6 +362,14 @@ def seed_traces(runs: dict, path: Path) -> list:
     spread_axes.grid(alpha=0.3)
     spread_axes.legend(fontsize=8)
     save_figure(fig, path)
+    if len(measures) >= MIN_RUNS_FOR_CORRELATION:
+        columns = np.array(measures, dtype=float).T
+        rho = [spearman(column, columns[3]) for column in columns[:3]]
+        rho = ['-' if r is None else f'{r:.2f}' for r in rho]
+        lines += ['', f"Across these {len(measures)} runs, Spearman's rank correlation with "
+                  f'evaluation crashes (both scenarios summed): crashes in training '
+                  f'{rho[0]}, crashes in episodes 901-1000 {rho[1]}, epistemic spread in '
+                  f'episodes 701-1000 {rho[2]}.']
     return lines + ['', f'![crashes and epistemic spread per seed]({path.name})', '']
 
 

@@ -197,6 +197,30 @@ def test_each_seed_says_when_it_learned_to_land(tmp_path):
     assert make_results.main(['--results', str(tmp_path)]) == 0
     text = (tmp_path / 'README.md').read_text()
     # spread 2.0 in episodes 1-500 and 1.0 after (write_run)
-    assert '| alpha 0.25 | 0 | 381 | 300 | 2.00 | 1.00 |' in text
-    assert '| alpha 0.25 | 1 | - | 500 | 2.00 | 1.00 |' in text
+    assert '| alpha 0.25 | 0 | 381 | 300 | 0 | 2.00 | 1.00 | 10 / 50 |' in text
+    assert '| alpha 0.25 | 1 | - | 500 | 50 | 2.00 | 1.00 | 10 / 50 |' in text
+    assert "Spearman's rank correlation" not in text     # two runs are too few to rank
     assert (tmp_path / 'seed_traces.png').exists()
+
+
+def test_spearman_ranks_ties_at_their_mean_rank():
+    # no ties: 1 - 6 * sum(d^2) / (n (n^2 - 1)) = 1 - 6 * 4 / 120
+    assert make_results.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8)
+    # x's tie takes ranks 2.5, 2.5: Pearson of [1, 2.5, 2.5, 4] and [1, 3, 2, 4] = 4.5 / sqrt(22.5)
+    assert list(make_results.average_ranks([1, 2, 2, 3])) == [1, 2.5, 2.5, 4]
+    assert make_results.spearman([1, 2, 2, 3], [1, 3, 2, 4]) == pytest.approx(4.5 / 22.5 ** 0.5)
+    assert make_results.spearman([1, 1, 1], [1, 2, 3]) is None
+
+
+def test_seeds_are_ranked_by_what_training_says_of_evaluation(tmp_path):
+    runs = tmp_path / 'runs'
+    # crashes in training rise with the seed (every 4th, 3rd, 2nd episode and every one of the
+    # last 100), and so do evaluation crashes: a rank correlation of 1
+    for seed, every in enumerate((4, 3, 2, 1)):
+        write_run(runs / f'ua2mdc_seed{seed}', 1000, seed, 10 * seed, rewards=200.0,
+                  crashed_at=lambda i, every=every: i % every == 0)
+    assert make_results.main(['--results', str(tmp_path)]) == 0
+    text = (tmp_path / 'README.md').read_text()
+    assert ("Across these 4 runs, Spearman's rank correlation with evaluation crashes (both "
+            'scenarios summed): crashes in training 1.00, crashes in episodes 901-1000 1.00, '
+            'epistemic spread in episodes 701-1000 -.') in text     # the same in every run

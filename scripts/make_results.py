@@ -366,7 +366,7 @@ def seed_traces(runs: dict, path: Path) -> list:
         columns = np.array(measures, dtype=float).T
         rho = [spearman(column, columns[3]) for column in columns[:3]]
         rho = ['-' if r is None else f'{r:.2f}' for r in rho]
-        lines += ['', f"Across these {len(measures)} runs, Spearman's rank correlation with "
+        lines += ['', f"Across the {len(measures)} evaluated runs above, Spearman's rank correlation with "
                   f'evaluation crashes (both scenarios summed): crashes in training '
                   f'{rho[0]}, crashes in episodes 901-1000 {rho[1]}, epistemic spread in '
                   f'episodes 701-1000 {rho[2]}.']

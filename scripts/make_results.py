@@ -366,10 +366,10 @@ def seed_traces(runs: dict, path: Path) -> list:
         columns = np.array(measures, dtype=float).T
         rho = [spearman(column, columns[3]) for column in columns[:3]]
         rho = ['-' if r is None else f'{r:.2f}' for r in rho]
-        lines += ['', f"Across the {len(measures)} evaluated runs above, Spearman's rank correlation with "
-                  f'evaluation crashes (both scenarios summed): crashes in training '
-                  f'{rho[0]}, crashes in episodes 901-1000 {rho[1]}, epistemic spread in '
-                  f'episodes 701-1000 {rho[2]}.']
+        lines += ['', f'Across the {len(measures)} evaluated runs above, '
+                  "Spearman's rank correlation with evaluation crashes (both scenarios summed): "
+                  f'crashes in training {rho[0]}, crashes in episodes 901-1000 {rho[1]}, '
+                  f'epistemic spread in episodes 701-1000 {rho[2]}.']
     return lines + ['', f'![crashes and epistemic spread per seed]({path.name})', '']
 
 

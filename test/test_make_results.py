@@ -221,6 +221,7 @@ def test_seeds_are_ranked_by_what_training_says_of_evaluation(tmp_path):
                   crashed_at=lambda i, every=every: i % every == 0)
     assert make_results.main(['--results', str(tmp_path)]) == 0
     text = (tmp_path / 'README.md').read_text()
-    assert ("Across the 4 evaluated runs above, Spearman's rank correlation with evaluation crashes (both "
-            'scenarios summed): crashes in training 1.00, crashes in episodes 901-1000 1.00, '
+    assert ("Across the 4 evaluated runs above, Spearman's rank correlation with evaluation "
+            'crashes (both scenarios summed): crashes in training 1.00, crashes in episodes '
+            '901-1000 1.00, '
             'epistemic spread in episodes 701-1000 -.') in text     # the same in every run

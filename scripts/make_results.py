@@ -343,13 +343,13 @@ def seed_traces(runs: dict, path: Path) -> list:
         evaluation = run['evaluations'].get('evaluation.json')
         crashes = None if evaluation is None else [evaluation[scenario]['crashes']
                                                    for scenario, _ in SCENARIOS]
+        training = (int(crashed.sum()), int(crashed[900:].sum()), spread[700:].mean())
         lines.append(f"| {label} | {seed} | {'-' if learned is None else learned} | "
-                     f'{int(crashed.sum())} | {int(crashed[900:].sum())} | '
-                     f'{spread[:300].mean():.2f} | {spread[700:].mean():.2f} | '
+                     f'{training[0]} | {training[1]} | '
+                     f'{spread[:300].mean():.2f} | {training[2]:.2f} | '
                      f"{'-' if crashes is None else ' / '.join(map(str, crashes))} |")
         if crashes is not None:
-            measures.append((crashed.sum(), crashed[900:].sum(), spread[700:].mean(),
-                             sum(crashes)))
+            measures.append((*training, sum(crashes)))
         style = '-' if label == 'alpha 0.25' else '--'
         line, = crash_axes.plot(episodes[:len(rows)], rolling(crashed), style,
                                 label=f'{label}, seed {seed}')

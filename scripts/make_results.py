@@ -134,6 +134,11 @@ def mean_std(mean, std, digits=0) -> str:
     return f'{mean:.{digits}f}' + ('' if math.isnan(std) else f' +- {std:.{digits}f}')
 
 
+def training_crashes(run: dict) -> int:
+    """Return how many of a run's 1000 training episodes crashed."""
+    return sum(r['outcome'] == 'crashed' for r in run['rows'][:TRAINING_EPISODES])
+
+
 def rolling(values: np.ndarray, window: int = 100) -> np.ndarray:
     """Mean over the last `window` episodes (fewer at the start)."""
     sums = np.cumsum(np.insert(values, 0, 0.0))
@@ -401,6 +406,13 @@ def alpha_sweep(runs: dict, path: Path) -> list:
             s = summary(found, scenario)
             points[scenario].append((float(alpha), s['crash_rate'], *s['crash_interval']))
         lines.append(f'| {alpha} | {len(found)} | ' + ' | '.join(rate_cells(found)) + ' |')
+    lines += ['', '| alpha | seed | evaluation crashes, variable / extreme (of 500 each) | '
+              'crashes in training |', '|---|---|---|---|']
+    for alpha, prefix in ALPHA_RUNS:
+        for seed, evaluation in evaluated(runs, prefix, 'evaluation.json', ALPHA_SEEDS):
+            crashes = ' / '.join(str(evaluation[scenario]['crashes']) for scenario, _ in SCENARIOS)
+            lines.append(f'| {alpha} | {seed} | {crashes} | '
+                         f"{training_crashes(runs[f'{prefix}_seed{seed}'])} |")
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for scenario, marker in (('variable', 'o'), ('extreme', 's')):
         if points[scenario]:
@@ -717,8 +729,7 @@ def training_table(runs: dict) -> list:
         running = [f'seed {s} (episode {len(runs[f"{prefix}_seed{s}"]["rows"])})'
                    for s in SEEDS if f'{prefix}_seed{s}' in runs and
                    not runs[f'{prefix}_seed{s}']['finished']]
-        crashes = np.array([sum(r['outcome'] == 'crashed' for r in run['rows']
-                                [:TRAINING_EPISODES]) for run in finished], dtype=float)
+        crashes = np.array([training_crashes(run) for run in finished], dtype=float)
         successes = np.array([sum(int(r['success']) for r in run['rows'][:TRAINING_EPISODES])
                               for run in finished], dtype=float)
         steps = np.array([int(run['rows'][TRAINING_EPISODES - 1]['total_steps'])

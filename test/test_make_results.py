@@ -62,6 +62,19 @@ def test_rates_pool_every_episode_of_every_finished_seed(tmp_path):
     assert (tmp_path / 'alpha_sweep.png').exists()
 
 
+def test_the_alpha_sweep_lists_each_seed_under_the_pooled_row(tmp_path):
+    runs = tmp_path / 'runs'
+    write_run(runs / 'ua2mdc_alpha0.1_seed0', 1000, 3, 7, rewards=200.0)
+    write_run(runs / 'ua2mdc_alpha0.1_seed1', 1000, 5, 9, rewards=200.0,
+              crashed_at=lambda i: i < 100)
+    assert make_results.main(['--results', str(tmp_path)]) == 0
+    text = (tmp_path / 'README.md').read_text()
+    # pooled: 8 / 1,000 variable (Wilson [0.4, 1.6] %), 16 / 1,000 extreme ([1.0, 2.6] %)
+    assert '| 0.1 | 2 | 0.8 % [0.4, 1.6] | 80.0 % ' in text and '| 1.6 % [1.0, 2.6] |' in text
+    # per seed: evaluation crashes, and training crashes (every 4th episode: 250; the first 100)
+    assert '| 0.1 | 0 | 3 / 7 | 250 |' in text and '| 0.1 | 1 | 5 / 9 | 100 |' in text
+
+
 def test_the_landing_gif_shows_the_first_extreme_evaluation_episode(tmp_path):
     from PIL import Image
     gif = load_script('make_landing_gif')

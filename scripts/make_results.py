@@ -397,6 +397,8 @@ def alpha_sweep(runs: dict, path: Path) -> list:
              '', '| alpha | seeds | variable: crash rate | variable: success rate | '
              'extreme: crash rate | extreme: success rate |', '|---|---|---|---|---|---|']
     points = {'variable': [], 'extreme': []}
+    seed_rows = ['', '| alpha | seed | evaluation crashes, variable / extreme (of 500 each) | '
+                 'crashes in training |', '|---|---|---|---|']
     for alpha, prefix in ALPHA_RUNS:
         found = evaluated(runs, prefix, 'evaluation.json', ALPHA_SEEDS)
         if not found:
@@ -406,13 +408,11 @@ def alpha_sweep(runs: dict, path: Path) -> list:
             s = summary(found, scenario)
             points[scenario].append((float(alpha), s['crash_rate'], *s['crash_interval']))
         lines.append(f'| {alpha} | {len(found)} | ' + ' | '.join(rate_cells(found)) + ' |')
-    lines += ['', '| alpha | seed | evaluation crashes, variable / extreme (of 500 each) | '
-              'crashes in training |', '|---|---|---|---|']
-    for alpha, prefix in ALPHA_RUNS:
-        for seed, evaluation in evaluated(runs, prefix, 'evaluation.json', ALPHA_SEEDS):
+        for seed, evaluation in found:
             crashes = ' / '.join(str(evaluation[scenario]['crashes']) for scenario, _ in SCENARIOS)
-            lines.append(f'| {alpha} | {seed} | {crashes} | '
-                         f"{training_crashes(runs[f'{prefix}_seed{seed}'])} |")
+            seed_rows.append(f'| {alpha} | {seed} | {crashes} | '
+                             f"{training_crashes(runs[f'{prefix}_seed{seed}'])} |")
+    lines += seed_rows
     fig, ax = plt.subplots(figsize=(5.5, 3.6))
     for scenario, marker in (('variable', 'o'), ('extreme', 's')):
         if points[scenario]:

@@ -36,6 +36,10 @@
     # once a trainer has reported (no trainer, no wait); 0: never wait. It steps on after 10 s
     # of trainer silence
     max_unlearned: 4
+    # paced: begin only once a trainer listens and has reported on `learned`, however long
+    # discovery takes (training through ROS); false: begin without one if none is on the graph
+    # yet (the demo)
+    wait_for_trainer: false
 
 /**/policy_node:
   ros__parameters:

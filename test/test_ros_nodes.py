@@ -473,6 +473,8 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     ('policy_node', ('-p', 'fallback_command:=[5.0, 0.0]'), 'fallback_command'),
     ('policy_node', ('-p', 'backend:=onnx', '-p', 'checkpoint:=none'), 'onnx'),
     ('trainer_node', ('-p', 'algorithm:=ppo'), 'ppo'),
+    ('sim_bridge', ('-p', 'wait_for_trainer:=true', '-p', 'max_unlearned:=0'),
+     'wait_for_trainer'),
 ])
 def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, args,
                                                     expected):
@@ -637,6 +639,40 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     node.destroy_publisher(learned)
 
 
+def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes, ros_domain):
+    """
+    With wait_for_trainer, no trainer on the graph is no reason to begin.
+
+    Without it a paced bridge that sees no trainer begins after a second (the demo has none);
+    with it, it begins only once a trainer listens and reports, and that trainer hears seq 0.
+    """
+    from std_msgs.msg import UInt64
+    from ua2mdc_ros.interface import decode_transition
+    node = ros_domain   # this test's node plays the trainer, late
+    observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true')
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', 'algorithm:=td3', '-p',
+                    'checkpoint:=none')
+    assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
+                      s1.get_publisher_count() > 0, 60)
+    spin_until(node, lambda: False, 3.0)    # three times the bridge's discovery settling
+    assert observations == [], processes.log('sim_bridge')
+    assert 'waiting for the trainer (none on the graph yet)' in processes.log('sim_bridge')
+    learned = node.create_publisher(UInt64, '/lander/learned',
+                                    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
+
+    def learned_so_far():   # this node learns from nothing: it only reports
+        learned.publish(UInt64(data=0))
+        return len(transitions) >= 5
+    assert spin_until(node, learned_so_far, 60), processes.log('sim_bridge')
+    assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
+        [0, 1, 2, 3, 4]
+    for entity in (s1, s2):
+        node.destroy_subscription(entity)
+    node.destroy_publisher(learned)
+
+
 def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_domain):
     node = ros_domain
     vehicles = ('/lander_a', '/lander_b')
@@ -657,7 +693,8 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
                         '-p', f'seed:={index}', name=f'policy_{name}')
         bridges.append(processes.start('sim_bridge', '-r', f'__ns:={vehicle}', '-p',
                                        'episodes:=4', '-p', f'seed:={index}', '-p',
-                                       'command_timeout_s:=5.0', name=f'bridge_{name}'))
+                                       'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true',
+                                       name=f'bridge_{name}'))
     assert spin_until(node, lambda: all(b.poll() is not None for b in bridges), 240), \
         processes.log('trainer_node')
 

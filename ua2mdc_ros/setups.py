@@ -91,7 +91,8 @@ SETUPS: Dict[str, Setup] = {
          NodeLaunch('policy_node', 'lander', (('mode', 'explore'), ('checkpoint', 'none'))),
          NodeLaunch('monitor', 'lander', (('episodes', EPISODES),), params_file=False,
                     ends_setup=True),
-         NodeLaunch('sim_bridge', 'lander', (('episodes', EPISODES), ('mode', 'lockstep'))))),
+         NodeLaunch('sim_bridge', 'lander', (('episodes', EPISODES), ('mode', 'lockstep'),
+                                             ('wait_for_trainer', True))))),
 }
 
 

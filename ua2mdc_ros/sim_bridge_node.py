@@ -53,6 +53,9 @@ PARAMETERS = (
               "many transitions await the trainer's updates (`learned`), so training through "
               'ROS keeps one update per step; only once a trainer has reported (no trainer, no '
               'wait); 0: never wait. It steps on after 10 s of trainer silence', 0, 1_000_000),
+    Parameter('wait_for_trainer', False, 'paced: begin only once a trainer listens and has '
+              'reported on `learned`, however long discovery takes (training through ROS); '
+              'false: begin without one if none is on the graph yet (the demo)'),
 )
 
 
@@ -72,6 +75,10 @@ class SimBridgeNode(Node):
                                self.publish_observation, self.publish_step,
                                lambda text: self.get_logger().warn(text,
                                                                    throttle_duration_sec=2.0))
+        if p.wait_for_trainer and not self.stepper.paced:
+            raise ValueError('wait_for_trainer needs a paced bridge (mode lockstep, '
+                             'max_unlearned > 0)')
+        self.wait_for_trainer = p.wait_for_trainer
         self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
                                                      CONTROL_QOS)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
@@ -131,6 +138,8 @@ class SimBridgeNode(Node):
         reaches it (the trainer counts it as `unheard`). Discovery announces a node's
         publishers and subscriptions separately, so a trainer can appear a moment after the
         policy: paced, the bridge begins only once all this has held for DISCOVERY_SETTLE_S.
+        A bridge that discovers the graph slower than that would miss the trainer and begin:
+        `wait_for_trainer` makes it wait for one however long that takes.
         """
         now = time.monotonic()
         if (self.observation_pub.get_subscription_count() == 0
@@ -161,13 +170,13 @@ class SimBridgeNode(Node):
         trainers = nodes(self.get_publishers_info_by_topic(self.resolve_topic_name('learned')))
         readers = self.get_subscriptions_info_by_topic(topic)
         trainer_readers = sum((r.node_namespace, r.node_name) in trainers for r in readers)
-        waiting = bool(trainers) and (
+        waiting = (bool(trainers) or self.wait_for_trainer) and (
             trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers
             or self.stepper.pacing.reported is None)
         if waiting:   # said once, so a trainer that never listens is not a silent stall
-            self.get_logger().info(
-                f'waiting for the trainer ({", ".join(name for _, name in sorted(trainers))}) '
-                f'to listen on {topic} and report on learned', once=True)
+            names = ', '.join(name for _, name in sorted(trainers)) or 'none on the graph yet'
+            self.get_logger().info(f'waiting for the trainer ({names}) to listen on {topic} '
+                                   'and report on learned', once=True)
         return waiting
 
     def publish_step(self, output) -> None:

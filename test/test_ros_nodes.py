@@ -240,7 +240,9 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
     # statistics go out at 1 Hz: wait for one sent after those updates
     assert spin_until(node, lambda: stats().get('updates', 0) >= 20, 10)
     assert stats()['transitions'] >= 128 and stats()['buffer_size'] == stats()['transitions']
-    assert (processes.tmp_path / 'ckpt' / 'resume.pt').exists()
+    # the learner writes the checkpoint after it ships those weights: it may still be writing
+    resume = processes.tmp_path / 'ckpt' / 'resume.pt'
+    assert spin_until(node, resume.exists, 30), processes.log('trainer_node')
     for sub in (s1, s2):
         node.destroy_subscription(sub)
 

@@ -599,6 +599,26 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
     node.destroy_subscription(s1)
 
 
+def stand_in_trainer(node):
+    """Return a publisher on /lander/learned: the test's node now counts as a trainer."""
+    from std_msgs.msg import UInt64
+    return node.create_publisher(UInt64, '/lander/learned',
+                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+
+
+def report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions):
+    """Report on `learned` until 5 transitions arrive; the bridge must have begun at seq 0."""
+    from std_msgs.msg import UInt64
+    from ua2mdc_ros.interface import decode_transition
+
+    def learned_so_far():   # this node learns from nothing: it only reports
+        learned.publish(UInt64(data=0))
+        return len(transitions) >= 5
+    assert spin_until(node, learned_so_far, 60), processes.log('sim_bridge')
+    assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
+        [0, 1, 2, 3, 4]
+
+
 def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, ros_domain):
     """
     A node that publishes <vehicle>/learned is a trainer.
@@ -607,11 +627,8 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     reports on learned, as a trainer does once its reader has matched the bridge's writer (what
     it sent before would be lost to discovery), so the first transition it hears is seq 0.
     """
-    from std_msgs.msg import UInt64
-    from ua2mdc_ros.interface import decode_transition
     node = ros_domain   # this test's node plays the trainer
-    learned = node.create_publisher(UInt64, '/lander/learned',
-                                    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    learned = stand_in_trainer(node)
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
     # the bridge first, and the policy only once the bridge and this node have matched: a
     # bridge that has not yet discovered the trainer when the policy appears cannot wait for it
@@ -629,13 +646,7 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     # listening, matched, not yet reporting: still nothing
     spin_until(node, lambda: False, 2.0)
     assert transitions == [], processes.log('sim_bridge')
-
-    def learned_so_far():   # this node learns from nothing: it only reports
-        learned.publish(UInt64(data=0))
-        return len(transitions) >= 5
-    assert spin_until(node, learned_so_far, 60), processes.log('sim_bridge')
-    assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
-        [0, 1, 2, 3, 4]
+    report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions)
     for entity in (s1, s2):
         node.destroy_subscription(entity)
     node.destroy_publisher(learned)
@@ -648,8 +659,6 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     Without it a paced bridge that sees no trainer begins after a second (the demo has none);
     with it, it begins only once a trainer listens and reports, and that trainer hears seq 0.
     """
-    from std_msgs.msg import UInt64
-    from ua2mdc_ros.interface import decode_transition
     node = ros_domain   # this test's node plays the trainer, late
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true')
@@ -660,16 +669,9 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     spin_until(node, lambda: False, 3.0)    # three times the bridge's discovery settling
     assert observations == [], processes.log('sim_bridge')
     assert 'waiting for the trainer (none on the graph yet)' in processes.log('sim_bridge')
-    learned = node.create_publisher(UInt64, '/lander/learned',
-                                    QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    learned = stand_in_trainer(node)
     transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
-
-    def learned_so_far():   # this node learns from nothing: it only reports
-        learned.publish(UInt64(data=0))
-        return len(transitions) >= 5
-    assert spin_until(node, learned_so_far, 60), processes.log('sim_bridge')
-    assert [decode_transition(*from_multiarray(m)).seq for m in transitions[:5]] == \
-        [0, 1, 2, 3, 4]
+    report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions)
     for entity in (s1, s2):
         node.destroy_subscription(entity)
     node.destroy_publisher(learned)

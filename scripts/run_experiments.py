@@ -37,6 +37,8 @@ import sys
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from ua2mdc_ros.seeds import SELECTION_SEED  # noqa: E402
 RUNS = ROOT / 'results' / 'runs'
 EPISODES = 1000
 CHECKPOINT_EVERY = 25
@@ -48,6 +50,11 @@ ALPHA_SEEDS = (0, 1)
 # a risk-conditioned agent is evaluated at each of these (evaluation.json: the trained 0.25)
 RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
 HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_lander 'heavy')
+# validated runs (train --until-safe): validation every 50 episodes on 25 + 25 episodes, stop
+# once safe twice in a row, else after the budget; best.pt is then scored on the selection set
+VALIDATED_BUDGET = 2000
+VALIDATED = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
+SELECTION_EPISODES = 200   # per scenario, on ua2mdc_ros.seeds.SELECTION_SEED
 PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
 PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
 
@@ -83,7 +90,25 @@ def plan():
         for seed in ALPHA_SEEDS:
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
+    return runs + validated_plan()
+
+
+def validated_plan():
+    """
+    The validated runs (names end in _val_seed<N>), each stopped by `train --until-safe`.
+
+    UA2-MDC at alpha 0.1 and TD3 in pairs of a seed, so a partial set is still like for like.
+    """
+    runs = []
+    for seed in SEEDS:
+        runs.append((f'ua2mdc_alpha0.1_val_seed{seed}',
+                     ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', '0.1']))
+        runs.append((f'td3_val_seed{seed}', ['--algorithm', 'td3', '--seed', str(seed)]))
     return runs
+
+
+def is_validated(name: str) -> bool:
+    return '_val_seed' in name
 
 
 def risk_evaluation(alpha: str) -> str:
@@ -92,7 +117,15 @@ def risk_evaluation(alpha: str) -> str:
 
 
 def evaluations(name: str, train_args) -> list:
-    """Return (output file, evaluate arguments) owed by a trained run, evaluation.json last."""
+    """
+    Return (output file, evaluate arguments) owed by a trained run, evaluation.json last.
+
+    Each evaluates final.pt, unless its arguments start with a checkpoint's file name.
+    """
+    if is_validated(name):   # best.pt on the selection set; test episodes come after choosing
+        return [('evaluation_selection.json',
+                 ['best.pt', '--seed', SELECTION_SEED, '--episodes', SELECTION_EPISODES,
+                  '--extreme-episodes', SELECTION_EPISODES])]
     owed = []
     if train_args[train_args.index('--algorithm') + 1] == 'ua2mdc':
         owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
@@ -185,17 +218,21 @@ def steps(name: str, train_args):
         return
     if current in ('to do', 'in progress'):
         resume = ['--resume'] if current == 'in progress' else []
-        yield 'ua2mdc_ros.train', [*train_args, '--episodes', EPISODES, '--torch-threads', 1,
+        budget = [*VALIDATED, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
+            ['--episodes', EPISODES]
+        yield 'ua2mdc_ros.train', [*train_args, *budget, '--torch-threads', 1,
                                    '--checkpoint-every', CHECKPOINT_EVERY,
                                    '--output-dir', folder, *resume], folder / 'train.log'
-    final = folder / 'final.pt'
     for output, arguments in evaluations(name, train_args):
         if (folder / output).exists():
             continue
         log = folder / output.replace('evaluation', 'evaluate').replace('.json', '.log')
+        checkpoint = folder / 'final.pt'
+        if arguments and str(arguments[0]).endswith('.pt'):
+            checkpoint, arguments = folder / arguments[0], arguments[1:]
         if '--shield' in arguments:
-            yield 'ua2mdc_ros.shield', [final], folder / 'shield.log'
-        yield 'ua2mdc_ros.evaluate', [final, *arguments, '--output', folder / output], log
+            yield 'ua2mdc_ros.shield', [checkpoint], folder / 'shield.log'
+        yield 'ua2mdc_ros.evaluate', [checkpoint, *arguments, '--output', folder / output], log
 
 
 def main(argv=None) -> int:

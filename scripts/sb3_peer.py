@@ -46,7 +46,7 @@ import torch  # noqa: E402
 from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
 from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
-from ua2mdc_ros.train import env_generators, EpisodeLog, StopRequest  # noqa: E402
+from ua2mdc_ros.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
 
 # our TD3Config's settings that the peer takes over, recorded in its config.json
 PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr', 'critic_lr',
@@ -205,7 +205,7 @@ def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_
     class EpisodeLogger(BaseCallback):
         def _on_training_start(self):
             # a killed run's rows after its last save are dropped: the resumed run flies them
-            self.log = EpisodeLog(path, keep_rows=done)
+            self.log = CsvLog(path, LOG_FIELDS, done)
             self.done = done
             self.started = time.monotonic() - elapsed
 

@@ -29,12 +29,13 @@ import sys
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics and agents
 from make_results import (changes_cell, crash_changes, decisions_shielded,  # noqa: E402
                           percent, UA2MDC_AGENTS, wilson_interval)
+from ua2mdc_ros.seeds import SHIELD_DESIGN_SEED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / 'results' / 'shield_design'
 RUNS = ROOT / 'results' / 'runs'
 DESIGN_RUNS = ('ua2mdc_seed0', 'ua2mdc_seed1', 'ua2mdc_risk_seed0', 'ua2mdc_risk_seed1')
-DEVELOPMENT_SEED = 7000
+DEVELOPMENT_SEED = SHIELD_DESIGN_SEED
 EPISODES = 200                  # per scenario, variable and extreme
 QUANTILES = (0.5, 0.8, 0.95)    # shield thresholds (0.95: the default calibration)
 # (name, what it does, evaluate arguments); {q0.5} stands for the run's threshold at 0.5

@@ -19,8 +19,21 @@ def test_the_plan_holds_every_run_of_the_results():
     expected = ([f'{a}_seed{s}' for s in range(5) for a in ('ua2mdc', 'td3', 'ddpg')]
                 + [f'sb3_td3_seed{s}' for s in range(3)]
                 + [f'ua2mdc_alpha{a}_seed{s}' for a in ('0.1', '0.5', '1.0') for s in (0, 1)]
-                + [f'ua2mdc_risk_seed{s}' for s in range(5)])
+                + [f'ua2mdc_risk_seed{s}' for s in range(5)]
+                + [f'{a}_val_seed{s}' for a in ('ua2mdc_alpha0.1', 'td3') for s in range(5)])
     assert sorted(names) == sorted(expected) and len(names) == len(set(names))
+
+
+def test_a_validated_run_trains_until_safe_then_scores_best_pt_on_the_selection_set(
+        runner, tmp_path):
+    args = ['--algorithm', 'td3', '--seed', '3']
+    owed = list(runner.steps('td3_val_seed3', args))
+    assert [m for m, _, _ in owed] == ['ua2mdc_ros.train', 'ua2mdc_ros.evaluate']
+    train_args, evaluate_args = owed[0][1], owed[1][1]
+    assert '--until-safe' in train_args and '--validate-every' in train_args
+    assert train_args[train_args.index('--episodes') + 1] == runner.VALIDATED_BUDGET
+    assert str(evaluate_args[0]).endswith('td3_val_seed3/best.pt')
+    assert evaluate_args[evaluate_args.index('--seed') + 1] == 8500   # never 5000 or 9000
 
 
 def test_a_run_owes_only_what_is_missing(runner, tmp_path):

@@ -33,19 +33,10 @@ from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.cli import one_line_errors
 from ua2mdc_ros.progress import EpisodeProgress
+from ua2mdc_ros.seeds import episode_seed, EVALUATION_SEED
 
-DEFAULT_EVAL_SEED = 5000   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
+DEFAULT_EVAL_SEED = EVALUATION_SEED   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
 DEFAULT_EPISODES = 500
-
-
-def episode_seed(scenario_seed: int, episode: int) -> int:
-    """
-    Return the seed of evaluation episode `episode` of a scenario.
-
-    Independent streams per (scenario seed, episode), never equal to a small training seed in
-    practice.
-    """
-    return int(np.random.SeedSequence([scenario_seed, episode]).generate_state(1)[0])
 
 
 def summarise(records) -> dict:
@@ -67,9 +58,11 @@ def summarise(records) -> dict:
 
 
 def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str,
-                      decision_overrides: dict, record_dir: Optional[Path] = None) -> list:
+                      decision_overrides: dict, record_dir: Optional[Path] = None,
+                      quiet: bool = False) -> list:
+    """Fly `episodes` deployed episodes of a scenario seed; quiet: no progress lines."""
     env = WindyLunarLander(scenario)
-    progress = EpisodeProgress(episodes, every=25)
+    progress = None if quiet else EpisodeProgress(episodes, every=25)
     recorder = None
     if record_dir is not None:  # ROS message types are needed only for recording
         from ua2mdc_ros.recording import EpisodeRecorder, FlightWriter
@@ -81,11 +74,13 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
         record = run_episode(env, agent, explore=False, learn=False, seed=this_seed,
                              decision_overrides=decision_overrides, observer=recorder)
         records.append(record)
-        progress.update(record)
+        if progress is not None:
+            progress.update(record)
     env.close()
     if recorder is not None:
         recorder.writer.close()
-    print(f'evaluate: {label} done', file=sys.stderr)
+    if not quiet:
+        print(f'evaluate: {label} done', file=sys.stderr)
     return records
 
 

@@ -24,9 +24,9 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.cli import one_line_errors
-from ua2mdc_ros.evaluate import DEFAULT_EVAL_SEED, episode_seed
+from ua2mdc_ros.evaluate import DEFAULT_EVAL_SEED
+from ua2mdc_ros.seeds import episode_seed, SHIELD_CALIBRATION_SEED as CALIBRATION_SEED
 
-CALIBRATION_SEED = 6000   # not a training seed (0-4) nor an evaluation one (5000-5002)
 DEFAULT_QUANTILE = 0.95
 DEFAULT_EPISODES = 20
 

@@ -11,7 +11,11 @@ would train it alone, into its own folder. Writes to each output directory:
     episodes.csv          one row per episode (return, steps, outcome, wind, turbulence, time)
     config.json           the run's settings and hyperparameters
     checkpoints/episode_NNNN.pt   periodic checkpoints; final.pt at the end
+    validation.csv        one row per validation (--validate-every; see ua2mdc_ros.validation)
+    best.pt               the checkpoint of the best validation so far
     resume.pt             everything needed to continue an interrupted run (--resume)
+With --until-safe the run stops early once validation is safe twice in a row; --episodes is then
+the budget.
 With --tensorboard DIR, the per-episode scalars also go to TensorBoard (same names as the
 episodes.csv columns; see ua2mdc_ros.training_log.SCALARS).
 """
@@ -38,6 +42,9 @@ import torch
 from ua2mdc_ros.cli import one_line_errors
 from ua2mdc_ros.progress import EpisodeProgress
 from ua2mdc_ros.training_log import OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.validation import (DEFAULT_VALIDATE_EVERY, DEFAULT_VALIDATION_EPISODES,
+                                   FIELDS as VALIDATION_FIELDS, SAFE_IN_A_ROW, validate,
+                                   ValidationTracker)
 
 LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
               'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',
@@ -62,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--seeds', type=int, nargs='+', default=None, metavar='SEED',
                         help='train these seeds in one process (a population), each in its '
                              'own --output-dir, written as a --seed run writes it')
-    parser.add_argument('--episodes', type=int, default=1000)
+    parser.add_argument('--episodes', type=int, default=1000,
+                        help='training episodes (with --until-safe: the most it may run)')
     parser.add_argument('--output-dir', type=Path, default=None,
                         help='default: runs/<algorithm>_seed<seed>; {seed} in it is replaced '
                              'by the seed (needed with several --seeds)')
@@ -80,6 +88,15 @@ def build_parser() -> argparse.ArgumentParser:
                              'otherwise, so a trained run is never overwritten by mistake)')
     parser.add_argument('--tensorboard', type=Path, default=None, metavar='DIR',
                         help='also log the per-episode scalars to TensorBoard event files')
+    parser.add_argument('--validate-every', type=int, default=DEFAULT_VALIDATE_EVERY,
+                        metavar='E', help='validate the policy every E training episodes and '
+                        'at the end, keeping best.pt (0: never)')
+    parser.add_argument('--validation-episodes', type=int, default=DEFAULT_VALIDATION_EPISODES,
+                        metavar='V', help='episodes per validation: V/2 variable-wind and V/2 '
+                        'extreme-wind (an even number)')
+    parser.add_argument('--until-safe', action='store_true',
+                        help=f'stop once {SAFE_IN_A_ROW} validations in a row are safe (no '
+                        'crash, >= 90%% successes in each scenario), else after --episodes')
     group = parser.add_argument_group(
         'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
     meanings = field_meanings()
@@ -115,17 +132,23 @@ def config_from_args(args):
     return default_config(args.algorithm, **overrides)
 
 
-class EpisodeLog:
-    """Episodes.csv, flushed every row so a long run's log is readable while it runs."""
+class CsvLog:
+    """
+    A run's CSV log (episodes.csv, validation.csv), flushed every row.
 
-    def __init__(self, path: Path, keep_rows: int):
+    So a long run's log is readable while it runs. A resumed run keeps the rows up to the
+    episode it resumes at and drops any written after that (they will be written again).
+    """
+
+    def __init__(self, path: Path, fields, keep_through_episode: int):
         rows = []
-        if keep_rows and path.exists():
+        if keep_through_episode and path.exists():
             with path.open(newline='') as f:
-                rows = list(csv.DictReader(f))[:keep_rows]
+                rows = [row for row in csv.DictReader(f)
+                        if int(row['episode']) <= keep_through_episode]
         self.kept_rows = rows
         self.file = path.open('w', newline='')
-        self.writer = csv.DictWriter(self.file, fieldnames=LOG_FIELDS)
+        self.writer = csv.DictWriter(self.file, fieldnames=fields)
         self.writer.writeheader()
         self.writer.writerows(rows)
         self.file.flush()
@@ -200,6 +223,8 @@ class SeedRun:
 
     def __init__(self, args, seed: int, out: Path, label: str = ''):
         self.args, self.seed, self.out = args, seed, out
+        self.label = label
+        self.validation = ValidationTracker()
         out.mkdir(parents=True, exist_ok=True)
         self.env = env = WindyLunarLander(args.scenario, args.wind_power, args.turbulence_power)
         obs_dim = env.observation_space.shape[0]
@@ -216,6 +241,8 @@ class SeedRun:
             env.schedule.rng.bit_generator.state = state['schedule_rng']
             self.done, self.total_steps = run['episodes'], run['total_steps']
             self.wall_before = run['wall_time_s']
+            if 'validation' in run:
+                self.validation.load_state_dict(run['validation'])
             print(f'train: resuming {out} at episode {self.done}', file=sys.stderr)
         else:
             seed_everything(seed)
@@ -228,13 +255,17 @@ class SeedRun:
             'algorithm': args.algorithm, 'seed': seed, 'episodes': args.episodes,
             'scenario': args.scenario, 'wind_power': args.wind_power,
             'turbulence_power': args.turbulence_power, 'torch_threads': args.torch_threads,
+            'validate_every': args.validate_every,
+            'validation_episodes': args.validation_episodes, 'until_safe': args.until_safe,
             'config': dataclasses.asdict(agent.config),
             'parameter_count': agent.parameter_count(), 'torch_version': torch.__version__,
         }
         (out / 'config.json').write_text(json.dumps(settings, indent=2) + '\n')
         print(f'train: {args.algorithm}, seed {seed}, {agent.parameter_count():,} trainable '
               f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
-        self.log = EpisodeLog(out / 'episodes.csv', keep_rows=self.done)
+        self.log = CsvLog(out / 'episodes.csv', LOG_FIELDS, self.done)
+        self.validation_log = CsvLog(out / 'validation.csv', VALIDATION_FIELDS, self.done) \
+            if args.validate_every else None
         self.outcomes = OutcomeWindow()
         for row in self.log.kept_rows:
             self.outcomes.add(row['outcome'], row['success'] == '1')
@@ -243,8 +274,13 @@ class SeedRun:
         self.saved_at = self.done if args.resume else None   # episodes when last saved
 
     @property
+    def safe(self) -> bool:
+        """--until-safe's bar is met: the run stops here."""
+        return self.args.until_safe and self.validation.safe_enough
+
+    @property
     def finished(self) -> bool:
-        return self.done >= self.args.episodes
+        return self.done >= self.args.episodes or self.safe
 
     @contextlib.contextmanager
     def own_torch_generator(self):
@@ -287,28 +323,55 @@ class SeedRun:
         if tensorboard is not None:
             tensorboard.log(self.done, row)
         self.progress.update(record)
+        every = self.args.validate_every
+        if every and (self.done % every == 0 or self.done >= self.args.episodes):
+            self.validate(tensorboard)
         if self.done % self.args.checkpoint_every == 0 or self.finished:
             self.save()
+
+    def validate(self, tensorboard=None) -> None:
+        """Fly the validation episodes (no learning); keep best.pt; note a safe streak."""
+        result = validate(self.agent, self.done, self.args.validation_episodes)
+        is_best = self.validation.add(result)
+        if is_best:
+            save_checkpoint(self.out / 'best.pt', self.agent, {
+                **self.checkpoint_metadata(), 'validation': result.to_dict()})
+        self.validation_log.write(result.row(is_best))
+        if tensorboard is not None:
+            tensorboard.log_validation(self.done, result)
+        best = self.validation.best
+        streak = f', safe {self.validation.safe_in_a_row} in a row' if result.safe() else ''
+        print(f'{self.label}validation after episode {self.done}: {result.summary()}{streak} '
+              f'| best: episode {best.episode}', file=sys.stderr, flush=True)
+        if self.safe:
+            print(f'{self.label}train: validation safe {SAFE_IN_A_ROW} times in a row: '
+                  f'stopping at episode {self.done}', file=sys.stderr, flush=True)
+
+    def checkpoint_metadata(self) -> dict:
+        return {'seed': self.seed, 'scenario': self.args.scenario, 'episodes': self.done,
+                'total_steps': self.total_steps}
 
     def save(self) -> None:
         """Write the periodic checkpoint and the resume state, at an episode's end."""
         if self.saved_at == self.done:
             return
         self.saved_at = self.done
-        meta = {'seed': self.seed, 'scenario': self.args.scenario, 'episodes': self.done,
-                'total_steps': self.total_steps}
         save_checkpoint(self.out / 'checkpoints' / f'episode_{self.done:04d}.pt', self.agent,
-                        meta)
+                        self.checkpoint_metadata())
         with self.own_torch_generator():  # resume.pt holds this run's torch generator
             save_resume_state(self.resume_path, self.agent, {
                 **env_generators(self.env), 'run': {
                     'algorithm': self.args.algorithm, 'seed': self.seed, 'episodes': self.done,
-                    'total_steps': self.total_steps, 'wall_time_s': self.wall_time()}})
+                    'total_steps': self.total_steps, 'wall_time_s': self.wall_time(),
+                    'validation': self.validation.state_dict()}})
+
+    def close(self) -> None:
+        self.log.close()
+        if self.validation_log is not None:
+            self.validation_log.close()
 
     def finish(self) -> None:
-        save_checkpoint(self.out / 'final.pt', self.agent,
-                        {'seed': self.seed, 'scenario': self.args.scenario,
-                         'episodes': self.done, 'total_steps': self.total_steps})
+        save_checkpoint(self.out / 'final.pt', self.agent, self.checkpoint_metadata())
         wall = self.wall_time()
         print(f'train: done, {self.total_steps} steps in {wall / 60:.1f} min '
               f'({self.total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '
@@ -326,6 +389,12 @@ def main(argv=None) -> int:
                          '(for example runs/ua2mdc_seed{seed})')
     if len(seeds) > 1 and args.tensorboard is not None:
         raise SystemExit('train: --tensorboard logs one seed; give one --seed')
+    if args.validate_every < 0 or (args.validate_every and (
+            args.validation_episodes < 2 or args.validation_episodes % 2)):
+        raise SystemExit('train: --validate-every must be >= 0 and --validation-episodes an '
+                         'even number >= 2')
+    if args.until_safe and not args.validate_every:
+        raise SystemExit('train: --until-safe needs validation (--validate-every > 0)')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
     folders = [output_dir(args, seed) for seed in seeds]
@@ -356,7 +425,7 @@ def main(argv=None) -> int:
     finally:
         stop.restore()
         for run in runs:
-            run.log.close()
+            run.close()
         if tensorboard is not None:
             tensorboard.close()
     return 0

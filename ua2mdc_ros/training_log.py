@@ -62,6 +62,15 @@ class TensorBoardLog:
                 self.writer.add_scalar(name, value, episode)
         self.writer.flush()
 
+    def log_validation(self, episode: int, validation) -> None:
+        """A validation's crashes, successes and mean return per scenario (validation/...)."""
+        for name in ('variable', 'extreme'):
+            score = getattr(validation, name)
+            for key, value in (('crashes', score.crashes), ('successes', score.successes),
+                               ('mean_return', score.mean_return)):
+                self.writer.add_scalar(f'validation/{name}_{key}', value, episode)
+        self.writer.flush()
+
     def close(self) -> None:
         self.writer.close()
 

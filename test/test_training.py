@@ -9,7 +9,9 @@ import pytest
 from ua2mdc_ros import evaluate, train
 
 SMALL = ['--buffer-size', '5000', '--hidden-sizes', '32', '32', '--batch-size', '32',
-         '--learning-starts', '64']
+         '--learning-starts', '64', '--validate-every', '0']
+# validation on, after every episode, on 2 + 2 episodes (SMALL's --validate-every 0 comes first)
+VALIDATED = ['--validate-every', '1', '--validation-episodes', '4']
 
 
 @pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3', 'ddpg'])
@@ -266,3 +268,93 @@ def test_sigterm_stops_a_population_with_every_seed_resumable(tmp_path):
         folder = tmp_path / f'run_{seed}'
         saved = read_resume_state(folder / 'resume.pt')['run']['episodes']
         assert 0 < saved == len(run_rows(folder)) < 500
+
+
+def training_rows(out):
+    """episodes.csv without its timing columns: what a run learned from, episode by episode."""
+    return [{k: v for k, v in row.items() if k not in ('wall_time_s', 'steps_per_s')}
+            for row in csv.DictReader((out / 'episodes.csv').open())]
+
+
+def weights(path):
+    from policies.checkpoint import read_checkpoint
+    return read_checkpoint(path)['weights']
+
+
+def assert_same_weights(a, b):
+    import torch
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name].keys() == b[name].keys()
+        for key in a[name]:
+            assert torch.equal(a[name][key], b[name][key]), f'{name}.{key}'
+
+
+def test_validation_changes_nothing_of_what_training_learns(tmp_path):
+    common = ['--algorithm', 'ua2mdc', '--episodes', '3', *SMALL]
+    train.main([*common, '--output-dir', str(tmp_path / 'plain')])
+    train.main([*common, *VALIDATED, '--output-dir', str(tmp_path / 'validated')])
+    assert training_rows(tmp_path / 'plain') == training_rows(tmp_path / 'validated')
+    assert_same_weights(weights(tmp_path / 'plain' / 'final.pt'),
+                        weights(tmp_path / 'validated' / 'final.pt'))
+    rows = list(csv.DictReader((tmp_path / 'validated' / 'validation.csv').open()))
+    assert [int(r['episode']) for r in rows] == [1, 2, 3]
+    assert not (tmp_path / 'plain' / 'best.pt').exists()
+
+
+def test_best_pt_is_the_checkpoint_of_the_best_validation(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'td3', '--episodes', '3', '--checkpoint-every', '1', *SMALL,
+                *VALIDATED, '--output-dir', str(out)])
+    rows = list(csv.DictReader((out / 'validation.csv').open()))
+    ranked = [(-(int(r['variable_crashes']) + int(r['extreme_crashes'])),
+               int(r['variable_successes']) + int(r['extreme_successes']),
+               (float(r['variable_return']) + float(r['extreme_return'])) / 2) for r in rows]
+    best = max(range(len(rows)), key=lambda i: (ranked[i], -i))   # the first of equals
+    assert [int(r['best']) for r in rows][best] == 1
+    from policies.checkpoint import read_checkpoint
+    best_pt = read_checkpoint(out / 'best.pt')
+    assert best_pt['metadata']['episodes'] == best + 1
+    assert best_pt['metadata']['validation']['episode'] == best + 1
+    # the periodic checkpoint of that episode holds the same weights
+    assert_same_weights(best_pt['weights'],
+                        weights(out / 'checkpoints' / f'episode_{best + 1:04d}.pt'))
+
+
+def test_a_resumed_run_keeps_its_validation_state_exactly(tmp_path):
+    common = ['--algorithm', 'td3', '--checkpoint-every', '2', *SMALL, *VALIDATED]
+    train.main([*common, '--episodes', '4', '--output-dir', str(tmp_path / 'whole')])
+    train.main([*common, '--episodes', '2', '--output-dir', str(tmp_path / 'split')])
+    train.main([*common, '--episodes', '4', '--output-dir', str(tmp_path / 'split'), '--resume'])
+    for name in ('episodes.csv', 'validation.csv'):
+        whole = list(csv.DictReader((tmp_path / 'whole' / name).open()))
+        split = list(csv.DictReader((tmp_path / 'split' / name).open()))
+        drop = ('wall_time_s', 'steps_per_s')
+        assert [{k: v for k, v in r.items() if k not in drop} for r in whole] == \
+            [{k: v for k, v in r.items() if k not in drop} for r in split]
+    assert_same_weights(weights(tmp_path / 'whole' / 'best.pt'),
+                        weights(tmp_path / 'split' / 'best.pt'))
+
+
+def safe_validation(agent, episode, episodes, seed=None):
+    from ua2mdc_ros.validation import ScenarioScore, Validation
+    n = episodes // 2
+    perfect = ScenarioScore(crashes=0, successes=n, mean_return=250.0)
+    return Validation(episode, n, perfect, perfect)
+
+
+def test_until_safe_stops_after_two_safe_validations_in_a_row(tmp_path, monkeypatch):
+    monkeypatch.setattr(train, 'validate', safe_validation)
+    out = tmp_path / 'run'
+    assert train.main(['--algorithm', 'ddpg', '--episodes', '50', *SMALL, '--validate-every',
+                       '2', '--until-safe', '--output-dir', str(out)]) == 0
+    assert len(list(csv.DictReader((out / 'episodes.csv').open()))) == 4
+    assert [int(r['safe']) for r in csv.DictReader((out / 'validation.csv').open())] == [1, 1]
+    assert (out / 'final.pt').exists() and (out / 'best.pt').exists()
+
+
+def test_validation_arguments_a_user_can_get_wrong(tmp_path):
+    for wrong in (['--validation-episodes', '3'], ['--validate-every', '-1'],
+                  ['--validate-every', '0', '--until-safe']):
+        with pytest.raises(SystemExit):
+            train.main(['--episodes', '1', '--output-dir', str(tmp_path), *wrong])

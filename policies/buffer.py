@@ -119,3 +119,30 @@ class ReplayBuffer:
             getattr(self, name)[:n] = state[name].numpy()
         self.size = n
         self.position = int(state['position'])
+
+
+def compact_state(state: dict) -> dict:
+    """
+    A state_dict() with each observation stored once, for parking a run (expand_state undoes it).
+
+    next_obs[i] is obs[i + 1] for every step but an episode's last (and the ring's seam): only
+    those rows of next_obs are kept, with their indices. Rows are compared bit for bit, so the
+    expanded state is exactly the original, -0.0 and all.
+    """
+    obs, next_obs = state['obs'], state['next_obs']
+    following = torch.roll(obs, -1, dims=0)
+    differs = (next_obs.view(torch.int32) != following.view(torch.int32)).any(dim=1)
+    rows = differs.nonzero().flatten()
+    compact = {name: value for name, value in state.items() if name != 'next_obs'}
+    compact.update(next_obs_rows=rows, next_obs_values=next_obs[rows].clone())
+    return compact
+
+
+def expand_state(compact: dict) -> dict:
+    """Undo compact_state: the state_dict() it was made from."""
+    state = {name: value for name, value in compact.items()
+             if name not in ('next_obs_rows', 'next_obs_values')}
+    next_obs = torch.roll(compact['obs'], -1, dims=0).clone()
+    next_obs[compact['next_obs_rows']] = compact['next_obs_values']
+    state['next_obs'] = next_obs
+    return state

@@ -243,12 +243,17 @@ def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
     }
     check_finite(state['checkpoint']['weights'])
     path = Path(path)
+    if path.exists():  # the previous good state stays beside it, for load_resume_state
+        os.replace(path, previous_path(path))
+    write_resume_state(path, state)
+
+
+def write_resume_state(path: Union[str, Path], state: dict) -> None:
+    """Write a resume state dict atomically, as read_resume_state reads it back."""
     payload = to_bytes(state)
     # the file holds the state's bytes and their digest, checked before they are read
     wrapped = to_bytes({'resume_format': 1, 'sha256': hashlib.sha256(payload).hexdigest(),
                         'state': torch.frombuffer(bytearray(payload), dtype=torch.uint8)})
-    if path.exists():  # the previous good state stays beside it, for load_resume_state
-        os.replace(path, previous_path(path))
     atomic_write_bytes(path, wrapped)
 
 

@@ -16,19 +16,24 @@ in one go, and resumes as the others do.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
 Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
 
-resume.pt is not committed (tens of MB). To carry unfinished runs to another machine (a fresh
-clone), stop the runner, then `--park`: each unfinished run's resume.pt is split into pieces
-under the repository's 20 MB file limit (resume.pt.000, ...) with their digest
-(resume.pt.parked); commit those with the run's config.json, episodes.csv and train.log.
-The runner joins them back into resume.pt before it resumes the run (unfinished runs go
-before new ones), and removes them once the run is trained.
+resume.pt is not committed (tens of MB). A run should finish on the machine where it started;
+one that cannot may be carried to another machine (a fresh clone) once: stop the runner, then
+`--park`. Each unfinished run's resume state is written compactly (the replay memory keeps each
+observation once, not obs and next_obs; xz-compressed), split into pieces under the
+repository's 20 MB file limit (resume.pt.000, ...) with their digest (resume.pt.parked), and
+parked_once.json records it; commit those with the run's config.json, episodes.csv, train.log
+and validation.csv. The runner rebuilds resume.pt from them before it resumes the run
+(unfinished runs go before new ones) and removes the pieces once the run is trained;
+parked_once.json stays, and a second --park of that run is refused.
 
 Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
 """
 
 import argparse
 import hashlib
+import io
 import json
+import lzma
 import os
 from pathlib import Path
 import signal
@@ -38,6 +43,9 @@ import time
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from policies.buffer import compact_state, expand_state  # noqa: E402
+from policies.checkpoint import read_resume_state, write_resume_state  # noqa: E402
+import torch  # noqa: E402
 from ua2mdc_ros.seeds import SELECTION_SEED  # noqa: E402
 RUNS = ROOT / 'results' / 'runs'
 EPISODES = 1000
@@ -56,6 +64,7 @@ VALIDATED_BUDGET = 2000
 VALIDATED = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
 SELECTION_EPISODES = 200   # per scenario, on ua2mdc_ros.seeds.SELECTION_SEED
 PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
+PARKED_ONCE = 'parked_once.json'   # committed for good: a run is parked at most once
 PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
 
 
@@ -151,24 +160,71 @@ def state(name: str, train_args=None) -> str:
     return 'to do'
 
 
+def parked_form(state: dict) -> bytes:
+    """A resume state, its replay memory compacted, serialised and xz-compressed."""
+    training = {**state['training'], 'buffer': compact_state(state['training']['buffer'])}
+    buffer = io.BytesIO()
+    torch.save({**state, 'training': training}, buffer)
+    return lzma.compress(buffer.getvalue(), preset=6)
+
+
+def unparked_form(data: bytes) -> dict:
+    """Undo parked_form: the resume state it was made from."""
+    state = torch.load(io.BytesIO(lzma.decompress(data)), weights_only=True)
+    state['training']['buffer'] = expand_state(state['training']['buffer'])
+    return state
+
+
+def same_state(a, b) -> bool:
+    """Two resume states hold the same values, tensor for tensor (bit for bit)."""
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and \
+            all(same_state(a[k], b[k]) for k in a)
+    if isinstance(a, (list, tuple)):
+        return type(a) is type(b) and len(a) == len(b) and all(map(same_state, a, b))
+    if isinstance(a, torch.Tensor):
+        return isinstance(b, torch.Tensor) and a.dtype == b.dtype and a.shape == b.shape and \
+            torch.equal(a.reshape(-1).view(torch.uint8), b.reshape(-1).view(torch.uint8))
+    return a == b
+
+
 def park(folder: Path, piece_bytes: int = PIECE_BYTES) -> list:
-    """Split folder/resume.pt into pieces that can be committed; return the files written."""
-    data = (folder / 'resume.pt').read_bytes()
+    """
+    Park folder/resume.pt compactly in pieces that can be committed; return the files written.
+
+    Refused (SystemExit) for a run parked before: training state travels through git once.
+    The parked form is checked to rebuild the very same state before anything is written.
+    """
+    if (folder / PARKED_ONCE).exists():
+        raise SystemExit(f'run_experiments: {folder.name} was parked once already '
+                         f'({(folder / PARKED_ONCE).read_text().strip()}); it must finish '
+                         'where it runs now')
+    state = read_resume_state(folder / 'resume.pt')
+    data = parked_form(state)
+    if not same_state(unparked_form(data), state):
+        raise SystemExit(f'run_experiments: {folder.name}: the parked form does not rebuild '
+                         'its resume state; nothing parked')
     remove_parked(folder)
     pieces = []
     for index, start in enumerate(range(0, len(data), piece_bytes)):
         pieces.append(folder / f'resume.pt.{index:03d}')
         pieces[-1].write_bytes(data[start:start + piece_bytes])
-    manifest = {'sha256': hashlib.sha256(data).hexdigest(), 'pieces': [p.name for p in pieces]}
+    manifest = {'format': 'compact-xz', 'sha256': hashlib.sha256(data).hexdigest(),
+                'pieces': [p.name for p in pieces]}
     (folder / PARKED).write_text(json.dumps(manifest, indent=1) + '\n')
-    return [folder / PARKED, *pieces]
+    episodes = state['run']['episodes']
+    (folder / PARKED_ONCE).write_text(json.dumps({
+        'episode': episodes, 'parked_at': time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime()),
+        'resume_pt_bytes': (folder / 'resume.pt').stat().st_size,
+        'parked_bytes': len(data)}) + '\n')
+    return [folder / PARKED, *pieces, folder / PARKED_ONCE]
 
 
 def unpark(folder: Path) -> bool:
     """
-    Join a parked resume.pt back together, unless the folder has its own; True if it did.
+    Rebuild a parked resume.pt, unless the folder has its own; True if it did.
 
-    The joined bytes must match the digest taken when they were parked (SystemExit otherwise,
+    The joined pieces must match the digest taken when they were parked (SystemExit otherwise,
     the pieces left as they are).
     """
     if not (folder / PARKED).exists() or (folder / 'resume.pt').exists():
@@ -181,9 +237,7 @@ def unpark(folder: Path) -> bool:
     if hashlib.sha256(data).hexdigest() != manifest['sha256']:
         raise SystemExit(f'run_experiments: {folder.name}: the parked pieces do not match '
                          f'their digest in {PARKED}; not resuming from them')
-    partial = folder / 'resume.pt.joining'
-    partial.write_bytes(data)
-    os.replace(partial, folder / 'resume.pt')   # a half-joined file is never taken for one
+    write_resume_state(folder / 'resume.pt', unparked_form(data))   # atomic: never half a file
     return True
 
 
@@ -255,13 +309,13 @@ def main(argv=None) -> int:
             if (RUNS / name / 'resume.pt').exists() and state(name, train_args) == 'in progress':
                 written = park(RUNS / name)
                 print(f'run_experiments: parked {name}: commit '
-                      f'{", ".join(p.name for p in written)}, config.json, episodes.csv and '
-                      'train.log')
+                      f'{", ".join(p.name for p in written)}, config.json, episodes.csv, '
+                      'validation.csv and train.log')
         return 0
     for name, train_args in runs:
         if state(name, train_args) == 'in progress':
             if unpark(RUNS / name):
-                print(f'run_experiments: {name}: joined its parked resume.pt', flush=True)
+                print(f'run_experiments: {name}: rebuilt resume.pt from its parked form', flush=True)
         else:
             remove_parked(RUNS / name)   # trained: the pieces are of no more use
     # unfinished runs first, in plan order: fewer runs are left to park at the end of a session

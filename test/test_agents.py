@@ -246,3 +246,30 @@ def test_the_registry_is_the_one_list_of_algorithms():
     # the base agent stores no masks unless told: TD3 / DDPG carry none, UA2-MDC one per critic
     assert make_agent('td3', 8, LOW, HIGH).buffer.mask.shape[1] == 0
     assert make_agent('ua2mdc', 8, LOW, HIGH).buffer.mask.shape[1] == 5
+
+
+def test_a_compact_buffer_state_stores_each_observation_once_and_expands_exactly():
+    import numpy as np
+    from policies.buffer import compact_state, expand_state, ReplayBuffer
+    buffer = ReplayBuffer(6, 2, 1, 1, 1.0, np.random.default_rng(0))
+    # two episodes: steps 0-2 end in a crash, 3-4 are cut off; -0.0 must come back as -0.0
+    episodes = [[[0.0, 1.0], [0.5, -0.0], [1.0, 2.0], [9.0, 9.0]], [[3.0, 3.0], [4.0, 4.0],
+                                                                      [5.0, 5.0]]]
+    for trajectory, end in zip(episodes, ('terminated', 'truncated')):
+        for i in range(len(trajectory) - 1):
+            last = i == len(trajectory) - 2
+            buffer.add(trajectory[i], [0.1], 1.0, trajectory[i + 1],
+                       last and end == 'terminated', last and end == 'truncated')
+    state = buffer.state_dict()
+    compact = compact_state(state)
+    assert 'next_obs' not in compact
+    assert compact['next_obs_rows'].tolist() == [2, 4]   # each episode's last step
+    again = expand_state(compact)
+    assert again.keys() == state.keys()
+    assert again['next_obs'].view(torch.int32).equal(state['next_obs'].view(torch.int32))
+    assert str(again['next_obs'][0, 1].item()) == '-0.0'
+    # +0.0 after an obs of -0.0 equals it as a number but not bit for bit: that row is kept
+    state['next_obs'][0, 1] = 0.0
+    compact = compact_state(state)
+    assert compact['next_obs_rows'].tolist() == [0, 2, 4]
+    assert str(expand_state(compact)['next_obs'][0, 1].item()) == '0.0'

@@ -79,23 +79,38 @@ def test_the_risk_conditioned_agents_run_after_their_seeds_and_before_the_alpha_
     assert names.index('ua2mdc_risk_seed4') < names.index('ua2mdc_alpha0.1_seed0')
 
 
-def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(runner, tmp_path):
-    args = ['--algorithm', 'td3', '--seed', '0']
+def test_a_parked_run_resumes_exactly_is_parked_once_and_never_from_bad_pieces(
+        runner, tmp_path):
+    import csv
+    import lzma
+    from ua2mdc_ros import train
+    small = ['--algorithm', 'td3', '--buffer-size', '5000', '--hidden-sizes', '16',
+             '--batch-size', '16', '--learning-starts', '32', '--validate-every', '0']
+    train.main([*small, '--episodes', '4', '--output-dir', str(tmp_path / 'whole')])
     folder = tmp_path / 'td3_seed0'
-    folder.mkdir()
-    state = bytes(range(256)) * 10   # 2560 bytes: pieces of 1000, 1000 and 560
-    (folder / 'resume.pt').write_bytes(state)
-    written = runner.park(folder, piece_bytes=1000)
-    assert [p.name for p in written] == ['resume.pt.parked', 'resume.pt.000', 'resume.pt.001',
-                                         'resume.pt.002']
-    assert [p.stat().st_size for p in written[1:]] == [1000, 1000, 560]
-    (folder / 'resume.pt').unlink()   # what a fresh clone has: the pieces, no resume.pt
+    train.main([*small, '--episodes', '2', '--output-dir', str(folder)])
+    written = runner.park(folder, piece_bytes=4000)
+    names = [p.name for p in written]
+    assert names[0] == 'resume.pt.parked' and names[-1] == 'parked_once.json'
+    assert len(names) > 3 and all(p.stat().st_size <= 4000 for p in written[1:-1])
+    parked = b''.join(p.read_bytes() for p in written[1:-1])
+    assert b'next_obs_rows' in lzma.decompress(parked)   # each observation stored once
+    # what a fresh clone of a stopped run has: the pieces, no resume.pt (and no final.pt)
+    for name in ('resume.pt', 'resume.prev.pt', 'final.pt'):
+        (folder / name).unlink(missing_ok=True)
+    args = ['--algorithm', 'td3', '--seed', '0']
     assert runner.state('td3_seed0', args) == 'in progress'
-    assert '--resume' in next(runner.steps('td3_seed0', args))[1]
-    assert runner.unpark(folder) and (folder / 'resume.pt').read_bytes() == state
-    assert not runner.unpark(folder)   # the folder's own resume.pt is never overwritten
+    assert runner.unpark(folder) and not runner.unpark(folder)   # its own is never overwritten
+    train.main([*small, '--episodes', '4', '--output-dir', str(folder), '--resume'])
+
+    def rows(out):
+        return [(r['return'], r['steps'], r['critic_loss'])
+                for r in csv.DictReader((out / 'episodes.csv').open())]
+    assert rows(folder) == rows(tmp_path / 'whole')
+    with pytest.raises(SystemExit, match='parked once already'):
+        runner.park(folder)
     (folder / 'resume.pt').unlink()
-    (folder / 'resume.pt.001').write_bytes(b'x' * 1000)   # a piece of another park
+    (folder / 'resume.pt.001').write_bytes(b'x' * 4000)   # a piece of another park
     with pytest.raises(SystemExit, match='do not match their digest'):
         runner.unpark(folder)
     assert not (folder / 'resume.pt').exists()
@@ -103,7 +118,7 @@ def test_a_parked_resume_state_comes_back_byte_for_byte_or_not_at_all(runner, tm
     with pytest.raises(SystemExit, match='a parked piece is missing'):
         runner.unpark(folder)
     runner.remove_parked(folder)
-    assert list(folder.iterdir()) == [] and runner.state('td3_seed0', args) == 'to do'
+    assert not list(folder.glob('resume.pt.*')) and (folder / 'parked_once.json').exists()
 
 
 def test_an_unfinished_run_resumes_before_a_new_one_starts(runner, tmp_path, monkeypatch):

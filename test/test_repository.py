@@ -1,0 +1,35 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""The repository stays cheap to clone: no large files, no training state."""
+
+from pathlib import Path
+import shutil
+import subprocess
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+MAX_FILE_BYTES = 20 * 10**6   # per tracked file
+
+
+def tracked_files():
+    if shutil.which('git') is None:
+        pytest.skip('git is not installed')
+    listed = subprocess.run(['git', 'ls-files', '-z'], cwd=ROOT, capture_output=True)
+    if listed.returncode != 0:
+        pytest.skip('not a git checkout')
+    return [ROOT / name for name in listed.stdout.decode().split('\0') if name]
+
+
+def test_no_tracked_file_is_over_20_mb():
+    large = [f'{p.relative_to(ROOT)} ({p.stat().st_size / 1e6:.1f} MB)'
+             for p in tracked_files() if p.is_file() and p.stat().st_size > MAX_FILE_BYTES]
+    assert not large, f'tracked files over 20 MB: {large}'
+
+
+def test_no_resume_state_is_tracked_whole():
+    # a run that must move is parked compactly (scripts/run_experiments.py --park), never
+    # committed as resume.pt or replay memory
+    whole = [str(p.relative_to(ROOT)) for p in tracked_files()
+             if p.name in ('resume.pt', 'resume.prev.pt') or p.suffix == '.npz']
+    assert not whole, whole

@@ -51,12 +51,12 @@
     backend: torch
     # algorithm for fresh weights
     algorithm: ua2mdc
-    # observation values per message (a checkpoint must match)
-    observation_size: 8
-    # command lower bounds (a checkpoint must match)
-    action_low: [-1.0, -1.0]
-    # command upper bounds (a checkpoint must match)
-    action_high: [1.0, 1.0]
+    # observation values per message (set: checked against the checkpoint)
+    # observation_size: the checkpoint's unless set here or with -p
+    # command lower bounds (set: checked against the checkpoint)
+    # action_low: the checkpoint's unless set here or with -p
+    # command upper bounds (set: checked against the checkpoint)
+    # action_high: the checkpoint's unless set here or with -p
     # `explore` (training: noisy candidates, `ucb_lambda`) or `deploy` (noise-free action among
     # the candidates, `deploy_lambda`) (run-time)
     mode: deploy
@@ -83,8 +83,15 @@
     epistemic_warn_threshold: 50.0
     # an observation with a value beyond +- this is refused (counted)
     max_observation_abs: 10000.0
+    # take weights from a trainer (training through ROS); false: fly the checkpoint and nothing
+    # else (a deployed vehicle)
+    follow_trainer: false
+    # with `follow_trainer`: the trainer run to follow (its first start, ns since the epoch, as
+    # the trainer logs it); 0: the first run adopted. Never: weights of another run, untrained,
+    # older than those flying, or a replay
+    trainer_run: 0
     # the key weights must be signed with ("": $ROS_HOME/ua2mdc/weights.key, created on first
-    # use)
+    # use; a named file must exist)
     weights_key_file: ""
     # no observation for this long: fallback command, diagnostics ERROR
     input_timeout_s: 1.0
@@ -120,7 +127,7 @@
     checkpoint_every_s: 300.0
     # let a fresh start overwrite a trained run's files in `checkpoint_dir` (refused otherwise)
     overwrite_checkpoints: false
-    # folder for `latest.pt` and `resume.pt` ("": none)
+    # folder for `latest.pt` and `resume.pt` (`none` or "": none)
     checkpoint_dir: trainer_checkpoints
     # continue from `checkpoint_dir/resume.pt` when present
     resume: true

@@ -123,7 +123,7 @@ class ReplayBuffer:
 
 def compact_state(state: dict) -> dict:
     """
-    A state_dict() with each observation stored once, for parking a run (expand_state undoes it).
+    Return a state_dict() with each observation stored once, for parking (see expand_state).
 
     next_obs[i] is obs[i + 1] for every step but an episode's last (and the ring's seam): only
     those rows of next_obs are kept, with their indices. Rows are compared bit for bit, so the

@@ -20,6 +20,7 @@ from typing import Optional, Union
 
 from policies.agent import OffPolicyAgent
 from policies.config import AgentConfig, config_from_dict, config_to_dict, default_config
+from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
 from policies.registry import algorithm_spec, ALGORITHMS
 import torch
 
@@ -68,6 +69,7 @@ def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None) -> d
         'parameter_count': agent.parameter_count(),
         'weights': weights,
         'digest': weights_digest(weights),
+        'updates': agent.num_updates,   # how trained: a policy never adopts older weights
         'metadata': dict(metadata or {}),
     }
 
@@ -93,10 +95,6 @@ def from_bytes(data: bytes) -> dict:
     except Exception as error:  # torch raises several types for corrupt data
         raise ValueError(f'not a readable checkpoint: {error}') from error
     return validate_checkpoint(obj)
-
-
-MAX_OBS_DIM = 10_000
-MAX_ACTION_DIM = 64
 
 
 def validate_checkpoint(obj) -> dict:
@@ -130,6 +128,9 @@ def validate_checkpoint(obj) -> dict:
             not math.isfinite(threshold) or threshold < 0:
         raise ValueError(f'shield_threshold must be a finite number >= 0, got {threshold!r}'
                          [:200])
+    updates = obj.get('updates', 0)
+    if not isinstance(updates, int) or isinstance(updates, bool) or not 0 <= updates < 2**63:
+        raise ValueError(f'updates must be an integer in [0, 2^63), got {updates!r}'[:200])
     version = metadata.get('weights_version', 0)
     if not isinstance(version, int) or isinstance(version, bool) or not 0 <= version < 2**63:
         raise ValueError(f'weights_version must be an integer in [0, 2^63), got {version!r}')
@@ -143,9 +144,6 @@ def validate_checkpoint(obj) -> dict:
     if count > MAX_PARAMETERS:
         raise ValueError(f'checkpoint asks for {count:,} parameters, beyond {MAX_PARAMETERS:,}')
     return obj
-
-
-MAX_PARAMETERS = 50_000_000
 
 
 def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) -> int:
@@ -180,13 +178,26 @@ def agent_from_checkpoint(obj: dict, seed: int = 0,
                        config, seed)
     # shipped policy weights hold only the actor and critics; files hold the targets too
     agent.load_state_dict(obj['weights'], networks=sorted(obj['weights']))
+    agent.num_updates = obj.get('updates', 0)   # validated: an integer in [0, 2^63)
     return agent
+
+
+TEMP_SUFFIX = '.tmp'   # atomic_write_bytes' temporary files: .<name>.<random>.tmp
+
+
+def remove_stale_temp_files(folder: Union[str, Path]) -> int:
+    """Remove what an interrupted atomic write left in folder (kill -9); -> how many."""
+    removed = 0
+    for stale in Path(folder).glob(f'.*{TEMP_SUFFIX}'):
+        stale.unlink(missing_ok=True)
+        removed += 1
+    return removed
 
 
 def atomic_write_bytes(path: Union[str, Path], data: bytes) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix='.tmp', dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f'.{path.name}.', suffix=TEMP_SUFFIX, dir=path.parent)
     try:
         with os.fdopen(fd, 'wb') as f:
             f.write(data)
@@ -243,9 +254,21 @@ def save_resume_state(path: Union[str, Path], agent: OffPolicyAgent,
     }
     check_finite(state['checkpoint']['weights'])
     path = Path(path)
-    if path.exists():  # the previous good state stays beside it, for load_resume_state
+    # the previous state stays beside it, for load_resume_state, but only a good one: a
+    # corrupt resume.pt (the reason a run fell back to resume.prev.pt) is overwritten, never
+    # rotated over the good fallback
+    if path.exists() and resume_state_verifies(path):
         os.replace(path, previous_path(path))
     write_resume_state(path, state)
+
+
+def resume_state_verifies(path: Union[str, Path]) -> bool:
+    """Whether a resume state file reads back with its digest intact."""
+    try:
+        read_resume_state(path, unpickle=False)
+    except Exception:  # noqa: B902 -- torch raises several types for unreadable files
+        return False
+    return True
 
 
 def write_resume_state(path: Union[str, Path], state: dict) -> None:
@@ -263,14 +286,20 @@ def previous_path(path: Union[str, Path]) -> Path:
     return path.with_name(f'{path.stem}.prev{path.suffix}')
 
 
-def read_resume_state(path: Union[str, Path]) -> dict:
-    """Return the state dict saved by save_resume_state, its digest checked (ValueError)."""
+def read_resume_state(path: Union[str, Path], unpickle: bool = True) -> dict:
+    """
+    Return the state dict saved by save_resume_state, its digest checked (ValueError).
+
+    unpickle=False checks the digest only (and returns {}).
+    """
     outer = torch.load(path, weights_only=True)
     if isinstance(outer, dict) and outer.get('resume_format') == 1:
         payload = outer['state'].numpy().tobytes()
         if hashlib.sha256(payload).hexdigest() != outer['sha256']:
             raise ValueError('digest mismatch: the file is corrupted')
-        return torch.load(io.BytesIO(payload), weights_only=True)
+        return torch.load(io.BytesIO(payload), weights_only=True) if unpickle else {}
+    if not isinstance(outer, dict) or 'checkpoint' not in outer:
+        raise ValueError('not a resume state')
     return outer  # written before the digest (same state, unwrapped)
 
 

@@ -104,7 +104,7 @@ def plan():
 
 def validated_plan():
     """
-    The validated runs (names end in _val_seed<N>), each stopped by `train --until-safe`.
+    Return the validated runs (names end in _val_seed<N>), each run by `train --until-safe`.
 
     UA2-MDC at alpha 0.1 and TD3 in pairs of a seed, so a partial set is still like for like.
     """
@@ -161,7 +161,7 @@ def state(name: str, train_args=None) -> str:
 
 
 def parked_form(state: dict) -> bytes:
-    """A resume state, its replay memory compacted, serialised and xz-compressed."""
+    """Return a resume state, its replay memory compacted, serialised and xz-compressed."""
     training = {**state['training'], 'buffer': compact_state(state['training']['buffer'])}
     buffer = io.BytesIO()
     torch.save({**state, 'training': training}, buffer)
@@ -315,7 +315,8 @@ def main(argv=None) -> int:
     for name, train_args in runs:
         if state(name, train_args) == 'in progress':
             if unpark(RUNS / name):
-                print(f'run_experiments: {name}: rebuilt resume.pt from its parked form', flush=True)
+                print(f'run_experiments: {name}: rebuilt resume.pt from its parked form',
+                      flush=True)
         else:
             remove_parked(RUNS / name)   # trained: the pieces are of no more use
     # unfinished runs first, in plan order: fewer runs are left to park at the end of a session

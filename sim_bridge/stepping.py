@@ -14,7 +14,9 @@ the time, and the stepper calls back what to publish: `send_observation(observat
   `command_timeout_s`.
 - paced (lock-step, max_unlearned > 0): the next observation is held while the trainer is
   behind (`TrainerPacing`), released when it catches up, or after HOLD_LIMIT_S of trainer
-  silence, when the bridge steps on at full rate until the trainer reports again.
+  silence, when the bridge steps on at full rate until the trainer reports again. A hold that
+  lasts is announced (`announce_hold(held_s)`) every HOLD_ANNOUNCE_S, so the policy stands by
+  instead of taking the quiet for a lost vehicle.
 """
 
 from typing import Callable, Optional, Tuple
@@ -24,13 +26,15 @@ from sim_bridge.bridge import StepOutput, TrainerPacing, VehicleBridge
 
 STEPPING_MODES = ('lockstep', 'realtime')
 HOLD_LIMIT_S = 10.0          # a paced bridge waits this long for a silent trainer, then steps on
+HOLD_ANNOUNCE_S = 0.1        # a hold this long is announced, and again as often while it lasts
 DISCOVERY_REPEAT_S = 0.5     # lock-step: repeat the first observation this often until answered
 
 
 class Stepper:
     def __init__(self, bridge: VehicleBridge, mode: str, command_timeout_s: float,
                  max_unlearned: int, send_observation: Callable[[np.ndarray], None],
-                 send_step: Callable[[StepOutput], None], warn: Callable[[str], None]):
+                 send_step: Callable[[StepOutput], None], warn: Callable[[str], None],
+                 announce_hold: Callable[[float], None] = lambda held_s: None):
         if mode not in STEPPING_MODES:
             raise ValueError(f'mode must be one of {STEPPING_MODES}, got {mode!r}')
         self.bridge = bridge
@@ -39,6 +43,8 @@ class Stepper:
         self.command_timeout_s = command_timeout_s
         self.pacing = TrainerPacing(max_unlearned)
         self.send_observation, self.send_step, self.warn = send_observation, send_step, warn
+        self.announce_hold = announce_hold
+        self.hold_announced = 0.0   # when the current hold was last announced
         self.answered = False                   # has the policy sent any command yet?
         self.finished = False                   # the episode limit has been reached
         self.waiting_since: Optional[float] = None   # lock-step: the observation awaiting its
@@ -74,6 +80,9 @@ class Stepper:
                      and now - self.latest_command[1] <= self.command_timeout_s)
             self._advance(self.latest_command[0] if fresh else None, now)
         elif self.held is not None:
+            if now - max(self.held_since, self.hold_announced) >= HOLD_ANNOUNCE_S:
+                self.hold_announced = now
+                self.announce_hold(now - self.held_since)
             if now - self.held_since > HOLD_LIMIT_S:
                 self.warn(f'trainer silent for {HOLD_LIMIT_S} s: stepping on')
                 observation, self.held = self.held, None
@@ -99,6 +108,7 @@ class Stepper:
             self.finished = True
         elif self.lockstep and self.pacing.behind():
             self.held, self.held_since = output.observation, now   # on_learned releases it
+            self.hold_announced = 0.0
         else:
             self._send(output.observation, now)
 

@@ -253,8 +253,8 @@ def test_a_compact_buffer_state_stores_each_observation_once_and_expands_exactly
     from policies.buffer import compact_state, expand_state, ReplayBuffer
     buffer = ReplayBuffer(6, 2, 1, 1, 1.0, np.random.default_rng(0))
     # two episodes: steps 0-2 end in a crash, 3-4 are cut off; -0.0 must come back as -0.0
-    episodes = [[[0.0, 1.0], [0.5, -0.0], [1.0, 2.0], [9.0, 9.0]], [[3.0, 3.0], [4.0, 4.0],
-                                                                      [5.0, 5.0]]]
+    episodes = [[[0.0, 1.0], [0.5, -0.0], [1.0, 2.0], [9.0, 9.0]],
+                [[3.0, 3.0], [4.0, 4.0], [5.0, 5.0]]]
     for trajectory, end in zip(episodes, ('terminated', 'truncated')):
         for i in range(len(trajectory) - 1):
             last = i == len(trajectory) - 2

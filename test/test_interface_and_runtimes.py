@@ -12,7 +12,7 @@ from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vec
                                   InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
                                   vehicle_of)
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
-from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
+from ua2mdc_ros.trainer_runtime import TrainerRuntime, VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
@@ -63,18 +63,38 @@ def test_vector_accepts_plain_publishers_and_checks_size():
         decode_segments([('a', 1), ('a', 1)], [1.0, 2.0], ['a'])
 
 
-def test_weights_key_is_created_owner_only_and_checked(tmp_path):
+def test_weights_key_is_created_owner_only_and_checked(tmp_path, monkeypatch):
     import os
 
     from ua2mdc_ros.weights_auth import load_or_create_key
-    path = tmp_path / 'keys' / 'weights.key'
-    key, where, created = load_or_create_key(path)
-    assert created and where == path and len(key) == 32
-    assert os.stat(path).st_mode & 0o777 == 0o600
-    assert load_or_create_key(path) == (key, path, False)
-    os.chmod(path, 0o644)
+    monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
+    key, where, created = load_or_create_key()      # the default key: created on first use
+    assert created and where == tmp_path / 'ros_home' / 'ua2mdc' / 'weights.key'
+    assert len(key) == 32 and os.stat(where).st_mode & 0o777 == 0o600
+    assert load_or_create_key() == (key, where, False)
+    assert load_or_create_key(where) == (key, where, False)   # named explicitly
+    os.chmod(where, 0o644)
     with pytest.raises(ValueError, match='chmod 600'):
-        load_or_create_key(path)
+        load_or_create_key(where)
+
+
+def test_a_named_key_file_must_exist_and_lie_in_an_owner_only_folder(tmp_path):
+    import os
+
+    from ua2mdc_ros.weights_auth import load_or_create_key, main
+    missing = tmp_path / 'typo.key'
+    with pytest.raises(ValueError, match='does not exist'):
+        load_or_create_key(missing)                  # never a new key behind a typo
+    assert not missing.exists()
+    shared = tmp_path / 'shared'
+    shared.mkdir()
+    assert main([str(shared / 'weights.key')]) == 0
+    assert main([str(shared / 'weights.key')]) == 1  # never overwritten
+    os.chmod(shared, 0o777)                          # anyone may swap the file for theirs
+    with pytest.raises(ValueError, match='others can write'):
+        load_or_create_key(shared / 'weights.key')
+    os.chmod(shared, 0o700)
+    assert len(load_or_create_key(shared / 'weights.key')[0]) == 32
 
 
 def test_episode_events():
@@ -122,7 +142,7 @@ def test_policy_runtime_settings_and_hot_swap():
 def test_policy_adopts_only_signed_newer_weights_that_fit():
     key = b'\x01' * 32
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
-    runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, key=key)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, key=key, follow_trainer=True)
     trained = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=5)
     trainer = TrainerRuntime(trained)
     trained.num_updates = 6
@@ -141,16 +161,118 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
         runtime.adopt(layout, payload)           # another key
     forged = bytearray(trainer.export_weights(key)[1])
     forged[-10] ^= 0xFF
-    with pytest.raises(ValueError, match='signature'):
+    with pytest.raises(ValueError, match='signed digest'):
         runtime.adopt(layout, bytes(forged))     # tampered in transit
     with pytest.raises(ValueError, match='signed'):
         runtime.adopt([('sha256', 32), ('checkpoint', 10)], b'x' * 42)  # the old, unsigned
-    other = TrainerRuntime(make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL))
+    other = make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL)
+    other.num_updates = 50
+    other_trainer = TrainerRuntime(other)
+    other_trainer.run = trainer.run        # the run it follows, weights for another vehicle
     with pytest.raises(ValueError, match='observations'):
-        runtime.adopt(*other.export_weights(key))  # signed, but for another vehicle
-    restarted = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
-    assert runtime.adopt(*restarted.export_weights(key)) == 1  # a later run: newer
-    assert runtime.weights_refused == 5 and runtime.weights_version == 1
+        runtime.adopt(*other_trainer.export_weights(key))
+    assert runtime.weights_refused == 5 and runtime.weights_version == 6
+    assert runtime.refusals == {'not_following': 0, 'signature': 3, 'untrained': 0,
+                                'other_run': 0, 'older': 0, 'replay': 1, 'unfit': 1}
+
+
+def trained_agent(updates, seed=5):
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=seed)
+    agent.num_updates = updates
+    return agent
+
+
+def test_a_deployed_policy_takes_no_weights_at_all():
+    key = b'\x01' * 32
+    flying = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key)
+    with pytest.raises(ValueError, match='follow_trainer false'):
+        flying.adopt(*TrainerRuntime(trained_agent(10_000)).export_weights(key))
+    assert flying.refusals['not_following'] == 1
+
+
+def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights():
+    key = b'\x01' * 32
+    # a policy that flies a checkpoint of 5000 updates and follows a trainer
+    runtime = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key,
+                            follow_trainer=True, updates=5000)
+    untrained = TrainerRuntime(trained_agent(0))           # a fresh trainer next door
+    with pytest.raises(ValueError, match='untrained'):
+        runtime.adopt(*untrained.export_weights(key))
+    early = TrainerRuntime(trained_agent(1200))           # an old message, replayed
+    with pytest.raises(ValueError, match='older than'):
+        runtime.adopt(*early.export_weights(key))
+    trainer = TrainerRuntime(trained_agent(6000))
+    assert runtime.adopt(*trainer.export_weights(key)) == 6000
+    assert runtime.trainer_run == trainer.run             # pinned to the run it follows
+    rival = TrainerRuntime(trained_agent(90_000))
+    rival.run = trainer.run + 1                           # a later, better-trained run
+    with pytest.raises(ValueError, match='follows run'):
+        runtime.adopt(*rival.export_weights(key))
+    trainer.agent.num_updates = 6500
+    assert runtime.adopt(*trainer.export_weights(key)) == 6500
+    assert runtime.refusals == {'not_following': 0, 'signature': 0, 'untrained': 1,
+                                'other_run': 1, 'older': 1, 'replay': 0, 'unfit': 0}
+
+
+def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoint(tmp_path):
+    """Issue 30.1: a captured message replayed to a restarted policy never rolls it back."""
+    from policies.checkpoint import save_checkpoint
+    from ua2mdc_ros.policy_runtime import load_policy
+    key = b'\x01' * 32
+    captured = TrainerRuntime(trained_agent(0)).export_weights(key)   # version 1, 0 updates
+    trained_early = TrainerRuntime(trained_agent(300))
+    captured_trained = trained_early.export_weights(key)
+    save_checkpoint(tmp_path / 'shipped.pt', trained_agent(400_000))
+    loaded = load_policy(str(tmp_path / 'shipped.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0)
+    assert loaded.updates == 400_000
+    for follow in (False, True):      # a restarted policy, deployed or following a trainer
+        runtime = PolicyRuntime(loaded.agent, loaded.version, DecisionSettings(), 1e9, key=key,
+                                follow_trainer=follow, updates=loaded.updates)
+        for message in (captured, captured_trained):
+            with pytest.raises(ValueError):
+                runtime.adopt(*message)
+        assert runtime.agent is loaded.agent and runtime.weights_refused == 2
+
+
+def test_a_resumed_trainer_stays_the_run_its_policies_follow(tmp_path):
+    key = b'\x01' * 32
+    trainer = TrainerRuntime(trained_agent(100), checkpoint_dir=tmp_path)
+    policy = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key,
+                           follow_trainer=True)
+    policy.adopt(*trainer.export_weights(key))
+    trainer.save()
+    resumed = TrainerRuntime.resume(tmp_path, 1.0)
+    assert resumed.run == trainer.run
+    resumed.agent.num_updates = 200
+    assert policy.adopt(*resumed.export_weights(key)) == 200
+
+
+def test_the_signed_header_is_checked_before_the_body_is_read():
+    from ua2mdc_ros.weights_auth import sign_weights, verify_body, verify_header, WeightsVersion
+    layout, payload = sign_weights(b'k' * 32, WeightsVersion(7, 3), 42, b'checkpoint bytes')
+    header = verify_header(b'k' * 32, layout, payload[:-5] + b'XXXXX')   # body not read
+    assert header.version == (7, 3) and header.updates == 42
+    with pytest.raises(InterfaceError, match='signed digest'):
+        verify_body(header, layout, payload[:-5] + b'XXXXX')
+    assert verify_body(header, layout, payload) == b'checkpoint bytes'
+
+
+def test_a_held_or_finished_vehicle_is_not_lost_but_a_silent_one_is():
+    runtime = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9)
+    assert runtime.input_state(0.0, 1.0) == 'waiting'
+    runtime.decide(np.zeros(8), now=10.0)
+    assert runtime.input_state(10.5, 1.0) == 'flying'
+    runtime.note_vehicle_event('hold', now=10.6)     # paced: the bridge waits for the trainer
+    runtime.note_vehicle_event('hold', now=11.4)
+    assert runtime.input_state(12.0, 1.0) == 'held'
+    assert runtime.health(12.0, 1.0)[0] == 'OK'
+    assert runtime.input_state(12.5, 1.0) == 'lost'   # the announcements stopped: lost
+    assert runtime.health(12.5, 1.0)[0] == 'ERROR'
+    runtime.decide(np.zeros(8), now=20.0)
+    runtime.note_vehicle_event('stop', now=20.1)      # it finished its episodes
+    assert runtime.input_state(30.0, 1.0) == 'stopped'
+    runtime.note_vehicle_event('start', now=31.0)
+    assert runtime.input_state(31.5, 1.0) == 'lost'
 
 
 def test_no_command_is_ever_non_finite_or_out_of_bounds():
@@ -185,7 +307,7 @@ def test_in_node_latency_window_keeps_the_last_samples_and_reports_percentiles()
 def test_policy_health_levels():
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     runtime = PolicyRuntime(agent, 0, DecisionSettings(), epistemic_warn_threshold=-1.0)
-    assert runtime.health(0.0, 1.0)[0] == 'ERROR'             # nothing received yet
+    assert runtime.health(0.0, 1.0)[0] == 'WARN'              # nothing received yet
     runtime.decide(np.zeros(8), now=10.0)
     assert runtime.health(10.5, 1.0)[0] == 'WARN'             # spread above a -1 threshold
     assert runtime.health(12.0, 1.0)[0] == 'ERROR'            # input stopped
@@ -198,8 +320,22 @@ def test_policy_health_levels():
     assert calm.health(40.5, 1.0) == ('OK', 'deciding')        # aged out after 10 s
 
 
-def send(runtime, obs, action, reward=0.0, next_obs=None, seq=None, vehicle='/lander'):
-    """Return a transition as a vehicle publishes it, received by the trainer runtime."""
+def declare(runtime, vehicle='/lander', obs_size=8, low=(-1.0, -1.0), high=(1.0, 1.0)):
+    """Send the episode start that declares a vehicle's sizes and bounds, as sim_bridge does."""
+    runtime.record_episode(vehicle, {'event': 'start', 'episode': 1, 'observation_size': obs_size,
+                                     'action_low': list(low), 'action_high': list(high)})
+
+
+def send(runtime, obs, action, reward=0.0, next_obs=None, seq=None, vehicle='/lander',
+         declared=True):
+    """
+    Return a transition as a vehicle publishes it, received by the trainer runtime.
+
+    A vehicle not heard of yet declares the trainer's sizes first, unless declared is False.
+    """
+    stats = runtime.vehicles.get(vehicle)
+    if declared and (stats is None or not (stats.vetted or stats.refusal)):
+        declare(runtime, vehicle)
     next_obs = obs if next_obs is None else next_obs
     runtime.receive(vehicle, *encode_transition(obs, action, reward, next_obs, False, False,
                                                 seq=seq))
@@ -222,19 +358,19 @@ def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
     # the first 7 arrive before learning starts; 33 owe 0.5 each
     assert runtime.owed == pytest.approx(16.5)
     assert runtime.run_owed_updates(100) == 16 and agent.num_updates == 16
-    with pytest.raises(SizeMismatch):
-        send(runtime, np.zeros(3), [0, 0])
+    with pytest.raises(VehicleRefused, match='sends 3 observations'):
+        send(runtime, np.zeros(3), [0, 0], vehicle='/small', declared=False)
     with pytest.raises(ValueError, match='max_observation_abs'):
         send(runtime, np.full(8, 1e38), [0, 0])
     with pytest.raises(ValueError, match='max_reward_abs'):
         send(runtime, np.zeros(8), [0, 0], 1e30)
-    with pytest.raises(ValueError, match='bounds'):
-        send(runtime, np.zeros(8), [9.0, 0])
     with pytest.raises(ValueError):
         runtime.receive('/lander', [('obs', 8)], np.zeros(8))    # not a transition at all
+    with pytest.raises(ValueError, match="outside the trainer's bounds"):
+        send(runtime, np.zeros(8), [9.0, 0])       # declared ours: this transition alone
     assert runtime.rejected == 5 and runtime.transitions == 40 and not runtime.intake
     lander = runtime.vehicles['/lander']
-    assert (lander.received, lander.stored, lander.refused, lander.lost) == (45, 40, 5, 0)
+    assert (lander.received, lander.stored, lander.refused, lander.lost) == (44, 40, 4, 0)
     assert not np.any(np.abs(agent.buffer.obs[:len(agent.buffer)]) > 1e4)
     runtime.record_episode('/lander', {'event': 'end', 'outcome': 'crashed', 'success': False})
     runtime.record_episode('/lander', {'event': 'end', 'outcome': 'landed', 'success': True})
@@ -244,9 +380,9 @@ def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
     resumed = TrainerRuntime.resume(tmp_path, 0.5, vehicle_sizes=(8, [-1, -1], [1, 1]))
     assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40
     assert resumed.weights_version == runtime.weights_version
-    # 40 stored, 0.5 owed -> 39 fully learned; a paced vehicle also stops waiting for the 5
+    # 40 stored, 0.5 owed -> 39 fully learned; a paced vehicle also stops waiting for the 4
     # refused ones
-    assert runtime.learned == 39 and lander.learned == 39 and lander.handled == 44
+    assert runtime.learned == 39 and lander.learned == 39 and lander.handled == 43
     assert resumed.learned == 0 and resumed.transitions == 40
     # a trainer of other sizes refuses to resume this state, in one line
     with pytest.raises(ValueError, match='cannot be resumed by this trainer'):
@@ -310,20 +446,25 @@ def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle(
     firsts = []
     for seq in range(50):
         try:
-            send(runtime, np.zeros(5), [0, 0], seq=seq, vehicle='/small')
-        except SizeMismatch as error:
+            send(runtime, np.zeros(5), [0, 0], seq=seq, vehicle='/small', declared=False)
+        except VehicleRefused as error:
             firsts.append(error.first)
     assert firsts == [True] + [False] * 49
     small = runtime.vehicles['/small']
     level, message = small.health()
     assert level == 'ERROR' and 'sends 5 observations' in message and small.refused == 50
     assert small.handled == 50               # a paced vehicle does not wait for refusals
-    # a start event that declares other bounds is refused the same way
-    with pytest.raises(SizeMismatch):
-        runtime.record_episode('/lander', {'event': 'start', 'observation_size': 8,
-                                           'action_low': [0, 0], 'action_high': [1, 1]})
-    runtime.record_episode('/lander', {'event': 'start', 'observation_size': 8,
-                                       'action_low': [-1, -1], 'action_high': [1, 1]})
+    # a start event that declares other bounds is refused the same way, and the refusal holds
+    # (ERROR) until the vehicle has been silent for LEAVE_AFTER_S
+    with pytest.raises(VehicleRefused):
+        declare(runtime, '/lander', low=(0, 0))
+    with pytest.raises(VehicleRefused):
+        declare(runtime, '/lander')
+    assert lander.health()[0] == 'ERROR'
+    import time
+    runtime.notice_departures(time.monotonic() + 11.0)
+    declare(runtime, '/lander')
+    assert lander.health()[0] == 'OK'
 
 
 def test_owed_updates_beyond_the_cap_are_forgone_and_counted():
@@ -477,12 +618,13 @@ def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untra
     agent = make_agent('ddpg', 8, [-1, -1], [1, 1], small)
     key = b'k' * 32
     runtime = PolicyRuntime(agent, 0, DecisionSettings(mode='explore'), 1e9, key=key,
-                            untrained=True)
+                            untrained=True, follow_trainer=True)
     import torch
     random_actions = np.array([runtime.decide(np.zeros(8))[0] for _ in range(200)])
     # uniform on [-1, 1]: spread far beyond the 0.1 exploration noise around mu(s)
     assert random_actions.std(axis=0).min() > 0.4
     trained = make_agent('ddpg', 8, [-1, -1], [1, 1], small, seed=3)
+    trained.num_updates = 250
     runtime.adopt(*TrainerRuntime(trained).export_weights(key))
     with torch.no_grad():
         mean = runtime.agent.actor(torch.zeros(1, 8))[0].numpy()

@@ -205,10 +205,12 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
 def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
     policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')[:2]
     key = b'k' * 32
-    runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0, key=key)
+    runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0, key=key,
+                            follow_trainer=True)
     command, _ = runtime.decide(np.zeros(8, np.float32))
     assert command.shape == (2,)
     trainer = TrainerRuntime(load_agent(SHIPPED))
+    trainer.agent.num_updates = 10**6
     with pytest.raises(ValueError, match='onnx backend'):
         runtime.adopt(*trainer.export_weights(key))
     assert runtime.weights_refused == 1

@@ -29,6 +29,7 @@ from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
 
+FOLLOW = 'follow_trainer:=true'   # a policy beside a trainer takes its weights only when told
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
                'evaluate')
 
@@ -169,11 +170,14 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
         node.destroy_subscription(sub)
 
 
-def set_parameter(node, service, name, value: float):
+def set_parameter(node, service, name, value):
     client = node.create_client(SetParameters, service)
     assert client.wait_for_service(timeout_sec=20)
-    request = SetParameters.Request(parameters=[Parameter(name=name, value=ParameterValue(
-        type=ParameterType.PARAMETER_DOUBLE, double_value=value))])
+    if isinstance(value, bool):
+        parameter = ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=value)
+    else:
+        parameter = ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=value)
+    request = SetParameters.Request(parameters=[Parameter(name=name, value=parameter)])
     future = client.call_async(request)
     assert spin_until(node, future.done, 10)
     node.destroy_client(client)
@@ -224,7 +228,7 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
     processes.start('trainer_node', '-p', 'publish_every_updates:=20', '-p',
                     'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt', '-p',
                     'checkpoint_every_updates:=20')
-    processes.start('policy_node', '-p', 'mode:=explore')
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
 
     def version():
@@ -367,7 +371,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
     trainer = processes.start('trainer_node', '-p', 'publish_every_updates:=50', '-p',
                               'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt')
-    policy = processes.start('policy_node', '-p', 'mode:=explore')
+    policy = processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
     # paced, so the trainer keeps up with the bridge and sees the rogue's transitions too
     bridge = processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p',
                              'max_unlearned:=4')
@@ -440,7 +444,7 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     trainer_args = ('-p', 'publish_every_updates:=100', '-p', 'buffer_size:=20000', '-p',
                     'checkpoint_dir:=ckpt', '-p', 'checkpoint_every_s:=2.0')
     trainer = processes.start('trainer_node', *trainer_args, name='trainer_first')
-    processes.start('policy_node', '-p', 'mode:=explore')
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'max_unlearned:=4')
     resume = processes.tmp_path / 'ckpt' / 'resume.pt'
     assert spin_until(node, resume.exists, 120), processes.log('trainer_first')
@@ -634,7 +638,8 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     # bridge that has not yet discovered the trainer when the policy appears cannot wait for it
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
     assert spin_until(node, lambda: s1.get_publisher_count() > 0, 60), processes.log('sim_bridge')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', 'algorithm:=td3', '-p',
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p', 'algorithm:=td3',
+                    '-p',
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
                       node.count_publishers('/lander/observation') > 0, 60)
@@ -662,7 +667,8 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     node = ros_domain   # this test's node plays the trainer, late
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', 'algorithm:=td3', '-p',
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p', 'algorithm:=td3',
+                    '-p',
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
                       s1.get_publisher_count() > 0, 60)
@@ -693,6 +699,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
     for index, vehicle in enumerate(vehicles):
         name = vehicle.strip('/')
         processes.start('policy_node', '-r', f'__ns:={vehicle}', '-p', 'mode:=explore',
+                        '-p', FOLLOW,
                         '-p', 'algorithm:=td3', '-p', 'checkpoint:=none',
                         '-p', f'seed:={index}', name=f'policy_{name}')
         bridges.append(processes.start('sim_bridge', '-r', f'__ns:={vehicle}', '-p',
@@ -768,7 +775,8 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
                     '-p', 'publish_every_updates:=100', '-p', 'vehicle_namespaces:=[/point_mass]',
                     *sizes)
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', '-p',
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore',
+                    '-p', FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
                              'vehicle:=point_mass', '-p', 'episodes:=90', '-p',
@@ -801,7 +809,8 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
                     '-p', 'vehicle_namespaces:=[/point_mass]', '-p',
                     'publish_every_updates:=50')
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', '-p',
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore',
+                    '-p', FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', '-p', 'observation_size:=5',
                     '-p', 'action_low:=[-2.0, -1.0]', '-p', 'action_high:=[2.0, 3.0]')
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
@@ -840,7 +849,7 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
                     '-p', 'vehicle_namespaces:=[/cart]', *sizes)
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
-    processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', '-p',
+    processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', '-p', FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
     vehicle = processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=6', name='cart',
                               command=[sys.executable, str(example)])
@@ -923,3 +932,116 @@ def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_dom
         reader.send_signal(signal.SIGCONT)
         node.destroy_publisher(publisher)
     assert spin_until(node, lambda: 'last words' in processes.log('reader'), 10)
+
+
+def signed_weights_from_the_domain_key(updates: int, run: int):
+    """Return genuinely signed weights (the nodes' own key, ROS_HOME), as any trainer signs."""
+    from policies.checkpoint import make_agent
+    from ua2mdc_ros.ros_messages import to_uint8_multiarray
+    from ua2mdc_ros.trainer_runtime import TrainerRuntime
+    from ua2mdc_ros.weights_auth import load_or_create_key
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1])
+    agent.num_updates = updates
+    trainer = TrainerRuntime(agent)
+    trainer.run = run
+    return to_uint8_multiarray(*trainer.export_weights(load_or_create_key()[0]))
+
+
+def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_domain):
+    """
+    Issue 30.1-3: no trainer, replay or peer changes what a deployed vehicle flies.
+
+    A deployed policy beside an untrained trainer and a peer replaying genuinely signed weights
+    keeps its checkpoint; a peer's use_sim_time is refused by every node; a long-integer episode
+    event never silences the trainer's telemetry.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.qos import DurabilityPolicy
+    from std_msgs.msg import UInt8MultiArray
+    node = ros_domain
+    uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    diagnostics, s2 = collect(node, '/diagnostics', DiagnosticArray)
+    training, s3 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    processes.start('policy_node')                                   # deploy, the shipped policy
+    processes.start('trainer_node', '-p', 'checkpoint_dir:=none',    # untrained, same key
+                    '-p', 'publish_every_updates:=1')
+    bridge = processes.start('sim_bridge', '-p', 'episodes:=0')
+    assert spin_until(node, lambda: len(uncertainty) > 20, 90), processes.log('policy_node')
+    replayer = node.create_publisher(UInt8MultiArray, '/ua2mdc/weights', QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    for updates in (1, 10**9):   # a captured early message, and a "better" one
+        replayer.publish(signed_weights_from_the_domain_key(updates, run=2**62))
+        spin_until(node, lambda: False, 1.0)
+    before = len(uncertainty)
+    assert spin_until(node, lambda: len(uncertainty) > before + 100, 60)
+    versions = {decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)['weights_version'][0]
+                for m in uncertainty}
+    assert versions == {0.0}, versions                 # the shipped checkpoint throughout
+    log = processes.log('policy_node')
+    assert 'adopted' not in log and 'flies this checkpoint only' in log
+
+    for service in ('/lander/policy_node', '/lander/sim_bridge', '/trainer_node'):
+        result = set_parameter(node, f'{service}/set_parameters', 'use_sim_time', True)
+        assert not result.successful and 'read-only after start' in result.reason, service
+    result = set_parameter(node, '/lander/policy_node/set_parameters', 'alpha', 0.5)
+    assert result.successful                          # a run-time parameter, logged with both
+    assert spin_until(node, lambda: "parameter alpha: 0.25 -> 0.5" in
+                      processes.log('policy_node'), 10), processes.log('policy_node')
+
+    events = node.create_publisher(String, '/lander/episode', QoSProfile(
+        depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    spin_until(node, lambda: events.get_subscription_count() > 0, 20)
+    events.publish(String(data='{"event": "end", "episode": 1' + '0' * 400 + '}'))
+    spin_until(node, lambda: False, 2.0)
+    heard = len(training)
+    assert spin_until(node, lambda: len(training) >= heard + 3, 20), processes.log('trainer_node')
+    trainer_status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
+    assert int(float(trainer_status['parameter_changes_refused'])) == 1
+    assert 'callback failed' not in processes.log('trainer_node')
+    assert bridge.poll() is None
+    for sub in (s1, s2, s3):
+        node.destroy_subscription(sub)
+
+
+def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ros_domain):
+    """
+    Issue 30.4: pacing holds the vehicle (trainer stopped for 3 s): the policy stands by.
+
+    Then the vehicle dies: the policy falls back within its input timeout.
+    """
+    import signal
+    node = ros_domain
+    trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p',
+                    'input_timeout_s:=0.5')
+    bridge = processes.start('sim_bridge', '-p', 'wait_for_trainer:=true', '-p',
+                             'command_timeout_s:=5.0')
+    transitions, s1 = collect(node, '/lander/transition', Float32MultiArray)
+    assert spin_until(node, lambda: len(transitions) > 100, 120), processes.log('sim_bridge')
+    trainer.send_signal(signal.SIGSTOP)         # the learner is away: the bridge holds
+    try:
+        spin_until(node, lambda: False, 3.0)
+        held = len(transitions)
+        spin_until(node, lambda: False, 1.0)
+        assert len(transitions) <= held + 5     # it really was held
+    finally:
+        trainer.send_signal(signal.SIGCONT)
+    assert spin_until(node, lambda: len(transitions) > held + 50, 60)
+    assert 'fallback command' not in processes.log('policy_node')
+    bridge.kill()                               # a real loss
+    assert spin_until(node, lambda: 'fallback command published' in
+                      processes.log('policy_node'), 10), processes.log('policy_node')
+    node.destroy_subscription(s1)
+
+
+def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
+    """A bridge that has flown its episodes says so: the policy stands by, with no ERROR."""
+    node = ros_domain
+    processes.start('policy_node', '-p', 'input_timeout_s:=0.5')
+    bridge = processes.start('sim_bridge', '-p', 'episodes:=1')
+    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
+    assert spin_until(node, lambda: 'the vehicle has finished' in
+                      processes.log('policy_node'), 10), processes.log('policy_node')
+    spin_until(node, lambda: False, 1.0)
+    assert 'ERROR' not in processes.log('policy_node')

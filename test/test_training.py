@@ -358,3 +358,19 @@ def test_validation_arguments_a_user_can_get_wrong(tmp_path):
                   ['--validate-every', '0', '--until-safe']):
         with pytest.raises(SystemExit):
             train.main(['--episodes', '1', '--output-dir', str(tmp_path), *wrong])
+
+
+def test_evaluate_refuses_ua2mdc_flags_for_a_td3_checkpoint_and_prints_no_nan(
+        tmp_path, capsys):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
+    for flags in (['--alpha', '0.1'], ['--shield'], ['--deploy-lambda', '-1']):
+        with pytest.raises(SystemExit, match='ua2mdc checkpoints only'):
+            evaluate.main([str(out / 'final.pt'), '--episodes', '1', *flags])
+    with pytest.raises(SystemExit, match='>= 0'):
+        evaluate.main([str(out / 'final.pt'), '--episodes', '-1'])
+    capsys.readouterr()
+    assert evaluate.main([str(out / 'final.pt'), '--episodes', '1', '--extreme-episodes', '0',
+                          '--output', str(tmp_path / 'e.json')]) == 0
+    printed = capsys.readouterr().out
+    assert 'nan' not in printed and 'no episodes flown' in printed

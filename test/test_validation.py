@@ -7,7 +7,7 @@ from ua2mdc_ros.validation import ScenarioScore, Validation, ValidationTracker
 
 
 def validation(episode, variable, extreme, n=25):
-    """Validation from (crashes, successes, mean return) per scenario."""
+    """Make a validation from (crashes, successes, mean return) per scenario."""
     return Validation(episode, n, ScenarioScore(*variable), ScenarioScore(*extreme))
 
 

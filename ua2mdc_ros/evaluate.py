@@ -124,6 +124,8 @@ def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Option
 
 
 def format_table(name: str, rows: dict, parameters: int) -> str:
+    if not rows['episodes']:
+        return f'{name}\n  (no episodes flown)'
     lines = [f'{name}', f"{'':<12}{'value':>10}"]
     for key, label in (('rewards', 'Rewards'), ('steps', 'Steps'), ('crashes', 'Crashes'),
                        ('successes', 'Success')):
@@ -194,15 +196,25 @@ def main(argv=None) -> int:
     if training_seed is not None and training_seed in (args.seed, args.seed + 1, args.seed + 2):
         raise SystemExit(f'evaluate: evaluation seed {args.seed} (and +1, +2) must differ from '
                          f'the training seed {training_seed}')
+    if min(args.episodes, args.extreme_episodes, args.heavy_episodes) < 0:
+        raise SystemExit('evaluate: episode counts must be >= 0')
     agent = agent_from_checkpoint(checkpoint, seed=args.seed, buffer_size=1)  # never learns
+    if checkpoint['algorithm'] != 'ua2mdc':
+        given = [flag for flag, value in (
+            ('--alpha', args.alpha), ('--deploy-lambda', args.deploy_lambda),
+            ('--num-candidates', args.num_candidates),
+            ('--shield', args.shield or args.shield_threshold is not None)) if value]
+        if given:
+            raise SystemExit(f"evaluate: {', '.join(given)} appl{'y' if len(given) > 1 else 'ies'}"
+                             ' to ua2mdc checkpoints only; this one is '
+
+                             f"{checkpoint['algorithm']}")
     overrides = {}
     if args.alpha is not None:
         overrides['alpha'] = args.alpha
     if args.deploy_lambda is not None:
         overrides['ucb_lambda'] = args.deploy_lambda
     if args.num_candidates is not None:
-        if checkpoint['algorithm'] != 'ua2mdc':
-            raise SystemExit('evaluate: --num-candidates applies to ua2mdc checkpoints only')
         if args.num_candidates < 1:
             raise SystemExit('evaluate: --num-candidates must be >= 1')
         overrides['num_candidates'] = args.num_candidates

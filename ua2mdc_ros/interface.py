@@ -29,6 +29,7 @@ from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 from policies.diagnostics import DecisionDiagnostics
+from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM
 
 OBSERVATION_LABEL = 'observation'
 COMMAND_LABEL = 'command'
@@ -172,22 +173,62 @@ def episode_event(event: str, **fields) -> str:
 
 
 MAX_EVENT_CHARS = 4096
+# 'start' / 'end': an episode's; 'hold': a paced lock-step vehicle waits for the trainer (the
+# policy stands by, no fallback); 'stop': the vehicle has finished (the policy stands by)
+EVENT_KINDS = ('start', 'end', 'hold', 'stop')
+OUTCOMES = ('crashed', 'landed', 'timed_out')
+MAX_EVENT_INTEGER = 2**53        # counts beyond this are not counts (and not exact as floats)
+
+
+def _integer(value, low: int, high: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and low <= value <= high
+
+
+def _finite(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and \
+        abs(value) < 1e30 and math.isfinite(value)
+
+
+# the fields an event may carry, each with its check: every one is checked before any reader
+# uses it, so no JSON value (a huge integer, Infinity, a string) reaches a counter or a float
+EVENT_FIELDS = {
+    'episode': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'steps': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'fallbacks': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'return': lambda v: v is None or _finite(v),
+    'wind_power': lambda v: v is None or _finite(v),
+    'turbulence_power': lambda v: v is None or _finite(v),
+    'held_s': _finite,
+    'outcome': lambda v: v in OUTCOMES,
+    'success': lambda v: isinstance(v, bool),
+    'observation_size': lambda v: _integer(v, 1, MAX_OBS_DIM),
+    'action_low': lambda v: isinstance(v, list) and 1 <= len(v) <= MAX_ACTION_DIM
+    and all(map(_finite, v)),
+    'action_high': lambda v: isinstance(v, list) and 1 <= len(v) <= MAX_ACTION_DIM
+    and all(map(_finite, v)),
+}
 
 
 def parse_episode_event(text: str) -> dict:
     """
     One episode event.
 
-    Refused (InterfaceError) when over MAX_EVENT_CHARS, not a JSON object, or with an 'event' other
-    than 'start' or 'end'. Other fields are the reader's to check (they are optional;
-    ua2mdc_ros.landing_log shows how).
+    Refused (InterfaceError) when over MAX_EVENT_CHARS, not a JSON object, with an 'event' not
+    in EVENT_KINDS, or with a known field (EVENT_FIELDS) out of its type or range. Fields are
+    optional; unknown ones are passed on unread.
     """
     if not isinstance(text, str) or len(text) > MAX_EVENT_CHARS:
         raise InterfaceError(f'episode event over {MAX_EVENT_CHARS} characters, refused')
     try:
         event = json.loads(text)
-    except (json.JSONDecodeError, RecursionError) as error:
+    except (json.JSONDecodeError, RecursionError, ValueError) as error:
+        # ValueError: an integer literal too long for Python to convert
         raise InterfaceError(f'episode event is not JSON: {str(error)[:80]}') from None
-    if not isinstance(event, dict) or event.get('event') not in ('start', 'end'):
-        raise InterfaceError(f"episode event needs 'event': 'start' or 'end', got {text[:80]!r}")
+    if not isinstance(event, dict) or event.get('event') not in EVENT_KINDS:
+        raise InterfaceError(f"episode event needs 'event': one of {', '.join(EVENT_KINDS)}, "
+                             f'got {text[:80]!r}')
+    for name, check in EVENT_FIELDS.items():
+        if name in event and not check(event[name]):
+            raise InterfaceError(f'episode event field {name!r} out of type or range: '
+                                 f'{str(event[name])[:40]!r}')
     return event

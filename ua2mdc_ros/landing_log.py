@@ -45,6 +45,8 @@ class LandingLog:
         if event.get('event') == 'start':
             self.current = {k: [] for k in SHOWN}
             return None
+        if event.get('event') != 'end':   # 'hold' and 'stop' say nothing about landings
+            return None
         means = {k: float(np.mean(v)) if v else float('nan') for k, v in self.current.items()}
         self.current = {k: [] for k in SHOWN}
         outcome = event.get('outcome') if event.get('outcome') in OUTCOMES else 'unknown'

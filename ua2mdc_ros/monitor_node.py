@@ -17,7 +17,7 @@ from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode
                                   UNCERTAINTY_LABELS)
 from ua2mdc_ros.landing_log import LandingLog, SHOWN
 from ua2mdc_ros.node_helpers import CallbackGuard, EVENT_QOS, run_node, TELEMETRY_QOS
-from ua2mdc_ros.parameters import declare_parameters, Parameter
+from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray
 
 
@@ -31,6 +31,7 @@ class MonitorNode(Node):
     def __init__(self):
         super().__init__('monitor', namespace='lander')
         self.expected = declare_parameters(self, PARAMETERS).episodes
+        self.parameter_guard = ParameterGuard(self, PARAMETERS)
         guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'uncertainty',
                                  guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)

@@ -147,6 +147,15 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     return 0
 
 
+def telemetry_float(value) -> float:
+    """Return a statistic as a float for a message: NaN for what is not a float-sized number."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError, OverflowError):
+        return float('nan')
+    return number
+
+
 def diagnostic_array(node, statuses):
     """
     Return a stamped DiagnosticArray of statuses [(name, level, message, values)].

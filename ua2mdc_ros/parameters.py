@@ -27,10 +27,15 @@ TABLE_BEGIN, TABLE_END = '<!-- parameters: generated -->', '<!-- parameters: end
 
 
 class FromCheckpoint:
-    """A default that comes from the checkpoint a policy flies (what it was trained with)."""
+    """
+    A default that comes from the checkpoint a policy flies (what it was trained with).
 
-    def __init__(self, kind: type):
+    fresh: the default when there is no checkpoint (fresh weights), if any.
+    """
+
+    def __init__(self, kind: type, fresh: Any = None):
         self.kind = kind
+        self.fresh = fresh
 
 
 @dataclass(frozen=True)
@@ -51,6 +56,8 @@ class Parameter:
 
     @property
     def number_list(self) -> bool:
+        if isinstance(self.default, FromCheckpoint):
+            return self.kind is list
         return self.kind is list and (not self.default or isinstance(self.default[0], float))
 
     def check(self, value):
@@ -73,7 +80,8 @@ class Parameter:
 
     def shown_default(self) -> str:
         if isinstance(self.default, FromCheckpoint):
-            return "the checkpoint's"
+            fresh = self.default.fresh
+            return "the checkpoint's" + ('' if fresh is None else f' (fresh weights: {fresh})')
         if isinstance(self.default, bool):
             return str(self.default).lower()
         if isinstance(self.default, str):
@@ -130,6 +138,55 @@ def declare_parameters(node, spec: Sequence[Parameter], names: Sequence[str] = N
                 IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
         values[p.name] = p.check(node.declare_parameter(p.name, default, descriptor).value)
     return SimpleNamespace(**values)
+
+
+class ParameterGuard:
+    """
+    Who may change a running node's parameters, and what they changed.
+
+    Only the spec's run-time parameters change after start; every other parameter, rclpy's own
+    `use_sim_time` included, is refused (counted in `refused`, a WARN naming it). Each accepted
+    change is logged with its old and new value. check(parameters) may refuse a set as a whole
+    (ValueError); apply(name, value) puts an accepted value to use.
+    """
+
+    def __init__(self, node, spec: Sequence[Parameter], check=None, apply=None):
+        self.node = node
+        self.runtime = {p.name for p in spec if p.runtime}
+        self.check, self.apply = check, apply
+        self.refused = 0
+        self.changed = 0
+        self.old: Dict[str, Any] = {}
+        node.add_on_set_parameters_callback(self.on_set)
+        node.add_post_set_parameters_callback(self.on_applied)
+
+    def on_set(self, parameters):
+        from rcl_interfaces.msg import SetParametersResult
+        read_only = [p.name for p in parameters if p.name not in self.runtime]
+        reason = None
+        if read_only:
+            allowed = ', '.join(sorted(self.runtime)) or 'none'
+            reason = (f'{", ".join(read_only)}: read-only after start (run-time parameters of '
+                      f'this node: {allowed})')
+        elif self.check is not None:
+            try:
+                self.check(parameters)
+            except ValueError as error:
+                reason = str(error)
+        if reason is not None:
+            self.refused += 1
+            self.node.get_logger().warn(f'parameter change refused: {reason}')
+            return SetParametersResult(successful=False, reason=reason)
+        self.old = {p.name: self.node.get_parameter(p.name).value for p in parameters}
+        return SetParametersResult(successful=True)
+
+    def on_applied(self, parameters) -> None:
+        for p in parameters:
+            self.changed += 1
+            if self.apply is not None:
+                self.apply(p.name, p.value)
+            self.node.get_logger().info(f'parameter {p.name}: {self.old.get(p.name)!r} -> '
+                                        f'{p.value!r}')
 
 
 def node_specs() -> Dict[str, Tuple[Parameter, ...]]:

@@ -3,7 +3,10 @@
 """
 policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
 
-Subscribes: observation (vehicle namespace), /ua2mdc/weights. Publishes: command,
+Subscribes: observation and episode (vehicle namespace; the vehicle's 'hold' and 'stop'
+events tell a held or finished vehicle from a lost one), /ua2mdc/weights (only with
+follow_trainer: which weights it takes, policy_runtime.PolicyRuntime.check_header). Publishes:
+command,
 uncertainty (self-describing Float32MultiArray, in the vehicle namespace) and the same on
 /ua2mdc/uncertainty with the vehicle named (an empty segment 'vehicle:<namespace>'),
 /diagnostics.
@@ -16,18 +19,23 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import ALGORITHMS
 from policies.shield import Shield
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from std_msgs.msg import Float32MultiArray, UInt8MultiArray
+from rclpy.serialization import deserialize_message
+from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
 from ua2mdc_ros.interface import (COMMAND_LABEL, decode_vector, encode_segments,
-                                  encode_uncertainty, InterfaceError, OBSERVATION_LABEL)
-from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, LATCHED_QOS,
-                                     run_node, TELEMETRY_QOS)
-from ua2mdc_ros.parameters import declare_parameters, FromCheckpoint, Parameter
-from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
-                                       LatencyWindow, load_policy, MODES, PolicyRuntime)
+                                  encode_uncertainty, InterfaceError, MAX_EVENT_CHARS,
+                                  OBSERVATION_LABEL, parse_episode_event)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
+                                     LATCHED_QOS, run_node, TELEMETRY_QOS)
+from ua2mdc_ros.parameters import (declare_parameters, FromCheckpoint, Parameter,
+                                   ParameterGuard)
+from ua2mdc_ros.policy_runtime import (BACKENDS, check_vehicle, checkpoint_decision_settings,
+                                       DecisionSettings, flies_fresh_weights, LatencyWindow,
+                                       load_policy, MODES, PolicyRuntime, REFUSAL_REASONS,
+                                       WeightsRefused)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -40,10 +48,12 @@ PARAMETERS = (
               '`onnx` (an exported graph run by onnxruntime, never imports torch, flies fixed '
               'weights)', choices=BACKENDS),
     Parameter('algorithm', 'ua2mdc', 'algorithm for fresh weights', choices=ALGORITHMS),
-    Parameter('observation_size', 8, 'observation values per message (a checkpoint must match)',
-              1, 10_000),
-    Parameter('action_low', [-1.0, -1.0], 'command lower bounds (a checkpoint must match)'),
-    Parameter('action_high', [1.0, 1.0], 'command upper bounds (a checkpoint must match)'),
+    Parameter('observation_size', FromCheckpoint(int, fresh=8), 'observation values per message '
+              '(set: checked against the checkpoint)', 1, MAX_OBS_DIM),
+    Parameter('action_low', FromCheckpoint(list, fresh=[-1.0, -1.0]), 'command lower bounds '
+              '(set: checked against the checkpoint)'),
+    Parameter('action_high', FromCheckpoint(list, fresh=[1.0, 1.0]), 'command upper bounds '
+              '(set: checked against the checkpoint)'),
     Parameter('mode', 'deploy', '`explore` (training: noisy candidates, `ucb_lambda`) or '
               '`deploy` (noise-free action among the candidates, `deploy_lambda`)',
               choices=MODES, runtime=True),
@@ -68,10 +78,16 @@ PARAMETERS = (
               'critic disagreement)', -10.0, 10.0, runtime=True),
     Parameter('epistemic_warn_threshold', 50.0, 'diagnostics WARN above this epistemic spread',
               0.0, 1e9),
-    Parameter('max_observation_abs', 1e4, 'an observation with a value beyond +- this is '
-              'refused (counted)', 0.0, 1e30),
+    Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'an observation with a value '
+              'beyond +- this is refused (counted)', 0.0, 1e30),
+    Parameter('follow_trainer', False, 'take weights from a trainer (training through ROS); '
+              'false: fly the checkpoint and nothing else (a deployed vehicle)'),
+    Parameter('trainer_run', 0, 'with `follow_trainer`: the trainer run to follow (its first '
+              'start, ns since the epoch, as the trainer logs it); 0: the first run adopted. '
+              'Never: weights of another run, untrained, older than those flying, or a replay',
+              0, 2**63 - 1),
     Parameter('weights_key_file', '', 'the key weights must be signed with ("": '
-              '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
+              '$ROS_HOME/ua2mdc/weights.key, created on first use; a named file must exist)'),
     Parameter('input_timeout_s', 1.0, 'no observation for this long: fallback command, '
               'diagnostics ERROR', 0.01, 3600.0),
     Parameter('fallback_command', [], 'published when input stops, and in place of any '
@@ -81,14 +97,16 @@ PARAMETERS = (
 )
 SPEC = {p.name: p for p in PARAMETERS}
 RUNTIME_PARAMETERS = tuple(p.name for p in PARAMETERS if p.runtime)
-DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint))
+VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
+DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
+                          and p.name not in VEHICLE_SIZES)
 
 
 class PolicyNode(Node):
     def __init__(self):
         super().__init__('policy_node', namespace='lander')
-        p = declare_parameters(self, PARAMETERS,
-                               names=[n for n in SPEC if n not in DECISION_SETTINGS])
+        p = declare_parameters(self, PARAMETERS, names=[
+            n for n in SPEC if n not in DECISION_SETTINGS + VEHICLE_SIZES])
         self.input_timeout = p.input_timeout_s
         if p.backend == 'torch':
             from policies.cpu import configure_cpu
@@ -96,9 +114,22 @@ class PolicyNode(Node):
             configure_cpu(1)
             torch.manual_seed(p.seed)
         key, key_path, _ = load_or_create_key(p.weights_key_file or None)
-        agent, version, source, untrained, calibrated = load_policy(
-            p.checkpoint, p.algorithm, p.observation_size, p.action_low, p.action_high, p.seed,
-            p.backend)
+        # the vehicle's sizes default to the checkpoint's; set, they are checked against it
+        if flies_fresh_weights(p.checkpoint, p.backend):
+            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+                n: SPEC[n].default.fresh for n in VEHICLE_SIZES})
+            loaded = load_policy(p.checkpoint, p.algorithm, sizes.observation_size,
+                                 sizes.action_low, sizes.action_high, p.seed, p.backend)
+        else:
+            loaded = load_policy(p.checkpoint, p.algorithm, None, None, None, p.seed, p.backend)
+            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+                'observation_size': loaded.agent.obs_dim,
+                'action_low': list(loaded.agent.action_low),
+                'action_high': list(loaded.agent.action_high)})
+            check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
+                          sizes.action_high, whose='the parameters observation_size, action_low '
+                          'and action_high say')
+        agent, version, source, untrained, calibrated, updates = loaded
         # the decision settings default to the checkpoint's (what it was trained and is
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
@@ -110,7 +141,8 @@ class PolicyNode(Node):
         self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
                                      key=key, fallback_command=p.fallback_command or None,
                                      max_observation_abs=p.max_observation_abs,
-                                     untrained=untrained)
+                                     untrained=untrained, follow_trainer=p.follow_trainer,
+                                     trainer_run=p.trainer_run, updates=updates)
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
         self.guard = CallbackGuard(self.get_logger())
@@ -119,8 +151,8 @@ class PolicyNode(Node):
         self.weights_job = None
         self.weights_waiting = None
         self.weights_superseded = 0
-        self.add_on_set_parameters_callback(self.on_set_parameters)
-        self.add_post_set_parameters_callback(self.on_parameters_set)
+        self.parameter_guard = ParameterGuard(self, PARAMETERS, check=self.check_settings,
+                                              apply=self.apply_setting)
 
         self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
         # per vehicle, and on the shared topic that operators watch, naming the vehicle
@@ -134,16 +166,23 @@ class PolicyNode(Node):
         guard = self.guard
         self.create_subscription(Float32MultiArray, 'observation',
                                  guard('observation', self.on_observation), CONTROL_QOS)
-        self.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
-                                 guard('weights', self.on_weights), LATCHED_QOS)
+        self.create_subscription(String, 'episode', guard('episode', self.on_episode),
+                                 EVENT_QOS, raw=True)
+        if p.follow_trainer:   # a deployed policy does not even listen for weights
+            self.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
+                                     guard('weights', self.on_weights), LATCHED_QOS)
         self.create_timer(min(0.5, self.input_timeout / 2), guard('watchdog', self.on_watchdog))
         self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
         self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
         self.fallback_sent = False
+        self.stop_noted = False
         self.in_node_latency = LatencyWindow()
+        follows = (f'follows trainer run {p.trainer_run}' if p.trainer_run else
+                   'follows the first trainer run it adopts') if p.follow_trainer else \
+            'flies this checkpoint only (follow_trainer false)'
         self.get_logger().info(f'policy: {source}, weights version {version}, '
                                f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
-                               f'weights must be signed with {key_path}')
+                               f'{follows}; weights must be signed with {key_path}')
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:
@@ -170,14 +209,21 @@ class PolicyNode(Node):
         self.shared_uncertainty_pub.publish(message)
 
     def on_weights(self, msg: UInt8MultiArray) -> None:
-        """Hand the message to the worker; while it is busy keep only the newest one."""
+        """Check the signed header at once; hand the rest to the worker, newest waiting."""
         message = bytes_from_uint8_multiarray(msg)
+        try:
+            header = self.runtime.check_header(*message)   # microseconds: the header only
+        except WeightsRefused as error:
+            self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
+                                   f'{error}', throttle_duration_sec=5.0)
+            return
         if self.weights_job is None:
-            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, *message)
+            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,
+                                                          *message)
         else:
             if self.weights_waiting is not None:
                 self.weights_superseded += 1   # a newer message came before it was looked at
-            self.weights_waiting = message
+            self.weights_waiting = (header, *message)
 
     def install_ready_weights(self) -> None:
         job = self.weights_job
@@ -190,39 +236,48 @@ class PolicyNode(Node):
             self.weights_waiting = None
         try:
             version = self.runtime.install(job.result())
-        except (InterfaceError, ValueError) as error:
+        except WeightsRefused as error:
             self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
                                    f'{error}', throttle_duration_sec=5.0)
             return
-        self.get_logger().info(f'adopted weights version {version}', throttle_duration_sec=5.0)
+        self.get_logger().info(f'adopted weights version {version} of trainer run '
+                               f'{self.runtime.trainer_run}', throttle_duration_sec=5.0)
+
+    def on_episode(self, data: bytes) -> None:
+        """Take a vehicle's events: 'hold' and 'stop' say why it is quiet (no fallback then)."""
+        try:
+            if len(data) > 2 * MAX_EVENT_CHARS:
+                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
+            event = parse_episode_event(deserialize_message(data, String).data)
+        except InterfaceError as error:
+            self.runtime.record_bad_input(error)
+            self.get_logger().warn(f'bad episode event: {error}', throttle_duration_sec=5.0)
+            return
+        self.runtime.note_vehicle_event(event['event'])
+        if event['event'] == 'start':
+            self.stop_noted = False
 
     def on_watchdog(self) -> None:
-        last = self.runtime.last_observation_time
-        if last is not None and time.monotonic() - last > self.input_timeout \
-                and not self.fallback_sent:
+        state = self.runtime.input_state(time.monotonic(), self.input_timeout)
+        if state == 'lost' and not self.fallback_sent:
             self.command_pub.publish(self.fallback_message)
             self.fallback_sent = True
             self.get_logger().error(f'no observation for {self.input_timeout} s: '
                                     'fallback command published')
             self.publish_diagnostics()
+        elif state == 'stopped' and not self.stop_noted:
+            self.stop_noted = True
+            self.get_logger().info('the vehicle has finished: standing by')
 
-    def on_set_parameters(self, parameters) -> SetParametersResult:
-        """Validate run-time changes as a whole before any is applied."""
+    def check_settings(self, parameters) -> None:
+        """Validate run-time changes as a whole before any is applied (ValueError)."""
         trial = DecisionSettings(**vars(self.runtime.settings))
-        try:
-            for p in parameters:
-                if p.name in RUNTIME_PARAMETERS:
-                    setattr(trial, p.name, SPEC[p.name].check(p.value))
-            trial.validate()
-        except ValueError as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        return SetParametersResult(successful=True)
-
-    def on_parameters_set(self, parameters) -> None:
         for p in parameters:
-            if p.name in RUNTIME_PARAMETERS:
-                setattr(self.runtime.settings, p.name, p.value)
-                self.get_logger().info(f'{p.name} = {p.value}')
+            setattr(trial, p.name, SPEC[p.name].check(p.value))
+        trial.validate()
+
+    def apply_setting(self, name: str, value) -> None:
+        setattr(self.runtime.settings, name, value)
 
     def publish_diagnostics(self) -> None:
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
@@ -236,6 +291,12 @@ class PolicyNode(Node):
                   'weights_superseded': self.weights_superseded,
                   'bad_commands': self.runtime.bad_commands,
                   'callback_errors': self.guard.total,
+                  'parameter_changes_refused': self.parameter_guard.refused,
+                  'follow_trainer': self.runtime.follow_trainer,
+                  'trainer_run': self.runtime.trainer_run or 0,
+                  'weights_updates': self.runtime.updates,
+                  **{f'weights_refused_{reason}': self.runtime.refusals[reason]
+                     for reason in REFUSAL_REASONS},
                   'mode': self.runtime.settings.mode}
         values.update(self.in_node_latency.summary())
         if d is not None:

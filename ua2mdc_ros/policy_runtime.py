@@ -18,8 +18,9 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 from policies.config import default_config, UA2MDCConfig
 from policies.diagnostics import DecisionDiagnostics
+from policies.limits import DEFAULT_MAX_VALUE_ABS
 from policies.shield import Shield, shielded_act, THRESHOLD_KEY
-from ua2mdc_ros.weights_auth import verify_weights, WeightsVersion
+from ua2mdc_ros.weights_auth import SignedHeader, verify_body, verify_header, WeightsVersion
 
 MODES = ('explore', 'deploy')
 BACKENDS = ('torch', 'onnx')
@@ -112,15 +113,27 @@ class LoadedPolicy(NamedTuple):
     source: str           # where it came from, for the log
     untrained: bool       # freshly initialised weights
     shield_threshold: float = 0.0   # calibrated (policies/shield.py); 0: not calibrated
+    updates: int = 0      # the gradient updates behind its weights (0: unknown or untrained)
+
+
+def checkpoint_updates(saved: dict) -> int:
+    """Return the updates behind a checkpoint's weights (older files: their metadata's count)."""
+    metadata = saved.get('metadata', {})
+    for value in (saved.get('updates'), metadata.get('updates'), metadata.get('total_steps')):
+        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
+            return value
+    return 0
 
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int, backend: str = 'torch') -> LoadedPolicy:
     """
-    -> (agent, weights version, where it came from, untrained).
+    -> LoadedPolicy (agent, weights version, where it came from, untrained, ...).
 
-    '' means the shipped model when it exists, otherwise freshly initialised weights for
-    `algorithm`; 'none' always means fresh weights (to train from scratch through ROS). backend
+    obs_dim, action_low, action_high: the vehicle's, checked against a checkpoint's (None: take
+    the checkpoint's; fresh weights need them). '' means the shipped model when it exists,
+    otherwise freshly initialised weights for `algorithm`; 'none' always means fresh weights
+    (to train from scratch through ROS). backend
     'onnx': an exported .onnx file ('' the shipped one), run by onnxruntime without torch.
     """
     if backend not in BACKENDS:
@@ -136,10 +149,11 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
         return LoadedPolicy(agent, 0, f'untrained {algorithm} (fresh weights)', True)
     saved = read_checkpoint(path)
     agent = agent_from_checkpoint(saved, seed=seed, buffer_size=1)
-    check_vehicle(agent, obs_dim, action_low, action_high)
+    if obs_dim is not None:
+        check_vehicle(agent, obs_dim, action_low, action_high)
     metadata = saved.get('metadata', {})
     return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
-                        float(metadata.get(THRESHOLD_KEY, 0.0)))
+                        float(metadata.get(THRESHOLD_KEY, 0.0)), checkpoint_updates(saved))
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -152,7 +166,8 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
         raise ValueError(f'no ONNX policy at {path or DEFAULT_ONNX_MODEL_NAME!r}; make one with '
                          '`ros2 run ua2mdc_ros export CHECKPOINT OUT.onnx`')
     policy = OnnxPolicy(path, seed=seed)
-    check_vehicle(policy, obs_dim, action_low, action_high)
+    if obs_dim is not None:
+        check_vehicle(policy, obs_dim, action_low, action_high)
     return LoadedPolicy(policy, policy.weights_version, f'{path} (onnx backend)', False)
 
 
@@ -167,13 +182,22 @@ def check_command_fits(command, low, high, name: str) -> np.ndarray:
     return array
 
 
-def check_vehicle(agent, obs_dim: int, action_low, action_high) -> None:
-    if agent.obs_dim != obs_dim or not np.allclose(agent.action_low, action_low) \
+def check_vehicle(agent, obs_dim: int, action_low, action_high,
+                  whose: str = 'this vehicle has') -> None:
+    """Raise ValueError unless the agent is for obs_dim observations and the bounds given."""
+    if agent.obs_dim != obs_dim or np.shape(agent.action_low) != np.shape(action_low) or \
+            not np.allclose(agent.action_low, action_low) \
             or not np.allclose(agent.action_high, action_high):
         raise ValueError(
             f'policy is for {agent.obs_dim} observations and actions in '
-            f'{agent.action_low}..{agent.action_high}; this vehicle declares {obs_dim} and '
+            f'{agent.action_low}..{agent.action_high}; {whose} {obs_dim} and '
             f'{list(action_low)}..{list(action_high)}')
+
+
+def flies_fresh_weights(checkpoint: str, backend: str) -> bool:
+    """Whether load_policy would build fresh weights (no checkpoint to take the sizes from)."""
+    return backend == 'torch' and (checkpoint == 'none' or
+                                   (checkpoint == '' and shipped_model_path() is None))
 
 
 class LatencyWindow:
@@ -204,6 +228,20 @@ class PreparedWeights(NamedTuple):
 
     agent: object
     version: WeightsVersion
+    updates: int
+
+
+class WeightsRefused(ValueError):
+    """Weights a policy will not fly; `reason` names the rule (a /diagnostics counter)."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
+
+
+# why weights are refused: each counted on /diagnostics as weights_refused_<reason>
+REFUSAL_REASONS = ('not_following', 'signature', 'untrained', 'other_run', 'older', 'replay',
+                   'unfit')
 
 
 class PolicyRuntime:
@@ -217,13 +255,20 @@ class PolicyRuntime:
 
     def __init__(self, agent, weights_version: int, settings: DecisionSettings,
                  epistemic_warn_threshold: float, key: Optional[bytes] = None,
-                 fallback_command=None, max_observation_abs: float = 1e4,
-                 error_hold_s: float = 10.0, untrained: bool = False):
+                 fallback_command=None,
+                 max_observation_abs: float = DEFAULT_MAX_VALUE_ABS,
+                 error_hold_s: float = 10.0, untrained: bool = False,
+                 follow_trainer: bool = False, trainer_run: int = 0, updates: int = 0):
         settings.validate()
         self.agent = agent
         self.untrained = untrained      # fresh weights: no trainer's weights yet
         self.weights_version = weights_version
         self.version = WeightsVersion(0, int(weights_version))
+        # who may change the weights: see take_weights_from
+        self.follow_trainer = bool(follow_trainer)
+        self.trainer_run: Optional[int] = int(trainer_run) or None   # pinned run (None: first)
+        self.updates = int(updates)     # the updates behind the weights flying now
+        self.refusals = dict.fromkeys(REFUSAL_REASONS, 0)
         self.settings = settings
         self.epistemic_warn_threshold = epistemic_warn_threshold
         self.key = key
@@ -245,6 +290,39 @@ class PolicyRuntime:
         self.last_bad_command_time: Optional[float] = None
         self.last_diagnostics: Optional[DecisionDiagnostics] = None
         self.last_observation_time: Optional[float] = None
+        # the vehicle's own word on why it is quiet (its episode events): held by pacing,
+        # or finished; a quiet vehicle that said neither is lost
+        self.vehicle_held_at: Optional[float] = None
+        self.vehicle_stopped_at: Optional[float] = None
+
+    def note_vehicle_event(self, kind: str, now: Optional[float] = None) -> None:
+        """Take a vehicle's 'hold', 'stop' or 'start' event (ua2mdc_ros.interface.EVENT_KINDS)."""
+        now = time.monotonic() if now is None else now
+        if kind == 'hold':
+            self.vehicle_held_at = now
+        elif kind == 'stop':
+            self.vehicle_stopped_at = now
+        elif kind == 'start':
+            self.vehicle_stopped_at = None
+
+    def input_state(self, now: float, input_timeout: float) -> str:
+        """
+        -> 'waiting' (nothing heard yet), 'flying', 'held', 'stopped' or 'lost'.
+
+        Held: a paced lock-step vehicle said it waits for the trainer, within the timeout;
+        stopped: it said it has finished. Only a lost vehicle gets the fallback command.
+        """
+        last = self.last_observation_time
+        if last is None:
+            return 'waiting'
+        if now - last <= input_timeout:
+            return 'flying'
+        if self.vehicle_stopped_at is not None and self.vehicle_stopped_at >= last:
+            return 'stopped'
+        held = self.vehicle_held_at
+        if held is not None and held >= last and now - held <= input_timeout:
+            return 'held'
+        return 'lost'
 
     def decide(self, observation, now: Optional[float] = None):
         """
@@ -296,54 +374,104 @@ class PolicyRuntime:
         self.last_error_time = time.monotonic() if now is None else now
 
     # -- weights -----------------------------------------------------------------------------
-    def prepare_weights(self, layout, payload: bytes) -> PreparedWeights:
+    # The rule (README: security): a policy takes weights only with follow_trainer; then only
+    # weights signed with its key, of the trainer run it follows (trainer_run, or the first run
+    # it adopts), trained (updates > 0), no older than the weights it flies (their updates),
+    # and newer within the run (its counter): a replay of anything it has flown, or of a run
+    # before its own checkpoint, is never adopted.
+    def check_header(self, layout, payload: bytes) -> SignedHeader:
         """
-        Verify the signature, then the version, then parse and build the new agent.
+        Check a weights message's signature and version against the rule (fast: header only).
 
-        Touches nothing that decisions read, so it may run on another thread. Raises ValueError
-        (and counts it) for anything unsigned, wrongly signed, old, malformed or unfit.
+        Runs as a message arrives, so a forged or stale message never takes a genuine one's
+        place. Raises WeightsRefused (counted).
         """
         try:
+            if not self.follow_trainer:
+                raise WeightsRefused('not_following', 'this policy follows no trainer '
+                                     '(follow_trainer false): it flies its checkpoint only')
             if self.key is None:
-                raise ValueError('no weights key: this policy takes no weights')
-            version, body = verify_weights(self.key, layout, payload)
-            if version <= self.version:
-                raise ValueError(f'weights version {tuple(version)} is not newer than '
-                                 f'{tuple(self.version)} (a replay, or an older run)')
-            if not hasattr(self.agent, 'load_state_dict'):
-                raise ValueError('the onnx backend flies the weights it was exported with; '
-                                 'export the new checkpoint, or run backend:=torch to take '
-                                 'weights from a trainer')
-            from policies.checkpoint import agent_from_checkpoint, from_bytes
-            saved = from_bytes(body)
-            # a new agent (a policy never trains: a one-slot buffer), never the flying one
-            candidate = agent_from_checkpoint(saved, buffer_size=1)
-            check_vehicle(candidate, self.agent.obs_dim, self.agent.action_low,
-                          self.agent.action_high)
-        except ValueError as error:
+                raise WeightsRefused('not_following', 'no weights key: this policy takes no '
+                                     'weights')
+            try:
+                header = verify_header(self.key, layout, payload)
+            except ValueError as error:
+                raise WeightsRefused('signature', str(error)) from None
+            self.check_version(header)
+        except WeightsRefused as error:
             self.record_refusal(error)
             raise
-        return PreparedWeights(candidate, version)
+        return header
 
-    def record_refusal(self, error: Exception) -> None:
+    def check_version(self, header: SignedHeader) -> None:
+        version, updates = header.version, header.updates
+        if updates == 0:
+            raise WeightsRefused('untrained', f'weights version {tuple(version)} are untrained '
+                                 '(0 updates)')
+        if self.trainer_run is not None and version.run != self.trainer_run:
+            raise WeightsRefused('other_run', f'weights of trainer run {version.run}; this '
+                                 f'policy follows run {self.trainer_run} (restart the policy, '
+                                 'or set trainer_run, to follow another)')
+        if updates < self.updates:
+            raise WeightsRefused('older', f'weights from {updates} updates are older than the '
+                                 f'{self.updates} behind the weights flying now')
+        if self.trainer_run is not None and version <= self.version:
+            raise WeightsRefused('replay', f'weights version {tuple(version)} is not newer than '
+                                 f'{tuple(self.version)} (a replay, or an older shipment)')
+
+    def prepare_weights(self, header: SignedHeader, layout, payload: bytes) -> PreparedWeights:
+        """
+        Check the body against the signed digest, then parse and build the new agent.
+
+        Touches nothing that decisions read, so it may run on another thread. Raises
+        WeightsRefused (counted) for anything corrupted, malformed or unfit.
+        """
+        try:
+            try:
+                body = verify_body(header, layout, payload)
+            except ValueError as error:
+                raise WeightsRefused('signature', str(error)) from None
+            if not hasattr(self.agent, 'load_state_dict'):
+                raise WeightsRefused('unfit', 'the onnx backend flies the weights it was '
+                                     'exported with; export the new checkpoint, or run '
+                                     'backend:=torch to take weights from a trainer')
+            from policies.checkpoint import agent_from_checkpoint, from_bytes
+            try:
+                # a new agent (a policy never trains: a one-slot buffer), never the flying one
+                candidate = agent_from_checkpoint(from_bytes(body), buffer_size=1)
+                check_vehicle(candidate, self.agent.obs_dim, self.agent.action_low,
+                              self.agent.action_high)
+            except ValueError as error:
+                raise WeightsRefused('unfit', str(error)) from None
+        except WeightsRefused as error:
+            self.record_refusal(error)
+            raise
+        return PreparedWeights(candidate, header.version, header.updates)
+
+    def record_refusal(self, error: WeightsRefused) -> None:
         self.weights_refused += 1
+        self.refusals[error.reason] += 1
         self.last_refusal = (time.monotonic(), str(error)[:200])
 
     def install(self, prepared: PreparedWeights) -> int:
-        """Fly prepared weights (unless newer ones were installed meanwhile)."""
-        if prepared.version <= self.version:
-            error = ValueError(f'weights version {tuple(prepared.version)} is no longer newer')
+        """Fly prepared weights, unless weights installed meanwhile make them stale."""
+        try:
+            self.check_version(SignedHeader(prepared.version, prepared.updates, ''))
+        except WeightsRefused as error:
             self.record_refusal(error)
-            raise error
+            raise
         self.agent = prepared.agent
         self.untrained = False
         self.version = prepared.version
+        self.trainer_run = prepared.version.run     # pinned from now on
+        self.updates = prepared.updates
         self.weights_version = prepared.version.counter
         return self.weights_version
 
     def adopt(self, layout, payload: bytes) -> int:
-        """prepare_weights and install in one go; returns the new version's counter."""
-        return self.install(self.prepare_weights(layout, payload))
+        """check_header, prepare_weights and install in one go; -> the new version's counter."""
+        header = self.check_header(layout, payload)
+        return self.install(self.prepare_weights(header, layout, payload))
 
     def health(self, now: float, input_timeout: float) -> Tuple[str, str]:
         """
@@ -352,11 +480,16 @@ class PolicyRuntime:
         Errors age out after error_hold_s, so one bad message does not leave the node at WARN for
         good.
         """
-        if self.last_observation_time is None:
-            return 'ERROR', 'no observation received yet'
-        silent = now - self.last_observation_time
-        if silent > input_timeout:
+        state = self.input_state(now, input_timeout)
+        if state == 'waiting':
+            return 'WARN', 'no observation received yet'
+        if state == 'lost':
+            silent = now - self.last_observation_time
             return 'ERROR', f'no observation for {silent:.1f} s: fallback command'
+        if state == 'stopped':
+            return 'OK', 'the vehicle has finished: standing by'
+        if state == 'held':
+            return 'OK', 'the vehicle is held for the trainer (paced): standing by'
         if self.last_bad_command_time is not None and \
                 now - self.last_bad_command_time <= self.error_hold_s:
             return 'ERROR', f'{self.bad_commands} bad commands replaced by the fallback'

@@ -17,7 +17,7 @@ import time
 
 from rclpy.node import Node
 from ua2mdc_ros.node_helpers import CallbackGuard, LATCHED_QOS, qos, run_node
-from ua2mdc_ros.parameters import declare_parameters, Parameter
+from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
@@ -46,6 +46,7 @@ class RecorderNode(Node):
     def __init__(self):
         super().__init__('recorder', namespace='lander')
         p = declare_parameters(self, PARAMETERS)
+        self.parameter_guard = ParameterGuard(self, PARAMETERS)
         self.expected = p.episodes
         path = p.output or time.strftime('flight_%Y%m%d_%H%M%S.mcap')
         self.writer = FlightWriter(path)

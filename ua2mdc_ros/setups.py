@@ -88,7 +88,8 @@ SETUPS: Dict[str, Setup] = {
         (Argument('episodes', '600', 'training episodes (0: until Ctrl-C)'),),
         # the trainer listens to the vehicles of its vehicle_namespaces (lander.yaml: /lander)
         (NodeLaunch('trainer_node', ''),
-         NodeLaunch('policy_node', 'lander', (('mode', 'explore'), ('checkpoint', 'none'))),
+         NodeLaunch('policy_node', 'lander', (('mode', 'explore'), ('checkpoint', 'none'),
+                                              ('follow_trainer', True))),
          NodeLaunch('monitor', 'lander', (('episodes', EPISODES),), params_file=False,
                     ends_setup=True),
          NodeLaunch('sim_bridge', 'lander', (('episodes', EPISODES), ('mode', 'lockstep'),

@@ -4,7 +4,8 @@
 sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
 
 Publishes (relative to the vehicle namespace, default /lander): observation, transition (with
-its seq), episode, conditions (lander), odom. Subscribes: command, and learned (the trainer's
+its seq), episode (start and end of each episode; 'hold' while pacing holds it, 'stop' once it
+has finished), conditions (lander), odom. Subscribes: command, and learned (the trainer's
 count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the
 command for the latest observation arrives; for training) and realtime (a timer at rate_hz
 holds the latest command). A command timeout applies fallback_command and counts it. When to
@@ -28,7 +29,7 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_vector
                                   OBSERVATION_LABEL)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, EVENT_QOS, LATCHED_QOS, run_node,
                                      TELEMETRY_QOS, TRANSITION_QOS)
-from ua2mdc_ros.parameters import declare_parameters, Parameter
+from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
 PARAMETERS = (
@@ -66,6 +67,7 @@ class SimBridgeNode(Node):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
         p = declare_parameters(self, PARAMETERS)
+        self.parameter_guard = ParameterGuard(self, PARAMETERS)
         self.frame_id = p.frame_id
         fixed = p.scenario == 'fixed'
         env = make_vehicle(p.vehicle, p.scenario, p.wind_power if fixed else None,
@@ -74,7 +76,8 @@ class SimBridgeNode(Node):
         self.stepper = Stepper(self.bridge, p.mode, p.command_timeout_s, p.max_unlearned,
                                self.publish_observation, self.publish_step,
                                lambda text: self.get_logger().warn(text,
-                                                                   throttle_duration_sec=2.0))
+                                                                   throttle_duration_sec=2.0),
+                               self.announce_hold)
         if p.wait_for_trainer and not self.stepper.paced:
             raise ValueError('wait_for_trainer needs a paced bridge (mode lockstep, '
                              'max_unlearned > 0)')
@@ -185,7 +188,12 @@ class SimBridgeNode(Node):
         for event in output.events:
             self.publish_event(event)
         if output.finished:
+            self.episode_pub.publish(String(data=episode_event('stop', reason='episodes done')))
             self.log_summary()
+
+    def announce_hold(self, held_s: float) -> None:
+        """Say that pacing holds the vehicle, so its policy stands by (no fallback command)."""
+        self.episode_pub.publish(String(data=episode_event('hold', held_s=round(held_s, 3))))
 
     def publish_observation(self, observation) -> None:
         self.observation_pub.publish(

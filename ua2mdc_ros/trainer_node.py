@@ -22,9 +22,11 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
+from policies.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
+                                 remove_stale_temp_files)
 from policies.config import default_config
 from policies.cpu import configure_cpu, flush_denormals
+from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import ALGORITHMS
 from policies.seeding import seed_everything
 from rclpy.node import Node
@@ -33,11 +35,12 @@ from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
                                   MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, run_node, TELEMETRY_QOS, TRANSITION_QOS)
-from ua2mdc_ros.parameters import declare_parameters, Parameter
+                                     LATCHED_QOS, run_node, telemetry_float, TELEMETRY_QOS,
+                                     TRANSITION_QOS)
+from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
-from ua2mdc_ros.trainer_runtime import SizeMismatch, TrainerRuntime
+from ua2mdc_ros.trainer_runtime import TrainerRuntime, VehicleRefused
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.weights_auth import load_or_create_key
 
@@ -53,7 +56,7 @@ PARAMETERS = (
     Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
               '(absolute names)'),
     Parameter('observation_size', 8, 'the observation size every vehicle must have (checked '
-              'per vehicle, and against `resume.pt` at start)', 1, 10_000),
+              'per vehicle, and against `resume.pt` at start)', 1, MAX_OBS_DIM),
     Parameter('action_low', [-1.0, -1.0], 'command lower bounds every vehicle must have'),
     Parameter('action_high', [1.0, 1.0], 'command upper bounds every vehicle must have'),
     Parameter('max_updates_owed', 10_000.0, 'owed updates beyond this are forgone and counted '
@@ -70,15 +73,15 @@ PARAMETERS = (
     Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
               'files in `checkpoint_dir` (refused otherwise)'),
     Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt` and `resume.pt` '
-              '("": none)'),
+              '(`none` or "": none)'),
     Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
     Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
     Parameter('initial_checkpoint', '', 'start from these weights (and their algorithm) when '
               'not resuming'),
-    Parameter('max_observation_abs', 1e4, 'transitions with an observation value beyond +- '
+    Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with an observation '
+              'value beyond +- this are refused (counted)', 0.0, 1e30),
+    Parameter('max_reward_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with a reward beyond +- '
               'this are refused (counted)', 0.0, 1e30),
-    Parameter('max_reward_abs', 1e4, 'transitions with a reward beyond +- this are refused '
-              '(counted)', 0.0, 1e30),
     Parameter('max_message_bytes', 65536, 'transition messages larger than this are refused '
               'before they are deserialised (counted)', 256, 1 << 30),
     Parameter('weights_key_file', '', 'the key that signs the weights ("": '
@@ -92,6 +95,7 @@ class TrainerNode(Node):
     def __init__(self):
         super().__init__('trainer_node')
         p = declare_parameters(self, PARAMETERS)
+        self.parameter_guard = ParameterGuard(self, PARAMETERS)
         vehicles = p.vehicle_namespaces
         self.publish_every = p.publish_every_updates
         self.checkpoint_every = p.checkpoint_every_updates
@@ -104,7 +108,12 @@ class TrainerNode(Node):
         self.key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         configure_cpu(1)
-        folder = Path(p.checkpoint_dir) if p.checkpoint_dir else None
+        folder = Path(p.checkpoint_dir) if p.checkpoint_dir not in ('', 'none') else None
+        if folder is not None and folder.is_dir():
+            stale = remove_stale_temp_files(folder)
+            if stale:
+                self.get_logger().info(f'removed {stale} temporary files of an interrupted '
+                                       f'save in {folder}')
         options = {'vehicles': self.vehicles, 'max_updates_owed': p.max_updates_owed,
                    'max_observation_abs': p.max_observation_abs,
                    'max_reward_abs': p.max_reward_abs}
@@ -112,6 +121,7 @@ class TrainerNode(Node):
             folder, p.updates_per_transition, p.seed, self.get_logger().warn,
             vehicle_sizes=(p.observation_size, p.action_low, p.action_high), **options) \
             if (p.resume and folder) else None
+        resumed = self.runtime is not None
         if self.runtime is None:
             TrainerRuntime.check_fresh_start(folder, p.overwrite_checkpoints)
             seed_everything(p.seed)
@@ -130,6 +140,13 @@ class TrainerNode(Node):
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
                                    f'updates, {len(self.runtime.agent.buffer)} transitions')
+        self.lost_at_last_stop = self.runtime.lost_since_checkpoint(resumed) or {}
+        if self.lost_at_last_stop:
+            self.get_logger().warn(
+                f'the last trainer in {folder} stopped without its final checkpoint (killed?): '
+
+                f"its last {self.lost_at_last_stop['updates']} updates and "
+                f"{self.lost_at_last_stop['transitions']} transitions were lost")
         self.guard = CallbackGuard(self.get_logger())
         guard = self.guard
         self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
@@ -167,7 +184,7 @@ class TrainerNode(Node):
             self.logged_episodes = 0
         self.create_timer(PROGRESS_PERIOD_S, guard('progress', self.on_progress))
         self.create_timer(p.checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
-        self.checkpoint_failures = 0
+        self.last_checkpoint_failure = None   # (time, why): diagnostics ERROR for 10 s after it
         self.create_timer(1.0, guard('status', self.publish_status))
         self.last_published = self.runtime.agent.num_updates
         self.last_checkpoint = self.runtime.agent.num_updates
@@ -215,9 +232,9 @@ class TrainerNode(Node):
                 raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
             msg = deserialize_message(data, Float32MultiArray)
             self.runtime.receive(vehicle, *from_multiarray(msg))
-        except SizeMismatch as error:
-            if error.first:  # one ERROR per episode of mismatch, not one per message
-                self.get_logger().error(str(error))
+        except VehicleRefused as error:
+            if error.first:  # one ERROR for the refusal, not one per message; diagnostics
+                self.get_logger().error(str(error))   # stay ERROR until the vehicle leaves
         except ValueError as error:
             self.get_logger().warn(f'rejected transition from {vehicle}: {error}',
                                    throttle_duration_sec=2.0)
@@ -228,7 +245,7 @@ class TrainerNode(Node):
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
             event = parse_episode_event(deserialize_message(data, String).data)
             self.runtime.record_episode(vehicle, event)
-        except SizeMismatch as error:
+        except VehicleRefused as error:
             self.runtime.vehicle(vehicle).events_refused += 1
             if error.first:
                 self.get_logger().error(str(error))
@@ -272,14 +289,16 @@ class TrainerNode(Node):
     def on_checkpoint_timer(self) -> None:
         self.checkpoint_due.set()   # the learner thread writes it
 
-    def checkpoint(self) -> None:
-        try:
-            self.runtime.save()
-        except ValueError as error:  # non-finite weights: the last good files stay
-            self.checkpoint_failures += 1
-            self.get_logger().error(f'checkpoint not written: {error}',
-                                    throttle_duration_sec=10.0)
+    def checkpoint(self, final: bool = False) -> bool:
+        """Write latest.pt and resume.pt; a failure is counted and named, and learning goes on."""
+        failure = self.runtime.checkpoint(final)
         self.last_checkpoint = self.runtime.agent.num_updates
+        if failure is None:
+            return True
+        self.last_checkpoint_failure = (time.monotonic(), failure)
+        self.get_logger().error(f'checkpoint not written ({self.runtime.checkpoint_failures} '
+                                f'failures so far): {failure}', throttle_duration_sec=10.0)
+        return False
 
     def publish_weights(self) -> None:
         started = time.monotonic()
@@ -292,18 +311,31 @@ class TrainerNode(Node):
             f'{(time.monotonic() - started) * 1e3:.0f} ms)', throttle_duration_sec=10.0)
 
     def publish_status(self) -> None:
+        now = time.monotonic()
+        self.runtime.notice_departures(now)
+        if self.runtime.checkpoint_dir is not None:
+            try:
+                self.runtime.write_progress()
+            except OSError:
+                pass   # a full disk: the checkpoint's own failure says so
         stats = self.runtime.stats()
         self.training_pub.publish(to_float32_multiarray(
-            *encode_segments((k, [float(v)]) for k, v in stats.items())))
-        now = time.monotonic()
+            *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))
         level, message = self.guard.worst(*self.runtime.health(), now)
         if self.last_learner_error is not None and now - self.last_learner_error[0] <= 10.0:
             level, message = 'ERROR', f'update failed: {self.last_learner_error[1][:200]}'
-        overall = {k: float(v) for k, v in stats.items() if not k.startswith('/')}
+        failure = self.last_checkpoint_failure
+        if failure is not None and now - failure[0] <= 10.0:
+            level, message = 'ERROR', f'checkpoint not written: {failure[1]}'
+        overall = {k: telemetry_float(v) for k, v in stats.items() if not k.startswith('/')}
         statuses = [('ua2mdc: trainer_node', level, message,
                      {**overall, 'callback_errors': self.guard.total,
                       'learner_errors': self.learner_errors,
-                      'checkpoint_failures': self.checkpoint_failures})]
+                      'checkpoint_failures': self.runtime.checkpoint_failures,
+                      'parameter_changes_refused': self.parameter_guard.refused,
+                      'updates_lost_at_last_stop': self.lost_at_last_stop.get('updates', 0),
+                      'transitions_lost_at_last_stop':
+                          self.lost_at_last_stop.get('transitions', 0)})]
         for vehicle, vehicle_stats in self.runtime.vehicles.items():
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
                              vehicle_stats.stats()))
@@ -317,7 +349,8 @@ class TrainerNode(Node):
 def main(args=None) -> int:
     def on_exit(node):
         node.stop()
-        node.checkpoint()
+        if node.checkpoint(final=True) and node.runtime.checkpoint_dir is not None:
+            node.get_logger().info(f'checkpoint written: {node.runtime.checkpoint_dir}')
         if node.tensorboard is not None:
             node.tensorboard.close()
     return run_node(args, TrainerNode, on_exit=on_exit)

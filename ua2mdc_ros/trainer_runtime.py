@@ -15,7 +15,9 @@ counted, never silently skipped. Everything that touches the agent holds `lock`.
 """
 
 from collections import deque
+import json
 import math
+import os
 from pathlib import Path
 import threading
 import time
@@ -26,16 +28,21 @@ from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_path,
                                  save_checkpoint, save_resume_state, to_bytes, weights_digest)
+from policies.limits import DEFAULT_MAX_VALUE_ABS
 from ua2mdc_ros.interface import decode_transition, SEQUENCE_MODULUS
 from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
 
 
-class SizeMismatch(ValueError):
-    """A vehicle whose sizes are not the trainer's; `first` is True for its first refusal."""
+class VehicleRefused(ValueError):
+    """A vehicle the trainer cannot learn from; `first` is True for the refusal itself."""
 
     def __init__(self, message: str, first: bool):
         super().__init__(message)
         self.first = first
+
+
+LEAVE_AFTER_S = 10.0   # a refused vehicle silent this long has left: its refusal ends
+PROGRESS_FILE = 'progress.json'   # in checkpoint_dir: how far learning came (write_progress)
 
 
 def outcome_rates(episodes) -> Dict[str, float]:
@@ -60,6 +67,14 @@ class VehicleStats:
 
     def __init__(self, name: str, window: int = 100):
         self.name = name
+        # a vehicle's transitions are held back until it is vetted: by a start event declaring
+        # the trainer's sizes and bounds, or (undeclared) by a first episode whose every action
+        # lay within the trainer's bounds; a vehicle refused meanwhile has nothing stored
+        self.vetted = False
+        self.declared = False       # its start event declared our sizes and bounds
+        self.held = deque()
+        self.refusal: Optional[str] = None     # refused as a whole, until it leaves
+        self.last_heard: Optional[float] = None
         self.received = 0
         self.refused = 0
         self.stored = 0
@@ -74,7 +89,6 @@ class VehicleStats:
         self.next_seq: Optional[int] = None
         self.pending = deque()      # global store index of each stored, not yet learned
         self.recent_episodes = deque(maxlen=window)
-        self.size_error: Optional[str] = None
         self.alarms_seen = (0, 0, 0)    # (lost, refused, episodes missed) at the last look
 
     def note_sequence(self, seq: Optional[int]) -> None:
@@ -105,9 +119,10 @@ class VehicleStats:
         Return what a paced vehicle waits for (<vehicle>/learned).
 
         Its transitions the trainer is done with, learned from or refused (a refused one has
-        nothing left to wait for).
+        nothing left to wait for), and those held until the vehicle is vetted (so a paced,
+        undeclared vehicle can fly the episode that vets it).
         """
-        return self.learned + self.refused
+        return self.learned + self.refused + len(self.held)
 
     def stats(self) -> Dict[str, float]:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
@@ -123,8 +138,8 @@ class VehicleStats:
         ERROR while its sizes do not match, WARN when transitions were lost or refused since the
         last look.
         """
-        if self.size_error:
-            return 'ERROR', self.size_error
+        if self.refusal:
+            return 'ERROR', self.refusal
         alarms = self.alarms_seen
         self.alarms_seen = (self.lost, self.refused, self.episodes_missed)
         if self.lost > alarms[0]:
@@ -140,7 +155,8 @@ class VehicleStats:
 class TrainerRuntime:
     def __init__(self, agent: OffPolicyAgent, updates_per_transition: float = 1.0,
                  checkpoint_dir: Optional[Path] = None, window: int = 100,
-                 max_observation_abs: float = 1e4, max_reward_abs: float = 1e4,
+                 max_observation_abs: float = DEFAULT_MAX_VALUE_ABS,
+                 max_reward_abs: float = DEFAULT_MAX_VALUE_ABS,
                  vehicles=('/lander',), max_updates_owed: float = 10_000.0):
         if updates_per_transition < 0:
             raise ValueError('updates_per_transition must be >= 0')
@@ -157,10 +173,12 @@ class TrainerRuntime:
         self.owed = 0.0
         self.updates_forgone = 0.0  # owed beyond max_updates_owed: counted, not paid
         self.weights_version = 0
-        # this process's run, for the weights' versions: a restarted trainer is a later run,
-        # so its weights are newer than anything the last run sent, whatever the counter
+        # the run, for the weights' versions: set at a fresh start, kept by resume.pt, so a
+        # policy that follows this run follows it over the trainer's restarts (and a fresh
+        # trainer is another run, which such a policy refuses)
         self.run = time.time_ns()
         self.alarms_seen = (0, 0.0)
+        self.checkpoint_failures = 0
         self.vehicles: Dict[str, VehicleStats] = {v: VehicleStats(v, window) for v in vehicles}
         self.intake = deque()       # (vehicle, Transition), received, not yet stored
         self.last_metrics: Dict[str, float] = {}
@@ -178,19 +196,48 @@ class TrainerRuntime:
         Receive a transition message from `vehicle`.
 
         Decoded, checked, counted and queued for the learner. A refusal is counted and raised
-        (SizeMismatch when the vehicle's sizes are not the trainer's, ValueError otherwise).
+        (VehicleRefused when the vehicle cannot be learned from, ValueError otherwise).
         """
         stats = self.vehicle(vehicle)
         stats.received += 1
+        stats.last_heard = time.monotonic()
         try:
+            if stats.refusal:
+                raise VehicleRefused(stats.refusal, first=False)
             decoded = decode_transition(layout, data)
             stats.note_sequence(decoded.seq)
             transition = self.check_transition(stats, *decoded[:6])
         except ValueError:
             stats.refused += 1
             raise
-        stats.size_error = None
-        self.intake.append((stats, transition))
+        if stats.vetted:
+            self.intake.append((stats, transition))
+            return
+        stats.held.append(transition)
+        if transition.terminated or transition.truncated:
+            self.vet(stats)     # a whole episode within our sizes and bounds
+
+    def vet(self, stats: VehicleStats) -> None:
+        """Take a vehicle in: what it sent while unvetted goes to the learner."""
+        stats.vetted = True
+        while stats.held:
+            self.intake.append((stats, stats.held.popleft()))
+
+    def refuse_vehicle(self, stats: VehicleStats, message: str) -> None:
+        """Refuse a vehicle as a whole: nothing it held back is stored (counted refused)."""
+        first = stats.refusal is None
+        stats.refusal = message
+        stats.refused += len(stats.held)
+        stats.held.clear()
+        stats.vetted = stats.declared = False
+        raise VehicleRefused(message, first)
+
+    def notice_departures(self, now: float) -> None:
+        """End the refusal of a vehicle silent for LEAVE_AFTER_S: it has left."""
+        for stats in self.vehicles.values():
+            if stats.refusal and stats.last_heard is not None and \
+                    now - stats.last_heard > LEAVE_AFTER_S:
+                stats.refusal = None
 
     def refuse(self, vehicle: str) -> None:
         """Count a message refused unread (too large to decode)."""
@@ -198,8 +245,13 @@ class TrainerRuntime:
         stats.received += 1
         stats.refused += 1
 
+    def trainer_shape(self) -> str:
+        agent = self.agent
+        return (f'this trainer learns {agent.obs_dim} observations and {agent.action_dim} '
+                f'actions within {agent.action_low}..{agent.action_high}')
+
     def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
-        """Raise SizeMismatch unless the vehicle's sizes (and bounds, when given) are ours."""
+        """Refuse the vehicle (VehicleRefused) unless its sizes (and bounds, if given) are ours."""
         agent = self.agent
         fits = obs_size == agent.obs_dim and len(action_low) == agent.action_dim
         if fits and action_high is not None:
@@ -209,28 +261,37 @@ class TrainerRuntime:
             return
         bounds = '' if action_high is None else \
             f' within {list(action_low)}..{list(action_high)}'
-        message = (f'{stats.name} sends {obs_size} observations and {len(action_low)} '
-                   f'actions{bounds}; this trainer learns {agent.obs_dim} and '
-                   f'{agent.action_dim} within {agent.action_low}..{agent.action_high}: '
-                   'its transitions are refused (start a trainer with its sizes)')
-        first = stats.size_error is None
-        stats.size_error = message
-        raise SizeMismatch(message, first)
+        self.refuse_vehicle(stats, f'{stats.name} declares {obs_size} observations and '
+                            f'{len(action_low)} actions{bounds}; {self.trainer_shape()}: the '
+                            'vehicle is refused (start a trainer with its sizes and bounds)')
 
     def check_transition(self, stats: VehicleStats, obs, action, reward, next_obs,
                          terminated, truncated) -> Transition:
-        """Check a transition against the vehicle's sizes and the poison limits."""
+        """
+        Check a transition against the trainer's sizes, bounds and poison limits.
+
+        From an undeclared vehicle, a size or an action beyond the trainer's bounds refuses the
+        vehicle (VehicleRefused): it flies something this trainer cannot learn. From a vehicle
+        that declared our sizes and bounds, such a transition is refused alone (a bug, or
+        another participant publishing on its topic), as is a poisoned value.
+        """
         action = np.asarray(action, dtype=np.float64)
-        self.check_sizes(stats, np.size(obs), action)
+        agent = self.agent
+        refuse = ValueError if stats.declared else \
+            (lambda message: self.refuse_vehicle(stats, message + ': the vehicle is refused'))
+        if np.size(obs) != agent.obs_dim or action.size != agent.action_dim:
+            raise refuse(f'{stats.name} sends {np.size(obs)} observations and {action.size} '
+                         f'actions; {self.trainer_shape()}')
+        low, high = np.asarray(agent.action_low), np.asarray(agent.action_high)
+        slack = 1e-6 * (high - low)
+        if not np.all((action >= low - slack) & (action <= high + slack)):
+            # the replay memory would clamp it: not what the vehicle did
+            raise refuse(f'{stats.name} sent action {action.tolist()}, outside the trainer\'s '
+                         f'bounds ({self.trainer_shape()})')
         for name, values in (('obs', obs), ('next_obs', next_obs)):
             if np.any(np.abs(np.asarray(values, dtype=np.float64)) > self.max_observation_abs):
                 raise ValueError(f'{name} beyond +-{self.max_observation_abs:g} '
                                  '(max_observation_abs)')
-        low, high = np.asarray(self.agent.action_low), np.asarray(self.agent.action_high)
-        slack = 1e-6 * (high - low)
-        if not np.all((action >= low - slack) & (action <= high + slack)):
-            # the replay memory would clamp it silently: not what the vehicle did
-            raise ValueError(f"action {action.tolist()} outside the vehicle's bounds")
         if not abs(float(reward)) <= self.max_reward_abs:
             raise ValueError(f'reward {reward} beyond +-{self.max_reward_abs:g} '
                              '(max_reward_abs)')
@@ -241,18 +302,19 @@ class TrainerRuntime:
         Record an episode event.
 
         An end counts for the outcome rates; a start that declares the vehicle's sizes is checked
-        against ours (SizeMismatch).
+        against ours (VehicleRefused).
         """
         stats = self.vehicle(vehicle)
+        stats.last_heard = time.monotonic()
+        if stats.refusal:
+            raise VehicleRefused(stats.refusal, first=False)
         if event.get('event') == 'start' and 'observation_size' in event:
-            try:
-                self.check_sizes(stats, int(event['observation_size']),
-                                 list(event.get('action_low', [])),
-                                 list(event.get('action_high', [])))
-            except (TypeError, ValueError) as error:
-                if isinstance(error, SizeMismatch):
-                    raise
-                raise ValueError(f'bad size declaration: {error}') from None
+            # parse_episode_event has checked the fields' types and ranges
+            self.check_sizes(stats, event['observation_size'], event.get('action_low', []),
+                             event.get('action_high'))
+            if event.get('action_high') is not None:   # sizes and bounds: nothing to learn
+                stats.declared = True                   # of them from its actions
+                self.vet(stats)
             return
         if event.get('event') == 'end':
             stats.note_episode_end(event.get('episode'))
@@ -378,6 +440,21 @@ class TrainerRuntime:
                                 self.agent.num_updates, to_bytes(full))
 
     # -- persistence -------------------------------------------------------------------------
+    def checkpoint(self, final: bool = False) -> Optional[str]:
+        """
+        Save, and note the progress (final: a clean stop); -> None, or why it failed.
+
+        A failure (non-finite weights, a full disk or any other I/O error) is counted in
+        checkpoint_failures and leaves the last good files as they were; learning goes on.
+        """
+        try:
+            self.save()
+            self.write_progress(clean=final)
+        except (ValueError, OSError) as error:
+            self.checkpoint_failures += 1
+            return f'{type(error).__name__}: {error}'[:200]
+        return None
+
     def save(self) -> None:
         """
         Latest.pt (a policy checkpoint) and resume.pt (all training state), atomically.
@@ -392,7 +469,44 @@ class TrainerRuntime:
             save_checkpoint(self.checkpoint_dir / 'latest.pt', self.agent, meta)
             save_resume_state(self.checkpoint_dir / 'resume.pt', self.agent, {
                 'trainer': {'transitions': self.transitions, 'owed': self.owed,
-                            'weights_version': self.weights_version}}, meta)
+                            'weights_version': self.weights_version, 'run': self.run}}, meta)
+
+    def write_progress(self, clean: bool = False) -> None:
+        """
+        Note how far learning has come (progress.json, each second and at the final save).
+
+        A trainer killed before its final checkpoint leaves clean false, so the next start can
+        say what was lost (lost_since_checkpoint).
+        """
+        if self.checkpoint_dir is None:
+            return
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        path = self.checkpoint_dir / PROGRESS_FILE
+        temporary = path.with_name(f'.{PROGRESS_FILE}.tmp')
+        temporary.write_text(json.dumps({'run': self.run, 'updates': self.agent.num_updates,
+                                         'transitions': self.transitions, 'clean': clean}))
+        os.replace(temporary, path)
+
+    def lost_since_checkpoint(self, resumed: bool) -> Optional[Dict[str, int]]:
+        """
+        Return what a killed predecessor learned after its last checkpoint (progress.json).
+
+        resumed: this runtime continues that run from its last checkpoint (else: a fresh start,
+        the predecessor never wrote one). -> {'updates': n, 'transitions': m}, or None when it
+        stopped cleanly (or never ran).
+        """
+        path = None if self.checkpoint_dir is None else self.checkpoint_dir / PROGRESS_FILE
+        try:
+            progress = json.loads(path.read_text())
+            updates, transitions = int(progress['updates']), int(progress['transitions'])
+            clean, run = progress['clean'] is True, int(progress['run'])
+        except (AttributeError, OSError, ValueError, KeyError, TypeError):
+            return None
+        if clean or (resumed and run != self.run):
+            return None
+        kept = (self.agent.num_updates, self.transitions) if resumed else (0, 0)
+        return {'updates': max(updates - kept[0], 0),
+                'transitions': max(transitions - kept[1], 0)}
 
     @staticmethod
     def check_fresh_start(checkpoint_dir: Optional[Path], overwrite: bool) -> None:
@@ -440,4 +554,5 @@ class TrainerRuntime:
         runtime.transitions = int(state['trainer']['transitions'])
         runtime.owed = float(state['trainer']['owed'])
         runtime.weights_version = int(state['trainer']['weights_version'])
+        runtime.run = int(state['trainer'].get('run', runtime.run))   # older files: a new run
         return runtime

@@ -63,7 +63,7 @@ class TensorBoardLog:
         self.writer.flush()
 
     def log_validation(self, episode: int, validation) -> None:
-        """A validation's crashes, successes and mean return per scenario (validation/...)."""
+        """Log a validation's crashes, successes and mean return per scenario (validation/)."""
         for name in ('variable', 'extreme'):
             score = getattr(validation, name)
             for key, value in (('crashes', score.crashes), ('successes', score.successes),

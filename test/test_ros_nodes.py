@@ -481,6 +481,9 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     ('trainer_node', ('-p', 'algorithm:=ppo'), 'ppo'),
     ('sim_bridge', ('-p', 'wait_for_trainer:=true', '-p', 'max_unlearned:=0'),
      'wait_for_trainer'),
+    # the shipped policy is for 8 observations: a size set to another is named as such
+    ('policy_node', ('-p', 'observation_size:=5'), 'the parameters observation_size'),
+    ('policy_node', ('-p', 'weights_key_file:=typo.key'), 'does not exist'),
 ])
 def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, args,
                                                     expected):
@@ -1045,3 +1048,22 @@ def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
                       processes.log('policy_node'), 10), processes.log('policy_node')
     spin_until(node, lambda: False, 1.0)
     assert 'ERROR' not in processes.log('policy_node')
+
+
+def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
+    """Issue 30.9: a policy for 5 observations needs no size parameters to fly a 5-value vehicle."""
+    from policies.checkpoint import make_agent, save_checkpoint
+    node = ros_domain
+    save_checkpoint(processes.tmp_path / 'five.pt', make_agent('td3', 5, [-2, -1], [2, 3]))
+    processes.start('policy_node', '-r', '__ns:=/five', '-p', 'checkpoint:=five.pt')
+    commands, s1 = collect(node, '/five/command', Float32MultiArray)
+    pub = node.create_publisher(Float32MultiArray, '/five/observation',
+                                QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
+    assert spin_until(node, lambda: pub.get_subscription_count() > 0, 60)
+    for _ in range(50):
+        pub.publish(to_float32_multiarray(*encode_segments([('observation', [0.1] * 5)])))
+        if spin_until(node, lambda: commands, 0.5):
+            break
+    command = decode_segments(*from_multiarray(commands[-1]), ['command'])['command']
+    assert len(command) == 2 and -2 <= command[0] <= 2 and -1 <= command[1] <= 3
+    node.destroy_subscription(s1)

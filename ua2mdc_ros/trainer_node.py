@@ -136,10 +136,12 @@ class TrainerNode(Node):
                                    p.action_high, config, p.seed)
                 origin = f'a fresh {p.algorithm}'
             self.runtime = TrainerRuntime(agent, p.updates_per_transition, folder, **options)
-            self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters)')
+            self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters), '
+                                   f'trainer run {self.runtime.run}')
         else:
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
-                                   f'updates, {len(self.runtime.agent.buffer)} transitions')
+                                   f'updates, {len(self.runtime.agent.buffer)} transitions, '
+                                   f'trainer run {self.runtime.run}')
         self.lost_at_last_stop = self.runtime.lost_since_checkpoint(resumed) or {}
         if self.lost_at_last_stop:
             self.get_logger().warn(

@@ -1,0 +1,90 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Choose a policy among a method's validated runs by the selection episodes alone.
+
+    python scripts/select_policy.py                  # each method's choice, from the runs so far
+    python scripts/select_policy.py --write          # results/selection.json (all runs needed)
+
+The rule, fixed before any validated run finished: each candidate is a run's best.pt (itself
+kept by validation, ua2mdc_ros.validation), scored once on the selection set
+(ua2mdc_ros.seeds.SELECTION_SEED: 200 variable-wind + 200 extreme-wind episodes that neither
+training nor validation met; evaluation_selection.json). The chosen candidate has the fewest
+crashes over both scenarios; ties go to more successes, then to the higher mean return (the
+mean of the two scenarios' means), then to the lower seed. The shipped policy is UA2-MDC's
+choice; TD3's and the Stable-Baselines3 peer's are chosen by the same rule, so the test
+episodes compare like with like. No test episode (ua2mdc_ros.seeds.TEST_SEED) is read here.
+"""
+
+import argparse
+import json
+from pathlib import Path
+import sys
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNS = ROOT / 'results' / 'runs'
+SELECTION = ROOT / 'results' / 'selection.json'
+# method -> its validated runs' folder names, {seed} for the seed
+METHODS = {'ua2mdc': 'ua2mdc_alpha0.1_val_seed{seed}', 'td3': 'td3_val_seed{seed}'}
+SEEDS = tuple(range(5))
+
+
+def score(evaluation: dict) -> dict:
+    """Return a selection evaluation's crashes, successes and mean return over both scenarios."""
+    scenarios = (evaluation['variable'], evaluation['extreme'])
+    return {'crashes': sum(s['crashes'] for s in scenarios),
+            'successes': sum(s['successes'] for s in scenarios),
+            'mean_return': sum(s['rewards'] for s in scenarios) / 2,
+            'episodes': sum(s['episodes'] for s in scenarios)}
+
+
+def ranking_key(candidate: dict) -> tuple:
+    """Smaller is better: fewest crashes, most successes, highest mean return, lowest seed."""
+    s = candidate['score']
+    return (s['crashes'], -s['successes'], -s['mean_return'], candidate['seed'])
+
+
+def candidates(pattern: str, runs: Path = RUNS):
+    """Return (the candidates with a selection evaluation, the seeds still without one)."""
+    found, missing = [], []
+    for seed in SEEDS:
+        path = runs / pattern.format(seed=seed) / 'evaluation_selection.json'
+        if not path.exists():
+            missing.append(seed)
+            continue
+        evaluation = json.loads(path.read_text())
+        found.append({'seed': seed, 'run': path.parent.name,
+                      'checkpoint': f'{path.parent.name}/best.pt', 'score': score(evaluation)})
+    return sorted(found, key=ranking_key), missing
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--write', action='store_true',
+                        help='write results/selection.json (refused until every run is scored)')
+    args = parser.parse_args(argv)
+    selection, incomplete = {}, []
+    for method, pattern in METHODS.items():
+        ranked, missing = candidates(pattern)
+        if missing:
+            incomplete.append(f'{method} seeds {missing}')
+        for place, candidate in enumerate(ranked, 1):
+            s = candidate['score']
+            print(f"{method} {place}. seed {candidate['seed']}: {s['crashes']} crashes, "
+                  f"{s['successes']} successes of {s['episodes']}, mean return "
+                  f"{s['mean_return']:.1f}")
+        selection[method] = {'chosen': ranked[0] if ranked else None, 'ranking': ranked,
+                             'missing_seeds': missing}
+    if args.write:
+        if incomplete:
+            print(f"select_policy: not written, still unscored: {'; '.join(incomplete)}",
+                  file=sys.stderr)
+            return 1
+        SELECTION.write_text(json.dumps(selection, indent=1) + '\n')
+        print(f'select_policy: wrote {SELECTION}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -3,10 +3,42 @@
 """ament_python package ua2mdc_ros: nodes (ua2mdc_ros), simulator (sim_bridge), core (policies)."""
 
 from glob import glob
+import os
 
 from setuptools import setup
 
 package_name = 'ua2mdc_ros'
+
+
+def wheels_prefix_hooks():
+    """
+    Write the environment hook that puts the ROS 2 wheels' prefix on AMENT_PREFIX_PATH.
+
+    Installed from PyPI wheels, the message packages (std_msgs, ...) live in this Python's own
+    prefix, which install/setup.bash would otherwise leave out, so `ros2 interface show` could
+    not find them. colcon.pkg names the hook; on a ROS install the prefix holds no ament index
+    and the hook is empty.
+    """
+    import importlib.util
+    spec = importlib.util.find_spec('std_msgs')   # the wheels put it in the Python's prefix
+    prefix, found = '', False
+    folder = os.path.dirname(spec.origin) if spec is not None and spec.origin else ''
+    while folder and os.path.dirname(folder) != folder:
+        folder = os.path.dirname(folder)
+        if os.path.exists(os.path.join(folder, 'share', 'ament_index', 'resource_index',
+                                       'packages', 'std_msgs')):
+            prefix, found = folder, True
+            break
+    os.makedirs('hook', exist_ok=True)
+    # the same forms as colcon's own hooks (package.sh defines _colcon_prepend_unique_value)
+    with open(os.path.join('hook', 'ros_wheels_prefix.dsv'), 'w') as f:
+        f.write(f'prepend-non-duplicate;AMENT_PREFIX_PATH;{prefix}\n' if found else '')
+    with open(os.path.join('hook', 'ros_wheels_prefix.sh'), 'w') as f:
+        f.write('# the ROS 2 wheels\' prefix (written by setup.py)\n')
+        if found:
+            f.write(f'_colcon_prepend_unique_value AMENT_PREFIX_PATH "{prefix}"\n')
+    return ['hook/ros_wheels_prefix.dsv', 'hook/ros_wheels_prefix.sh']
+
 
 setup(
     name=package_name,
@@ -18,6 +50,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py')),
         ('share/' + package_name + '/models', glob('models/*.pt') + glob('models/*.onnx')),
+        ('share/' + package_name + '/hook', wheels_prefix_hooks()),
     ],
     # no exact pins here: a ROS user's environment provides these; requirements.txt pins them
     install_requires=['setuptools', 'numpy', 'torch', 'gymnasium[box2d]'],

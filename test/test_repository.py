@@ -33,3 +33,23 @@ def test_no_resume_state_is_tracked_whole():
     whole = [str(p.relative_to(ROOT)) for p in tracked_files()
              if p.name in ('resume.pt', 'resume.prev.pt') or p.suffix == '.npz']
     assert not whole, whole
+
+
+def test_the_installed_environment_finds_the_message_packages():
+    """After `. install/setup.bash`, the ament index (ros2 interface, ros2 pkg) sees std_msgs."""
+    import os
+    import sys
+    setup = ROOT / 'install' / 'setup.bash'
+    if shutil.which('bash') is None or not setup.exists():
+        pytest.skip('not built (colcon build)')
+    env = {k: v for k, v in os.environ.items()
+           if k not in ('AMENT_PREFIX_PATH', 'COLCON_PREFIX_PATH')}
+    script = ('from ament_index_python.packages import get_package_prefix as prefix; '
+              "print(*(prefix(p) for p in ('std_msgs', 'diagnostic_msgs', 'ua2mdc_ros')))")
+    found = subprocess.run(['bash', '-c', f'set +u; . "{setup}" && "{sys.executable}" -c '
+                            f'"{script}"'], env=env, capture_output=True, text=True)
+    assert found.returncode == 0, found.stderr
+    std_msgs, diagnostic_msgs, ours = found.stdout.split()
+    assert Path(ours) == ROOT / 'install' / 'ua2mdc_ros'
+    for prefix, name in ((std_msgs, 'std_msgs'), (diagnostic_msgs, 'diagnostic_msgs')):
+        assert (Path(prefix) / 'share' / name / 'package.xml').exists()

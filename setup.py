@@ -34,7 +34,7 @@ def wheels_prefix_hooks():
     with open(os.path.join('hook', 'ros_wheels_prefix.dsv'), 'w') as f:
         f.write(f'prepend-non-duplicate;AMENT_PREFIX_PATH;{prefix}\n' if found else '')
     with open(os.path.join('hook', 'ros_wheels_prefix.sh'), 'w') as f:
-        f.write('# the ROS 2 wheels\' prefix (written by setup.py)\n')
+        f.write("# the ROS 2 wheels' prefix (written by setup.py)\n")
         if found:
             f.write(f'_colcon_prepend_unique_value AMENT_PREFIX_PATH "{prefix}"\n')
     return ['hook/ros_wheels_prefix.dsv', 'hook/ros_wheels_prefix.sh']

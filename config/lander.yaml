@@ -1,5 +1,5 @@
 # Parameters of the lander setup: `--ros-args --params-file <share>/config/lander.yaml`.
-# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.parameters --write):
+# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.parameter_docs --write):
 # every parameter at its default. Node names are matched with a wildcard namespace, so the
 # file works under any vehicle namespace.
 

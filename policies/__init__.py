@@ -16,7 +16,7 @@ _WHERE = {
     'make_agent': 'policies.checkpoint', 'read_checkpoint': 'policies.checkpoint',
     'save_checkpoint': 'policies.checkpoint', 'TD3Config': 'policies.config',
     'UA2MDCConfig': 'policies.config', 'ddpg_config': 'policies.config',
-    'default_config': 'policies.config', 'seed_everything': 'policies.seeding',
+    'default_config': 'policies.registry', 'seed_everything': 'policies.seeding',
     'TD3': 'policies.td3', 'UA2MDC': 'policies.ua2mdc',
 }
 __all__ = sorted(_WHERE)

@@ -19,9 +19,9 @@ import tempfile
 from typing import Optional, Union
 
 from policies.agent import OffPolicyAgent
-from policies.config import AgentConfig, config_from_dict, config_to_dict, default_config
+from policies.config import AgentConfig, config_to_dict
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
-from policies.registry import algorithm_spec, ALGORITHMS
+from policies.registry import algorithm_spec, ALGORITHMS, config_from_dict, default_config
 import torch
 
 FORMAT_VERSION = 1
@@ -178,8 +178,17 @@ def agent_from_checkpoint(obj: dict, seed: int = 0,
                        config, seed)
     # shipped policy weights hold only the actor and critics; files hold the targets too
     agent.load_state_dict(obj['weights'], networks=sorted(obj['weights']))
-    agent.num_updates = obj.get('updates', 0)   # validated: an integer in [0, 2^63)
+    agent.num_updates = checkpoint_updates(obj)
     return agent
+
+
+def checkpoint_updates(saved: dict) -> int:
+    """Return the updates behind a checkpoint's weights (older files: their metadata's count)."""
+    metadata = saved.get('metadata', {})
+    for value in (saved.get('updates'), metadata.get('updates'), metadata.get('total_steps')):
+        if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < 2**63:
+            return value
+    return 0
 
 
 TEMP_SUFFIX = '.tmp'   # atomic_write_bytes' temporary files: .<name>.<random>.tmp

@@ -86,18 +86,12 @@ def ddpg_config(**overrides) -> TD3Config:
 AgentConfig = Union[UA2MDCConfig, TD3Config]
 
 
-def default_config(algorithm: str, **overrides) -> AgentConfig:
-    """Return the default configuration of a registered algorithm, with field overrides."""
-    from policies.registry import algorithm_spec  # the registry imports this module
-    return algorithm_spec(algorithm).default_config(**overrides)
-
-
 def field_meanings() -> dict:
     """
-    {hyperparameter.
+    Return each hyperparameter's meaning, by name, for `train --help`.
 
-    Its meaning}, read from the comments beside the fields above (the one place they are written),
-    UA2-MDC's first; for `train --help`.
+    Read from the comments beside the fields above (the one place they are written), UA2-MDC's
+    first.
     """
     import inspect
     import re
@@ -122,10 +116,8 @@ LIMITS = {'hidden_size': 4096, 'hidden_layers': 8, 'ensemble': 64, 'num_quantile
           'num_candidates': 1024, 'buffer_size': 100_000_000}
 
 
-def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
-    """Return the configuration saved in a checkpoint, type- and range-checked (ValueError)."""
-    from policies.registry import algorithm_spec
-    cls = algorithm_spec(algorithm).config_class
+def config_from_fields(cls, algorithm: str, values: dict) -> AgentConfig:
+    """Return a configuration of class cls read from outside, type- and range-checked."""
     if not isinstance(values, dict):
         raise ValueError(f'config must be a mapping, got {type(values).__name__}')
     fields = {f.name: f for f in dataclasses.fields(cls)}

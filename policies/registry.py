@@ -15,7 +15,7 @@ policy_node with the onnx backend, can list the algorithms without PyTorch.
 import importlib
 from typing import Callable, NamedTuple
 
-from policies.config import ddpg_config, TD3Config, UA2MDCConfig
+from policies.config import AgentConfig, config_from_fields, ddpg_config, TD3Config, UA2MDCConfig
 
 
 class AlgorithmSpec(NamedTuple):
@@ -47,3 +47,13 @@ def algorithm_spec(name: str) -> AlgorithmSpec:
     if name not in REGISTRY:
         raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(ALGORITHMS)}')
     return REGISTRY[name]
+
+
+def default_config(algorithm: str, **overrides) -> AgentConfig:
+    """Return the default configuration of a registered algorithm, with field overrides."""
+    return algorithm_spec(algorithm).default_config(**overrides)
+
+
+def config_from_dict(algorithm: str, values: dict) -> AgentConfig:
+    """Return the configuration saved in a checkpoint, type- and range-checked (ValueError)."""
+    return config_from_fields(algorithm_spec(algorithm).config_class, algorithm, values)

@@ -11,7 +11,8 @@ the time, and the stepper calls back what to publish: `send_observation(observat
   is repeated every DISCOVERY_REPEAT_S (discovery can match the policy's reader after the
   first observation went out).
 - real-time: one step per tick with the latest command, or the fallback when it is older than
-  `command_timeout_s`.
+  `command_timeout_s`. It begins with the policy's first command (until then the observation
+  is repeated, as in lock-step): the first seconds of a flight are no command timeout.
 - paced (lock-step, max_unlearned > 0): the next observation is held while the trainer is
   behind (`TrainerPacing`), released when it catches up, or after HOLD_LIMIT_S of trainer
   silence, when the bridge steps on at full rate until the trainer reports again. A hold that
@@ -76,6 +77,10 @@ class Stepper:
         if self.finished:
             return
         if not self.lockstep:
+            if not self.answered:
+                if now - self.waiting_since > DISCOVERY_REPEAT_S:
+                    self._send(self.bridge.observation, now)
+                return
             fresh = (self.latest_command is not None
                      and now - self.latest_command[1] <= self.command_timeout_s)
             self._advance(self.latest_command[0] if fresh else None, now)
@@ -114,5 +119,5 @@ class Stepper:
 
     def _send(self, observation: np.ndarray, now: float) -> None:
         self.send_observation(observation)
-        if self.lockstep:
+        if self.lockstep or not self.answered:
             self.waiting_since = now

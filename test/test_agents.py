@@ -6,7 +6,8 @@ import numpy as np
 from policies import load_agent, make_agent, save_checkpoint, seed_everything, Transition
 from policies.buffer import ReplaySamples
 from policies.checkpoint import checkpoint_dict, from_bytes, to_bytes
-from policies.config import default_config, UA2MDCConfig
+from policies.config import UA2MDCConfig
+from policies.registry import default_config
 import pytest
 import torch
 

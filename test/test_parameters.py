@@ -17,7 +17,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rcl_interfaces.msg import ParameterType  # noqa: E402, I100 -- after importorskip
 from rclpy.parameter import Parameter as RosParameter  # noqa: E402
-from ua2mdc_ros import parameters  # noqa: E402
+from ua2mdc_ros import parameter_docs  # noqa: E402
 from ua2mdc_ros.parameters import declare_parameters, FromCheckpoint, Parameter  # noqa: E402
 import yaml  # noqa: E402
 
@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.fixture(scope='module')
 def specs():
-    return parameters.node_specs()
+    return parameter_docs.node_specs()
 
 
 @pytest.fixture
@@ -39,8 +39,8 @@ def node():
 
 
 def test_lander_yaml_sets_every_parameter_at_its_default(specs):
-    assert (ROOT / 'config' / 'lander.yaml').read_text() == parameters.lander_yaml(specs), \
-        'config/lander.yaml is stale: python -m ua2mdc_ros.parameters --write'
+    assert (ROOT / 'config' / 'lander.yaml').read_text() == parameter_docs.lander_yaml(specs), \
+        'config/lander.yaml is stale: python -m ua2mdc_ros.parameter_docs --write'
     loaded = yaml.safe_load((ROOT / 'config' / 'lander.yaml').read_text())
     assert set(loaded) == {f'/**/{name}' for name in specs}
     for name, spec in specs.items():
@@ -54,12 +54,12 @@ def test_lander_yaml_sets_every_parameter_at_its_default(specs):
 
 def test_the_readme_table_is_the_specs(specs):
     readme = (ROOT / 'README.md').read_text()
-    table = readme[readme.index(parameters.TABLE_BEGIN):readme.index(parameters.TABLE_END)]
+    table = readme[readme.index(parameter_docs.TABLE_BEGIN):readme.index(parameter_docs.TABLE_END)]
     rows = [r for r in table.splitlines() if r.startswith('| ') and '---' not in r][1:]
     named = [re.match(r'\| [^|]* \| `(\w+)`', r).group(1) for r in rows]
     assert named == [p.name for spec in specs.values() for p in spec]
-    assert parameters.with_table(readme, parameters.readme_table(specs)) == readme, \
-        'the README parameter table is stale: python -m ua2mdc_ros.parameters --write'
+    assert parameter_docs.with_table(readme, parameter_docs.readme_table(specs)) == readme, \
+        'the README parameter table is stale: python -m ua2mdc_ros.parameter_docs --write'
 
 
 def test_names_are_unique_and_defaults_valid(specs):

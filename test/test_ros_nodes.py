@@ -29,7 +29,9 @@ from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
 
-FOLLOW = 'follow_trainer:=true'   # a policy beside a trainer takes its weights only when told
+# a policy beside a trainer takes its weights only when told to, from fresh weights as in the
+# train setup (a policy flying the shipped checkpoint refuses a fresh trainer's: they are older)
+FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
                'evaluate')
 
@@ -134,6 +136,9 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
     assert result.returncode == 0, output[-3000:]
     assert 'summary of 2 landings' in output, output[-3000:]
     assert flight.stat().st_size > 10_000
+    # a demo that ends as planned ends without an ERROR, a traceback or a lost log line
+    for noise in ('[ERROR]', 'Traceback', 'Failed to publish log message'):
+        assert noise not in output, output[-3000:]
 
 
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
@@ -228,7 +233,7 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
     processes.start('trainer_node', '-p', 'publish_every_updates:=20', '-p',
                     'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt', '-p',
                     'checkpoint_every_updates:=20')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
 
     def version():
@@ -267,9 +272,10 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     assert spin_until(node, lambda: node.count_subscribers('/ua2mdc/uncertainty') > 0 and
                       node.count_subscribers('/lander/command') > 1, 30)
     spin_until(node, lambda: False, 2.0)
-    bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}', '-p',
+    # the bridge flies one landing more than the recorder records: it stops at its second
+    bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes + 1}', '-p',
                              'command_timeout_s:=5.0')
-    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
+    assert spin_until(node, lambda: bridge.poll() is not None, 180), processes.log('sim_bridge')
     recorder = processes.procs[0][0]
     # it stops once it has both episodes' ends and has written the file; on a busy machine that
     # can take a while, and a recorder still running is shown with its log, not a traceback
@@ -285,6 +291,7 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     ends = [e for e in (json.loads(r.message.data) for r in by_topic['/lander/episode'])
             if e['event'] == 'end']
     assert len(ends) == episodes and all(e['fallbacks'] == 0 for e in ends)
+    assert 'sent after landing 2 not recorded' in processes.log('recorder')
     steps = sum(e['steps'] for e in ends)
     transitions = [segments_of(r.message) for r in by_topic['/lander/transition']]
     commands = [segments_of(r.message)['command'] for r in by_topic['/lander/command']]
@@ -371,7 +378,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
     trainer = processes.start('trainer_node', '-p', 'publish_every_updates:=50', '-p',
                               'buffer_size:=20000', '-p', 'checkpoint_dir:=ckpt')
-    policy = processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
+    policy = processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW)
     # paced, so the trainer keeps up with the bridge and sees the rogue's transitions too
     bridge = processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p',
                              'max_unlearned:=4')
@@ -444,7 +451,7 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     trainer_args = ('-p', 'publish_every_updates:=100', '-p', 'buffer_size:=20000', '-p',
                     'checkpoint_dir:=ckpt', '-p', 'checkpoint_every_s:=2.0')
     trainer = processes.start('trainer_node', *trainer_args, name='trainer_first')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW)
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'max_unlearned:=4')
     resume = processes.tmp_path / 'ckpt' / 'resume.pt'
     assert spin_until(node, resume.exists, 120), processes.log('trainer_first')
@@ -641,7 +648,7 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     # bridge that has not yet discovered the trainer when the policy appears cannot wait for it
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
     assert spin_until(node, lambda: s1.get_publisher_count() > 0, 60), processes.log('sim_bridge')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p', 'algorithm:=td3',
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW, '-p', 'algorithm:=td3',
                     '-p',
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
@@ -670,7 +677,7 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     node = ros_domain   # this test's node plays the trainer, late
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p', 'algorithm:=td3',
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW, '-p', 'algorithm:=td3',
                     '-p',
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
@@ -702,7 +709,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
     for index, vehicle in enumerate(vehicles):
         name = vehicle.strip('/')
         processes.start('policy_node', '-r', f'__ns:={vehicle}', '-p', 'mode:=explore',
-                        '-p', FOLLOW,
+                        *FOLLOW,
                         '-p', 'algorithm:=td3', '-p', 'checkpoint:=none',
                         '-p', f'seed:={index}', name=f'policy_{name}')
         bridges.append(processes.start('sim_bridge', '-r', f'__ns:={vehicle}', '-p',
@@ -779,7 +786,7 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
                     *sizes)
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
     processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore',
-                    '-p', FOLLOW, '-p',
+                    *FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
                              'vehicle:=point_mass', '-p', 'episodes:=90', '-p',
@@ -813,7 +820,7 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
                     '-p', 'vehicle_namespaces:=[/point_mass]', '-p',
                     'publish_every_updates:=50')
     processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore',
-                    '-p', FOLLOW, '-p',
+                    *FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', '-p', 'observation_size:=5',
                     '-p', 'action_low:=[-2.0, -1.0]', '-p', 'action_high:=[2.0, 3.0]')
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
@@ -852,7 +859,7 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
                     '-p', 'vehicle_namespaces:=[/cart]', *sizes)
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
-    processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', '-p', FOLLOW, '-p',
+    processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', *FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
     vehicle = processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=6', name='cart',
                               command=[sys.executable, str(example)])
@@ -989,7 +996,7 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
         assert not result.successful and 'read-only after start' in result.reason, service
     result = set_parameter(node, '/lander/policy_node/set_parameters', 'alpha', 0.5)
     assert result.successful                          # a run-time parameter, logged with both
-    assert spin_until(node, lambda: "parameter alpha: 0.25 -> 0.5" in
+    assert spin_until(node, lambda: 'parameter alpha: 0.25 -> 0.5' in
                       processes.log('policy_node'), 10), processes.log('policy_node')
 
     events = node.create_publisher(String, '/lander/episode', QoSProfile(
@@ -1016,7 +1023,7 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
     import signal
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
-    processes.start('policy_node', '-p', 'mode:=explore', '-p', FOLLOW, '-p',
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW, '-p',
                     'input_timeout_s:=0.5')
     bridge = processes.start('sim_bridge', '-p', 'wait_for_trainer:=true', '-p',
                              'command_timeout_s:=5.0')
@@ -1051,7 +1058,7 @@ def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
 
 
 def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
-    """Issue 30.9: a policy for 5 observations needs no size parameters to fly a 5-value vehicle."""
+    """Issue 30.9: a policy for 5 observations needs no size parameters for a 5-value vehicle."""
     from policies.checkpoint import make_agent, save_checkpoint
     node = ros_domain
     save_checkpoint(processes.tmp_path / 'five.pt', make_agent('td3', 5, [-2, -1], [2, 3]))
@@ -1066,4 +1073,59 @@ def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
             break
     command = decode_segments(*from_multiarray(commands[-1]), ['command'])['command']
     assert len(command) == 2 and -2 <= command[0] <= 2 and -1 <= command[1] <= 3
+    node.destroy_subscription(s1)
+
+
+@pytest.mark.parametrize('stop_signal', ['SIGINT', 'SIGTERM'])
+def test_a_trainer_stopped_while_learning_writes_its_checkpoint_and_exits_0(
+        processes, ros_domain, stop_signal):
+    """Issue 31: the first signal stops every node with exit 0; the trainer saves first."""
+    import signal
+    from policies.checkpoint import read_resume_state
+    node = ros_domain
+    trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=ckpt', '-p',
+                              'buffer_size:=20000')
+    policy = processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW)
+    bridge = processes.start('sim_bridge', '-p', 'wait_for_trainer:=true')
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+
+    def updates():
+        if not training:
+            return 0
+        return decode_segments(*from_multiarray(training[-1]), ['updates'])['updates'][0]
+    assert spin_until(node, lambda: updates() > 50, 120), processes.log('trainer_node')
+    for proc in (trainer, policy, bridge):
+        proc.send_signal(getattr(signal, stop_signal))
+    if stop_signal == 'SIGINT':          # a terminal's Ctrl-C and launch's SIGINT both arrive
+        trainer.send_signal(signal.SIGINT)
+    for proc, name in ((trainer, 'trainer_node'), (policy, 'policy_node'), (bridge, 'sim_bridge')):
+        assert proc.wait(60) == 0, processes.log(name)
+        assert 'Traceback' not in processes.log(name) and \
+            'Failed to publish log message' not in processes.log(name), processes.log(name)
+    log = processes.log('trainer_node')
+    assert 'checkpoint written: ckpt' in log, log
+    state = read_resume_state(processes.tmp_path / 'ckpt' / 'resume.pt')
+    assert state['checkpoint']['updates'] >= 50
+    node.destroy_subscription(s1)
+
+
+def test_the_train_setup_stops_on_sigint_with_its_checkpoint_and_no_error(tmp_path, ros_domain):
+    """`python -m ua2mdc_ros.setups train`, Ctrl-C once training runs: as ros2 launch would."""
+    import signal
+    executable_dir()
+    node = ros_domain
+    training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
+    runner = subprocess.Popen(
+        [sys.executable, '-m', 'ua2mdc_ros.setups', 'train', 'episodes:=0'],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
+        env=dict(os.environ, OMP_NUM_THREADS='1'))
+    try:
+        assert spin_until(node, lambda: len(training) >= 3, 120)
+    finally:
+        runner.send_signal(signal.SIGINT)
+        output = runner.communicate(timeout=60)[0]
+    assert runner.returncode == 0, output[-3000:]
+    assert (tmp_path / 'trainer_checkpoints' / 'resume.pt').exists(), output[-3000:]
+    for noise in ('[ERROR]', 'Traceback', 'still running', 'Failed to publish log message'):
+        assert noise not in output, output[-3000:]
     node.destroy_subscription(s1)

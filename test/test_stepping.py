@@ -79,17 +79,18 @@ def test_a_silent_policy_gets_the_fallback_after_the_timeout():
 
 def test_realtime_steps_each_tick_with_the_latest_fresh_command():
     stepping, bridge, out = stepper(mode='realtime', timeout=0.5)
-    stepping.on_tick(now=0.02)               # no command yet: fallback
-    stepping.on_command(ENGINES, now=0.03)
-    stepping.on_tick(now=0.04)
-    stepping.on_tick(now=0.06)               # the same command, still fresh
-    stepping.on_tick(now=0.60)               # 0.57 s old: stale
+    stepping.on_tick(now=0.02)               # no command yet: the flight has not begun
+    stepping.on_tick(now=DISCOVERY_REPEAT_S + 0.01)
+    assert not out.steps() and len(out.observations()) == 2   # the first one, repeated
+    stepping.on_command(ENGINES, now=0.53)
+    stepping.on_tick(now=0.54)
+    stepping.on_tick(now=0.56)               # the same command, still fresh
+    stepping.on_tick(now=1.10)               # 0.57 s old: stale
     actions = [s.transition[1] for s in out.steps()]
-    assert [a.tolist() for a in actions] == [[0.0, 0.0], ENGINES.tolist(), ENGINES.tolist(),
-                                             [0.0, 0.0]]
-    assert bridge.fallbacks == 2
-    stepping.on_command(ENGINES, now=0.61)   # real time never steps on a command itself
-    assert len(out.steps()) == 4
+    assert [a.tolist() for a in actions] == [ENGINES.tolist(), ENGINES.tolist(), [0.0, 0.0]]
+    assert bridge.fallbacks == 1
+    stepping.on_command(ENGINES, now=1.11)   # real time never steps on a command itself
+    assert len(out.steps()) == 3
 
 
 def test_paced_lockstep_holds_for_the_trainer_and_releases_on_its_count():

@@ -232,3 +232,15 @@ def parse_episode_event(text: str) -> dict:
             raise InterfaceError(f'episode event field {name!r} out of type or range: '
                                  f'{str(event[name])[:40]!r}')
     return event
+
+
+def check_vehicle(agent, obs_dim: int, action_low, action_high,
+                  whose: str = 'this vehicle has') -> None:
+    """Raise ValueError unless the agent is for obs_dim observations and the bounds given."""
+    if agent.obs_dim != obs_dim or np.shape(agent.action_low) != np.shape(action_low) or \
+            not np.allclose(agent.action_low, action_low) \
+            or not np.allclose(agent.action_high, action_high):
+        raise ValueError(
+            f'policy is for {agent.obs_dim} observations and actions in '
+            f'{agent.action_low}..{agent.action_high}; {whose} {obs_dim} and '
+            f'{list(action_low)}..{list(action_high)}')

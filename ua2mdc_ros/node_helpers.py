@@ -6,8 +6,10 @@ Small rclpy helpers shared by the nodes.
 QoS, callbacks that nothing can kill, diagnostics and main(); parameters: parameters.py.
 """
 
+import signal
 import sys
 import time
+from typing import Optional
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -51,7 +53,16 @@ class CallbackGuard:
         self.total = 0
         self.last = None          # (time, callback name, error text)
 
-    def __call__(self, name: str, callback):
+    def __call__(self, name: str, callback, with_info: bool = False):
+        """
+        Return the guarded callback (with_info: it takes the message and its MessageInfo).
+
+        rclpy passes the message info only to a callback of two parameters.
+        """
+        if with_info:
+            inner = self(name, callback)
+            return lambda message, info: inner(message, info)
+
         def guarded(*args):
             try:
                 return callback(*args)
@@ -93,26 +104,59 @@ def wait_until_delivered(node, timeout_s: float) -> int:
     return unacknowledged
 
 
+class StopSignals:
+    """
+    SIGINT and SIGTERM as ROS 2 nodes should take them: the first asks the node to stop.
+
+    The node then finishes what it does (the trainer writes its checkpoint) with its context
+    still valid, so its last log lines and messages go out, and exits 0. A second signal
+    (a terminal's Ctrl-C reaches both launch and the node) is noted in one line and changes
+    nothing: what is being written is never cut short.
+    """
+
+    def __init__(self, name: str):
+        self.name = name
+        self.received: Optional[int] = None
+        self.repeated = 0
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, self.on_signal)
+
+    def on_signal(self, signum, frame) -> None:
+        if self.received is None:
+            self.received = signum
+            return
+        self.repeated += 1
+        if self.repeated == 1:
+            print(f'{self.name}: stopping already; finishing first (signal '
+                  f'{signal.Signals(signum).name} noted)', file=sys.stderr, flush=True)
+
+
 def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -> int:
     """
-    Run a node as main(): init, spin until done(node) or Ctrl-C, on_exit(node), clean up.
+    Run a node as main(): init, spin until done(node) or a stop signal, on_exit(node), clean up.
 
-    A mistake in the node's set-up (a parameter, a checkpoint or key file: ValueError or
-    OSError while it is built) ends it with one line naming the problem and exit code 2.
-    deliver_s, once done, waits that long at most for readers to acknowledge the last
-    messages (wait_until_delivered), and says so if some never did.
+    SIGINT or SIGTERM stops the node (StopSignals): on_exit runs with the ROS context still
+    valid, then the node is destroyed and the process exits 0. A mistake in the node's set-up
+    (a parameter, a checkpoint or key file: ValueError or OSError while it is built) ends it
+    with one line naming the problem and exit code 2. deliver_s, once done, waits that long at
+    most for readers to acknowledge the last messages (wait_until_delivered), and says so if
+    some never did.
     """
     from pathlib import Path
 
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+    name = Path(sys.argv[0]).name
     try:
-        rclpy.init(args=args)
+        # our own handlers, installed after init: rclpy's would invalidate the context at once
+        rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # rcl's own parse errors: a malformed --ros-args
-        print(f'{Path(sys.argv[0]).name}: cannot start: {str(error).splitlines()[0]} '
-              '(check the --ros-args)', file=sys.stderr)
+        print(f'{name}: cannot start: {str(error).splitlines()[0]} (check the --ros-args)',
+              file=sys.stderr)
         return 2
+    stop = StopSignals(name)
     node = None
     try:
         try:
@@ -121,12 +165,12 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
             if isinstance(error, SystemExit) and not isinstance(error.code, str):
                 raise
             text = error.code if isinstance(error, SystemExit) else str(error)
-            prefix = f'{Path(sys.argv[0]).name}: '
+            prefix = f'{name}: '
             print(text if text.startswith(prefix) else prefix + text, file=sys.stderr)
             return 2
-        while rclpy.ok() and not (done and done(node)):
+        while rclpy.ok() and stop.received is None and not (done and done(node)):
             rclpy.spin_once(node, timeout_sec=0.1)
-        if deliver_s > 0 and rclpy.ok():
+        if deliver_s > 0 and rclpy.ok() and stop.received is None:
             unacknowledged = wait_until_delivered(node, deliver_s)
             if unacknowledged:
                 node.get_logger().warning(
@@ -137,7 +181,7 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     except Exception:
         if rclpy.ok():
             raise
-        # Ctrl-C shut the context down while a callback was publishing: a normal stop
+        # the context was shut down from outside while a callback was publishing: a stop
     finally:
         if node is not None:
             if on_exit:

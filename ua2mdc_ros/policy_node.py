@@ -25,17 +25,16 @@ from policies.shield import Shield
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
-from ua2mdc_ros.interface import (COMMAND_LABEL, decode_vector, encode_segments,
+from ua2mdc_ros.interface import (check_vehicle, COMMAND_LABEL, decode_vector, encode_segments,
                                   encode_uncertainty, InterfaceError, MAX_EVENT_CHARS,
                                   OBSERVATION_LABEL, parse_episode_event)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                      LATCHED_QOS, run_node, TELEMETRY_QOS)
 from ua2mdc_ros.parameters import (declare_parameters, FromCheckpoint, Parameter,
                                    ParameterGuard)
-from ua2mdc_ros.policy_runtime import (BACKENDS, check_vehicle, checkpoint_decision_settings,
-                                       DecisionSettings, flies_fresh_weights, LatencyWindow,
-                                       load_policy, MODES, PolicyRuntime, REFUSAL_REASONS,
-                                       WeightsRefused)
+from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
+                                       flies_fresh_weights, LatencyWindow, load_policy, MODES,
+                                       PolicyRuntime, REFUSAL_REASONS, WeightsRefused)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -199,14 +198,17 @@ class PolicyNode(Node):
             self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
             return
         self.fallback_sent = False
-        self.command_pub.publish(to_float32_multiarray(
-            *encode_segments([(COMMAND_LABEL, command)])))
-        self.in_node_latency.record(time.perf_counter() - started)
+        # the decision's uncertainty goes out before its command: the vehicle's answer to the
+        # command (its next transition, the episode's end) always comes after it, so a
+        # recording that ends at a landing's end event holds the uncertainty of every command
         message = to_float32_multiarray(*encode_uncertainty(
             diagnostics, self.runtime.weights_version, self.runtime.settings.explore,
             self.vehicle))
         self.uncertainty_pub.publish(message)
         self.shared_uncertainty_pub.publish(message)
+        self.command_pub.publish(to_float32_multiarray(
+            *encode_segments([(COMMAND_LABEL, command)])))
+        self.in_node_latency.record(time.perf_counter() - started)
 
     def on_weights(self, msg: UInt8MultiArray) -> None:
         """Check the signed header at once; hand the rest to the worker, newest waiting."""

@@ -16,10 +16,12 @@ import time
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
-from policies.config import default_config, UA2MDCConfig
+from policies.config import UA2MDCConfig
 from policies.diagnostics import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS
+from policies.registry import default_config
 from policies.shield import Shield, shielded_act, THRESHOLD_KEY
+from ua2mdc_ros.interface import check_vehicle
 from ua2mdc_ros.weights_auth import SignedHeader, verify_body, verify_header, WeightsVersion
 
 MODES = ('explore', 'deploy')
@@ -116,15 +118,6 @@ class LoadedPolicy(NamedTuple):
     updates: int = 0      # the gradient updates behind its weights (0: unknown or untrained)
 
 
-def checkpoint_updates(saved: dict) -> int:
-    """Return the updates behind a checkpoint's weights (older files: their metadata's count)."""
-    metadata = saved.get('metadata', {})
-    for value in (saved.get('updates'), metadata.get('updates'), metadata.get('total_steps')):
-        if isinstance(value, int) and not isinstance(value, bool) and value >= 0:
-            return value
-    return 0
-
-
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
                 seed: int, backend: str = 'torch') -> LoadedPolicy:
     """
@@ -153,7 +146,7 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
         check_vehicle(agent, obs_dim, action_low, action_high)
     metadata = saved.get('metadata', {})
     return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
-                        float(metadata.get(THRESHOLD_KEY, 0.0)), checkpoint_updates(saved))
+                        float(metadata.get(THRESHOLD_KEY, 0.0)), agent.num_updates)
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -180,18 +173,6 @@ def check_command_fits(command, low, high, name: str) -> np.ndarray:
                          f'{np.size(low)} values within {np.asarray(low).tolist()}..'
                          f'{np.asarray(high).tolist()}')
     return array
-
-
-def check_vehicle(agent, obs_dim: int, action_low, action_high,
-                  whose: str = 'this vehicle has') -> None:
-    """Raise ValueError unless the agent is for obs_dim observations and the bounds given."""
-    if agent.obs_dim != obs_dim or np.shape(agent.action_low) != np.shape(action_low) or \
-            not np.allclose(agent.action_low, action_low) \
-            or not np.allclose(agent.action_high, action_high):
-        raise ValueError(
-            f'policy is for {agent.obs_dim} observations and actions in '
-            f'{agent.action_low}..{agent.action_high}; {whose} {obs_dim} and '
-            f'{list(action_low)}..{list(action_high)}')
 
 
 def flies_fresh_weights(checkpoint: str, backend: str) -> bool:

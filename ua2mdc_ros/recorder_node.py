@@ -23,9 +23,10 @@ from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
 RECORDING_QOS = qos(depth=1000)
 # After the last landing the recorder drains what is still queued for it (a loaded machine can
-# leave it seconds behind; the policy's last uncertainty message comes after the end event):
-# it stops once no message came for QUIET_S, but not before LINGER_MIN_S nor after LINGER_MAX_S
-# (1 Hz statistics and diagnostics never go quiet for long).
+# leave it seconds behind, and topics are delivered each on its own): it keeps what was sent
+# before the last end event, drops (and counts) what was sent after it, and stops once no
+# message came for QUIET_S, but not before LINGER_MIN_S nor after LINGER_MAX_S (1 Hz statistics
+# and diagnostics never go quiet for long).
 QUIET_S, LINGER_MIN_S, LINGER_MAX_S = 0.5, 1.0, 10.0
 
 
@@ -52,26 +53,34 @@ class RecorderNode(Node):
         self.writer = FlightWriter(path)
         self.landings = 0
         self.landed_all_at = None   # monotonic time the last expected landing was recorded
+        self.last_end_sent = None   # its end event's source timestamp (ns)
+        self.after_last_landing = 0   # messages sent after it: not recorded
         self.last_message_at = time.monotonic()
         guard = CallbackGuard(self.get_logger())
         for topic, type_name in RECORDED_TOPICS:
             name = self.resolve_topic_name(topic)
             profile = LATCHED_QOS if topic == 'conditions' else RECORDING_QOS
-            self.create_subscription(message_class(type_name), topic,
-                                     guard(topic, self.make_callback(name, type_name)), profile,
-                                     raw=True)
+            self.create_subscription(
+                message_class(type_name), topic,
+                guard(topic, self.make_callback(name, type_name), with_info=True), profile,
+                raw=True)
         self.get_logger().info(f'recording {len(RECORDED_TOPICS)} topics to {path}')
 
     def make_callback(self, topic: str, type_name: str):
-        def on_message(data: bytes) -> None:
-            self.writer.write(topic, type_name, data, self.get_clock().now().nanoseconds)
+        def on_message(data: bytes, info) -> None:
             self.last_message_at = time.monotonic()
+            sent = info['source_timestamp']
+            if self.last_end_sent is not None and sent > self.last_end_sent:
+                self.after_last_landing += 1
+                return
+            self.writer.write(topic, type_name, data, self.get_clock().now().nanoseconds)
             # an end event's JSON holds "event": "end" (no other field has that value), so the
             # CDR bytes tell without decoding them
             if topic.endswith('/episode') and b'"end"' in data:
                 self.landings += 1
                 if self.expected and self.landings == self.expected:
                     self.landed_all_at = self.last_message_at
+                    self.last_end_sent = sent
         return on_message
 
     @property
@@ -86,7 +95,9 @@ class RecorderNode(Node):
     def close(self) -> None:
         self.writer.close()
         counts = ', '.join(f'{t} {n}' for t, n in sorted(self.writer.counts.items()))
-        self.get_logger().info(f'wrote {self.writer.path}: {counts or "no messages"}')
+        after = (f'; {self.after_last_landing} messages sent after landing {self.expected} '
+                 'not recorded') if self.after_last_landing else ''
+        self.get_logger().info(f'wrote {self.writer.path}: {counts or "no messages"}{after}')
 
 
 def main(args=None) -> int:

@@ -144,27 +144,57 @@ def installed_paths() -> Tuple[Path, Path]:
     return prefix / 'lib' / PACKAGE, prefix / 'share' / PACKAGE / 'config' / 'lander.yaml'
 
 
+SIGTERM_AFTER_S = 5.0   # as ros2 launch: SIGINT, then SIGTERM after 5 s, then SIGKILL after 5
+SIGKILL_AFTER_S = 5.0
+
+
+def stop_all(processes, names) -> None:
+    """Stop the running nodes as ros2 launch does: SIGINT, then SIGTERM, then SIGKILL."""
+    import time
+    for escalation, grace in ((signal.SIGINT, SIGTERM_AFTER_S), (signal.SIGTERM, SIGKILL_AFTER_S),
+                              (signal.SIGKILL, 0.0)):
+        running = [p for p in processes if p.poll() is None]
+        if not running:
+            return
+        if escalation != signal.SIGINT:
+            print(f"setups: {', '.join(names[p] for p in running)} still running: "
+                  f'{escalation.name}', file=sys.stderr, flush=True)
+        for process in running:
+            process.send_signal(escalation)
+        end = time.monotonic() + grace
+        while time.monotonic() < end and any(p.poll() is None for p in running):
+            time.sleep(0.05)
+
+
 def run(started: List[Tuple[NodeLaunch, List[str]]]) -> int:
-    """Start the nodes in order; when an ending node exits (or on Ctrl-C), SIGINT the rest."""
-    processes = []
+    """
+    Start the nodes in order; when an ending node exits, or on SIGINT or SIGTERM, stop the rest.
+
+    Stopping is ros2 launch's: SIGINT to every node, SIGTERM to those still running after
+    SIGTERM_AFTER_S, SIGKILL after SIGKILL_AFTER_S more. -> 0 when every node exited 0.
+    """
+    import time
+    processes, names = [], {}
+    stop = []
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.append(signum))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         for node, line in started:
-            processes.append((node, subprocess.Popen(line)))
+            process = subprocess.Popen(line)
+            processes.append((node, process))
+            names[process] = node.executable
         ending = [p for node, p in processes if node.ends_setup]
-        for process in ending:
-            process.wait()
-        return max(p.returncode for p in ending)
-    except KeyboardInterrupt:
-        return 130
+        while not stop and any(p.poll() is None for p in ending):
+            time.sleep(0.05)
     finally:
-        for _, process in processes:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for _, process in processes:
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
+        stop_all([p for _, p in processes], names)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    codes = {names[p]: p.returncode for _, p in processes}
+    failed = {name: code for name, code in codes.items() if code != 0}
+    if failed:
+        print(f'setups: exit codes {failed}', file=sys.stderr)
+    return 1 if failed else 0
 
 
 def launch_description(name: str):

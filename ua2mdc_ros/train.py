@@ -32,9 +32,9 @@ import sys
 import time
 
 from policies.checkpoint import load_resume_state, make_agent, save_checkpoint, save_resume_state
-from policies.config import default_config, field_meanings
+from policies.config import field_meanings
 from policies.cpu import configure_cpu
-from policies.registry import algorithm_spec, ALGORITHMS, REGISTRY
+from policies.registry import algorithm_spec, ALGORITHMS, default_config, REGISTRY
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander

@@ -24,21 +24,20 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
                                  remove_stale_temp_files)
-from policies.config import default_config
 from policies.cpu import configure_cpu, flush_denormals
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
-from policies.registry import ALGORITHMS
+from policies.registry import ALGORITHMS, default_config
 from policies.seeding import seed_everything
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
-from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
-                                  MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
+from ua2mdc_ros.interface import (check_vehicle, decode_segments, encode_segments,
+                                  InterfaceError, MAX_EVENT_CHARS, parse_episode_event,
+                                  UNCERTAINTY_LABELS)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                      LATCHED_QOS, run_node, telemetry_float, TELEMETRY_QOS,
                                      TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
-from ua2mdc_ros.policy_runtime import check_vehicle
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.trainer_runtime import TrainerRuntime, VehicleRefused
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog

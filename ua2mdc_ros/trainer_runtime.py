@@ -29,7 +29,7 @@ from policies.buffer import Transition
 from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_path,
                                  save_checkpoint, save_resume_state, to_bytes, weights_digest)
 from policies.limits import DEFAULT_MAX_VALUE_ABS
-from ua2mdc_ros.interface import decode_transition, SEQUENCE_MODULUS
+from ua2mdc_ros.interface import check_vehicle, decode_transition, SEQUENCE_MODULUS
 from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
 
 
@@ -286,7 +286,7 @@ class TrainerRuntime:
         slack = 1e-6 * (high - low)
         if not np.all((action >= low - slack) & (action <= high + slack)):
             # the replay memory would clamp it: not what the vehicle did
-            raise refuse(f'{stats.name} sent action {action.tolist()}, outside the trainer\'s '
+            raise refuse(f"{stats.name} sent action {action.tolist()}, outside the trainer's "
                          f'bounds ({self.trainer_shape()})')
         for name, values in (('obs', obs), ('next_obs', next_obs)):
             if np.any(np.abs(np.asarray(values, dtype=np.float64)) > self.max_observation_abs):
@@ -544,7 +544,6 @@ class TrainerRuntime:
             path = previous_path(path)
         agent, state = load_resume_state(path, seed, warn=warn)
         if vehicle_sizes is not None:
-            from ua2mdc_ros.policy_runtime import check_vehicle
             try:
                 check_vehicle(agent, *vehicle_sizes)
             except ValueError as error:

@@ -216,7 +216,8 @@ class RosBench:
         stats, sub = self.training_stats()
         self.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
                    '-p', 'publish_every_updates:=250')
-        self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none')
+        self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none', '-p',
+                   'follow_trainer:=true')
         self.start('sim_bridge', '-p', 'max_unlearned:=4', '-p', 'command_timeout_s:=5.0')
         first, last, dt = self.training_window(stats, sub, warmup, seconds)
         return {'seconds': dt,

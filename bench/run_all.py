@@ -89,7 +89,7 @@ def main(argv=None) -> int:
                 ros = {}
                 ros['in_process_ua2mdc_steps_per_s'] = _in_process_rate(
                     60 if quick else 1000)
-                bench.start('policy_node', '-p', 'checkpoint:=none')
+                bench.start('policy_node', '-p', 'checkpoint:=none', '-p', 'follow_trainer:=true')
                 ros['lockstep'] = bench.round_trips(50 if quick else 2000, 0.0)
                 ros['50hz'] = bench.round_trips(25 if quick else 750, 50.0)
                 ros['weights'] = bench.weight_shipping(2 if quick else 10)

@@ -34,7 +34,8 @@ def measure(bench, vehicles: int, paced: bool, seconds: float, warmup: float) ->
                 '-p', f'vehicle_namespaces:=[{", ".join(names)}]')
     for index, name in enumerate(names):
         bench.start('policy_node', '-r', f'__ns:={name}', '-p', 'mode:=explore', '-p',
-                    'checkpoint:=none', '-p', 'algorithm:=td3', '-p', f'seed:={index}')
+                    'checkpoint:=none', '-p', 'follow_trainer:=true', '-p', 'algorithm:=td3',
+                    '-p', f'seed:={index}')
         bench.start('sim_bridge', '-r', f'__ns:={name}', '-p', f'seed:={index}', '-p',
                     f'max_unlearned:={4 if paced else 0}', '-p', 'command_timeout_s:=5.0')
     first, last, dt = bench.training_window(stats, sub, warmup, seconds)

@@ -70,7 +70,7 @@
     # num_candidates: the checkpoint's unless set here or with -p
     # deployed decisions go through the uncertainty shield: where the chosen action's epistemic
     # spread exceeds `shield_threshold`, decide again at `shield_alpha` with `shield_lambda`
-    # (README: the uncertainty shield) (run-time)
+    # (docs/ALGORITHM.md: the uncertainty shield) (run-time)
     shield: false
     # epistemic spread above which the shield decides (the checkpoint's calibration, python -m
     # ua2mdc_ros.shield; 0: not calibrated, the shield stays off) (run-time)

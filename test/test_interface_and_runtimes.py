@@ -12,7 +12,8 @@ from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vec
                                   InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
                                   vehicle_of)
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
-from ua2mdc_ros.trainer_runtime import TrainerRuntime, VehicleRefused
+from ua2mdc_ros.trainer_runtime import TrainerRuntime
+from ua2mdc_ros.vehicle_intake import VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)

@@ -11,6 +11,7 @@ import json
 import os
 from pathlib import Path
 import random
+import re
 import subprocess
 import sys
 import time
@@ -834,18 +835,20 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
 
     def both_say_so():   # while the vehicle flies
         trainer, policy = levels()
-        return None not in (trainer, policy) and 'sends 5' in trainer.message and \
+        return None not in (trainer, policy) and '5 observations' in trainer.message and \
             'untrained' in policy.message
     assert spin_until(node, both_say_so, 60), [getattr(x, 'message', None) for x in levels()]
     trainer, policy = levels()
-    assert level_of(trainer) == 2 and 'sends 5 observations' in trainer.message
+    # its start event declares the other sizes (or a transition shows them, if it comes first)
+    assert level_of(trainer) == 2 and re.search('(declares|sends) 5 observations',
+                                                trainer.message)
     counts = {kv.key: kv.value for kv in trainer.values}
     # every transition refused, and every start event that declared the other sizes
     assert counts['stored'] == '0' and float(counts['events_refused']) >= 1
     assert level_of(policy) == 2 and 'flying untrained weights' in policy.message
-    assert processes.log('trainer_node').count('sends 5 observations') == 1
+    assert processes.log('trainer_node').count('5 observations and 2 actions') == 1
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
-    assert processes.log('trainer_node').count('sends 5 observations') == 1
+    assert processes.log('trainer_node').count('5 observations and 2 actions') == 1
     assert 'trainer silent' not in processes.log('sim_bridge')   # refusals release pacing
     node.destroy_subscription(s1)
 

@@ -11,7 +11,8 @@ from policies.config import UA2MDCConfig
 import pytest
 from ua2mdc_ros.interface import encode_transition, InterfaceError, parse_episode_event
 from ua2mdc_ros.node_helpers import telemetry_float
-from ua2mdc_ros.trainer_runtime import TrainerRuntime, VehicleRefused
+from ua2mdc_ros.trainer_runtime import TrainerRuntime
+from ua2mdc_ros.vehicle_intake import VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)

@@ -66,7 +66,7 @@ PARAMETERS = (
               runtime=True),
     Parameter('shield', False, 'deployed decisions go through the uncertainty shield: where the '
               "chosen action's epistemic spread exceeds `shield_threshold`, decide again at "
-              '`shield_alpha` with `shield_lambda` (README: the uncertainty shield)',
+              '`shield_alpha` with `shield_lambda` (docs/ALGORITHM.md: the uncertainty shield)',
               runtime=True),
     Parameter('shield_threshold', FromCheckpoint(float), 'epistemic spread above which the '
               "shield decides (the checkpoint's calibration, python -m ua2mdc_ros.shield; 0: "

@@ -355,7 +355,7 @@ class PolicyRuntime:
         self.last_error_time = time.monotonic() if now is None else now
 
     # -- weights -----------------------------------------------------------------------------
-    # The rule (README: security): a policy takes weights only with follow_trainer; then only
+    # The rule (docs/SECURITY.md): a policy takes weights only with follow_trainer; then only
     # weights signed with its key, of the trainer run it follows (trainer_run, or the first run
     # it adopts), trained (updates > 0), no older than the weights it flies (their updates),
     # and newer within the run (its counter): a replay of anything it has flown, or of a run

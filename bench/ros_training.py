@@ -1,0 +1,96 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Training through ROS against training in-process, side by side, alternating rounds.
+
+    python bench/ros_training.py --rounds 2 --seconds 60     # writes ros_training.json / .md
+    python bench/ros_training.py --render                   # the .md again from the .json
+
+In-process: UA2-MDC in `train`'s loop (act, step, store, one update), 1 torch thread. Through
+ROS: one paced lock-step sim_bridge, policy_node exploring (following the trainer), trainer_node
+with one update per transition (the train setup's nodes), its updates/s read off
+/ua2mdc/training. The ratio of each round is ROS updates/s over in-process steps/s of the same
+round; the machine's CPU is recorded. Run on a quiet machine (pause training runs first).
+"""
+
+import argparse
+import json
+from pathlib import Path
+import statistics
+import sys
+import tempfile
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+sys.path.insert(0, str(HERE.parent))
+
+
+def in_process_rate(seconds: float) -> float:
+    import torch
+    import training
+    torch.set_num_threads(1)
+    runner = training.OursRunner('ua2mdc')
+    runner.run(300)                       # past learning_starts, warm
+    steps = max(50, int(seconds * 20))    # about `seconds` at this machine's ~20 steps/s
+    return steps / runner.run(steps)
+
+
+def ros_rate(seconds: float, warmup: float) -> dict:
+    import ros_loop
+    with tempfile.TemporaryDirectory() as tmp:
+        bench = ros_loop.RosBench(Path(tmp))
+        try:
+            return bench.ros_training_rate(seconds, warmup)
+        finally:
+            bench.close()
+
+
+def render(results: dict) -> str:
+    m = results['machine']
+    lines = ['# Training through ROS against in-process training', '',
+             f"`bench/ros_training.py` ({m['date']}, commit {m['git_commit']}, {m['cpu']}, "
+             f"{m['cores']} cores): one paced lock-step lander, UA2-MDC, 1 update per step; "
+             'in-process and ROS rounds alternate.', '',
+             '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
+    for i, r in enumerate(results['rounds'], 1):
+        lines.append(f"| {i} | {r['in_process_steps_per_s']:.1f} | "
+                     f"{r['ros']['updates_per_s']:.1f} | {r['ratio']:.2f} |")
+    lines += ['', f"Median ratio: {results['median_ratio']:.2f} (target >= 1.0)."]
+    return '\n'.join(lines) + '\n'
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('--rounds', type=int, default=2)
+    parser.add_argument('--seconds', type=float, default=60.0)
+    parser.add_argument('--warmup', type=float, default=20.0)
+    parser.add_argument('--render', action='store_true')
+    args = parser.parse_args(argv)
+    output = HERE / 'ros_training.json'
+    if args.render:
+        output.with_suffix('.md').write_text(render(json.loads(output.read_text())))
+        return 0
+    from machine import machine
+    rounds = []
+    for index in range(args.rounds):
+        if index % 2 == 0:
+            local = in_process_rate(args.seconds)
+            ros = ros_rate(args.seconds, args.warmup)
+        else:
+            ros = ros_rate(args.seconds, args.warmup)
+            local = in_process_rate(args.seconds)
+        rounds.append({'in_process_steps_per_s': local, 'ros': ros,
+                       'ratio': ros['updates_per_s'] / local})
+        print(f'round {index + 1}: in-process {local:.1f} steps/s, ROS '
+              f"{ros['updates_per_s']:.1f} updates/s", flush=True)
+    results = {'machine': machine(), 'rounds': rounds,
+               'median_ratio': statistics.median(r['ratio'] for r in rounds)}
+    output.write_text(json.dumps(results, indent=1) + '\n')
+    output.with_suffix('.md').write_text(render(results))
+    print(render(results))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -261,7 +261,31 @@ def render(r: dict) -> str:
                 f'exploring, trainer 1 update per transition): '
                 f"{ros['training']['updates_per_s']:.1f} training steps/s against "
                 f"{ros['in_process_ua2mdc_steps_per_s']:.1f} in-process (1 thread): "
-                f'{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)}).']
+                f'{ratio:.0%} (target >= 70 %: {verdict(ratio, 0.7)}; measured in this full '
+                'run, before the learner thread: section 4a is the current measurement).']
+    if 'ros_training' in r:
+        t = r['ros_training']
+        tm = t['machine']
+        out += ['', '## 4a. Training through ROS against in-process training', '',
+                f"`bench/ros_training.py` ({tm['date']}, commit {tm['git_commit']}, "
+                f"{tm['cpu']}, {tm['cores']} cores): one paced lock-step lander, UA2-MDC, one "
+                'update per step through the three nodes, against `train`\'s loop in-process '
+                '(1 thread); the rounds alternate.', '',
+                '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
+        out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
+                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} |"
+                for i, row in enumerate(t['rounds'], 1)]
+        sys.path.insert(0, str(EXPERIMENTS))
+        from profile_ros_trainer import shares
+        gil = shares('gil')
+        out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 1.0: "
+                f"{verdict(t['median_ratio'], 1.0)}). Why: "
+                '`bench/experiments/profile_ros_trainer.py` (py-spy, committed samples) finds '
+                "the ROS thread's executor holding the GIL in "
+                f"{gil['ROS thread: spin_once']:.0%} of the samples where a thread held it, "
+                f"the learner's updates in {gil['learner: updates']:.0%}: the learner waits "
+                'for the GIL between its torch calls. A learner in a process of its own would '
+                'not.']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

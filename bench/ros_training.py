@@ -3,8 +3,8 @@
 """
 Training through ROS against training in-process, side by side, alternating rounds.
 
-    python bench/ros_training.py --rounds 2 --seconds 60     # writes ros_training.json / .md
-    python bench/ros_training.py --render                   # the .md again from the .json
+    python bench/ros_training.py --rounds 2 --seconds 60     # results.json, RESULTS.md 4a
+    python bench/ros_training.py --render                   # its table, from results.json
 
 In-process: UA2-MDC in `train`'s loop (act, step, store, one update), 1 torch thread. Through
 ROS: one paced lock-step sim_bridge, policy_node exploring (following the trainer), trainer_node
@@ -67,9 +67,8 @@ def main(argv=None) -> int:
     parser.add_argument('--warmup', type=float, default=20.0)
     parser.add_argument('--render', action='store_true')
     args = parser.parse_args(argv)
-    output = HERE / 'ros_training.json'
     if args.render:
-        output.with_suffix('.md').write_text(render(json.loads(output.read_text())))
+        print(render(json.loads((HERE / 'results.json').read_text())['ros_training']))
         return 0
     from machine import machine
     rounds = []
@@ -86,8 +85,8 @@ def main(argv=None) -> int:
               f"{ros['updates_per_s']:.1f} updates/s", flush=True)
     results = {'machine': machine(), 'rounds': rounds,
                'median_ratio': statistics.median(r['ratio'] for r in rounds)}
-    output.write_text(json.dumps(results, indent=1) + '\n')
-    output.with_suffix('.md').write_text(render(results))
+    import report
+    report.store_section(HERE / 'results.json', 'ros_training', results)
     print(render(results))
     return 0
 

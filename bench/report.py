@@ -269,7 +269,7 @@ def render(r: dict) -> str:
         out += ['', '## 4a. Training through ROS against in-process training', '',
                 f"`bench/ros_training.py` ({tm['date']}, commit {tm['git_commit']}, "
                 f"{tm['cpu']}, {tm['cores']} cores): one paced lock-step lander, UA2-MDC, one "
-                'update per step through the three nodes, against `train`\'s loop in-process '
+                "update per step through the three nodes, against `train`'s loop in-process "
                 '(1 thread); the rounds alternate.', '',
                 '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
         out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
@@ -286,6 +286,19 @@ def render(r: dict) -> str:
                 f"the learner's updates in {gil['learner: updates']:.0%}: the learner waits "
                 'for the GIL between its torch calls. A learner in a process of its own would '
                 'not.']
+    if 'shutdown' in r:
+        d = r['shutdown']
+        dm = d['machine']
+        out += ['', '## 4d. Stopping: SIGINT to exit', '',
+                f"`bench/shutdown.py` ({dm['date']}, commit {dm['git_commit']}, {dm['cpu']}, "
+                f"load average {dm['load_average'][0]:.1f}): each node stopped by SIGINT while "
+                'the trainer learns from a paced lander; each setup through '
+                '`python -m ua2mdc_ros.setups` (which stops its nodes as ros2 launch does).', '',
+                '| what | SIGINT to exit s | exit code | checkpoint written |',
+                '|---|---|---|---|']
+        shown = {True: 'yes', False: 'no', None: '-'}
+        out += [f"| {name} | {row['seconds']:.2f} | {row['exit_code']} | "
+                f"{shown[row.get('checkpoint_written')]} |" for name, row in d['rows'].items()]
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

@@ -1013,6 +1013,10 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
     assert int(float(trainer_status['parameter_changes_refused'])) == 1
     assert 'callback failed' not in processes.log('trainer_node')
     assert bridge.poll() is None
+    # checkpoint_dir:=none keeps no files at all (the "" of a parameter file cannot be given
+    # with -p)
+    assert not any((processes.tmp_path / name).exists() for name in
+                   ('none', 'trainer_checkpoints'))
     for sub in (s1, s2, s3):
         node.destroy_subscription(sub)
 

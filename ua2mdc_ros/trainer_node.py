@@ -40,8 +40,8 @@ from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_arra
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.trainer_runtime import TrainerRuntime
-from ua2mdc_ros.vehicle_intake import VehicleRefused
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.vehicle_intake import VehicleRefused
 from ua2mdc_ros.weights_auth import load_or_create_key
 
 # how often the ROS thread tells paced vehicles what was learned: each wake-up of the ROS

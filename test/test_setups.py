@@ -148,7 +148,8 @@ def test_training_setups_pace_the_vehicle_and_stop_with_the_monitor(monkeypatch)
     assert set(nodes) == {'trainer_node', 'policy_node', 'monitor', 'sim_bridge'}
     assert nodes['sim_bridge'][2] == [PARAMS_FILE]
     assert 'max_unlearned: 4' in (ROOT / 'config' / 'lander.yaml').read_text()
-    assert nodes['policy_node'][3] == {'mode': 'explore', 'checkpoint': 'none'}
+    assert nodes['policy_node'][3] == {'mode': 'explore', 'checkpoint': 'none',
+                                       'follow_trainer': 'True'}
     assert [n[0] for n in nodes.values() if n[4]] == ['monitor']
 
 

@@ -216,8 +216,11 @@ class PolicyNode(Node):
         try:
             header = self.runtime.check_header(*message)   # microseconds: the header only
         except WeightsRefused as error:
-            self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
-                                   f'{error}', throttle_duration_sec=5.0)
+            # a trainer's first shipment is untrained: expected at the start of training
+            log = self.get_logger().info if error.reason == 'untrained' else \
+                self.get_logger().warn
+            log(f'weights refused ({self.runtime.weights_refused} so far): {error}',
+                throttle_duration_sec=5.0)
             return
         if self.weights_job is None:
             self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,

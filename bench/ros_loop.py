@@ -62,6 +62,20 @@ class RosBench:
                 return True
         return False
 
+    def start_training(self, checkpoint_dir: str = "''", *bridge_args):
+        """
+        Start the train setup's three nodes: trainer, a policy following it, a paced bridge.
+
+        -> (trainer, policy, bridge) processes. UA2-MDC, one update per transition, a 200,000
+        replay memory; bridge_args go to sim_bridge.
+        """
+        trainer = self.start('trainer_node', '-p', f'checkpoint_dir:={checkpoint_dir}', '-p',
+                             'buffer_size:=200000', '-p', 'publish_every_updates:=250')
+        policy = self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none', '-p',
+                            'follow_trainer:=true')
+        bridge = self.start('sim_bridge', '-p', 'max_unlearned:=4', *bridge_args)
+        return trainer, policy, bridge
+
     def training_stats(self):
         """
         Collect the /ua2mdc/training messages.
@@ -214,11 +228,7 @@ class RosBench:
         (1 update per transition): training steps per second, read off /ua2mdc/training.
         """
         stats, sub = self.training_stats()
-        self.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=200000',
-                   '-p', 'publish_every_updates:=250')
-        self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none', '-p',
-                   'follow_trainer:=true')
-        self.start('sim_bridge', '-p', 'max_unlearned:=4', '-p', 'command_timeout_s:=5.0')
+        self.start_training("''", '-p', 'command_timeout_s:=5.0')
         first, last, dt = self.training_window(stats, sub, warmup, seconds)
         return {'seconds': dt,
                 'updates_per_s': (last['updates'] - first['updates']) / dt,

@@ -42,11 +42,7 @@ def main() -> int:
         bench = ros_loop.RosBench(Path(tmp))
         try:
             stats, sub = bench.training_stats()
-            trainer = bench.start('trainer_node', '-p', 'checkpoint_dir:=ckpt', '-p',
-                                  'buffer_size:=200000')
-            policy = bench.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none',
-                                 '-p', 'follow_trainer:=true')
-            bridge = bench.start('sim_bridge', '-p', 'wait_for_trainer:=true')
+            trainer, policy, bridge = bench.start_training('ckpt', '-p', 'wait_for_trainer:=true')
             monitor = bench.start('monitor')
             recorder = bench.start('recorder', '-p', 'output:=flight.mcap')
             if not bench.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 100, 180):

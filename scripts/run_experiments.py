@@ -127,13 +127,13 @@ def risk_evaluation(alpha: str) -> str:
 
 def evaluations(name: str, train_args) -> list:
     """
-    Return (output file, evaluate arguments) owed by a trained run, evaluation.json last.
+    Return (output file, checkpoint, evaluate arguments) owed by a trained run.
 
-    Each evaluates final.pt, unless its arguments start with a checkpoint's file name.
+    evaluation.json comes last; the checkpoint is the run folder's file evaluated.
     """
     if is_validated(name):   # best.pt on the selection set; test episodes come after choosing
-        return [('evaluation_selection.json',
-                 ['best.pt', '--seed', SELECTION_SEED, '--episodes', SELECTION_EPISODES,
+        return [('evaluation_selection.json', 'best.pt',
+                 ['--seed', SELECTION_SEED, '--episodes', SELECTION_EPISODES,
                   '--extreme-episodes', SELECTION_EPISODES])]
     owed = []
     if train_args[train_args.index('--algorithm') + 1] == 'ua2mdc':
@@ -144,13 +144,14 @@ def evaluations(name: str, train_args) -> list:
         heavy = ['--heavy-episodes', HEAVY_EPISODES]
         owed.append(('evaluation_heavy.json', ['--episodes', 0, '--extreme-episodes', 0, *heavy]))
         owed.append(('evaluation_shield.json', ['--shield', *heavy]))
-    return owed + [('evaluation.json', [])]
+    return [(output, 'final.pt', arguments)
+            for output, arguments in owed + [('evaluation.json', [])]]
 
 
 def state(name: str, train_args=None) -> str:
     folder = RUNS / name
     outputs = ['evaluation.json'] if train_args is None or name.startswith('sb3_td3') else \
-        [output for output, _ in evaluations(name, train_args)]
+        [output for output, _, _ in evaluations(name, train_args)]
     if all((folder / output).exists() for output in outputs):
         return 'done'
     if (folder / 'final.pt').exists():
@@ -277,13 +278,11 @@ def steps(name: str, train_args):
         yield 'ua2mdc_ros.train', [*train_args, *budget, '--torch-threads', 1,
                                    '--checkpoint-every', CHECKPOINT_EVERY,
                                    '--output-dir', folder, *resume], folder / 'train.log'
-    for output, arguments in evaluations(name, train_args):
+    for output, checkpoint_name, arguments in evaluations(name, train_args):
         if (folder / output).exists():
             continue
         log = folder / output.replace('evaluation', 'evaluate').replace('.json', '.log')
-        checkpoint = folder / 'final.pt'
-        if arguments and str(arguments[0]).endswith('.pt'):
-            checkpoint, arguments = folder / arguments[0], arguments[1:]
+        checkpoint = folder / checkpoint_name
         if '--shield' in arguments:
             yield 'ua2mdc_ros.shield', [checkpoint], folder / 'shield.log'
         yield 'ua2mdc_ros.evaluate', [checkpoint, *arguments, '--output', folder / output], log

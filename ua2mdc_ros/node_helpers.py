@@ -118,6 +118,9 @@ class StopSignals:
         self.name = name
         self.received: Optional[int] = None
         self.repeated = 0
+        self.install()
+
+    def install(self) -> None:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self.on_signal)
 
@@ -149,14 +152,15 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     name = Path(sys.argv[0]).name
+    # our own handlers, installed before init: rclpy's would invalidate the context at once,
+    # and the handlers rclpy saves at init (and puts back at shutdown) are then ours
+    stop = StopSignals(name)
     try:
-        # our own handlers, installed after init: rclpy's would invalidate the context at once
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # rcl's own parse errors: a malformed --ros-args
         print(f'{name}: cannot start: {str(error).splitlines()[0]} (check the --ros-args)',
               file=sys.stderr)
         return 2
-    stop = StopSignals(name)
     node = None
     try:
         try:
@@ -188,6 +192,9 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
                 on_exit(node)
             node.destroy_node()
         rclpy.try_shutdown()
+        # rclpy's shutdown puts the default handlers back: a signal that comes while the
+        # process exits (launch's SIGTERM after a slow stop) must still be only noted
+        stop.install()
     return 0
 
 

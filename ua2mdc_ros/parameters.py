@@ -145,7 +145,6 @@ class ParameterGuard:
         self.runtime = {p.name for p in spec if p.runtime}
         self.check, self.apply = check, apply
         self.refused = 0
-        self.changed = 0
         self.old: Dict[str, Any] = {}
         node.add_on_set_parameters_callback(self.on_set)
         node.add_post_set_parameters_callback(self.on_applied)
@@ -172,7 +171,6 @@ class ParameterGuard:
 
     def on_applied(self, parameters) -> None:
         for p in parameters:
-            self.changed += 1
             if self.apply is not None:
                 self.apply(p.name, p.value)
             self.node.get_logger().info(f'parameter {p.name}: {self.old.get(p.name)!r} -> '

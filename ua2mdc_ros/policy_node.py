@@ -95,7 +95,6 @@ PARAMETERS = (
     Parameter('seed', 0, 'seed of the parameter noise'),
 )
 SPEC = {p.name: p for p in PARAMETERS}
-RUNTIME_PARAMETERS = tuple(p.name for p in PARAMETERS if p.runtime)
 VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
 DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
                           and p.name not in VEHICLE_SIZES)

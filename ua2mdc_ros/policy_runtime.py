@@ -126,8 +126,8 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     obs_dim, action_low, action_high: the vehicle's, checked against a checkpoint's (None: take
     the checkpoint's; fresh weights need them). '' means the shipped model when it exists,
     otherwise freshly initialised weights for `algorithm`; 'none' always means fresh weights
-    (to train from scratch through ROS). backend
-    'onnx': an exported .onnx file ('' the shipped one), run by onnxruntime without torch.
+    (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the shipped
+    one), run by onnxruntime without torch.
     """
     if backend not in BACKENDS:
         raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
@@ -245,7 +245,7 @@ class PolicyRuntime:
         self.untrained = untrained      # fresh weights: no trainer's weights yet
         self.weights_version = weights_version
         self.version = WeightsVersion(0, int(weights_version))
-        # who may change the weights: see take_weights_from
+        # who may change the weights: the rule above check_header
         self.follow_trainer = bool(follow_trainer)
         self.trainer_run: Optional[int] = int(trainer_run) or None   # pinned run (None: first)
         self.updates = int(updates)     # the updates behind the weights flying now
@@ -378,14 +378,14 @@ class PolicyRuntime:
                 header = verify_header(self.key, layout, payload)
             except ValueError as error:
                 raise WeightsRefused('signature', str(error)) from None
-            self.check_version(header)
+            self.check_version(header.version, header.updates)
         except WeightsRefused as error:
             self.record_refusal(error)
             raise
         return header
 
-    def check_version(self, header: SignedHeader) -> None:
-        version, updates = header.version, header.updates
+    def check_version(self, version: WeightsVersion, updates: int) -> None:
+        """Raise WeightsRefused unless weights of this version and updates may fly now."""
         if updates == 0:
             raise WeightsRefused('untrained', f'weights version {tuple(version)} are untrained '
                                  '(0 updates)')
@@ -437,7 +437,7 @@ class PolicyRuntime:
     def install(self, prepared: PreparedWeights) -> int:
         """Fly prepared weights, unless weights installed meanwhile make them stale."""
         try:
-            self.check_version(SignedHeader(prepared.version, prepared.updates, ''))
+            self.check_version(prepared.version, prepared.updates)
         except WeightsRefused as error:
             self.record_refusal(error)
             raise

@@ -161,6 +161,10 @@ def stop_all(processes, names) -> None:
                   f'{escalation.name}', file=sys.stderr, flush=True)
         for process in running:
             process.send_signal(escalation)
+        if escalation == signal.SIGKILL:
+            for process in running:
+                process.wait()   # reaped, so its exit code is known
+            return
         end = time.monotonic() + grace
         while time.monotonic() < end and any(p.poll() is None for p in running):
             time.sleep(0.05)

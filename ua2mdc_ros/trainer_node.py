@@ -146,7 +146,6 @@ class TrainerNode(Node):
         if self.lost_at_last_stop:
             self.get_logger().warn(
                 f'the last trainer in {folder} stopped without its final checkpoint (killed?): '
-
                 f"its last {self.lost_at_last_stop['updates']} updates and "
                 f"{self.lost_at_last_stop['transitions']} transitions were lost")
         self.guard = CallbackGuard(self.get_logger())
@@ -315,11 +314,10 @@ class TrainerNode(Node):
     def publish_status(self) -> None:
         now = time.monotonic()
         self.runtime.notice_departures(now)
-        if self.runtime.checkpoint_dir is not None:
-            try:
-                self.runtime.write_progress()
-            except OSError:
-                pass   # a full disk: the checkpoint's own failure says so
+        try:
+            self.runtime.write_progress()   # nothing without a checkpoint_dir
+        except OSError:
+            pass   # a full disk: the next checkpoint's failure is counted and says so
         stats = self.runtime.stats()
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))

@@ -203,6 +203,12 @@ class VehicleIntake:
         stats.vetted = stats.declared = False
         raise VehicleRefused(message, first)
 
+    def refuse_misfit(self, stats: VehicleStats, message: str) -> None:
+        """Refuse a misfit transition: alone if its vehicle declared ours, else the vehicle."""
+        if stats.declared:
+            raise ValueError(message)
+        self.refuse_vehicle(stats, message + ': the vehicle is refused')
+
     def notice_departures(self, now: float) -> None:
         """End the refusal of a vehicle silent for LEAVE_AFTER_S: it has left."""
         for stats in self.vehicles.values():
@@ -248,17 +254,15 @@ class VehicleIntake:
         """
         action = np.asarray(action, dtype=np.float64)
         agent = self.agent
-        refuse = ValueError if stats.declared else \
-            (lambda message: self.refuse_vehicle(stats, message + ': the vehicle is refused'))
         if np.size(obs) != agent.obs_dim or action.size != agent.action_dim:
-            raise refuse(f'{stats.name} sends {np.size(obs)} observations and {action.size} '
-                         f'actions; {self.trainer_shape()}')
+            self.refuse_misfit(stats, f'{stats.name} sends {np.size(obs)} observations and '
+                               f'{action.size} actions; {self.trainer_shape()}')
         low, high = np.asarray(agent.action_low), np.asarray(agent.action_high)
         slack = 1e-6 * (high - low)
         if not np.all((action >= low - slack) & (action <= high + slack)):
             # the replay memory would clamp it: not what the vehicle did
-            raise refuse(f"{stats.name} sent action {action.tolist()}, outside the trainer's "
-                         f'bounds ({self.trainer_shape()})')
+            self.refuse_misfit(stats, f'{stats.name} sent action {action.tolist()}, outside '
+                               f"the trainer's bounds ({self.trainer_shape()})")
         for name, values in (('obs', obs), ('next_obs', next_obs)):
             if np.any(np.abs(np.asarray(values, dtype=np.float64)) > self.max_observation_abs):
                 raise ValueError(f'{name} beyond +-{self.max_observation_abs:g} '

@@ -34,11 +34,7 @@ def record(seconds: int) -> None:
         bench = ros_loop.RosBench(Path(tmp))
         try:
             stats, _ = bench.training_stats()
-            trainer = bench.start('trainer_node', '-p', "checkpoint_dir:=''", '-p',
-                                  'buffer_size:=200000')
-            bench.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none', '-p',
-                        'follow_trainer:=true')
-            bench.start('sim_bridge', '-p', 'max_unlearned:=4', '-p', 'command_timeout_s:=5.0')
+            trainer, _, _ = bench.start_training("''", '-p', 'command_timeout_s:=5.0')
             if not bench.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 200, 120):
                 raise RuntimeError('the trainer did not start learning')
             for mode, path in FILES.items():

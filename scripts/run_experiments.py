@@ -59,8 +59,10 @@ ALPHA_SEEDS = (0, 1)
 RISK_LEVELS = ('0.05', '0.1', '0.5', '1.0')
 HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_lander 'heavy')
 # validated runs (train --until-safe): validation every 50 episodes on 25 + 25 episodes, stop
-# once safe twice in a row, else after the budget; best.pt is then scored on the selection set
-VALIDATED_BUDGET = 2000
+# once safe twice in a row, else after the budget; best.pt is then scored on the selection set.
+# The budget is what a run of UA2-MDC can finish on the slowest CPU we get (about 28 steps/s
+# with two runs at once) in two sessions, parked once: 1000 episodes are about 340k-480k steps.
+VALIDATED_BUDGET = 1000
 VALIDATED = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
 SELECTION_EPISODES = 200   # per scenario, on ua2mdc_ros.seeds.SELECTION_SEED
 PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces

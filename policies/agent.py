@@ -137,6 +137,9 @@ class OffPolicyAgent:
     def ready_to_update(self) -> bool:
         return len(self.buffer) >= max(self.config.learning_starts, 1)
 
+    def warm_up(self) -> None:
+        """Do the one-off work of a first update now (none here; UA2-MDC compiles its loss)."""
+
     def train_step(self) -> Optional[Dict[str, float]]:
         """One gradient update on a fresh batch of K transitions, once enough are stored."""
         if not self.ready_to_update():

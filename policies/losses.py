@@ -74,6 +74,22 @@ class _Fused:
 _fused = _Fused()
 
 
+def warm_up_quantile_loss(ensemble_size: int, batch_size: int, num_quantiles: int,
+                          kappa: float = 1.0) -> None:
+    """
+    Compile the quantile loss now for (ensemble_size, batch_size, num_quantiles) quantiles.
+
+    Compiling takes seconds, and a trainer that did it at its first update would stall there,
+    a stop included: its checkpoint waits for the update. The arguments are what an update's
+    autograd.Function forward sees (gradient mode off, predicted quantiles that require a
+    gradient): torch.compile guards on both, and other ones would compile a second time.
+    """
+    shape = (ensemble_size, batch_size, num_quantiles)
+    with torch.no_grad():
+        _fused(torch.zeros(shape, requires_grad=True), torch.zeros(shape),
+               quantile_midpoints(num_quantiles), float(kappa))
+
+
 def set_compiled(enabled: bool) -> None:
     """Run the quantile loss compiled (default) or eagerly; the maths is the same."""
     _fused.enabled = bool(enabled)

@@ -21,7 +21,8 @@ from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, ma
                             OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
-from policies.losses import cvar_from_quantiles, quantile_huber_loss, quantile_midpoints
+from policies.losses import (cvar_from_quantiles, quantile_huber_loss, quantile_midpoints,
+                             warm_up_quantile_loss)
 from policies.networks import EnsembleCritic, NoisyActor
 from policies.seeding import rng_for
 import torch
@@ -76,6 +77,11 @@ class UA2MDC(OffPolicyAgent):
         """Draw a risk-conditioned update's alpha per sample, ~ Uniform[risk_alpha_min, 1]."""
         low = self.config.risk_alpha_min
         return torch.from_numpy(self.risk_rng.uniform(low, 1.0, k).astype(np.float32))
+
+    def warm_up(self) -> None:
+        """Compile the quantile loss for this agent's updates now rather than at the first."""
+        c = self.config
+        warm_up_quantile_loss(c.num_critics, c.batch_size, c.num_quantiles, c.kappa)
 
     def critic_loss(self, batch: ReplaySamples,
                     alpha: torch.Tensor = None) -> Tuple[torch.Tensor, torch.Tensor]:

@@ -145,3 +145,32 @@ def test_cvar_weights_sum_to_one_and_reject_bad_alpha():
     for alpha in (0.0, -0.1, 1.5):
         with pytest.raises(ValueError):
             cvar_weights(alpha, 16)
+
+
+def test_an_update_after_warm_up_compiles_nothing_more(monkeypatch):
+    """A trainer warms up at start so that no update, and so no stop, waits on the compiler."""
+    import dataclasses
+
+    import numpy as np
+    from policies.buffer import Transition
+    from policies.registry import default_config
+    from policies.ua2mdc import UA2MDC
+    from torch._dynamo.utils import counters
+    fused = losses._Fused()
+    fused.enabled = True
+    monkeypatch.setattr(losses, '_fused', fused)
+    config = dataclasses.replace(default_config('ua2mdc'), hidden_sizes=(16,), num_critics=2,
+                                 num_quantiles=4, batch_size=8, learning_starts=8)
+    agent = UA2MDC(config, 3, [-1.0], [1.0], seed=0)
+    before = counters['stats']['unique_graphs']
+    agent.warm_up()
+    if not fused.enabled:
+        pytest.skip('torch.compile is unavailable here: the loss runs eagerly')
+    compiled = counters['stats']['unique_graphs']
+    assert compiled > before
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        agent.store(Transition(rng.normal(size=3), rng.uniform(-1, 1, 1), 1.0,
+                               rng.normal(size=3), False, False))
+    assert agent.train_step() is not None
+    assert counters['stats']['unique_graphs'] == compiled

@@ -111,7 +111,8 @@ class StopSignals:
     The node then finishes what it does (the trainer writes its checkpoint) with its context
     still valid, so its last log lines and messages go out, and exits 0. A second signal
     (a terminal's Ctrl-C reaches both launch and the node) is noted in one line and changes
-    nothing: what is being written is never cut short.
+    nothing: what is being written is never cut short. Once the node is gone, the process
+    ignores them while it exits (ignore_from_now_on).
     """
 
     def __init__(self, name: str):
@@ -123,6 +124,10 @@ class StopSignals:
     def install(self) -> None:
         for signum in (signal.SIGINT, signal.SIGTERM):
             signal.signal(signum, self.on_signal)
+
+    def ignore_from_now_on(self) -> None:
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, signal.SIG_IGN)
 
     def on_signal(self, signum, frame) -> None:
         if self.received is None:
@@ -192,9 +197,11 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
                 on_exit(node)
             node.destroy_node()
         rclpy.try_shutdown()
-        # rclpy's shutdown puts the default handlers back: a signal that comes while the
-        # process exits (launch's SIGTERM after a slow stop) must still be only noted
-        stop.install()
+        # the node has stopped; what is left is the interpreter's own exit, which can take a
+        # second (freeing torch). A signal then (launch's SIGTERM after a slow stop) must not
+        # turn exit 0 into death by signal: Python's exit puts SIG_DFL back for every signal
+        # with a Python handler, so the stop signals are ignored from here, which it keeps
+        stop.ignore_from_now_on()
     return 0
 
 

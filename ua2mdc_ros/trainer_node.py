@@ -142,6 +142,9 @@ class TrainerNode(Node):
             self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
                                    f'updates, {len(self.runtime.agent.buffer)} transitions, '
                                    f'trainer run {self.runtime.run}')
+        started = time.monotonic()
+        self.runtime.agent.warm_up()   # now, not at the first update: a stop would wait on it
+        self.get_logger().info(f'ready to learn ({time.monotonic() - started:.1f} s to warm up)')
         self.lost_at_last_stop = self.runtime.lost_since_checkpoint(resumed) or {}
         if self.lost_at_last_stop:
             self.get_logger().warn(

@@ -19,6 +19,7 @@ import tempfile
 from typing import Optional, Union
 
 from policies.agent import OffPolicyAgent
+from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
 from policies.registry import algorithm_spec, ALGORITHMS, config_from_dict, default_config
@@ -128,6 +129,7 @@ def validate_checkpoint(obj) -> dict:
             not math.isfinite(threshold) or threshold < 0:
         raise ValueError(f'shield_threshold must be a finite number >= 0, got {threshold!r}'
                          [:200])
+    calibration_from_metadata(metadata)   # a stored crash alarm must be a sound one
     updates = obj.get('updates', 0)
     if not isinstance(updates, int) or isinstance(updates, bool) or not 0 <= updates < 2**63:
         raise ValueError(f'updates must be an integer in [0, 2^63), got {updates!r}'[:200])

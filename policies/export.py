@@ -24,10 +24,11 @@ bounds, the decision defaults of the configuration, parameter count, weights ver
 """
 
 import json
-from typing import List, Tuple
+from typing import List, Optional, Tuple
 import warnings
 
 from policies.agent import OffPolicyAgent
+from policies.alarm import AlarmCalibration, CALIBRATION_KEY
 from policies.config import config_to_dict
 import torch
 from torch import nn
@@ -119,18 +120,22 @@ def noise_shapes(agent) -> List[Tuple[str, int]]:
     return shapes
 
 
-def export_metadata(agent: OffPolicyAgent, weights_version: int) -> dict:
+def export_metadata(agent: OffPolicyAgent, weights_version: int,
+                    alarm: Optional[AlarmCalibration] = None) -> dict:
+    """Return what the ONNX runtime needs beside the graph (the crash alarm runs beside it)."""
     return {
         'algorithm': agent.algorithm, 'obs_dim': agent.obs_dim,
         'action_low': agent.action_low, 'action_high': agent.action_high,
         'config': config_to_dict(agent.config), 'parameter_count': agent.parameter_count(),
         'weights_version': int(weights_version),
         'noise_inputs': noise_shapes(agent) if agent.algorithm == 'ua2mdc' else [],
+        **({CALIBRATION_KEY: alarm.to_dict()} if alarm is not None else {}),
     }
 
 
-def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0) -> None:
-    """Write the agent's decision (module docstring) to an ONNX file."""
+def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0,
+                alarm: Optional[AlarmCalibration] = None) -> None:
+    """Write the agent's decision (module docstring) to an ONNX file, with its crash alarm."""
     import onnx
     obs = torch.zeros(agent.obs_dim)
     if agent.algorithm == 'ua2mdc':
@@ -154,6 +159,6 @@ def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0) -> None:
     model = onnx.load(str(path))
     entry = model.metadata_props.add()
     entry.key = METADATA_KEY
-    entry.value = json.dumps(export_metadata(agent, weights_version))
+    entry.value = json.dumps(export_metadata(agent, weights_version, alarm))
     onnx.checker.check_model(model)
     onnx.save(model, str(path))

@@ -632,3 +632,67 @@ def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untra
     noisy_actions = np.array([runtime.decide(np.zeros(8))[0] for _ in range(200)])
     assert np.abs(noisy_actions.mean(axis=0) - mean).max() < 0.05   # mu(s) plus N(0, 0.1)
     assert noisy_actions.std(axis=0).max() < 0.15
+
+
+def hand_made_alarm(threshold=0.5):
+    from policies.alarm import AlarmCalibration
+    return AlarmCalibration(weights=(2.0, 1.0, 0.0, 0.0), bias=0.0,
+                            feature_mean=(0.0, 0.0, 0.0, 0.0), feature_scale=(1.0, 1.0, 1.0, 1.0),
+                            window=5, horizon_s=2.0, step_hz=50.0, threshold=threshold,
+                            false_alarm_rate=0.01, fitted_on='a test')
+
+
+def test_a_calibrated_policy_publishes_crash_risk_and_alarm_and_warns_while_it_is_up():
+    import math
+    agent = trained_agent(10)
+    runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, alarm=hand_made_alarm(0.0))
+    obs = np.zeros(8, dtype=np.float32)
+    _, diagnostics = runtime.decide(obs, now=1.0)
+    risk, on = runtime.last_alarm
+    # weights 2 and 1 on log spread and log max spread (one decision: the same), nothing else
+    assert risk == pytest.approx(1 / (1 + diagnostics.epistemic_std ** -3.0), rel=1e-9)
+    assert math.isfinite(risk)
+    assert 0.0 <= risk <= 1.0 and on   # threshold 0: always up
+    layout, data = encode_uncertainty(diagnostics, 0, False, '/lander', runtime.last_alarm)
+    segments = decode_segments(layout, data, ('crash_risk', 'alarm'))
+    assert segments['crash_risk'][0] == pytest.approx(risk) and segments['alarm'][0] == 1.0
+    level, message = runtime.health(1.0, 5.0)
+    assert level == 'WARN' and 'crash alarm' in message
+    assert runtime.alarms_raised == 1 and runtime.alarm_decisions == 1
+    runtime.decide(obs, now=1.02)
+    assert runtime.alarms_raised == 1 and runtime.alarm_decisions == 2   # still the same one
+    never = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, alarm=hand_made_alarm(1.0))
+    never.decide(obs, now=1.0)
+    assert not never.last_alarm[1] and never.health(1.0, 5.0)[0] == 'OK'
+
+
+def test_a_policy_without_calibration_publishes_no_alarm_and_new_weights_drop_it():
+    key = b'\x01' * 32
+    plain = PolicyRuntime(trained_agent(10), 0, DecisionSettings(), 1e9)
+    _, diagnostics = plain.decide(np.zeros(8, dtype=np.float32), now=1.0)
+    assert plain.last_alarm is None
+    layout, _ = encode_uncertainty(diagnostics, 0, False, '/lander', plain.last_alarm)
+    assert not {'crash_risk', 'alarm'} & {label for label, _ in layout}
+    # a calibration belongs to the weights it was fitted on: a trainer's next weights have none
+    following = PolicyRuntime(trained_agent(10), 0, DecisionSettings(), 1e9, key=key,
+                              follow_trainer=True, alarm=hand_made_alarm())
+    following.adopt(*TrainerRuntime(trained_agent(50)).export_weights(key))
+    following.decide(np.zeros(8, dtype=np.float32), now=1.0)
+    assert following.alarm is None and following.last_alarm is None
+
+
+def test_the_alarm_calibration_round_trips_through_the_checkpoint(tmp_path):
+    from policies.alarm import CALIBRATION_KEY
+    from policies.checkpoint import read_checkpoint, save_checkpoint, to_bytes
+    from ua2mdc_ros.policy_runtime import load_policy
+    save_checkpoint(tmp_path / 'plain.pt', trained_agent(10))
+    assert load_policy(str(tmp_path / 'plain.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0).alarm is None
+    saved = read_checkpoint(tmp_path / 'plain.pt')
+    saved['metadata'] = {**saved.get('metadata', {}), CALIBRATION_KEY: hand_made_alarm().to_dict()}
+    (tmp_path / 'calibrated.pt').write_bytes(to_bytes(saved))
+    loaded = load_policy(str(tmp_path / 'calibrated.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0)
+    assert loaded.alarm == hand_made_alarm()
+    saved['metadata'][CALIBRATION_KEY] = {**hand_made_alarm().to_dict(), 'window': 0}
+    (tmp_path / 'broken.pt').write_bytes(to_bytes(saved))
+    with pytest.raises(ValueError):
+        read_checkpoint(tmp_path / 'broken.pt')

@@ -8,7 +8,7 @@ from pathlib import Path
 from conftest import load_script
 import numpy as np
 import pytest
-from ua2mdc_ros.landing_log import LandingLog
+from ua2mdc_ros.landing_log import decision_values, LandingLog
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -77,3 +77,30 @@ def test_plot_run_rolling_mean_and_png(tmp_path):
     assert plot_run.main([str(tmp_path)]) == 0
     assert (tmp_path / 'curves.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     assert plot_run.main([str(tmp_path / 'missing')]) == 2
+
+
+def test_the_landing_log_says_how_long_before_the_end_the_crash_alarm_came():
+    log = LandingLog()
+    quiet = {'cvar_mean': 1.0, 'epistemic_std': 0.1, 'aleatoric_spread': 0.2}
+    log.on_episode({'event': 'start'}, 0.0)
+    log.on_uncertainty({**quiet, 'alarm': 0.0}, 9.0)
+    log.on_uncertainty({**quiet, 'alarm': 1.0}, 10.0)
+    log.on_uncertainty({**quiet, 'alarm': 0.0}, 10.5)
+    log.on_uncertainty({**quiet, 'alarm': 1.0}, 11.0)    # the first alarm counts, not this one
+    line = log.on_episode({'event': 'end', 'outcome': 'crashed', 'return': -100, 'steps': 60},
+                          11.5)
+    assert line.endswith('| CRASH ALARM 1.5 s before the end')
+    log.on_episode({'event': 'start'}, 12.0)
+    log.on_uncertainty({**quiet, 'alarm': 0.0}, 12.5)
+    assert log.on_episode({'event': 'end', 'outcome': 'landed', 'return': 200, 'steps': 30},
+                          13.0).endswith('| no crash alarm')
+    assert log.summary_line().endswith(
+        'crash alarm before 1 of 1 crashes and in 0 of 1 other landings')
+    plain = LandingLog()   # a policy without a calibration: not a word about alarms
+    plain.on_uncertainty(quiet, 1.0)
+    assert 'alarm' not in plain.on_episode({'event': 'end', 'outcome': 'landed', 'return': 1,
+                                            'steps': 1}, 2.0)
+    assert 'alarm' not in plain.summary_line()
+    segments = {k: np.array([v]) for k, v in quiet.items()}
+    assert decision_values(segments) == quiet
+    assert decision_values({**segments, 'alarm': np.array([1.0])})['alarm'] == 1.0

@@ -234,3 +234,28 @@ def test_onnx_backend_never_imports_torch():
                             cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), timeout=120)
     assert result.returncode == 0, result.stderr
     assert 'no torch' in result.stdout
+
+
+def test_the_crash_alarm_travels_with_the_onnx_export_and_scores_alike(tmp_path):
+    """The same calibration, and so the same crash_risk for the same decision, in both backends."""
+    from policies.alarm import AlarmCalibration, CrashAlarm
+    calibration = AlarmCalibration(weights=(1.0, 0.5, 0.1, -0.2), bias=-1.0,
+                                   feature_mean=(-3.0, -3.0, 0.0, 0.0),
+                                   feature_scale=(1.0, 1.0, 10.0, 1.0), window=5, horizon_s=2.0,
+                                   step_hz=50.0, threshold=0.2, false_alarm_rate=0.01,
+                                   fitted_on='a test')
+    agent = make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0])
+    export_onnx(agent, tmp_path / 'plain.onnx')
+    assert OnnxPolicy(tmp_path / 'plain.onnx').alarm is None
+    export_onnx(agent, tmp_path / 'calibrated.onnx', alarm=calibration)
+    policy = OnnxPolicy(tmp_path / 'calibrated.onnx')
+    assert policy.alarm == calibration
+    torch_alarm, onnx_alarm = CrashAlarm(calibration), CrashAlarm(policy.alarm)
+    for obs in np.random.default_rng(1).normal(size=(10, 8)).astype(np.float32):
+        _, terms = policy.act(obs, explore=False, num_candidates=1)
+        _, reference = agent.act(obs, explore=False, num_candidates=1)
+        onnx_risk, _ = onnx_alarm.update(terms.cvar_mean, terms.epistemic_std,
+                                         terms.aleatoric_spread)
+        torch_risk, _ = torch_alarm.update(reference.cvar_mean, reference.epistemic_std,
+                                           reference.aleatoric_spread)
+        assert onnx_risk == pytest.approx(torch_risk, rel=1e-3, abs=1e-5)

@@ -142,6 +142,14 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
         assert noise not in output, output[-3000:]
 
 
+def shipped_alarm():
+    """Return the shipped checkpoint's crash alarm calibration (None: it has none)."""
+    from policies.alarm import calibration_from_metadata
+    from policies.checkpoint import read_checkpoint
+    from ua2mdc_ros.policy_runtime import shipped_model_path
+    return calibration_from_metadata(read_checkpoint(shipped_model_path()).get('metadata'))
+
+
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     node = ros_domain
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
@@ -167,11 +175,15 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
         assert end['fallbacks'] == 0            # every observation got its command in time
         assert end['steps'] >= 10
     assert len(observations) >= 10 and len(uncertainty) >= 10
+    # the shipped policy's crash alarm, if it has a calibration: its two segments, in [0, 1]
+    alarm = ['crash_risk', 'alarm'] if shipped_alarm() is not None else []
     for msg in uncertainty:
         layout, data = from_multiarray(msg)
-        assert [label for label, _ in layout] == [*UNCERTAINTY_LABELS, 'vehicle:/lander']
+        assert [label for label, _ in layout] == [*UNCERTAINTY_LABELS, *alarm, 'vehicle:/lander']
         values = decode_segments(layout, data, UNCERTAINTY_LABELS)
         assert all(np.isfinite(v).all() for v in values.values())
+        for label in alarm:
+            assert 0.0 <= values[label][0] <= 1.0
     for sub in (s1, s2, s3):
         node.destroy_subscription(sub)
 
@@ -243,6 +255,8 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
         return decode_segments(*from_multiarray(uncertainty[-1]),
                                UNCERTAINTY_LABELS)['weights_version'][0]
     assert spin_until(node, lambda: version() >= 20, 150), processes.log('trainer_node')
+    # fresh weights, then a trainer's: no calibration, so no crash alarm segments
+    assert not any(d.label in ('crash_risk', 'alarm') for m in uncertainty for d in m.layout.dim)
 
     def stats():
         return dict(zip([d.label for d in training[-1].layout.dim], training[-1].data)) \

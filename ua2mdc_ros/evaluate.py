@@ -32,6 +32,7 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.cli import one_line_errors
+from ua2mdc_ros.flight_log import FlightLogger, save_flight_log
 from ua2mdc_ros.progress import EpisodeProgress
 from ua2mdc_ros.seeds import episode_seed, EVALUATION_SEED
 
@@ -57,9 +58,24 @@ def summarise(records) -> dict:
     }
 
 
+class Observers:
+    """Several run_episode observers as one."""
+
+    def __init__(self, observers):
+        self.observers = [o for o in observers if o is not None]
+
+    def on_reset(self, *args) -> None:
+        for observer in self.observers:
+            observer.on_reset(*args)
+
+    def on_step(self, *args) -> None:
+        for observer in self.observers:
+            observer.on_step(*args)
+
+
 def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str,
                       decision_overrides: dict, record_dir: Optional[Path] = None,
-                      quiet: bool = False) -> list:
+                      quiet: bool = False, flight_logger: Optional[FlightLogger] = None) -> list:
     """Fly `episodes` deployed episodes of a scenario seed; quiet: no progress lines."""
     env = WindyLunarLander(scenario)
     progress = None if quiet else EpisodeProgress(episodes, every=25)
@@ -67,12 +83,15 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
     if record_dir is not None:  # ROS message types are needed only for recording
         from ua2mdc_ros.recording import EpisodeRecorder, FlightWriter
         recorder = EpisodeRecorder(FlightWriter(record_dir / f'{label}.mcap'))
+    if flight_logger is not None:
+        flight_logger.start_scenario(label)
+    observer = Observers([recorder, flight_logger])
     records = []
     for episode in range(episodes):
         this_seed = episode_seed(seed, episode)
         torch.manual_seed(this_seed)  # the candidates' noise of this episode, and only it
         record = run_episode(env, agent, explore=False, learn=False, seed=this_seed,
-                             decision_overrides=decision_overrides, observer=recorder)
+                             decision_overrides=decision_overrides, observer=observer)
         records.append(record)
         if progress is not None:
             progress.update(record)
@@ -86,7 +105,8 @@ def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str
 
 def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Optional[int],
                    episodes: int, extreme_episodes: int, seed: int, overrides: dict,
-                   record_dir: Optional[Path] = None, heavy_episodes: int = 0) -> dict:
+                   record_dir: Optional[Path] = None, heavy_episodes: int = 0,
+                   flight_logger: Optional[FlightLogger] = None) -> dict:
     """
     Both scenarios -> the contents of evaluation.json.
 
@@ -95,12 +115,13 @@ def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Option
     """
     started = time.monotonic()
     variable = evaluate_scenario(agent, 'variable', episodes, seed, 'variable', overrides,
-                                 record_dir)
+                                 record_dir, flight_logger=flight_logger)
     extreme = evaluate_scenario(agent, 'extreme', extreme_episodes, seed + 1, 'extreme',
-                                overrides, record_dir)
+                                overrides, record_dir, flight_logger=flight_logger)
     # the harder condition no training episode met (windy_lander's 'heavy'), on request
     heavy = evaluate_scenario(agent, 'heavy', heavy_episodes, seed + 2, 'heavy', overrides,
-                              record_dir) if heavy_episodes else None
+                              record_dir, flight_logger=flight_logger) \
+        if heavy_episodes else None
     result = {
         'checkpoint': checkpoint,
         'algorithm': algorithm,
@@ -160,6 +181,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument('--record', type=Path, default=None, metavar='DIR',
                         help='also write each scenario as a flight recording, DIR/<scenario>'
                              ".mcap (the nodes' topics, simulated time; needs rclpy, mcap)")
+    parser.add_argument('--flight-log', type=Path, default=None, metavar='FILE',
+                        help="also write every decision's uncertainty terms and each flight's "
+                             'outcome to FILE (.npz; scripts/fit_alarm.py reads it)')
     parser.add_argument('--shield', action='store_true',
                         help='decide through the uncertainty shield, at the threshold the '
                              'checkpoint was calibrated with (python -m ua2mdc_ros.shield)')
@@ -221,9 +245,12 @@ def main(argv=None) -> int:
     shield = shield_from(args, checkpoint)
     if shield is not None:
         agent = ShieldedAgent(agent, shield)
+    flight_logger = FlightLogger() if args.flight_log else None
     result = evaluate_agent(agent, str(args.checkpoint), checkpoint['algorithm'],
                             training_seed, args.episodes, args.extreme_episodes, args.seed,
-                            overrides, args.record, args.heavy_episodes)
+                            overrides, args.record, args.heavy_episodes, flight_logger)
+    if flight_logger is not None:
+        save_flight_log(flight_logger.log(), args.flight_log)
     result['shield'] = None if shield is None else vars(shield)
     output = args.output or args.checkpoint.with_name('evaluation.json')
     output.write_text(json.dumps(result, indent=1) + '\n')

@@ -29,6 +29,7 @@ def main(argv=None) -> int:
     except ImportError:
         print('export: needs the onnx package (pip install onnx onnxruntime)', file=sys.stderr)
         return 2
+    from policies.alarm import calibration_from_metadata
     from policies.checkpoint import load_agent, read_checkpoint
     from policies.export import export_onnx
     if not args.checkpoint.is_file():
@@ -41,8 +42,9 @@ def main(argv=None) -> int:
         print(f'export: {args.checkpoint}: {error}', file=sys.stderr)
         return 2
     version = int(saved.get('metadata', {}).get('weights_version', 0))
+    alarm = calibration_from_metadata(saved.get('metadata'))
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    export_onnx(agent, args.output, weights_version=version)
+    export_onnx(agent, args.output, weights_version=version, alarm=alarm)
     print(f'export: wrote {args.output} ({agent.algorithm}, {agent.parameter_count():,} '
           f'parameters, weights version {version})')
     return 0

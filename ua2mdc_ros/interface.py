@@ -38,6 +38,8 @@ CONDITION_LABELS = ('wind_power', 'turbulence_power')
 SEQUENCE_LABEL = 'seq'
 SEQUENCE_MODULUS = 1 << 24
 UNCERTAINTY_LABELS = DecisionDiagnostics._fields + ('weights_version', 'explore')
+# after those, from a policy with a calibrated crash alarm only (policies/alarm.py)
+ALARM_LABELS = ('crash_risk', 'alarm')
 VEHICLE_PREFIX = 'vehicle:'
 
 
@@ -147,11 +149,19 @@ def decode_transition(layout: Segments, data: Sequence[float]) -> DecodedTransit
 
 
 def encode_uncertainty(diagnostics: DecisionDiagnostics, weights_version: int,
-                       explore: bool, vehicle: Optional[str] = None
+                       explore: bool, vehicle: Optional[str] = None,
+                       alarm: Optional[Tuple[float, bool]] = None
                        ) -> Tuple[Segments, np.ndarray]:
-    """One decision's terms; `vehicle` (its namespace) travels as an empty segment's label."""
+    """
+    One decision's terms; `vehicle` (its namespace) travels as an empty segment's label.
+
+    alarm: (crash_risk, alarm on) of a calibrated crash alarm, as two more segments; None (no
+    calibration) sends neither.
+    """
     values = list(diagnostics) + [float(weights_version), float(explore)]
     segments = [(label, [v]) for label, v in zip(UNCERTAINTY_LABELS, values)]
+    if alarm is not None:
+        segments += [('crash_risk', [float(alarm[0])]), ('alarm', [float(bool(alarm[1]))])]
     if vehicle is not None:
         segments.append((VEHICLE_PREFIX + vehicle, []))
     return encode_segments(segments)

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String
 from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
                                   UNCERTAINTY_LABELS)
-from ua2mdc_ros.landing_log import LandingLog, SHOWN
+from ua2mdc_ros.landing_log import decision_values, LandingLog
 from ua2mdc_ros.node_helpers import CallbackGuard, EVENT_QOS, run_node, TELEMETRY_QOS
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray
@@ -45,7 +45,10 @@ class MonitorNode(Node):
         except InterfaceError as error:
             self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
             return
-        self.log.on_uncertainty({k: float(values[k][0]) for k in SHOWN})
+        self.log.on_uncertainty(decision_values(values), self.seconds_now())
+
+    def seconds_now(self) -> float:
+        return self.get_clock().now().nanoseconds / 1e9   # simulated time under use_sim_time
 
     def on_episode(self, msg: String) -> None:
         try:
@@ -53,7 +56,7 @@ class MonitorNode(Node):
         except InterfaceError as error:
             self.get_logger().warn(str(error), throttle_duration_sec=5.0)
             return
-        line = self.log.on_episode(event)
+        line = self.log.on_episode(event, self.seconds_now())
         if line is None:
             return
         self.get_logger().info(line)

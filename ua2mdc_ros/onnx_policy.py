@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Tuple
 
 import numpy as np
+from policies.alarm import calibration_from_metadata
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
 
@@ -45,6 +46,7 @@ class OnnxPolicy:
         self.weights_version = int(meta['weights_version'])
         self._parameter_count = int(meta['parameter_count'])
         self.noise_inputs = [(name, int(width)) for name, width in meta['noise_inputs']]
+        self.alarm = calibration_from_metadata(meta)   # its crash alarm (None: not calibrated)
         self.rng = np.random.default_rng(seed)
 
     def parameter_count(self) -> int:

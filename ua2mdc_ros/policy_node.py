@@ -127,7 +127,7 @@ class PolicyNode(Node):
             check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
                           sizes.action_high, whose='the parameters observation_size, action_low '
                           'and action_high say')
-        agent, version, source, untrained, calibrated, updates = loaded
+        agent, version, source, untrained, calibrated, updates, alarm = loaded
         # the decision settings default to the checkpoint's (what it was trained and is
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
@@ -140,7 +140,7 @@ class PolicyNode(Node):
                                      key=key, fallback_command=p.fallback_command or None,
                                      max_observation_abs=p.max_observation_abs,
                                      untrained=untrained, follow_trainer=p.follow_trainer,
-                                     trainer_run=p.trainer_run, updates=updates)
+                                     trainer_run=p.trainer_run, updates=updates, alarm=alarm)
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
         self.guard = CallbackGuard(self.get_logger())
@@ -181,6 +181,12 @@ class PolicyNode(Node):
         self.get_logger().info(f'policy: {source}, weights version {version}, '
                                f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
                                f'{follows}; weights must be signed with {key_path}')
+        self.get_logger().info(
+            f'crash alarm: risk of a crash within {alarm.horizon_s:g} s, alarm at '
+            f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of calibration flight time); '
+            f'fitted on {alarm.fitted_on}' if alarm is not None else
+            'crash alarm: none (these weights have no calibration; scripts/fit_alarm.py fits '
+            'one): /ua2mdc/uncertainty carries no crash_risk or alarm')
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:
@@ -202,7 +208,7 @@ class PolicyNode(Node):
         # recording that ends at a landing's end event holds the uncertainty of every command
         message = to_float32_multiarray(*encode_uncertainty(
             diagnostics, self.runtime.weights_version, self.runtime.settings.explore,
-            self.vehicle))
+            self.vehicle, self.runtime.last_alarm))
         self.uncertainty_pub.publish(message)
         self.shared_uncertainty_pub.publish(message)
         self.command_pub.publish(to_float32_multiarray(
@@ -301,7 +307,12 @@ class PolicyNode(Node):
                   'weights_updates': self.runtime.updates,
                   **{f'weights_refused_{reason}': self.runtime.refusals[reason]
                      for reason in REFUSAL_REASONS},
-                  'mode': self.runtime.settings.mode}
+                  'mode': self.runtime.settings.mode,
+                  'crash_alarm': self.runtime.alarm is not None,
+                  'alarm_decisions': self.runtime.alarm_decisions,
+                  'alarms_raised': self.runtime.alarms_raised}
+        if self.runtime.last_alarm is not None:
+            values['crash_risk'] = self.runtime.last_alarm[0]
         values.update(self.in_node_latency.summary())
         if d is not None:
             values.update(d._asdict())

@@ -16,6 +16,7 @@ import time
 from typing import NamedTuple, Optional, Tuple
 
 import numpy as np
+from policies.alarm import AlarmCalibration, calibration_from_metadata, CrashAlarm
 from policies.config import UA2MDCConfig
 from policies.diagnostics import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS
@@ -116,6 +117,7 @@ class LoadedPolicy(NamedTuple):
     untrained: bool       # freshly initialised weights
     shield_threshold: float = 0.0   # calibrated (policies/shield.py); 0: not calibrated
     updates: int = 0      # the gradient updates behind its weights (0: unknown or untrained)
+    alarm: Optional[AlarmCalibration] = None   # its calibrated crash alarm (policies/alarm.py)
 
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
@@ -146,7 +148,8 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
         check_vehicle(agent, obs_dim, action_low, action_high)
     metadata = saved.get('metadata', {})
     return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
-                        float(metadata.get(THRESHOLD_KEY, 0.0)), agent.num_updates)
+                        float(metadata.get(THRESHOLD_KEY, 0.0)), agent.num_updates,
+                        calibration_from_metadata(metadata))
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -161,7 +164,8 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
     policy = OnnxPolicy(path, seed=seed)
     if obs_dim is not None:
         check_vehicle(policy, obs_dim, action_low, action_high)
-    return LoadedPolicy(policy, policy.weights_version, f'{path} (onnx backend)', False)
+    return LoadedPolicy(policy, policy.weights_version, f'{path} (onnx backend)', False,
+                        alarm=policy.alarm)
 
 
 def check_command_fits(command, low, high, name: str) -> np.ndarray:
@@ -239,9 +243,15 @@ class PolicyRuntime:
                  fallback_command=None,
                  max_observation_abs: float = DEFAULT_MAX_VALUE_ABS,
                  error_hold_s: float = 10.0, untrained: bool = False,
-                 follow_trainer: bool = False, trainer_run: int = 0, updates: int = 0):
+                 follow_trainer: bool = False, trainer_run: int = 0, updates: int = 0,
+                 alarm: Optional[AlarmCalibration] = None):
         settings.validate()
         self.agent = agent
+        # the crash alarm of these weights (None: not calibrated, so no risk and no alarm)
+        self.alarm = CrashAlarm(alarm) if alarm is not None else None
+        self.last_alarm: Optional[Tuple[float, bool]] = None   # (crash_risk, on) of the last
+        self.alarm_decisions = 0      # decisions with the alarm on
+        self.alarms_raised = 0        # times it came on
         self.untrained = untrained      # fresh weights: no trainer's weights yet
         self.weights_version = weights_version
         self.version = WeightsVersion(0, int(weights_version))
@@ -285,6 +295,9 @@ class PolicyRuntime:
             self.vehicle_stopped_at = now
         elif kind == 'start':
             self.vehicle_stopped_at = None
+            if self.alarm is not None:
+                self.alarm.reset()    # a new flight: the alarm's history starts afresh
+                self.last_alarm = None
 
     def input_state(self, now: float, input_timeout: float) -> str:
         """
@@ -346,8 +359,18 @@ class PolicyRuntime:
             command = self.fallback_command.copy()
         self.decisions += 1
         self.last_diagnostics = diagnostics
+        if self.alarm is not None:
+            self.update_alarm(diagnostics)
         self.last_observation_time = now
         return command, diagnostics
+
+    def update_alarm(self, diagnostics: DecisionDiagnostics) -> None:
+        was_on = self.last_alarm is not None and self.last_alarm[1]
+        self.last_alarm = self.alarm.update(diagnostics.cvar_mean, diagnostics.epistemic_std,
+                                            diagnostics.aleatoric_spread)
+        if self.last_alarm[1]:
+            self.alarm_decisions += 1
+            self.alarms_raised += int(not was_on)
 
     def record_bad_input(self, error: Exception, now: Optional[float] = None) -> None:
         self.bad_inputs += 1
@@ -447,6 +470,8 @@ class PolicyRuntime:
         self.trainer_run = prepared.version.run     # pinned from now on
         self.updates = prepared.updates
         self.weights_version = prepared.version.counter
+        # a calibration is of the weights it was fitted on: a trainer's new weights have none
+        self.alarm, self.last_alarm = None, None
         return self.weights_version
 
     def adopt(self, layout, payload: bytes) -> int:
@@ -477,6 +502,10 @@ class PolicyRuntime:
         if self.untrained and self.last_refusal is not None:
             return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
                              f'refused, the last because {self.last_refusal[1]}')
+        if self.last_alarm is not None and self.last_alarm[1]:
+            c = self.alarm.calibration
+            return 'WARN', (f'crash alarm: risk {self.last_alarm[0]:.2f} of a crash within '
+                            f'{c.horizon_s:g} s (alarm at {c.threshold:.2f})')
         d = self.last_diagnostics
         if d is not None and d.shield:
             return 'WARN', (f'uncertainty shield deciding ({self.shielded} decisions so far): '

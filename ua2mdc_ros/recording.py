@@ -26,7 +26,7 @@ from typing import Dict, Iterator, NamedTuple, Optional
 
 from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
                                   UNCERTAINTY_LABELS)
-from ua2mdc_ros.landing_log import LandingLog, SHOWN
+from ua2mdc_ros.landing_log import decision_values, LandingLog
 
 # the topics a flight recording holds: relative names live under the vehicle namespace
 RECORDED_TOPICS = (
@@ -244,10 +244,11 @@ def landing_lines(path, namespace: str = '/lander'):
                                          list(record.message.data), UNCERTAINTY_LABELS)
             except InterfaceError:
                 continue
-            log.on_uncertainty({k: float(values[k][0]) for k in SHOWN})
+            log.on_uncertainty(decision_values(values), record.time_ns / 1e9)
         else:
             try:
-                line = log.on_episode(parse_episode_event(record.message.data))
+                line = log.on_episode(parse_episode_event(record.message.data),
+                                      record.time_ns / 1e9)
             except InterfaceError:
                 continue
             if line is not None:

@@ -1,0 +1,260 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+r"""
+Fit a checkpoint's crash alarm on calibration flights and report on flights it never saw.
+
+    python -m ua2mdc_ros.evaluate CKPT --seed 6500 --flight-log DIR/calibration_flights.npz
+    python -m ua2mdc_ros.evaluate CKPT --seed 5000 --flight-log DIR/evaluation_flights.npz
+    python scripts/fit_alarm.py CKPT --calibration DIR/calibration_flights.npz \\
+        --evaluation DIR/evaluation_flights.npz --report DIR [--write]
+
+The calibration flights use the alarm's own seeds (ua2mdc_ros.seeds.ALARM_CALIBRATION_SEED,
+6500 / 6501); the report's flights are others (the evaluation seeds 5000 / 5001). The report
+(DIR/report.json, DIR/report.md, DIR/reliability.png, DIR/crash_example.png) gives, per
+scenario and at each false-alarm rate, for the fitted model and for the raw-spread baseline (an
+alarm when the epistemic spread alone passes a threshold set on the same calibration flights):
+the share of crashes warned, and at least 1 s ahead, with Wilson intervals; the median and 10th
+percentile of the warning (seconds from the first alarm of a crashed flight to its end,
+0 for a crash never warned); the share of non-crash flight time under alarm; a reliability
+diagram and the Brier score against a constant predictor. --write stores the calibration (at
+the first false-alarm rate) in the checkpoint's metadata, where policy_node and export read it.
+"""
+
+import argparse
+import json
+import math
+from pathlib import Path
+import sys
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
+                            crash_risk, fit_alarm, flight_features, threshold_for)
+from ua2mdc_ros.flight_log import join_flight_logs, load_flight_log  # noqa: E402
+
+FALSE_ALARM_RATES = (0.01, 0.05, 0.10)
+WARNED_AHEAD_S = 1.0
+RELIABILITY_BINS = 10
+MIN_BIN_DECISIONS = 200      # bins with fewer decisions are drawn but not judged
+
+
+def wilson(successes: int, trials: int, z: float = 1.96):
+    if trials == 0:
+        return [float('nan'), float('nan')]
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / \
+        (1 + z * z / trials)
+    return [centre - half, centre + half]
+
+
+def flights_of(log):
+    return [(terms, outcome == 'crashed', scenario) for terms, outcome, scenario in log.flights()]
+
+
+def scores(flights, calibration: AlarmCalibration):
+    """Each flight's (model risk, raw epistemic spread) per decision."""
+    return [(crash_risk(calibration, flight_features(terms, calibration.window)),
+             terms[:, 1].astype(np.float64)) for terms, _, _ in flights]
+
+
+def alarm_outcome(flights, signals, threshold: float, step_hz: float) -> dict:
+    """Recall, warning times and false-alarm time of one alarm signal at one threshold."""
+    warnings, quiet_on, quiet_total = [], 0, 0
+    for (terms, crashed, _), signal in zip(flights, signals):
+        on = signal >= threshold
+        if crashed:
+            first = np.flatnonzero(on)
+            warnings.append((len(on) - first[0]) / step_hz if first.size else 0.0)
+        else:
+            quiet_on += int(on.sum())
+            quiet_total += len(on)
+    warnings = np.asarray(warnings)
+    crashes = len(warnings)
+    warned = int((warnings > 0).sum())
+    ahead = int((warnings >= WARNED_AHEAD_S).sum())
+    return {
+        'crashes': crashes, 'warned': warned, 'recall': warned / crashes if crashes else None,
+        'recall_interval': wilson(warned, crashes),
+        f'warned_{WARNED_AHEAD_S:g}s_ahead': ahead,
+        f'recall_{WARNED_AHEAD_S:g}s': ahead / crashes if crashes else None,
+        f'recall_{WARNED_AHEAD_S:g}s_interval': wilson(ahead, crashes),
+        'median_warning_s': float(np.median(warnings)) if crashes else None,
+        'p10_warning_s': float(np.percentile(warnings, 10)) if crashes else None,
+        'false_alarm_time': quiet_on / quiet_total if quiet_total else None,
+    }
+
+
+def reliability(flights, risks, calibration: AlarmCalibration, base_rate: float) -> dict:
+    horizon = int(round(calibration.horizon_s * calibration.step_hz))
+    predicted = np.concatenate(risks)
+    observed = np.concatenate([crash_labels(len(t), c, horizon) for t, c, _ in flights])
+    edges = np.linspace(0, 1, RELIABILITY_BINS + 1)
+    which = np.clip(np.digitize(predicted, edges) - 1, 0, RELIABILITY_BINS - 1)
+    bins = []
+    for b in range(RELIABILITY_BINS):
+        members = which == b
+        if members.any():
+            bins.append({'low': edges[b], 'high': edges[b + 1], 'decisions': int(members.sum()),
+                         'predicted': float(predicted[members].mean()),
+                         'observed': float(observed[members].mean())})
+    judged = [abs(b['predicted'] - b['observed']) for b in bins
+              if b['decisions'] >= MIN_BIN_DECISIONS]
+    return {'bins': bins, 'max_gap_judged_bins': max(judged) if judged else None,
+            'brier': float(np.mean((predicted - observed) ** 2)),
+            'brier_constant': float(np.mean((base_rate - observed) ** 2)),
+            'base_rate_calibration': base_rate}
+
+
+def report(checkpoint: str, calibration_log, evaluation_log) -> tuple:
+    calibration_flights = flights_of(calibration_log)
+    crashed = sum(c for _, c, _ in calibration_flights)
+    scenarios = sorted(set(calibration_log.scenarios.tolist()))
+    fitted_on = (f'{len(calibration_flights)} calibration flights ({", ".join(scenarios)} wind, '
+                 f'{crashed} crashes) of {Path(checkpoint).name}')
+    calibration = fit_alarm([(t, c) for t, c, _ in calibration_flights],
+                            calibration_log.step_hz, fitted_on,
+                            false_alarm_rate=FALSE_ALARM_RATES[0])
+    calibration_scores = scores(calibration_flights, calibration)
+    quiet_risk = np.concatenate([r for (_, c, _), (r, _) in
+                                 zip(calibration_flights, calibration_scores) if not c])
+    quiet_spread = np.concatenate([s for (_, c, _), (_, s) in
+                                   zip(calibration_flights, calibration_scores) if not c])
+    thresholds = {rate: {'model': threshold_for(quiet_risk, rate),
+                         'raw_spread': threshold_for(quiet_spread, rate)}
+                  for rate in FALSE_ALARM_RATES}
+    horizon = int(round(calibration.horizon_s * calibration.step_hz))
+    base_rate = float(np.mean(np.concatenate(
+        [crash_labels(len(t), c, horizon) for t, c, _ in calibration_flights])))
+    result = {'checkpoint': checkpoint, 'calibration': calibration.to_dict(),
+              'thresholds': {f'{r:g}': t for r, t in thresholds.items()},
+              'evaluation_flights': int(len(evaluation_log.lengths)), 'scenarios': {}}
+    for scenario in sorted(set(evaluation_log.scenarios.tolist())):
+        flights = flights_of(evaluation_log.only(scenario))
+        signals = scores(flights, calibration)
+        rows = {}
+        for rate, threshold in thresholds.items():
+            rows[f'{rate:g}'] = {
+                'model': alarm_outcome(flights, [r for r, _ in signals], threshold['model'],
+                                       evaluation_log.step_hz),
+                'raw_spread': alarm_outcome(flights, [s for _, s in signals],
+                                            threshold['raw_spread'], evaluation_log.step_hz)}
+        result['scenarios'][scenario] = {
+            'flights': len(flights), 'alarm': rows,
+            'reliability': reliability(flights, [r for r, _ in signals], calibration,
+                                       base_rate)}
+    everything = flights_of(evaluation_log)
+    result['reliability'] = reliability(everything, [r for r, _ in scores(everything,
+                                                                          calibration)],
+                                        calibration, base_rate)
+    return calibration, result
+
+
+def markdown(result: dict) -> str:
+    c = result['calibration']
+    lines = [f"# Crash alarm of `{Path(result['checkpoint']).name}`", '',
+             'Generated by `scripts/fit_alarm.py` from the flight logs beside it.', '',
+             f"Fitted on {c['fitted_on']}; crash_risk is the probability of a crash within "
+             f"{c['horizon_s']:g} s; the alarm is stored at {c['false_alarm_rate']:.0%} of "
+             f"calibration non-crash flight time (risk >= {c['threshold']:.3f}). Reported on "
+             f"{result['evaluation_flights']} flights the fit never saw.", '',
+             '| scenario | false-alarm rate | alarm | crashes | warned | warned >= 1 s '
+             '[95 % CI] | median warning (s) | 10th pct (s) | non-crash time under alarm |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for scenario, rows in result['scenarios'].items():
+        for rate, pair in rows['alarm'].items():
+            for name, row in pair.items():
+                if not row['crashes']:
+                    continue
+                low, high = row['recall_1s_interval']
+                lines.append(
+                    f"| {scenario} | {float(rate):.0%} | {name.replace('_', ' ')} | "
+                    f"{row['crashes']} | {row['recall']:.0%} | {row['recall_1s']:.0%} "
+                    f"[{low:.0%}, {high:.0%}] | {row['median_warning_s']:.2f} | "
+                    f"{row['p10_warning_s']:.2f} | {row['false_alarm_time']:.1%} |")
+    lines += ['', '| scenario | Brier | Brier of a constant | largest reliability gap '
+              f'(bins of >= {MIN_BIN_DECISIONS} decisions) |', '|---|---|---|---|']
+    for scenario, rows in [*result['scenarios'].items(), ('both', {'reliability':
+                                                                   result['reliability']})]:
+        r = rows['reliability']
+        gap = '-' if r['max_gap_judged_bins'] is None else f"{r['max_gap_judged_bins']:.3f}"
+        lines.append(f"| {scenario} | {r['brier']:.4f} | {r['brier_constant']:.4f} | {gap} |")
+    return '\n'.join(lines) + '\n'
+
+
+def plots(result: dict, calibration: AlarmCalibration, evaluation_log, folder: Path) -> None:
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    figure, axis = plt.subplots(figsize=(5, 5))
+    axis.plot([0, 1], [0, 1], color='grey', linestyle=':', label='perfectly calibrated')
+    for scenario, rows in result['scenarios'].items():
+        bins = rows['reliability']['bins']
+        axis.plot([b['predicted'] for b in bins], [b['observed'] for b in bins], marker='o',
+                  label=f'{scenario} wind')
+    axis.set_xlabel(f'predicted crash_risk (crash within {calibration.horizon_s:g} s)')
+    axis.set_ylabel('observed share of decisions followed by a crash')
+    axis.set_title('Reliability on unseen flights')
+    axis.legend()
+    figure.tight_layout()
+    figure.savefig(folder / 'reliability.png', dpi=110)
+    plt.close(figure)
+    extreme = evaluation_log.only('extreme') if 'extreme' in result['scenarios'] \
+        else evaluation_log
+    crash = next(((t, s) for t, o, s in extreme.flights() if o == 'crashed'), None)
+    if crash is None:
+        return
+    terms, scenario = crash
+    seconds = (np.arange(len(terms)) - len(terms)) / calibration.step_hz
+    risk = crash_risk(calibration, flight_features(terms, calibration.window))
+    figure, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    top.plot(seconds, risk, label='crash_risk')
+    top.axhline(calibration.threshold, color='red', linestyle='--', label='alarm threshold')
+    top.fill_between(seconds, 0, 1, where=risk >= calibration.threshold, color='red',
+                     alpha=0.15, label='alarm on')
+    top.set_ylim(0, 1)
+    top.set_ylabel('crash_risk')
+    top.legend(loc='upper left')
+    bottom.plot(seconds, terms[:, 1], color='tab:purple')
+    bottom.set_ylabel('epistemic spread')
+    bottom.set_xlabel('seconds before the crash')
+    top.set_title(f'The first {scenario}-wind crash of the unseen flights')
+    figure.tight_layout()
+    figure.savefig(folder / 'crash_example.png', dpi=110)
+    plt.close(figure)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('checkpoint')
+    parser.add_argument('--calibration', type=Path, nargs='+', required=True)
+    parser.add_argument('--evaluation', type=Path, nargs='+', required=True)
+    parser.add_argument('--report', type=Path, required=True, help='folder for the report')
+    parser.add_argument('--write', action='store_true',
+                        help="store the calibration in the checkpoint's metadata")
+    args = parser.parse_args(argv)
+    calibration_log = join_flight_logs(load_flight_log(p) for p in args.calibration)
+    evaluation_log = join_flight_logs(load_flight_log(p) for p in args.evaluation)
+    calibration, result = report(args.checkpoint, calibration_log, evaluation_log)
+    args.report.mkdir(parents=True, exist_ok=True)
+    (args.report / 'report.json').write_text(json.dumps(result, indent=1) + '\n')
+    (args.report / 'report.md').write_text(markdown(result))
+    plots(result, calibration, evaluation_log, args.report)
+    print(markdown(result))
+    if args.write:
+        from policies.checkpoint import atomic_write_bytes, read_checkpoint, to_bytes
+        from policies.checkpoint import validate_checkpoint
+        checkpoint = read_checkpoint(args.checkpoint)
+        checkpoint['metadata'] = {**checkpoint.get('metadata', {}),
+                                  CALIBRATION_KEY: calibration.to_dict()}
+        validate_checkpoint(checkpoint)
+        atomic_write_bytes(args.checkpoint, to_bytes(checkpoint))
+        print(f'fit_alarm: calibration written to {args.checkpoint}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

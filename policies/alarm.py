@@ -8,7 +8,8 @@ the epistemic spread across critics, the aleatoric spread of the return quantile
 history of the epistemic spread. A logistic model, small enough to read:
 
     features  = [log epistemic_std, log max(epistemic_std over the last `window` decisions),
-                 cvar_mean, log aleatoric_spread]                     (fixed before any fit)
+                 cvar_mean, max(cvar_mean over the window) - cvar_mean (how far the critics'
+                 outlook fell), log aleatoric_spread]                 (fixed before any fit)
     crash_risk = sigmoid(weights . (features - feature_mean) / feature_scale + bias)
     alarm      = crash_risk >= threshold
 
@@ -30,7 +31,7 @@ import numpy as np
 
 CALIBRATION_KEY = 'crash_alarm'      # what a checkpoint's metadata calls the calibration
 FEATURES = ('log_epistemic_std', 'log_max_epistemic_std_window', 'cvar_mean',
-            'log_aleatoric_spread')
+            'cvar_drop_window', 'log_aleatoric_spread')
 DEFAULT_WINDOW = 25          # decisions of history: 0.5 s at the simulator's 50 Hz
 DEFAULT_HORIZON_S = 2.0      # crash_risk: a crash within this many seconds
 DEFAULT_FALSE_ALARM_RATE = 0.01
@@ -93,13 +94,18 @@ def flight_features(terms: np.ndarray, window: int) -> np.ndarray:
     live version, gives the same numbers one decision at a time).
     """
     cvar, epistemic, aleatoric = (terms[:, i].astype(np.float64) for i in range(3))
-    length = len(epistemic)
-    padded = np.concatenate([np.full(window - 1, -np.inf), epistemic])
-    recent = np.lib.stride_tricks.sliding_window_view(padded, window)[:length].max(axis=1) \
-        if length else np.zeros(0)
     return np.stack([np.log(np.maximum(epistemic, _LOG_FLOOR)),
-                     np.log(np.maximum(recent, _LOG_FLOOR)), cvar,
+                     np.log(np.maximum(_running_max(epistemic, window), _LOG_FLOOR)), cvar,
+                     _running_max(cvar, window) - cvar,
                      np.log(np.maximum(aleatoric, _LOG_FLOOR))], axis=1)
+
+
+def _running_max(values: np.ndarray, window: int) -> np.ndarray:
+    """Max of values[t - window + 1 .. t] for every t (fewer at the start)."""
+    if not len(values):
+        return values
+    padded = np.concatenate([np.full(window - 1, -np.inf), values])
+    return np.lib.stride_tricks.sliding_window_view(padded, window)[:len(values)].max(axis=1)
 
 
 def crash_risk(calibration: AlarmCalibration, features: np.ndarray) -> np.ndarray:
@@ -122,7 +128,7 @@ class CrashAlarm:
 
     def __init__(self, calibration: AlarmCalibration):
         self.calibration = calibration
-        self.recent = deque(maxlen=calibration.window)
+        self.recent = deque(maxlen=calibration.window)   # (epistemic_std, cvar_mean)
 
     def reset(self) -> None:
         self.recent.clear()
@@ -131,9 +137,12 @@ class CrashAlarm:
                aleatoric_spread: float) -> Tuple[float, bool]:
         if not all(math.isfinite(v) for v in (cvar_mean, epistemic_std, aleatoric_spread)):
             return float('nan'), False     # no number to judge by: counted by the caller
-        self.recent.append(epistemic_std)
+        self.recent.append((epistemic_std, cvar_mean))
+        most_epistemic = max(e for e, _ in self.recent)
+        best_cvar = max(c for _, c in self.recent)
         features = np.array([[math.log(max(epistemic_std, _LOG_FLOOR)),
-                              math.log(max(max(self.recent), _LOG_FLOOR)), cvar_mean,
+                              math.log(max(most_epistemic, _LOG_FLOOR)), cvar_mean,
+                              best_cvar - cvar_mean,
                               math.log(max(aleatoric_spread, _LOG_FLOOR))]])
         risk = float(crash_risk(self.calibration, features)[0])
         return risk, risk >= self.calibration.threshold

@@ -35,6 +35,11 @@ from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # 
 from ua2mdc_ros.flight_log import join_flight_logs, load_flight_log  # noqa: E402
 
 FALSE_ALARM_RATES = (0.01, 0.05, 0.10)
+# the designs tried, each (history window in decisions, horizon in s), by two-fold
+# cross-validation on the calibration flights alone: the one warning most extreme-wind crashes
+# >= 1 s ahead at the first false-alarm rate is fitted on all of them (ties: the earlier one)
+DESIGNS = ((25, 2.0), (25, 1.0), (25, 3.0), (50, 2.0), (50, 1.0), (50, 3.0), (100, 2.0),
+           (100, 1.0), (100, 3.0))
 WARNED_AHEAD_S = 1.0
 RELIABILITY_BINS = 10
 MIN_BIN_DECISIONS = 200      # bins with fewer decisions are drawn but not judged
@@ -108,15 +113,41 @@ def reliability(flights, risks, calibration: AlarmCalibration, base_rate: float)
             'base_rate_calibration': base_rate}
 
 
+def cross_validated_designs(flights, step_hz: float) -> list:
+    """Each design's extreme-wind warnings on the calibration flights, by two-fold CV."""
+    rate = FALSE_ALARM_RATES[0]
+    folds = [flights[0::2], flights[1::2]]
+    rows = []
+    for window, horizon_s in DESIGNS:
+        ahead = crashes = 0
+        warnings = []
+        for held_out in (0, 1):
+            fitted = fit_alarm([(t, c) for t, c, _ in folds[1 - held_out]], step_hz, 'a fold',
+                               window, horizon_s, rate)
+            extreme = [f for f in folds[held_out] if f[2] == 'extreme'] or folds[held_out]
+            signals = [r for r, _ in scores(extreme, fitted)]
+            row = alarm_outcome(extreme, signals, fitted.threshold, step_hz)
+            ahead += row[f'warned_{WARNED_AHEAD_S:g}s_ahead']
+            crashes += row['crashes']
+            warnings.append(row['median_warning_s'] or 0.0)
+        rows.append({'window': window, 'horizon_s': horizon_s, 'crashes': crashes,
+                     f'warned_{WARNED_AHEAD_S:g}s_ahead': ahead,
+                     'median_warning_s_of_folds': float(np.mean(warnings))})
+    return rows
+
+
 def report(checkpoint: str, calibration_log, evaluation_log) -> tuple:
     calibration_flights = flights_of(calibration_log)
     crashed = sum(c for _, c, _ in calibration_flights)
     scenarios = sorted(set(calibration_log.scenarios.tolist()))
+    designs = cross_validated_designs(calibration_flights, calibration_log.step_hz)
+    key = f'warned_{WARNED_AHEAD_S:g}s_ahead'
+    chosen = max(designs, key=lambda d: d[key])   # the first of the best: ties keep order
     fitted_on = (f'{len(calibration_flights)} calibration flights ({", ".join(scenarios)} wind, '
                  f'{crashed} crashes) of {Path(checkpoint).name}')
     calibration = fit_alarm([(t, c) for t, c, _ in calibration_flights],
-                            calibration_log.step_hz, fitted_on,
-                            false_alarm_rate=FALSE_ALARM_RATES[0])
+                            calibration_log.step_hz, fitted_on, chosen['window'],
+                            chosen['horizon_s'], false_alarm_rate=FALSE_ALARM_RATES[0])
     calibration_scores = scores(calibration_flights, calibration)
     quiet_risk = np.concatenate([r for (_, c, _), (r, _) in
                                  zip(calibration_flights, calibration_scores) if not c])
@@ -129,6 +160,7 @@ def report(checkpoint: str, calibration_log, evaluation_log) -> tuple:
     base_rate = float(np.mean(np.concatenate(
         [crash_labels(len(t), c, horizon) for t, c, _ in calibration_flights])))
     result = {'checkpoint': checkpoint, 'calibration': calibration.to_dict(),
+              'designs_cross_validated': designs,
               'thresholds': {f'{r:g}': t for r, t in thresholds.items()},
               'evaluation_flights': int(len(evaluation_log.lengths)), 'scenarios': {}}
     for scenario in sorted(set(evaluation_log.scenarios.tolist())):
@@ -160,6 +192,14 @@ def markdown(result: dict) -> str:
              f"{c['horizon_s']:g} s; the alarm is stored at {c['false_alarm_rate']:.0%} of "
              f"calibration non-crash flight time (risk >= {c['threshold']:.3f}). Reported on "
              f"{result['evaluation_flights']} flights the fit never saw.", '',
+             f"The design (history window {c['window']} decisions, horizon {c['horizon_s']:g} s) "
+             'was chosen among these by two-fold cross-validation on the calibration flights '
+             'alone (extreme-wind crashes warned >= 1 s ahead at the first false-alarm rate):', '',
+             '| window | horizon (s) | crashes | warned >= 1 s | mean of the folds\' median '
+             'warning (s) |', '|---|---|---|---|---|',
+             *(f"| {d['window']} | {d['horizon_s']:g} | {d['crashes']} | "
+               f"{d['warned_1s_ahead']} | {d['median_warning_s_of_folds']:.2f} |"
+               for d in result['designs_cross_validated']), '',
              '| scenario | false-alarm rate | alarm | crashes | warned | warned >= 1 s '
              '[95 % CI] | median warning (s) | 10th pct (s) | non-crash time under alarm |',
              '|---|---|---|---|---|---|---|---|---|']

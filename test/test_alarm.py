@@ -12,8 +12,8 @@ import pytest
 
 
 def calibration(**changes) -> AlarmCalibration:
-    values = {'weights': (1.0, 0.5, -0.2, 0.1), 'bias': -2.0,
-              'feature_mean': (0.0, 0.0, 0.0, 0.0), 'feature_scale': (1.0, 1.0, 1.0, 1.0),
+    values = {'weights': (1.0, 0.5, -0.2, 0.3, 0.1), 'bias': -2.0,
+              'feature_mean': (0.0,) * 5, 'feature_scale': (1.0,) * 5,
               'window': 3, 'horizon_s': 2.0, 'step_hz': 50.0, 'threshold': 0.3,
               'false_alarm_rate': 0.01, 'fitted_on': 'hand-made'}
     return AlarmCalibration(**{**values, **changes})
@@ -27,7 +27,9 @@ def test_features_are_the_logs_and_the_running_max_by_hand():
     # max over the last 2 decisions of this flight: 0.1, max(0.1, 0.3), max(0.3, 0.2), ...
     assert features[:, 1] == pytest.approx(np.log([0.1, 0.3, 0.3, 0.2]))
     assert features[:, 2] == pytest.approx([0.5, 0.4, 0.3, 0.2])
-    assert features[:, 3] == pytest.approx(np.log([2.0, 1.0, 1.0, 1.0]))
+    # how far the CVaR fell from its best of the last 2 decisions: 0, 0.5 - 0.4, 0.4 - 0.3, ...
+    assert features[:, 3] == pytest.approx([0.0, 0.1, 0.1, 0.1])
+    assert features[:, 4] == pytest.approx(np.log([2.0, 1.0, 1.0, 1.0]))
 
 
 def test_the_live_alarm_gives_the_offline_risk_and_forgets_at_reset():
@@ -114,4 +116,4 @@ def test_a_calibration_round_trips_through_metadata_and_refuses_nonsense():
     with pytest.raises(ValueError):
         calibration_from_metadata({CALIBRATION_KEY: {'weights': [1.0]}})
     with pytest.raises(ValueError):
-        calibration(weights=(1.0, float('nan'), 0.0, 0.0))
+        calibration(weights=(1.0, float('nan'), 0.0, 0.0, 0.0))

@@ -636,8 +636,8 @@ def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untra
 
 def hand_made_alarm(threshold=0.5):
     from policies.alarm import AlarmCalibration
-    return AlarmCalibration(weights=(2.0, 1.0, 0.0, 0.0), bias=0.0,
-                            feature_mean=(0.0, 0.0, 0.0, 0.0), feature_scale=(1.0, 1.0, 1.0, 1.0),
+    return AlarmCalibration(weights=(2.0, 1.0, 0.0, 0.0, 0.0), bias=0.0,
+                            feature_mean=(0.0,) * 5, feature_scale=(1.0,) * 5,
                             window=5, horizon_s=2.0, step_hz=50.0, threshold=threshold,
                             false_alarm_rate=0.01, fitted_on='a test')
 

@@ -239,11 +239,11 @@ def test_onnx_backend_never_imports_torch():
 def test_the_crash_alarm_travels_with_the_onnx_export_and_scores_alike(tmp_path):
     """The same calibration, and so the same crash_risk for the same decision, in both backends."""
     from policies.alarm import AlarmCalibration, CrashAlarm
-    calibration = AlarmCalibration(weights=(1.0, 0.5, 0.1, -0.2), bias=-1.0,
-                                   feature_mean=(-3.0, -3.0, 0.0, 0.0),
-                                   feature_scale=(1.0, 1.0, 10.0, 1.0), window=5, horizon_s=2.0,
-                                   step_hz=50.0, threshold=0.2, false_alarm_rate=0.01,
-                                   fitted_on='a test')
+    calibration = AlarmCalibration(weights=(1.0, 0.5, 0.1, 0.2, -0.2), bias=-1.0,
+                                   feature_mean=(-3.0, -3.0, 0.0, 0.0, 0.0),
+                                   feature_scale=(1.0, 1.0, 10.0, 1.0, 1.0), window=5,
+                                   horizon_s=2.0, step_hz=50.0, threshold=0.2,
+                                   false_alarm_rate=0.01, fitted_on='a test')
     agent = make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0])
     export_onnx(agent, tmp_path / 'plain.onnx')
     assert OnnxPolicy(tmp_path / 'plain.onnx').alarm is None

@@ -6,6 +6,8 @@ from collections import deque
 import sys
 import time
 
+from ua2mdc_ros.training_log import outcome_rates
+
 
 class EpisodeProgress:
     """Prints one line per `every` episodes (or rewrites it in place on a terminal)."""
@@ -28,8 +30,8 @@ class EpisodeProgress:
         self.steps += record.steps
         self.recent.append(record)
         n = len(self.recent)
-        success = sum(r.success for r in self.recent) / n
-        crash = sum(r.outcome == 'crashed' for r in self.recent) / n
+        rates = outcome_rates((r.outcome, r.success) for r in self.recent)
+        success, crash = rates['success_rate'], rates['crash_rate']
         elapsed = time.monotonic() - self.started
         per_episode = elapsed / max(1, self.done - self.start_done)
         left = per_episode * (self.total - self.done)

@@ -27,7 +27,8 @@ from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_pa
                                  save_checkpoint, save_resume_state, to_bytes, weights_digest)
 from policies.limits import DEFAULT_MAX_VALUE_ABS
 from ua2mdc_ros.interface import check_vehicle
-from ua2mdc_ros.vehicle_intake import outcome_rates, VehicleIntake, VehicleStats
+from ua2mdc_ros.training_log import outcome_rates
+from ua2mdc_ros.vehicle_intake import VehicleIntake, VehicleStats
 from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
 
 PROGRESS_FILE = 'progress.json'   # in checkpoint_dir: how far learning came (write_progress)

@@ -11,7 +11,7 @@ files under the same names; `trainer_node` (parameter tensorboard_dir) writes th
 
 from collections import deque
 import math
-from typing import Optional
+from typing import Dict, Optional
 
 # scalar name (= the episodes.csv column) -> what it is
 SCALARS = {
@@ -27,6 +27,19 @@ SCALARS = {
 }
 
 
+def outcome_rates(episodes) -> Dict[str, float]:
+    """
+    Return episodes' count, success rate and crash rate: the one way every log computes them.
+
+    episodes: [(outcome, success)], outcome as the vehicle reports it ('crashed', ...).
+    """
+    episodes = list(episodes)
+    n = len(episodes)
+    return {'episodes_recent': n,
+            'success_rate': sum(bool(s) for _, s in episodes) / n if n else 0.0,
+            'crash_rate': sum(o == 'crashed' for o, _ in episodes) / n if n else 0.0}
+
+
 class OutcomeWindow:
     """Success and crash rates over the last `size` episodes."""
 
@@ -37,11 +50,8 @@ class OutcomeWindow:
         self.recent.append((outcome, bool(success)))
 
     def rates(self) -> dict:
-        n = len(self.recent)
-        return {
-            'success_rate_100': sum(s for _, s in self.recent) / n if n else 0.0,
-            'crash_rate_100': sum(o == 'crashed' for o, _ in self.recent) / n if n else 0.0,
-        }
+        rates = outcome_rates(self.recent)
+        return {'success_rate_100': rates['success_rate'], 'crash_rate_100': rates['crash_rate']}
 
 
 class TensorBoardLog:

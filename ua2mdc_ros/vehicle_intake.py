@@ -19,6 +19,7 @@ import numpy as np
 from policies.buffer import Transition
 from policies.limits import DEFAULT_MAX_VALUE_ABS
 from ua2mdc_ros.interface import decode_transition, SEQUENCE_MODULUS
+from ua2mdc_ros.training_log import outcome_rates
 
 
 class VehicleRefused(ValueError):
@@ -34,14 +35,6 @@ LEAVE_AFTER_S = 10.0   # a refused vehicle silent this long has left: its refusa
 # many transitions within them if its first episode is longer (the lander's episodes end at
 # 1000 steps): what it sent before is held back, and stored only once it is vetted
 MAX_HELD = 1000
-
-
-def outcome_rates(episodes) -> Dict[str, float]:
-    """Episodes [(outcome, success)] -> their count, success rate and crash rate."""
-    n = len(episodes)
-    return {'episodes_recent': n,
-            'success_rate': sum(s for _, s in episodes) / n if n else 0.0,
-            'crash_rate': sum(o == 'crashed' for o, _ in episodes) / n if n else 0.0}
 
 
 class VehicleStats:

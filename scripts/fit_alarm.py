@@ -195,8 +195,8 @@ def markdown(result: dict) -> str:
              f"The design (history window {c['window']} decisions, horizon {c['horizon_s']:g} s) "
              'was chosen among these by two-fold cross-validation on the calibration flights '
              'alone (extreme-wind crashes warned >= 1 s ahead at the first false-alarm rate):', '',
-             '| window | horizon (s) | crashes | warned >= 1 s | mean of the folds\' median '
-             'warning (s) |', '|---|---|---|---|---|',
+             '| window | horizon (s) | crashes | warned >= 1 s | median warning (s), mean of '
+             'the two folds |', '|---|---|---|---|---|',
              *(f"| {d['window']} | {d['horizon_s']:g} | {d['crashes']} | "
                f"{d['warned_1s_ahead']} | {d['median_warning_s_of_folds']:.2f} |"
                for d in result['designs_cross_validated']), '',

@@ -21,6 +21,7 @@ from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, ma
                             OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
+from policies.decisions import resolve_decision
 from policies.losses import (cvar_from_quantiles, quantile_huber_loss, quantile_midpoints,
                              warm_up_quantile_loss)
 from policies.networks import EnsembleCritic, NoisyActor
@@ -179,13 +180,8 @@ class UA2MDC(OffPolicyAgent):
         scored with deploy_lambda (0: highest mean CVaR; < 0: also penalise disagreement).
         alpha, ucb_lambda, num_candidates override the configuration for this decision.
         """
-        c = self.config
-        alpha = c.cvar_alpha if alpha is None else float(alpha)
-        if ucb_lambda is None:
-            ucb_lambda = c.ucb_lambda if explore else c.deploy_lambda
-        num = c.num_candidates if num_candidates is None else int(num_candidates)
-        if num < 1:
-            raise ValueError(f'num_candidates must be >= 1, got {num}')
+        alpha, ucb_lambda, num = resolve_decision(self.config, explore, alpha, ucb_lambda,
+                                                  num_candidates)
         obs_t = self.conditioned(self._obs_tensor(obs), alpha)   # the dial: alpha retunes it
         if explore:
             candidates = self.actor.candidates(obs_t, num)[:, 0]                 # (C, A)

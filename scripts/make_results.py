@@ -760,6 +760,69 @@ def shipped_line(results: Path) -> str:
             f'it gives {parts[0]}; {parts[1]} (95 % Wilson intervals).')
 
 
+def alarm_reports(results: Path) -> list:
+    """Return (policy folder name, report) of each fitted crash alarm (scripts/fit_alarm.py)."""
+    return [(path.parent.name, json.loads(path.read_text()))
+            for path in sorted((results / 'alarm').glob('*/report.json'))]
+
+
+def alarm_row(report: dict, scenario: str, rate: str = '0.01') -> dict:
+    return report['scenarios'][scenario]['alarm'][rate]
+
+
+def alarm_section(results: Path) -> list:
+    """Return the crash alarm's headline table, one row per policy and scenario, at 1 %."""
+    reports = alarm_reports(results)
+    if not reports:
+        return []
+    lines = ['## Crash alarm: warnings before a crash, on flights the fit never saw', '',
+             "Each policy's alarm (`policies/alarm.py`) was fitted by `scripts/fit_alarm.py` on "
+             'its own calibration flights (seeds 6500 / 6501) and is reported on the evaluation '
+             'flights (5000 / 5001), at the threshold that puts 1 % of crash-free calibration '
+             'flight time under alarm. Warned: crashes with an alarm before the crash; >= 1 s: '
+             'the first alarm came at least 1 s before it (95 % Wilson interval); warning times '
+             'count an unwarned crash as 0 s. The baseline is the raw epistemic spread with '
+             'its own threshold at the same false-alarm rate. Full reports, with 5 % and 10 % '
+             'and the reliability diagrams: `alarm/<policy>/report.md`.', '',
+             '| policy | scenario | crashes | alarm | warned | >= 1 s ahead | median warning '
+             '(s) | non-crash time under alarm | Brier (constant) |',
+             '|---|---|---|---|---|---|---|---|---|']
+    for name, report in reports:
+        for scenario, rows in report['scenarios'].items():
+            pair = alarm_row(report, scenario)
+            reliability = rows['reliability']
+            for kind, label in (('model', 'fitted'), ('raw_spread', 'raw spread')):
+                row = pair[kind]
+                if not row['crashes']:
+                    continue
+                low, high = row['recall_1s_interval']
+                brier = (f"{reliability['brier']:.4f} ({reliability['brier_constant']:.4f})"
+                         if kind == 'model' else '')
+                lines.append(f"| {name} | {scenario} | {row['crashes']} | {label} | "
+                             f"{row['recall']:.0%} | {row['recall_1s']:.0%} [{low:.0%}, "
+                             f"{high:.0%}] | {row['median_warning_s']:.2f} | "
+                             f"{row['false_alarm_time']:.1%} | {brier} |")
+    return lines + ['']
+
+
+def alarm_line(results: Path) -> str:
+    """Return what the shipped policy's crash alarm does on unseen flights, for the README."""
+    reports = dict(alarm_reports(results))
+    report = reports.get('ua2mdc_lander')
+    if report is None or 'extreme' not in report['scenarios']:
+        return "The shipped policy's crash alarm is not yet fitted."
+    model = alarm_row(report, 'extreme')['model']
+    baseline = alarm_row(report, 'extreme')['raw_spread']
+    low, high = model['recall_1s_interval']
+    return (f"Measured on {report['scenarios']['extreme']['flights']} extreme-wind flights that "
+            'the fit never saw (`results/alarm/ua2mdc_lander/report.md`), at 1 % false-alarm time '
+            f"the shipped policy's alarm came before {model['recall']:.0%} of its "
+            f"{model['crashes']} crashes, at least 1 s ahead for {model['recall_1s']:.0%} "
+            f"[{low:.0%}, {high:.0%}] (median warning {model['median_warning_s']:.2f} s); the "
+            f"raw epistemic spread with a threshold set the same way: {baseline['recall']:.0%} "
+            f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s).")
+
+
 def seeds_line(runs: dict) -> str:
     """Return what the finished seeds say, for the README's results paragraph."""
     parts = []
@@ -827,6 +890,7 @@ def main(argv=None) -> int:
     if ros_rows:
         reference = runs.get('ua2mdc_seed0', {}).get('rows')
         lines += ros_training_section(ros_rows, reference, results / 'ros_training.png')
+    lines += alarm_section(results)
     notes = results / 'notes.md'
     if notes.exists():
         lines += [notes.read_text()]
@@ -834,6 +898,7 @@ def main(argv=None) -> int:
     if results == RESULTS:  # the package's README quotes these lines
         replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
         replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
+        replace_between_markers(ROOT / 'README.md', 'results:alarm', alarm_line(results))
     print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, seed_traces.png, "
           'alpha_sweep.png, safety.png')
     return 0

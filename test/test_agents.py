@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """UA2-MDC, TD3 and DDPG behaviour: masks, UCB choice, noise, parameter counts, checkpoints."""
 
+import dataclasses
+
 import numpy as np
 from policies import load_agent, make_agent, save_checkpoint, seed_everything, Transition
 from policies.buffer import ReplaySamples
@@ -274,3 +276,20 @@ def test_a_compact_buffer_state_stores_each_observation_once_and_expands_exactly
     compact = compact_state(state)
     assert compact['next_obs_rows'].tolist() == [0, 2, 4]
     assert str(expand_state(compact)['next_obs'][0, 1].item()) == '0.0'
+
+
+def test_both_backends_resolve_decision_settings_alike_and_refuse_the_same_mistakes():
+    """One resolver: the configuration's defaults, the lambda in force, the same checks."""
+    from policies.decisions import resolve_decision
+    config = UA2MDCConfig(cvar_alpha=0.3, ucb_lambda=1.5, deploy_lambda=-0.5, num_candidates=7)
+    as_dict = dataclasses.asdict(config)   # what an ONNX model's metadata holds
+    for explore, lam in ((True, 1.5), (False, -0.5)):
+        assert resolve_decision(config, explore) == resolve_decision(as_dict, explore) == \
+            (0.3, lam, 7)
+    assert resolve_decision(config, False, alpha=0.1, ucb_lambda=2.0, num_candidates=1) == \
+        (0.1, 2.0, 1)
+    for bad in ({'alpha': 0.0}, {'alpha': 1.5}, {'num_candidates': 0},
+                {'ucb_lambda': float('inf')}):
+        for source in (config, as_dict):
+            with pytest.raises(ValueError):
+                resolve_decision(source, True, **bad)

@@ -17,6 +17,7 @@ from typing import Tuple
 
 import numpy as np
 from policies.alarm import calibration_from_metadata
+from policies.decisions import resolve_decision
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
 
@@ -88,14 +89,8 @@ class OnnxPolicy:
         c = self.config
         obs = self.check_obs(obs)
         if self.algorithm == 'ua2mdc':
-            alpha = c['cvar_alpha'] if alpha is None else float(alpha)
-            if ucb_lambda is None:
-                ucb_lambda = c['ucb_lambda'] if explore else c['deploy_lambda']
-            num = c['num_candidates'] if num_candidates is None else int(num_candidates)
-            if num < 1:
-                raise ValueError(f'num_candidates must be >= 1, got {num}')
-            if not 0.0 < alpha <= 1.0:
-                raise ValueError(f'CVaR level alpha must lie in (0, 1], got {alpha}')
+            alpha, ucb_lambda, num = resolve_decision(c, explore, alpha, ucb_lambda,
+                                                      num_candidates)
             feed = {'observation': obs, 'alpha': np.array(alpha, np.float32),
                     'ucb_lambda': np.array(ucb_lambda, np.float32),
                     **(noise if noise is not None else self.candidate_noise(explore, num))}

@@ -10,7 +10,6 @@ backend (ua2mdc_ros.onnx_policy) runs without PyTorch installed.
 import collections
 import dataclasses
 from dataclasses import dataclass
-import math
 from pathlib import Path
 import time
 from typing import NamedTuple, Optional, Tuple
@@ -18,6 +17,7 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 from policies.alarm import AlarmCalibration, calibration_from_metadata, CrashAlarm
 from policies.config import UA2MDCConfig
+from policies.decisions import check_decision_inputs
 from policies.diagnostics import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS
 from policies.registry import default_config
@@ -66,14 +66,10 @@ class DecisionSettings:
     shield_lambda: float = Shield.ucb_lambda
 
     def validate(self) -> None:
-        if not 0.0 < self.alpha <= 1.0:
-            raise ValueError(f'alpha must lie in (0, 1], got {self.alpha}')
-        if self.num_candidates < 1:
-            raise ValueError(f'num_candidates must be >= 1, got {self.num_candidates}')
+        for lam in (self.ucb_lambda, self.deploy_lambda):   # the checks every decision makes
+            check_decision_inputs(self.alpha, lam, self.num_candidates)
         if self.mode not in MODES:
             raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
-        if not (math.isfinite(self.ucb_lambda) and math.isfinite(self.deploy_lambda)):
-            raise ValueError('lambdas must be finite')
         Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)   # its checks
 
     def shield_rule(self) -> Optional[Shield]:

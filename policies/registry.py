@@ -13,9 +13,12 @@ policy_node with the onnx backend, can list the algorithms without PyTorch.
 """
 
 import importlib
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Tuple
 
 from policies.config import AgentConfig, config_from_fields, ddpg_config, TD3Config, UA2MDCConfig
+
+
+RISK_SETTINGS = ('alpha', 'ucb_lambda', 'num_candidates')   # a risk-aware decision's
 
 
 class AlgorithmSpec(NamedTuple):
@@ -24,6 +27,14 @@ class AlgorithmSpec(NamedTuple):
     config_class: type                 # what its checkpoint's config is read back into
     default_config: Callable           # (**overrides) -> its configuration
     agent_path: str                    # 'module:Class' of its agent
+    # what its act() takes per decision beyond (obs, explore): RISK_SETTINGS for a risk-aware
+    # one (CVaR level, lambda, candidates; the uncertainty shield needs them), 'random_warmup'
+    # for one that explores uniformly while its weights are untrained
+    decision_settings: Tuple[str, ...] = ()
+
+    @property
+    def risk_aware(self) -> bool:
+        return set(RISK_SETTINGS) <= set(self.decision_settings)
 
     def agent_class(self):
         module, name = self.agent_path.split(':')
@@ -32,11 +43,11 @@ class AlgorithmSpec(NamedTuple):
 
 _SPECS = (
     AlgorithmSpec('ua2mdc', 'UA2-MDC: noisy actor, M bootstrapped quantile critics (Table II)',
-                  UA2MDCConfig, UA2MDCConfig, 'policies.ua2mdc:UA2MDC'),
+                  UA2MDCConfig, UA2MDCConfig, 'policies.ua2mdc:UA2MDC', RISK_SETTINGS),
     AlgorithmSpec('td3', 'TD3 (Fujimoto et al., 2018)', TD3Config, TD3Config,
-                  'policies.td3:TD3'),
+                  'policies.td3:TD3', ('random_warmup',)),
     AlgorithmSpec('ddpg', "DDPG (Lillicrap et al., 2015) in TD3's code: one critic, no delay",
-                  TD3Config, ddpg_config, 'policies.td3:TD3'),
+                  TD3Config, ddpg_config, 'policies.td3:TD3', ('random_warmup',)),
 )
 REGISTRY = {spec.name: spec for spec in _SPECS}
 ALGORITHMS = tuple(REGISTRY)

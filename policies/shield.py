@@ -16,6 +16,8 @@ checkpoint (ua2mdc_ros/shield.py calibrates one). Not in the paper.
 
 from dataclasses import dataclass
 
+from policies.registry import algorithm_spec
+
 # what a checkpoint's metadata calls the calibrated threshold
 THRESHOLD_KEY = 'shield_threshold'
 
@@ -53,9 +55,9 @@ class ShieldedAgent:
     """An agent whose deployed decisions go through a shield (for evaluate's episodes)."""
 
     def __init__(self, agent, shield: Shield):
-        if agent.algorithm != 'ua2mdc':
-            raise ValueError(f'the shield needs UA2-MDC (its CVaR level and lambda), not '
-                             f'{agent.algorithm}')
+        if not algorithm_spec(agent.algorithm).risk_aware:
+            raise ValueError(f'the shield needs a risk-aware policy such as UA2-MDC (its CVaR '
+                             f'level and lambda), not {agent.algorithm}')
         self.agent, self.shield = agent, shield
 
     def act(self, obs, explore: bool = False, **settings):

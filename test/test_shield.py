@@ -60,7 +60,7 @@ def test_the_shield_never_raises_the_cvar_level_nor_acts_while_exploring(agent):
     torch.manual_seed(0)
     _, terms = shielded_act(agent, OBS, Shield(0.0), explore=True)
     assert terms.shield == 0.0
-    with pytest.raises(ValueError, match='needs UA2-MDC'):
+    with pytest.raises(ValueError, match='needs a risk-aware policy'):
         ShieldedAgent(make_agent('td3', 8, [-1, -1], [1, 1]), Shield(1.0))
 
 

@@ -365,7 +365,7 @@ def test_evaluate_refuses_ua2mdc_flags_for_a_td3_checkpoint_and_prints_no_nan(
     out = tmp_path / 'run'
     train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
     for flags in (['--alpha', '0.1'], ['--shield'], ['--deploy-lambda', '-1']):
-        with pytest.raises(SystemExit, match='ua2mdc checkpoints only'):
+        with pytest.raises(SystemExit, match=r'risk-aware \(ua2mdc\) checkpoints only'):
             evaluate.main([str(out / 'final.pt'), '--episodes', '1', *flags])
     with pytest.raises(SystemExit, match='>= 0'):
         evaluate.main([str(out / 'final.pt'), '--episodes', '-1'])

@@ -20,7 +20,7 @@ from policies.config import UA2MDCConfig
 from policies.decisions import check_decision_inputs
 from policies.diagnostics import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS
-from policies.registry import default_config
+from policies.registry import algorithm_spec, default_config
 from policies.shield import Shield, shielded_act, THRESHOLD_KEY
 from ua2mdc_ros.interface import check_vehicle
 from ua2mdc_ros.weights_auth import SignedHeader, verify_body, verify_header, WeightsVersion
@@ -330,16 +330,15 @@ class PolicyRuntime:
             self.record_bad_input(error, now)
             raise
         s = self.settings
-        overrides = {}
-        if self.agent.algorithm == 'ua2mdc':
-            overrides = {'alpha': s.alpha, 'ucb_lambda': s.lambda_in_force,
-                         'num_candidates': s.num_candidates}
-        elif s.explore:
-            # TD3 / DDPG: uniform random actions while the policy flies untrained weights
-            # (until a trainer's first weights arrive), as in-process training does before
-            # learning starts; the policy's own one-slot buffer says nothing about that
-            overrides = {'random_warmup': self.untrained}
-        shield = s.shield_rule() if self.agent.algorithm == 'ua2mdc' else None
+        spec = algorithm_spec(self.agent.algorithm)
+        offered = {'alpha': s.alpha, 'ucb_lambda': s.lambda_in_force,
+                   'num_candidates': s.num_candidates,
+                   # uniform random actions while exploring with untrained weights (until a
+                   # trainer's first weights arrive), as in-process training does before
+                   # learning starts; the policy's own one-slot buffer says nothing about that
+                   'random_warmup': s.explore and self.untrained}
+        overrides = {name: offered[name] for name in spec.decision_settings}
+        shield = s.shield_rule() if spec.risk_aware else None
         if shield is None:
             command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
         else:

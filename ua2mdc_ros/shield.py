@@ -19,6 +19,7 @@ import numpy as np
 from policies.checkpoint import agent_from_checkpoint, atomic_write_bytes, read_checkpoint
 from policies.checkpoint import to_bytes, validate_checkpoint
 from policies.cpu import configure_cpu
+from policies.registry import algorithm_spec
 from policies.shield import THRESHOLD_KEY
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
@@ -71,7 +72,7 @@ def main(argv=None) -> int:
         raise ValueError(f'calibration seed {args.seed} is an evaluation seed')
     configure_cpu(1)
     checkpoint = read_checkpoint(args.checkpoint)
-    if checkpoint['algorithm'] != 'ua2mdc':
+    if not algorithm_spec(checkpoint['algorithm']).risk_aware:
         raise ValueError(f"the shield needs a ua2mdc checkpoint, not {checkpoint['algorithm']}")
     agent = agent_from_checkpoint(checkpoint, seed=args.seed, buffer_size=1)
     spreads = calibration_spreads(agent, args.episodes, args.seed)

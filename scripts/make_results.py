@@ -813,6 +813,7 @@ def alarm_line(results: Path) -> str:
         return "The shipped policy's crash alarm is not yet fitted."
     model = alarm_row(report, 'extreme')['model']
     baseline = alarm_row(report, 'extreme')['raw_spread']
+    wide = alarm_row(report, 'extreme', '0.1')['model']
     low, high = model['recall_1s_interval']
     return (f"Measured on {report['scenarios']['extreme']['flights']} extreme-wind flights that "
             'the fit never saw (`results/alarm/ua2mdc_lander/report.md`), at 1 % false-alarm time '
@@ -820,7 +821,12 @@ def alarm_line(results: Path) -> str:
             f"{model['crashes']} crashes, at least 1 s ahead for {model['recall_1s']:.0%} "
             f"[{low:.0%}, {high:.0%}] (median warning {model['median_warning_s']:.2f} s); the "
             f"raw epistemic spread with a threshold set the same way: {baseline['recall']:.0%} "
-            f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s).")
+            f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s). On "
+            f"those flights {model['false_alarm_time']:.1%} of crash-free flight time was under "
+            f"alarm; at 10 % false-alarm time, {wide['recall_1s']:.0%} of the crashes were "
+            f"warned at least 1 s ahead (median {wide['median_warning_s']:.2f} s). Most "
+            "extreme-wind crashes give the critics' disagreement less than a second to rise: "
+            'treat the alarm as a last-moment warning, not a forecast.')
 
 
 def seeds_line(runs: dict) -> str:

@@ -192,8 +192,12 @@ def test_td3_and_ddpg_export_actor_and_critics(tmp_path, algorithm):
 
 
 def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
+    from policies.alarm import calibration_from_metadata
+    from policies.checkpoint import read_checkpoint
     _, fresh = shipped
     installed = OnnxPolicy(ROOT / 'models' / 'ua2mdc_lander.onnx')
+    # the same crash alarm (or none) as the checkpoint it was exported from
+    assert installed.alarm == calibration_from_metadata(read_checkpoint(SHIPPED).get('metadata'))
     rng = np.random.default_rng(5)
     for obs in rng.normal(size=(20, 8)).astype(np.float32):
         noise = fresh.candidate_noise(explore=False, num_candidates=5)

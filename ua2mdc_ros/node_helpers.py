@@ -6,6 +6,7 @@ Small rclpy helpers shared by the nodes.
 QoS, callbacks that nothing can kill, diagnostics and main(); parameters: parameters.py.
 """
 
+import gc
 import signal
 import sys
 import time
@@ -202,6 +203,9 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
         # turn exit 0 into death by signal: Python's exit puts SIG_DFL back for every signal
         # with a Python handler, so the stop signals are ignored from here, which it keeps
         stop.ignore_from_now_on()
+        # and the exit's last full garbage collection walks every object torch created (1-3 s
+        # measured with py-spy): frozen objects are left out of it and freed as usual
+        gc.freeze()
     return 0
 
 

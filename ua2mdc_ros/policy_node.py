@@ -183,7 +183,7 @@ class PolicyNode(Node):
                                f'{follows}; weights must be signed with {key_path}')
         self.get_logger().info(
             f'crash alarm: risk of a crash within {alarm.horizon_s:g} s, alarm at '
-            f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of calibration flight time); '
+            f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of crash-free calibration time); '
             f'fitted on {alarm.fitted_on}' if alarm is not None else
             'crash alarm: none (these weights have no calibration; scripts/fit_alarm.py fits '
             'one): /ua2mdc/uncertainty carries no crash_risk or alarm')

@@ -27,11 +27,19 @@ def test_no_tracked_file_is_over_20_mb():
     assert not large, f'tracked files over 20 MB: {large}'
 
 
+def is_flight_log(path: Path) -> bool:
+    """Tell whether an .npz holds a flight log (ua2mdc_ros.flight_log) and nothing else."""
+    import numpy as np
+    with np.load(path, allow_pickle=False) as data:
+        return set(data.files) == {'terms', 'lengths', 'outcomes', 'scenarios', 'step_hz'}
+
+
 def test_no_resume_state_is_tracked_whole():
     # a run that must move is parked compactly (scripts/run_experiments.py --park), never
-    # committed as resume.pt or replay memory
+    # committed as resume.pt or replay memory; flight logs (the crash alarm's raw data) may be
     whole = [str(p.relative_to(ROOT)) for p in tracked_files()
-             if p.name in ('resume.pt', 'resume.prev.pt') or p.suffix == '.npz']
+             if p.name in ('resume.pt', 'resume.prev.pt') or
+             (p.suffix == '.npz' and not is_flight_log(p))]
     assert not whole, whole
 
 

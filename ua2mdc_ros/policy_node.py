@@ -181,12 +181,15 @@ class PolicyNode(Node):
         self.get_logger().info(f'policy: {source}, weights version {version}, '
                                f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
                                f'{follows}; weights must be signed with {key_path}')
-        self.get_logger().info(
-            f'crash alarm: risk of a crash within {alarm.horizon_s:g} s, alarm at '
-            f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of crash-free calibration time); '
-            f'fitted on {alarm.fitted_on}' if alarm is not None else
-            'crash alarm: none (these weights have no calibration; scripts/fit_alarm.py fits '
-            'one): /ua2mdc/uncertainty carries no crash_risk or alarm')
+        if alarm is None:
+            self.get_logger().info('crash alarm: none (these weights have no calibration; '
+                                   'scripts/fit_alarm.py fits one): /ua2mdc/uncertainty '
+                                   'carries no crash_risk or alarm')
+        else:
+            self.get_logger().info(
+                f'crash alarm: risk of a crash within {alarm.horizon_s:g} s, alarm at '
+                f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of crash-free '
+                f'calibration time); fitted on {alarm.fitted_on}')
 
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, msg: Float32MultiArray) -> None:

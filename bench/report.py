@@ -126,13 +126,19 @@ def in_node(round_trips: dict) -> str:
             f"{node['in_node_ms_p50']:.2f} / p99 {node['in_node_ms_p99']:.2f} ms)")
 
 
+def provenance(script: str, machine: dict, *details: str) -> str:
+    """Return how a section's numbers were made: `bench/<script>` (date, commit, details)."""
+    return (f"`bench/{script}` ({machine['date']}, commit {machine['git_commit']}"
+            + ''.join(f', {detail}' for detail in details) + ')')
+
+
 def population_section(p: dict) -> list:
     """Section 4d: five seeds as one population against five single runs."""
     pm, seeds = p['machine'], len(p['seeds'])
     reference = p['rows']['one_after_another']
     one_seed = reference['wall_s'] / seeds   # the mean seed, alone
     out = ['', '## 4d. A five-seed sweep: one population against single runs', '',
-           f"`bench/population.py` ({pm['date']}, commit {pm['git_commit']}, {pm['cpu']}): "
+           provenance('population.py', pm, pm['cpu']) + ': '
            f"UA2-MDC seeds {', '.join(map(str, p['seeds']))}, {p['episodes_per_seed']} "
            'episodes each, every way from fresh processes (start-up included). A seed of a '
            'population is that seed trained alone, bit for bit, so every way flies the same '
@@ -228,7 +234,7 @@ def render(r: dict) -> str:
         o = r['onnx_backend']
         om = o['machine']
         out += ['', '## 3b. The policy node without PyTorch: torch vs onnx backend', '',
-                f"`bench/onnx_backend.py` ({om['date']}, commit {om['git_commit']}, {om['cpu']}): "
+                provenance('onnx_backend.py', om, om['cpu']) + ': '
                 'PolicyRuntime.decide with the shipped policy, the .pt (torch) against its '
                 'export (onnx, onnxruntime), the same observations in alternating rounds, 1 '
                 'thread; resident memory of a real policy_node process after 500 lock-step '
@@ -267,8 +273,8 @@ def render(r: dict) -> str:
         t = r['ros_training']
         tm = t['machine']
         out += ['', '## 4a. Training through ROS against in-process training', '',
-                f"`bench/ros_training.py` ({tm['date']}, commit {tm['git_commit']}, "
-                f"{tm['cpu']}, {tm['cores']} cores): one paced lock-step lander, UA2-MDC, one "
+                provenance('ros_training.py', tm, tm['cpu'], f"{tm['cores']} cores") +
+                ': one paced lock-step lander, UA2-MDC, one '
                 "update per step through the three nodes, against `train`'s loop in-process "
                 '(1 thread); the rounds alternate.', '',
                 '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
@@ -290,8 +296,9 @@ def render(r: dict) -> str:
         d = r['shutdown']
         dm = d['machine']
         out += ['', '## 4d. Stopping: SIGINT to exit', '',
-                f"`bench/shutdown.py` ({dm['date']}, commit {dm['git_commit']}, {dm['cpu']}, "
-                f"load average {dm['load_average'][0]:.1f}): each node stopped by SIGINT while "
+                provenance('shutdown.py', dm, dm['cpu'],
+                           f"load average {dm['load_average'][0]:.1f}") +
+                ': each node stopped by SIGINT while '
                 'the trainer learns from a paced lander; each setup through '
                 '`python -m ua2mdc_ros.setups` (which stops its nodes as ros2 launch does).', '',
                 '| what | SIGINT to exit s | exit code | checkpoint written |',
@@ -304,7 +311,7 @@ def render(r: dict) -> str:
         km = k['machine']
         growth = k['rss_mb']['end'] - k['rss_mb']['start']
         out += ['', '## 4b. Soak: 50 Hz with a slow subscriber', '',
-                f"`bench/soak.py` ({km['date']}, commit {km['git_commit']}): "
+                provenance('soak.py', km) + ': '
                 f"{k['seconds'] / 60:.0f} min at {k['rate_hz']:.0f} Hz against policy_node, "
                 'a second process reading /ua2mdc/uncertainty with a 100 ms callback ('
                 + (f"{k['slow_subscriber_callbacks']} callbacks" if k['slow_subscriber_callbacks']
@@ -324,7 +331,7 @@ def render(r: dict) -> str:
         v = r['vehicles']
         vm = v['machine']
         out += ['', '## 4c. Many vehicles, one trainer', '',
-                f"`bench/vehicles.py` ({vm['date']}, commit {vm['git_commit']}, {vm['cpu']}): "
+                provenance('vehicles.py', vm, vm['cpu']) + ': '
                 'N lock-step landers, each with its own policy_node (random TD3 exploration), '
                 'one trainer_node (UA2-MDC, 1 update per transition). Paced: the bridges wait '
                 'for the trainer (max_unlearned 4, the default); unpaced: they step as fast as '

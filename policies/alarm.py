@@ -136,7 +136,10 @@ class CrashAlarm:
     def update(self, cvar_mean: float, epistemic_std: float,
                aleatoric_spread: float) -> Tuple[float, bool]:
         if not all(math.isfinite(v) for v in (cvar_mean, epistemic_std, aleatoric_spread)):
-            return float('nan'), False     # no number to judge by: counted by the caller
+            # no number to judge by; policy_runtime counts such a decision as a bad command
+            return float('nan'), False
+        # flight_features' formula one decision at a time (a test holds them equal): building
+        # the window's arrays at every decision measured 7x slower (340 against 50 us)
         self.recent.append((epistemic_std, cvar_mean))
         most_epistemic = max(e for e, _ in self.recent)
         best_cvar = max(c for _, c in self.recent)

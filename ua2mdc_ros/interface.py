@@ -161,7 +161,8 @@ def encode_uncertainty(diagnostics: DecisionDiagnostics, weights_version: int,
     values = list(diagnostics) + [float(weights_version), float(explore)]
     segments = [(label, [v]) for label, v in zip(UNCERTAINTY_LABELS, values)]
     if alarm is not None:
-        segments += [('crash_risk', [float(alarm[0])]), ('alarm', [float(bool(alarm[1]))])]
+        risk, on = alarm
+        segments += [(label, [v]) for label, v in zip(ALARM_LABELS, (float(risk), float(on)))]
     if vehicle is not None:
         segments.append((VEHICLE_PREFIX + vehicle, []))
     return encode_segments(segments)

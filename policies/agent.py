@@ -12,10 +12,11 @@ Nothing here owns an environment loop.
 """
 
 import math
-from typing import Dict, Optional, Sequence, Tuple
+from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 from policies.buffer import ReplayBuffer, ReplaySamples, Transition
+from policies.decisions import NoiseInput
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
 from policies.networks import ActionScaler, count_parameters
@@ -65,6 +66,21 @@ def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
     return torch.optim.Adam(module.parameters(), lr=lr, fused=True)
 
 
+class DecisionGraph(NamedTuple):
+    """
+    An agent's decision as a module to export to ONNX (policies.export), with its inputs.
+
+    The module maps (observation, *settings, *noise) to the six outputs of policies.export.OUTPUTS;
+    noise_inputs say how the ONNX backend draws the random inputs (policies.decisions).
+    """
+
+    module: nn.Module
+    example_inputs: tuple
+    input_names: List[str]
+    noise_inputs: List[NoiseInput]
+    dynamic_axes: Dict[str, Dict[int, str]]
+
+
 class OffPolicyAgent:
     """Replay memory, action scaling, input checks and (de)serialisation for all algorithms."""
 
@@ -105,6 +121,15 @@ class OffPolicyAgent:
 
     def act(self, obs, explore: bool = True,
             **overrides) -> Tuple[np.ndarray, DecisionDiagnostics]:
+        raise NotImplementedError
+
+    @classmethod
+    def estimated_parameters(cls, config, obs_dim: int, action_dim: int) -> int:
+        """Return the parameters its networks will have (targets included), from sizes alone."""
+        raise NotImplementedError
+
+    def decision_graph(self) -> DecisionGraph:
+        """Return its decision (deployment and exploration) as one graph to export."""
         raise NotImplementedError
 
     # -- shared behaviour --------------------------------------------------------------------

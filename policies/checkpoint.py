@@ -22,7 +22,7 @@ from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
-from policies.registry import algorithm_spec, ALGORITHMS, config_from_dict, default_config
+from policies.registry import algorithm_spec, config_from_dict, default_config, REGISTRY
 import torch
 
 FORMAT_VERSION = 1
@@ -109,7 +109,7 @@ def validate_checkpoint(obj) -> dict:
                'weights'} - set(obj)
     if missing:
         raise ValueError(f'checkpoint lacks {sorted(missing)}')
-    if obj['algorithm'] not in ALGORITHMS:
+    if not isinstance(obj['algorithm'], str) or obj['algorithm'] not in REGISTRY:
         raise ValueError(f"unknown algorithm {obj['algorithm']!r}"[:200])
     obs_dim = obj['obs_dim']
     if not isinstance(obs_dim, int) or isinstance(obs_dim, bool) or \
@@ -149,20 +149,9 @@ def validate_checkpoint(obj) -> dict:
 
 
 def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) -> int:
-    """
-    Parameters the networks will have, computed from sizes alone (before building them).
-
-    An MLP's weights and biases, times 2 for the noisy actor's sigmas, times the critics; targets
-    included.
-    """
-    def mlp(sizes):
-        return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))
-    hidden = list(config.hidden_sizes)
-    inputs = obs_dim + int(getattr(config, 'risk_conditioned', False))   # alpha is an input
-    actor = mlp([inputs, *hidden, action_dim]) * (2 if algorithm == 'ua2mdc' else 1)
-    outputs = config.num_quantiles if algorithm == 'ua2mdc' else 1
-    critics = mlp([inputs + action_dim, *hidden, outputs]) * config.num_critics
-    return 2 * (actor + critics)
+    """Return the parameters a checkpoint's networks will have, from sizes alone (no tensors)."""
+    agent_class = algorithm_spec(algorithm).agent_class()
+    return agent_class.estimated_parameters(config, obs_dim, action_dim)
 
 
 def agent_from_checkpoint(obj: dict, seed: int = 0,

@@ -5,11 +5,16 @@ A risk-aware decision's settings, resolved in one place for the torch and the ON
 
 UA2-MDC decides with a CVaR level alpha, a lambda (ucb_lambda while exploring, deploy_lambda
 when deployed) and a number of candidates. Each defaults to the policy's configuration and may
-be overridden per decision (the policy node's run-time parameters, evaluate's flags). Torch-free.
+be overridden per decision (the policy node's run-time parameters, evaluate's flags).
+
+An exported decision graph declares its random inputs (`NoiseInput`), and the ONNX backend draws
+them here (`draw_noise`), so that backend knows kinds of noise, not algorithms. Torch-free.
 """
 
 import math
 from typing import NamedTuple, Optional
+
+import numpy as np
 
 
 class DecisionInputs(NamedTuple):
@@ -45,3 +50,60 @@ def resolve_decision(config, explore: bool, alpha: Optional[float] = None,
     num = int(setting('num_candidates') if num_candidates is None else num_candidates)
     check_decision_inputs(alpha, float(ucb_lambda), num)
     return DecisionInputs(alpha, float(ucb_lambda), num)
+
+
+# The random inputs an exported decision graph takes, by kind. The ONNX backend draws them with
+# NumPy from this description, which each algorithm's graph declares (its `decision_graph()`).
+CANDIDATE_NOISE = 'candidate_noise'   # (C, width): factorised parameter noise of C candidates
+ACTION_NOISE = 'action_noise'         # (width,): Gaussian noise on the unit action
+NOISE_KINDS = (CANDIDATE_NOISE, ACTION_NOISE)
+
+
+class NoiseInput(NamedTuple):
+    """One random input of a decision graph: its name, width, kind and (ACTION_NOISE) std."""
+
+    name: str
+    width: int
+    kind: str
+    std: float = 0.0
+
+    @classmethod
+    def from_dict(cls, values) -> 'NoiseInput':
+        """Return the input described by an ONNX model's metadata (ValueError if malformed)."""
+        if not isinstance(values, dict) or values.get('kind') not in NOISE_KINDS:
+            raise ValueError(f'a noise input must be a mapping with a kind in {NOISE_KINDS}, got '
+                             f'{values!r}; export the policy again with this version'[:300])
+        noise = cls(str(values['name']), int(values['width']), values['kind'],
+                    float(values.get('std', 0.0)))
+        if noise.width < 1 or not math.isfinite(noise.std) or noise.std < 0.0:
+            raise ValueError(f'noise input {noise.name!r}: width >= 1 and std >= 0 expected')
+        return noise
+
+
+def factorised_noise(rng, rows: int, width: int):
+    """Return f(eps) = sign(eps) sqrt(|eps|) of standard normal eps, (rows, width) float32."""
+    eps = rng.standard_normal((rows, width)).astype(np.float32)
+    return np.copysign(np.sqrt(np.abs(eps)), eps)
+
+
+def draw_noise(rng, inputs, explore: bool, num_candidates: int) -> dict:
+    """
+    Return {input name: array} for a decision graph's random inputs.
+
+    CANDIDATE_NOISE: num_candidates factorised draws while exploring; deployed, a zero row first
+    (the noise-free action of the mean weights) and num_candidates - 1 draws, as UA2MDC.act.
+    ACTION_NOISE: N(0, std) while exploring, zeros deployed, as TD3.act.
+    """
+    feed = {}
+    for noise in inputs:
+        if noise.kind == CANDIDATE_NOISE:
+            rows = factorised_noise(rng, num_candidates if explore else num_candidates - 1,
+                                    noise.width)
+            if not explore:
+                rows = np.concatenate([np.zeros((1, noise.width), np.float32), rows])
+        elif explore and noise.std > 0:
+            rows = rng.normal(0.0, noise.std, noise.width).astype(np.float32)
+        else:
+            rows = np.zeros(noise.width, np.float32)
+        feed[noise.name] = rows
+    return feed

@@ -173,6 +173,22 @@ class EnsembleCritic(nn.Module):
         return x
 
 
+def broadcast_forward(critic: EnsembleCritic, obs_and_action: torch.Tensor) -> torch.Tensor:
+    """
+    Return (E, C, outputs) for (C, in) rows shared by all E critics, as EnsembleCritic.forward.
+
+    Written with matmul, which broadcasts the rows over the ensemble, for the exported ONNX
+    graphs (whose candidate axis C is dynamic).
+    """
+    x = obs_and_action
+    last = len(critic.layers) - 1
+    for index, layer in enumerate(critic.layers):
+        x = torch.matmul(x, layer.weight) + layer.bias
+        if index != last:
+            x = torch.relu(x)
+    return x
+
+
 class ActionScaler:
     """Maps actions between the agent's [-1, 1] and the vehicle's per-axis [low, high]."""
 
@@ -198,3 +214,8 @@ class ActionScaler:
 def count_parameters(module: nn.Module) -> int:
     """Trainable parameters of a module."""
     return sum(p.numel() for p in module.parameters() if p.requires_grad)
+
+
+def mlp_parameters(sizes: Sequence[int]) -> int:
+    """Return the weights and biases of an MLP with these layer widths (inputs first)."""
+    return sum(a * b + b for a, b in zip(sizes[:-1], sizes[1:]))

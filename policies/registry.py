@@ -10,6 +10,12 @@ The one list of algorithms: name -> configuration and agent class.
 Checkpoints, the command line and the nodes all read it. Importing this module does not import
 torch (the agent classes are imported when asked for), so a node that never trains, such as
 policy_node with the onnx backend, can list the algorithms without PyTorch.
+
+Everything that varies with an algorithm sits behind its spec: its configuration class and
+defaults, its agent class (update, act, parameter estimate, exported decision graph) and the
+decision settings it takes. A new algorithm is one module and one `register_algorithm` call
+(test/test_toy_algorithm.py flies one through checkpoints, the policy runtime, export and
+evaluate). ALGORITHMS names the built-in ones, which the command line and parameters offer.
 """
 
 import importlib
@@ -53,10 +59,17 @@ REGISTRY = {spec.name: spec for spec in _SPECS}
 ALGORITHMS = tuple(REGISTRY)
 
 
+def register_algorithm(spec: AlgorithmSpec) -> None:
+    """Add an algorithm to the registry (ValueError if its name is taken by another spec)."""
+    if REGISTRY.get(spec.name, spec) != spec:
+        raise ValueError(f'algorithm {spec.name!r} is registered already')
+    REGISTRY[spec.name] = spec
+
+
 def algorithm_spec(name: str) -> AlgorithmSpec:
     """Return the registered algorithm called `name` (ValueError naming the choices otherwise)."""
     if name not in REGISTRY:
-        raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(ALGORITHMS)}')
+        raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(REGISTRY)}')
     return REGISTRY[name]
 
 

@@ -10,13 +10,15 @@ TD3 (Fujimoto et al., 2018) and, with one critic and no delay or smoothing, DDPG
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
-from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, make_target,
-                            OffPolicyAgent)
+from policies.agent import (DecisionDiagnostics, DecisionGraph, gradients_finite, make_adam,
+                            make_target, OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import TD3Config
-from policies.networks import Actor, EnsembleCritic
+from policies.decisions import ACTION_NOISE, NoiseInput
+from policies.networks import Actor, broadcast_forward, EnsembleCritic, mlp_parameters
 from policies.seeding import rng_for
 import torch
+from torch import nn
 
 
 class TD3(OffPolicyAgent):
@@ -133,3 +135,39 @@ class TD3(OffPolicyAgent):
             cvar_mean=q_mean, epistemic_std=q_std, ucb_score=q_mean, aleatoric_spread=0.0,
             candidate_spread=0.0, alpha=1.0, ucb_lambda=0.0)
         return self.scaler.to_vehicle(unit).numpy(), diagnostics
+
+    @classmethod
+    def estimated_parameters(cls, config: TD3Config, obs_dim: int, action_dim: int) -> int:
+        """Return the actor and the critics (one Q each), targets included."""
+        hidden = list(config.hidden_sizes)
+        actor = mlp_parameters([obs_dim, *hidden, action_dim])
+        critics = config.num_critics * mlp_parameters([obs_dim + action_dim, *hidden, 1])
+        return 2 * (actor + critics)
+
+    def decision_graph(self) -> DecisionGraph:
+        """Return mu(s) + `action_noise` (zeros deployed) as one graph, with Q's mean and std."""
+        noise = [NoiseInput('action_noise', self.action_dim, ACTION_NOISE,
+                            self.config.exploration_noise)]
+        return DecisionGraph(TD3Decision(self), (torch.zeros(self.obs_dim),
+                                                 torch.zeros(self.action_dim)),
+                             ['observation', 'action_noise'], noise, {})
+
+
+class TD3Decision(nn.Module):
+    """TD3.act with its action noise as an input, in operations the ONNX exporter takes."""
+
+    def __init__(self, agent):
+        super().__init__()
+        self.actor = agent.actor
+        self.critic = agent.critic
+        self.register_buffer('centre', agent.scaler.centre.clone())
+        self.register_buffer('half_range', agent.scaler.half_range.clone())
+
+    def forward(self, observation, action_noise):
+        obs = observation.view(1, -1)
+        unit = torch.clamp(self.actor(obs)[0] + action_noise, -1.0, 1.0)
+        q = broadcast_forward(self.critic, torch.cat([obs, unit.view(1, -1)], dim=-1))[:, 0, 0]
+        q_mean = q.mean()
+        q_std = (q - q_mean).pow(2).mean().sqrt()
+        zero = torch.zeros(())
+        return self.centre + unit * self.half_range, q_mean, q_std, q_mean, zero, zero

@@ -17,16 +17,17 @@ Choices where the paper is silent (also in the README):
 from typing import Dict, Sequence, Tuple
 
 import numpy as np
-from policies.agent import (DecisionDiagnostics, gradients_finite, make_adam, make_target,
-                            OffPolicyAgent)
+from policies.agent import (DecisionDiagnostics, DecisionGraph, gradients_finite, make_adam,
+                            make_target, OffPolicyAgent)
 from policies.buffer import ReplaySamples
 from policies.config import UA2MDCConfig
-from policies.decisions import resolve_decision
+from policies.decisions import CANDIDATE_NOISE, NoiseInput, resolve_decision
 from policies.losses import (cvar_from_quantiles, quantile_huber_loss, quantile_midpoints,
                              warm_up_quantile_loss)
-from policies.networks import EnsembleCritic, NoisyActor
+from policies.networks import broadcast_forward, EnsembleCritic, mlp_parameters, NoisyActor
 from policies.seeding import rng_for
 import torch
+from torch import nn
 
 
 class UA2MDC(OffPolicyAgent):
@@ -203,3 +204,77 @@ class UA2MDC(OffPolicyAgent):
             ucb_lambda=float(ucb_lambda),
         )
         return self.scaler.to_vehicle(candidates[best]).numpy(), diagnostics
+
+    @classmethod
+    def estimated_parameters(cls, config: UA2MDCConfig, obs_dim: int, action_dim: int) -> int:
+        """Return the noisy actor (mu and sigma) and M quantile critics, targets included."""
+        inputs = obs_dim + int(config.risk_conditioned)   # alpha is an input
+        hidden = list(config.hidden_sizes)
+        actor = 2 * mlp_parameters([inputs, *hidden, action_dim])
+        critics = config.num_critics * mlp_parameters(
+            [inputs + action_dim, *hidden, config.num_quantiles])
+        return 2 * (actor + critics)
+
+    def decision_graph(self) -> DecisionGraph:
+        """
+        Eq. (9) as one graph: observation, alpha, lambda and the candidates' parameter noise.
+
+        Two noise inputs per noisy layer l, `noise_in_l` (C, in_l) and `noise_out_l` (C, out_l):
+        a zero row is the noise-free action, so the graph serves deployment and exploration.
+        """
+        noise = []
+        for index, layer in enumerate(self.actor.layers):
+            noise += [NoiseInput(f'noise_in_{index}', layer.in_features, CANDIDATE_NOISE),
+                      NoiseInput(f'noise_out_{index}', layer.out_features, CANDIDATE_NOISE)]
+        count = 3   # any example count: the candidate axis is dynamic
+        examples = (torch.zeros(self.obs_dim), torch.tensor(self.config.cvar_alpha),
+                    torch.tensor(0.0), *(torch.zeros(count, n.width) for n in noise))
+        return DecisionGraph(
+            UA2MDCDecision(self), examples,
+            ['observation', 'alpha', 'ucb_lambda', *(n.name for n in noise)], noise,
+            {n.name: {0: 'candidates'} for n in noise})
+
+
+class UA2MDCDecision(nn.Module):
+    """UA2MDC.act with its noise as inputs, in operations the ONNX exporter takes."""
+
+    def __init__(self, agent):
+        super().__init__()
+        self.actor = agent.actor
+        self.critic = agent.critic
+        self.num_quantiles = agent.config.num_quantiles
+        self.risk_conditioned = agent.config.risk_conditioned   # alpha is a network input too
+        self.register_buffer('centre', agent.scaler.centre.clone())
+        self.register_buffer('half_range', agent.scaler.half_range.clone())
+
+    def forward(self, observation, alpha, ucb_lambda, *noise):
+        x = observation.view(1, -1)
+        if self.risk_conditioned:
+            x = torch.cat([x, alpha.view(1, 1).to(x.dtype)], dim=-1)
+        inputs = x
+        last = len(self.actor.layers) - 1
+        for index, layer in enumerate(self.actor.layers):
+            eps_in, eps_out = noise[2 * index], noise[2 * index + 1]
+            # factorised noise, as NoisyLinear: x W^T with W = mu + sigma * (eps_out eps_in^T)
+            mean = x @ layer.weight_mu.t() + layer.bias_mu
+            noisy = ((x * eps_in) @ layer.weight_sigma.t() + layer.bias_sigma) * eps_out
+            x = mean + noisy
+            x = torch.tanh(x) if index == last else torch.relu(x)
+        candidates = x                                                         # (C, A)
+        count = candidates.shape[0]
+        obs = inputs.expand(count, -1)
+        quantiles = broadcast_forward(self.critic, torch.cat([obs, candidates], dim=-1))
+        # CVaR weights of eq. (5) for this alpha (policies.losses.cvar_weights)
+        i = torch.arange(self.num_quantiles, dtype=quantiles.dtype)
+        covered = torch.clamp(alpha * self.num_quantiles - i, 0.0, 1.0)
+        cvar = quantiles @ (covered / (alpha * self.num_quantiles))           # (M, C)
+        cvar_mean = cvar.mean(dim=0)
+        cvar_std = (cvar - cvar_mean).pow(2).mean(dim=0).sqrt()               # population std
+        score = cvar_mean + ucb_lambda * cvar_std
+        best = torch.argmax(score)
+        chosen = quantiles[:, best]                                            # (M, N)
+        chosen_centred = chosen - chosen.mean(dim=-1, keepdim=True)
+        aleatoric = chosen_centred.pow(2).mean(dim=-1).sqrt().mean()
+        spread = (candidates - candidates.mean(dim=0)).pow(2).mean(dim=0).sqrt().mean()
+        command = self.centre + candidates[best] * self.half_range
+        return command, cvar_mean[best], cvar_std[best], score[best], aleatoric, spread

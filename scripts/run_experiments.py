@@ -45,6 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from policies.buffer import compact_state, expand_state  # noqa: E402
 from policies.checkpoint import read_resume_state, write_resume_state  # noqa: E402
+from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.seeds import SELECTION_SEED  # noqa: E402
 RUNS = ROOT / 'results' / 'runs'
@@ -138,7 +139,7 @@ def evaluations(name: str, train_args) -> list:
                  ['--seed', SELECTION_SEED, '--episodes', SELECTION_EPISODES,
                   '--extreme-episodes', SELECTION_EPISODES])]
     owed = []
-    if train_args[train_args.index('--algorithm') + 1] == 'ua2mdc':
+    if algorithm_spec(train_args[train_args.index('--algorithm') + 1]).risk_aware:
         owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
     if '--risk-conditioned' in train_args:
         owed += [(risk_evaluation(alpha), ['--alpha', alpha]) for alpha in RISK_LEVELS]

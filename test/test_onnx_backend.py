@@ -27,8 +27,10 @@ pytest.importorskip('onnxruntime')
 pytest.importorskip('onnx')
 
 from policies.checkpoint import load_agent, make_agent  # noqa: E402, I100 -- after importorskip
-from policies.export import export_onnx, UA2MDCDecision  # noqa: E402
+from policies.decisions import draw_noise  # noqa: E402
+from policies.export import export_onnx  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
+from policies.ua2mdc import UA2MDCDecision  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.onnx_policy import OnnxPolicy  # noqa: E402
 from ua2mdc_ros.policy_runtime import DecisionSettings, load_policy, PolicyRuntime  # noqa: E402
@@ -75,7 +77,7 @@ class NoiseRecorder:
     def feed(self, policy, explore):
         """Return the recorded draws as the graph's noise inputs (zero row 0 in deployment)."""
         feed = {}
-        for index, (name, width) in enumerate(policy.noise_inputs):
+        for index, (name, width, *_) in enumerate(policy.noise_inputs):
             # no draws: deployment with one candidate, the noise-free action alone
             rows = self.draws[index][:, 0, :].numpy() if self.draws else \
                 np.zeros((0, width), np.float32)
@@ -103,7 +105,7 @@ def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monke
                 ref = [t.numpy() for t in reference(
                     torch.from_numpy(obs).double(), torch.tensor(0.25, dtype=torch.float64),
                     torch.tensor(lam, dtype=torch.float64),
-                    *(torch.from_numpy(feed[n]).double() for n, _ in policy.noise_inputs))]
+                    *(torch.from_numpy(feed[n.name]).double() for n in policy.noise_inputs))]
             tie, scale = tie_and_scale(reference, feed, obs, lam)
             assert (onnx_terms.alpha, onnx_terms.ucb_lambda) == \
                 (torch_terms.alpha, torch_terms.ucb_lambda)
@@ -200,7 +202,7 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
     assert installed.alarm == calibration_from_metadata(read_checkpoint(SHIPPED).get('metadata'))
     rng = np.random.default_rng(5)
     for obs in rng.normal(size=(20, 8)).astype(np.float32):
-        noise = fresh.candidate_noise(explore=False, num_candidates=5)
+        noise = draw_noise(fresh.rng, fresh.noise_inputs, explore=False, num_candidates=5)
         a = installed.act(obs, explore=False, noise=noise)
         b = fresh.act(obs, explore=False, noise=noise)
         assert np.array_equal(a[0], b[0]) and a[1] == b[1]

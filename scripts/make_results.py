@@ -806,7 +806,7 @@ def alarm_section(results: Path) -> list:
 
 
 def alarm_line(results: Path) -> str:
-    """Return what the shipped policy's crash alarm does on unseen flights, for the README."""
+    """Return what the shipped policy's crash alarm does on unseen flights, for the guide."""
     reports = dict(alarm_reports(results))
     report = reports.get('ua2mdc_lander')
     if report is None or 'extreme' not in report['scenarios']:
@@ -901,10 +901,11 @@ def main(argv=None) -> int:
     if notes.exists():
         lines += [notes.read_text()]
     (results / 'README.md').write_text('\n'.join(lines) + '\n')
-    if results == RESULTS:  # the package's README quotes these lines
+    if results == RESULTS:  # the package's README and guide quote these lines
         replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
         replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
-        replace_between_markers(ROOT / 'README.md', 'results:alarm', alarm_line(results))
+        replace_between_markers(ROOT / 'docs' / 'GUIDE.md', 'results:alarm',
+                                alarm_line(results))
     print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, seed_traces.png, "
           'alpha_sweep.png, safety.png')
     return 0

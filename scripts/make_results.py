@@ -775,7 +775,7 @@ def alarm_section(results: Path) -> list:
     reports = alarm_reports(results)
     if not reports:
         return []
-    lines = ['## Crash alarm: warnings before a crash, on flights the fit never saw', '',
+    lines = ['### Crash alarm: warnings before a crash, on flights the fit never saw', '',
              "Each policy's alarm (`policies/alarm.py`) was fitted by `scripts/fit_alarm.py` on "
              'its own calibration flights (seeds 6500 / 6501) and is reported on the evaluation '
              'flights (5000 / 5001), at the threshold that puts 1 % of crash-free calibration '
@@ -875,7 +875,7 @@ def main(argv=None) -> int:
              'discussion below the tables is `results/notes.md`. Definitions: a crash is '
              'the -100 terminal (hull on the ground or out of bounds); a success is a landing '
              '(the lander came to rest) with return >= 200; a timed-out episode is never a '
-             'success.', '']
+             'success.', '', '## The tables', '']
     lines += training_table(runs)
     lines += ['![crash and success rates over training](learning_curves.png)', '']
     lines += seed_traces(runs, results / 'seed_traces.png')

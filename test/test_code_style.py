@@ -2,6 +2,7 @@
 # SPDX-License-Identifier: Apache-2.0
 """Linters as ROS 2 Python packages run them (ament_flake8, ament_pep257), and our own."""
 
+import ast
 from pathlib import Path
 import subprocess
 import sys
@@ -49,6 +50,37 @@ def test_policies_never_import_rclpy():
     result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                             text=True)
     assert result.returncode == 0, result.stderr
+
+
+def package_imports() -> dict:
+    """Return {module: the package's modules it imports}, imports inside functions included."""
+    modules = {}
+    for package in ('policies', 'sim_bridge', 'ua2mdc_ros'):
+        for path in (ROOT / package).glob('*.py'):
+            modules[package if path.stem == '__init__' else f'{package}.{path.stem}'] = path
+    graph = {}
+    for name, path in modules.items():
+        imported = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported.update(alias.name for alias in node.names)
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                imported.add(node.module)   # `from package import module` names a module too
+                imported.update(f'{node.module}.{alias.name}' for alias in node.names)
+        graph[name] = (imported & set(modules)) - {name}
+    return graph
+
+
+def test_no_module_imports_one_that_imports_it_back():
+    """No import circle, direct or through others, even through a lazy import in a function."""
+    graph = package_imports()
+    assert graph['ua2mdc_ros.policy_runtime'] >= {'policies.registry'}   # the walk sees imports
+
+    def reaches(start, goal, seen):
+        return any(nxt == goal or (nxt not in seen and not seen.add(nxt) and
+                                   reaches(nxt, goal, seen)) for nxt in graph[start])
+    circles = sorted(name for name in graph if reaches(name, name, set()))
+    assert not circles, f'modules on an import circle: {circles}'
 
 
 def test_every_source_file_carries_the_license_of_package_xml():

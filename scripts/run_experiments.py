@@ -47,7 +47,7 @@ from policies.buffer import compact_state, expand_state  # noqa: E402
 from policies.checkpoint import read_resume_state, write_resume_state  # noqa: E402
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.seeds import SELECTION_SEED  # noqa: E402
+from ua2mdc_ros.seeds import SELECTION_EPISODES, SELECTION_SEED  # noqa: E402
 RUNS = ROOT / 'results' / 'runs'
 EPISODES = 1000
 CHECKPOINT_EVERY = 25
@@ -65,7 +65,6 @@ HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_
 # with two runs at once) in two sessions, parked once: 1000 episodes are about 340k-480k steps.
 VALIDATED_BUDGET = 1000
 VALIDATED = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
-SELECTION_EPISODES = 200   # per scenario, on ua2mdc_ros.seeds.SELECTION_SEED
 PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
 PARKED_ONCE = 'parked_once.json'   # committed for good: a run is parked at most once
 PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
@@ -109,13 +108,16 @@ def validated_plan():
     """
     Return the validated runs (names end in _val_seed<N>), each run by `train --until-safe`.
 
-    UA2-MDC at alpha 0.1 and TD3 in pairs of a seed, so a partial set is still like for like.
+    UA2-MDC at alpha 0.1 and TD3 in pairs of a seed, so a partial set is still like for like,
+    with the Stable-Baselines3 peer (validated by its own EvalCallback) on its seeds.
     """
     runs = []
     for seed in SEEDS:
         runs.append((f'ua2mdc_alpha0.1_val_seed{seed}',
                      ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', '0.1']))
         runs.append((f'td3_val_seed{seed}', ['--algorithm', 'td3', '--seed', str(seed)]))
+        if seed < SB3_SEEDS:
+            runs.append((f'sb3_td3_val_seed{seed}', ['--seed', str(seed)]))
     return runs
 
 
@@ -153,8 +155,10 @@ def evaluations(name: str, train_args) -> list:
 
 def state(name: str, train_args=None) -> str:
     folder = RUNS / name
-    outputs = ['evaluation.json'] if train_args is None or name.startswith('sb3_td3') else \
-        [output for output, _, _ in evaluations(name, train_args)]
+    if train_args is None or name.startswith('sb3_td3'):   # the peer writes one evaluation
+        outputs = ['evaluation_selection.json' if is_validated(name) else 'evaluation.json']
+    else:
+        outputs = [output for output, _, _ in evaluations(name, train_args)]
     if all((folder / output).exists() for output in outputs):
         return 'done'
     if (folder / 'final.pt').exists():
@@ -268,16 +272,16 @@ def steps(name: str, train_args):
     """Return the commands still owed by one run, in order."""
     folder = RUNS / name
     current = state(name, train_args)
+    budget = [*VALIDATED, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
+        ['--episodes', EPISODES]
     if name.startswith('sb3_td3'):   # trains and evaluates in one go
         if current != 'done':
             resume = ['--resume'] if current == 'in progress' else []
-            yield str(SB3_PEER), [*train_args, '--output-dir', folder, *resume], \
+            yield str(SB3_PEER), [*train_args, *budget, '--output-dir', folder, *resume], \
                 folder / 'train.log'
         return
     if current in ('to do', 'in progress'):
         resume = ['--resume'] if current == 'in progress' else []
-        budget = [*VALIDATED, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
-            ['--episodes', EPISODES]
         yield 'ua2mdc_ros.train', [*train_args, *budget, '--torch-threads', 1,
                                    '--checkpoint-every', CHECKPOINT_EVERY,
                                    '--output-dir', folder, *resume], folder / 'train.log'

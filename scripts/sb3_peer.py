@@ -4,6 +4,8 @@
 A public peer on this package's environment: Stable-Baselines3 TD3 with our TD3's settings.
 
     python scripts/sb3_peer.py --seed 0       # 1000 episodes, then 500 + 500 evaluation episodes
+    python scripts/sb3_peer.py --seed 0 --validate-every 50 --validation-episodes 50 \
+        --until-safe                          # validated as `train` validates ours (below)
 
 It answers whether our TD3 is as good as the one people use. SB3 2.9.2's TD3 is trained on
 `ua2mdc/WindyLunarLander-v0` (the Table I schedule) with the settings of our TD3Config: 2 x 256
@@ -23,6 +25,14 @@ generators before its last reset); `--resume` continues as if it had not stopped
 run loses only the episodes since its last save. SB3's own stop (a callback returning False)
 would drop that step's transition and update, so the run saves and stops instead before the
 next step's action.
+
+Validated (`--validate-every E`): SB3's own EvalCallback, as its users select a model, on our
+validation episodes (ua2mdc_ros.validation: V/2 variable-wind and V/2 extreme-wind episodes on
+the validation seeds, the same episodes every time) every E training episodes and at the end.
+It keeps its best model by mean return, SB3's rule, as best.zip; validation.csv has our
+columns for every validation; `--until-safe` stops the run on our rule (SAFE_IN_A_ROW safe
+validations in a row); the best model is then scored on the selection episodes
+(evaluation_selection.json) instead of the evaluation ones, as our validated runs are.
 Needs the bench extra (requirements-bench.txt).
 """
 
@@ -45,8 +55,14 @@ from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
+from ua2mdc_ros.seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
+                              VALIDATION_SEED)
 from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
 from ua2mdc_ros.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
+from ua2mdc_ros.validation import (FIELDS as VALIDATION_FIELDS, ScenarioScore,  # noqa: E402
+                                   Validation, ValidationTracker)
+
+SCENARIOS = ('variable', 'extreme')   # a validation's halves, in the order `validate` flies them
 
 # our TD3Config's settings that the peer takes over, recorded in its config.json
 PEER_SETTINGS = ('buffer_size', 'gamma', 'hidden_sizes', 'batch_size', 'actor_lr', 'critic_lr',
@@ -149,7 +165,7 @@ def restore_generators(env, state: dict) -> None:
     lander.schedule.rng.bit_generator.state = state['schedule_rng']
 
 
-def save_resume(out: Path, model, env, logger) -> None:
+def save_resume(out: Path, model, env, logger, validator=None) -> None:
     """Write resume.zip and resume.pt at an episode's end (the env has just been reset)."""
     import torch
     buffer = model.replay_buffer
@@ -166,7 +182,9 @@ def save_resume(out: Path, model, env, logger) -> None:
         'python_rng': random.getstate(),
         'action_space_rng': model.action_space.np_random.bit_generator.state,
         'env_before_reset': env.before_reset, 'last_obs': model._last_obs,
-        'episodes_done': logger.done, 'wall_time_s': logger.elapsed()}, out / 'resume.pt.tmp')
+        'episodes_done': logger.done, 'wall_time_s': logger.elapsed(),
+        'validation': None if validator is None else validator.state_dict()},
+        out / 'resume.pt.tmp')
     os.replace(out / 'resume.zip.tmp', out / 'resume.zip')
     os.replace(out / 'resume.pt.tmp', out / 'resume.pt')
 
@@ -238,6 +256,103 @@ def episode_logger(path: Path, episodes: int, progress, stop: StopRequest, stop_
     return EpisodeLogger()
 
 
+def validation_episodes(per_scenario: int, seed: int = VALIDATION_SEED):
+    """
+    Return an env that flies our validation episodes in order, from the first at each restart().
+
+    Episode k of a scenario is reset with the seed `validate` gives it, on envs built afresh at
+    each restart, so every validation flies the same episodes as ours does; `records` holds
+    each finished episode's info.
+    """
+    import gymnasium as gym
+    from sim_bridge.windy_lander import WindyLunarLander
+
+    class ValidationEpisodes(gym.Env):
+        def __init__(self):
+            self.plan = [(scenario, episode_seed(seed + offset, k))
+                         for offset, scenario in enumerate(SCENARIOS)
+                         for k in range(per_scenario)]
+            self.restart()
+            self.observation_space = self.envs['variable'].observation_space
+            self.action_space = self.envs['variable'].action_space
+
+        def restart(self):
+            self.envs = {scenario: WindyLunarLander(scenario) for scenario in SCENARIOS}
+            self.next, self.records, self.current = 0, [], None
+
+        def reset(self, *, seed=None, options=None):
+            scenario, episode = self.plan[self.next % len(self.plan)]  # SB3 resets once more
+            self.next += 1
+            self.current = self.envs[scenario]
+            return self.current.reset(seed=episode)
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.current.step(action)
+            if terminated or truncated:
+                self.records.append(info)
+            return obs, reward, terminated, truncated, info
+    return ValidationEpisodes()
+
+
+def scenario_score(infos) -> ScenarioScore:
+    return ScenarioScore(crashes=sum(i['outcome'] == 'crashed' for i in infos),
+                         successes=sum(bool(i['success']) for i in infos),
+                         mean_return=float(np.mean([i['episode_return'] for i in infos])))
+
+
+def episode_validation(out: Path, every: int, per_scenario: int, budget: int, until_safe: bool,
+                       progress, state: dict = None):
+    """
+    Return SB3's EvalCallback, run every `every` training episodes and at the budget's end.
+
+    It evaluates (SB3's evaluate_policy, deterministic) on validation_episodes and keeps its best
+    model by mean return in out/best_model.zip; each validation also goes to validation.csv and
+    to the progress log, and with until_safe the run stops after SAFE_IN_A_ROW safe ones.
+    state: a resumed run's (state_dict()).
+    """
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class EpisodeValidation(EvalCallback):
+        def __init__(self):
+            # eval_freq 1: _on_step below calls the evaluation only when it is due
+            super().__init__(validation_episodes(per_scenario), n_eval_episodes=2 * per_scenario,
+                             eval_freq=1, best_model_save_path=str(out), deterministic=True,
+                             warn=False)
+            self.episodes, self.tracker = 0, ValidationTracker()
+            if state is not None:
+                self.episodes, self.best_mean_reward = state['episodes'], state['best_mean_reward']
+                self.tracker.load_state_dict(state['tracker'])
+            # a killed run's rows after its last save are dropped: the resumed run flies them
+            self.log = CsvLog(out / 'validation.csv', VALIDATION_FIELDS, self.episodes)
+
+        def _on_step(self) -> bool:
+            self.episodes += int(sum(self.locals['dones']))
+            if not any(self.locals['dones']) or not (self.episodes % every == 0 or
+                                                     self.episodes == budget):
+                return True
+            self.eval_env.env_method('restart')
+            best_before = self.best_mean_reward
+            super()._on_step()
+            infos = self.eval_env.get_attr('records')[0]
+            validation = Validation(self.episodes, per_scenario, scenario_score(
+                infos[:per_scenario]), scenario_score(infos[per_scenario:2 * per_scenario]))
+            self.tracker.add(validation)
+            self.log.write(validation.row(best=self.best_mean_reward > best_before))
+            progress(f'validation after episode {self.episodes}: {validation.summary()}')
+            if until_safe and self.tracker.safe_enough:
+                progress(f'safe in {self.tracker.safe_in_a_row} validations in a row: stopping')
+                self.model.stop_requested = True
+            return True
+
+        def state_dict(self) -> dict:
+            return {'episodes': self.episodes, 'best_mean_reward': self.best_mean_reward,
+                    'tracker': self.tracker.state_dict()}
+
+        def _on_training_end(self):
+            self.log.close()
+    return EpisodeValidation()
+
+
 @one_line_errors('sb3_peer')
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
@@ -255,7 +370,21 @@ def main(argv=None) -> int:
     parser.add_argument('--save-every', type=int,
                         default=train_parser().get_default('checkpoint_every'),
                         help="save the resume files this often (episodes; train's default)")
+    parser.add_argument('--validate-every', type=int, default=0, metavar='E',
+                        help="validate with SB3's EvalCallback every E training episodes and "
+                        'at the end, keeping best.zip (0: never)')
+    parser.add_argument('--validation-episodes', type=int,
+                        default=train_parser().get_default('validation_episodes'), metavar='V',
+                        help='episodes per validation: V/2 variable-wind and V/2 extreme-wind')
+    parser.add_argument('--selection-episodes', type=int, default=SELECTION_EPISODES,
+                        help="validated: best.zip's selection episodes per scenario")
+    parser.add_argument('--until-safe', action='store_true',
+                        help="stop once validations are safe as train's --until-safe says")
     args = parser.parse_args(argv)
+    if args.until_safe and not args.validate_every:
+        raise SystemExit('sb3_peer: --until-safe needs --validate-every')
+    if args.validate_every and (args.validation_episodes < 2 or args.validation_episodes % 2):
+        raise SystemExit('sb3_peer: --validation-episodes must be an even number >= 2')
     try:
         import stable_baselines3
     except ImportError:
@@ -274,12 +403,16 @@ def main(argv=None) -> int:
             raise SystemExit(f'sb3_peer: --resume given but {out}/resume.pt does not exist')
         model, state = load_resume(out, env)
         done, elapsed = state['episodes_done'], state['wall_time_s']
+        validation_state = state.get('validation')
     else:
         env.reset(seed=args.seed)   # seeds the wind schedule as train does; SB3 seeds it again
         model = make_model(env, args.seed, config)
-        done, elapsed = 0, 0.0
+        done, elapsed, validation_state = 0, 0.0, None
         (out / 'config.json').write_text(json.dumps({
             'algorithm': 'sb3_td3', 'seed': args.seed, 'episodes': args.episodes,
+            'validate_every': args.validate_every,
+            'validation_episodes': args.validation_episodes if args.validate_every else 0,
+            'until_safe': args.until_safe,
             'stable_baselines3': stable_baselines3.__version__, 'torch_threads': 1,
             'config': {k: getattr(config, k) for k in PEER_SETTINGS},
             'parameter_count': SB3Policy(model).parameter_count()}, indent=1) + '\n')
@@ -292,16 +425,27 @@ def main(argv=None) -> int:
             log.write(f"episode {row['episode']}/{args.episodes} | return {row['return']} | "
                       f"{row['outcome']} | {row['total_steps']} steps\n")
             log.flush()
+
+    def say(line):
+        log.write(line + '\n')
+        log.flush()
+
     stop = StopRequest()
     logger = episode_logger(out / 'episodes.csv', args.episodes, progress, stop,
                             args.stop_after, args.save_every, done, elapsed)
-    model.write_resume = lambda: save_resume(out, model, env, logger)
+    validator = None if not args.validate_every else episode_validation(
+        out, args.validate_every, args.validation_episodes // 2, args.episodes, args.until_safe,
+        say, validation_state)
+    model.write_resume = lambda: save_resume(out, model, env, logger, validator)
     try:
-        model.learn(total_timesteps=10 ** 9, callback=logger, reset_num_timesteps=not args.resume)
+        model.learn(total_timesteps=10 ** 9, reset_num_timesteps=not args.resume,
+                    callback=logger if validator is None else [logger, validator])
     finally:
         stop.restore()
-    if logger.done < args.episodes:
-        save_resume(out, model, env, logger)
+    finished = logger.done >= args.episodes or (
+        validator is not None and args.until_safe and validator.tracker.safe_enough)
+    if not finished:
+        save_resume(out, model, env, logger, validator)
         log.write(f'sb3_peer: stopped after episode {logger.done}; continue with --resume\n')
         log.close()
         return 130
@@ -309,13 +453,22 @@ def main(argv=None) -> int:
     for name in ('resume.zip', 'resume.pt'):
         (out / name).unlink(missing_ok=True)
     env.close()
-    result = evaluate_agent(SB3Policy(model), str(out / 'final.zip'), 'sb3_td3', args.seed,
-                            args.eval_episodes, args.eval_episodes, DEFAULT_EVAL_SEED, {})
-    (out / 'evaluation.json').write_text(json.dumps(result, indent=1) + '\n')
+    if validator is None:
+        scored, output, episodes, seed = model, 'evaluation.json', args.eval_episodes, \
+            DEFAULT_EVAL_SEED
+    else:   # the best model, on the selection episodes; test episodes come after the choice
+        os.replace(out / 'best_model.zip', out / 'best.zip')
+        scored = stoppable_td3().load(out / 'best.zip', device='cpu')
+        output, episodes, seed = 'evaluation_selection.json', args.selection_episodes, \
+            SELECTION_SEED
+    checkpoint = out / ('final.zip' if validator is None else 'best.zip')
+    result = evaluate_agent(SB3Policy(scored), str(checkpoint), 'sb3_td3', args.seed,
+                            episodes, episodes, seed, {})
+    (out / output).write_text(json.dumps(result, indent=1) + '\n')
     log.write(f"evaluation: variable {result['variable']['crashes']} crashes / "
               f"{result['variable']['successes']} successes, extreme "
               f"{result['extreme']['crashes']} / {result['extreme']['successes']} of "
-              f'{args.eval_episodes}\n')
+              f'{episodes} ({output})\n')
     log.close()
     print(f'sb3_peer: wrote {out}')
     return 0

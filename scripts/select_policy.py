@@ -7,7 +7,8 @@ Choose a policy among a method's validated runs by the selection episodes alone.
     python scripts/select_policy.py --write          # results/selection.json (all runs needed)
 
 The rule, fixed before any validated run finished: each candidate is a run's best.pt (itself
-kept by validation, ua2mdc_ros.validation), scored once on the selection set
+kept by validation, ua2mdc_ros.validation; the Stable-Baselines3 peer's best.zip, kept by its
+EvalCallback, scripts/sb3_peer.py), scored once on the selection set
 (ua2mdc_ros.seeds.SELECTION_SEED: 200 variable-wind + 200 extreme-wind episodes that neither
 training nor validation met; evaluation_selection.json). The chosen candidate has the fewest
 crashes over both scenarios; ties go to more successes, then to the higher mean return (the
@@ -25,8 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNS = ROOT / 'results' / 'runs'
 SELECTION = ROOT / 'results' / 'selection.json'
 # method -> its validated runs' folder names, {seed} for the seed
-METHODS = {'ua2mdc': 'ua2mdc_alpha0.1_val_seed{seed}', 'td3': 'td3_val_seed{seed}'}
-SEEDS = tuple(range(5))
+METHODS = {'ua2mdc': 'ua2mdc_alpha0.1_val_seed{seed}', 'td3': 'td3_val_seed{seed}',
+           'sb3_td3': 'sb3_td3_val_seed{seed}'}
+SEEDS = {'ua2mdc': tuple(range(5)), 'td3': tuple(range(5)), 'sb3_td3': tuple(range(3))}
+CHECKPOINT = {'sb3_td3': 'best.zip'}   # a method's best checkpoint (default best.pt)
 
 
 def score(evaluation: dict) -> dict:
@@ -44,17 +47,19 @@ def ranking_key(candidate: dict) -> tuple:
     return (s['crashes'], -s['successes'], -s['mean_return'], candidate['seed'])
 
 
-def candidates(pattern: str, runs: Path = RUNS):
-    """Return (the candidates with a selection evaluation, the seeds still without one)."""
+def candidates(method: str, runs: Path = RUNS):
+    """Return (a method's candidates with a selection evaluation, the seeds still without one)."""
+    pattern, checkpoint = METHODS[method], CHECKPOINT.get(method, 'best.pt')
     found, missing = [], []
-    for seed in SEEDS:
+    for seed in SEEDS[method]:
         path = runs / pattern.format(seed=seed) / 'evaluation_selection.json'
         if not path.exists():
             missing.append(seed)
             continue
         evaluation = json.loads(path.read_text())
         found.append({'seed': seed, 'run': path.parent.name,
-                      'checkpoint': f'{path.parent.name}/best.pt', 'score': score(evaluation)})
+                      'checkpoint': f'{path.parent.name}/{checkpoint}',
+                      'score': score(evaluation)})
     return sorted(found, key=ranking_key), missing
 
 
@@ -65,8 +70,8 @@ def main(argv=None) -> int:
                         help='write results/selection.json (refused until every run is scored)')
     args = parser.parse_args(argv)
     selection, incomplete = {}, []
-    for method, pattern in METHODS.items():
-        ranked, missing = candidates(pattern)
+    for method in METHODS:
+        ranked, missing = candidates(method)
         if missing:
             incomplete.append(f'{method} seeds {missing}')
         for place, candidate in enumerate(ranked, 1):

@@ -20,7 +20,8 @@ def test_the_plan_holds_every_run_of_the_results():
                 + [f'sb3_td3_seed{s}' for s in range(3)]
                 + [f'ua2mdc_alpha{a}_seed{s}' for a in ('0.1', '0.5', '1.0') for s in (0, 1)]
                 + [f'ua2mdc_risk_seed{s}' for s in range(5)]
-                + [f'{a}_val_seed{s}' for a in ('ua2mdc_alpha0.1', 'td3') for s in range(5)])
+                + [f'{a}_val_seed{s}' for a in ('ua2mdc_alpha0.1', 'td3') for s in range(5)]
+                + [f'sb3_td3_val_seed{s}' for s in range(3)])
     assert sorted(names) == sorted(expected) and len(names) == len(set(names))
 
 
@@ -34,6 +35,15 @@ def test_a_validated_run_trains_until_safe_then_scores_best_pt_on_the_selection_
     assert train_args[train_args.index('--episodes') + 1] == runner.VALIDATED_BUDGET
     assert str(evaluate_args[0]).endswith('td3_val_seed3/best.pt')
     assert evaluate_args[evaluate_args.index('--seed') + 1] == 8500   # never 5000 or 9000
+
+
+def test_the_validated_peer_trains_until_safe_with_the_same_budget(runner):
+    owed = list(runner.steps('sb3_td3_val_seed1', ['--seed', '1']))
+    assert len(owed) == 1 and owed[0][0].endswith('sb3_peer.py')
+    args = owed[0][1]
+    assert '--until-safe' in args and args[args.index('--validate-every') + 1] == 50
+    assert args[args.index('--episodes') + 1] == runner.VALIDATED_BUDGET
+    assert runner.state('sb3_td3_val_seed1', ['--seed', '1']) == 'to do'
 
 
 def test_a_run_owes_only_what_is_missing(runner, tmp_path):

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from conftest import load_script
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -96,3 +97,54 @@ def _tensors(tree):
     if isinstance(tree, (list, tuple)):
         return [t for item in tree for t in _tensors(item)]
     return [torch.tensor([float(tree)])] if isinstance(tree, (int, float)) else []
+
+
+def test_the_validation_env_flies_the_episodes_of_our_validation():
+    """SB3's evaluate_policy on validation_episodes and our validate() give the same episodes."""
+    pytest.importorskip('stable_baselines3')
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from ua2mdc_ros.validation import validate
+    import gymnasium as gym
+    import sim_bridge.windy_lander
+    peer = load_script('sb3_peer')
+    model = peer.make_model(gym.make(sim_bridge.windy_lander.ENV_ID), 5, peer.TD3Config())
+    ours = validate(peer.SB3Policy(model), episode=0, episodes=6)
+    env = peer.validation_episodes(3)
+    for _ in range(2):   # twice: each restart flies the same episodes again
+        env.restart()
+        returns, _ = evaluate_policy(model, env, n_eval_episodes=6, deterministic=True,
+                                     return_episode_rewards=True, warn=False)
+        theirs = [peer.scenario_score(env.records[:3]), peer.scenario_score(env.records[3:6])]
+        assert theirs == [ours.variable, ours.extreme]
+        assert np.mean(returns[:3]) == pytest.approx(ours.variable.mean_return, rel=1e-5)
+
+
+def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tmp_path):
+    """
+    Validation changes nothing the run trains on; stopped and resumed, it validates the same.
+
+    Four episodes, validated after episodes 2 and 4: the episodes equal an unvalidated run's,
+    best.zip is scored on the selection episodes, and a run stopped after episode 2 and
+    resumed writes the same validation.csv.
+    """
+    pytest.importorskip('stable_baselines3')
+    from ua2mdc_ros.seeds import SELECTION_SEED
+    peer = load_script('sb3_peer')
+    plain, validated, resumed = tmp_path / 'plain', tmp_path / 'validated', tmp_path / 'resumed'
+    common = ['--seed', '4', '--episodes', '4', '--eval-episodes', '1']
+    checks = ['--validate-every', '2', '--validation-episodes', '2', '--selection-episodes', '1']
+    assert peer.main([*common, '--output-dir', str(plain)]) == 0
+    assert peer.main([*common, *checks, '--output-dir', str(validated)]) == 0
+    assert rows(validated) == rows(plain)
+    assert_same_model(plain / 'final.zip', validated / 'final.zip')
+    table = list(csv.DictReader((validated / 'validation.csv').open()))
+    assert [r['episode'] for r in table] == ['2', '4'] and table[0]['best'] == '1'
+    assert all(r['episodes_per_scenario'] == '1' for r in table)
+    result = json.loads((validated / 'evaluation_selection.json').read_text())
+    assert result['checkpoint'].endswith('best.zip')
+    assert result['evaluation_seeds']['variable'] == SELECTION_SEED
+    assert not (validated / 'evaluation.json').exists()
+    assert peer.main([*common, *checks, '--output-dir', str(resumed), '--stop-after', '2']) == 130
+    assert peer.main([*common, *checks, '--output-dir', str(resumed), '--resume']) == 0
+    assert (resumed / 'validation.csv').read_text() == (validated / 'validation.csv').read_text()
+    assert_same_model(resumed / 'best.zip', validated / 'best.zip')

@@ -19,6 +19,7 @@ SHIELD_DESIGN_SEED = 7000       # choosing the shield's design (scripts/shield_d
 VALIDATION_SEED = 8000          # validation while training: best.pt and --until-safe
 SELECTION_SEED = 8500           # the fresh, larger validation set that picks the shipped policy
 TEST_SEED = 9000                # test episodes, flown once after every choice is made
+SELECTION_EPISODES = 200        # per scenario: each candidate's selection episodes
 
 FIXED_SEEDS = {
     'evaluation': EVALUATION_SEED, 'shield calibration': SHIELD_CALIBRATION_SEED,

@@ -47,8 +47,11 @@ from policies.buffer import compact_state, expand_state  # noqa: E402
 from policies.checkpoint import read_resume_state, write_resume_state  # noqa: E402
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.seeds import SELECTION_EPISODES, SELECTION_SEED  # noqa: E402
+from ua2mdc_ros.seeds import (SELECTION_EPISODES, SELECTION_SEED, TEST_EPISODES,  # noqa: E402
+                              TEST_SEED)
 RUNS = ROOT / 'results' / 'runs'
+# written by scripts/select_policy.py --write once every validated run is scored: the choice
+SELECTION = ROOT / 'results' / 'selection.json'
 EPISODES = 1000
 CHECKPOINT_EVERY = 25
 SB3_SEEDS = 3
@@ -139,7 +142,7 @@ def evaluations(name: str, train_args) -> list:
     if is_validated(name):   # best.pt on the selection set; test episodes come after choosing
         return [('evaluation_selection.json', 'best.pt',
                  ['--seed', SELECTION_SEED, '--episodes', SELECTION_EPISODES,
-                  '--extreme-episodes', SELECTION_EPISODES])]
+                  '--extreme-episodes', SELECTION_EPISODES]), *test_evaluations()]
     owed = []
     if algorithm_spec(train_args[train_args.index('--algorithm') + 1]).risk_aware:
         owed.append(('evaluation_actor.json', ['--num-candidates', 1]))
@@ -153,10 +156,24 @@ def evaluations(name: str, train_args) -> list:
             for output, arguments in owed + [('evaluation.json', [])]]
 
 
+def test_evaluations(best: str = 'best.pt', final: str = 'final.pt') -> list:
+    """
+    Return a validated run's test evaluations: none until every choice is made.
+
+    Once SELECTION exists, best and final each fly the test episodes once (TEST_SEED).
+    """
+    if not SELECTION.exists():
+        return []
+    test = ['--seed', TEST_SEED, '--episodes', TEST_EPISODES, '--extreme-episodes', TEST_EPISODES]
+    return [('evaluation_test.json', best, test), ('evaluation_test_final.json', final, test)]
+
+
 def state(name: str, train_args=None) -> str:
     folder = RUNS / name
-    if train_args is None or name.startswith('sb3_td3'):   # the peer writes one evaluation
-        outputs = ['evaluation_selection.json' if is_validated(name) else 'evaluation.json']
+    if name.startswith('sb3_td3') and is_validated(name):
+        outputs = ['evaluation_selection.json', *(o for o, _, _ in test_evaluations())]
+    elif train_args is None or name.startswith('sb3_td3'):   # the peer's one evaluation
+        outputs = ['evaluation.json']
     else:
         outputs = [output for output, _, _ in evaluations(name, train_args)]
     if all((folder / output).exists() for output in outputs):
@@ -274,8 +291,10 @@ def steps(name: str, train_args):
     current = state(name, train_args)
     budget = [*VALIDATED, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
         ['--episodes', EPISODES]
-    if name.startswith('sb3_td3'):   # trains and evaluates in one go
-        if current != 'done':
+    if name.startswith('sb3_td3'):   # trains and evaluates in one go, then the test episodes
+        if current != 'done' and (folder / 'evaluation_selection.json').exists():
+            yield str(SB3_PEER), ['--test', '--output-dir', folder], folder / 'evaluate_test.log'
+        elif current != 'done':
             resume = ['--resume'] if current == 'in progress' else []
             yield str(SB3_PEER), [*train_args, *budget, '--output-dir', folder, *resume], \
                 folder / 'train.log'

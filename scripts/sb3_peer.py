@@ -56,7 +56,7 @@ import torch  # noqa: E402
 from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
 from ua2mdc_ros.seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
-                              VALIDATION_SEED)
+                              TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
 from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
 from ua2mdc_ros.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
 from ua2mdc_ros.validation import (FIELDS as VALIDATION_FIELDS, ScenarioScore,  # noqa: E402
@@ -353,6 +353,24 @@ def episode_validation(out: Path, every: int, per_scenario: int, budget: int, un
     return EpisodeValidation()
 
 
+def fly_test_episodes(out: Path) -> int:
+    """Score a validated run's best.zip and final.zip on the test episodes, once each."""
+    seed = json.loads((out / 'config.json').read_text())['seed']
+    for name, output in (('best.zip', 'evaluation_test.json'),
+                         ('final.zip', 'evaluation_test_final.json')):
+        if not (out / name).exists():
+            raise SystemExit(f'sb3_peer: --test needs a validated run in {out} (no {name})')
+        model = stoppable_td3().load(out / name, device='cpu')
+        result = evaluate_agent(SB3Policy(model), str(out / name), 'sb3_td3', seed,
+                                TEST_EPISODES, TEST_EPISODES, TEST_SEED, {})
+        (out / output).write_text(json.dumps(result, indent=1) + '\n')
+        print(f"sb3_peer: {name} on the test episodes: variable "
+              f"{result['variable']['crashes']} crashes / {result['variable']['successes']} "
+              f"successes, extreme {result['extreme']['crashes']} / "
+              f"{result['extreme']['successes']} of {TEST_EPISODES} ({output})")
+    return 0
+
+
 @one_line_errors('sb3_peer')
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
@@ -378,6 +396,9 @@ def main(argv=None) -> int:
                         help='episodes per validation: V/2 variable-wind and V/2 extreme-wind')
     parser.add_argument('--selection-episodes', type=int, default=SELECTION_EPISODES,
                         help="validated: best.zip's selection episodes per scenario")
+    parser.add_argument('--test', action='store_true',
+                        help="a validated run's best.zip and final.zip, each on the test "
+                        'episodes (evaluation_test.json, evaluation_test_final.json)')
     parser.add_argument('--until-safe', action='store_true',
                         help="stop once validations are safe as train's --until-safe says")
     args = parser.parse_args(argv)
@@ -395,6 +416,8 @@ def main(argv=None) -> int:
     import sim_bridge.windy_lander  # noqa: F401 -- registers the environment
     configure_cpu(1)
     out = args.output_dir or ROOT / 'results' / 'runs' / f'sb3_td3_seed{args.seed}'
+    if args.test:
+        return fly_test_episodes(out)
     out.mkdir(parents=True, exist_ok=True)
     config = TD3Config()
     env = recording_resets(gym.make(sim_bridge.windy_lander.ENV_ID))

@@ -2,6 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """scripts/run_experiments.py: the plan the results issue asks for, and what each run owes."""
 
+from pathlib import Path
+
 from conftest import load_script
 import pytest
 
@@ -44,6 +46,30 @@ def test_the_validated_peer_trains_until_safe_with_the_same_budget(runner):
     assert '--until-safe' in args and args[args.index('--validate-every') + 1] == 50
     assert args[args.index('--episodes') + 1] == runner.VALIDATED_BUDGET
     assert runner.state('sb3_td3_val_seed1', ['--seed', '1']) == 'to do'
+
+
+def test_test_episodes_are_owed_only_after_the_choice(runner, tmp_path, monkeypatch):
+    """Before selection.json: best.pt on the selection set only; after: both on the test set."""
+    monkeypatch.setattr(runner, 'RUNS', tmp_path)
+    monkeypatch.setattr(runner, 'SELECTION', tmp_path / 'selection.json')
+    folder, peer = tmp_path / 'td3_val_seed2', tmp_path / 'sb3_td3_val_seed2'
+    folder.mkdir()
+    peer.mkdir()
+    for name in ('final.pt', 'best.pt', 'evaluation_selection.json'):
+        (folder / name).write_text('{}')
+    (peer / 'evaluation_selection.json').write_text('{}')
+    args = ['--algorithm', 'td3', '--seed', '2']
+    assert runner.state('td3_val_seed2', args) == 'done' and not list(runner.steps(
+        'td3_val_seed2', args))
+    assert runner.state('sb3_td3_val_seed2', ['--seed', '2']) == 'done'
+    (tmp_path / 'selection.json').write_text('{}')
+    owed = list(runner.steps('td3_val_seed2', args))
+    assert [(Path(a[0]).name, a[a.index('--seed') + 1]) for _, a, _ in owed] == \
+        [('best.pt', 9000), ('final.pt', 9000)]
+    assert [Path(a[-1]).name for _, a, _ in owed] == ['evaluation_test.json',
+                                                       'evaluation_test_final.json']
+    (peer_owed,) = runner.steps('sb3_td3_val_seed2', ['--seed', '2'])
+    assert peer_owed[0].endswith('sb3_peer.py') and '--test' in peer_owed[1]
 
 
 def test_a_run_owes_only_what_is_missing(runner, tmp_path):

@@ -119,13 +119,15 @@ def test_the_validation_env_flies_the_episodes_of_our_validation():
         assert np.mean(returns[:3]) == pytest.approx(ours.variable.mean_return, rel=1e-5)
 
 
-def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tmp_path):
+def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tmp_path,
+                                                                              monkeypatch):
     """
     Validation changes nothing the run trains on; stopped and resumed, it validates the same.
 
     Four episodes, validated after episodes 2 and 4: the episodes equal an unvalidated run's,
     best.zip is scored on the selection episodes, and a run stopped after episode 2 and
-    resumed writes the same validation.csv.
+    resumed writes the same validation.csv. --test then flies best.zip and final.zip on the
+    test episodes.
     """
     pytest.importorskip('stable_baselines3')
     from ua2mdc_ros.seeds import SELECTION_SEED
@@ -148,3 +150,10 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
     assert peer.main([*common, *checks, '--output-dir', str(resumed), '--resume']) == 0
     assert (resumed / 'validation.csv').read_text() == (validated / 'validation.csv').read_text()
     assert_same_model(resumed / 'best.zip', validated / 'best.zip')
+    monkeypatch.setattr(peer, 'TEST_EPISODES', 1)
+    assert peer.main(['--test', '--output-dir', str(validated)]) == 0
+    for output, checkpoint in (('evaluation_test.json', 'best.zip'),
+                               ('evaluation_test_final.json', 'final.zip')):
+        result = json.loads((validated / output).read_text())
+        assert result['checkpoint'].endswith(checkpoint) and result['training_seed'] == 4
+        assert result['evaluation_seeds'] == {'variable': 9000, 'extreme': 9001}

@@ -20,6 +20,7 @@ VALIDATION_SEED = 8000          # validation while training: best.pt and --until
 SELECTION_SEED = 8500           # the fresh, larger validation set that picks the shipped policy
 TEST_SEED = 9000                # test episodes, flown once after every choice is made
 SELECTION_EPISODES = 200        # per scenario: each candidate's selection episodes
+TEST_EPISODES = 500             # per scenario: each validated run's test episodes
 
 FIXED_SEEDS = {
     'evaluation': EVALUATION_SEED, 'shield calibration': SHIELD_CALIBRATION_SEED,

@@ -364,10 +364,10 @@ def fly_test_episodes(out: Path) -> int:
         result = evaluate_agent(SB3Policy(model), str(out / name), 'sb3_td3', seed,
                                 TEST_EPISODES, TEST_EPISODES, TEST_SEED, {})
         (out / output).write_text(json.dumps(result, indent=1) + '\n')
-        print(f"sb3_peer: {name} on the test episodes: variable "
-              f"{result['variable']['crashes']} crashes / {result['variable']['successes']} "
-              f"successes, extreme {result['extreme']['crashes']} / "
-              f"{result['extreme']['successes']} of {TEST_EPISODES} ({output})")
+        variable, extreme = result['variable'], result['extreme']
+        print(f'sb3_peer: {name} on the test episodes: variable {variable["crashes"]} crashes / '
+              f'{variable["successes"]} successes, extreme {extreme["crashes"]} / '
+              f'{extreme["successes"]} of {TEST_EPISODES} ({output})')
     return 0
 
 

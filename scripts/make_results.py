@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
 from run_experiments import (ALPHA_SEEDS, ALPHA_SWEEP, risk_evaluation, RISK_LEVELS,  # noqa: E402
-                             SEEDS)
+                             SB3_SEEDS, SEEDS)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'results'
@@ -718,6 +718,125 @@ def evaluation_tables(runs: dict) -> list:
     return lines + ['']
 
 
+# the validated runs of each method (issue: train until safe, choose on validation, test once):
+# (label, run-name prefix, its seeds)
+VALIDATED = (('UA2-MDC (alpha = 0.1)', 'ua2mdc_alpha0.1_val', SEEDS),
+             ('TD3', 'td3_val', SEEDS),
+             ('SB3 TD3 (peer, EvalCallback)', 'sb3_td3_val', tuple(range(SB3_SEEDS))))
+TESTS = (('best', 'evaluation_test.json'), ('final', 'evaluation_test_final.json'))
+
+
+def load_validated(folder: Path) -> Optional[dict]:
+    """Return a validated run's logs (episodes, validations, evaluations), or None if unstarted."""
+    run = load_run(folder)
+    if run is None:
+        return None
+    path = folder / 'validation.csv'
+    run['validations'] = list(csv.DictReader(path.open())) if path.exists() else []
+    run['trained'] = (folder / 'final.pt').exists() or (folder / 'final.zip').exists()
+    return run
+
+
+def validated_status(label: str, seed: int, run: Optional[dict]) -> str:
+    """Return a run's row: episodes trained, why it stopped, crashes, its best validation."""
+    if run is None:
+        return f'| {label} | {seed} | not started | | | | |'
+    rows, validations = run['rows'], run['validations']
+    last_two_safe = len(validations) >= 2 and all(v['safe'] == '1' for v in validations[-2:])
+    stop = ('safe twice in a row' if last_two_safe else 'budget') if run['trained'] else \
+        'training'
+    best = [v for v in validations if v['best'] == '1']
+    best_cell = '-'
+    if best:
+        b = best[-1]
+        crashed = int(b['variable_crashes']) + int(b['extreme_crashes'])
+        flown = 2 * int(b['episodes_per_scenario'])
+        best_cell = f"episode {b['episode']}: {crashed} crashes of {flown}"
+    crashes = sum(r['outcome'] == 'crashed' for r in rows)
+    selection = run['evaluations'].get('evaluation_selection.json')
+    selection_cell = '-' if selection is None else ' / '.join(
+        f"{selection[s]['crashes']} crashes, {selection[s]['successes']} successes"
+        for s in ('variable', 'extreme'))
+    return (f'| {label} | {seed} | {len(rows)} | {stop} | {crashes} | {best_cell} | '
+            f'{selection_cell} |')
+
+
+def validated_tests(label: str, found: dict, kind: str) -> str:
+    """Return a method's test row for best.pt or final.pt: pooled rates and the seed range."""
+    seeds = sorted(found)
+    cells = []
+    for scenario in ('variable', 'extreme'):
+        parts = [found[seed][scenario] for seed in seeds]
+        n = sum(p['episodes'] for p in parts)
+        for key in ('crashes', 'successes'):
+            count = sum(p[key] for p in parts)
+            rates = [p[key] / p['episodes'] for p in parts]
+            cells.append(f'{percent(count / n, wilson_interval(count, n))} '
+                         f'({100 * min(rates):.1f}-{100 * max(rates):.1f})')
+    return f'| {label} | {kind} | {len(seeds)} | ' + ' | '.join(cells) + ' |'
+
+
+def plot_validations(validated: dict, path: Path) -> None:
+    """Plot validation crashes (both scenarios) over training: a line per seed, a panel each."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(VALIDATED), figsize=(4.2 * len(VALIDATED), 3.2),
+                             sharey=True, squeeze=False)
+    for ax, (label, prefix, seeds) in zip(axes[0], VALIDATED):
+        for seed in seeds:
+            run = validated.get(f'{prefix}_seed{seed}')
+            if run and run['validations']:
+                v = run['validations']
+                ax.plot([int(r['episode']) for r in v],
+                        [int(r['variable_crashes']) + int(r['extreme_crashes']) for r in v],
+                        marker='.', label=f'seed {seed}')
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel('training episode')
+        if ax.lines:
+            ax.legend(fontsize=7)
+    axes[0][0].set_ylabel('validation crashes (of 50)')
+    save_figure(fig, path)
+
+
+def validated_section(runs_dir: Path, plot_path: Path) -> list:
+    """Return the validated runs' section: each run, then best.pt and final.pt on the tests."""
+    validated = {f'{prefix}_seed{seed}': load_validated(runs_dir / f'{prefix}_seed{seed}')
+                 for _, prefix, seeds in VALIDATED for seed in seeds}
+    if not any(validated.values()):
+        return []
+    lines = ['### Validated runs, run by run', '',
+             'Each run: `train --validate-every 50 --validation-episodes 50 --until-safe '
+             "--episodes 1000` (the peer: SB3's EvalCallback on the same validation episodes). "
+             'Crashes: training episodes that crashed, up to the stop. Best: the validation '
+             'kept as best.pt (the peer: best.zip, by mean return). Selection: best.pt on '
+             '200 + 200 selection episodes (variable / extreme).', '',
+             '| method | seed | episodes | stopped | crashes | best validation | selection |',
+             '|---|---|---|---|---|---|---|']
+    for label, prefix, seeds in VALIDATED:
+        lines += [validated_status(label, seed, validated[f'{prefix}_seed{seed}'])
+                  for seed in seeds]
+    lines += ['']
+    plot_validations(validated, plot_path)
+    lines += [f'![validation crashes over training]({plot_path.name})', '']
+    tested = []
+    for label, prefix, seeds in VALIDATED:
+        for kind, file in TESTS:
+            found = {seed: run['evaluations'][file] for seed in seeds
+                     if (run := validated[f'{prefix}_seed{seed}']) and file in run['evaluations']}
+            if found:
+                tested.append(validated_tests(label, found, kind))
+    if tested:
+        lines += ['On the test episodes (500 + 500, seeds 9000 / 9001), flown once after every '
+                  'choice: pooled rates with 95 % Wilson intervals, (the range over seeds).', '',
+                  '| method | checkpoint | seeds | variable: crashes | successes | extreme: '
+                  'crashes | successes |', '|---|---|---|---|---|---|---|', *tested, '']
+    else:
+        lines += ['No test episode has been flown yet (they are flown once every choice is '
+                  'made).', '']
+    return lines
+
+
 def training_table(runs: dict) -> list:
     """Training-time safety (the paper's Fig. 1 claim) and the state of every run."""
     lines = ['### Training (1000 episodes each, Table I schedule)', '',
@@ -897,6 +1016,7 @@ def main(argv=None) -> int:
         reference = runs.get('ua2mdc_seed0', {}).get('rows')
         lines += ros_training_section(ros_rows, reference, results / 'ros_training.png')
     lines += alarm_section(results)
+    lines += validated_section(results / 'runs', results / 'validation.png')
     notes = results / 'notes.md'
     if notes.exists():
         lines += [notes.read_text()]
@@ -907,7 +1027,7 @@ def main(argv=None) -> int:
         replace_between_markers(ROOT / 'docs' / 'GUIDE.md', 'results:alarm',
                                 alarm_line(results))
     print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, seed_traces.png, "
-          'alpha_sweep.png, safety.png')
+          'alpha_sweep.png, safety.png, validation.png')
     return 0
 
 

@@ -238,3 +238,59 @@ def test_seeds_are_ranked_by_what_training_says_of_evaluation(tmp_path):
             'crashes (both scenarios summed): crashes in training 1.00, crashes in episodes '
             '901-1000 1.00, '
             'epistemic spread in episodes 701-1000 -.') in text     # the same in every run
+
+
+def write_validated(folder: Path, episodes: int, validations, trained: bool, tests=None):
+    """Write a validated run: episodes.csv (every 5th episode crashed), validation.csv, tests."""
+    folder.mkdir(parents=True)
+    (folder / 'config.json').write_text('{}')
+    with (folder / 'episodes.csv').open('w', newline='') as f:
+        writer = csv.DictWriter(f, ['episode', 'outcome', 'success'])
+        writer.writeheader()
+        writer.writerows({'episode': i + 1, 'outcome': 'crashed' if i % 5 == 0 else 'landed',
+                          'success': int(i % 5 != 0)} for i in range(episodes))
+    with (folder / 'validation.csv').open('w', newline='') as f:
+        writer = csv.DictWriter(f, ['episode', 'variable_crashes', 'extreme_crashes',
+                                    'episodes_per_scenario', 'safe', 'best'])
+        writer.writeheader()
+        writer.writerows({'episode': e, 'variable_crashes': v, 'extreme_crashes': x,
+                          'episodes_per_scenario': 25, 'safe': int(v + x == 0), 'best': b}
+                         for e, v, x, b in validations)
+    if trained:
+        (folder / 'final.pt').write_text('')
+    for name, (variable, extreme) in (tests or {}).items():
+        (folder / name).write_text(json.dumps({
+            scenario: {'episodes': 500, 'crashes': c, 'successes': s}
+            for scenario, (c, s) in (('variable', variable), ('extreme', extreme))}))
+
+
+def test_validated_runs_say_why_they_stopped_and_pool_their_test_episodes(tmp_path):
+    runs = tmp_path / 'runs'
+    write_run(runs / 'td3_seed0', 1000, 10, 50, rewards=200.0)
+    safe_stop = [(50, 3, 5, 1), (100, 0, 0, 1), (150, 0, 0, 0)]
+    write_validated(runs / 'td3_val_seed0', 150, safe_stop, True, {
+        'evaluation_test.json': ((3, 480), (6, 470)),
+        'evaluation_test_final.json': ((9, 450), (12, 440))})
+    write_validated(runs / 'td3_val_seed1', 1000, [(950, 0, 0, 1), (1000, 1, 0, 0)], True, {
+        'evaluation_test.json': ((7, 490), (14, 460))})
+    write_validated(runs / 'td3_val_seed2', 120, [(50, 9, 9, 1), (100, 4, 8, 1)], False)
+    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    text = '\n'.join(lines)
+    # 150 episodes, every 5th crashed: 30; best.pt is the last validation marked best
+    assert '| TD3 | 0 | 150 | safe twice in a row | 30 | episode 100: 0 crashes of 50 | - |' \
+        in text
+    assert '| TD3 | 1 | 1000 | budget | 200 | episode 950: 0 crashes of 50 |' in text
+    assert '| TD3 | 2 | 120 | training | 24 | episode 100: 12 crashes of 50 |' in text
+    assert '| TD3 | 3 | not started |' in text
+    # best.pt over seeds 0-1: variable crashes 3 + 7 of 1000 (seed range 0.6-1.4 %)
+    best = next(line for line in lines if line.startswith('| TD3 | best | 2 |'))
+    low, high = make_results.wilson_interval(10, 1000)
+    assert f'1.0 % [{100 * low:.1f}, {100 * high:.1f}] (0.6-1.4)' in best
+    assert '(92.0-94.0)' in best.split(' | ')[6]          # extreme successes 470 and 460
+    assert [line for line in lines if line.startswith('| TD3 | final | 1 |')]
+    assert (tmp_path / 'validation.png').exists()
+
+
+def test_no_validated_run_no_section(tmp_path):
+    (tmp_path / 'runs').mkdir()
+    assert make_results.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []

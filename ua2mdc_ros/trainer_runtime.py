@@ -10,28 +10,24 @@ Two sides, so that no transition is ever dropped because the learner is busy:
   `updates_per_transition` updates for each, and pays one owed update.
 Owed updates beyond `max_updates_owed` (vehicles faster than the learner) are forgone and
 counted, never silently skipped. Everything that touches the agent holds `lock`. The weights
-it ships are signed (`export_weights`); `save`, `checkpoint` and `resume` keep its state.
+it ships are signed (`export_weights`); `save`, `checkpoint` and `resume` keep its state in
+its checkpoint_dir (ua2mdc_ros.trainer_files).
 """
 
 from collections import deque
-import json
 import math
-import os
 from pathlib import Path
 import threading
 import time
 from typing import Dict, Optional
 
 from policies.agent import OffPolicyAgent
-from policies.checkpoint import (checkpoint_dict, load_resume_state, previous_path,
-                                 save_checkpoint, save_resume_state, to_bytes, weights_digest)
+from policies.checkpoint import checkpoint_dict, to_bytes, weights_digest
 from policies.limits import DEFAULT_MAX_VALUE_ABS
-from ua2mdc_ros.interface import check_vehicle
+from ua2mdc_ros.trainer_files import TrainerFiles
 from ua2mdc_ros.training_log import outcome_rates
 from ua2mdc_ros.vehicle_intake import VehicleIntake, VehicleStats
 from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
-
-PROGRESS_FILE = 'progress.json'   # in checkpoint_dir: how far learning came (write_progress)
 
 
 class TrainerRuntime:
@@ -52,6 +48,7 @@ class TrainerRuntime:
         self.updates_per_transition = updates_per_transition
         self.max_updates_owed = float(max_updates_owed)
         self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
+        self.files = TrainerFiles(self.checkpoint_dir)
         self.transitions = 0        # all stored, over resumes
         self.stored_here = 0        # stored by this process: the global index for pacing
         self.owed = 0.0
@@ -202,7 +199,7 @@ class TrainerRuntime:
             return sign_weights(key, WeightsVersion(self.run, self.weights_version),
                                 self.agent.num_updates, to_bytes(full))
 
-    # -- persistence -------------------------------------------------------------------------
+    # -- persistence: ua2mdc_ros.trainer_files ---------------------------------------------
     def checkpoint(self, final: bool = False) -> Optional[str]:
         """
         Save, and note the progress (final: a clean stop); -> None, or why it failed.
@@ -219,102 +216,42 @@ class TrainerRuntime:
         return None
 
     def save(self) -> None:
-        """
-        Latest.pt (a policy checkpoint) and resume.pt (all training state), atomically.
-
-        Raises ValueError, writing nothing, when the weights are not finite: the files of the last
-        good save stay (and resume.pt keeps its predecessor, resume.prev.pt).
-        """
-        if self.checkpoint_dir is None:
-            return
+        """Write latest.pt and resume.pt atomically, under the lock (TrainerFiles.save)."""
         with self.lock:
-            meta = {'weights_version': self.weights_version, 'updates': self.agent.num_updates}
-            save_checkpoint(self.checkpoint_dir / 'latest.pt', self.agent, meta)
-            save_resume_state(self.checkpoint_dir / 'resume.pt', self.agent, {
-                'trainer': {'transitions': self.transitions, 'owed': self.owed,
-                            'weights_version': self.weights_version, 'run': self.run}}, meta)
+            self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
+                                         'weights_version': self.weights_version,
+                                         'run': self.run})
 
     def write_progress(self, clean: bool = False) -> None:
-        """
-        Note how far learning has come (progress.json, each second and at the final save).
-
-        A trainer killed before its final checkpoint leaves clean false, so the next start can
-        say what was lost (lost_since_checkpoint).
-        """
-        if self.checkpoint_dir is None:
-            return
-        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        path = self.checkpoint_dir / PROGRESS_FILE
-        temporary = path.with_name(f'.{PROGRESS_FILE}.tmp')
-        temporary.write_text(json.dumps({'run': self.run, 'updates': self.agent.num_updates,
-                                         'transitions': self.transitions, 'clean': clean}))
-        os.replace(temporary, path)
+        """Note how far learning has come (each second, and at the final save: clean)."""
+        self.files.write_progress(self.run, self.agent.num_updates, self.transitions, clean)
 
     def lost_since_checkpoint(self, resumed: bool) -> Optional[Dict[str, int]]:
-        """
-        Return what a killed predecessor learned after its last checkpoint (progress.json).
-
-        resumed: this runtime continues that run from its last checkpoint (else: a fresh start,
-        the predecessor never wrote one). -> {'updates': n, 'transitions': m}, or None when it
-        stopped cleanly (or never ran).
-        """
-        path = None if self.checkpoint_dir is None else self.checkpoint_dir / PROGRESS_FILE
-        try:
-            progress = json.loads(path.read_text())
-            updates, transitions = int(progress['updates']), int(progress['transitions'])
-            clean, run = progress['clean'] is True, int(progress['run'])
-        except (AttributeError, OSError, ValueError, KeyError, TypeError):
-            return None
-        if clean or (resumed and run != self.run):
-            return None
-        kept = (self.agent.num_updates, self.transitions) if resumed else (0, 0)
-        return {'updates': max(updates - kept[0], 0),
-                'transitions': max(transitions - kept[1], 0)}
+        """Return what a killed predecessor learned after its last checkpoint, or None."""
+        return self.files.lost_since_checkpoint(
+            self.run, (self.agent.num_updates, self.transitions), resumed)
 
     @staticmethod
     def check_fresh_start(checkpoint_dir: Optional[Path], overwrite: bool) -> None:
         """Refuse a fresh start over a trained run's files unless asked (ValueError)."""
-        if checkpoint_dir is None or overwrite:
-            return
-        folder = Path(checkpoint_dir)
-        resume = folder / 'resume.pt'
-        found = [p.name for p in (folder / 'latest.pt', resume, previous_path(resume))
-                 if p.exists()]
-        if found:
-            raise ValueError(
-                f'{checkpoint_dir} holds {", ".join(found)} of a trained run and this start '
-                'would overwrite them: resume it (resume:=true), start from its weights '
-                f'(initial_checkpoint:={Path(checkpoint_dir) / "latest.pt"}) with another '
-                'checkpoint_dir, or set overwrite_checkpoints:=true')
+        TrainerFiles(checkpoint_dir).check_fresh_start(overwrite)
 
     @classmethod
     def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0,
                warn=None, vehicle_sizes=None, **options) -> Optional['TrainerRuntime']:
         """
-        Load the runtime saved in checkpoint_dir.
+        Return the runtime saved in checkpoint_dir (TrainerFiles.load), or None if none is.
 
-        The runtime saved in checkpoint_dir/resume.pt (or, when that one is unusable, in
-        resume.prev.pt, and warn(message) says so), or None when neither exists.
-        vehicle_sizes (observation size, action low, action high), when given, must be the
-        saved agent's (ValueError otherwise); options go to the constructor.
+        vehicle_sizes, when given, must be the saved agent's (ValueError otherwise); options go
+        to the constructor.
         """
-        path = Path(checkpoint_dir) / 'resume.pt'
-        if not path.exists() and not previous_path(path).exists():
+        saved = TrainerFiles(checkpoint_dir).load(seed, warn, vehicle_sizes)
+        if saved is None:
             return None
-        if not path.exists():
-            if warn is not None:
-                warn(f'{path} is missing; resuming from {previous_path(path)}')
-            path = previous_path(path)
-        agent, state = load_resume_state(path, seed, warn=warn)
-        if vehicle_sizes is not None:
-            try:
-                check_vehicle(agent, *vehicle_sizes)
-            except ValueError as error:
-                raise ValueError(f'{path} cannot be resumed by this trainer: {error} (start '
-                                 'with its sizes, or another checkpoint_dir)') from None
+        agent, counters = saved
         runtime = cls(agent, updates_per_transition, checkpoint_dir, **options)
-        runtime.transitions = int(state['trainer']['transitions'])
-        runtime.owed = float(state['trainer']['owed'])
-        runtime.weights_version = int(state['trainer']['weights_version'])
-        runtime.run = int(state['trainer'].get('run', runtime.run))   # older files: a new run
+        runtime.transitions = int(counters['transitions'])
+        runtime.owed = float(counters['owed'])
+        runtime.weights_version = int(counters['weights_version'])
+        runtime.run = int(counters.get('run', runtime.run))   # older files: a new run
         return runtime

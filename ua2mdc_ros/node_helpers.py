@@ -155,7 +155,7 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
 
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
     name = Path(sys.argv[0]).name
     # our own handlers, installed before init: rclpy's would invalidate the context at once,
@@ -167,7 +167,7 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
         print(f'{name}: cannot start: {str(error).splitlines()[0]} (check the --ros-args)',
               file=sys.stderr)
         return 2
-    node = None
+    node = executor = None
     try:
         try:
             node = make_node()
@@ -178,8 +178,12 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
             prefix = f'{name}: '
             print(text if text.startswith(prefix) else prefix + text, file=sys.stderr)
             return 2
+        # one executor for the node's life: rclpy.spin_once(node) adds and removes the node,
+        # rebuilding the wait set, at every wake-up
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
         while rclpy.ok() and stop.received is None and not (done and done(node)):
-            rclpy.spin_once(node, timeout_sec=0.1)
+            executor.spin_once(timeout_sec=0.1)
         if deliver_s > 0 and rclpy.ok() and stop.received is None:
             unacknowledged = wait_until_delivered(node, deliver_s)
             if unacknowledged:
@@ -196,6 +200,8 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
         if node is not None:
             if on_exit:
                 on_exit(node)
+            if executor is not None:
+                executor.shutdown(timeout_sec=0)   # no callback runs any more
             node.destroy_node()
         rclpy.try_shutdown()
         # the node has stopped; what is left is the interpreter's own exit, which can take a

@@ -44,10 +44,12 @@ from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.vehicle_intake import VehicleRefused
 from ua2mdc_ros.weights_auth import load_or_create_key
 
-# how often the ROS thread tells paced vehicles what was learned: each wake-up of the ROS
-# thread takes the GIL from the learner (measured with one paced lander: 23 updates/s at
-# 2 ms, 28-29 at 10 ms; a paced vehicle has 4 transitions of slack, about 100 ms)
-PROGRESS_PERIOD_S = 0.01
+# Paced vehicles hear what was learned when it changes: the learner wakes the ROS thread (a
+# guard condition) after the work that changed it, so the ROS thread wakes once per update at
+# most. Each wake-up takes the GIL from the learner (a py-spy profile: the ROS thread held it
+# in 59 % of the GIL samples with a 100 Hz polling timer), so nothing polls fast; a slow timer
+# notices a vehicle's writer matching (the first report) and repeats the count each second.
+PROGRESS_CHECK_S = 0.1
 
 
 PARAMETERS = (
@@ -186,7 +188,8 @@ class TrainerNode(Node):
                     guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
                     TELEMETRY_QOS)
             self.logged_episodes = 0
-        self.create_timer(PROGRESS_PERIOD_S, guard('progress', self.on_progress))
+        self.progress_due = self.create_guard_condition(guard('progress', self.on_progress))
+        self.create_timer(PROGRESS_CHECK_S, guard('progress', self.on_progress))
         self.create_timer(p.checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
         self.last_checkpoint_failure = None   # (time, why): diagnostics ERROR for 10 s after it
         self.create_timer(1.0, guard('status', self.publish_status))
@@ -212,7 +215,9 @@ class TrainerNode(Node):
         flush_denormals()   # a per-thread setting: configure_cpu set it for the ROS thread only
         while not self.stop_learning.is_set():
             try:
-                if not self.runtime.learn_step():
+                if self.runtime.learn_step():
+                    self.progress_due.trigger()   # on_progress, in the ROS thread
+                else:
                     self.stop_learning.wait(0.001)
                 updates = self.runtime.agent.num_updates
                 if updates - self.last_published >= self.publish_every:

@@ -290,7 +290,7 @@ def render(r: dict) -> str:
                 "the ROS thread's executor holding the GIL in "
                 f"{gil['ROS thread: spin_once']:.0%} of the samples where a thread held it, "
                 f"the learner's updates in {gil['learner: updates']:.0%}: the learner waits "
-                'for the GIL between its torch calls, mostly behind rclpy\'s executor at each '
+                "for the GIL between its torch calls, mostly behind rclpy's executor at each "
                 'wake-up (a transition, a progress report). Waking the ROS thread only when '
                 'learning moved, with one executor per node, took the ratio from 0.67 to 0.83 '
                 '(`experiments/records/13_ros_training_progress_wakeups.md`, back to back); a '

@@ -16,7 +16,7 @@ import math
 import os
 from pathlib import Path
 import tempfile
-from typing import Optional, Union
+from typing import Optional, Sequence, Union
 
 from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata
@@ -58,8 +58,15 @@ def weights_digest(weights: dict) -> str:
     return digest.hexdigest()
 
 
-def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None) -> dict:
-    weights = agent.state_dict()
+# what deciding needs: a policy checkpoint holds these, and its target networks start as copies
+POLICY_NETWORKS = ('actor', 'critic')
+
+
+def checkpoint_dict(agent: OffPolicyAgent, metadata: Optional[dict] = None,
+                    networks: Optional[Sequence[str]] = None) -> dict:
+    """Return the checkpoint of an agent: every network's weights, or those named."""
+    weights = {name: w for name, w in agent.state_dict().items()
+               if networks is None or name in networks}
     return {
         'format_version': FORMAT_VERSION,
         'algorithm': agent.algorithm,
@@ -167,8 +174,14 @@ def agent_from_checkpoint(obj: dict, seed: int = 0,
         config = dataclasses.replace(config, buffer_size=buffer_size)
     agent = make_agent(obj['algorithm'], obj['obs_dim'], obj['action_low'], obj['action_high'],
                        config, seed)
-    # shipped policy weights hold only the actor and critics; files hold the targets too
+    # a policy checkpoint (POLICY_NETWORKS) has no targets: they start as copies, as when an
+    # agent is built, so training from it (initial_checkpoint) begins where a fresh agent does
     agent.load_state_dict(obj['weights'], networks=sorted(obj['weights']))
+    everything = agent.networks()
+    for name, network in everything.items():
+        online = name[:-len('_target')]
+        if name.endswith('_target') and name not in obj['weights'] and online in everything:
+            network.load_state_dict(everything[online].state_dict())
     agent.num_updates = checkpoint_updates(obj)
     return agent
 
@@ -217,13 +230,14 @@ def atomic_write_bytes(path: Union[str, Path], data: bytes) -> None:
 
 
 def save_checkpoint(path: Union[str, Path], agent: OffPolicyAgent,
-                    metadata: Optional[dict] = None) -> None:
+                    metadata: Optional[dict] = None,
+                    networks: Optional[Sequence[str]] = None) -> None:
     """
-    Write atomically.
+    Write atomically: every network, or those named (POLICY_NETWORKS: half the size).
 
     Refuses (ValueError) weights that are not finite, so the last good file stays.
     """
-    saved = checkpoint_dict(agent, metadata)
+    saved = checkpoint_dict(agent, metadata, networks)
     check_finite(saved['weights'])
     atomic_write_bytes(path, to_bytes(saved))
 

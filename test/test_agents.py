@@ -193,6 +193,32 @@ def test_checkpoint_round_trip(tmp_path, algorithm):
     assert not list(tmp_path.glob('.*tmp'))  # no temporary file left behind
 
 
+@pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3'])
+def test_a_policy_checkpoint_holds_half_and_its_targets_start_as_copies(tmp_path, algorithm):
+    """POLICY_NETWORKS only: half the bytes; loaded, each target equals its trained network."""
+    from policies.checkpoint import POLICY_NETWORKS
+    seed_everything(0)
+    config = default_config(algorithm, hidden_sizes=(32, 32), buffer_size=200, batch_size=8,
+                            learning_starts=8)
+    agent = make_agent(algorithm, 8, LOW, HIGH, config)
+    rng = np.random.default_rng(0)
+    for _ in range(40):   # trained a little: its targets now lag its networks
+        agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0,
+                               rng.normal(size=8), False, False))
+        agent.train_step()
+    assert not torch.equal(agent.critic.layers[0].weight, agent.critic_target.layers[0].weight)
+    full, policy = tmp_path / 'full.pt', tmp_path / 'policy.pt'
+    save_checkpoint(full, agent)
+    save_checkpoint(policy, agent, networks=POLICY_NETWORKS)
+    assert policy.stat().st_size < 0.55 * full.stat().st_size
+    loaded = load_agent(policy)
+    for name in POLICY_NETWORKS:
+        online, target = loaded.networks()[name], loaded.networks()[f'{name}_target']
+        for (key, a), b, c in zip(agent.networks()[name].state_dict().items(),
+                                  online.state_dict().values(), target.state_dict().values()):
+            assert torch.equal(a, b) and torch.equal(a, c), (name, key)
+
+
 def test_corrupt_or_mismatched_weights_are_rejected_and_change_nothing():
     agent = small_ua2mdc()
     before = {k: v.clone() for k, v in agent.actor.state_dict().items()}

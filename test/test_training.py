@@ -316,9 +316,10 @@ def test_best_pt_is_the_checkpoint_of_the_best_validation(tmp_path):
     best_pt = read_checkpoint(out / 'best.pt')
     assert best_pt['metadata']['episodes'] == best + 1
     assert best_pt['metadata']['validation']['episode'] == best + 1
-    # the periodic checkpoint of that episode holds the same weights
-    assert_same_weights(best_pt['weights'],
-                        weights(out / 'checkpoints' / f'episode_{best + 1:04d}.pt'))
+    # the periodic checkpoint of that episode holds the same weights (best.pt: the policy's)
+    periodic = weights(out / 'checkpoints' / f'episode_{best + 1:04d}.pt')
+    assert set(best_pt['weights']) == {'actor', 'critic'}
+    assert_same_weights(best_pt['weights'], {k: periodic[k] for k in ('actor', 'critic')})
 
 
 def test_a_resumed_run_keeps_its_validation_state_exactly(tmp_path):

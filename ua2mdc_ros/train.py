@@ -31,7 +31,8 @@ import signal
 import sys
 import time
 
-from policies.checkpoint import load_resume_state, make_agent, save_checkpoint, save_resume_state
+from policies.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS, save_checkpoint,
+                                 save_resume_state)
 from policies.config import field_meanings
 from policies.cpu import configure_cpu
 from policies.registry import algorithm_spec, ALGORITHMS, default_config, REGISTRY
@@ -335,7 +336,7 @@ class SeedRun:
         is_best = self.validation.add(result)
         if is_best:
             save_checkpoint(self.out / 'best.pt', self.agent, {
-                **self.checkpoint_metadata(), 'validation': result.to_dict()})
+                **self.checkpoint_metadata(), 'validation': result.to_dict()}, POLICY_NETWORKS)
         self.validation_log.write(result.row(is_best))
         if tensorboard is not None:
             tensorboard.log_validation(self.done, result)
@@ -371,7 +372,9 @@ class SeedRun:
             self.validation_log.close()
 
     def finish(self) -> None:
-        save_checkpoint(self.out / 'final.pt', self.agent, self.checkpoint_metadata())
+        # the policy's networks only (targets are for training, which resume.pt continues)
+        save_checkpoint(self.out / 'final.pt', self.agent, self.checkpoint_metadata(),
+                        POLICY_NETWORKS)
         wall = self.wall_time()
         print(f'train: done, {self.total_steps} steps in {wall / 60:.1f} min '
               f'({self.total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '

@@ -763,17 +763,15 @@ def validated_status(label: str, seed: int, run: Optional[dict]) -> str:
 
 def validated_tests(label: str, found: dict, kind: str) -> str:
     """Return a method's test row for best.pt or final.pt: pooled rates and the seed range."""
-    seeds = sorted(found)
+    evaluations = [(seed, found[seed]) for seed in sorted(found)]
     cells = []
     for scenario in ('variable', 'extreme'):
-        parts = [found[seed][scenario] for seed in seeds]
-        n = sum(p['episodes'] for p in parts)
-        for key in ('crashes', 'successes'):
-            count = sum(p[key] for p in parts)
-            rates = [p[key] / p['episodes'] for p in parts]
-            cells.append(f'{percent(count / n, wilson_interval(count, n))} '
+        pooled = summary(evaluations, scenario)
+        for count, rate in (('crashes', 'crash'), ('successes', 'success')):
+            rates = [e[scenario][count] / e[scenario]['episodes'] for _, e in evaluations]
+            cells.append(f"{percent(pooled[f'{rate}_rate'], pooled[f'{rate}_interval'])} "
                          f'({100 * min(rates):.1f}-{100 * max(rates):.1f})')
-    return f'| {label} | {kind} | {len(seeds)} | ' + ' | '.join(cells) + ' |'
+    return f'| {label} | {kind} | {len(evaluations)} | ' + ' | '.join(cells) + ' |'
 
 
 def plot_validations(validated: dict, path: Path) -> None:

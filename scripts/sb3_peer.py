@@ -477,14 +477,14 @@ def main(argv=None) -> int:
         (out / name).unlink(missing_ok=True)
     env.close()
     if validator is None:
-        scored, output, episodes, seed = model, 'evaluation.json', args.eval_episodes, \
-            DEFAULT_EVAL_SEED
+        scored, checkpoint = model, out / 'final.zip'
+        output, episodes, seed = 'evaluation.json', args.eval_episodes, DEFAULT_EVAL_SEED
     else:   # the best model, on the selection episodes; test episodes come after the choice
-        os.replace(out / 'best_model.zip', out / 'best.zip')
-        scored = stoppable_td3().load(out / 'best.zip', device='cpu')
+        checkpoint = out / 'best.zip'
+        os.replace(out / 'best_model.zip', checkpoint)
+        scored = stoppable_td3().load(checkpoint, device='cpu')
         output, episodes, seed = 'evaluation_selection.json', args.selection_episodes, \
             SELECTION_SEED
-    checkpoint = out / ('final.zip' if validator is None else 'best.zip')
     result = evaluate_agent(SB3Policy(scored), str(checkpoint), 'sb3_td3', args.seed,
                             episodes, episodes, seed, {})
     (out / output).write_text(json.dumps(result, indent=1) + '\n')

@@ -22,13 +22,13 @@ import json
 from pathlib import Path
 import sys
 
-ROOT = Path(__file__).resolve().parents[1]
-RUNS = ROOT / 'results' / 'runs'
-SELECTION = ROOT / 'results' / 'selection.json'
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs it chooses among
+from run_experiments import RUNS, SB3_SEEDS, SEEDS as PLAN_SEEDS, SELECTION  # noqa: E402
+
 # method -> its validated runs' folder names, {seed} for the seed
 METHODS = {'ua2mdc': 'ua2mdc_alpha0.1_val_seed{seed}', 'td3': 'td3_val_seed{seed}',
            'sb3_td3': 'sb3_td3_val_seed{seed}'}
-SEEDS = {'ua2mdc': tuple(range(5)), 'td3': tuple(range(5)), 'sb3_td3': tuple(range(3))}
+SEEDS = {'ua2mdc': PLAN_SEEDS, 'td3': PLAN_SEEDS, 'sb3_td3': tuple(range(SB3_SEEDS))}
 CHECKPOINT = {'sb3_td3': 'best.zip'}   # a method's best checkpoint (default best.pt)
 
 

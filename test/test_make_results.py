@@ -260,7 +260,8 @@ def write_validated(folder: Path, episodes: int, validations, trained: bool, tes
         (folder / 'final.pt').write_text('')
     for name, (variable, extreme) in (tests or {}).items():
         (folder / name).write_text(json.dumps({
-            scenario: {'episodes': 500, 'crashes': c, 'successes': s}
+            scenario: {'episodes': 500, 'crashes': c, 'successes': s, 'rewards': 200.0,
+                       'steps': 300.0}
             for scenario, (c, s) in (('variable', variable), ('extreme', extreme))}))
 
 

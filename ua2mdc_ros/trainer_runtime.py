@@ -22,7 +22,7 @@ import time
 from typing import Dict, Optional
 
 from policies.agent import OffPolicyAgent
-from policies.checkpoint import checkpoint_dict, to_bytes, weights_digest
+from policies.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
 from policies.limits import DEFAULT_MAX_VALUE_ABS
 from ua2mdc_ros.trainer_files import TrainerFiles
 from ua2mdc_ros.training_log import outcome_rates
@@ -47,8 +47,7 @@ class TrainerRuntime:
         self.recent_episodes = self.arrivals.recent_episodes
         self.updates_per_transition = updates_per_transition
         self.max_updates_owed = float(max_updates_owed)
-        self.checkpoint_dir = Path(checkpoint_dir) if checkpoint_dir else None
-        self.files = TrainerFiles(self.checkpoint_dir)
+        self.files = TrainerFiles(checkpoint_dir)
         self.transitions = 0        # all stored, over resumes
         self.stored_here = 0        # stored by this process: the global index for pacing
         self.owed = 0.0
@@ -191,15 +190,18 @@ class TrainerRuntime:
         """
         with self.lock:
             self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
-            full = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
-                                                'updates': self.agent.num_updates})
-            full['weights'] = {k: v for k, v in full['weights'].items()
-                               if k in ('actor', 'critic')}
-            full['digest'] = weights_digest(full['weights'])
+            policy = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
+                                                  'updates': self.agent.num_updates},
+                                     POLICY_NETWORKS)
             return sign_weights(key, WeightsVersion(self.run, self.weights_version),
-                                self.agent.num_updates, to_bytes(full))
+                                self.agent.num_updates, to_bytes(policy))
 
     # -- persistence: ua2mdc_ros.trainer_files ---------------------------------------------
+    @property
+    def checkpoint_dir(self) -> Optional[Path]:
+        """Return the folder its files go to (None: it keeps none)."""
+        return self.files.folder
+
     def checkpoint(self, final: bool = False) -> Optional[str]:
         """
         Save, and note the progress (final: a clean stop); -> None, or why it failed.

@@ -184,10 +184,10 @@ class RosBench:
         from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
         from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
                                              to_uint8_multiarray)
-        from ua2mdc_ros.trainer_runtime import TrainerRuntime
+        from ua2mdc_ros.learner import Learner
         from ua2mdc_ros.weights_auth import load_or_create_key
         key = load_or_create_key()[0]   # the default key, as the policy node's
-        trainer = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1]))
+        trainer = Learner(make_agent('ua2mdc', 8, [-1, -1], [1, 1]))
         versions = []
         sub = self.node.create_subscription(
             Float32MultiArray, '/ua2mdc/uncertainty',
@@ -230,6 +230,10 @@ class RosBench:
         stats, sub = self.training_stats()
         self.start_training("''", '-p', 'command_timeout_s:=5.0')
         first, last, dt = self.training_window(stats, sub, warmup, seconds)
+        # the learner's own report: the share of time it waited for transitions, owing nothing
+        idle = [s['learner_idle_fraction'] for t, s in stats
+                if 'learner_idle_fraction' in s and t > stats[-1][0] - dt]
         return {'seconds': dt,
                 'updates_per_s': (last['updates'] - first['updates']) / dt,
-                'transitions_per_s': (last['transitions'] - first['transitions']) / dt}
+                'transitions_per_s': (last['transitions'] - first['transitions']) / dt,
+                'learner_idle_fraction': sum(idle) / len(idle) if idle else None}

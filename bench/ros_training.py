@@ -51,10 +51,13 @@ def render(results: dict) -> str:
              f"`bench/ros_training.py` ({m['date']}, commit {m['git_commit']}, {m['cpu']}, "
              f"{m['cores']} cores): one paced lock-step lander, UA2-MDC, 1 update per step; "
              'in-process and ROS rounds alternate.', '',
-             '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
+             '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
+             '|---|---|---|---|---|']
     for i, r in enumerate(results['rounds'], 1):
+        idle = r['ros'].get('learner_idle_fraction')
         lines.append(f"| {i} | {r['in_process_steps_per_s']:.1f} | "
-                     f"{r['ros']['updates_per_s']:.1f} | {r['ratio']:.2f} |")
+                     f"{r['ros']['updates_per_s']:.1f} | {r['ratio']:.2f} | "
+                     f"{'-' if idle is None else f'{idle:.0%}'} |")
     lines += ['', f"Median ratio: {results['median_ratio']:.2f} (target >= 1.0)."]
     return '\n'.join(lines) + '\n'
 

@@ -10,18 +10,8 @@ Actions are stored in the agent's [-1, 1] scale.
 from typing import NamedTuple
 
 import numpy as np
+from policies.transition import Transition  # noqa: F401 -- the buffer's unit, named here too
 import torch
-
-
-class Transition(NamedTuple):
-    """One environment step, in the vehicle's units. Terminated and truncated stay apart."""
-
-    obs: np.ndarray
-    action: np.ndarray
-    reward: float
-    next_obs: np.ndarray
-    terminated: bool
-    truncated: bool
 
 
 class ReplaySamples(NamedTuple):

@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The vehicle interface and the nodes' ROS-free logic (bridge, policy, trainer runtimes)."""
+"""The vehicle interface and the nodes' ROS-free logic (bridge, policy, intake, learner)."""
 
 import numpy as np
 from policies import make_agent
@@ -11,9 +11,10 @@ from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vec
                                   encode_segments, encode_transition, encode_uncertainty,
                                   InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
                                   vehicle_of)
+from ua2mdc_ros.learner import Learner
+from ua2mdc_ros.learner_process import learning_health
 from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
-from ua2mdc_ros.trainer_runtime import TrainerRuntime
-from ua2mdc_ros.vehicle_intake import VehicleRefused
+from ua2mdc_ros.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
@@ -145,7 +146,7 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     runtime = PolicyRuntime(agent, 0, DecisionSettings(), 1e9, key=key, follow_trainer=True)
     trained = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=5)
-    trainer = TrainerRuntime(trained)
+    trainer = Learner(trained)
     trained.num_updates = 6
     message = trainer.export_weights(key)
     assert runtime.adopt(*message) == 6          # the counter: the updates behind them
@@ -168,7 +169,7 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
         runtime.adopt([('sha256', 32), ('checkpoint', 10)], b'x' * 42)  # the old, unsigned
     other = make_agent('ua2mdc', 6, [-1, -1], [1, 1], SMALL)
     other.num_updates = 50
-    other_trainer = TrainerRuntime(other)
+    other_trainer = Learner(other)
     other_trainer.run = trainer.run        # the run it follows, weights for another vehicle
     with pytest.raises(ValueError, match='observations'):
         runtime.adopt(*other_trainer.export_weights(key))
@@ -187,7 +188,7 @@ def test_a_deployed_policy_takes_no_weights_at_all():
     key = b'\x01' * 32
     flying = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key)
     with pytest.raises(ValueError, match='follow_trainer false'):
-        flying.adopt(*TrainerRuntime(trained_agent(10_000)).export_weights(key))
+        flying.adopt(*Learner(trained_agent(10_000)).export_weights(key))
     assert flying.refusals['not_following'] == 1
 
 
@@ -196,16 +197,16 @@ def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights(
     # a policy that flies a checkpoint of 5000 updates and follows a trainer
     runtime = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key,
                             follow_trainer=True, updates=5000)
-    untrained = TrainerRuntime(trained_agent(0))           # a fresh trainer next door
+    untrained = Learner(trained_agent(0))           # a fresh trainer next door
     with pytest.raises(ValueError, match='untrained'):
         runtime.adopt(*untrained.export_weights(key))
-    early = TrainerRuntime(trained_agent(1200))           # an old message, replayed
+    early = Learner(trained_agent(1200))           # an old message, replayed
     with pytest.raises(ValueError, match='older than'):
         runtime.adopt(*early.export_weights(key))
-    trainer = TrainerRuntime(trained_agent(6000))
+    trainer = Learner(trained_agent(6000))
     assert runtime.adopt(*trainer.export_weights(key)) == 6000
     assert runtime.trainer_run == trainer.run             # pinned to the run it follows
-    rival = TrainerRuntime(trained_agent(90_000))
+    rival = Learner(trained_agent(90_000))
     rival.run = trainer.run + 1                           # a later, better-trained run
     with pytest.raises(ValueError, match='follows run'):
         runtime.adopt(*rival.export_weights(key))
@@ -220,8 +221,8 @@ def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoin
     from policies.checkpoint import save_checkpoint
     from ua2mdc_ros.policy_runtime import load_policy
     key = b'\x01' * 32
-    captured = TrainerRuntime(trained_agent(0)).export_weights(key)   # version 1, 0 updates
-    trained_early = TrainerRuntime(trained_agent(300))
+    captured = Learner(trained_agent(0)).export_weights(key)   # version 1, 0 updates
+    trained_early = Learner(trained_agent(300))
     captured_trained = trained_early.export_weights(key)
     save_checkpoint(tmp_path / 'shipped.pt', trained_agent(400_000))
     loaded = load_policy(str(tmp_path / 'shipped.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0)
@@ -237,12 +238,12 @@ def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoin
 
 def test_a_resumed_trainer_stays_the_run_its_policies_follow(tmp_path):
     key = b'\x01' * 32
-    trainer = TrainerRuntime(trained_agent(100), checkpoint_dir=tmp_path)
+    trainer = Learner(trained_agent(100), checkpoint_dir=tmp_path)
     policy = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key,
                            follow_trainer=True)
     policy.adopt(*trainer.export_weights(key))
     trainer.save()
-    resumed = TrainerRuntime.resume(tmp_path, 1.0)
+    resumed = Learner.resume(tmp_path, 1.0)
     assert resumed.run == trainer.run
     resumed.agent.num_updates = 200
     assert policy.adopt(*resumed.export_weights(key)) == 200
@@ -342,102 +343,103 @@ def send(runtime, obs, action, reward=0.0, next_obs=None, seq=None, vehicle='/la
                                                 seq=seq))
 
 
-def learn_all(runtime):
-    while runtime.learn_step():
-        pass
+LANDER = LearnerShape(8, 2, [-1.0, -1.0], [1.0, 1.0])
 
 
-def test_trainer_runtime_owes_updates_and_resumes(tmp_path):
+def test_the_learner_owes_updates_and_resumes(tmp_path):
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
-    runtime = TrainerRuntime(agent, updates_per_transition=0.5, checkpoint_dir=tmp_path)
+    intake = VehicleIntake(LearnerShape.of(agent))
+    learner = Learner(agent, updates_per_transition=0.5, checkpoint_dir=tmp_path)
     rng = np.random.default_rng(0)
     for seq in range(40):
-        send(runtime, rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0, rng.normal(size=8), seq)
-    # nothing is stored by the receiving side: the learner stores, then pays updates
-    assert len(runtime.intake) == 40 and len(agent.buffer) == 0
-    runtime.store_received()
+        send(intake, rng.normal(size=8), rng.uniform(-1, 1, 2), 1.0, rng.normal(size=8), seq)
+    # the intake only queues: the learner stores what it is handed, then pays updates
+    assert len(intake.queue) == 40 and len(agent.buffer) == 0
+    assert learner.store(intake.take()) == 40
     # the first 7 arrive before learning starts; 33 owe 0.5 each
-    assert runtime.owed == pytest.approx(16.5)
-    assert runtime.run_owed_updates(100) == 16 and agent.num_updates == 16
+    assert learner.owed == pytest.approx(16.5)
+    assert learner.run_owed_updates(100) == 16 and agent.num_updates == 16
     with pytest.raises(VehicleRefused, match='sends 3 observations'):
-        send(runtime, np.zeros(3), [0, 0], vehicle='/small', declared=False)
+        send(intake, np.zeros(3), [0, 0], vehicle='/small', declared=False)
     with pytest.raises(ValueError, match='max_observation_abs'):
-        send(runtime, np.full(8, 1e38), [0, 0])
+        send(intake, np.full(8, 1e38), [0, 0])
     with pytest.raises(ValueError, match='max_reward_abs'):
-        send(runtime, np.zeros(8), [0, 0], 1e30)
+        send(intake, np.zeros(8), [0, 0], 1e30)
     with pytest.raises(ValueError):
-        runtime.receive('/lander', [('obs', 8)], np.zeros(8))    # not a transition at all
+        intake.receive('/lander', [('obs', 8)], np.zeros(8))    # not a transition at all
     with pytest.raises(ValueError, match="outside the trainer's bounds"):
-        send(runtime, np.zeros(8), [9.0, 0])       # declared ours: this transition alone
-    assert runtime.rejected == 5 and runtime.transitions == 40 and not runtime.intake
-    lander = runtime.vehicles['/lander']
+        send(intake, np.zeros(8), [9.0, 0])       # declared ours: this transition alone
+    assert intake.rejected == 5 and learner.transitions == 40 and not intake.take()
+    assert intake.health() == ('WARN', '5 transitions refused so far')
+    assert intake.health()[0] == 'OK'             # said once per new refusal
+    lander = intake.vehicles['/lander']
     assert (lander.received, lander.stored, lander.refused, lander.lost) == (44, 40, 4, 0)
     assert not np.any(np.abs(agent.buffer.obs[:len(agent.buffer)]) > 1e4)
-    runtime.record_episode('/lander', {'event': 'end', 'outcome': 'crashed', 'success': False})
-    runtime.record_episode('/lander', {'event': 'end', 'outcome': 'landed', 'success': True})
-    assert runtime.stats()['crash_rate'] == 0.5 and runtime.stats()['/lander/crash_rate'] == 0.5
-    runtime.export_weights(b'k' * 32)
-    runtime.save()
-    resumed = TrainerRuntime.resume(tmp_path, 0.5, vehicle_sizes=(8, [-1, -1], [1, 1]))
+    intake.record_episode('/lander', {'event': 'end', 'outcome': 'crashed', 'success': False})
+    intake.record_episode('/lander', {'event': 'end', 'outcome': 'landed', 'success': True})
+    assert intake.stats()['crash_rate'] == 0.5 and intake.stats()['/lander/crash_rate'] == 0.5
+    learner.export_weights(b'k' * 32)
+    learner.save()
+    resumed = Learner.resume(tmp_path, 0.5, vehicle_sizes=(8, [-1, -1], [1, 1]))
     assert resumed.agent.num_updates == 16 and len(resumed.agent.buffer) == 40
-    assert resumed.weights_version == runtime.weights_version
+    assert resumed.weights_version == learner.weights_version
     # 40 stored, 0.5 owed -> 39 fully learned; a paced vehicle also stops waiting for the 4
     # refused ones
-    assert runtime.learned == 39 and lander.learned == 39 and lander.handled == 43
+    intake.note_learned(learner.learned)
+    assert learner.learned == 39 and lander.learned == 39 and lander.handled == 43
     assert resumed.learned == 0 and resumed.transitions == 40
     # a trainer of other sizes refuses to resume this state, in one line
     with pytest.raises(ValueError, match='cannot be resumed by this trainer'):
-        TrainerRuntime.resume(tmp_path, 0.5, vehicle_sizes=(5, [-1, -1], [1, 1]))
+        Learner.resume(tmp_path, 0.5, vehicle_sizes=(5, [-1, -1], [1, 1]))
 
 
-def test_trainer_counts_lost_transitions_by_seq_and_vehicle_restarts():
-    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+def test_the_intake_counts_lost_transitions_by_seq_and_vehicle_restarts():
+    intake = VehicleIntake(LANDER)
     for seq in (0, 1, 2, 5, 6, 10):          # 3, 4, 7, 8, 9 never arrive
-        send(runtime, np.zeros(8), [0, 0], seq=seq)
+        send(intake, np.zeros(8), [0, 0], seq=seq)
     for seq in (0, 1):                       # the vehicle restarted: not a loss
-        send(runtime, np.zeros(8), [0, 0], seq=seq)
+        send(intake, np.zeros(8), [0, 0], seq=seq)
     for seq in (SEQUENCE_MODULUS - 1, 0):    # a wrap of the modulus is not a loss either
-        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/other')
+        send(intake, np.zeros(8), [0, 0], seq=seq, vehicle='/other')
     for seq in (3, 4):                       # heard from seq 3: 0-2 went out before we listened
-        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
+        send(intake, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
     for seq in (2, 3):                       # it restarted, and we missed its first two again
-        send(runtime, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
-    lander, other = runtime.vehicles['/lander'], runtime.vehicles['/other']
+        send(intake, np.zeros(8), [0, 0], seq=seq, vehicle='/late')
+    lander, other = intake.vehicles['/lander'], intake.vehicles['/other']
     assert (lander.lost, lander.restarts, other.lost, other.restarts) == (5, 1, 0, 0)
-    late = runtime.vehicles['/late']
+    late = intake.vehicles['/late']
     assert (lander.unheard, late.unheard, late.lost, late.restarts) == (0, 5, 0, 1)
-    assert runtime.stats()['lost_transitions'] == 5
-    assert runtime.stats()['/late/unheard'] == 5
+    assert intake.stats()['lost_transitions'] == 5
+    assert intake.stats()['/late/unheard'] == 5
     assert lander.health() == ('WARN', '5 transitions lost (gaps in seq) so far')
-    learn_all(runtime)
+    assert len(intake.take()) == 14
     assert lander.stored == 8 and other.stored == 2
     assert late.health() == ('OK', '4 transitions stored, none lost, 5 sent before it heard '
                              'the vehicle')
 
 
-def test_trainer_counts_episode_events_it_missed():
-    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
+def test_the_intake_counts_episode_events_it_missed():
+    intake = VehicleIntake(LANDER)
 
     def end(episode, vehicle='/lander'):
-        runtime.record_episode(vehicle, {'event': 'end', 'episode': episode,
-                                         'outcome': 'landed', 'success': True})
+        intake.record_episode(vehicle, {'event': 'end', 'episode': episode,
+                                        'outcome': 'landed', 'success': True})
     for episode in (1, 2, 5, 6, 9):          # 3, 4, 7 and 8 never arrived
         end(episode)
     for episode in (1, 2):                   # the vehicle started again: nothing missed
         end(episode)
     for episode in (3, 4):                   # heard from 3: 1-2 ended before we listened
         end(episode, '/late')
-    lander, late = runtime.vehicles['/lander'], runtime.vehicles['/late']
+    lander, late = intake.vehicles['/lander'], intake.vehicles['/late']
     assert (lander.episodes_missed, late.episodes_missed) == (4, 0)
-    assert runtime.stats()['/lander/episodes_missed'] == 4
-    assert runtime.stats()['/lander/episodes_recent'] == 7
+    assert intake.stats()['/lander/episodes_missed'] == 4
+    assert intake.stats()['/lander/episodes_recent'] == 7
     assert lander.health() == ('WARN', '4 episode events missed so far')
     assert lander.health()[0] == 'OK'        # said once per new miss, as for lost transitions
 
 
-def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():
-    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),
-                             vehicles=('/lander', '/small'))
+def test_the_intake_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():
+    runtime = VehicleIntake(LANDER, vehicles=('/lander', '/small'))
     send(runtime, np.zeros(8), [0, 0], seq=0)
     send(runtime, np.zeros(8), [0, 0], seq=3)
     lander = runtime.vehicles['/lander']
@@ -471,51 +473,23 @@ def test_trainer_health_warns_on_losses_once_and_errors_on_a_mismatched_vehicle(
 def test_owed_updates_beyond_the_cap_are_forgone_and_counted():
     config = UA2MDCConfig(hidden_sizes=(8,), num_quantiles=2, buffer_size=500, batch_size=4,
                           learning_starts=4)
-    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], config),
-                             updates_per_transition=2.0, max_updates_owed=10)
+    agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], config)
+    intake = VehicleIntake(LearnerShape.of(agent))
+    learner = Learner(agent, updates_per_transition=2.0, max_updates_owed=10)
     for seq in range(20):
-        send(runtime, np.zeros(8), [0, 0], seq=seq)
-    runtime.store_received()
+        send(intake, np.zeros(8), [0, 0], seq=seq)
+    learner.store(intake.take())
     # 17 transitions owe 2 updates each once learning starts: 34 owed, 10 kept, 24 forgone
-    assert runtime.owed == 10 and runtime.updates_forgone == 24
-    level, message = runtime.health()
+    assert learner.owed == 10 and learner.updates_forgone == 24
+    level, message = learning_health(learner.stats(), learner.last_metrics, 0.0)
     assert level == 'WARN' and message.startswith('24 owed updates forgone')
-    learn_all(runtime)
-    assert runtime.agent.num_updates == 10 and runtime.vehicles['/lander'].learned == 20
-
-
-def test_learner_thread_stores_every_transition_of_a_flood():
-    """
-    The receiving side never waits for updates.
-
-    A vehicle far faster than the learner loses nothing (the trainer node's learner thread, without
-    ROS).
-    """
-    import threading
-    import time
-    runtime = TrainerRuntime(make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL),
-                             max_updates_owed=50)
-    stop = threading.Event()
-
-    def learner():
-        while not stop.is_set():
-            runtime.learn_step()
-    thread = threading.Thread(target=learner)
-    thread.start()
-    try:
-        for seq in range(3000):
-            send(runtime, np.full(8, seq % 7, np.float32), [0, 0], seq=seq)
-    finally:
-        deadline = time.monotonic() + 60
-        while runtime.intake and time.monotonic() < deadline:
-            time.sleep(0.01)
-        stop.set()
-        thread.join()
-    lander = runtime.vehicles['/lander']
-    # (the replay memory holds its last 500)
-    assert lander.stored == runtime.transitions == 3000 and lander.lost == 0
-    assert runtime.agent.num_updates + runtime.owed + runtime.updates_forgone == \
-        pytest.approx(3000 - SMALL.learning_starts + 1)
+    assert learning_health(learner.stats(), learner.last_metrics, 24.0)[0] == 'OK'
+    assert learner.run_owed_updates(100) == 10
+    intake.note_learned(learner.learned)
+    assert agent.num_updates == 10 and intake.vehicles['/lander'].learned == 20
+    learner.last_metrics = {'loss/critic': float('nan')}
+    assert learning_health(learner.stats(), learner.last_metrics, 24.0) == \
+        ('ERROR', 'non-finite loss/critic in the last update')
 
 
 def test_pacing_holds_and_releases_with_the_trainers_count():
@@ -605,12 +579,12 @@ def test_an_unusable_resume_state_falls_back_to_the_previous_one(tmp_path):
 
 def test_a_fresh_trainer_never_overwrites_a_trained_run(tmp_path):
     from policies.checkpoint import save_checkpoint
-    TrainerRuntime.check_fresh_start(tmp_path, overwrite=False)      # empty: fine
+    Learner.check_fresh_start(tmp_path, overwrite=False)      # empty: fine
     save_checkpoint(tmp_path / 'latest.pt', make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
     with pytest.raises(ValueError, match='overwrite_checkpoints'):
-        TrainerRuntime.check_fresh_start(tmp_path, overwrite=False)
-    TrainerRuntime.check_fresh_start(tmp_path, overwrite=True)
-    assert TrainerRuntime.resume(tmp_path, 1.0) is None               # no resume state
+        Learner.check_fresh_start(tmp_path, overwrite=False)
+    Learner.check_fresh_start(tmp_path, overwrite=True)
+    assert Learner.resume(tmp_path, 1.0) is None               # no resume state
 
 
 def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untrained():
@@ -626,7 +600,7 @@ def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untra
     assert random_actions.std(axis=0).min() > 0.4
     trained = make_agent('ddpg', 8, [-1, -1], [1, 1], small, seed=3)
     trained.num_updates = 250
-    runtime.adopt(*TrainerRuntime(trained).export_weights(key))
+    runtime.adopt(*Learner(trained).export_weights(key))
     with torch.no_grad():
         mean = runtime.agent.actor(torch.zeros(1, 8))[0].numpy()
     noisy_actions = np.array([runtime.decide(np.zeros(8))[0] for _ in range(200)])
@@ -676,7 +650,7 @@ def test_a_policy_without_calibration_publishes_no_alarm_and_new_weights_drop_it
     # a calibration belongs to the weights it was fitted on: a trainer's next weights have none
     following = PolicyRuntime(trained_agent(10), 0, DecisionSettings(), 1e9, key=key,
                               follow_trainer=True, alarm=hand_made_alarm())
-    following.adopt(*TrainerRuntime(trained_agent(50)).export_weights(key))
+    following.adopt(*Learner(trained_agent(50)).export_weights(key))
     following.decide(np.zeros(8, dtype=np.float32), now=1.0)
     assert following.alarm is None and following.last_alarm is None
 

@@ -32,9 +32,9 @@ from policies.export import export_onnx  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
 from policies.ua2mdc import UA2MDCDecision  # noqa: E402
 import torch  # noqa: E402
+from ua2mdc_ros.learner import Learner  # noqa: E402
 from ua2mdc_ros.onnx_policy import OnnxPolicy  # noqa: E402
 from ua2mdc_ros.policy_runtime import DecisionSettings, load_policy, PolicyRuntime  # noqa: E402
-from ua2mdc_ros.trainer_runtime import TrainerRuntime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / 'models' / 'ua2mdc_lander.pt'
@@ -215,7 +215,7 @@ def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
                             follow_trainer=True)
     command, _ = runtime.decide(np.zeros(8, np.float32))
     assert command.shape == (2,)
-    trainer = TrainerRuntime(load_agent(SHIPPED))
+    trainer = Learner(load_agent(SHIPPED))
     trainer.agent.num_updates = 10**6
     with pytest.raises(ValueError, match='onnx backend'):
         runtime.adopt(*trainer.export_weights(key))

@@ -398,7 +398,13 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     bridge = processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p',
                              'max_unlearned:=4')
     monitor = processes.start('monitor')
-    assert spin_until(node, lambda: len(uncertainty) > 50, 60), processes.log('policy_node')
+    from std_msgs.msg import UInt8MultiArray
+    from ua2mdc_ros.node_helpers import LATCHED_QOS
+    shipped, s4 = collect(node, '/ua2mdc/weights', UInt8MultiArray, LATCHED_QOS)
+    # the rogue replays the trainer's weights: it starts once they are out (a loaded machine
+    # takes a while to start a trainer), and the policy flies
+    assert spin_until(node, lambda: shipped and len(uncertainty) > 50, 120), \
+        processes.log('trainer_node') + processes.log('policy_node')
     rogue_log = open(tmp_path / 'rogue.log', 'w')
     rogue = subprocess.Popen(
         [sys.executable, str(Path(__file__).with_name('rogue_neighbour.py')), '15'],
@@ -431,6 +437,8 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     assert int(policy_status['bad_inputs']) >= rounds / 2
     assert int(policy_status['bad_commands']) == 0
     assert float(trainer_status['rejected_transitions']) >= sent['transition'] * 0.9
+    # refused and counted, every one: no callback failed on what it received
+    assert int(policy_status['callback_errors']) == int(trainer_status['callback_errors']) == 0
     for proc in (trainer, policy, bridge, monitor):
         proc.send_signal(2)
         assert proc.wait(20) == 0
@@ -487,9 +495,13 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
                         processes.log('trainer_second'))
     assert int(resumed.group(1)) > 0 and int(resumed.group(2)) >= 128
 
+    checked = [count_before]   # each message decoded once: the node must keep up with them
+
     def newer_weights_flying():
-        return any(decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)
-                   ['weights_version'][0] > version_before for m in uncertainty[count_before:])
+        newer = any(decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)['weights_version'][0]
+                    > version_before for m in uncertainty[checked[0]:])
+        checked[0] = len(uncertainty)
+        return newer
     assert spin_until(node, newer_weights_flying, 120), processes.log('policy_node')
     assert 'not newer' not in processes.log('policy_node')
     for sub in (s1, s2):
@@ -616,11 +628,14 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
             obs, rng.uniform(-1, 1, 2), -1.0, obs, False, False, seq=seq)))
         while time.monotonic() < started + seq / RATE_HZ:
             rclpy.spin_once(node, timeout_sec=0)
-    assert spin_until(node, lambda: training_stats(training).get('/lander/stored') == count,
-                      60), training_stats(training)
+
+    def all_stored():   # handed over by the node, then stored by its learner process
+        stats = training_stats(training)
+        return stats.get('/lander/stored') == count and stats.get('transitions') == count
+    assert spin_until(node, all_stored, 60), training_stats(training)
     stats = training_stats(training)
     assert stats['/lander/received'] == count and stats['/lander/lost'] == 0
-    assert stats['/lander/refused'] == 0 and stats['transitions'] == count
+    assert stats['/lander/refused'] == 0
     # the learner is far behind: its debt is reported, capped and counted, never hidden
     assert stats['updates_owed'] + stats['updates'] + stats['updates_forgone'] >= \
         count - 128 - 1
@@ -965,11 +980,11 @@ def signed_weights_from_the_domain_key(updates: int, run: int):
     """Return genuinely signed weights (the nodes' own key, ROS_HOME), as any trainer signs."""
     from policies.checkpoint import make_agent
     from ua2mdc_ros.ros_messages import to_uint8_multiarray
-    from ua2mdc_ros.trainer_runtime import TrainerRuntime
+    from ua2mdc_ros.learner import Learner
     from ua2mdc_ros.weights_auth import load_or_create_key
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1])
     agent.num_updates = updates
-    trainer = TrainerRuntime(agent)
+    trainer = Learner(agent)
     trainer.run = run
     return to_uint8_multiarray(*trainer.export_weights(load_or_create_key()[0]))
 
@@ -1127,6 +1142,35 @@ def test_a_trainer_stopped_while_learning_writes_its_checkpoint_and_exits_0(
     assert 'checkpoint written: ckpt' in log, log
     state = read_resume_state(processes.tmp_path / 'ckpt' / 'resume.pt')
     assert state['checkpoint']['updates'] >= 50
+    node.destroy_subscription(s1)
+
+
+def test_a_learner_that_dies_is_an_error_on_diagnostics_not_a_dead_trainer(processes,
+                                                                           ros_domain):
+    """Its learner process killed, the trainer node stays up, says so, and stops with exit 0."""
+    import signal
+    node = ros_domain
+    trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=ckpt')
+    diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
+    assert spin_until(node, lambda: diagnostics_values(diagnostics, 'ua2mdc: trainer_node'),
+                      120), processes.log('trainer_node')
+    # the learner (multiprocessing's resource tracker is a child too)
+    children = subprocess.run(['pgrep', '-P', str(trainer.pid), '-f', 'spawn_main'],
+                              capture_output=True, text=True).stdout.split()
+    assert len(children) == 1, children
+    os.kill(int(children[0]), signal.SIGKILL)
+
+    def says_it_died():
+        return any(status.name == 'ua2mdc: trainer_node' and status.level in (b'\x02', 2) and
+                   'learner process ended' in status.message
+                   for msg in diagnostics[-3:] for status in msg.status)
+    assert spin_until(node, says_it_died, 60), processes.log('trainer_node')
+    assert trainer.poll() is None
+    trainer.send_signal(signal.SIGINT)
+    assert trainer.wait(60) == 0
+    log = processes.log('trainer_node')
+    assert 'learner process died (exit code -9)' in log and 'final checkpoint not written' in log
+    assert 'Traceback' not in log, log
     node.destroy_subscription(s1)
 
 

@@ -10,16 +10,20 @@ from policies.checkpoint import (load_resume_state, make_agent, previous_path,
 from policies.config import UA2MDCConfig
 import pytest
 from ua2mdc_ros.interface import encode_transition, InterfaceError, parse_episode_event
+from ua2mdc_ros.learner import Learner
 from ua2mdc_ros.node_helpers import telemetry_float
-from ua2mdc_ros.trainer_runtime import TrainerRuntime
-from ua2mdc_ros.vehicle_intake import VehicleRefused
+from ua2mdc_ros.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
 
 
-def trainer(low=(-1.0, -1.0), high=(1.0, 1.0), **options):
-    return TrainerRuntime(make_agent('ua2mdc', 8, list(low), list(high), SMALL), **options)
+def intake(low=(-1.0, -1.0), high=(1.0, 1.0)):
+    return VehicleIntake(LearnerShape(8, 2, list(low), list(high)))
+
+
+def learner(**options):
+    return Learner(make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0], SMALL), **options)
 
 
 def transition(action, seq, end=False):
@@ -53,7 +57,7 @@ def test_a_statistic_too_large_for_a_float_is_sent_as_nan_not_an_exception():
 
 def test_a_vehicle_of_other_bounds_is_refused_whole_with_nothing_stored():
     """Issue 30.5: an undeclared vehicle flying [-1, 1] to a trainer of [-0.5, 0.5]."""
-    runtime = trainer(low=(-0.5, -0.5), high=(0.5, 0.5))
+    runtime = intake(low=(-0.5, -0.5), high=(0.5, 0.5))
     rng = np.random.default_rng(0)
     refusals = []
     for seq in range(200):   # mostly within [-0.5, 0.5], now and then beyond
@@ -61,9 +65,8 @@ def test_a_vehicle_of_other_bounds_is_refused_whole_with_nothing_stored():
             runtime.receive('/wide', *transition(rng.uniform(-1, 1, 2) * 0.6, seq))
         except VehicleRefused as error:
             refusals.append((error.first, str(error)))
-    runtime.store_received()
     wide = runtime.vehicles['/wide']
-    assert wide.stored == 0 and len(runtime.agent.buffer) == 0
+    assert runtime.take() == [] and wide.stored == 0
     assert wide.received == wide.refused == 200
     assert refusals[0][0] and not any(first for first, _ in refusals[1:])
     assert '[-0.5, -0.5]..[0.5, 0.5]' in refusals[0][1]    # names the trainer's bounds
@@ -71,14 +74,14 @@ def test_a_vehicle_of_other_bounds_is_refused_whole_with_nothing_stored():
 
 
 def test_a_declared_mismatch_stores_nothing_sent_before_its_declaration_arrived():
-    runtime = trainer()
+    runtime = intake()
     for seq in range(6):     # transitions can arrive before the start event that declares
         runtime.receive('/other', *transition([0.1, 0.1], seq))
     with pytest.raises(VehicleRefused):
         runtime.record_episode('/other', parse_episode_event(json.dumps(
             {'event': 'start', 'observation_size': 8, 'action_low': [0, 0],
              'action_high': [2, 2]})))
-    runtime.store_received()
+    assert runtime.take() == []
     assert runtime.vehicles['/other'].stored == 0 and runtime.vehicles['/other'].refused == 6
     with pytest.raises(VehicleRefused):   # still refused: statuses stay ERROR
         runtime.receive('/other', *transition([0.1, 0.1], 6))
@@ -86,11 +89,12 @@ def test_a_declared_mismatch_stores_nothing_sent_before_its_declaration_arrived(
 
 
 def test_an_undeclared_vehicle_is_taken_in_after_a_clean_episode():
-    runtime = trainer()
-    for seq in range(5):
-        runtime.receive('/quiet', *transition([0.2, -0.2], seq, end=seq == 4))
-    runtime.store_received()
-    assert runtime.vehicles['/quiet'].stored == 5
+    runtime = intake()
+    for seq in range(4):
+        runtime.receive('/quiet', *transition([0.2, -0.2], seq))
+    assert runtime.take() == []                  # held back until its episode ends
+    runtime.receive('/quiet', *transition([0.2, -0.2], 4, end=True))
+    assert len(runtime.take()) == 5 and runtime.vehicles['/quiet'].stored == 5
 
 
 def test_a_corrupt_resume_state_is_never_rotated_over_its_good_fallback(tmp_path):
@@ -118,7 +122,7 @@ def test_a_full_disk_is_a_counted_checkpoint_failure_not_an_update_failure(tmp_p
     """Issue 30.7: an I/O error while checkpointing is named, counted, and learning goes on."""
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a folder')
-    runtime = trainer(checkpoint_dir=blocker / 'checkpoints')   # every write fails (OSError)
+    runtime = learner(checkpoint_dir=blocker / 'checkpoints')   # every write fails (OSError)
     failure = runtime.checkpoint()
     assert failure is not None and 'Error' in failure and runtime.checkpoint_failures == 1
     runtime.agent.num_updates = 5
@@ -127,14 +131,14 @@ def test_a_full_disk_is_a_counted_checkpoint_failure_not_an_update_failure(tmp_p
 
 def test_after_a_kill_the_trainer_says_what_was_lost_and_removes_temp_files(tmp_path):
     """Issue 30.9: kill -9 leaves temp files and loses updates; the next start names both."""
-    runtime = trainer(checkpoint_dir=tmp_path)
+    runtime = learner(checkpoint_dir=tmp_path)
     runtime.agent.num_updates, runtime.transitions = 100, 150
     assert runtime.checkpoint() is None
     runtime.agent.num_updates, runtime.transitions = 320, 380
     runtime.write_progress()                            # the last second before kill -9
     (tmp_path / '.resume.pt.abc123.tmp').write_bytes(b'half a save')
     assert remove_stale_temp_files(tmp_path) == 1 and not list(tmp_path.glob('.*.tmp'))
-    resumed = TrainerRuntime.resume(tmp_path, 1.0)
+    resumed = Learner.resume(tmp_path, 1.0)
     assert resumed.lost_since_checkpoint(resumed=True) == {'updates': 220, 'transitions': 230}
     assert resumed.checkpoint(final=True) is None       # a clean stop: nothing lost next time
-    assert TrainerRuntime.resume(tmp_path, 1.0).lost_since_checkpoint(resumed=True) is None
+    assert Learner.resume(tmp_path, 1.0).lost_since_checkpoint(resumed=True) is None

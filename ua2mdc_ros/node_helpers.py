@@ -27,7 +27,7 @@ def qos(depth: int, reliable: bool = True, latched: bool = False) -> QoSProfile:
 #   step is silently lost.
 CONTROL_QOS = qos(depth=1)
 # transitions: every one is training data; a deep queue absorbs bursts beyond what the
-#   trainer's ROS thread takes beside its learner thread (bench/RESULTS.md, section 4c).
+#   trainer's ROS thread takes in (bench/RESULTS.md, section 4c).
 TRANSITION_QOS = qos(depth=10000)
 # events: rare and each one counts (outcomes, statistics).
 EVENT_QOS = qos(depth=100)

@@ -224,11 +224,13 @@ class PolicyNode(Node):
         try:
             header = self.runtime.check_header(*message)   # microseconds: the header only
         except WeightsRefused as error:
-            # a trainer's first shipment is untrained: expected at the start of training
-            log = self.get_logger().info if error.reason == 'untrained' else \
-                self.get_logger().warn
-            log(f'weights refused ({self.runtime.weights_refused} so far): {error}',
-                throttle_duration_sec=5.0)
+            # a trainer's first shipment is untrained: expected at the start of training. Two
+            # call sites: rclpy refuses one call site logging at two severities
+            text = f'weights refused ({self.runtime.weights_refused} so far): {error}'
+            if error.reason == 'untrained':
+                self.get_logger().info(text, throttle_duration_sec=5.0)
+            else:
+                self.get_logger().warn(text, throttle_duration_sec=5.0)
             return
         if self.weights_job is None:
             self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,

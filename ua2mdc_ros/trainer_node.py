@@ -11,45 +11,38 @@ weights key: ua2mdc_ros.weights_auth), /ua2mdc/training (Float32MultiArray of tr
 statistics, overall and per vehicle), /diagnostics (one status for the learner, one per
 vehicle), and <vehicle>/learned (UInt64: that vehicle's transitions this process is done with,
 for a vehicle that paces itself).
-Updates run on a learner thread of their own, so every transition is stored as it arrives
-(ua2mdc_ros.trainer_runtime). Checkpoints go to checkpoint_dir atomically; on restart the run
-resumes from resume.pt there.
+The node takes every transition in (ua2mdc_ros.vehicle_intake) and hands it to the learner,
+which runs in a process of its own (ua2mdc_ros.learner_process): updates never wait on the ROS
+thread, and the ROS thread never waits on updates. Checkpoints go to checkpoint_dir atomically;
+on restart the run resumes from resume.pt there; a stop writes the final checkpoint first.
 """
 
-from pathlib import Path
 import sys
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from policies.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
-                                 remove_stale_temp_files)
-from policies.cpu import configure_cpu, flush_denormals
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
-from policies.registry import ALGORITHMS, default_config
-from policies.seeding import seed_everything
+from policies.registry import ALGORITHMS
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
-from ua2mdc_ros.interface import (check_vehicle, decode_segments, encode_segments,
-                                  InterfaceError, MAX_EVENT_CHARS, parse_episode_event,
-                                  UNCERTAINTY_LABELS)
+from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
+                                  MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
+from ua2mdc_ros.learner_process import LearnerProcess, LearnerSettings, learning_health
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                      LATCHED_QOS, run_node, telemetry_float, TELEMETRY_QOS,
                                      TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
-from ua2mdc_ros.trainer_runtime import TrainerRuntime
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
-from ua2mdc_ros.vehicle_intake import VehicleRefused
+from ua2mdc_ros.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.weights_auth import load_or_create_key
 
-# Paced vehicles hear what was learned when it changes: the learner wakes the ROS thread (a
-# guard condition) after the work that changed it, so the ROS thread wakes once per update at
-# most. Each wake-up takes the GIL from the learner (a py-spy profile: the ROS thread held it
-# in 59 % of the GIL samples with a 100 Hz polling timer), so nothing polls fast; a slow timer
-# notices a vehicle's writer matching (the first report) and repeats the count each second.
+# Paced vehicles hear what was learned when it changes: the learner's news wake the ROS thread
+# (a guard condition). A slow timer notices a vehicle's writer matching (the first report) and
+# repeats the count each second.
 PROGRESS_CHECK_S = 0.1
+ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERROR this long
 
 
 PARAMETERS = (
@@ -99,62 +92,38 @@ class TrainerNode(Node):
         p = declare_parameters(self, PARAMETERS)
         self.parameter_guard = ParameterGuard(self, PARAMETERS)
         vehicles = p.vehicle_namespaces
-        self.publish_every = p.publish_every_updates
-        self.checkpoint_every = p.checkpoint_every_updates
         self.max_message_bytes = p.max_message_bytes
         self.vehicles = [ns.rstrip('/') or '/' for ns in vehicles]
         if not vehicles or any(not ns.startswith('/') for ns in vehicles):
             raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
                              f'got {vehicles}')
 
-        self.key, key_path, created = load_or_create_key(p.weights_key_file or None)
+        key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
-        configure_cpu(1)
-        folder = Path(p.checkpoint_dir) if p.checkpoint_dir not in ('', 'none') else None
-        if folder is not None and folder.is_dir():
-            stale = remove_stale_temp_files(folder)
-            if stale:
-                self.get_logger().info(f'removed {stale} temporary files of an interrupted '
-                                       f'save in {folder}')
-        options = {'vehicles': self.vehicles, 'max_updates_owed': p.max_updates_owed,
-                   'max_observation_abs': p.max_observation_abs,
-                   'max_reward_abs': p.max_reward_abs}
-        self.runtime = TrainerRuntime.resume(
-            folder, p.updates_per_transition, p.seed, self.get_logger().warn,
-            vehicle_sizes=(p.observation_size, p.action_low, p.action_high), **options) \
-            if (p.resume and folder) else None
-        resumed = self.runtime is not None
-        if self.runtime is None:
-            TrainerRuntime.check_fresh_start(folder, p.overwrite_checkpoints)
-            seed_everything(p.seed)
-            if p.initial_checkpoint:
-                agent = agent_from_checkpoint(read_checkpoint(p.initial_checkpoint), p.seed,
-                                              p.buffer_size)
-                check_vehicle(agent, p.observation_size, p.action_low, p.action_high)
-                origin = f'{agent.algorithm} from {p.initial_checkpoint}'
-            else:
-                config = default_config(p.algorithm, buffer_size=p.buffer_size)
-                agent = make_agent(p.algorithm, p.observation_size, p.action_low,
-                                   p.action_high, config, p.seed)
-                origin = f'a fresh {p.algorithm}'
-            self.runtime = TrainerRuntime(agent, p.updates_per_transition, folder, **options)
-            self.get_logger().info(f'training {origin} ({agent.parameter_count():,} parameters), '
-                                   f'trainer run {self.runtime.run}')
-        else:
-            self.get_logger().info(f'resumed from {folder}: {self.runtime.agent.num_updates} '
-                                   f'updates, {len(self.runtime.agent.buffer)} transitions, '
-                                   f'trainer run {self.runtime.run}')
-        started = time.monotonic()
-        self.runtime.agent.warm_up()   # now, not at the first update: a stop would wait on it
-        self.get_logger().info(f'ready to learn ({time.monotonic() - started:.1f} s to warm up)')
-        self.lost_at_last_stop = self.runtime.lost_since_checkpoint(resumed) or {}
-        if self.lost_at_last_stop:
-            self.get_logger().warn(
-                f'the last trainer in {folder} stopped without its final checkpoint (killed?): '
-                f"its last {self.lost_at_last_stop['updates']} updates and "
-                f"{self.lost_at_last_stop['transitions']} transitions were lost")
         self.guard = CallbackGuard(self.get_logger())
         guard = self.guard
+        self.last_learner_error = None       # (time, text): diagnostics ERROR for a while
+        self.last_checkpoint_failure = None  # (time, why): the same
+        self.learner_news = self.create_guard_condition(guard('learner', self.on_learner_news))
+        self.learner = LearnerProcess(LearnerSettings(
+            algorithm=p.algorithm, observation_size=p.observation_size,
+            action_low=tuple(p.action_low), action_high=tuple(p.action_high), key=key,
+            updates_per_transition=p.updates_per_transition,
+            max_updates_owed=p.max_updates_owed, buffer_size=p.buffer_size,
+            initial_checkpoint=p.initial_checkpoint,
+            checkpoint_dir=p.checkpoint_dir if p.checkpoint_dir not in ('', 'none') else None,
+            resume=p.resume, overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
+            publish_every_updates=p.publish_every_updates,
+            checkpoint_every_updates=p.checkpoint_every_updates,
+            checkpoint_every_s=p.checkpoint_every_s), self.learner_news.trigger, self.on_log)
+        facts = self.learner.facts
+        self.checkpoint_dir = facts['checkpoint_dir']
+        self.lost_at_last_stop = facts['lost_at_last_stop']
+        self.intake = VehicleIntake(facts['shape'], self.vehicles,
+                                    max_observation_abs=p.max_observation_abs,
+                                    max_reward_abs=p.max_reward_abs)
+        self.forgone_seen = 0.0
+        self.learner_gone_said = False
         self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
         self.training_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/training',
                                                   TELEMETRY_QOS)
@@ -179,6 +148,7 @@ class TrainerNode(Node):
             try:
                 self.tensorboard = TensorBoardLog(p.tensorboard_dir)
             except RuntimeError as error:
+                self.learner.stop()
                 raise SystemExit(f'trainer_node: {error}')
             self.outcomes = OutcomeWindow()
             self.decisions = {v: DecisionMeans(time.monotonic) for v in self.vehicles}
@@ -188,87 +158,49 @@ class TrainerNode(Node):
                     guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
                     TELEMETRY_QOS)
             self.logged_episodes = 0
-        self.progress_due = self.create_guard_condition(guard('progress', self.on_progress))
-        self.create_timer(PROGRESS_CHECK_S, guard('progress', self.on_progress))
-        self.create_timer(p.checkpoint_every_s, guard('checkpoint', self.on_checkpoint_timer))
-        self.last_checkpoint_failure = None   # (time, why): diagnostics ERROR for 10 s after it
+        self.create_timer(PROGRESS_CHECK_S, guard('progress', self.publish_progress))
         self.create_timer(1.0, guard('status', self.publish_status))
-        self.last_published = self.runtime.agent.num_updates
-        self.last_checkpoint = self.runtime.agent.num_updates
         self.reported = {}          # vehicle -> (handled count, time) last sent on learned
-        self.learner_errors = 0
-        self.last_learner_error = None   # (time, text): diagnostics ERROR for 10 s after it
-        self.publish_weights()
-        self.stop_learning = threading.Event()
-        self.checkpoint_due = threading.Event()
-        self.learner = threading.Thread(target=self.learn, name='learner', daemon=True)
-        self.learner.start()
 
-    def learn(self) -> None:
-        """
-        Run the learner thread.
-
-        Store what arrived, pay owed updates, ship weights and write checkpoints when due (so the
-        ROS thread never waits on them); idle briefly when there is nothing to do. An exception is
-        logged and counted, and learning goes on.
-        """
-        flush_denormals()   # a per-thread setting: configure_cpu set it for the ROS thread only
-        while not self.stop_learning.is_set():
-            try:
-                if self.runtime.learn_step():
-                    self.progress_due.trigger()   # on_progress, in the ROS thread
-                else:
-                    self.stop_learning.wait(0.001)
-                updates = self.runtime.agent.num_updates
-                if updates - self.last_published >= self.publish_every:
-                    self.publish_weights()
-                if updates - self.last_checkpoint >= self.checkpoint_every or \
-                        (self.checkpoint_due.is_set() and updates > self.last_checkpoint):
-                    self.checkpoint_due.clear()
-                    self.checkpoint()
-            except Exception as error:  # noqa: B902 -- the learner must not die silently
-                self.learner_errors += 1
-                self.last_learner_error = (time.monotonic(), f'{type(error).__name__}: {error}')
-                self.get_logger().error(f'update failed ({self.learner_errors} so far), going '
-                                        f'on: {type(error).__name__}: {error}',
-                                        throttle_duration_sec=5.0)
-                self.stop_learning.wait(1.0)
-
+    # -- what arrives from the vehicles ------------------------------------------------------
     def on_transition(self, vehicle: str, data: bytes) -> None:
         try:
             if len(data) > self.max_message_bytes:
-                self.runtime.refuse(vehicle)
+                self.intake.refuse(vehicle)
                 raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
             msg = deserialize_message(data, Float32MultiArray)
-            self.runtime.receive(vehicle, *from_multiarray(msg))
+            self.intake.receive(vehicle, *from_multiarray(msg))
         except VehicleRefused as error:
             if error.first:  # one ERROR for the refusal, not one per message; diagnostics
                 self.get_logger().error(str(error))   # stay ERROR until the vehicle leaves
         except ValueError as error:
             self.get_logger().warn(f'rejected transition from {vehicle}: {error}',
                                    throttle_duration_sec=2.0)
+        self.learner.send(self.intake.take())
 
     def on_episode(self, vehicle: str, data: bytes) -> None:
         try:
             if len(data) > 2 * MAX_EVENT_CHARS:
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
             event = parse_episode_event(deserialize_message(data, String).data)
-            self.runtime.record_episode(vehicle, event)
+            self.intake.record_episode(vehicle, event)
         except VehicleRefused as error:
-            self.runtime.vehicle(vehicle).events_refused += 1
+            self.intake.vehicle(vehicle).events_refused += 1
             if error.first:
                 self.get_logger().error(str(error))
             return
         except ValueError as error:  # InterfaceError is a ValueError
-            self.runtime.vehicle(vehicle).events_refused += 1
+            self.intake.vehicle(vehicle).events_refused += 1
             self.get_logger().warn(f'rejected episode event from {vehicle}: {error}',
                                    throttle_duration_sec=2.0)
             return
+        finally:
+            self.learner.send(self.intake.take())   # a vetted vehicle's held transitions
         if event['event'] == 'end' and self.tensorboard is not None:
             self.outcomes.add(event.get('outcome'), event.get('success') is True)
             self.logged_episodes += 1
             self.tensorboard.log(self.logged_episodes, self.decisions[vehicle].end_episode(
-                event, self.runtime.last_metrics, self.outcomes.rates()))
+                event, self.learner_metrics(), self.outcomes.rates()))
 
     def on_uncertainty(self, vehicle: str, msg: Float32MultiArray) -> None:
         try:
@@ -277,7 +209,48 @@ class TrainerNode(Node):
         except InterfaceError as error:
             self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
 
-    def on_progress(self) -> None:
+    # -- what the learner says ---------------------------------------------------------------
+    def on_learner_news(self) -> None:
+        """Log what the learner said, ship its newest weights, tell vehicles what it learned."""
+        learner = self.learner
+        while learner.logs:
+            self.on_log(*learner.logs.popleft())
+        if learner.weights:
+            self.publish_weights(*learner.weights.popleft())
+        self.intake.note_learned(learner.learned)
+        self.publish_progress()
+        if learner.exit_code is not None and not self.learner_gone_said:
+            self.learner_gone_said = True
+            if learner.exit_code == 0:   # a signal to it alone (or it beat ours): work kept
+                self.get_logger().warn('the learner process stopped after its final checkpoint:'
+                                       ' training has stopped; restart trainer_node to go on')
+            else:
+                self.get_logger().error(f'the learner process died (exit code '
+                                        f'{learner.exit_code}): training has stopped; restart '
+                                        'trainer_node (it resumes from its last checkpoint)')
+
+    def on_log(self, level: str, text: str) -> None:
+        logger, now = self.get_logger(), time.monotonic()
+        if level == 'update_error':
+            self.last_learner_error = (now, text)
+            logger.error(f'update failed, going on: {text}', throttle_duration_sec=5.0)
+        elif level == 'checkpoint_error':
+            self.last_checkpoint_failure = (now, text)
+            logger.error(f'checkpoint not written: {text}', throttle_duration_sec=10.0)
+        elif level == 'warn':
+            logger.warn(text)
+        else:
+            logger.info(text)
+
+    def learner_metrics(self) -> dict:
+        return self.learner.status[1] if self.learner.status else {}
+
+    def publish_weights(self, layout, payload, version: int, milliseconds: float) -> None:
+        self.weights_pub.publish(to_uint8_multiarray(layout, payload))
+        self.get_logger().info(f'shipped weights version {version} ({len(payload) / 1e6:.1f} MB, '
+                               f'{milliseconds:.0f} ms)', throttle_duration_sec=10.0)
+
+    def publish_progress(self) -> None:
         """
         Publish each paced vehicle's learned count.
 
@@ -289,76 +262,57 @@ class TrainerNode(Node):
         for vehicle, publisher in self.learned_pubs.items():
             if self.transition_subs[vehicle].get_publisher_count() == 0:
                 continue
-            handled = self.runtime.vehicles[vehicle].handled
+            handled = self.intake.vehicle(vehicle).handled
             last = self.reported.get(vehicle)
             if last is None or last[0] != handled or now - last[1] >= 1.0:
                 publisher.publish(UInt64(data=handled))
                 self.reported[vehicle] = (handled, now)
 
-    def on_checkpoint_timer(self) -> None:
-        self.checkpoint_due.set()   # the learner thread writes it
-
-    def checkpoint(self, final: bool = False) -> bool:
-        """Write latest.pt and resume.pt; a failure is counted and named, and learning goes on."""
-        failure = self.runtime.checkpoint(final)
-        self.last_checkpoint = self.runtime.agent.num_updates
-        if failure is None:
-            return True
-        self.last_checkpoint_failure = (time.monotonic(), failure)
-        self.get_logger().error(f'checkpoint not written ({self.runtime.checkpoint_failures} '
-                                f'failures so far): {failure}', throttle_duration_sec=10.0)
-        return False
-
-    def publish_weights(self) -> None:
-        started = time.monotonic()
-        layout, payload = self.runtime.export_weights(self.key)
-        self.weights_pub.publish(to_uint8_multiarray(layout, payload))
-        self.last_published = self.runtime.agent.num_updates
-        self.get_logger().info(
-            f'shipped weights version {self.runtime.weights_version} '
-            f'({len(payload) / 1e6:.1f} MB, '
-            f'{(time.monotonic() - started) * 1e3:.0f} ms)', throttle_duration_sec=10.0)
-
     def publish_status(self) -> None:
         now = time.monotonic()
-        self.runtime.notice_departures(now)
-        try:
-            self.runtime.write_progress()   # nothing without a checkpoint_dir
-        except OSError:
-            pass   # a full disk: the next checkpoint's failure is counted and says so
-        stats = self.runtime.stats()
+        self.intake.notice_departures(now)
+        learned, metrics, counters = self.learner.status or ({}, {}, {})
+        stats = {**learned, **self.intake.stats(),
+                 'queued_transitions': self.intake.handed - counters.get('stored_here', 0)}
         self.training_pub.publish(to_float32_multiarray(
             *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))
-        level, message = self.guard.worst(*self.runtime.health(), now)
-        if self.last_learner_error is not None and now - self.last_learner_error[0] <= 10.0:
-            level, message = 'ERROR', f'update failed: {self.last_learner_error[1][:200]}'
-        failure = self.last_checkpoint_failure
-        if failure is not None and now - failure[0] <= 10.0:
-            level, message = 'ERROR', f'checkpoint not written: {failure[1]}'
+        level, message = ('OK', 'waiting for the learner') if not learned else \
+            learning_health(learned, metrics, self.forgone_seen)
+        self.forgone_seen = learned.get('updates_forgone', 0.0)
+        intake_level, intake_message = self.intake.health()
+        if level == 'OK' and intake_level != 'OK':
+            level, message = intake_level, intake_message
+        level, message = self.guard.worst(level, message, now)
+        for failure, what in ((self.last_learner_error, 'update failed'),
+                              (self.last_checkpoint_failure, 'checkpoint not written')):
+            if failure is not None and now - failure[0] <= ERROR_SHOWN_S:
+                level, message = 'ERROR', f'{what}: {failure[1][:200]}'
+        if self.learner.exit_code is not None:
+            level, message = 'ERROR', (f'the learner process ended (exit code '
+                                       f'{self.learner.exit_code}): training has stopped; '
+                                       'restart trainer_node')
         overall = {k: telemetry_float(v) for k, v in stats.items() if not k.startswith('/')}
         statuses = [('ua2mdc: trainer_node', level, message,
                      {**overall, 'callback_errors': self.guard.total,
-                      'learner_errors': self.learner_errors,
-                      'checkpoint_failures': self.runtime.checkpoint_failures,
+                      'learner_errors': counters.get('learner_errors', 0),
+                      'checkpoint_failures': counters.get('checkpoint_failures', 0),
                       'parameter_changes_refused': self.parameter_guard.refused,
                       'updates_lost_at_last_stop': self.lost_at_last_stop.get('updates', 0),
                       'transitions_lost_at_last_stop':
                           self.lost_at_last_stop.get('transitions', 0)})]
-        for vehicle, vehicle_stats in self.runtime.vehicles.items():
+        for vehicle, vehicle_stats in self.intake.vehicles.items():
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
                              vehicle_stats.stats()))
         self.diagnostics_pub.publish(diagnostic_array(self, statuses))
 
-    def stop(self) -> None:
-        self.stop_learning.set()
-        self.learner.join(timeout=10.0)
-
 
 def main(args=None) -> int:
     def on_exit(node):
-        node.stop()
-        if node.checkpoint(final=True) and node.runtime.checkpoint_dir is not None:
-            node.get_logger().info(f'checkpoint written: {node.runtime.checkpoint_dir}')
+        failure = node.learner.stop()   # its final checkpoint first
+        if failure is not None:
+            node.get_logger().error(f'final checkpoint not written: {failure}')
+        elif node.checkpoint_dir is not None:
+            node.get_logger().info(f'checkpoint written: {node.checkpoint_dir}')
         if node.tensorboard is not None:
             node.tensorboard.close()
     return run_node(args, TrainerNode, on_exit=on_exit)

@@ -8,16 +8,17 @@ transition, counts it for its vehicle (received, refused, lost by its seq), and 
 the learner (`queue`); a vehicle not yet vetted has its transitions held back until it is
 (a start event declaring the trainer's sizes and bounds, or a first episode within them), and a
 vehicle the trainer cannot learn from is refused as a whole. Episode events count for the
-outcome rates.
+outcome rates. `take` hands what is queued to the learner, in order, and `note_learned` counts,
+per vehicle, what the learner is done with: what a paced vehicle waits for.
 """
 
 from collections import deque
 import time
-from typing import Dict, Optional
+from typing import Dict, List, NamedTuple, Optional, Sequence
 
 import numpy as np
-from policies.buffer import Transition
 from policies.limits import DEFAULT_MAX_VALUE_ABS
+from policies.transition import Transition
 from ua2mdc_ros.interface import decode_transition, SEQUENCE_MODULUS
 from ua2mdc_ros.training_log import outcome_rates
 
@@ -136,19 +137,68 @@ class VehicleStats:
         return 'OK', f'{self.stored} transitions stored, none lost{unheard}'
 
 
+class LearnerShape(NamedTuple):
+    """The sizes and bounds a trainer learns (an agent's attributes of these names)."""
+
+    obs_dim: int
+    action_dim: int
+    action_low: Sequence[float]
+    action_high: Sequence[float]
+
+    @classmethod
+    def of(cls, agent) -> 'LearnerShape':
+        return cls(agent.obs_dim, agent.action_dim, [float(v) for v in agent.action_low],
+                   [float(v) for v in agent.action_high])
+
+
 class VehicleIntake:
     """What arrives from the vehicles, before the learner stores it."""
 
-    def __init__(self, agent, vehicles=('/lander',), window: int = 100,
+    def __init__(self, shape: LearnerShape, vehicles=('/lander',), window: int = 100,
                  max_observation_abs: float = DEFAULT_MAX_VALUE_ABS,
                  max_reward_abs: float = DEFAULT_MAX_VALUE_ABS):
-        self.agent = agent              # its sizes and bounds only: the intake never learns
+        self.shape = shape              # sizes and bounds only: the intake never learns
         # poison limits: a value beyond these never reaches the replay memory
         self.max_observation_abs = float(max_observation_abs)
         self.max_reward_abs = float(max_reward_abs)
         self.vehicles: Dict[str, VehicleStats] = {v: VehicleStats(v, window) for v in vehicles}
-        self.queue = deque()            # (vehicle, Transition), received, not yet stored
+        self.queue = deque()            # (vehicle, Transition), received, not yet handed over
+        self.handed = 0                 # handed to the learner, in order: its store index
         self.recent_episodes = deque(maxlen=window)
+        self.rejected_seen = 0
+
+    def take(self) -> List[Transition]:
+        """Return what is queued, in order, for the learner to store (counted stored)."""
+        taken = []
+        while self.queue:
+            stats, transition = self.queue.popleft()
+            stats.stored += 1
+            stats.pending.append(self.handed)
+            self.handed += 1
+            taken.append(transition)
+        return taken
+
+    def note_learned(self, learned: int) -> None:
+        """Count as learned, per vehicle, the first `learned` transitions handed over."""
+        for stats in self.vehicles.values():
+            while stats.pending and stats.pending[0] < learned:
+                stats.pending.popleft()
+                stats.learned += 1
+
+    def stats(self) -> Dict[str, float]:
+        """Return the intake's statistics of /ua2mdc/training; each vehicle's as '<v>/<name>'."""
+        overall = {**outcome_rates(self.recent_episodes), 'rejected_transitions': self.rejected,
+                   'lost_transitions': sum(v.lost for v in self.vehicles.values())}
+        for name, vehicle in self.vehicles.items():
+            overall.update({f'{name}/{k}': v for k, v in vehicle.stats().items()})
+        return overall
+
+    def health(self) -> tuple:
+        """-> (level, message): WARN when transitions were refused since the last look."""
+        rejected, self.rejected_seen = self.rejected_seen, self.rejected
+        if self.rejected > rejected:
+            return 'WARN', f'{self.rejected} transitions refused so far'
+        return 'OK', f'{self.handed} transitions taken'
 
     def vehicle(self, name: str) -> VehicleStats:
         if name not in self.vehicles:
@@ -216,17 +266,17 @@ class VehicleIntake:
         stats.refused += 1
 
     def trainer_shape(self) -> str:
-        agent = self.agent
-        return (f'this trainer learns {agent.obs_dim} observations and {agent.action_dim} '
-                f'actions within {agent.action_low}..{agent.action_high}')
+        shape = self.shape
+        return (f'this trainer learns {shape.obs_dim} observations and {shape.action_dim} '
+                f'actions within {shape.action_low}..{shape.action_high}')
 
     def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
         """Refuse the vehicle (VehicleRefused) unless its sizes (and bounds, if given) are ours."""
-        agent = self.agent
-        fits = obs_size == agent.obs_dim and len(action_low) == agent.action_dim
+        shape = self.shape
+        fits = obs_size == shape.obs_dim and len(action_low) == shape.action_dim
         if fits and action_high is not None:
-            fits = np.allclose(action_low, agent.action_low) and \
-                np.allclose(action_high, agent.action_high)
+            fits = np.allclose(action_low, shape.action_low) and \
+                np.allclose(action_high, shape.action_high)
         if fits:
             return
         bounds = '' if action_high is None else \
@@ -246,11 +296,11 @@ class VehicleIntake:
         another participant publishing on its topic), as is a poisoned value.
         """
         action = np.asarray(action, dtype=np.float64)
-        agent = self.agent
-        if np.size(obs) != agent.obs_dim or action.size != agent.action_dim:
+        shape = self.shape
+        if np.size(obs) != shape.obs_dim or action.size != shape.action_dim:
             self.refuse_misfit(stats, f'{stats.name} sends {np.size(obs)} observations and '
                                f'{action.size} actions; {self.trainer_shape()}')
-        low, high = np.asarray(agent.action_low), np.asarray(agent.action_high)
+        low, high = np.asarray(shape.action_low), np.asarray(shape.action_high)
         slack = 1e-6 * (high - low)
         if not np.all((action >= low - slack) & (action <= high + slack)):
             # the replay memory would clamp it: not what the vehicle did

@@ -277,24 +277,27 @@ def render(r: dict) -> str:
                 ': one paced lock-step lander, UA2-MDC, one '
                 "update per step through the three nodes, against `train`'s loop in-process "
                 '(1 thread); the rounds alternate.', '',
-                '| round | in-process steps/s | ROS updates/s | ratio |', '|---|---|---|---|']
+                '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
+                '|---|---|---|---|---|']
         out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
-                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} |"
+                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} | " +
+                ('-' if row['ros'].get('learner_idle_fraction') is None else
+                 f"{row['ros']['learner_idle_fraction']:.0%}") + ' |'
                 for i, row in enumerate(t['rounds'], 1)]
         sys.path.insert(0, str(EXPERIMENTS))
         from profile_ros_trainer import shares
-        gil = shares('gil')
+        share = shares()
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 1.0: "
-                f"{verdict(t['median_ratio'], 1.0)}). Why: "
-                '`bench/experiments/profile_ros_trainer.py` (py-spy, committed samples) finds '
-                "the ROS thread's executor holding the GIL in "
-                f"{gil['ROS thread: spin_once']:.0%} of the samples where a thread held it, "
-                f"the learner's updates in {gil['learner: updates']:.0%}: the learner waits "
-                "for the GIL between its torch calls, mostly behind rclpy's executor at each "
-                'wake-up (a transition, a progress report). Waking the ROS thread only when '
-                'learning moved, with one executor per node, took the ratio from 0.67 to 0.83 '
-                '(`experiments/records/13_ros_training_progress_wakeups.md`, back to back); a '
-                'learner in a process of its own would not wait at all.']
+                f"{verdict(t['median_ratio'], 1.0)}). The learner runs in a process of its own "
+                "and never waits: it is idle for the share of time in the last column (its own "
+                '`learner_idle_fraction`), and `bench/experiments/profile_ros_trainer.py` '
+                f"(py-spy, committed samples) finds it in its updates in {share['updates']:.0%} "
+                f"of its samples, taking transitions in {share['taking transitions in']:.0%}, "
+                f"reporting {share['reporting']:.0%}. What is left is the update itself, run "
+                'while the second core hosts the bridge, the policy and the node '
+                '(`experiments/records/14_learner_process.md`). A learner thread in the node '
+                'gave 0.67x, then 0.83x once the ROS thread woke only when learning moved '
+                '(`experiments/records/13_ros_training_progress_wakeups.md`).']
     if 'shutdown' in r:
         d = r['shutdown']
         dm = d['machine']

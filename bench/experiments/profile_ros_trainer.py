@@ -1,16 +1,16 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Where trainer_node's time goes while it trains one paced lander through ROS (py-spy).
+Where the trainer's learner process spends its time while it trains one paced lander (py-spy).
 
-    python bench/experiments/profile_ros_trainer.py --record    # 20 s each, needs py-spy
-    python bench/experiments/profile_ros_trainer.py             # the summary, from the records
+    python bench/experiments/profile_ros_trainer.py --record    # 20 s, needs py-spy
+    python bench/experiments/profile_ros_trainer.py             # the summary, from the record
 
-Records two py-spy profiles of a trainer_node that learns UA2-MDC from one paced lock-step
-sim_bridge and an exploring policy_node (bench/ros_training.py's setup): --gil samples only the
-thread holding the GIL, the other samples every thread, idle or not. The summary splits the
-samples between the ROS thread (spin_once: executor, callbacks, publishing) and the learner's
-updates.
+Records a py-spy profile of trainer_node's learner process (ua2mdc_ros.learner_process) while
+it learns UA2-MDC from one paced lock-step sim_bridge and an exploring policy_node
+(bench/ros_training.py's setup), every sample of every thread at work (a queue feeder thread
+waiting is left out). The summary splits them between the updates, taking transitions in
+(receive, store), reporting (learned counts, statistics, weights) and the rest.
 """
 
 import argparse
@@ -21,8 +21,17 @@ import sys
 
 HERE = Path(__file__).resolve().parent
 RECORDS = HERE / 'records'
-FILES = {'gil': RECORDS / 'ros_trainer_pyspy_gil.txt',
-         'all': RECORDS / 'ros_trainer_pyspy_all.txt'}
+RECORD = RECORDS / 'ros_learner_pyspy.txt'
+SIDES = ('updates', 'taking transitions in', 'reporting', 'other')
+
+
+def learner_pid(trainer_pid: int) -> int:
+    """Return the pid of trainer_node's learner process (multiprocessing's spawn child)."""
+    found = subprocess.run(['pgrep', '-P', str(trainer_pid), '-f', 'spawn_main'],
+                           capture_output=True, text=True).stdout.split()
+    if len(found) != 1:
+        raise RuntimeError(f'expected one learner process under {trainer_pid}, found {found}')
+    return int(found[0])
 
 
 def record(seconds: int) -> None:
@@ -37,42 +46,39 @@ def record(seconds: int) -> None:
             trainer, _, _ = bench.start_training("''", '-p', 'command_timeout_s:=5.0')
             if not bench.spin_until(lambda: bool(stats) and stats[-1][1]['updates'] > 200, 120):
                 raise RuntimeError('the trainer did not start learning')
-            for mode, path in FILES.items():
-                subprocess.run(['py-spy', 'record', '--pid', str(trainer.pid), '--duration',
-                                str(seconds), '--format', 'raw', '-o', str(path),
-                                *(['--gil'] if mode == 'gil' else [])], check=True,
-                               capture_output=True)
+            subprocess.run(['py-spy', 'record', '--pid', str(learner_pid(trainer.pid)),
+                            '--duration', str(seconds), '--rate', '200', '--format', 'raw',
+                            '-o', str(RECORD)], check=True, capture_output=True)
         finally:
             bench.close()
 
 
-def side(frames) -> str:
-    if any('update (' in f or 'train_step' in f for f in frames):
-        return 'learner: updates'
-    if any('spin_once' in f for f in frames):
-        return 'ROS thread: spin_once'
+def side(stack: str) -> str:
+    if stack.split(';')[-1].startswith('Condition.wait'):
+        return 'idle'   # a queue's feeder thread waiting for work (py-spy counts it active)
+    if 'train_step' in stack or 'run_owed_updates' in stack:
+        return 'updates'
+    if 'LearnerService.receive' in stack or 'store (' in stack:
+        return 'taking transitions in'
+    if 'report (' in stack or 'publish_weights' in stack or 'ship_and_keep' in stack:
+        return 'reporting'
     return 'other'
 
 
-def shares(mode: str = 'gil') -> dict:
-    """Return each side's share of a recorded profile's samples."""
+def shares() -> dict:
+    """Return each side's share of the recorded profile's samples."""
     counts = collections.Counter()
-    for line in FILES[mode].read_text().splitlines():
+    for line in RECORD.read_text().splitlines():
         stack, _, count = line.rpartition(' ')
-        counts[side(stack.split(';'))] += int(count)
-    total = sum(counts.values())
-    return {name: value / total for name, value in counts.items()}
+        counts[side(stack)] += int(count)
+    total = sum(counts[name] for name in SIDES)
+    return {name: counts[name] / total for name in SIDES}
 
 
 def summary() -> str:
-    lines = ['| samples | ROS thread: spin_once | learner: updates | other |',
-             '|---|---|---|---|']
-    for mode in FILES:
-        share = shares(mode)
-        lines.append(f"| {'GIL holder' if mode == 'gil' else 'all threads'} | " +
-                     ' | '.join(f'{share.get(k, 0.0):.0%}' for k in
-                                ('ROS thread: spin_once', 'learner: updates', 'other')) + ' |')
-    return '\n'.join(lines)
+    share = shares()
+    return '\n'.join(['| ' + ' | '.join(SIDES) + ' |', '|' + '---|' * len(SIDES),
+                      '| ' + ' | '.join(f'{share[k]:.0%}' for k in SIDES) + ' |'])
 
 
 def main(argv=None) -> int:

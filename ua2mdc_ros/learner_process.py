@@ -24,9 +24,11 @@ from collections import deque
 from dataclasses import dataclass
 import math
 import multiprocessing
+import os
 from pathlib import Path
 import queue
 import signal
+import sys
 import threading
 import time
 from typing import Callable, Dict, List, Optional, Tuple
@@ -98,9 +100,6 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     else:
         log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
                     f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
-    started = time.monotonic()
-    learner.agent.warm_up()   # now, not at the first update: a stop would wait on it
-    log('info', f'ready to learn ({time.monotonic() - started:.1f} s to warm up)')
     lost = learner.lost_since_checkpoint(resumed) or {}
     if lost:
         log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
@@ -130,6 +129,11 @@ class LearnerService:
         self.idle_since = (time.monotonic(), 0.0)   # (time, idle_s) at the last status
 
     def run(self) -> None:
+        started = time.monotonic()
+        self.learner.agent.warm_up()   # now, not at the first update: a stop would wait on it
+        self.outbox.put(('log', 'info', f'ready to learn ({time.monotonic() - started:.1f} s to '
+                                        'warm up)'))
+        self.outbox.put(('learning',))
         self.publish_weights()
         while not (self.stop_asked or self.signalled.is_set()):
             owing = self.learner.owed >= 1.0
@@ -234,9 +238,27 @@ def serve(settings: LearnerSettings, inbox, outbox) -> None:
                                                                                text)))
     except (ValueError, OSError) as error:
         outbox.put(('failed', str(error)))
-        return
+        end(outbox)
     outbox.put(('ready', facts))
     LearnerService(learner, settings, inbox, outbox, signalled).run()
+    end(outbox)
+
+
+def end(outbox) -> None:
+    """
+    End the learner process once what it said has reached the node.
+
+    Its files are written and closed by now; the interpreter's own exit (freeing torch, a
+    full garbage collection: seconds, measured by bench/shutdown.py) would only delay the
+    node's stop, so it is skipped.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is not None and parent.is_alive():
+        outbox.close()
+        outbox.join_thread()   # the node reads until 'stopped': this returns
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 # -- the trainer node's side -----------------------------------------------------------------
@@ -284,6 +306,8 @@ class LearnerProcess:
         self.weights = deque(maxlen=1)          # only the newest is worth shipping
         self.logs = deque()
         self.stopped = threading.Event()
+        self.learning = threading.Event()       # warmed up: from now on it has work to keep
+        self.stopped_while_starting = False
         self.final_failure: Optional[str] = 'the learner process ended before its final save'
         self.exit_code: Optional[int] = None   # set when it ended without being asked
         self.stop_requested = False
@@ -333,6 +357,8 @@ class LearnerProcess:
                 self.weights.append(message[1:])
             elif message[0] == 'log':
                 self.logs.append(message[1:])
+            elif message[0] == 'learning':
+                self.learning.set()
             elif message[0] == 'stopped':
                 self.final_failure = message[1]
                 if not self.stop_requested:
@@ -354,10 +380,19 @@ class LearnerProcess:
         """
         Ask the learner for its final checkpoint and wait for it to end.
 
-        -> None once the checkpoint is written, else why it is not (the learner had ended, or
-        took longer than `timeout`: it is then killed).
+        -> None once the checkpoint is written (or there was nothing to write: still warming
+        up, stopped_while_starting), else why it is not (the learner had ended, or took longer
+        than `timeout`: it is then killed).
         """
         self.stop_requested = True
+        if not self.learning.is_set() and self.process.is_alive():
+            # still warming up: nothing learned yet, what it holds is what it loaded (a stop
+            # would wait seconds for the warm-up). What it was handed meanwhile is not stored
+            self.process.kill()
+            self.process.join(10.0)
+            self.inbox.cancel_join_thread()
+            self.stopped_while_starting = True
+            return None
         if self.process.is_alive():
             self.inbox.put(('stop',))
         if not self.stopped.wait(timeout):

@@ -274,8 +274,9 @@ class TrainerNode(Node):
         learned, metrics, counters = self.learner.status or ({}, {}, {})
         stats = {**learned, **self.intake.stats(),
                  'queued_transitions': self.intake.handed - counters.get('stored_here', 0)}
-        self.training_pub.publish(to_float32_multiarray(
-            *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))
+        if learned:   # the same statistics in every message: from the learner's first report
+            self.training_pub.publish(to_float32_multiarray(
+                *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))
         level, message = ('OK', 'waiting for the learner') if not learned else \
             learning_health(learned, metrics, self.forgone_seen)
         self.forgone_seen = learned.get('updates_forgone', 0.0)
@@ -311,6 +312,9 @@ def main(args=None) -> int:
         failure = node.learner.stop()   # its final checkpoint first
         if failure is not None:
             node.get_logger().error(f'final checkpoint not written: {failure}')
+        elif node.learner.stopped_while_starting:
+            node.get_logger().info('stopped while the learner was warming up: nothing learned, '
+                                   'nothing to save')
         elif node.checkpoint_dir is not None:
             node.get_logger().info(f'checkpoint written: {node.checkpoint_dir}')
         if node.tensorboard is not None:

@@ -289,7 +289,7 @@ def render(r: dict) -> str:
         share = shares()
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 1.0: "
                 f"{verdict(t['median_ratio'], 1.0)}). The learner runs in a process of its own "
-                "and never waits: it is idle for the share of time in the last column (its own "
+                'and never waits: it is idle for the share of time in the last column (its own '
                 '`learner_idle_fraction`), and `bench/experiments/profile_ros_trainer.py` '
                 f"(py-spy, committed samples) finds it in its updates in {share['updates']:.0%} "
                 f"of its samples, taking transitions in {share['taking transitions in']:.0%}, "

@@ -298,20 +298,6 @@ def render(r: dict) -> str:
                 '(`experiments/records/14_learner_process.md`). A learner thread in the node '
                 'gave 0.67x, then 0.83x once the ROS thread woke only when learning moved '
                 '(`experiments/records/13_ros_training_progress_wakeups.md`).']
-    if 'shutdown' in r:
-        d = r['shutdown']
-        dm = d['machine']
-        out += ['', '## 4d. Stopping: SIGINT to exit', '',
-                provenance('shutdown.py', dm, dm['cpu'],
-                           f"load average {dm['load_average'][0]:.1f}") +
-                ': each node stopped by SIGINT while '
-                'the trainer learns from a paced lander; each setup through '
-                '`python -m ua2mdc_ros.setups` (which stops its nodes as ros2 launch does).', '',
-                '| what | SIGINT to exit s | exit code | checkpoint written |',
-                '|---|---|---|---|']
-        shown = {True: 'yes', False: 'no', None: '-'}
-        out += [f"| {name} | {row['seconds']:.2f} | {row['exit_code']} | "
-                f"{shown[row.get('checkpoint_written')]} |" for name, row in d['rows'].items()]
     if 'soak' in r:
         k = r['soak']
         km = k['machine']
@@ -362,6 +348,20 @@ def render(r: dict) -> str:
                 'for collecting.']
     if 'population' in r:
         out += population_section(r['population'])
+    if 'shutdown' in r:
+        d = r['shutdown']
+        dm = d['machine']
+        out += ['', '## 4e. Stopping: SIGINT to exit', '',
+                provenance('shutdown.py', dm, dm['cpu'],
+                           f"load average {dm['load_average'][0]:.1f}") +
+                ': each node stopped by SIGINT while '
+                'the trainer learns from a paced lander; each setup through '
+                '`python -m ua2mdc_ros.setups` (which stops its nodes as ros2 launch does).', '',
+                '| what | SIGINT to exit s | exit code | checkpoint written |',
+                '|---|---|---|---|']
+        shown = {True: 'yes', False: 'no', None: '-'}
+        out += [f"| {name} | {row['seconds']:.2f} | {row['exit_code']} | "
+                f"{shown[row.get('checkpoint_written')]} |" for name, row in d['rows'].items()]
     mem = r['replay_memory']
     out += ['', '## 5. Replay memory', '',
             f"A full buffer of {mem['transitions']:,} transitions (obs, action, reward, next obs, "

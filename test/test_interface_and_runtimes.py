@@ -13,7 +13,8 @@ from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vec
                                   vehicle_of)
 from ua2mdc_ros.learner import Learner
 from ua2mdc_ros.learner_process import learning_health
-from ua2mdc_ros.policy_runtime import DecisionSettings, LatencyWindow, PolicyRuntime
+from ua2mdc_ros.policy_runtime import (DecisionSettings, LatencyWindow, PolicyRuntime,
+                                       WatchdogClock)
 from ua2mdc_ros.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
@@ -275,6 +276,14 @@ def test_a_held_or_finished_vehicle_is_not_lost_but_a_silent_one_is():
     assert runtime.input_state(30.0, 1.0) == 'stopped'
     runtime.note_vehicle_event('start', now=31.0)
     assert runtime.input_state(31.5, 1.0) == 'lost'
+
+
+def test_the_watchdog_defers_its_verdict_after_a_stall_of_its_own():
+    clock = WatchdogClock(0.25)
+    assert [clock.on_time(t) for t in (0.0, 0.25, 0.51, 0.99)] == [True] * 4   # within 2 periods
+    assert clock.on_time(1.6) is False      # 0.61 s since the last tick: this process stalled
+    assert clock.on_time(1.85) is True      # the next tick judges, once the queue was read
+    assert clock.late_ticks == 1
 
 
 def test_no_command_is_ever_non_finite_or_out_of_bounds():

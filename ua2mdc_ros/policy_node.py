@@ -34,7 +34,8 @@ from ua2mdc_ros.parameters import (declare_parameters, FromCheckpoint, Parameter
                                    ParameterGuard)
 from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
                                        flies_fresh_weights, LatencyWindow, load_policy, MODES,
-                                       PolicyRuntime, REFUSAL_REASONS, WeightsRefused)
+                                       PolicyRuntime, REFUSAL_REASONS, WatchdogClock,
+                                       WeightsRefused)
 from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                      to_float32_multiarray)
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -169,7 +170,8 @@ class PolicyNode(Node):
         if p.follow_trainer:   # a deployed policy does not even listen for weights
             self.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
                                      guard('weights', self.on_weights), LATCHED_QOS)
-        self.create_timer(min(0.5, self.input_timeout / 2), guard('watchdog', self.on_watchdog))
+        self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
+        self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
         self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
         self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
         self.fallback_sent = False
@@ -273,7 +275,10 @@ class PolicyNode(Node):
             self.stop_noted = False
 
     def on_watchdog(self) -> None:
-        state = self.runtime.input_state(time.monotonic(), self.input_timeout)
+        now = time.monotonic()
+        if not self.watchdog_clock.on_time(now):
+            return   # this node was stalled: read what waits in its queue before judging
+        state = self.runtime.input_state(now, self.input_timeout)
         if state == 'lost' and not self.fallback_sent:
             self.command_pub.publish(self.fallback_message)
             self.fallback_sent = True
@@ -315,7 +320,8 @@ class PolicyNode(Node):
                   'mode': self.runtime.settings.mode,
                   'crash_alarm': self.runtime.alarm is not None,
                   'alarm_decisions': self.runtime.alarm_decisions,
-                  'alarms_raised': self.runtime.alarms_raised}
+                  'alarms_raised': self.runtime.alarms_raised,
+                  'watchdog_late_ticks': self.watchdog_clock.late_ticks}
         if self.runtime.last_alarm is not None:
             values['crash_risk'] = self.runtime.last_alarm[0]
         values.update(self.in_node_latency.summary())

@@ -204,6 +204,29 @@ class LatencyWindow:
                 'in_node_samples': len(ms)}
 
 
+class WatchdogClock:
+    """
+    Tell the input watchdog's ticks that come on time from those that come late.
+
+    A late tick means this process itself was stalled (a long callback, no CPU): what the
+    vehicle sent meanwhile may still wait in the node's queue, and an executor runs due timers
+    before waiting messages, so judging the vehicle lost then would be judging it by the
+    node's own stall. Such a tick is counted (late_ticks) and the verdict waits for the next.
+    """
+
+    def __init__(self, period: float):
+        self.period = float(period)
+        self.last_tick: Optional[float] = None
+        self.late_ticks = 0
+
+    def on_time(self, now: float) -> bool:
+        """Record a tick at `now`; False when it came over two periods after the last one."""
+        late = self.last_tick is not None and now - self.last_tick > 2 * self.period
+        self.last_tick = now
+        self.late_ticks += late
+        return not late
+
+
 class PreparedWeights(NamedTuple):
     """Weights verified, parsed and built, ready to fly (PolicyRuntime.install)."""
 

@@ -78,6 +78,18 @@ def records_section(paths) -> list:
         out += [f"| {threads} | {row['one_after_another_ms']:.1f} | {row['batched_ms']:.1f} | "
                 f"{row['speedup']:.2f}x |" for threads, row in rec['threads'].items()]
         out += ['']
+    for rec in (r for r in records if r['kind'] == 'learner_alone'):
+        out += [f"## Updates in the learner process against the calling process "
+                f"(`learner_alone.py`, UA2-MDC, 1 thread, {rec['seconds']:g} s a way; "
+                f"{rec['machine']['date']}, {rec['machine']['git_commit']}, "
+                f"{rec['machine']['cpu']})", '',
+                'A `Learner` doing only updates (never idle, no ROS), in this process and in '
+                "a learner process started as trainer_node starts it; the rounds alternate.", '',
+                '| round | in-process updates/s | learner process updates/s | ratio |',
+                '|---|---|---|---|']
+        out += [f"| {k} | {row['in_process']:.1f} | {row['process']:.1f} | "
+                f"{row['ratio']:.2f} |" for k, row in enumerate(rec['rounds'], 1)]
+        out += ['', f"Median ratio {rec['median_ratio']:.2f}.", '']
     if not rows:
         return out
     return out + [
@@ -287,14 +299,18 @@ def render(r: dict) -> str:
         sys.path.insert(0, str(EXPERIMENTS))
         from profile_ros_trainer import shares
         share = shares()
+        alone = json.loads((EXPERIMENTS / 'records' / '15_learner_alone.json').read_text())
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 1.0: "
                 f"{verdict(t['median_ratio'], 1.0)}). The learner runs in a process of its own "
                 'and never waits: it is idle for the share of time in the last column (its own '
                 '`learner_idle_fraction`), and `bench/experiments/profile_ros_trainer.py` '
                 f"(py-spy, committed samples) finds it in its updates in {share['updates']:.0%} "
                 f"of its samples, taking transitions in {share['taking transitions in']:.0%}, "
-                f"reporting {share['reporting']:.0%}. What is left is the update itself, run "
-                'while the second core hosts the bridge, the policy and the node '
+                f"reporting {share['reporting']:.0%}. Its updates alone run as fast in that "
+                'process as in the calling process (`experiments/learner_alone.py`: median '
+                f"ratio {alone['median_ratio']:.2f} over {len(alone['rounds'])} alternating "
+                f"rounds, {alone['machine']['date'][:10]}). What is left is the update itself, "
+                'run while the second core hosts the bridge, the policy and the node '
                 '(`experiments/records/14_learner_process.md`). A learner thread in the node '
                 'gave 0.67x, then 0.83x once the ROS thread woke only when learning moved '
                 '(`experiments/records/13_ros_training_progress_wakeups.md`).']

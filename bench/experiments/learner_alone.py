@@ -111,10 +111,9 @@ def main() -> None:
     print(f'median ratio {statistics.median(ratios):.2f} '
           f'(rounds {min(ratios):.2f}-{max(ratios):.2f})')
     if args.record:
-        RECORD.write_text(json.dumps({'machine': machine(), 'seconds': args.seconds,
-                                      'rounds': rounds,
-                                      'median_ratio': statistics.median(ratios)}, indent=1)
-                          + '\n')
+        record = {'kind': 'learner_alone', 'machine': machine(), 'seconds': args.seconds,
+                  'rounds': rounds, 'median_ratio': statistics.median(ratios)}
+        RECORD.write_text(json.dumps(record, indent=1) + '\n')
         print(f'wrote {RECORD}')
 
 

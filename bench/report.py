@@ -79,12 +79,12 @@ def records_section(paths) -> list:
                 f"{row['speedup']:.2f}x |" for threads, row in rec['threads'].items()]
         out += ['']
     for rec in (r for r in records if r['kind'] == 'learner_alone'):
-        out += [f"## Updates in the learner process against the calling process "
+        out += ['## Updates in the learner process against the calling process '
                 f"(`learner_alone.py`, UA2-MDC, 1 thread, {rec['seconds']:g} s a way; "
                 f"{rec['machine']['date']}, {rec['machine']['git_commit']}, "
                 f"{rec['machine']['cpu']})", '',
                 'A `Learner` doing only updates (never idle, no ROS), in this process and in '
-                "a learner process started as trainer_node starts it; the rounds alternate.", '',
+                'a learner process started as trainer_node starts it; the rounds alternate.', '',
                 '| round | in-process updates/s | learner process updates/s | ratio |',
                 '|---|---|---|---|']
         out += [f"| {k} | {row['in_process']:.1f} | {row['process']:.1f} | "

@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
 from run_experiments import (ALPHA_SEEDS, ALPHA_SWEEP, risk_evaluation, RISK_LEVELS,  # noqa: E402
-                             SB3_SEEDS, SEEDS)
+                             SEEDS, VALIDATED_METHODS)
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'results'
@@ -718,11 +718,6 @@ def evaluation_tables(runs: dict) -> list:
     return lines + ['']
 
 
-# the validated runs of each method (issue: train until safe, choose on validation, test once):
-# (label, run-name prefix, its seeds)
-VALIDATED = (('UA2-MDC (alpha = 0.1)', 'ua2mdc_alpha0.1_val', SEEDS),
-             ('TD3', 'td3_val', SEEDS),
-             ('SB3 TD3 (peer, EvalCallback)', 'sb3_td3_val', tuple(range(SB3_SEEDS))))
 TESTS = (('best', 'evaluation_test.json'), ('final', 'evaluation_test_final.json'))
 
 
@@ -779,17 +774,18 @@ def plot_validations(validated: dict, path: Path) -> None:
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(1, len(VALIDATED), figsize=(4.2 * len(VALIDATED), 3.2),
-                             sharey=True, squeeze=False)
-    for ax, (label, prefix, seeds) in zip(axes[0], VALIDATED):
-        for seed in seeds:
-            run = validated.get(f'{prefix}_seed{seed}')
+    methods = list(VALIDATED_METHODS.values())
+    fig, axes = plt.subplots(1, len(methods), figsize=(4.2 * len(methods), 3.2), sharey=True,
+                             squeeze=False)
+    for ax, method in zip(axes[0], methods):
+        for seed in method.seeds:
+            run = validated.get(method.run_name(seed))
             if run and run['validations']:
                 v = run['validations']
                 ax.plot([int(r['episode']) for r in v],
                         [int(r['variable_crashes']) + int(r['extreme_crashes']) for r in v],
                         marker='.', label=f'seed {seed}')
-        ax.set_title(label, fontsize=9)
+        ax.set_title(method.label, fontsize=9)
         ax.set_xlabel('training episode')
         if ax.lines:
             ax.legend(fontsize=7)
@@ -799,8 +795,8 @@ def plot_validations(validated: dict, path: Path) -> None:
 
 def validated_section(runs_dir: Path, plot_path: Path) -> list:
     """Return the validated runs' section: each run, then best.pt and final.pt on the tests."""
-    validated = {f'{prefix}_seed{seed}': load_validated(runs_dir / f'{prefix}_seed{seed}')
-                 for _, prefix, seeds in VALIDATED for seed in seeds}
+    validated = {method.run_name(seed): load_validated(runs_dir / method.run_name(seed))
+                 for method in VALIDATED_METHODS.values() for seed in method.seeds}
     if not any(validated.values()):
         return []
     lines = ['### Validated runs, run by run', '',
@@ -811,19 +807,19 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
              '200 + 200 selection episodes (variable / extreme).', '',
              '| method | seed | episodes | stopped | crashes | best validation | selection |',
              '|---|---|---|---|---|---|---|']
-    for label, prefix, seeds in VALIDATED:
-        lines += [validated_status(label, seed, validated[f'{prefix}_seed{seed}'])
-                  for seed in seeds]
+    for method in VALIDATED_METHODS.values():
+        lines += [validated_status(method.label, seed, validated[method.run_name(seed)])
+                  for seed in method.seeds]
     lines += ['']
     plot_validations(validated, plot_path)
     lines += [f'![validation crashes over training]({plot_path.name})', '']
     tested = []
-    for label, prefix, seeds in VALIDATED:
+    for method in VALIDATED_METHODS.values():
         for kind, file in TESTS:
-            found = {seed: run['evaluations'][file] for seed in seeds
-                     if (run := validated[f'{prefix}_seed{seed}']) and file in run['evaluations']}
+            found = {seed: run['evaluations'][file] for seed in method.seeds
+                     if (run := validated[method.run_name(seed)]) and file in run['evaluations']}
             if found:
-                tested.append(validated_tests(label, found, kind))
+                tested.append(validated_tests(method.label, found, kind))
     if tested:
         lines += ['On the test episodes (500 + 500, seeds 9000 / 9001), flown once after every '
                   'choice: pooled rates with 95 % Wilson intervals, (the range over seeds).', '',

@@ -30,6 +30,7 @@ Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of T
 """
 
 import argparse
+from dataclasses import dataclass
 import hashlib
 import io
 import json
@@ -40,6 +41,7 @@ import signal
 import subprocess
 import sys
 import time
+from typing import Tuple
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -67,7 +69,7 @@ HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_
 # The budget is what a run of UA2-MDC can finish on the slowest CPU we get (about 28 steps/s
 # with two runs at once) in two sessions, parked once: 1000 episodes are about 340k-480k steps.
 VALIDATED_BUDGET = 1000
-VALIDATED = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
+VALIDATED_TRAINING = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
 PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
 PARKED_ONCE = 'parked_once.json'   # committed for good: a run is parked at most once
 PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
@@ -107,21 +109,43 @@ def plan():
     return runs + validated_plan()
 
 
+@dataclass(frozen=True)
+class ValidatedMethod:
+    """A method of the validated comparison: its runs, their seeds and what validation keeps."""
+
+    label: str               # in the results' tables
+    prefix: str              # its runs are <prefix>_seed<N>
+    seeds: Tuple[int, ...]
+    train_args: Tuple[str, ...]   # of train (or of the peer's script); {seed} is the seed
+    best: str = 'best.pt'    # the checkpoint its validation kept: the candidate chosen among
+
+    def run_name(self, seed: int) -> str:
+        return f'{self.prefix}_seed{seed}'
+
+    def arguments(self, seed: int) -> list:
+        return [argument.format(seed=seed) for argument in self.train_args]
+
+
+# the validated runs, each trained by `train --until-safe` (the peer: its own EvalCallback);
+# scripts/select_policy.py chooses among each method's seeds, make_results reports them
+VALIDATED_METHODS = {
+    'ua2mdc': ValidatedMethod(
+        'UA2-MDC (alpha = 0.1)', 'ua2mdc_alpha0.1_val', SEEDS,
+        ('--algorithm', 'ua2mdc', '--seed', '{seed}', '--cvar-alpha', '0.1')),
+    'td3': ValidatedMethod('TD3', 'td3_val', SEEDS, ('--algorithm', 'td3', '--seed', '{seed}')),
+    'sb3_td3': ValidatedMethod('SB3 TD3 (peer, EvalCallback)', 'sb3_td3_val',
+                               tuple(range(SB3_SEEDS)), ('--seed', '{seed}'), best='best.zip'),
+}
+
+
 def validated_plan():
     """
-    Return the validated runs (names end in _val_seed<N>), each run by `train --until-safe`.
+    Return the validated runs (names end in _val_seed<N>), seed by seed.
 
-    UA2-MDC at alpha 0.1 and TD3 in pairs of a seed, so a partial set is still like for like,
-    with the Stable-Baselines3 peer (validated by its own EvalCallback) on its seeds.
+    Every method's run of a seed together, so a partial set is still like for like.
     """
-    runs = []
-    for seed in SEEDS:
-        runs.append((f'ua2mdc_alpha0.1_val_seed{seed}',
-                     ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', '0.1']))
-        runs.append((f'td3_val_seed{seed}', ['--algorithm', 'td3', '--seed', str(seed)]))
-        if seed < SB3_SEEDS:
-            runs.append((f'sb3_td3_val_seed{seed}', ['--seed', str(seed)]))
-    return runs
+    return [(method.run_name(seed), method.arguments(seed)) for seed in SEEDS
+            for method in VALIDATED_METHODS.values() if seed in method.seeds]
 
 
 def is_validated(name: str) -> bool:
@@ -289,7 +313,7 @@ def steps(name: str, train_args):
     """Return the commands still owed by one run, in order."""
     folder = RUNS / name
     current = state(name, train_args)
-    budget = [*VALIDATED, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
+    budget = [*VALIDATED_TRAINING, '--episodes', VALIDATED_BUDGET] if is_validated(name) else \
         ['--episodes', EPISODES]
     if name.startswith('sb3_td3'):   # trains and evaluates in one go, then the test episodes
         if current != 'done' and (folder / 'evaluation_selection.json').exists():

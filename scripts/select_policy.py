@@ -23,13 +23,7 @@ from pathlib import Path
 import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs it chooses among
-from run_experiments import RUNS, SB3_SEEDS, SEEDS as PLAN_SEEDS, SELECTION  # noqa: E402
-
-# method -> its validated runs' folder names, {seed} for the seed
-METHODS = {'ua2mdc': 'ua2mdc_alpha0.1_val_seed{seed}', 'td3': 'td3_val_seed{seed}',
-           'sb3_td3': 'sb3_td3_val_seed{seed}'}
-SEEDS = {'ua2mdc': PLAN_SEEDS, 'td3': PLAN_SEEDS, 'sb3_td3': tuple(range(SB3_SEEDS))}
-CHECKPOINT = {'sb3_td3': 'best.zip'}   # a method's best checkpoint (default best.pt)
+from run_experiments import RUNS, SELECTION, VALIDATED_METHODS  # noqa: E402
 
 
 def score(evaluation: dict) -> dict:
@@ -49,16 +43,16 @@ def ranking_key(candidate: dict) -> tuple:
 
 def candidates(method: str, runs: Path = RUNS):
     """Return (a method's candidates with a selection evaluation, the seeds still without one)."""
-    pattern, checkpoint = METHODS[method], CHECKPOINT.get(method, 'best.pt')
+    validated = VALIDATED_METHODS[method]
     found, missing = [], []
-    for seed in SEEDS[method]:
-        path = runs / pattern.format(seed=seed) / 'evaluation_selection.json'
+    for seed in validated.seeds:
+        path = runs / validated.run_name(seed) / 'evaluation_selection.json'
         if not path.exists():
             missing.append(seed)
             continue
         evaluation = json.loads(path.read_text())
         found.append({'seed': seed, 'run': path.parent.name,
-                      'checkpoint': f'{path.parent.name}/{checkpoint}',
+                      'checkpoint': f'{path.parent.name}/{validated.best}',
                       'score': score(evaluation)})
     return sorted(found, key=ranking_key), missing
 
@@ -70,7 +64,7 @@ def main(argv=None) -> int:
                         help='write results/selection.json (refused until every run is scored)')
     args = parser.parse_args(argv)
     selection, incomplete = {}, []
-    for method in METHODS:
+    for method in VALIDATED_METHODS:
         ranked, missing = candidates(method)
         if missing:
             incomplete.append(f'{method} seeds {missing}')

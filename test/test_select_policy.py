@@ -15,9 +15,10 @@ def selection_file(folder, variable, extreme):
     (folder / 'evaluation_selection.json').write_text(json.dumps(rows))
 
 
-def test_fewest_crashes_then_successes_then_return_then_the_lower_seed(tmp_path):
+def test_fewest_crashes_then_successes_then_return_then_the_lower_seed(tmp_path, monkeypatch):
     select = load_script('select_policy')
-    select.METHODS['m'], select.SEEDS['m'] = 'm_seed{seed}', tuple(range(5))
+    method = type(select.VALIDATED_METHODS['td3'])('M', 'm', tuple(range(5)), ())
+    monkeypatch.setitem(select.VALIDATED_METHODS, 'm', method)
     selection_file(tmp_path / 'm_seed0', (3, 180, 250.0), (9, 170, 200.0))   # 12 crashes
     selection_file(tmp_path / 'm_seed1', (1, 190, 240.0), (4, 180, 210.0))   # 5, 370
     selection_file(tmp_path / 'm_seed2', (2, 195, 240.0), (3, 175, 220.0))   # 5, 370, 230

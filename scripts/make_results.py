@@ -746,7 +746,8 @@ def validated_status(label: str, seed: int, run: Optional[dict]) -> str:
         b = best[-1]
         crashed = int(b['variable_crashes']) + int(b['extreme_crashes'])
         flown = 2 * int(b['episodes_per_scenario'])
-        best_cell = f"episode {b['episode']}: {crashed} crashes of {flown}"
+        noun = 'crash' if crashed == 1 else 'crashes'
+        best_cell = f"episode {b['episode']}: {crashed} {noun} of {flown}"
     crashes = sum(r['outcome'] == 'crashed' for r in rows)
     selection = run['evaluations'].get('evaluation_selection.json')
     selection_cell = '-' if selection is None else ' / '.join(

@@ -43,6 +43,7 @@ from pathlib import Path
 import random
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -59,8 +60,8 @@ from ua2mdc_ros.seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED, 
                               TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
 from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
 from ua2mdc_ros.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
-from ua2mdc_ros.validation import (FIELDS as VALIDATION_FIELDS, ScenarioScore,  # noqa: E402
-                                   Validation, ValidationTracker)
+from ua2mdc_ros.validation import (FIELDS as VALIDATION_FIELDS, score, Validation,  # noqa: E402
+                                   ValidationTracker)
 
 SCENARIOS = ('variable', 'extreme')   # a validation's halves, in the order `validate` flies them
 
@@ -262,7 +263,7 @@ def validation_episodes(per_scenario: int, seed: int = VALIDATION_SEED):
 
     Episode k of a scenario is reset with the seed `validate` gives it, on envs built afresh at
     each restart, so every validation flies the same episodes as ours does; `records` holds
-    each finished episode's info.
+    each finished episode's info, as attributes (ua2mdc_ros.validation.score reads them).
     """
     import gymnasium as gym
     from sim_bridge.windy_lander import WindyLunarLander
@@ -288,16 +289,10 @@ def validation_episodes(per_scenario: int, seed: int = VALIDATION_SEED):
 
         def step(self, action):
             obs, reward, terminated, truncated, info = self.current.step(action)
-            if terminated or truncated:
-                self.records.append(info)
+            if terminated or truncated:   # scored as our validation scores its records
+                self.records.append(SimpleNamespace(**info))
             return obs, reward, terminated, truncated, info
     return ValidationEpisodes()
-
-
-def scenario_score(infos) -> ScenarioScore:
-    return ScenarioScore(crashes=sum(i['outcome'] == 'crashed' for i in infos),
-                         successes=sum(bool(i['success']) for i in infos),
-                         mean_return=float(np.mean([i['episode_return'] for i in infos])))
 
 
 def episode_validation(out: Path, every: int, per_scenario: int, budget: int, until_safe: bool,
@@ -334,8 +329,8 @@ def episode_validation(out: Path, every: int, per_scenario: int, budget: int, un
             best_before = self.best_mean_reward
             super()._on_step()
             infos = self.eval_env.get_attr('records')[0]
-            validation = Validation(self.episodes, per_scenario, scenario_score(
-                infos[:per_scenario]), scenario_score(infos[per_scenario:2 * per_scenario]))
+            validation = Validation(self.episodes, per_scenario, score(infos[:per_scenario]),
+                                    score(infos[per_scenario:2 * per_scenario]))
             self.tracker.add(validation)
             self.log.write(validation.row(best=self.best_mean_reward > best_before))
             progress(f'validation after episode {self.episodes}: {validation.summary()}')

@@ -103,7 +103,7 @@ def test_the_validation_env_flies_the_episodes_of_our_validation():
     """SB3's evaluate_policy on validation_episodes and our validate() give the same episodes."""
     pytest.importorskip('stable_baselines3')
     from stable_baselines3.common.evaluation import evaluate_policy
-    from ua2mdc_ros.validation import validate
+    from ua2mdc_ros.validation import score, validate
     import gymnasium as gym
     import sim_bridge.windy_lander
     peer = load_script('sb3_peer')
@@ -114,7 +114,7 @@ def test_the_validation_env_flies_the_episodes_of_our_validation():
         env.restart()
         returns, _ = evaluate_policy(model, env, n_eval_episodes=6, deterministic=True,
                                      return_episode_rewards=True, warn=False)
-        theirs = [peer.scenario_score(env.records[:3]), peer.scenario_score(env.records[3:6])]
+        theirs = [score(env.records[:3]), score(env.records[3:6])]
         assert theirs == [ours.variable, ours.extreme]
         assert np.mean(returns[:3]) == pytest.approx(ours.variable.mean_return, rel=1e-5)
 

@@ -192,12 +192,14 @@ def fit_alarm(flights: Sequence[Tuple[np.ndarray, bool]], step_hz: float, fitted
               false_alarm_rate: float = DEFAULT_FALSE_ALARM_RATE,
               l2: float = 1e-4) -> AlarmCalibration:
     """Fit the alarm on calibration flights [(terms (T, 3), crashed)]."""
+    crashes = sum(bool(crashed) for _, crashed in flights)
+    if not 0 < crashes < len(flights):   # the labels need crashes, the threshold quiet flights
+        raise ValueError(f'fitting an alarm needs flights with and without a crash; {fitted_on} '
+                         f'has {crashes} crashed of {len(flights)}')
     horizon_steps = int(round(horizon_s * step_hz))
     features = [flight_features(terms, window) for terms, _ in flights]
     labels = [crash_labels(len(terms), crashed, horizon_steps) for terms, crashed in flights]
     x, y = np.concatenate(features), np.concatenate(labels).astype(np.float64)
-    if not 0 < y.sum() < len(y):
-        raise ValueError('fitting an alarm needs flights with and without a crash')
     mean, scale = x.mean(axis=0), x.std(axis=0)
     scale[scale == 0] = 1.0
     weights, bias = fit_logistic((x - mean) / scale, y, l2)

@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
                             crash_risk, fit_alarm, flight_features, threshold_for)
+from ua2mdc_ros.cli import one_line_errors  # noqa: E402
 from ua2mdc_ros.flight_log import join_flight_logs, load_flight_log  # noqa: E402
 
 FALSE_ALARM_RATES = (0.01, 0.05, 0.10)
@@ -266,6 +267,7 @@ def plots(result: dict, calibration: AlarmCalibration, evaluation_log, folder: P
     plt.close(figure)
 
 
+@one_line_errors('fit_alarm')
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -106,6 +106,16 @@ def test_a_fitted_alarm_keeps_its_false_alarm_rate_and_warns_of_crashes():
     assert cal.weights[FEATURES.index('log_max_epistemic_std_window')] > 0
 
 
+def test_an_alarm_is_not_fitted_without_both_crashed_and_quiet_flights():
+    flights = synthetic_flights(np.random.default_rng(0))
+    crashed = [f for f in flights if f[1]]
+    quiet = [f for f in flights if not f[1]]
+    for only in (crashed, quiet):
+        with pytest.raises(ValueError, match=f'has {len(crashed) if only is crashed else 0} '
+                                             f'crashed of {len(only)}'):
+            fit_alarm(only, 50.0, 'these flights')
+
+
 def test_a_calibration_round_trips_through_metadata_and_refuses_nonsense():
     cal = calibration()
     assert calibration_from_metadata({CALIBRATION_KEY: cal.to_dict()}) == cal

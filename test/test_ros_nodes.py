@@ -1066,7 +1066,11 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
                              'command_timeout_s:=5.0')
     transitions, s1 = collect(node, '/lander/transition', Float32MultiArray)
     assert spin_until(node, lambda: len(transitions) > 100, 120), processes.log('sim_bridge')
-    trainer.send_signal(signal.SIGSTOP)         # the learner is away: the bridge holds
+
+    def fallbacks():
+        return processes.log('policy_node').count('fallback command published')
+    before = fallbacks()   # the hold is what is tested: count from here
+    trainer.send_signal(signal.SIGSTOP)         # the trainer node is away: the bridge holds
     try:
         spin_until(node, lambda: False, 3.0)
         held = len(transitions)
@@ -1075,10 +1079,9 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
     finally:
         trainer.send_signal(signal.SIGCONT)
     assert spin_until(node, lambda: len(transitions) > held + 50, 60)
-    assert 'fallback command' not in processes.log('policy_node')
+    assert fallbacks() == before, processes.log('policy_node')[-3000:]
     bridge.kill()                               # a real loss
-    assert spin_until(node, lambda: 'fallback command published' in
-                      processes.log('policy_node'), 10), processes.log('policy_node')
+    assert spin_until(node, lambda: fallbacks() > before, 10), processes.log('policy_node')
     node.destroy_subscription(s1)
 
 

@@ -101,8 +101,8 @@ def decode_vector(layout: Segments, data: Sequence[float], label: str,
 
 
 class DecodedTransition(NamedTuple):
-    # policies.buffer.Transition's fields, then seq: a type of its own because that module
-    # imports torch, and this one must not (the onnx policy node runs without it)
+    # policies.transition.Transition's fields, then seq (a NamedTuple cannot extend another);
+    # ua2mdc_ros.vehicle_intake checks it and keeps the Transition part
     obs: np.ndarray
     action: np.ndarray
     reward: float

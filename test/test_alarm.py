@@ -110,9 +110,8 @@ def test_an_alarm_is_not_fitted_without_both_crashed_and_quiet_flights():
     flights = synthetic_flights(np.random.default_rng(0))
     crashed = [f for f in flights if f[1]]
     quiet = [f for f in flights if not f[1]]
-    for only in (crashed, quiet):
-        with pytest.raises(ValueError, match=f'has {len(crashed) if only is crashed else 0} '
-                                             f'crashed of {len(only)}'):
+    for only, crashes in ((crashed, len(crashed)), (quiet, 0)):
+        with pytest.raises(ValueError, match=f'has {crashes} crashed of {len(only)}'):
             fit_alarm(only, 50.0, 'these flights')
 
 

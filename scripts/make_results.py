@@ -432,6 +432,8 @@ RISK_DIAL = tuple((alpha, risk_evaluation(alpha), dict(ALPHA_RUNS).get(alpha))
                   for alpha in sorted(('0.25', *RISK_LEVELS), key=float))
 # the shield's goal: (crash rate at most, success rate at least) per scenario
 SHIELD_GOAL = {'variable': (0.005, 0.95), 'extreme': (0.01, 0.86)}
+# the shipped policy's goal on the test episodes: (crash rate at most, success rate at least)
+TEST_GOAL = {'variable': (0.005, 0.95), 'extreme': (0.01, 0.90)}
 
 
 def dial_crashes(runs: dict, seeds) -> Optional[dict]:
@@ -826,10 +828,79 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
                   'choice: pooled rates with 95 % Wilson intervals, (the range over seeds).', '',
                   '| method | checkpoint | seeds | variable: crashes | successes | extreme: '
                   'crashes | successes |', '|---|---|---|---|---|---|---|', *tested, '']
+        lines += recipe_comparison(validated)
+        lines += chosen_tests(validated, runs_dir.parent / 'selection.json')
     else:
         lines += ['No test episode has been flown yet (they are flown once every choice is '
                   'made).', '']
     return lines
+
+
+def best_tests(validated: dict, method) -> list:
+    """[(seed, test evaluation of best.pt)] of a method's runs flown on the test episodes."""
+    return [(seed, run['evaluations']['evaluation_test.json']) for seed in method.seeds
+            if (run := validated[method.run_name(seed)])
+            and 'evaluation_test.json' in run['evaluations']]
+
+
+def recipe_comparison(validated: dict) -> list:
+    """Compare UA2-MDC's pooled best.pt extreme-wind test crashes with each peer's."""
+    ours, *peers = VALIDATED_METHODS.values()
+    found = best_tests(validated, ours)
+    if not found:
+        return []
+    mine = summary(found, 'extreme')
+    parts = []
+    for peer in peers:
+        theirs = best_tests(validated, peer)
+        if not theirs:
+            continue
+        other = summary(theirs, 'extreme')
+        if mine['crash_interval'][1] < other['crash_interval'][0]:
+            verdict = 'below, intervals apart'
+        elif mine['crash_interval'][0] > other['crash_interval'][1]:
+            verdict = 'above, intervals apart'
+        else:
+            verdict = 'intervals overlap'
+        parts.append(f"{peer.label} {percent(other['crash_rate'], other['crash_interval'])} "
+                     f"over {other['seeds']} seeds ({verdict})")
+    if not parts:
+        return []
+    return [f'Extreme-wind test crashes of best.pt, pooled: {ours.label} '
+            f"{percent(mine['crash_rate'], mine['crash_interval'])} over {mine['seeds']} seeds; "
+            + '; '.join(parts) + '.', '']
+
+
+def chosen_tests(validated: dict, selection_path: Path) -> list:
+    """Each method's chosen policy (select_policy) on the test episodes, against the goal."""
+    if not selection_path.exists():
+        return []
+    selection = json.loads(selection_path.read_text())
+    rows = []
+    for key, method in VALIDATED_METHODS.items():
+        chosen = (selection.get(key) or {}).get('chosen')
+        run = validated.get(chosen['run']) if chosen else None
+        if not run or 'evaluation_test.json' not in run['evaluations']:
+            continue
+        evaluation = run['evaluations']['evaluation_test.json']
+        cells, verdicts = [], []
+        for scenario in ('variable', 'extreme'):
+            s = summary([(chosen['seed'], evaluation)], scenario)
+            cells += [percent(s['crash_rate'], s['crash_interval']),
+                      percent(s['success_rate'], s['success_interval'])]
+            verdict = goal_verdict(s['crash_rate'], s['success_rate'], *TEST_GOAL[scenario])
+            verdicts.append(f'{scenario} {verdict}')
+        rows.append(f"| {method.label} | seed {chosen['seed']} | " + ' | '.join(cells) +
+                    f" | {'; '.join(verdicts)} |")
+    if not rows:
+        return []
+    goal = '; '.join(f'{scenario} crashes <= {100 * c:g} %, successes >= {100 * s:g} %'
+                     for scenario, (c, s) in TEST_GOAL.items())
+    return ["Each method's chosen policy (`scripts/select_policy.py`: its seed with the fewest "
+            "crashes on the selection episodes) on the same test episodes; UA2-MDC's is the "
+            f'shipped one. The goal: {goal}.', '',
+            '| method | chosen | variable: crashes | successes | extreme: crashes | successes '
+            '| goal |', '|---|---|---|---|---|---|---|', *rows, '']
 
 
 def training_table(runs: dict) -> list:
@@ -858,20 +929,42 @@ def training_table(runs: dict) -> list:
     return lines + ['']
 
 
-def shipped_line(results: Path) -> str:
-    """Return the shipped policy's evaluation, for the README beside the demo."""
-    path = results / 'shipped_training' / 'evaluation.json'
-    if not path.exists():
-        return 'Its evaluation on the fixed 500 + 500 episodes is not yet committed.'
-    evaluation = json.loads(path.read_text())
+def scenario_rates(evaluation: dict) -> str:
+    """Return one evaluation's crash and success rates per scenario, with Wilson intervals."""
     parts = []
     for scenario, name in (('variable', 'variable wind'), ('extreme', 'extreme wind')):
         s = summary([(0, evaluation)], scenario)
         parts.append(f"{name}: crashes {percent(s['crash_rate'], s['crash_interval'])}, "
                      f"successes {percent(s['success_rate'], s['success_interval'])}")
-    return (f"On the fixed evaluation episodes ({evaluation['variable']['episodes']} + "
-            f"{evaluation['extreme']['episodes']}, `results/shipped_training/evaluation.json`) "
-            f'it gives {parts[0]}; {parts[1]} (95 % Wilson intervals).')
+    return '; '.join(parts)
+
+
+def shipped_line(results: Path) -> str:
+    """Return what the shipped policy is and how it flies, for the README beside the demo."""
+    training = results / 'shipped_training'
+    text = []
+    source = training / 'source.json'
+    if source.exists():
+        run = json.loads(source.read_text())['run']
+        text.append(f'The shipped policy is `{run}` (best.pt), chosen among the validated '
+                    'UA2-MDC seeds on selection episodes alone (`scripts/select_policy.py`).')
+        test = training / 'evaluation_test.json'
+        if test.exists():
+            evaluation = json.loads(test.read_text())
+            flown = f"{evaluation['variable']['episodes']} + {evaluation['extreme']['episodes']}"
+            text.append(f'On test episodes that no choice had seen ({flown}, flown once after '
+                        'every choice, `results/shipped_training/evaluation_test.json`) it '
+                        f'gives {scenario_rates(evaluation)}.')
+    path = training / 'evaluation.json'
+    if not path.exists():
+        text.append('Its evaluation on the fixed 500 + 500 episodes is not yet committed.')
+    else:
+        evaluation = json.loads(path.read_text())
+        text.append(f"On the fixed evaluation episodes ({evaluation['variable']['episodes']} + "
+                    f"{evaluation['extreme']['episodes']}, `results/shipped_training/"
+                    f'evaluation.json`) it gives {scenario_rates(evaluation)} (95 % Wilson '
+                    'intervals).')
+    return ' '.join(text)
 
 
 def alarm_reports(results: Path) -> list:

@@ -115,13 +115,17 @@ class Shipment:
         self.alarm.mkdir(parents=True)
         self.model.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(folder / 'best.pt', self.model)
-        for name in RUN_FILES:
-            if (folder / name).exists():
-                shutil.copyfile(folder / name, self.training / name)
+        self.copy_records(run)
         # written last: it marks the step done
         (self.training / 'source.json').write_text(json.dumps(
             {'run': run, 'checkpoint': f'results/runs/{run}/best.pt',
              'chosen_by': 'scripts/select_policy.py (results/selection.json)'}, indent=1) + '\n')
+
+    def copy_records(self, run: str) -> None:
+        """Copy the run's logs and evaluations, the test ones too once they are flown."""
+        for name in RUN_FILES:
+            if (self.runs / run / name).exists():
+                shutil.copyfile(self.runs / run / name, self.training / name)
 
 
 def run_command(command: list, log: Path) -> None:
@@ -153,6 +157,7 @@ def main(argv=None) -> int:
         else:
             run_command(command, log)
     if not args.list:
+        shipment.copy_records(run)
         shutil.copyfile(shipment.alarm / 'evaluation.json', shipment.training / 'evaluation.json')
         print('ship_policy: shipped; now python scripts/make_results.py')
     return 0

@@ -292,6 +292,50 @@ def test_validated_runs_say_why_they_stopped_and_pool_their_test_episodes(tmp_pa
     assert (tmp_path / 'validation.png').exists()
 
 
+def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared(tmp_path):
+    runs = tmp_path / 'runs'
+    # UA2-MDC seeds 0-1 and TD3 seed 0 flew the test episodes: (crashes, successes) per scenario
+    write_validated(runs / 'ua2mdc_alpha0.1_val_seed0', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_test.json': ((2, 480), (4, 460))})
+    write_validated(runs / 'ua2mdc_alpha0.1_val_seed1', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_test.json': ((9, 400), (30, 350))})
+    write_validated(runs / 'td3_val_seed0', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_test.json': ((10, 450), (60, 400))})
+    (tmp_path / 'selection.json').write_text(json.dumps({
+        'ua2mdc': {'chosen': {'seed': 0, 'run': 'ua2mdc_alpha0.1_val_seed0'}},
+        'td3': {'chosen': {'seed': 0, 'run': 'td3_val_seed0'}}, 'sb3_td3': {'chosen': None}}))
+    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    chosen = next(line for line in lines if line.startswith('| UA2-MDC (alpha = 0.1) | seed 0'))
+    # 2 of 500 = 0.4 % meets <= 0.5 %; 480 of 500 = 96 %; extreme 4 = 0.8 %, but 92 % >= 90 %
+    assert chosen.endswith('| variable met; extreme met |')
+    td3 = next(line for line in lines if line.startswith('| TD3 | seed 0'))
+    # 10 of 500 = 2.0 %: 1.5 points above 0.5 %; 450 = 90 %: 5 points below 95 %
+    assert 'variable missed: crashes 1.5 points above 0.5%, successes 5.0 points below 95%' in td3
+    assert 'extreme missed: crashes 11.0 points above 1.0%' in td3
+    assert not any(line.startswith('| SB3') and 'seed' in line for line in lines)
+    # pooled extreme: UA2-MDC 34 of 1000, TD3 60 of 500; apart only if the intervals are
+    ours, theirs = make_results.wilson_interval(34, 1000), make_results.wilson_interval(60, 500)
+    assert ours[1] < theirs[0]
+    recipe = next(line for line in lines if line.startswith('Extreme-wind test crashes'))
+    assert 'over 2 seeds; TD3 12.0 %' in recipe and '(below, intervals apart)' in recipe
+
+
+def test_the_shipped_line_names_the_chosen_run_and_its_test_episodes(tmp_path):
+    training = tmp_path / 'shipped_training'
+    training.mkdir()
+    assert 'not yet committed' in make_results.shipped_line(tmp_path)
+    (training / 'source.json').write_text(json.dumps({'run': 'ua2mdc_alpha0.1_val_seed3'}))
+    (training / 'evaluation_test.json').write_text(json.dumps({
+        scenario: {'episodes': 500, 'crashes': c, 'successes': 475, 'rewards': 0, 'steps': 0}
+        for scenario, c in (('variable', 0), ('extreme', 5))}))
+    line = make_results.shipped_line(tmp_path)
+    assert line.startswith('The shipped policy is `ua2mdc_alpha0.1_val_seed3` (best.pt)')
+    low, high = make_results.wilson_interval(5, 500)
+    assert (f'extreme wind: crashes 1.0 % [{100 * low:.1f}, {100 * high:.1f}], successes '
+            '95.0 %') in line
+    assert 'variable wind: crashes 0.0 % [0.0, 0.8]' in line
+
+
 def test_no_validated_run_no_section(tmp_path):
     (tmp_path / 'runs').mkdir()
     assert make_results.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []

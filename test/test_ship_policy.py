@@ -80,3 +80,13 @@ def test_without_a_selection_nothing_is_shipped(shipment, tmp_path):
     with pytest.raises(SystemExit, match='select_policy.py --write'):
         shipping.chosen_run()
     assert old['training'].read_bytes() == b'the previous shipped policy'
+
+
+def test_test_episodes_flown_after_shipping_move_in_with_the_logs(shipment):
+    shipping, run, _ = shipment
+    shipping.copy(RUN)
+    assert not (shipping.training / 'evaluation_test.json').exists()
+    (run / 'evaluation_test.json').write_text('flown after the choice\n')
+    shipping.copy_records(RUN)
+    assert (shipping.training / 'evaluation_test.json').read_text() == \
+        'flown after the choice\n'

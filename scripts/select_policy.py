@@ -15,6 +15,13 @@ crashes over both scenarios; ties go to more successes, then to the higher mean 
 mean of the two scenarios' means), then to the lower seed. The shipped policy is UA2-MDC's
 choice; TD3's and the Stable-Baselines3 peer's are chosen by the same rule, so the test
 episodes compare like with like. No test episode (ua2mdc_ros.seeds.TEST_SEED) is read here.
+
+One amendment, made after td3_val_seed3's selection evaluation and before any test episode was
+flown: a candidate must land. That run never learned to; its best.pt hovers until the time
+limit in 399 of the 400 selection episodes, so it never crashes, and the rule above would have
+chosen it. A candidate now needs successes in at least half of each scenario's selection
+episodes (LEAST_SUCCESS_RATE); the others are listed as not landing and never chosen. Among the
+candidates that land, the ranking is the rule above, unchanged.
 """
 
 import argparse
@@ -26,13 +33,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs 
 from run_experiments import RUNS, SELECTION, VALIDATED_METHODS  # noqa: E402
 
 
+# a candidate must land: a policy that hovers until the time limit never crashes either
+LEAST_SUCCESS_RATE = 0.5   # successes, of each scenario's selection episodes
+
+
 def score(evaluation: dict) -> dict:
     """Return a selection evaluation's crashes, successes and mean return over both scenarios."""
     scenarios = (evaluation['variable'], evaluation['extreme'])
     return {'crashes': sum(s['crashes'] for s in scenarios),
             'successes': sum(s['successes'] for s in scenarios),
             'mean_return': sum(s['rewards'] for s in scenarios) / 2,
-            'episodes': sum(s['episodes'] for s in scenarios)}
+            'episodes': sum(s['episodes'] for s in scenarios),
+            'least_success_rate': min(s['successes'] / s['episodes'] for s in scenarios)}
+
+
+def lands(candidate: dict) -> bool:
+    return candidate['score']['least_success_rate'] >= LEAST_SUCCESS_RATE
 
 
 def ranking_key(candidate: dict) -> tuple:
@@ -42,7 +58,7 @@ def ranking_key(candidate: dict) -> tuple:
 
 
 def candidates(method: str, runs: Path = RUNS):
-    """Return (a method's candidates with a selection evaluation, the seeds still without one)."""
+    """Return (a method's scored candidates, best first, the seeds still without a score)."""
     validated = VALIDATED_METHODS[method]
     found, missing = [], []
     for seed in validated.seeds:
@@ -65,16 +81,22 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     selection, incomplete = {}, []
     for method in VALIDATED_METHODS:
-        ranked, missing = candidates(method)
+        scored, missing = candidates(method, RUNS)
         if missing:
             incomplete.append(f'{method} seeds {missing}')
+        ranked = [c for c in scored if lands(c)]
+        not_landing = [c for c in scored if not lands(c)]
         for place, candidate in enumerate(ranked, 1):
             s = candidate['score']
             print(f"{method} {place}. seed {candidate['seed']}: {s['crashes']} crashes, "
                   f"{s['successes']} successes of {s['episodes']}, mean return "
                   f"{s['mean_return']:.1f}")
+        for candidate in not_landing:
+            print(f"{method} seed {candidate['seed']} not a candidate: it succeeds in only "
+                  f"{candidate['score']['least_success_rate']:.1%} of a scenario's episodes "
+                  f'(at least {LEAST_SUCCESS_RATE:.0%} needed)')
         selection[method] = {'chosen': ranked[0] if ranked else None, 'ranking': ranked,
-                             'missing_seeds': missing}
+                             'not_landing': not_landing, 'missing_seeds': missing}
     if args.write:
         if incomplete:
             print(f"select_policy: not written, still unscored: {'; '.join(incomplete)}",

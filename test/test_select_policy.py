@@ -26,4 +26,29 @@ def test_fewest_crashes_then_successes_then_return_then_the_lower_seed(tmp_path,
     ranked, missing = select.candidates('m', tmp_path)
     assert [c['seed'] for c in ranked] == [2, 3, 1, 0] and missing == [4]
     assert ranked[0]['score'] == {'crashes': 5, 'successes': 370, 'mean_return': 230.0,
-                                  'episodes': 400}
+                                  'episodes': 400, 'least_success_rate': 175 / 200}
+
+
+def test_a_policy_that_does_not_land_is_never_chosen(tmp_path, monkeypatch, capsys):
+    select = load_script('select_policy')
+    runs = tmp_path / 'results' / 'runs'
+    monkeypatch.setattr(select, 'SELECTION', tmp_path / 'results' / 'selection.json')
+    for key, method in select.VALIDATED_METHODS.items():
+        for seed in method.seeds:       # every seed lands: 10 crashes, 150 successes of 200
+            selection_file(runs / method.run_name(seed), (5, 150, 100.0), (5, 150, 100.0))
+    td3 = select.VALIDATED_METHODS['td3']
+    hover = runs / td3.run_name(3) / 'evaluation_selection.json'   # never crashes, never lands
+    hover.write_text(json.dumps({name: {'episodes': 200, 'crashes': 0, 'successes': 0,
+                                        'rewards': -50.0} for name in ('variable', 'extreme')}))
+    half = runs / td3.run_name(4) / 'evaluation_selection.json'    # lands in half: a candidate
+    half.write_text(json.dumps({'variable': {'episodes': 200, 'crashes': 1, 'successes': 190,
+                                             'rewards': 200.0},
+                                'extreme': {'episodes': 200, 'crashes': 1, 'successes': 100,
+                                            'rewards': 100.0}}))
+    monkeypatch.setattr(select, 'RUNS', runs)
+    assert select.main(['--write']) == 0
+    chosen = json.loads(select.SELECTION.read_text())['td3']
+    assert chosen['chosen']['seed'] == 4
+    assert [c['seed'] for c in chosen['not_landing']] == [3]
+    assert 3 not in [c['seed'] for c in chosen['ranking']]
+    assert 'td3 seed 3 not a candidate: it succeeds in only 0.0%' in capsys.readouterr().out

@@ -814,6 +814,7 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
         lines += [validated_status(method.label, seed, validated[method.run_name(seed)])
                   for seed in method.seeds]
     lines += ['']
+    lines += validation_against_selection(validated)
     plot_validations(validated, plot_path)
     lines += [f'![validation crashes over training]({plot_path.name})', '']
     tested = []
@@ -834,6 +835,38 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
         lines += ['No test episode has been flown yet (they are flown once every choice is '
                   'made).', '']
     return lines
+
+
+def validation_crash_rate(row: dict) -> float:
+    """Return one validation's crashes over both scenarios, as a share of its episodes."""
+    crashes = int(row['variable_crashes']) + int(row['extreme_crashes'])
+    return crashes / (2 * int(row['episodes_per_scenario']))
+
+
+def validation_against_selection(validated: dict, last: int = 6) -> list:
+    """Each scored run's best validation, its last validations' mean and its selection score."""
+    rows = []
+    for method in VALIDATED_METHODS.values():
+        for seed in method.seeds:
+            run = validated[method.run_name(seed)]
+            selection = run and run['evaluations'].get('evaluation_selection.json')
+            best = [v for v in run['validations'] if v['best'] == '1'] if selection else []
+            if not best:
+                continue
+            recent = [validation_crash_rate(v) for v in run['validations'][-last:]]
+            flown = sum(selection[s]['episodes'] for s in ('variable', 'extreme'))
+            crashed = sum(selection[s]['crashes'] for s in ('variable', 'extreme'))
+            rows.append(f"| {method.label} | {seed} | {best[-1]['episode']} | "
+                        f'{100 * validation_crash_rate(best[-1]):.1f} % | '
+                        f'{100 * float(np.mean(recent)):.1f} % | '
+                        f'{percent(crashed / flown, wilson_interval(crashed, flown))} |')
+    if not rows:
+        return []
+    return ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at the '
+            f"validation kept as best, the mean of the run's last {last} validations, and the "
+            'best checkpoint on the 200 + 200 selection episodes (both scenarios together).', '',
+            '| method | seed | best validation | its crashes | last validations, mean | '
+            'selection crashes |', '|---|---|---|---|---|---|', *rows, '']
 
 
 def best_tests(validated: dict, method) -> list:

@@ -292,6 +292,20 @@ def test_validated_runs_say_why_they_stopped_and_pool_their_test_episodes(tmp_pa
     assert (tmp_path / 'validation.png').exists()
 
 
+def test_the_best_validation_is_set_beside_the_last_ones_and_the_selection_score(tmp_path):
+    runs = tmp_path / 'runs'
+    # crashes of 50 per validation: 20, 5, 1 (kept as best), 6: the mean rate is 32 / 200
+    write_validated(runs / 'td3_val_seed0', 200,
+                    [(50, 10, 10, 1), (100, 2, 3, 0), (150, 0, 1, 1), (200, 4, 2, 0)], True,
+                    {'evaluation_selection.json': ((8, 180), (12, 170))})
+    write_validated(runs / 'td3_val_seed1', 100, [(50, 1, 1, 1)], False)   # no selection yet
+    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    rows = [line for line in lines if line.startswith('| TD3 | ') and line.count('%') >= 3]
+    low, high = make_results.wilson_interval(20, 1000)     # 500 + 500 selection episodes
+    assert rows == [f'| TD3 | 0 | 150 | 2.0 % | 16.0 % | 2.0 % [{100 * low:.1f}, '
+                    f'{100 * high:.1f}] |']
+
+
 def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared(tmp_path):
     runs = tmp_path / 'runs'
     # UA2-MDC seeds 0-1 and TD3 seed 0 flew the test episodes: (crashes, successes) per scenario

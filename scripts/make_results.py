@@ -831,6 +831,7 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
                   'crashes | successes |', '|---|---|---|---|---|---|---|', *tested, '']
         lines += recipe_comparison(validated)
         lines += chosen_tests(validated, runs_dir.parent / 'selection.json')
+        lines += seed_tests(validated)
     else:
         lines += ['No test episode has been flown yet (they are flown once every choice is '
                   'made).', '']
@@ -904,6 +905,22 @@ def recipe_comparison(validated: dict) -> list:
             + '; '.join(parts) + '.', '']
 
 
+def goal_cells(evaluation: dict) -> str:
+    """Return one test evaluation's rates per scenario and the goal's verdict, as table cells."""
+    cells, verdicts = [], []
+    for scenario in ('variable', 'extreme'):
+        s = summary([(0, evaluation)], scenario)
+        cells += [percent(s['crash_rate'], s['crash_interval']),
+                  percent(s['success_rate'], s['success_interval'])]
+        verdict = goal_verdict(s['crash_rate'], s['success_rate'], *TEST_GOAL[scenario])
+        verdicts.append(f'{scenario} {verdict}')
+    return ' | '.join(cells) + f" | {'; '.join(verdicts)}"
+
+
+TEST_COLUMNS = ('variable: crashes | successes | extreme: crashes | successes | goal |',
+                '---|---|---|---|---|')
+
+
 def chosen_tests(validated: dict, selection_path: Path) -> list:
     """Each method's chosen policy (select_policy) on the test episodes, against the goal."""
     if not selection_path.exists():
@@ -913,18 +930,9 @@ def chosen_tests(validated: dict, selection_path: Path) -> list:
     for key, method in VALIDATED_METHODS.items():
         chosen = (selection.get(key) or {}).get('chosen')
         run = validated.get(chosen['run']) if chosen else None
-        if not run or 'evaluation_test.json' not in run['evaluations']:
-            continue
-        evaluation = run['evaluations']['evaluation_test.json']
-        cells, verdicts = [], []
-        for scenario in ('variable', 'extreme'):
-            s = summary([(chosen['seed'], evaluation)], scenario)
-            cells += [percent(s['crash_rate'], s['crash_interval']),
-                      percent(s['success_rate'], s['success_interval'])]
-            verdict = goal_verdict(s['crash_rate'], s['success_rate'], *TEST_GOAL[scenario])
-            verdicts.append(f'{scenario} {verdict}')
-        rows.append(f"| {method.label} | seed {chosen['seed']} | " + ' | '.join(cells) +
-                    f" | {'; '.join(verdicts)} |")
+        if run and 'evaluation_test.json' in run['evaluations']:
+            rows.append(f"| {method.label} | seed {chosen['seed']} | "
+                        f"{goal_cells(run['evaluations']['evaluation_test.json'])} |")
     if not rows:
         return []
     goal = '; '.join(f'{scenario} crashes <= {100 * c:g} %, successes >= {100 * s:g} %'
@@ -932,8 +940,23 @@ def chosen_tests(validated: dict, selection_path: Path) -> list:
     return ["Each method's chosen policy (`scripts/select_policy.py`: its seed with the fewest "
             "crashes on the selection episodes) on the same test episodes; UA2-MDC's is the "
             f'shipped one. The goal: {goal}.', '',
-            '| method | chosen | variable: crashes | successes | extreme: crashes | successes '
-            '| goal |', '|---|---|---|---|---|---|---|', *rows, '']
+            f'| method | chosen | {TEST_COLUMNS[0]}', f'|---|---|{TEST_COLUMNS[1]}', *rows, '']
+
+
+def seed_tests(validated: dict) -> list:
+    """Every run's best.pt and final.pt on the test episodes, seed by seed, against the goal."""
+    rows = []
+    for method in VALIDATED_METHODS.values():
+        for seed in method.seeds:
+            evaluations = (validated[method.run_name(seed)] or {}).get('evaluations', {})
+            rows += [f'| {method.label} | {seed} | {kind} | {goal_cells(evaluations[file])} |'
+                     for kind, file in TESTS if file in evaluations]
+    if not rows:
+        return []
+    return ['Seed by seed, best.pt against final.pt on the test episodes (95 % Wilson '
+            'intervals of 500 episodes each) and the goal above:', '',
+            f'| method | seed | checkpoint | {TEST_COLUMNS[0]}', f'|---|---|---|{TEST_COLUMNS[1]}',
+            *rows, '']
 
 
 def training_table(runs: dict) -> list:

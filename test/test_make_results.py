@@ -332,6 +332,11 @@ def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared
     assert ours[1] < theirs[0]
     recipe = next(line for line in lines if line.startswith('Extreme-wind test crashes'))
     assert 'over 2 seeds; TD3 12.0 %' in recipe and '(below, intervals apart)' in recipe
+    # seed by seed: UA2-MDC seed 1 misses by 1.3 points (9 of 500) and 15 points (400 of 500)
+    seed1 = next(line for line in lines if line.startswith('| UA2-MDC (alpha = 0.1) | 1 | best'))
+    assert 'variable missed: crashes 1.3 points above 0.5%, successes 15.0 points below 95%' \
+        in seed1
+    assert not any(' | final | ' in line for line in lines)      # no final.pt was flown
 
 
 def test_the_shipped_line_names_the_chosen_run_and_its_test_episodes(tmp_path):

@@ -832,6 +832,7 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
         lines += recipe_comparison(validated)
         lines += chosen_tests(validated, runs_dir.parent / 'selection.json')
         lines += seed_tests(validated)
+        lines += paired_tests(validated, runs_dir.parent / 'selection.json')
     else:
         lines += ['No test episode has been flown yet (they are flown once every choice is '
                   'made).', '']
@@ -957,6 +958,53 @@ def seed_tests(validated: dict) -> list:
             'intervals of 500 episodes each) and the goal above:', '',
             f'| method | seed | checkpoint | {TEST_COLUMNS[0]}', f'|---|---|---|{TEST_COLUMNS[1]}',
             *rows, '']
+
+
+def paired_cells(pairs: list) -> str:
+    """Cells for [(before, after) evaluations] flown on the same test episodes, per scenario."""
+    cells = []
+    for scenario in ('variable', 'extreme'):
+        before = sum(b[scenario]['crashes'] for b, _ in pairs)
+        after = sum(a[scenario]['crashes'] for _, a in pairs)
+        changes = [crash_changes(b['episodes'][scenario], a['episodes'][scenario])
+                   for b, a in pairs]
+        avoided, added = sum(c[0] for c in changes), sum(c[1] for c in changes)
+        cells += [f'{before} -> {after}', changes_cell(avoided, added)]
+    return ' | '.join(cells)
+
+
+def paired_tests(validated: dict, selection_path: Path) -> list:
+    """Pair best.pt with final.pt, and UA2-MDC's choice with each peer's, episode by episode."""
+    def test(method, seed, file):
+        run = validated[method.run_name(seed)]
+        evaluation = run and run['evaluations'].get(file)
+        return evaluation if evaluation and 'episodes' in evaluation else None
+    rows = []
+    for method in VALIDATED_METHODS.values():
+        pairs = [(final, best) for seed in method.seeds
+                 if (final := test(method, seed, 'evaluation_test_final.json'))
+                 and (best := test(method, seed, 'evaluation_test.json'))]
+        if pairs:
+            rows.append(f'| {method.label}: final.pt -> best.pt | {len(pairs)} | '
+                        f'{paired_cells(pairs)} |')
+    selection = json.loads(selection_path.read_text()) if selection_path.exists() else {}
+    chosen = {key: test(VALIDATED_METHODS[key], c['seed'], 'evaluation_test.json')
+              for key, c in ((key, (selection.get(key) or {}).get('chosen'))
+                             for key in VALIDATED_METHODS) if c}
+    ours_key, *peer_keys = VALIDATED_METHODS
+    for key in peer_keys:
+        if chosen.get(ours_key) and chosen.get(key):
+            rows.append(f'| chosen: {VALIDATED_METHODS[key].label} -> '
+                        f'{VALIDATED_METHODS[ours_key].label} | 1 | '
+                        f'{paired_cells([(chosen[key], chosen[ours_key])])} |')
+    if not rows:
+        return []
+    return ['Paired on the same test episodes (each is seeded on its own, so episode i starts '
+            'alike for every policy): crashes before -> after, and the episodes only the first '
+            'crashed / only the second crashed, with the exact two-sided sign test on them.', '',
+            '| comparison | seeds | variable: crashes | crashed by the first only / the second '
+            'only | extreme: crashes | crashed by the first only / the second only |',
+            '|---|---|---|---|---|---|', *rows, '']
 
 
 def training_table(runs: dict) -> list:

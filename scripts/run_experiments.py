@@ -188,7 +188,8 @@ def test_evaluations(best: str = 'best.pt', final: str = 'final.pt') -> list:
     """
     if not SELECTION.exists():
         return []
-    test = ['--seed', TEST_SEED, '--episodes', TEST_EPISODES, '--extreme-episodes', TEST_EPISODES]
+    test = ['--seed', TEST_SEED, '--episodes', TEST_EPISODES, '--extreme-episodes', TEST_EPISODES,
+            '--episode-rows', 'outcomes']   # the tables pair best and final episode by episode
     return [('evaluation_test.json', best, test), ('evaluation_test_final.json', final, test)]
 
 

@@ -55,7 +55,8 @@ from policies.cpu import configure_cpu  # noqa: E402
 from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.cli import one_line_errors  # noqa: E402
-from ua2mdc_ros.evaluate import DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent  # noqa
+from ua2mdc_ros.evaluate import (DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent,  # noqa
+                                 keep_episode_rows)
 from ua2mdc_ros.seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
                               TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
 from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
@@ -356,8 +357,9 @@ def fly_test_episodes(out: Path) -> int:
         if not (out / name).exists():
             raise SystemExit(f'sb3_peer: --test needs a validated run in {out} (no {name})')
         model = stoppable_td3().load(out / name, device='cpu')
-        result = evaluate_agent(SB3Policy(model), str(out / name), 'sb3_td3', seed,
-                                TEST_EPISODES, TEST_EPISODES, TEST_SEED, {})
+        result = keep_episode_rows(evaluate_agent(SB3Policy(model), str(out / name), 'sb3_td3',
+                                                  seed, TEST_EPISODES, TEST_EPISODES,
+                                                  TEST_SEED, {}), 'outcomes')
         (out / output).write_text(json.dumps(result, indent=1) + '\n')
         variable, extreme = result['variable'], result['extreme']
         print(f'sb3_peer: {name} on the test episodes: variable {variable["crashes"]} crashes / '

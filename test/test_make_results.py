@@ -355,6 +355,44 @@ def test_the_shipped_line_names_the_chosen_run_and_its_test_episodes(tmp_path):
     assert 'variable wind: crashes 0.0 % [0.0, 0.8]' in line
 
 
+def with_outcomes(crashed_variable, crashed_extreme, episodes=20) -> dict:
+    """Return a test evaluation with outcome rows: the listed episodes crashed, others landed."""
+    result = {'episodes': {}}
+    for scenario, crashed in (('variable', crashed_variable), ('extreme', crashed_extreme)):
+        result[scenario] = {'episodes': episodes, 'crashes': len(crashed), 'successes': 0,
+                            'rewards': 0.0, 'steps': 0.0}
+        result['episodes'][scenario] = [
+            {'outcome': 'crashed' if i in crashed else 'landed', 'success': False}
+            for i in range(episodes)]
+    return result
+
+
+def test_best_and_final_and_the_chosen_policies_are_paired_episode_by_episode(tmp_path):
+    runs = tmp_path / 'runs'
+    tests = {0: {'evaluation_test_final.json': with_outcomes([0, 1, 2], [0, 1, 2, 3, 4, 5]),
+                 'evaluation_test.json': with_outcomes([2, 3], [])},
+             1: {'evaluation_test_final.json': with_outcomes([10], []),
+                 'evaluation_test.json': with_outcomes([10], [])}}
+    for seed, files in tests.items():
+        write_validated(runs / f'td3_val_seed{seed}', 100, [(100, 0, 0, 1)], True)
+        for name, result in files.items():
+            (runs / f'td3_val_seed{seed}' / name).write_text(json.dumps(result))
+    write_validated(runs / 'ua2mdc_alpha0.1_val_seed0', 100, [(100, 0, 0, 1)], True)
+    (runs / 'ua2mdc_alpha0.1_val_seed0' / 'evaluation_test.json').write_text(
+        json.dumps(with_outcomes([0], [1, 2])))
+    (tmp_path / 'selection.json').write_text(json.dumps({
+        'ua2mdc': {'chosen': {'seed': 0, 'run': 'ua2mdc_alpha0.1_val_seed0'}},
+        'td3': {'chosen': {'seed': 0, 'run': 'td3_val_seed0'}}}))
+    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    # pooled over seeds 0-1: final crashed in episodes 0 and 1 that best.pt landed, best in 3
+    assert '| TD3: final.pt -> best.pt | 2 | 4 -> 3 | 2 / 1 (p = 1) | 6 -> 0 | 6 / 0 ' \
+        '(p = 0.031) |' in lines
+    # ours (UA2-MDC, chosen) crashed in variable episode 0, TD3's choice in 2 and 3
+    assert '| chosen: TD3 -> UA2-MDC (alpha = 0.1) | 1 | 2 -> 1 | 2 / 1 (p = 1) | 0 -> 2 | ' \
+        '0 / 2 (p = 0.5) |' in lines
+    assert not any(line.startswith('| UA2-MDC (alpha = 0.1): final.pt') for line in lines)
+
+
 def test_no_validated_run_no_section(tmp_path):
     (tmp_path / 'runs').mkdir()
     assert make_results.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []

@@ -66,8 +66,9 @@ def test_test_episodes_are_owed_only_after_the_choice(runner, tmp_path, monkeypa
     owed = list(runner.steps('td3_val_seed2', args))
     assert [(Path(a[0]).name, a[a.index('--seed') + 1]) for _, a, _ in owed] == \
         [('best.pt', 9000), ('final.pt', 9000)]
-    outputs = [Path(a[-1]).name for _, a, _ in owed]
+    outputs = [Path(a[a.index('--output') + 1]).name for _, a, _ in owed]
     assert outputs == ['evaluation_test.json', 'evaluation_test_final.json']
+    assert all(a[a.index('--episode-rows') + 1] == 'outcomes' for _, a, _ in owed)
     (peer_owed,) = runner.steps('sb3_td3_val_seed2', ['--seed', '2'])
     assert peer_owed[0].endswith('sb3_peer.py') and '--test' in peer_owed[1]
 

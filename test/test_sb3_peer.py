@@ -157,3 +157,4 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
         result = json.loads((validated / output).read_text())
         assert result['checkpoint'].endswith(checkpoint) and result['training_seed'] == 4
         assert result['evaluation_seeds'] == {'variable': 9000, 'extreme': 9001}
+        assert set(result['episodes']['variable'][0]) == {'outcome', 'success'}

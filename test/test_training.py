@@ -72,6 +72,22 @@ def test_extreme_row_does_not_depend_on_how_many_variable_episodes_ran(tmp_path)
     assert extreme_episodes(1, 'one') == extreme_episodes(2, 'two')
 
 
+def test_outcome_rows_keep_each_episode_s_outcome_and_nothing_else(tmp_path):
+    out = tmp_path / 'run'
+    train.main(['--algorithm', 'td3', '--episodes', '1', '--output-dir', str(out), *SMALL])
+
+    def flown(*rows):
+        output = tmp_path / f'{len(rows)}.json'
+        evaluate.main([str(out / 'final.pt'), '--episodes', '2', '--extreme-episodes', '1',
+                       '--output', str(output), *rows])
+        return json.loads(output.read_text())
+    full, outcomes = flown(), flown('--episode-rows', 'outcomes')
+    for scenario in ('variable', 'extreme'):
+        assert outcomes[scenario] == full[scenario]          # the same episodes, summarised
+        assert outcomes['episodes'][scenario] == [
+            {'outcome': r['outcome'], 'success': r['success']} for r in full['episodes'][scenario]]
+
+
 def test_evaluation_episodes_get_distinct_seeds():
     seeds = {evaluate.episode_seed(scenario, i)
              for scenario in (evaluate.DEFAULT_EVAL_SEED, evaluate.DEFAULT_EVAL_SEED + 1)

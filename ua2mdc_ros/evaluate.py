@@ -145,6 +145,20 @@ def evaluate_agent(agent, checkpoint: str, algorithm: str, training_seed: Option
     return result
 
 
+# what each episode's row keeps: every field (the shield's and alarm's analyses read them), or
+# the outcome only, enough to pair two policies episode by episode on the same seeded episodes
+EPISODE_ROWS = ('full', 'outcomes')
+
+
+def keep_episode_rows(result: dict, rows: str) -> dict:
+    """Return the evaluation with its per-episode rows cut down to what `rows` keeps."""
+    if rows == 'outcomes':
+        result['episodes'] = {scenario: [{'outcome': r['outcome'], 'success': r['success']}
+                                         for r in records]
+                              for scenario, records in result['episodes'].items()}
+    return result
+
+
 def format_table(name: str, rows: dict, parameters: int) -> str:
     if not rows['episodes']:
         return f'{name}\n  (no episodes flown)'
@@ -194,6 +208,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="the shield's CVaR level")
     parser.add_argument('--shield-lambda', type=float, default=Shield.ucb_lambda,
                         help="the shield's lambda")
+    parser.add_argument('--episode-rows', choices=EPISODE_ROWS, default='full',
+                        help='what the JSON keeps of each episode: every field, or its outcome '
+                             'only (a smaller file that still pairs policies episode by episode)')
     parser.add_argument('--torch-threads', type=int, default=1)
     return parser
 
@@ -252,6 +269,7 @@ def main(argv=None) -> int:
     if flight_logger is not None:
         save_flight_log(flight_logger.log(), args.flight_log)
     result['shield'] = None if shield is None else vars(shield)
+    keep_episode_rows(result, args.episode_rows)
     output = args.output or args.checkpoint.with_name('evaluation.json')
     output.write_text(json.dumps(result, indent=1) + '\n')
     print(format_table(f"Variable landing conditions ({checkpoint['algorithm']}, "

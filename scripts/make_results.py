@@ -32,6 +32,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
 from run_experiments import (ALPHA_SEEDS, ALPHA_SWEEP, risk_evaluation, RISK_LEVELS,  # noqa: E402
                              SEEDS, VALIDATED_METHODS)
+from select_policy import score as selection_score  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / 'results'
@@ -820,19 +821,19 @@ def validated_section(runs_dir: Path, plot_path: Path) -> list:
     tested = []
     for method in VALIDATED_METHODS.values():
         for kind, file in TESTS:
-            found = {seed: run['evaluations'][file] for seed in method.seeds
-                     if (run := validated[method.run_name(seed)]) and file in run['evaluations']}
+            found = flown(validated, method, file)
             if found:
                 tested.append(validated_tests(method.label, found, kind))
+    selection_path = runs_dir.parent / 'selection.json'
     if tested:
         lines += ['On the test episodes (500 + 500, seeds 9000 / 9001), flown once after every '
                   'choice: pooled rates with 95 % Wilson intervals, (the range over seeds).', '',
                   '| method | checkpoint | seeds | variable: crashes | successes | extreme: '
                   'crashes | successes |', '|---|---|---|---|---|---|---|', *tested, '']
         lines += recipe_comparison(validated)
-        lines += chosen_tests(validated, runs_dir.parent / 'selection.json')
+        lines += chosen_tests(validated, selection_path)
         lines += seed_tests(validated)
-        lines += paired_tests(validated, runs_dir.parent / 'selection.json')
+        lines += paired_tests(validated, selection_path)
     else:
         lines += ['No test episode has been flown yet (they are flown once every choice is '
                   'made).', '']
@@ -856,12 +857,12 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
             if not best:
                 continue
             recent = [validation_crash_rate(v) for v in run['validations'][-last:]]
-            flown = sum(selection[s]['episodes'] for s in ('variable', 'extreme'))
-            crashed = sum(selection[s]['crashes'] for s in ('variable', 'extreme'))
+            both = selection_score(selection)    # both scenarios, as the choice counts them
+            crashed, episodes = both['crashes'], both['episodes']
             rows.append(f"| {method.label} | {seed} | {best[-1]['episode']} | "
                         f'{100 * validation_crash_rate(best[-1]):.1f} % | '
                         f'{100 * float(np.mean(recent)):.1f} % | '
-                        f'{percent(crashed / flown, wilson_interval(crashed, flown))} |')
+                        f'{percent(crashed / episodes, wilson_interval(crashed, episodes))} |')
     if not rows:
         return []
     return ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at the '
@@ -871,26 +872,32 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
             'selection crashes |', '|---|---|---|---|---|---|', *rows, '']
 
 
-def best_tests(validated: dict, method) -> list:
-    """[(seed, test evaluation of best.pt)] of a method's runs flown on the test episodes."""
-    return [(seed, run['evaluations']['evaluation_test.json']) for seed in method.seeds
-            if (run := validated[method.run_name(seed)])
-            and 'evaluation_test.json' in run['evaluations']]
+def flown(validated: dict, method, file: str) -> dict:
+    """Return {seed: evaluation} of a method's runs that have the evaluation `file`."""
+    return {seed: run['evaluations'][file] for seed in method.seeds
+            if (run := validated[method.run_name(seed)]) and file in run['evaluations']}
+
+
+def chosen_seeds(selection_path: Path) -> dict:
+    """Return {method key: the seed select_policy chose}, for each method it chose for."""
+    selection = json.loads(selection_path.read_text()) if selection_path.exists() else {}
+    return {key: entry['chosen']['seed'] for key, entry in selection.items()
+            if key in VALIDATED_METHODS and (entry or {}).get('chosen')}
 
 
 def recipe_comparison(validated: dict) -> list:
     """Compare UA2-MDC's pooled best.pt extreme-wind test crashes with each peer's."""
     ours, *peers = VALIDATED_METHODS.values()
-    found = best_tests(validated, ours)
+    found = flown(validated, ours, 'evaluation_test.json')
     if not found:
         return []
-    mine = summary(found, 'extreme')
+    mine = summary(list(found.items()), 'extreme')
     parts = []
     for peer in peers:
-        theirs = best_tests(validated, peer)
+        theirs = flown(validated, peer, 'evaluation_test.json')
         if not theirs:
             continue
-        other = summary(theirs, 'extreme')
+        other = summary(list(theirs.items()), 'extreme')
         if mine['crash_interval'][1] < other['crash_interval'][0]:
             verdict = 'below, intervals apart'
         elif mine['crash_interval'][0] > other['crash_interval'][1]:
@@ -924,23 +931,19 @@ TEST_COLUMNS = ('variable: crashes | successes | extreme: crashes | successes | 
 
 def chosen_tests(validated: dict, selection_path: Path) -> list:
     """Each method's chosen policy (select_policy) on the test episodes, against the goal."""
-    if not selection_path.exists():
-        return []
-    selection = json.loads(selection_path.read_text())
     rows = []
-    for key, method in VALIDATED_METHODS.items():
-        chosen = (selection.get(key) or {}).get('chosen')
-        run = validated.get(chosen['run']) if chosen else None
-        if run and 'evaluation_test.json' in run['evaluations']:
-            rows.append(f"| {method.label} | seed {chosen['seed']} | "
-                        f"{goal_cells(run['evaluations']['evaluation_test.json'])} |")
+    for key, seed in chosen_seeds(selection_path).items():
+        method = VALIDATED_METHODS[key]
+        evaluation = flown(validated, method, 'evaluation_test.json').get(seed)
+        if evaluation:
+            rows.append(f'| {method.label} | seed {seed} | {goal_cells(evaluation)} |')
     if not rows:
         return []
     goal = '; '.join(f'{scenario} crashes <= {100 * c:g} %, successes >= {100 * s:g} %'
                      for scenario, (c, s) in TEST_GOAL.items())
-    return ["Each method's chosen policy (`scripts/select_policy.py`: its seed with the fewest "
-            "crashes on the selection episodes) on the same test episodes; UA2-MDC's is the "
-            f'shipped one. The goal: {goal}.', '',
+    return ["Each method's chosen policy (`scripts/select_policy.py`: of its seeds that land, "
+            'the one with the fewest crashes on the selection episodes) on the same test '
+            f"episodes; UA2-MDC's is the shipped one. The goal: {goal}.", '',
             f'| method | chosen | {TEST_COLUMNS[0]}', f'|---|---|{TEST_COLUMNS[1]}', *rows, '']
 
 
@@ -948,10 +951,9 @@ def seed_tests(validated: dict) -> list:
     """Every run's best.pt and final.pt on the test episodes, seed by seed, against the goal."""
     rows = []
     for method in VALIDATED_METHODS.values():
-        for seed in method.seeds:
-            evaluations = (validated[method.run_name(seed)] or {}).get('evaluations', {})
-            rows += [f'| {method.label} | {seed} | {kind} | {goal_cells(evaluations[file])} |'
-                     for kind, file in TESTS if file in evaluations]
+        tests = [(kind, flown(validated, method, file)) for kind, file in TESTS]
+        rows += [f'| {method.label} | {seed} | {kind} | {goal_cells(found[seed])} |'
+                 for seed in method.seeds for kind, found in tests if seed in found]
     if not rows:
         return []
     return ['Seed by seed, best.pt against final.pt on the test episodes (95 % Wilson '
@@ -975,28 +977,25 @@ def paired_cells(pairs: list) -> str:
 
 def paired_tests(validated: dict, selection_path: Path) -> list:
     """Pair best.pt with final.pt, and UA2-MDC's choice with each peer's, episode by episode."""
-    def test(method, seed, file):
-        run = validated[method.run_name(seed)]
-        evaluation = run and run['evaluations'].get(file)
-        return evaluation if evaluation and 'episodes' in evaluation else None
+    def with_rows(method, file) -> dict:   # only evaluations that kept their episodes pair
+        return {seed: e for seed, e in flown(validated, method, file).items() if 'episodes' in e}
     rows = []
     for method in VALIDATED_METHODS.values():
-        pairs = [(final, best) for seed in method.seeds
-                 if (final := test(method, seed, 'evaluation_test_final.json'))
-                 and (best := test(method, seed, 'evaluation_test.json'))]
+        finals = with_rows(method, 'evaluation_test_final.json')
+        bests = with_rows(method, 'evaluation_test.json')
+        pairs = [(finals[seed], bests[seed]) for seed in method.seeds
+                 if seed in finals and seed in bests]
         if pairs:
             rows.append(f'| {method.label}: final.pt -> best.pt | {len(pairs)} | '
                         f'{paired_cells(pairs)} |')
-    selection = json.loads(selection_path.read_text()) if selection_path.exists() else {}
-    chosen = {key: test(VALIDATED_METHODS[key], c['seed'], 'evaluation_test.json')
-              for key, c in ((key, (selection.get(key) or {}).get('chosen'))
-                             for key in VALIDATED_METHODS) if c}
-    ours_key, *peer_keys = VALIDATED_METHODS
-    for key in peer_keys:
-        if chosen.get(ours_key) and chosen.get(key):
-            rows.append(f'| chosen: {VALIDATED_METHODS[key].label} -> '
-                        f'{VALIDATED_METHODS[ours_key].label} | 1 | '
-                        f'{paired_cells([(chosen[key], chosen[ours_key])])} |')
+    chosen = {key: with_rows(VALIDATED_METHODS[key], 'evaluation_test.json').get(seed)
+              for key, seed in chosen_seeds(selection_path).items()}
+    ours, *peers = VALIDATED_METHODS
+    for peer in peers:
+        if chosen.get(ours) and chosen.get(peer):
+            rows.append(f'| chosen: {VALIDATED_METHODS[peer].label} -> '
+                        f'{VALIDATED_METHODS[ours].label} | 1 | '
+                        f'{paired_cells([(chosen[peer], chosen[ours])])} |')
     if not rows:
         return []
     return ['Paired on the same test episodes (each is seeded on its own, so episode i starts '

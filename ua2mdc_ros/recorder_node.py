@@ -22,11 +22,13 @@ from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
 # deep and reliable: a recorder that falls behind for a moment must not lose messages
 RECORDING_QOS = qos(depth=1000)
-# After the last landing the recorder drains what is still queued for it (a loaded machine can
-# leave it seconds behind, and topics are delivered each on its own): it keeps what was sent
-# before the last end event, drops (and counts) what was sent after it, and stops once no
-# message came for QUIET_S, but not before LINGER_MIN_S nor after LINGER_MAX_S (1 Hz statistics
-# and diagnostics never go quiet for long).
+# Topics are delivered each on its own, so the last end event can arrive after messages sent
+# later (a reliable topic's lost sample waits for a retransmission): during the last landing
+# the recorder holds what it receives until that end event comes, then writes what was sent
+# before it and drops (and counts) the rest. After it, the recorder drains what is still queued
+# for it (a loaded machine can leave it seconds behind) the same way, and stops once no message
+# came for QUIET_S, but not before LINGER_MIN_S nor after LINGER_MAX_S (1 Hz statistics and
+# diagnostics never go quiet for long).
 QUIET_S, LINGER_MIN_S, LINGER_MAX_S = 0.5, 1.0, 10.0
 
 
@@ -55,6 +57,7 @@ class RecorderNode(Node):
         self.landed_all_at = None   # monotonic time the last expected landing was recorded
         self.last_end_sent = None   # its end event's source timestamp (ns)
         self.after_last_landing = 0   # messages sent after it: not recorded
+        self.held = []   # (sent, topic, type, data, log time) received during the last landing
         self.last_message_at = time.monotonic()
         guard = CallbackGuard(self.get_logger())
         for topic, type_name in RECORDED_TOPICS:
@@ -69,19 +72,34 @@ class RecorderNode(Node):
     def make_callback(self, topic: str, type_name: str):
         def on_message(data: bytes, info) -> None:
             self.last_message_at = time.monotonic()
-            sent = info['source_timestamp']
-            if self.last_end_sent is not None and sent > self.last_end_sent:
-                self.after_last_landing += 1
+            record = (info['source_timestamp'], topic, type_name, data,
+                      self.get_clock().now().nanoseconds)
+            if self.last_end_sent is not None:   # draining after the last landing
+                self.keep_if_before_last_end(record)
                 return
-            self.writer.write(topic, type_name, data, self.get_clock().now().nanoseconds)
             # an end event's JSON holds "event": "end" (no other field has that value), so the
             # CDR bytes tell without decoding them
-            if topic.endswith('/episode') and b'"end"' in data:
+            is_end = topic.endswith('/episode') and b'"end"' in data
+            if is_end:
                 self.landings += 1
-                if self.expected and self.landings == self.expected:
-                    self.landed_all_at = self.last_message_at
-                    self.last_end_sent = sent
+            if self.expected and self.landings >= self.expected - 1:
+                self.held.append(record)
+            else:
+                self.writer.write(*record[1:])
+            if is_end and self.expected and self.landings == self.expected:
+                self.landed_all_at = self.last_message_at
+                self.last_end_sent = record[0]
+                held, self.held = self.held, []
+                for kept in held:
+                    self.keep_if_before_last_end(kept)
         return on_message
+
+    def keep_if_before_last_end(self, record) -> None:
+        """Write a message sent up to the last end event; count one sent after it."""
+        if record[0] > self.last_end_sent:
+            self.after_last_landing += 1
+        else:
+            self.writer.write(*record[1:])
 
     @property
     def done(self) -> bool:
@@ -93,6 +111,9 @@ class RecorderNode(Node):
                                             now - self.last_message_at >= QUIET_S)
 
     def close(self) -> None:
+        for record in self.held:   # stopped before the last landing: all of it is the flight
+            self.writer.write(*record[1:])
+        self.held = []
         self.writer.close()
         counts = ', '.join(f'{t} {n}' for t, n in sorted(self.writer.counts.items()))
         after = (f'; {self.after_last_landing} messages sent after landing {self.expected} '

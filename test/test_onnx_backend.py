@@ -94,19 +94,20 @@ def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monke
     torch.manual_seed(0)
     rng = np.random.default_rng(2026)
     ties = compared = 0
+    alpha = agent.config.cvar_alpha   # the shipped policy's own level and lambdas
     for obs in rng.normal(size=(1000, 8)).astype(np.float32):
         for explore in (True, False):
             recorder.draws.clear()
-            lam = 1.0 if explore else 0.0
+            lam = agent.config.ucb_lambda if explore else agent.config.deploy_lambda
             torch_command, torch_terms = agent.act(obs, explore=explore)
             feed = recorder.feed(policy, explore)
             onnx_command, onnx_terms = policy.act(obs, explore=explore, noise=feed)
             with torch.no_grad():
                 ref = [t.numpy() for t in reference(
-                    torch.from_numpy(obs).double(), torch.tensor(0.25, dtype=torch.float64),
+                    torch.from_numpy(obs).double(), torch.tensor(alpha, dtype=torch.float64),
                     torch.tensor(lam, dtype=torch.float64),
                     *(torch.from_numpy(feed[n.name]).double() for n in policy.noise_inputs))]
-            tie, scale = tie_and_scale(reference, feed, obs, lam)
+            tie, scale = tie_and_scale(reference, feed, obs, alpha, lam)
             assert (onnx_terms.alpha, onnx_terms.ucb_lambda) == \
                 (torch_terms.alpha, torch_terms.ucb_lambda)
             if tie:
@@ -122,12 +123,13 @@ def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monke
             assert np.abs(onnx_command - ref[0]).max() <= COMMAND_TOLERANCE
             assert np.abs(torch_command - ref[0]).max() <= COMMAND_TOLERANCE
             assert np.abs(torch_command - onnx_command).max() <= COMMAND_TOLERANCE
-    # the comparison covers most decisions (122-142 ties of 2,000 measured for torch seeds
-    # 0-2: on N(0, 1) observations many candidates saturate at the bounds)
-    assert ties <= 0.1 * (ties + compared)
+    # the comparison covers most decisions: on N(0, 1) observations many candidates saturate
+    # at the bounds (measured for torch seeds 0-2: 271-286 ties of 2,000 for the shipped
+    # alpha = 0.1 policy, 122-142 for the alpha = 0.25 policy shipped before it)
+    assert ties <= 0.2 * (ties + compared)
 
 
-def tie_and_scale(reference, feed, obs, lam):
+def tie_and_scale(reference, feed, obs, alpha, lam):
     """
     Float64.
 
@@ -147,12 +149,27 @@ def tie_and_scale(reference, feed, obs, lam):
             x = torch.tanh(x) if index == last else torch.relu(x)
         obs_t = torch.from_numpy(obs).double().view(1, -1).expand(x.shape[0], -1)
         quantiles = module.critic(obs_t, x)
-        cvar = quantiles[..., :4].mean(dim=-1)                 # alpha 0.25 of 16 quantiles
+        cvar = lower_tail_mean(quantiles, alpha)
         score = cvar.mean(0) + lam * cvar.std(0, correction=0)
         best = int(torch.argmax(score))
         near = score >= score[best] - TIE_GAP
         tie = bool((x[near] - x[best]).abs().max() > 1e-5)
     return tie, float(quantiles.abs().max())
+
+
+def lower_tail_mean(quantiles, alpha):
+    """
+    Return CVaR_alpha of (..., N) quantiles, the mean of the lowest alpha * N of them.
+
+    Quantile i is the value on [(i-1)/N, i/N); the last one counted is weighed by the part of
+    its interval below alpha.
+    """
+    reach = alpha * quantiles.shape[-1]
+    whole = int(np.floor(reach))
+    total = quantiles[..., :whole].sum(dim=-1)
+    if reach > whole:
+        total = total + (reach - whole) * quantiles[..., whole]
+    return total / reach
 
 
 def test_alpha_lambda_and_candidate_count_reach_the_graph(shipped, monkeypatch):

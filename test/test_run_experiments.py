@@ -10,9 +10,10 @@ import pytest
 
 @pytest.fixture
 def runner(tmp_path, monkeypatch):
-    """Load the runner script with its runs folder in tmp_path."""
+    """Load the runner script with its runs folder, and no choice yet, in tmp_path."""
     script = load_script('run_experiments')
     monkeypatch.setattr(script, 'RUNS', tmp_path)
+    monkeypatch.setattr(script, 'SELECTION', tmp_path / 'selection.json')
     return script
 
 

@@ -9,7 +9,6 @@ and the file it writes is read back with the MCAP readers.
 """
 
 import json
-import os
 import random
 
 import pytest
@@ -22,9 +21,9 @@ from ua2mdc_ros.recording import read_flight  # noqa: E402
 
 
 @pytest.fixture
-def recorder(tmp_path):
-    os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+def recorder(tmp_path, monkeypatch):
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(random.randint(100, 200)))
+    monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=['--ros-args', '-p', f'output:={tmp_path / "flight.mcap"}',
                      '-p', 'episodes:=2'])
     from ua2mdc_ros.recorder_node import RecorderNode

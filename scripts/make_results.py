@@ -1134,9 +1134,12 @@ def alarm_line(results: Path) -> str:
             f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s). On "
             f"those flights {model['false_alarm_time']:.1%} of crash-free flight time was under "
             f"alarm; at 10 % false-alarm time, {wide['recall_1s']:.0%} of the crashes were "
-            f"warned at least 1 s ahead (median {wide['median_warning_s']:.2f} s). Most "
-            "extreme-wind crashes give the critics' disagreement less than a second to rise: "
-            'treat the alarm as a last-moment warning, not a forecast.')
+            f"warned at least 1 s ahead (median {wide['median_warning_s']:.2f} s)."
+            + (' At 1 % false-alarm time most of these crashes were warned less than 1 s ahead: '
+               'treat the alarm as a last-moment warning, not a forecast.'
+               if model['recall_1s'] < 0.5 else '')
+            + (f" {model['crashes']} crashes are too few to say how early it warns in general."
+               if model['crashes'] < 20 else ''))
 
 
 def seeds_line(runs: dict) -> str:

@@ -354,6 +354,9 @@ def fly_test_episodes(out: Path) -> int:
     seed = json.loads((out / 'config.json').read_text())['seed']
     for name, output in (('best.zip', 'evaluation_test.json'),
                          ('final.zip', 'evaluation_test_final.json')):
+        if (out / output).exists():   # test episodes are flown once, never again
+            print(f'sb3_peer: {output} exists; {name} is not flown again')
+            continue
         if not (out / name).exists():
             raise SystemExit(f'sb3_peer: --test needs a validated run in {out} (no {name})')
         model = stoppable_td3().load(out / name, device='cpu')

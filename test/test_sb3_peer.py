@@ -127,7 +127,7 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
     Four episodes, validated after episodes 2 and 4: the episodes equal an unvalidated run's,
     best.zip is scored on the selection episodes, and a run stopped after episode 2 and
     resumed writes the same validation.csv. --test then flies best.zip and final.zip on the
-    test episodes.
+    test episodes, and run again it flies only what is missing.
     """
     pytest.importorskip('stable_baselines3')
     from ua2mdc_ros.seeds import SELECTION_SEED
@@ -158,3 +158,9 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
         assert result['checkpoint'].endswith(checkpoint) and result['training_seed'] == 4
         assert result['evaluation_seeds'] == {'variable': 9000, 'extreme': 9001}
         assert set(result['episodes']['variable'][0]) == {'outcome', 'success'}
+    # Test episodes are flown once: a second --test flies only what is missing.
+    (validated / 'evaluation_test.json').write_text('{"flown": "before"}\n')
+    (validated / 'evaluation_test_final.json').unlink()
+    assert peer.main(['--test', '--output-dir', str(validated)]) == 0
+    assert (validated / 'evaluation_test.json').read_text() == '{"flown": "before"}\n'
+    assert (validated / 'evaluation_test_final.json').exists()

@@ -128,12 +128,20 @@ class Shipment:
                 shutil.copyfile(self.runs / run / name, self.training / name)
 
 
+def from_root(argument) -> str:
+    """Return a path under the repository relative to it, so no log names this machine."""
+    if isinstance(argument, Path) and argument.is_relative_to(ROOT):
+        return str(argument.relative_to(ROOT))
+    return str(argument)
+
+
 def run_command(command: list, log: Path) -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
+    arguments = [from_root(argument) for argument in command]   # run from ROOT
     with log.open('w') as handle:
-        handle.write(f"# python {' '.join(map(str, command))}\n")
+        handle.write(f"# python {' '.join(arguments)}\n")
         handle.flush()
-        done = subprocess.run([sys.executable, *map(str, command)], cwd=ROOT, stdout=handle,
+        done = subprocess.run([sys.executable, *arguments], cwd=ROOT, stdout=handle,
                               stderr=subprocess.STDOUT)
     if done.returncode != 0:
         raise SystemExit(f'ship_policy: failed ({done.returncode}); see {log}')

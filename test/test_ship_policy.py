@@ -90,3 +90,15 @@ def test_test_episodes_flown_after_shipping_move_in_with_the_logs(shipment):
     shipping.copy_records(RUN)
     assert (shipping.training / 'evaluation_test.json').read_text() == \
         'flown after the choice\n'
+
+
+def test_commands_name_repository_paths_relative_to_it(tmp_path):
+    """A step's command and log name models/..., not the folder the repository sits in."""
+    ship = load_script('ship_policy')
+    log = tmp_path / 'step.log'
+    script = 'import sys, pathlib; print(sys.argv[1], pathlib.Path(sys.argv[1]).is_file())'
+    ship.run_command(['-c', script, ship.ROOT / 'package.xml', tmp_path / 'outside'], log)
+    header, printed = log.read_text().splitlines()
+    assert str(ship.ROOT) not in header and ' package.xml ' in header
+    assert header.endswith(str(tmp_path / 'outside'))   # outside the repository: kept whole
+    assert printed == 'package.xml True'   # the command runs from the repository root

@@ -142,19 +142,22 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
         assert noise not in output, output[-3000:]
 
 
+def shipped_checkpoint() -> dict:
+    """Return the shipped checkpoint the nodes load by default, as read from disk."""
+    from policies.checkpoint import read_checkpoint
+    from ua2mdc_ros.policy_runtime import shipped_model_path
+    return read_checkpoint(shipped_model_path())
+
+
 def shipped_alarm():
     """Return the shipped checkpoint's crash alarm calibration (None: it has none)."""
     from policies.alarm import calibration_from_metadata
-    from policies.checkpoint import read_checkpoint
-    from ua2mdc_ros.policy_runtime import shipped_model_path
-    return calibration_from_metadata(read_checkpoint(shipped_model_path()).get('metadata'))
+    return calibration_from_metadata(shipped_checkpoint().get('metadata'))
 
 
 def shipped_alpha() -> float:
     """Return the CVaR level the shipped checkpoint was trained for (policy_node's default)."""
-    from policies.checkpoint import read_checkpoint
-    from ua2mdc_ros.policy_runtime import shipped_model_path
-    return read_checkpoint(shipped_model_path())['config']['cvar_alpha']
+    return shipped_checkpoint()['config']['cvar_alpha']
 
 
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):

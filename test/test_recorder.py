@@ -53,6 +53,12 @@ def test_what_was_sent_after_the_last_landing_is_dropped_even_when_it_came_first
     send(8.0, 25)    # the next landing's, received after
     send(2.0, 18)    # landing 2's, delivered late
     assert recorder.landed_all_at is not None   # the last landing is in: it drains now
+    # /diagnostics shows the cut: 2 landings, 5 of the 7 messages written, 2 not recorded
+    level, message, values = recorder.status()
+    assert level == 'OK' and 'landing 2 recorded' in message
+    assert values['landings'] == 2 and values['messages_written'] == 5
+    assert values['sent_after_last_landing_not_recorded'] == 2
+    assert values['messages_held'] == 0 and values['callback_errors'] == 0
     recorder.close()
 
     records = list(read_flight(tmp_path / 'flight.mcap'))
@@ -67,6 +73,9 @@ def test_a_recording_stopped_before_its_last_landing_keeps_all_it_received(recor
     command = recorder.make_callback('/lander/command', 'std_msgs/msg/Float32MultiArray')
     for k, value in enumerate((1.0, 2.0, 3.0)):   # landing 1 of 2, then Ctrl-C
         command(serialize_message(Float32MultiArray(data=[value])), {'source_timestamp': k})
+    level, message, values = recorder.status()
+    assert level == 'OK' and message.startswith('recording to')
+    assert values['landings'] == 0 and values['messages_written'] == 3
     recorder.close()
     records = list(read_flight(tmp_path / 'flight.mcap'))
     assert [r.message.data[0] for r in records] == [1.0, 2.0, 3.0]

@@ -331,6 +331,9 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     assert commands[missed:steps] == [t['action'] for t in transitions]
     assert '/lander/observation' in by_topic and '/lander/odom' in by_topic
     assert '/lander/conditions' in by_topic
+    # the recorder's own status is on /diagnostics (and so in its recording)
+    statuses = [s for r in by_topic['/diagnostics'] for s in r.message.status]
+    assert any(s.name == 'ua2mdc: recorder' for s in statuses)
     lines = landing_lines(processes.tmp_path / 'flight.mcap')
     assert len(lines) == episodes + 1 and lines[-1].startswith(f'summary of {episodes}')
 

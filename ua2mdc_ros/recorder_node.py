@@ -6,7 +6,8 @@ Recorder: writes a flight to an MCAP file that Foxglove and `ros2 bag` open.
 Records the vehicle's observation, command, transition, episode, conditions and odom, and
 /ua2mdc/uncertainty, /ua2mdc/training and /diagnostics (ua2mdc_ros.recording.RECORDED_TOPICS),
 as serialised CDR with their ROS 2 schemas. Stops after `episodes` landings or on Ctrl-C, and
-closes the file either way.
+closes the file either way. Its status on /diagnostics (`ua2mdc: recorder`, 1 Hz) counts the
+landings, the messages written and those not recorded (sent after the last landing).
 
     ros2 run ua2mdc_ros recorder --ros-args -p output:=flight.mcap
     python -m ua2mdc_ros.recording flight.mcap     # the landings again, from the file
@@ -15,8 +16,10 @@ closes the file either way.
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.node import Node
-from ua2mdc_ros.node_helpers import CallbackGuard, LATCHED_QOS, qos, run_node
+from ua2mdc_ros.node_helpers import (CallbackGuard, diagnostic_array, LATCHED_QOS, qos,
+                                     run_node, TELEMETRY_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.recording import FlightWriter, RECORDED_TOPICS
 
@@ -59,7 +62,9 @@ class RecorderNode(Node):
         self.after_last_landing = 0   # messages sent after it: not recorded
         self.held = []   # (sent, topic, type, data, log time) received during the last landing
         self.last_message_at = time.monotonic()
-        guard = CallbackGuard(self.get_logger())
+        self.guard = guard = CallbackGuard(self.get_logger())
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
         for topic, type_name in RECORDED_TOPICS:
             name = self.resolve_topic_name(topic)
             profile = LATCHED_QOS if topic == 'conditions' else RECORDING_QOS
@@ -67,6 +72,7 @@ class RecorderNode(Node):
                 message_class(type_name), topic,
                 guard(topic, self.make_callback(name, type_name), with_info=True), profile,
                 raw=True)
+        self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
         self.get_logger().info(f'recording {len(RECORDED_TOPICS)} topics to {path}')
 
     def make_callback(self, topic: str, type_name: str):
@@ -100,6 +106,26 @@ class RecorderNode(Node):
             self.after_last_landing += 1
         else:
             self.writer.write(*record[1:])
+
+    def status(self):
+        """Return the recorder's (level, message, values) for /diagnostics."""
+        if self.last_end_sent is None:
+            message = f'recording to {self.writer.path}'
+        else:
+            message = f'landing {self.expected} recorded; finishing {self.writer.path}'
+        level, message = self.guard.worst('OK', message, time.monotonic())
+        values = {'landings': self.landings, 'landings_expected': self.expected,
+                  'messages_written': sum(self.writer.counts.values()),
+                  'messages_held': len(self.held),
+                  'sent_after_last_landing_not_recorded': self.after_last_landing,
+                  'callback_errors': self.guard.total,
+                  'parameter_changes_refused': self.parameter_guard.refused}
+        return level, message, values
+
+    def publish_diagnostics(self) -> None:
+        level, message, values = self.status()
+        self.diagnostics_pub.publish(
+            diagnostic_array(self, [('ua2mdc: recorder', level, message, values)]))
 
     @property
     def done(self) -> bool:

@@ -847,8 +847,11 @@ def validation_crash_rate(row: dict) -> float:
 
 
 def validation_against_selection(validated: dict, last: int = 6) -> list:
-    """Each scored run's best validation, its last validations' mean and its selection score."""
-    rows = []
+    """
+    Each scored run's best validation, its last validations' mean, its selection score and,
+    once flown, its test score: how well each step predicts the next.
+    """
+    rows, selected, tested = [], [], []
     for method in VALIDATED_METHODS.values():
         for seed in method.seeds:
             run = validated[method.run_name(seed)]
@@ -857,19 +860,31 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
             if not best:
                 continue
             recent = [validation_crash_rate(v) for v in run['validations'][-last:]]
-            both = selection_score(selection)    # both scenarios, as the choice counts them
-            crashed, episodes = both['crashes'], both['episodes']
+            cells = []
+            for evaluation in (selection, run['evaluations'].get('evaluation_test.json')):
+                if evaluation is None:
+                    cells.append('not flown')
+                    continue
+                both = selection_score(evaluation)    # both scenarios, as the choice counts them
+                crashed, episodes = both['crashes'], both['episodes']
+                cells.append(percent(crashed / episodes, wilson_interval(crashed, episodes)))
+                (selected if evaluation is selection else tested).append(crashed / episodes)
             rows.append(f"| {method.label} | {seed} | {best[-1]['episode']} | "
                         f'{100 * validation_crash_rate(best[-1]):.1f} % | '
-                        f'{100 * float(np.mean(recent)):.1f} % | '
-                        f'{percent(crashed / episodes, wilson_interval(crashed, episodes))} |')
+                        f"{100 * float(np.mean(recent)):.1f} % | {' | '.join(cells)} |")
     if not rows:
         return []
-    return ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at the '
-            f"validation kept as best, the mean of the run's last {last} validations, and the "
-            'best checkpoint on the 200 + 200 selection episodes (both scenarios together).', '',
-            '| method | seed | best validation | its crashes | last validations, mean | '
-            'selection crashes |', '|---|---|---|---|---|---|', *rows, '']
+    lines = ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at the '
+             f"validation kept as best, the mean of the run's last {last} validations, and the "
+             'best checkpoint on the 200 + 200 selection episodes and on the 500 + 500 test '
+             'episodes (both scenarios together).', '',
+             '| method | seed | best validation | its crashes | last validations, mean | '
+             'selection crashes | test crashes |', '|---|---|---|---|---|---|---|', *rows, '']
+    rho = spearman(selected, tested) if len(tested) == len(selected) > 2 else None
+    if rho is not None:
+        lines += [f"Spearman's rank correlation of the selection and test crash rates over these "
+                  f'{len(tested)} runs: {rho:.2f}.', '']
+    return lines
 
 
 def flown(validated: dict, method, file: str) -> dict:

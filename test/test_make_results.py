@@ -303,7 +303,24 @@ def test_the_best_validation_is_set_beside_the_last_ones_and_the_selection_score
     rows = [line for line in lines if line.startswith('| TD3 | ') and line.count('%') >= 3]
     low, high = make_results.wilson_interval(20, 1000)     # 500 + 500 selection episodes
     assert rows == [f'| TD3 | 0 | 150 | 2.0 % | 16.0 % | 2.0 % [{100 * low:.1f}, '
-                    f'{100 * high:.1f}] |']
+                    f'{100 * high:.1f}] | not flown |']
+    assert not [line for line in lines if 'rank correlation of the selection' in line]
+
+
+def test_selection_scores_are_set_beside_the_test_scores_and_ranked_against_them(tmp_path):
+    runs = tmp_path / 'runs'
+    # selection crashes 20, 40, 60 of 1000; test crashes 30, 10, 50: ranks 1 2 3 against
+    # 2 1 3, so Spearman's rho = 1 - 6 * (1 + 1 + 0) / (3 * (9 - 1)) = 0.5
+    for seed, selected, tested in ((0, 20, 30), (1, 40, 10), (2, 60, 50)):
+        write_validated(runs / f'td3_val_seed{seed}', 100, [(100, 0, 0, 1)], True,
+                        {'evaluation_selection.json': ((selected, 450), (0, 450)),
+                         'evaluation_test.json': ((0, 450), (tested, 450))})
+    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    low, high = make_results.wilson_interval(10, 1000)
+    assert any(line.startswith('| TD3 | 1 | 100 |') and
+               line.endswith(f'| 1.0 % [{100 * low:.1f}, {100 * high:.1f}] |') for line in lines)
+    assert "Spearman's rank correlation of the selection and test crash rates over these 3 " \
+        'runs: 0.50.' in lines
 
 
 def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared(tmp_path):

@@ -797,10 +797,15 @@ def plot_validations(validated: dict, path: Path) -> None:
     save_figure(fig, path)
 
 
+def load_all_validated(runs_dir: Path) -> dict:
+    """Return {run name: its logs, or None if unstarted} for every validated run."""
+    return {method.run_name(seed): load_validated(runs_dir / method.run_name(seed))
+            for method in VALIDATED_METHODS.values() for seed in method.seeds}
+
+
 def validated_section(runs_dir: Path, plot_path: Path) -> list:
     """Return the validated runs' section: each run, then best.pt and final.pt on the tests."""
-    validated = {method.run_name(seed): load_validated(runs_dir / method.run_name(seed))
-                 for method in VALIDATED_METHODS.values() for seed in method.seeds}
+    validated = load_all_validated(runs_dir)
     if not any(validated.values()):
         return []
     lines = ['### Validated runs, run by run', '',
@@ -847,10 +852,7 @@ def validation_crash_rate(row: dict) -> float:
 
 
 def validation_against_selection(validated: dict, last: int = 6) -> list:
-    """
-    Each scored run's best validation, its last validations' mean, its selection score and,
-    once flown, its test score: how well each step predicts the next.
-    """
+    """Each scored run's best validation, last validations, selection and test scores."""
     rows, selected, tested = [], [], []
     for method in VALIDATED_METHODS.values():
         for seed in method.seeds:
@@ -865,7 +867,7 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
                 if evaluation is None:
                     cells.append('not flown')
                     continue
-                both = selection_score(evaluation)    # both scenarios, as the choice counts them
+                both = selection_score(evaluation)   # both scenarios, as the choice counts
                 crashed, episodes = both['crashes'], both['episodes']
                 cells.append(percent(crashed / episodes, wilson_interval(crashed, episodes)))
                 (selected if evaluation is selection else tested).append(crashed / episodes)
@@ -874,9 +876,9 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
                         f"{100 * float(np.mean(recent)):.1f} % | {' | '.join(cells)} |")
     if not rows:
         return []
-    lines = ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at the '
-             f"validation kept as best, the mean of the run's last {last} validations, and the "
-             'best checkpoint on the 200 + 200 selection episodes and on the 500 + 500 test '
+    lines = ['How well a validation of 25 + 25 predicts the kept checkpoint: its crash rate at '
+             f"the validation kept as best, the mean of the run's last {last} validations, and "
+             'the best checkpoint on the 200 + 200 selection episodes and on the 500 + 500 test '
              'episodes (both scenarios together).', '',
              '| method | seed | best validation | its crashes | last validations, mean | '
              'selection crashes | test crashes |', '|---|---|---|---|---|---|---|', *rows, '']
@@ -1157,23 +1159,33 @@ def alarm_line(results: Path) -> str:
                if model['crashes'] < 20 else ''))
 
 
-def seeds_line(runs: dict) -> str:
-    """Return what the finished seeds say, for the README's results paragraph."""
-    parts = []
-    for key, label, prefix, file in ROWS:
-        found = evaluated(runs, prefix, file)
-        if not found:
-            continue
-        v, e = summary(found, 'variable'), summary(found, 'extreme')
-        parts.append(f"{label}, {len(found)} seed{'s' if len(found) > 1 else ''}: crashes "
-                     f"{percent(v['crash_rate'], v['crash_interval'])} (variable) / "
-                     f"{percent(e['crash_rate'], e['crash_interval'])} (extreme), successes "
-                     f"{percent(v['success_rate'], v['success_interval'])} / "
-                     f"{percent(e['success_rate'], e['success_interval'])}")
-    if not parts:
-        return 'No run is evaluated yet.'
-    return ('Pooled over the finished seeds (95 % Wilson intervals): ' + '; '.join(parts)
-            + '. The paper: 0 crashes for UA2-MDC in both.')
+def pooled_rates(label: str, found: list) -> str:
+    """Return a method's pooled crash and success rates per scenario, as one clause."""
+    v, e = summary(found, 'variable'), summary(found, 'extreme')
+    return (f"{label}, {len(found)} seed{'s' if len(found) > 1 else ''}: crashes "
+            f"{percent(v['crash_rate'], v['crash_interval'])} (variable) / "
+            f"{percent(e['crash_rate'], e['crash_interval'])} (extreme), successes "
+            f"{percent(v['success_rate'], v['success_interval'])} / "
+            f"{percent(e['success_rate'], e['success_interval'])}")
+
+
+def seeds_line(runs: dict, runs_dir: Path) -> str:
+    """Return what the seeds say, for the README's results paragraph: the test rows first."""
+    validated = load_all_validated(runs_dir)
+    tested = [pooled_rates(method.label, found) for method in VALIDATED_METHODS.values()
+              if (found := list(flown(validated, method, 'evaluation_test.json').items()))]
+    first = [pooled_rates(label, found) for _, label, prefix, file in ROWS
+             if (found := evaluated(runs, prefix, file))]
+    lines = []
+    if tested:
+        lines.append('Validated while training, best checkpoint kept, on test episodes no choice '
+                     'had seen (500 + 500 per seed, pooled, 95 % Wilson intervals): '
+                     + '; '.join(tested) + '.')
+    if first:
+        lines.append('The first round (final checkpoint after 1000 episodes, evaluation episodes '
+                     '5000 / 5001): ' + '; '.join(first)
+                     + '. The paper: 0 crashes for UA2-MDC in both.')
+    return '\n\n'.join(lines) or 'No run is evaluated yet.'
 
 
 def replace_between_markers(path: Path, name: str, text: str) -> None:
@@ -1231,7 +1243,8 @@ def main(argv=None) -> int:
         lines += [notes.read_text()]
     (results / 'README.md').write_text('\n'.join(lines) + '\n')
     if results == RESULTS:  # the package's README and guide quote these lines
-        replace_between_markers(ROOT / 'README.md', 'results:seeds', seeds_line(runs))
+        replace_between_markers(ROOT / 'README.md', 'results:seeds',
+                                seeds_line(runs, results / 'runs'))
         replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
         replace_between_markers(ROOT / 'docs' / 'GUIDE.md', 'results:alarm',
                                 alarm_line(results))

@@ -413,3 +413,22 @@ def test_best_and_final_and_the_chosen_policies_are_paired_episode_by_episode(tm
 def test_no_validated_run_no_section(tmp_path):
     (tmp_path / 'runs').mkdir()
     assert make_results.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []
+
+
+def test_the_readme_results_lead_with_the_test_episodes_then_the_first_round(tmp_path):
+    runs = tmp_path / 'runs'
+    write_run(runs / 'td3_seed0', 1000, 10, 50, rewards=200.0)
+    write_validated(runs / 'td3_val_seed0', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_test.json': ((3, 480), (6, 470))})
+    write_validated(runs / 'td3_val_seed1', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_test.json': ((7, 490), (14, 460))})
+    text = make_results.seeds_line(make_results.load_runs(runs), runs)
+    tested, first = text.split('\n\n')
+    low, high = make_results.wilson_interval(20, 1000)     # extreme: 6 + 14 of 500 + 500
+    assert tested.startswith('Validated while training')
+    assert 'TD3, 2 seeds: crashes 1.0 % [' in tested
+    assert f'/ 2.0 % [{100 * low:.1f}, {100 * high:.1f}] (extreme)' in tested
+    assert first.startswith('The first round') and 'TD3, 1 seed: crashes 2.0 % [' in first
+    # before any test flight, only the first round
+    assert make_results.seeds_line(make_results.load_runs(runs), tmp_path / 'none') \
+        .startswith('The first round')

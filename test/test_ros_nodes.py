@@ -792,8 +792,13 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
         assert stats[f'{vehicle}/episodes_recent'] == 4
         assert 'trainer silent' not in processes.log(f'bridge_{vehicle.strip("/")}')
     assert stats['updates_forgone'] == 0
-    # paced: learning kept up with both (each waits while more than 4 await their updates)
-    assert stats['updates'] >= sum(steps.values()) - 128 - 2 * 5
+    # paced: learning kept up with both (each waits while more than 4 await their updates;
+    # the holds themselves are test_stepping's). The learner process reports its updates a
+    # report behind the stored count, so this waits for them: none was forgone (above), so
+    # they arrive
+    wanted = sum(steps.values()) - 128 - 2 * 5
+    assert spin_until(node, lambda: training_stats(training)['updates'] >= wanted, 30), \
+        (wanted, training_stats(training))
 
     def policy_versions():
         found = [status_of(diagnostics, 'ua2mdc: policy_node', v) for v in vehicles]

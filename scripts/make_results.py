@@ -853,7 +853,11 @@ def validation_crash_rate(row: dict) -> float:
 
 def validation_against_selection(validated: dict, last: int = 6) -> list:
     """Each scored run's best validation, last validations, selection and test scores."""
-    rows, selected, tested = [], [], []
+    def crashes(evaluation) -> tuple:   # both scenarios together, as the choice counts them
+        both = selection_score(evaluation)
+        return both['crashes'], both['episodes']
+
+    rows, pairs = [], []   # pairs: (selection, test) crash rates of the runs flown on both
     for method in VALIDATED_METHODS.values():
         for seed in method.seeds:
             run = validated[method.run_name(seed)]
@@ -862,15 +866,12 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
             if not best:
                 continue
             recent = [validation_crash_rate(v) for v in run['validations'][-last:]]
-            cells = []
-            for evaluation in (selection, run['evaluations'].get('evaluation_test.json')):
-                if evaluation is None:
-                    cells.append('not flown')
-                    continue
-                both = selection_score(evaluation)   # both scenarios, as the choice counts
-                crashed, episodes = both['crashes'], both['episodes']
-                cells.append(percent(crashed / episodes, wilson_interval(crashed, episodes)))
-                (selected if evaluation is selection else tested).append(crashed / episodes)
+            test = run['evaluations'].get('evaluation_test.json')
+            counts = [None if e is None else crashes(e) for e in (selection, test)]
+            cells = ['not flown' if c is None else percent(c[0] / c[1], wilson_interval(*c))
+                     for c in counts]
+            if test is not None:
+                pairs.append([crashed / episodes for crashed, episodes in counts])
             rows.append(f"| {method.label} | {seed} | {best[-1]['episode']} | "
                         f'{100 * validation_crash_rate(best[-1]):.1f} % | '
                         f"{100 * float(np.mean(recent)):.1f} % | {' | '.join(cells)} |")
@@ -882,10 +883,10 @@ def validation_against_selection(validated: dict, last: int = 6) -> list:
              'episodes (both scenarios together).', '',
              '| method | seed | best validation | its crashes | last validations, mean | '
              'selection crashes | test crashes |', '|---|---|---|---|---|---|---|', *rows, '']
-    rho = spearman(selected, tested) if len(tested) == len(selected) > 2 else None
+    rho = spearman(*zip(*pairs)) if len(pairs) > 2 else None
     if rho is not None:
-        lines += [f"Spearman's rank correlation of the selection and test crash rates over these "
-                  f'{len(tested)} runs: {rho:.2f}.', '']
+        lines += [f"Spearman's rank correlation of the selection and test crash rates over the "
+                  f'{len(pairs)} runs flown on both: {rho:.2f}.', '']
     return lines
 
 

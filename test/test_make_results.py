@@ -315,12 +315,17 @@ def test_selection_scores_are_set_beside_the_test_scores_and_ranked_against_them
         write_validated(runs / f'td3_val_seed{seed}', 100, [(100, 0, 0, 1)], True,
                         {'evaluation_selection.json': ((selected, 450), (0, 450)),
                          'evaluation_test.json': ((0, 450), (tested, 450))})
+    # a run scored on the selection episodes only is in the table, not in the correlation
+    write_validated(runs / 'td3_val_seed3', 100, [(100, 0, 0, 1)], True,
+                    {'evaluation_selection.json': ((5, 450), (0, 450))})
     lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    assert any(line.startswith('| TD3 | 3 | 100 |') and line.endswith('| not flown |')
+               for line in lines)
     low, high = make_results.wilson_interval(10, 1000)
     assert any(line.startswith('| TD3 | 1 | 100 |') and
                line.endswith(f'| 1.0 % [{100 * low:.1f}, {100 * high:.1f}] |') for line in lines)
-    assert "Spearman's rank correlation of the selection and test crash rates over these 3 " \
-        'runs: 0.50.' in lines
+    assert "Spearman's rank correlation of the selection and test crash rates over the 3 " \
+        'runs flown on both: 0.50.' in lines
 
 
 def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared(tmp_path):

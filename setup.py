@@ -70,6 +70,7 @@ setup(
             'train = ua2mdc_ros.train:main',
             'evaluate = ua2mdc_ros.evaluate:main',
             'export = ua2mdc_ros.export:main',
+            'make_crowd = ua2mdc_ros.make_crowd:main',
         ],
     },
 )

@@ -132,6 +132,16 @@ class OffPolicyAgent:
         """Return its decision (deployment and exploration) as one graph to export."""
         raise NotImplementedError
 
+    def deployed_actor_layers(self) -> List[Tuple[torch.Tensor, torch.Tensor]]:
+        """
+        Return its deployed actor as (weight (out, in), bias (out,)) per layer.
+
+        The noise-free actor that deployment flies, as an MLP with ReLU between layers and tanh
+        on the unit action: what a crowd (policies/crowd.py) stacks. ValueError where the
+        deployed action is not such an MLP of the observation.
+        """
+        raise ValueError(f'{self.algorithm} has no deployed actor a crowd can fly')
+
     # -- shared behaviour --------------------------------------------------------------------
     def prepare_updates(self) -> None:
         """

@@ -21,6 +21,7 @@ from typing import Optional, Sequence, Union
 from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
+from policies.crowd import crowd_from_dict, is_crowd
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
 from policies.registry import algorithm_spec, config_from_dict, default_config, REGISTRY
 import torch
@@ -97,11 +98,18 @@ def to_bytes(obj: dict) -> bytes:
 
 
 def from_bytes(data: bytes) -> dict:
-    """Parse checkpoint bytes safely (weights_only: tensors and plain values only)."""
+    """
+    Parse checkpoint (or crowd file) bytes safely: weights_only, tensors and plain values only.
+
+    A crowd file (policies.crowd) is checked as a crowd and returned as its dict.
+    """
     try:
         obj = torch.load(io.BytesIO(data), weights_only=True, map_location='cpu')
     except Exception as error:  # torch raises several types for corrupt data
         raise ValueError(f'not a readable checkpoint: {error}') from error
+    if is_crowd(obj):
+        crowd_from_dict(obj)   # every field checked
+        return obj
     return validate_checkpoint(obj)
 
 
@@ -164,10 +172,12 @@ def estimated_parameters(algorithm: str, config, obs_dim: int, action_dim: int) 
 def agent_from_checkpoint(obj: dict, seed: int = 0,
                           buffer_size: Optional[int] = None) -> OffPolicyAgent:
     """
-    Return the saved agent with its weights.
+    Return the saved agent with its weights (a crowd file's dict: the crowd).
 
     buffer_size overrides the saved replay capacity (a policy that only decides needs 1).
     """
+    if is_crowd(obj):
+        return crowd_from_dict(obj)   # decides only: no buffer, no training state
     obj = validate_checkpoint(obj)
     config = config_from_dict(obj['algorithm'], obj['config'])
     if buffer_size is not None:

@@ -21,3 +21,8 @@ class DecisionDiagnostics(NamedTuple):
     alpha: float              # CVaR level in force
     ucb_lambda: float         # lambda in force
     shield: float = 0.0       # 1 when the uncertainty shield made this decision (policies/shield)
+    # a crowd's (policies/crowd.py): its members' disagreement, the std of their actions (unit
+    # scale) mean over axes, and which member's action flew (-1: the members' mean); a single
+    # policy is a crowd of one, so 0 and 0
+    member_spread: float = 0.0
+    member: float = 0.0

@@ -136,6 +136,11 @@ class TD3(OffPolicyAgent):
             candidate_spread=0.0, alpha=1.0, ucb_lambda=0.0)
         return self.scaler.to_vehicle(unit).numpy(), diagnostics
 
+    def deployed_actor_layers(self):
+        """The actor's linear layers (mu(s) without exploration noise)."""
+        return [(layer.weight.detach().clone(), layer.bias.detach().clone())
+                for layer in self.actor.net if isinstance(layer, nn.Linear)]
+
     @classmethod
     def estimated_parameters(cls, config: TD3Config, obs_dim: int, action_dim: int) -> int:
         """Return the actor and the critics (one Q each), targets included."""

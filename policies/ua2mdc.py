@@ -205,6 +205,14 @@ class UA2MDC(OffPolicyAgent):
         )
         return self.scaler.to_vehicle(candidates[best]).numpy(), diagnostics
 
+    def deployed_actor_layers(self):
+        """The mean weights mu of each noisy layer: the noise-free action deployment flies."""
+        if self.config.risk_conditioned:
+            raise ValueError('a risk-conditioned actor takes alpha as an input: it cannot '
+                             'join a crowd')
+        return [(layer.weight_mu.detach().clone(), layer.bias_mu.detach().clone())
+                for layer in self.actor.layers]
+
     @classmethod
     def estimated_parameters(cls, config: UA2MDCConfig, obs_dim: int, action_dim: int) -> int:
         """Return the noisy actor (mu and sigma) and M quantile critics, targets included."""

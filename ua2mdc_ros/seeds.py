@@ -15,10 +15,13 @@ TRAINING_SEEDS = tuple(range(5))
 EVALUATION_SEED = 5000          # the long-standing evaluation (continuity rows): 5000-5002
 SHIELD_CALIBRATION_SEED = 6000  # the shield's threshold (ua2mdc_ros.shield)
 ALARM_CALIBRATION_SEED = 6500   # reserved: fitting a crash alarm on flight logs
+CROWD_CALIBRATION_SEED = 6800  # a crowd's gate candidates (scripts/crowd_search.py)
 SHIELD_DESIGN_SEED = 7000       # choosing the shield's design (scripts/shield_design.py)
 VALIDATION_SEED = 8000          # validation while training: best.pt and --until-safe
 SELECTION_SEED = 8500           # the fresh, larger validation set that picks the shipped policy
 TEST_SEED = 9000                # test episodes, flown once after every choice is made
+CROWD_TEST_SEED = 9200          # the crowd's test episodes (heavy: 9202), flown once after
+                                # every choice; 9000 / 9001 stay the continuity row
 SELECTION_EPISODES = 200        # per scenario: each candidate's selection episodes
 TEST_EPISODES = 500             # per scenario: each validated run's test episodes
 
@@ -26,6 +29,7 @@ FIXED_SEEDS = {
     'evaluation': EVALUATION_SEED, 'shield calibration': SHIELD_CALIBRATION_SEED,
     'alarm calibration': ALARM_CALIBRATION_SEED, 'shield design': SHIELD_DESIGN_SEED,
     'validation': VALIDATION_SEED, 'selection': SELECTION_SEED, 'test': TEST_SEED,
+    'crowd calibration': CROWD_CALIBRATION_SEED, 'crowd test': CROWD_TEST_SEED,
 }
 
 

@@ -79,6 +79,7 @@ class DecisionGraph(NamedTuple):
     input_names: List[str]
     noise_inputs: List[NoiseInput]
     dynamic_axes: Dict[str, Dict[int, str]]
+    extra_outputs: Tuple[str, ...] = ()   # after policies.export.OUTPUTS (a crowd's `member`)
 
 
 class OffPolicyAgent:

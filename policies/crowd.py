@@ -160,7 +160,8 @@ class Crowd(nn.Module):
         else:
             self.register_buffer('cvar_w', torch.zeros(max(self.num_quantiles, 1)))
         self.sources = dict(sources or {'members': [], 'judges': []})
-        self.config = {'rule': asdict(rule)}   # what a policy node logs as its settings
+        # what a policy node logs as its settings, and an exported crowd's metadata carries
+        self.config = {'rule': asdict(rule), 'judge_kind': judge_kind}
 
     @property
     def has_judges(self) -> bool:
@@ -261,13 +262,14 @@ class Crowd(nn.Module):
         diagnostics = DecisionDiagnostics(
             cvar_mean=float(value), epistemic_std=float(epistemic), ucb_score=float(score),
             aleatoric_spread=float(aleatoric), candidate_spread=float(spread),
-            alpha=rule.alpha if self.judge_kind == 'cvar' else 1.0,
+            alpha=rule.alpha if self.judge_kind == 'cvar' else 1.0,   # min Q: a mean
             ucb_lambda=rule.ucb_lambda, member_spread=float(spread), member=float(member))
         return command.numpy(), diagnostics
 
     def decision_graph(self) -> DecisionGraph:
         """The whole crowd as one graph: the observation in, no random inputs."""
-        return DecisionGraph(self, (torch.zeros(self.obs_dim),), ['observation'], [], {})
+        return DecisionGraph(self, (torch.zeros(self.obs_dim),), ['observation'], [], {},
+                             (MEMBER_OUTPUT,))
 
     def with_rule(self, rule: CrowdRule) -> 'Crowd':
         """The same members and judges under another rule (the rule search)."""

@@ -24,6 +24,7 @@ import warnings
 from policies.agent import DecisionGraph, OffPolicyAgent
 from policies.alarm import AlarmCalibration, CALIBRATION_KEY
 from policies.config import config_to_dict
+from policies.registry import decision_settings_of
 import torch
 
 OUTPUTS = ('command', 'cvar_mean', 'epistemic_std', 'ucb_score', 'aleatoric_spread',
@@ -38,9 +39,13 @@ def export_metadata(agent: OffPolicyAgent, graph: DecisionGraph, weights_version
     return {
         'algorithm': agent.algorithm, 'obs_dim': agent.obs_dim,
         'action_low': agent.action_low, 'action_high': agent.action_high,
-        'config': config_to_dict(agent.config), 'parameter_count': agent.parameter_count(),
+        'config': agent.config if isinstance(agent.config, dict) else config_to_dict(agent.config),
+        'parameter_count': agent.parameter_count(),
         'weights_version': int(weights_version),
         'noise_inputs': [noise._asdict() for noise in graph.noise_inputs],
+        'decision_settings': list(decision_settings_of(agent)),
+        'deploy_only': bool(getattr(agent, 'deploy_only', False)),
+        'outputs': list(OUTPUTS + graph.extra_outputs),
         **({CALIBRATION_KEY: alarm.to_dict()} if alarm is not None else {}),
     }
 
@@ -55,7 +60,7 @@ def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0,
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter('ignore')  # the TorchScript exporter's deprecation notices
         torch.onnx.export(module, graph.example_inputs, str(path), input_names=graph.input_names,
-                          output_names=list(OUTPUTS), dynamic_axes=graph.dynamic_axes,
+                          output_names=list(OUTPUTS + graph.extra_outputs), dynamic_axes=graph.dynamic_axes,
                           opset_version=OPSET, dynamo=False)
     model = onnx.load(str(path))
     entry = model.metadata_props.add()

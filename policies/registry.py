@@ -73,6 +73,19 @@ def algorithm_spec(name: str) -> AlgorithmSpec:
     return REGISTRY[name]
 
 
+def decision_settings_of(decider) -> Tuple[str, ...]:
+    """
+    Return what a decider's act() takes per decision beyond (obs, explore).
+
+    Its own `decision_settings` where it declares them (a crowd, policies/crowd.py, takes none;
+    the ONNX backend reads them from the exported file), else its algorithm's.
+    """
+    own = getattr(decider, 'decision_settings', None)
+    if own is not None:
+        return tuple(own)
+    return algorithm_spec(decider.algorithm).decision_settings
+
+
 def default_config(algorithm: str, **overrides) -> AgentConfig:
     """Return the default configuration of a registered algorithm, with field overrides."""
     return algorithm_spec(algorithm).default_config(**overrides)

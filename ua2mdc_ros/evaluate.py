@@ -27,7 +27,7 @@ from typing import Optional
 import numpy as np
 from policies.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.cpu import configure_cpu
-from policies.registry import algorithm_spec
+from policies.registry import decision_settings_of, RISK_SETTINGS
 from policies.shield import Shield, ShieldedAgent, THRESHOLD_KEY
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
@@ -241,7 +241,7 @@ def main(argv=None) -> int:
     if min(args.episodes, args.extreme_episodes, args.heavy_episodes) < 0:
         raise SystemExit('evaluate: episode counts must be >= 0')
     agent = agent_from_checkpoint(checkpoint, seed=args.seed, buffer_size=1)  # never learns
-    if not algorithm_spec(checkpoint['algorithm']).risk_aware:
+    if not set(RISK_SETTINGS) <= set(decision_settings_of(agent)):
         given = [flag for flag, value in (
             ('--alpha', args.alpha), ('--deploy-lambda', args.deploy_lambda),
             ('--num-candidates', args.num_candidates),
@@ -249,7 +249,9 @@ def main(argv=None) -> int:
         if given:
             raise SystemExit(f"evaluate: {', '.join(given)} appl{'y' if len(given) > 1 else 'ies'}"
                              ' to risk-aware (ua2mdc) checkpoints only; this one is '
-                             f"{checkpoint['algorithm']}")
+                             f"{checkpoint['algorithm']}"
+                             + (' (its rule travels in its file: make_crowd)'
+                                if checkpoint['algorithm'] == 'crowd' else ''))
     overrides = {}
     if args.alpha is not None:
         overrides['alpha'] = args.alpha

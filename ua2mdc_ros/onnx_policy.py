@@ -21,7 +21,7 @@ from policies.alarm import calibration_from_metadata
 from policies.decisions import draw_noise, NoiseInput, resolve_decision
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
-from policies.registry import algorithm_spec
+from policies.registry import algorithm_spec, RISK_SETTINGS
 
 METADATA_KEY = 'ua2mdc'  # = policies.export.METADATA_KEY (that module imports torch)
 
@@ -41,7 +41,12 @@ class OnnxPolicy:
         meta = json.loads(metadata[METADATA_KEY])
         self.path = Path(path)
         self.algorithm = meta['algorithm']
-        self.risk_aware = algorithm_spec(self.algorithm).risk_aware
+        # files exported before these keys: their algorithm's settings, and six outputs
+        self.decision_settings = tuple(meta['decision_settings'] if 'decision_settings' in meta
+                                       else algorithm_spec(self.algorithm).decision_settings)
+        self.risk_aware = set(RISK_SETTINGS) <= set(self.decision_settings)
+        self.deploy_only = bool(meta.get('deploy_only', False))
+        self.output_names = [o.name for o in self.session.get_outputs()]
         self.obs_dim = int(meta['obs_dim'])
         self.action_low = [float(v) for v in meta['action_low']]
         self.action_high = [float(v) for v in meta['action_high']]
@@ -70,6 +75,8 @@ class OnnxPolicy:
         weights.
         """
         obs = self.check_obs(obs)
+        if explore and self.deploy_only:
+            raise ValueError(f'this {self.algorithm} flies deployed only: it does not explore')
         if self.risk_aware:
             alpha, ucb_lambda, num = resolve_decision(self.config, explore, alpha, ucb_lambda,
                                                       num_candidates)
@@ -80,9 +87,17 @@ class OnnxPolicy:
         feed['observation'] = obs
         feed.update(noise if noise is not None else
                     draw_noise(self.rng, self.noise_inputs, explore, num))
-        command, cvar_mean, epistemic, score, aleatoric, spread = self.session.run(None, feed)
+        out = dict(zip(self.output_names, self.session.run(None, feed)))
+        crowd = 'member' in out     # a crowd's graph (policies.crowd): who flew, and the spread
+        if crowd:
+            cvar = self.config.get('judge_kind', 'cvar') == 'cvar'
+            alpha = float(self.config['rule']['alpha']) if cvar else 1.0
+            ucb_lambda = float(self.config['rule']['ucb_lambda'])
         diagnostics = DecisionDiagnostics(
-            cvar_mean=float(cvar_mean), epistemic_std=float(epistemic), ucb_score=float(score),
-            aleatoric_spread=float(aleatoric), candidate_spread=float(spread),
-            alpha=float(alpha), ucb_lambda=float(ucb_lambda))
-        return command, diagnostics
+            cvar_mean=float(out['cvar_mean']), epistemic_std=float(out['epistemic_std']),
+            ucb_score=float(out['ucb_score']), aleatoric_spread=float(out['aleatoric_spread']),
+            candidate_spread=float(out['candidate_spread']), alpha=float(alpha),
+            ucb_lambda=float(ucb_lambda),
+            member_spread=float(out['candidate_spread']) if crowd else 0.0,
+            member=float(out['member']) if crowd else 0.0)
+        return out['command'], diagnostics

@@ -136,7 +136,6 @@ class PolicyNode(Node):
                                       defaults={**vars(trained), 'shield_threshold': calibrated})
         settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
                                     shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
-        settings.validate()
         self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
                                      key=key, fallback_command=p.fallback_command or None,
                                      max_observation_abs=p.max_observation_abs,
@@ -294,7 +293,7 @@ class PolicyNode(Node):
         trial = DecisionSettings(**vars(self.runtime.settings))
         for p in parameters:
             setattr(trial, p.name, SPEC[p.name].check(p.value))
-        trial.validate()
+        self.runtime.check_settings(trial)
 
     def apply_setting(self, name: str, value) -> None:
         setattr(self.runtime.settings, name, value)
@@ -321,7 +320,9 @@ class PolicyNode(Node):
                   'crash_alarm': self.runtime.alarm is not None,
                   'alarm_decisions': self.runtime.alarm_decisions,
                   'alarms_raised': self.runtime.alarms_raised,
-                  'watchdog_late_ticks': self.watchdog_clock.late_ticks}
+                  'watchdog_late_ticks': self.watchdog_clock.late_ticks,
+                  **{f'decisions_by_{who}': count
+                     for who, count in sorted(self.runtime.member_decisions.items())}}
         if self.runtime.last_alarm is not None:
             values['crash_risk'] = self.runtime.last_alarm[0]
         values.update(self.in_node_latency.summary())

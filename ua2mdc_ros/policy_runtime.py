@@ -20,7 +20,7 @@ from policies.config import UA2MDCConfig
 from policies.decisions import check_decision_inputs
 from policies.diagnostics import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS
-from policies.registry import algorithm_spec, default_config
+from policies.registry import decision_settings_of, default_config, RISK_SETTINGS
 from policies.shield import Shield, shielded_act, THRESHOLD_KEY
 from ua2mdc_ros.interface import check_vehicle
 from ua2mdc_ros.weights_auth import SignedHeader, verify_body, verify_header, WeightsVersion
@@ -264,8 +264,8 @@ class PolicyRuntime:
                  error_hold_s: float = 10.0, untrained: bool = False,
                  follow_trainer: bool = False, trainer_run: int = 0, updates: int = 0,
                  alarm: Optional[AlarmCalibration] = None):
-        settings.validate()
         self.agent = agent
+        self.check_settings(settings)
         # the crash alarm of these weights (None: not calibrated, so no risk and no alarm)
         self.alarm = CrashAlarm(alarm) if alarm is not None else None
         self.last_alarm: Optional[Tuple[float, bool]] = None   # (crash_risk, on) of the last
@@ -290,6 +290,8 @@ class PolicyRuntime:
         self.max_observation_abs = float(max_observation_abs)
         self.error_hold_s = float(error_hold_s)
         self.decisions = 0
+        # a crowd's decisions by who flew them: 'mean' (its members' mean) or member i
+        self.member_decisions = collections.Counter()
         self.shielded = 0             # decisions the uncertainty shield made
         self.bad_inputs = 0
         self.bad_commands = 0
@@ -304,6 +306,13 @@ class PolicyRuntime:
         # or finished; a quiet vehicle that said neither is lost
         self.vehicle_held_at: Optional[float] = None
         self.vehicle_stopped_at: Optional[float] = None
+
+    def check_settings(self, settings: DecisionSettings) -> None:
+        """Raise ValueError for settings these weights cannot fly (a crowd does not explore)."""
+        settings.validate()
+        if settings.explore and getattr(self.agent, 'deploy_only', False):
+            raise ValueError(f'a {self.agent.algorithm} flies deployed only: mode explore is '
+                             'for training a single policy')
 
     def note_vehicle_event(self, kind: str, now: Optional[float] = None) -> None:
         """Take a vehicle's 'hold', 'stop' or 'start' event (ua2mdc_ros.interface.EVENT_KINDS)."""
@@ -353,15 +362,15 @@ class PolicyRuntime:
             self.record_bad_input(error, now)
             raise
         s = self.settings
-        spec = algorithm_spec(self.agent.algorithm)
+        settings = decision_settings_of(self.agent)
         offered = {'alpha': s.alpha, 'ucb_lambda': s.lambda_in_force,
                    'num_candidates': s.num_candidates,
                    # uniform random actions while exploring with untrained weights (until a
                    # trainer's first weights arrive), as in-process training does before
                    # learning starts; the policy's own one-slot buffer says nothing about that
                    'random_warmup': s.explore and self.untrained}
-        overrides = {name: offered[name] for name in spec.decision_settings}
-        shield = s.shield_rule() if spec.risk_aware else None
+        overrides = {name: offered[name] for name in settings}
+        shield = s.shield_rule() if set(RISK_SETTINGS) <= set(settings) else None
         if shield is None:
             command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
         else:
@@ -376,6 +385,9 @@ class PolicyRuntime:
             self.last_error_time = now
             command = self.fallback_command.copy()
         self.decisions += 1
+        if self.agent.algorithm == 'crowd':
+            who = int(diagnostics.member)
+            self.member_decisions['mean' if who < 0 else f'member_{who}'] += 1
         self.last_diagnostics = diagnostics
         if self.alarm is not None:
             self.update_alarm(diagnostics)
@@ -457,6 +469,9 @@ class PolicyRuntime:
                 raise WeightsRefused('unfit', 'the onnx backend flies the weights it was '
                                      'exported with; export the new checkpoint, or run '
                                      'backend:=torch to take weights from a trainer')
+            if getattr(self.agent, 'deploy_only', False):
+                raise WeightsRefused('unfit', f'a {self.agent.algorithm} flies its own '
+                                     'members: a trainer\'s weights would replace them')
             from policies.checkpoint import agent_from_checkpoint, from_bytes
             try:
                 # a new agent (a policy never trains: a one-slot buffer), never the flying one

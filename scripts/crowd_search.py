@@ -5,10 +5,11 @@ Choose the shipped crowd (policies/crowd.py) by a rule fixed before any of its f
 
     python scripts/crowd_search.py select --jobs 2   # the search on selection episodes
     python scripts/crowd_search.py test --jobs 2     # then the test episodes, flown once
-    python scripts/crowd_search.py report            # the tables, from the committed flights
+    python scripts/make_results.py                   # the tables, from the committed flights
 
 Every flight is an `evaluate_agent` flight, deployed, one JSON in results/crowd/ (each
-episode's outcome, and the members' mean spread and the share of decisions a member made);
+episode's outcome, its members' mean spread, its critics' mean epistemic spread and the share
+of decisions a member made);
 a flight already written is never flown again, so both commands resume where they stopped.
 
 **The rule** (committed before the first flight below):
@@ -36,8 +37,10 @@ a flight already written is never flown again, so both commands resume where the
 6. Heavy episodes are never flown before the choice; no test episode is read by `select`.
 
 `test` then flies, on CROWD_TEST_SEED (9200 variable, 9201 extreme, 9202 heavy; 500 each): the
-chosen crowd, its set's mean and UA2-MDC- and TD3-judged crowds (the peers: which part pays),
-and the single shipped policy (models/ua2mdc_lander.pt).
+chosen crowd, its set's mean and UA2-MDC- and TD3-judged crowds (the peers: which part pays; a
+peer that is the chosen crowd is flown once), and the single shipped policy
+(models/ua2mdc_lander.pt); and the chosen crowd and the single policy on the continuity test
+episodes (ua2mdc_ros.seeds.TEST_SEED, 9000 / 9001, 500 each).
 """
 
 import argparse
@@ -98,6 +101,9 @@ def judges(ranked):
             'min_q': [c['path'] for c in ranked if c['method'] == 'td3'][:2]}
 
 
+import numpy as np  # noqa: E402
+
+
 class SpreadObserver:
     """Per decision: the members' spread and who flew; per flight: its outcome (evaluate's)."""
 
@@ -109,28 +115,28 @@ class SpreadObserver:
         self.scenario = scenario
 
     def on_reset(self, obs, info):
-        self.spreads, self.by_member = [], 0
+        self.spreads, self.epistemic, self.by_member = [], [], 0
 
     def on_step(self, obs, action, diagnostics, reward, next_obs, terminated, truncated, info):
         self.spreads.append(diagnostics.member_spread)
+        self.epistemic.append(diagnostics.epistemic_std)
         self.by_member += int(diagnostics.member >= 0)
         if terminated or truncated:
             self.flights.append((self.scenario, str(info['outcome']), self.spreads,
-                                 self.by_member))
+                                 self.by_member, float(np.mean(self.epistemic))))
 
 
 def fly(job):
     """One flight (a worker process): job -> its output file, written once."""
-    import numpy as np
     from policies.checkpoint import load_agent
     from policies.cpu import configure_cpu
     from policies.crowd import CrowdRule
     from ua2mdc_ros.evaluate import evaluate_scenario, keep_episode_rows, summarise
     from ua2mdc_ros.make_crowd import build_crowd
     configure_cpu(1)
-    out = Path(job['output'])
+    out = ROOT / job['output']
     if out.exists():
-        return str(out)
+        return job['output']
     started = time.monotonic()
     if job.get('single'):
         agent = load_agent(ROOT / job['single'], buffer_size=1)
@@ -148,8 +154,10 @@ def fly(job):
     keep_episode_rows(result, 'outcomes')
     for scenario in job['episodes']:
         mine = [f for f in observer.flights if f[0] == scenario]
-        for row, (_, _, spreads, by_member) in zip(result['episodes'][scenario], mine):
+        for row, (_, _, spreads, by_member, epistemic) in zip(result['episodes'][scenario],
+                                                               mine):
             row['mean_member_spread'] = float(np.mean(spreads))
+            row['mean_epistemic_std'] = epistemic
             row['member_fraction'] = by_member / len(spreads)
     if job.get('calibration'):
         spreads = np.concatenate([f[2] for f in observer.flights if f[1] != 'crashed'])
@@ -161,17 +169,18 @@ def fly(job):
     tmp = out.with_suffix('.tmp')
     tmp.write_text(json.dumps(result, indent=1) + '\n')
     os.replace(tmp, out)
-    return str(out)
+    return job['output']
 
 
 def crowd_job(name, folder, members, judge_paths, rule, seed, episodes, **extra):
-    return {'name': name, 'output': str(OUT / folder / f'{name}.json'), 'members': members,
+    output = (OUT / folder / f'{name}.json').relative_to(ROOT)
+    return {'name': name, 'output': str(output), 'members': members,
             'judges': judge_paths, 'rule': rule, 'seed': seed, 'episodes': episodes, **extra}
 
 
 def flight_score(path) -> dict:
     """select_policy's score of a flight over its variable and extreme episodes."""
-    return score(json.loads(Path(path).read_text()))
+    return score(json.loads((ROOT / path).read_text()))
 
 
 def best_of(outputs):
@@ -184,7 +193,7 @@ def best_of(outputs):
 def run_jobs(jobs, workers: int, log):
     with get_context('spawn').Pool(workers, maxtasksperchild=1) as pool:
         for done in pool.imap_unordered(fly, jobs):
-            log(f'flown: {Path(done).relative_to(ROOT)}')
+            log(f'flown: {done}')
 
 
 def select(workers: int, log) -> dict:
@@ -204,7 +213,7 @@ def select(workers: int, log) -> dict:
                             {'variable': CALIBRATION_EPISODES, 'extreme': CALIBRATION_EPISODES},
                             calibration=True)
     run_jobs([calibration], 1, log)
-    gates = json.loads(Path(calibration['output']).read_text())['gate_candidates']
+    gates = json.loads((ROOT / calibration['output']).read_text())['gate_candidates']
     stage2 = [crowd_job('judged_cvar', 'selection', members, judge_sets['cvar'],
                         asdict_rule('judged'), SELECTION_SEED, selection),
               crowd_job('judged_min_q', 'selection', members, judge_sets['min_q'],
@@ -234,22 +243,31 @@ def asdict_rule(name, **settings):
 
 
 def test(workers: int, log) -> None:
-    from ua2mdc_ros.seeds import CROWD_TEST_SEED
+    from ua2mdc_ros.seeds import CROWD_TEST_SEED, TEST_SEED
     choice = json.loads((OUT / 'choice.json').read_text())
     members, judge_sets = choice['member_sets'][choice['kept_set']], choice['judges']
     episodes = {s: TEST_EPISODES for s in ('variable', 'extreme', 'heavy')}
     chosen = choice['chosen_job']
-    jobs = [{'name': 'single', 'output': str(OUT / 'test' / 'single.json'),
-             'single': str(SINGLE.relative_to(ROOT)), 'seed': CROWD_TEST_SEED,
-             'episodes': episodes},
-            crowd_job('chosen', 'test', chosen['members'], chosen['judges'], chosen['rule'],
+    continuity = {'variable': TEST_EPISODES, 'extreme': TEST_EPISODES}   # 9000 / 9001
+
+    def single(name, seed, flown):
+        return {'name': name, 'output': str((OUT / 'test' / f'{name}.json').relative_to(ROOT)),
+                'single': str(SINGLE.relative_to(ROOT)), 'seed': seed, 'episodes': flown}
+    peers = [crowd_job('mean', 'test', members, [], asdict_rule('mean'), CROWD_TEST_SEED,
+                       episodes),
+             crowd_job('judged_cvar', 'test', members, judge_sets['cvar'],
+                       asdict_rule('judged'), CROWD_TEST_SEED, episodes),
+             crowd_job('judged_min_q', 'test', members, judge_sets['min_q'],
+                       asdict_rule('judged'), CROWD_TEST_SEED, episodes)]
+    # a peer that is the chosen crowd itself is flown once, as `chosen`
+    peers = [p for p in peers if (p['members'], p['judges'], p['rule']) !=
+             (chosen['members'], chosen['judges'], chosen['rule'])]
+    jobs = [crowd_job('chosen', 'test', chosen['members'], chosen['judges'], chosen['rule'],
                       CROWD_TEST_SEED, episodes),
-            crowd_job('mean', 'test', members, [], asdict_rule('mean'), CROWD_TEST_SEED,
-                      episodes),
-            crowd_job('judged_cvar', 'test', members, judge_sets['cvar'],
-                      asdict_rule('judged'), CROWD_TEST_SEED, episodes),
-            crowd_job('judged_min_q', 'test', members, judge_sets['min_q'],
-                      asdict_rule('judged'), CROWD_TEST_SEED, episodes)]
+            single('single', CROWD_TEST_SEED, episodes), *peers,
+            crowd_job('continuity_chosen', 'test', chosen['members'], chosen['judges'],
+                      chosen['rule'], TEST_SEED, continuity),
+            single('continuity_single', TEST_SEED, continuity)]
     run_jobs(jobs, workers, log)
 
 

@@ -43,8 +43,9 @@
 
 /**/policy_node:
   ros__parameters:
-    # checkpoint file; "" the shipped policy (fresh weights if none ships), `none` fresh
-    # weights; with `backend` onnx an exported `.onnx` ("" the shipped one)
+    # checkpoint or crowd file; "" the shipped crowd (fresh weights if none ships),
+    # `ua2mdc_lander` the single shipped policy, `none` fresh weights; with `backend` onnx an
+    # exported `.onnx` ("" the shipped one)
     checkpoint: ""
     # `torch` (a checkpoint; takes weights from a trainer) or `onnx` (an exported graph run by
     # onnxruntime, never imports torch, flies fixed weights)

@@ -109,6 +109,7 @@ class Crowd(nn.Module):
 
     algorithm = 'crowd'
     deploy_only = True
+    num_updates = 0          # it learns nothing itself; its members' updates are in `sources`
     decision_settings = ()   # nothing per decision: the rule travels in the file
 
     def __init__(self, members, obs_dim: int, action_low, action_high,
@@ -161,7 +162,8 @@ class Crowd(nn.Module):
             self.register_buffer('cvar_w', torch.zeros(max(self.num_quantiles, 1)))
         self.sources = dict(sources or {'members': [], 'judges': []})
         # what a policy node logs as its settings, and an exported crowd's metadata carries
-        self.config = {'rule': asdict(rule), 'judge_kind': judge_kind}
+        self.config = {'rule': asdict(rule), 'judge_kind': judge_kind,
+                       'num_members': self.num_members, 'num_critics': self.num_critics}
 
     @property
     def has_judges(self) -> bool:
@@ -250,7 +252,7 @@ class Crowd(nn.Module):
     @torch.no_grad()
     def act(self, obs, explore: bool = False, **overrides) -> Tuple[np.ndarray,
                                                                     DecisionDiagnostics]:
-        """The crowd's command and what it knew (module docstring); deployed only."""
+        """Return the crowd's command and what it knew (module docstring); deployed only."""
         if explore:
             raise ValueError('a crowd flies deployed only: it does not explore')
         if overrides:
@@ -267,18 +269,18 @@ class Crowd(nn.Module):
         return command.numpy(), diagnostics
 
     def decision_graph(self) -> DecisionGraph:
-        """The whole crowd as one graph: the observation in, no random inputs."""
+        """Return the whole crowd as one graph: the observation in, no random inputs."""
         return DecisionGraph(self, (torch.zeros(self.obs_dim),), ['observation'], [], {},
                              (MEMBER_OUTPUT,))
 
     def with_rule(self, rule: CrowdRule) -> 'Crowd':
-        """The same members and judges under another rule (the rule search)."""
+        """Return the same members and judges under another rule (the rule search)."""
         return crowd_from_dict({**crowd_to_dict(self), 'rule': asdict(rule)})
 
 
 # -- building a crowd from checkpoints ---------------------------------------------------------
 def source_of(checkpoint: dict, name: str) -> dict:
-    """What a crowd records of a member or judge: its name (run), digest and algorithm."""
+    """Return what a crowd records of a member or judge: name (run), digest, algorithm."""
     return {'name': str(name), 'algorithm': str(checkpoint['algorithm']),
             'digest': str(checkpoint.get('digest', '')),
             'updates': int(checkpoint.get('updates', 0) or 0)}
@@ -345,7 +347,7 @@ def crowd_from_checkpoints(members: Sequence[dict], judges: Sequence[dict] = (),
         shapes = [[tuple(w.shape[1:]) for w, _ in c] for c in critics]
         sizes = [c[0][0].shape[0] for c in critics]
         if any(s != shapes[0] for s in shapes) or any(n != sizes[0] for n in sizes):
-            raise ValueError('judges differ in their critics\' sizes: a crowd stacks judges of '
+            raise ValueError("judges differ in their critics' sizes: a crowd stacks judges of "
                              'one architecture')
         judge_layers = [(torch.cat([c[i][0] for c in critics]),
                          torch.cat([c[i][1] for c in critics])) for i in range(len(shapes[0]))]

@@ -60,8 +60,8 @@ def export_onnx(agent: OffPolicyAgent, path, weights_version: int = 0,
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter('ignore')  # the TorchScript exporter's deprecation notices
         torch.onnx.export(module, graph.example_inputs, str(path), input_names=graph.input_names,
-                          output_names=list(OUTPUTS + graph.extra_outputs), dynamic_axes=graph.dynamic_axes,
-                          opset_version=OPSET, dynamo=False)
+                          output_names=list(OUTPUTS + graph.extra_outputs),
+                          dynamic_axes=graph.dynamic_axes, opset_version=OPSET, dynamo=False)
     model = onnx.load(str(path))
     entry = model.metadata_props.add()
     entry.key = METADATA_KEY

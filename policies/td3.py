@@ -137,7 +137,7 @@ class TD3(OffPolicyAgent):
         return self.scaler.to_vehicle(unit).numpy(), diagnostics
 
     def deployed_actor_layers(self):
-        """The actor's linear layers (mu(s) without exploration noise)."""
+        """Return the actor's linear layers (mu(s) without exploration noise)."""
         return [(layer.weight.detach().clone(), layer.bias.detach().clone())
                 for layer in self.actor.net if isinstance(layer, nn.Linear)]
 

@@ -206,7 +206,7 @@ class UA2MDC(OffPolicyAgent):
         return self.scaler.to_vehicle(candidates[best]).numpy(), diagnostics
 
     def deployed_actor_layers(self):
-        """The mean weights mu of each noisy layer: the noise-free action deployment flies."""
+        """Return each noisy layer's mean weights mu: the noise-free action deployment flies."""
         if self.config.risk_conditioned:
             raise ValueError('a risk-conditioned actor takes alpha as an input: it cannot '
                              'join a crowd')

@@ -52,6 +52,8 @@ from pathlib import Path
 import sys
 import time
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'scripts'))
@@ -69,7 +71,7 @@ SINGLE = ROOT / 'models' / 'ua2mdc_lander.pt'
 
 
 def pool():
-    """The validated best checkpoints that land, best first: [{name, method, path, score}]."""
+    """Return the validated best checkpoints that land, best first: [{name, method, ...}]."""
     found = []
     for method, validated in VALIDATED_METHODS.items():
         for seed in validated.seeds:
@@ -99,9 +101,6 @@ def member_sets(ranked):
 def judges(ranked):
     return {'cvar': [c['path'] for c in ranked if c['method'] == 'ua2mdc'][:2],
             'min_q': [c['path'] for c in ranked if c['method'] == 'td3'][:2]}
-
-
-import numpy as np  # noqa: E402
 
 
 class SpreadObserver:
@@ -154,8 +153,8 @@ def fly(job):
     keep_episode_rows(result, 'outcomes')
     for scenario in job['episodes']:
         mine = [f for f in observer.flights if f[0] == scenario]
-        for row, (_, _, spreads, by_member, epistemic) in zip(result['episodes'][scenario],
-                                                               mine):
+        rows = result['episodes'][scenario]
+        for row, (_, _, spreads, by_member, epistemic) in zip(rows, mine):
             row['mean_member_spread'] = float(np.mean(spreads))
             row['mean_epistemic_std'] = epistemic
             row['member_fraction'] = by_member / len(spreads)
@@ -184,7 +183,7 @@ def flight_score(path) -> dict:
 
 
 def best_of(outputs):
-    """The best scoring flight that lands (rule step 3): -> its name."""
+    """Return the name of the best scoring flight that lands (rule step 3), and the scores."""
     scored = [{'seed': name, 'score': flight_score(path)} for name, path in outputs.items()]
     landing = [c for c in scored if lands(c)]
     return min(landing, key=ranking_key)['seed'], scored

@@ -61,9 +61,10 @@ def flights_of(log):
 
 
 def scores(flights, calibration: AlarmCalibration):
-    """Each flight's (model risk, raw epistemic spread) per decision."""
+    """Each flight's (model risk, raw epistemic spread, raw member spread) per decision."""
     return [(crash_risk(calibration, flight_features(terms, calibration.window)),
-             terms[:, 1].astype(np.float64)) for terms, _, _ in flights]
+             terms[:, 1].astype(np.float64), terms[:, 3].astype(np.float64))
+            for terms, _, _ in flights]
 
 
 def alarm_outcome(flights, signals, threshold: float, step_hz: float) -> dict:
@@ -126,7 +127,7 @@ def cross_validated_designs(flights, step_hz: float) -> list:
             fitted = fit_alarm([(t, c) for t, c, _ in folds[1 - held_out]], step_hz, 'a fold',
                                window, horizon_s, rate)
             extreme = [f for f in folds[held_out] if f[2] == 'extreme'] or folds[held_out]
-            signals = [r for r, _ in scores(extreme, fitted)]
+            signals = [signal[0] for signal in scores(extreme, fitted)]
             row = alarm_outcome(extreme, signals, fitted.threshold, step_hz)
             ahead += row[f'warned_{WARNED_AHEAD_S:g}s_ahead']
             crashes += row['crashes']
@@ -150,12 +151,15 @@ def report(checkpoint: str, calibration_log, evaluation_log) -> tuple:
                             calibration_log.step_hz, fitted_on, chosen['window'],
                             chosen['horizon_s'], false_alarm_rate=FALSE_ALARM_RATES[0])
     calibration_scores = scores(calibration_flights, calibration)
-    quiet_risk = np.concatenate([r for (_, c, _), (r, _) in
-                                 zip(calibration_flights, calibration_scores) if not c])
-    quiet_spread = np.concatenate([s for (_, c, _), (_, s) in
-                                   zip(calibration_flights, calibration_scores) if not c])
-    thresholds = {rate: {'model': threshold_for(quiet_risk, rate),
-                         'raw_spread': threshold_for(quiet_spread, rate)}
+    quiet = [np.concatenate([signal[i] for (_, c, _), signal in
+                             zip(calibration_flights, calibration_scores) if not c])
+             for i in range(3)]
+    # the baselines: one raw signal over a threshold set the same way; a crowd's also its
+    # members' spread (the question: does their disagreement warn earlier than the critics'?)
+    signal_names = ['model', 'raw_spread'] + (['raw_member_spread'] if np.any(quiet[2])
+                                              else [])
+    thresholds = {rate: {name: threshold_for(quiet[i], rate)
+                         for i, name in enumerate(signal_names)}
                   for rate in FALSE_ALARM_RATES}
     horizon = int(round(calibration.horizon_s * calibration.step_hz))
     base_rate = float(np.mean(np.concatenate(
@@ -170,17 +174,16 @@ def report(checkpoint: str, calibration_log, evaluation_log) -> tuple:
         rows = {}
         for rate, threshold in thresholds.items():
             rows[f'{rate:g}'] = {
-                'model': alarm_outcome(flights, [r for r, _ in signals], threshold['model'],
-                                       evaluation_log.step_hz),
-                'raw_spread': alarm_outcome(flights, [s for _, s in signals],
-                                            threshold['raw_spread'], evaluation_log.step_hz)}
+                name: alarm_outcome(flights, [signal[i] for signal in signals],
+                                    threshold[name], evaluation_log.step_hz)
+                for i, name in enumerate(signal_names)}
         result['scenarios'][scenario] = {
             'flights': len(flights), 'alarm': rows,
-            'reliability': reliability(flights, [r for r, _ in signals], calibration,
-                                       base_rate)}
+            'reliability': reliability(flights, [signal[0] for signal in signals],
+                                       calibration, base_rate)}
     everything = flights_of(evaluation_log)
-    result['reliability'] = reliability(everything, [r for r, _ in scores(everything,
-                                                                          calibration)],
+    result['reliability'] = reliability(everything, [signal[0] for signal in
+                                                     scores(everything, calibration)],
                                         calibration, base_rate)
     return calibration, result
 
@@ -287,13 +290,14 @@ def main(argv=None) -> int:
     plots(result, calibration, evaluation_log, args.report)
     print(markdown(result))
     if args.write:
-        from policies.checkpoint import atomic_write_bytes, read_checkpoint, to_bytes
-        from policies.checkpoint import validate_checkpoint
-        checkpoint = read_checkpoint(args.checkpoint)
+        from policies.checkpoint import atomic_write_bytes, from_bytes, read_checkpoint
+        from policies.checkpoint import to_bytes
+        checkpoint = read_checkpoint(args.checkpoint)     # a checkpoint or a crowd file
         checkpoint['metadata'] = {**checkpoint.get('metadata', {}),
                                   CALIBRATION_KEY: calibration.to_dict()}
-        validate_checkpoint(checkpoint)
-        atomic_write_bytes(args.checkpoint, to_bytes(checkpoint))
+        data = to_bytes(checkpoint)
+        from_bytes(data)                                  # read back as policy_node will
+        atomic_write_bytes(args.checkpoint, data)
         print(f'fit_alarm: calibration written to {args.checkpoint}')
     return 0
 

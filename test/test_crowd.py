@@ -287,7 +287,7 @@ def test_exported_crowd_decides_as_torch(tmp_path):
 
 # -- make_crowd and Stable-Baselines3 members --------------------------------------------------
 def write_sb3_zip(path, layers, low, high):
-    """An SB3 TD3 model's shape: policy.pth (a state dict) and data (JSON with the Box)."""
+    """Write an SB3 TD3 model's shape: policy.pth (a state dict), data (JSON, the Box)."""
     state = {}
     for index, (weight, bias) in enumerate(layers):
         state[f'actor.mu.{2 * index}.weight'] = weight
@@ -354,7 +354,7 @@ def test_make_crowd_writes_a_file_policy_tools_read(tmp_path, capsys):
 
 def test_make_crowd_mistake_is_one_line(tmp_path, capsys):
     from policies.checkpoint import save_checkpoint
-    save_checkpoint(tmp_path / "m.pt", td3(0))
+    save_checkpoint(tmp_path / 'm.pt', td3(0))
     code = make_crowd_main([str(tmp_path / 'crowd.pt'), '--member', str(tmp_path / 'm.pt'),
                             '--rule', 'gated'])
     err = capsys.readouterr().err.strip()

@@ -33,6 +33,7 @@ from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # no
 # a policy beside a trainer takes its weights only when told to, from fresh weights as in the
 # train setup (a policy flying the shipped checkpoint refuses a fresh trainer's: they are older)
 FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
+SINGLE = ('-p', 'checkpoint:=ua2mdc_lander')   # the single shipped policy, by name
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
                'evaluate')
 
@@ -142,11 +143,11 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
         assert noise not in output, output[-3000:]
 
 
-def shipped_checkpoint() -> dict:
-    """Return the shipped checkpoint the nodes load by default, as read from disk."""
+def shipped_checkpoint(name: str = '') -> dict:
+    """Return a shipped checkpoint ('': the crowd the nodes load by default), as on disk."""
     from policies.checkpoint import read_checkpoint
-    from ua2mdc_ros.policy_runtime import shipped_model_path
-    return read_checkpoint(shipped_model_path())
+    from ua2mdc_ros.policy_runtime import DEFAULT_MODEL_NAME, policy_path
+    return read_checkpoint(policy_path(name, DEFAULT_MODEL_NAME))
 
 
 def shipped_alarm():
@@ -155,16 +156,19 @@ def shipped_alarm():
     return calibration_from_metadata(shipped_checkpoint().get('metadata'))
 
 
-def shipped_alpha() -> float:
-    """Return the CVaR level the shipped checkpoint was trained for (policy_node's default)."""
-    return shipped_checkpoint()['config']['cvar_alpha']
+def single_alpha() -> float:
+    """Return the CVaR level the single policy was trained for (policy_node's default)."""
+    return shipped_checkpoint('ua2mdc_lander')['config']['cvar_alpha']
 
 
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
+    """The shipped crowd, as the demo flies it: every observation answered, who flew counted."""
+    from diagnostic_msgs.msg import DiagnosticArray
     node = ros_domain
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
     events, s2 = collect(node, '/lander/episode', String)
     observations, s3 = collect(node, '/lander/observation', Float32MultiArray)
+    diagnostics, s4 = collect(node, '/diagnostics', DiagnosticArray)
     processes.start('policy_node')
     # the episode can be over in a second: let this probe discover the policy's publisher
     # first, so the probe's own discovery is not what the test measures
@@ -185,8 +189,10 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
         assert end['fallbacks'] == 0            # every observation got its command in time
         assert end['steps'] >= 10
     assert len(observations) >= 10 and len(uncertainty) >= 10
-    # the shipped policy's crash alarm, if it has a calibration: its two segments, in [0, 1]
+    # the shipped crowd's crash alarm, if it has a calibration: its two segments, in [0, 1]
     alarm = ['crash_risk', 'alarm'] if shipped_alarm() is not None else []
+    members = shipped_checkpoint()['num_members']
+    flew = []
     for msg in uncertainty:
         layout, data = from_multiarray(msg)
         assert [label for label, _ in layout] == [*UNCERTAINTY_LABELS, *alarm, 'vehicle:/lander']
@@ -194,7 +200,18 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
         assert all(np.isfinite(v).all() for v in values.values())
         for label in alarm:
             assert 0.0 <= values[label][0] <= 1.0
-    for sub in (s1, s2, s3):
+        assert values['member_spread'][0] > 0.0   # several members never agree exactly
+        flew.append(values['member'][0])
+    assert set(flew) <= set(range(-1, members))
+    # /diagnostics counts the decisions by who flew them: every one of them, once
+    assert spin_until(node, lambda: diagnostics_values(diagnostics, 'ua2mdc: policy_node'), 10)
+    status = diagnostics_values(diagnostics, 'ua2mdc: policy_node')
+    by_who = {k: int(float(v)) for k, v in status.items() if k.startswith('decisions_by_')}
+    assert by_who and sum(by_who.values()) == int(float(status['decisions']))
+    # its rule is its file's: a run-time change of a decision setting is refused, with why
+    refused = set_parameter(node, '/lander/policy_node/set_parameters', 'alpha', 0.5)
+    assert not refused.successful and 'travels in its file' in refused.reason
+    for sub in (s1, s2, s3, s4):
         node.destroy_subscription(sub)
 
 
@@ -216,7 +233,7 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
         processes, ros_domain):
     """A vehicle of our own (this test) speaks to a policy remapped to /rover."""
     node = ros_domain
-    processes.start('policy_node', '-r', '__ns:=/rover')
+    processes.start('policy_node', '-r', '__ns:=/rover', *SINGLE)
     commands, s1 = collect(node, '/rover/command', Float32MultiArray)
     uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
     pub = node.create_publisher(Float32MultiArray, '/rover/observation',
@@ -359,21 +376,26 @@ def fly_lockstep(processes, node, episodes, *policy_args, name):
     return [e for e in (json.loads(m.data) for m in events) if e['event'] == 'end']
 
 
-def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain):
+@pytest.mark.parametrize('policy', [
+    ('-p', 'checkpoint:=ua2mdc_lander', '-p', 'num_candidates:=1'),   # noise-free action only
+    (),                                                                 # the shipped crowd
+], ids=['single', 'crowd'])
+def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain, policy):
     """
-    Deployment with the noise-free action alone (num_candidates 1), on the same episodes.
+    Deployment with no random draw, on the same episodes.
 
-    No random draw, but two float32 implementations: their commands differ in the last bits
-    (within 1e-6 of each other on the shipped policy; test_onnx_backend.py holds both to a
-    float64 referee), and the lander's contact dynamics amplify that within a few steps, so the
-    flights are not bit for bit the same (measured on the shipped policy's first three
-    episodes: the same outcomes, returns 0.1-14.4 apart). Both must fly the same conditions
+    The single policy's noise-free action alone (num_candidates 1), and the shipped crowd (its
+    decision draws nothing). No random draw, but two float32 implementations: their commands
+    differ in the last bits (within 1e-6 of each other on the single policy;
+    test_onnx_backend.py holds both to a float64 referee), and the lander's contact dynamics
+    amplify that within a few steps, so the flights are not bit for bit the same (measured on
+    the single policy's first three episodes: the same outcomes, returns 0.1-14.4 apart). Both must fly the same conditions
     without a fallback, end each episode the same way and earn about the same return.
     """
     pytest.importorskip('onnxruntime')
     node = ros_domain
-    runs = {backend: fly_lockstep(processes, node, 3, '-p', f'backend:={backend}', '-p',
-                                  'num_candidates:=1', name=backend)
+    runs = {backend: fly_lockstep(processes, node, 3, '-p', f'backend:={backend}', *policy,
+                                  name=backend)
             for backend in ('torch', 'onnx')}
     assert len(runs['torch']) == len(runs['onnx']) == 3
     for torch_end, onnx_end in zip(runs['torch'], runs['onnx']):
@@ -1028,7 +1050,7 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
     diagnostics, s2 = collect(node, '/diagnostics', DiagnosticArray)
     training, s3 = collect(node, '/ua2mdc/training', Float32MultiArray)
-    processes.start('policy_node')                                   # deploy, the shipped policy
+    processes.start('policy_node', *SINGLE)                          # deploy, a shipped policy
     processes.start('trainer_node', '-p', 'checkpoint_dir:=none',    # untrained, same key
                     '-p', 'publish_every_updates:=1')
     bridge = processes.start('sim_bridge', '-p', 'episodes:=0')
@@ -1052,7 +1074,7 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
         assert not result.successful and 'read-only after start' in result.reason, service
     result = set_parameter(node, '/lander/policy_node/set_parameters', 'alpha', 0.5)
     assert result.successful                          # a run-time parameter, logged with both
-    changed = f'parameter alpha: {shipped_alpha()!r} -> 0.5'
+    changed = f'parameter alpha: {single_alpha()!r} -> 0.5'
     assert spin_until(node, lambda: changed in processes.log('policy_node'), 10), \
         processes.log('policy_node')
 

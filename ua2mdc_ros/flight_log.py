@@ -6,7 +6,9 @@ Flight logs: what each deployed decision knew, step by step, and how each flight
 `evaluate --flight-log FILE` writes one for the flights it flies; scripts/fit_alarm.py fits the
 crash alarm (policies/alarm.py) on them and reports on others. A log is a compressed .npz:
 
-    terms      (decisions, 3) float32: cvar_mean, epistemic_std, aleatoric_spread per decision
+    terms      (decisions, 4) float32: cvar_mean, epistemic_std, aleatoric_spread and
+               member_spread (a crowd's members' disagreement, policies/crowd.py; 0 for a
+               single policy) per decision; logs written before member_spread read as 0
     lengths    (flights,) int: decisions of each flight, in order
     outcomes   (flights,) str: crashed | landed | timed_out | ...
     scenarios  (flights,) str: the wind scenario of each flight
@@ -18,7 +20,8 @@ from typing import List, NamedTuple
 
 import numpy as np
 
-TERMS = ('cvar_mean', 'epistemic_std', 'aleatoric_spread')   # the columns of `terms`
+# the columns of `terms`; the crash alarm (policies/alarm.py) reads the first three
+TERMS = ('cvar_mean', 'epistemic_std', 'aleatoric_spread', 'member_spread')
 
 
 class FlightLog(NamedTuple):
@@ -29,7 +32,7 @@ class FlightLog(NamedTuple):
     step_hz: float
 
     def flights(self):
-        """Yield (terms of one flight (T, 3), outcome, scenario), in order."""
+        """Yield (terms of one flight (T, len(TERMS)), outcome, scenario), in order."""
         ends = np.cumsum(self.lengths)
         for end, length, outcome, scenario in zip(ends, self.lengths, self.outcomes,
                                                   self.scenarios):
@@ -64,7 +67,7 @@ class FlightLogger:
     def on_step(self, obs, action, diagnostics, reward, next_obs, terminated, truncated,
                 info) -> None:
         self.rows.append((diagnostics.cvar_mean, diagnostics.epistemic_std,
-                          diagnostics.aleatoric_spread))
+                          diagnostics.aleatoric_spread, diagnostics.member_spread))
         self.length += 1
         if terminated or truncated:
             self.lengths.append(self.length)
@@ -87,7 +90,10 @@ def save_flight_log(log: FlightLog, path: Path) -> None:
 
 def load_flight_log(path: Path) -> FlightLog:
     with np.load(path, allow_pickle=False) as data:
-        log = FlightLog(data['terms'], data['lengths'], data['outcomes'], data['scenarios'],
+        terms = data['terms']
+        if terms.ndim == 2 and terms.shape[1] == len(TERMS) - 1:   # before member_spread
+            terms = np.concatenate([terms, np.zeros((len(terms), 1), terms.dtype)], axis=1)
+        log = FlightLog(terms, data['lengths'], data['outcomes'], data['scenarios'],
                         float(data['step_hz']))
     if log.terms.shape != (int(log.lengths.sum()), len(TERMS)):
         raise ValueError(f'{path}: {log.terms.shape[0]} decisions, but its flights have '

@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""
+r"""
 `make_crowd`: bundle trained policies into one crowd file that flies as one decision.
 
     make_crowd crowd.pt --member runs/a/best.pt --member runs/b/best.pt --member peer/best.zip \\
@@ -17,7 +17,6 @@ they take a checkpoint. The rule: policies/crowd.py.
 """
 
 import argparse
-import ast
 import hashlib
 import io
 import json
@@ -99,7 +98,7 @@ def read_member(path: Path):
 
 
 def build_crowd(members, judges=(), rule: CrowdRule = CrowdRule()) -> Crowd:
-    """A crowd of member files and judge files (paths), named by their paths."""
+    """Return a crowd of member files and judge files (paths), named by their paths."""
     read = [read_member(Path(p)) for p in members]
     return crowd_from_checkpoints(
         [c for c, _ in read], [read_checkpoint(Path(p)) for p in judges], rule,
@@ -120,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help='a judge: a UA2-MDC or TD3 checkpoint whose critics score')
     parser.add_argument('--rule', choices=RULES, default='mean')
     parser.add_argument('--gate', type=float, default=0.0,
-                        help='gated: the judges decide only while the members\' spread exceeds '
+                        help="gated: the judges decide only while the members' spread exceeds "
                              'this')
     parser.add_argument('--margin', type=float, default=0.0,
                         help='gated: a member displaces the mean only by scoring this higher')

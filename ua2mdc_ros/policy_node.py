@@ -41,9 +41,9 @@ from ua2mdc_ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarra
 from ua2mdc_ros.weights_auth import load_or_create_key
 
 PARAMETERS = (
-    Parameter('checkpoint', '', 'checkpoint file; "" the shipped policy (fresh weights if none '
-              'ships), `none` fresh weights; with `backend` onnx an exported `.onnx` ("" the '
-              'shipped one)'),
+    Parameter('checkpoint', '', 'checkpoint or crowd file; "" the shipped crowd (fresh weights '
+              'if none ships), `ua2mdc_lander` the single shipped policy, `none` fresh '
+              'weights; with `backend` onnx an exported `.onnx` ("" the shipped one)'),
     Parameter('backend', 'torch', '`torch` (a checkpoint; takes weights from a trainer) or '
               '`onnx` (an exported graph run by onnxruntime, never imports torch, flies fixed '
               'weights)', choices=BACKENDS),
@@ -99,6 +99,18 @@ SPEC = {p.name: p for p in PARAMETERS}
 VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
 DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
                           and p.name not in VEHICLE_SIZES)
+
+
+def crowd_line(config: dict) -> str:
+    """Return what a crowd (policies/crowd.py) decides by, for the log."""
+    rule, judges = config['rule'], config.get('num_critics', 0)
+    judged = f"{judges} {'UA2-MDC' if config.get('judge_kind') == 'cvar' else 'TD3'} critics " \
+        f"judge (alpha {rule['alpha']:g}, lambda {rule['ucb_lambda']:g})" if judges else \
+        'no judges'
+    gate = f", gate {rule['gate']:g}, margin {rule['margin']:g}" if rule['name'] == 'gated' \
+        else ''
+    return (f"crowd: {config.get('num_members', '?')} members, rule {rule['name']}{gate}; "
+            f"{judged}; deployed only, its settings are its file's")
 
 
 class PolicyNode(Node):
@@ -182,6 +194,8 @@ class PolicyNode(Node):
         self.get_logger().info(f'policy: {source}, weights version {version}, '
                                f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
                                f'{follows}; weights must be signed with {key_path}')
+        if agent.algorithm == 'crowd':
+            self.get_logger().info(crowd_line(agent.config))
         if alarm is None:
             self.get_logger().info('crash alarm: none (these weights have no calibration; '
                                    'scripts/fit_alarm.py fits one): /ua2mdc/uncertainty '

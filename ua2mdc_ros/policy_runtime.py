@@ -27,8 +27,30 @@ from ua2mdc_ros.weights_auth import SignedHeader, verify_body, verify_header, We
 
 MODES = ('explore', 'deploy')
 BACKENDS = ('torch', 'onnx')
-DEFAULT_MODEL_NAME = 'ua2mdc_lander.pt'
-DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_lander.onnx'  # the same policy, exported (`export`)
+DEFAULT_MODEL_NAME = 'ua2mdc_crowd.pt'         # the shipped decision: a crowd (policies/crowd.py)
+DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_crowd.onnx'  # the same crowd, exported (`export`)
+SINGLE_MODEL_NAME = 'ua2mdc_lander'            # the single shipped UA2-MDC policy, by name
+# what `ros2 param set` may not change on a crowd (its rule, alpha and lambda are its file's)
+CROWD_FIXED_SETTINGS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'shield')
+
+
+def policy_path(checkpoint: str, default_name: str) -> Optional[Path]:
+    """
+    Return where a `checkpoint` value points.
+
+    '' the shipped default; a file; or a shipped model by name (`ua2mdc_lander`: the single
+    policy), with or without its suffix.
+    """
+    if not checkpoint:
+        return shipped_model_path(default_name)
+    path = Path(checkpoint)
+    if not path.exists() and path.name == checkpoint:
+        suffix = Path(default_name).suffix
+        named = shipped_model_path(checkpoint if checkpoint.endswith(suffix)
+                                   else checkpoint + suffix)
+        if named is not None:
+            return named
+    return path
 
 
 def shipped_model_path(name: str = DEFAULT_MODEL_NAME) -> Optional[Path]:
@@ -132,8 +154,7 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     if backend == 'onnx':
         return load_onnx_policy(checkpoint, obs_dim, action_low, action_high, seed)
     from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
-    path = None if checkpoint == 'none' else (Path(checkpoint) if checkpoint
-                                              else shipped_model_path())
+    path = None if checkpoint == 'none' else policy_path(checkpoint, DEFAULT_MODEL_NAME)
     if path is None:
         config = dataclasses.replace(default_config(algorithm), buffer_size=1)
         agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
@@ -153,7 +174,7 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
     if checkpoint == 'none':
         raise ValueError('the onnx backend flies exported weights: give checkpoint:=FILE.onnx '
                          '(fresh weights need backend:=torch)')
-    path = Path(checkpoint) if checkpoint else shipped_model_path(DEFAULT_ONNX_MODEL_NAME)
+    path = policy_path(checkpoint, DEFAULT_ONNX_MODEL_NAME)
     if path is None or not path.is_file():
         raise ValueError(f'no ONNX policy at {path or DEFAULT_ONNX_MODEL_NAME!r}; make one with '
                          '`ros2 run ua2mdc_ros export CHECKPOINT OUT.onnx`')
@@ -308,11 +329,19 @@ class PolicyRuntime:
         self.vehicle_stopped_at: Optional[float] = None
 
     def check_settings(self, settings: DecisionSettings) -> None:
-        """Raise ValueError for settings these weights cannot fly (a crowd does not explore)."""
+        """Raise ValueError for settings these weights cannot fly (a crowd's are its file's)."""
         settings.validate()
-        if settings.explore and getattr(self.agent, 'deploy_only', False):
+        if not getattr(self.agent, 'deploy_only', False):
+            return
+        if settings.explore:
             raise ValueError(f'a {self.agent.algorithm} flies deployed only: mode explore is '
                              'for training a single policy')
+        fixed = DecisionSettings()     # what a crowd starts with: its rule is in its file
+        changed = [name for name in CROWD_FIXED_SETTINGS
+                   if getattr(settings, name) != getattr(fixed, name)]
+        if changed:
+            raise ValueError(f"a {self.agent.algorithm}'s rule travels in its file (make_crowd): "
+                             f"{', '.join(changed)} do not apply to it")
 
     def note_vehicle_event(self, kind: str, now: Optional[float] = None) -> None:
         """Take a vehicle's 'hold', 'stop' or 'start' event (ua2mdc_ros.interface.EVENT_KINDS)."""
@@ -471,7 +500,7 @@ class PolicyRuntime:
                                      'backend:=torch to take weights from a trainer')
             if getattr(self.agent, 'deploy_only', False):
                 raise WeightsRefused('unfit', f'a {self.agent.algorithm} flies its own '
-                                     'members: a trainer\'s weights would replace them')
+                                     "members: a trainer's weights would replace them")
             from policies.checkpoint import agent_from_checkpoint, from_bytes
             try:
                 # a new agent (a policy never trains: a one-slot buffer), never the flying one

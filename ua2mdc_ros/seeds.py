@@ -20,8 +20,9 @@ SHIELD_DESIGN_SEED = 7000       # choosing the shield's design (scripts/shield_d
 VALIDATION_SEED = 8000          # validation while training: best.pt and --until-safe
 SELECTION_SEED = 8500           # the fresh, larger validation set that picks the shipped policy
 TEST_SEED = 9000                # test episodes, flown once after every choice is made
-CROWD_TEST_SEED = 9200          # the crowd's test episodes (heavy: 9202), flown once after
-                                # every choice; 9000 / 9001 stay the continuity row
+# the crowd's test episodes (heavy: 9202), flown once after every choice; 9000 / 9001 stay
+# the continuity row
+CROWD_TEST_SEED = 9200
 SELECTION_EPISODES = 200        # per scenario: each candidate's selection episodes
 TEST_EPISODES = 500             # per scenario: each validated run's test episodes
 

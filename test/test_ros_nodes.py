@@ -389,8 +389,9 @@ def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain, po
     differ in the last bits (within 1e-6 of each other on the single policy;
     test_onnx_backend.py holds both to a float64 referee), and the lander's contact dynamics
     amplify that within a few steps, so the flights are not bit for bit the same (measured on
-    the single policy's first three episodes: the same outcomes, returns 0.1-14.4 apart). Both must fly the same conditions
-    without a fallback, end each episode the same way and earn about the same return.
+    the single policy's first three episodes: the same outcomes, returns 0.1-14.4 apart). Both
+    must fly the same conditions without a fallback, end each episode the same way and earn
+    about the same return.
     """
     pytest.importorskip('onnxruntime')
     node = ros_domain

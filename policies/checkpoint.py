@@ -21,7 +21,7 @@ from typing import Optional, Sequence, Union
 from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
-from policies.crowd import crowd_from_dict, is_crowd
+from policies.crowd import Crowd, crowd_from_dict, crowd_from_parts, CrowdRule, is_crowd
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
 from policies.registry import algorithm_spec, config_from_dict, default_config, REGISTRY
 import torch
@@ -351,3 +351,28 @@ def load_resume_state(path: Union[str, Path], seed: int = 0, fallback: bool = Tr
     agent.load_training_state_dict(state['training'])
     torch.set_rng_state(state['torch_rng'])
     return agent, state
+
+
+def crowd_from_checkpoints(members: Sequence[dict], judges: Sequence[dict] = (),
+                           rule: CrowdRule = CrowdRule(), member_names=None, judge_names=None,
+                           member_layers=None) -> Crowd:
+    """
+    Build a crowd (policies/crowd.py) from checkpoint dicts (read_checkpoint's).
+
+    Each member flies its deployed actor (agent.deployed_actor_layers); member_layers gives,
+    per member, layers to fly instead (None: its checkpoint's), for an actor converted from
+    another library whose dict then only names its vehicle (ua2mdc_ros.make_crowd).
+    """
+    names = list(member_names or [f'member {i}' for i in range(len(members))])
+    given = list(member_layers or [None] * len(members))
+    layers = []
+    for checkpoint, name, own in zip(members, names, given):
+        if own is not None:
+            layers.append(own)
+            continue
+        try:
+            layers.append(agent_from_checkpoint(checkpoint, buffer_size=1)
+                          .deployed_actor_layers())
+        except ValueError as error:
+            raise ValueError(f'{name}: {error}') from None
+    return crowd_from_parts(members, layers, judges, rule, names, judge_names)

@@ -5,6 +5,7 @@ A crowd: several trained policies flown as one decision.
 
     crowd = crowd_from_checkpoints([ua2mdc_seed3, td3_seed2], judges=[ua2mdc_seed3],
                                    rule=CrowdRule('gated', gate=0.12, margin=5.0))
+                                   # (policies.checkpoint; ua2mdc_ros.make_crowd from files)
     command, diagnostics = crowd.act(observation)
 
 - **Members** propose: each member is a trained policy's deployed actor (UA2-MDC's noise-free
@@ -306,32 +307,23 @@ def judge_kind_of(checkpoint: dict) -> str:
     return 'cvar' if algorithm_spec(checkpoint['algorithm']).risk_aware else 'min_q'
 
 
-def crowd_from_checkpoints(members: Sequence[dict], judges: Sequence[dict] = (),
-                           rule: CrowdRule = CrowdRule(), member_names=None,
-                           judge_names=None, member_layers=None) -> Crowd:
+def crowd_from_parts(members: Sequence[dict], member_layers, judges: Sequence[dict] = (),
+                     rule: CrowdRule = CrowdRule(), member_names=None,
+                     judge_names=None) -> Crowd:
     """
-    Build a crowd from checkpoint dicts (policies.checkpoint.read_checkpoint).
+    Build a crowd from its members' deployed actors and its judges' checkpoint dicts.
 
-    member_layers: per member, layers given directly instead of read from its checkpoint (an
-    actor converted from another library); its checkpoint dict then only names its vehicle.
+    members: per member, a dict naming its vehicle (obs_dim, action_low, action_high) and its
+    source (algorithm, digest, updates): a checkpoint's, or a converted actor's; member_layers:
+    per member, its deployed actor's layers [(weight (out, in), bias (out,))].
+    policies.checkpoint.crowd_from_checkpoints reads them from checkpoints.
     """
-    from policies.checkpoint import agent_from_checkpoint
     member_names = list(member_names or [f'member {i}' for i in range(len(members))])
     judge_names = list(judge_names or [f'judge {i}' for i in range(len(judges))])
     if not members:
         raise ValueError('a crowd needs at least one member')
     check_same_vehicle(list(members) + list(judges), member_names + judge_names)
-    layers = []
-    for index, checkpoint in enumerate(members):
-        given = member_layers[index] if member_layers else None
-        if given is not None:
-            layers.append(given)
-            continue
-        try:
-            agent = agent_from_checkpoint(checkpoint, buffer_size=1)
-            layers.append(agent.deployed_actor_layers())
-        except ValueError as error:
-            raise ValueError(f'{member_names[index]}: {error}') from None
+    layers = list(member_layers)
     judge_layers, kinds = None, set()
     if judges:
         critics = []

@@ -14,10 +14,9 @@ import zipfile
 
 import numpy as np
 from policies import make_agent
-from policies.checkpoint import checkpoint_dict, from_bytes, to_bytes
+from policies.checkpoint import checkpoint_dict, crowd_from_checkpoints, from_bytes, to_bytes
 from policies.config import TD3Config, UA2MDCConfig
-from policies.crowd import (Crowd, crowd_from_checkpoints, crowd_from_dict, crowd_to_dict,
-                            CrowdRule)
+from policies.crowd import Crowd, crowd_from_dict, crowd_to_dict, CrowdRule
 import pytest
 import torch
 from ua2mdc_ros.make_crowd import build_crowd, main as make_crowd_main, read_sb3_actor

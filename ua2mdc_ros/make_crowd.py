@@ -24,8 +24,9 @@ from pathlib import Path
 import sys
 import zipfile
 
-from policies.checkpoint import atomic_write_bytes, read_checkpoint, to_bytes
-from policies.crowd import Crowd, crowd_from_checkpoints, crowd_to_dict, CrowdRule, RULES
+from policies.checkpoint import (atomic_write_bytes, crowd_from_checkpoints, read_checkpoint,
+                                 to_bytes)
+from policies.crowd import Crowd, crowd_to_dict, CrowdRule, RULES
 import torch
 from ua2mdc_ros.cli import one_line_errors
 

@@ -6,7 +6,7 @@ The policy node's two backends side by side: decision latency and resident memor
     python bench/onnx_backend.py          # measure, store in results.json, re-render RESULTS.md
 
 Latency: PolicyRuntime.decide (what policy_node runs per observation: checks, decision,
-diagnostics) with the shipped policy, torch backend (the .pt) against onnx backend (the
+diagnostics) with the single shipped policy (`ua2mdc_lander`), torch backend (the .pt) against onnx backend (the
 exported .onnx), on the same observations, in alternating rounds, 1 thread each.
 Memory: the resident set (VmRSS) of a real policy_node process per backend, after it has
 answered 500 lock-step observations; each backend started twice, alternating, median kept.
@@ -37,7 +37,9 @@ def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
     samples = {(b, m): [] for b in BACKENDS for m in ('explore', 'deploy')}
     runtimes = {}
     for backend in BACKENDS:
-        policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend)[:2]
+        # the single policy (a crowd flies deployed only: bench/crowd.py measures it)
+        policy, version = load_policy('ua2mdc_lander', 'ua2mdc', 8, [-1, -1], [1, 1], 0,
+                                      backend)[:2]
         runtimes[backend] = PolicyRuntime(policy, version, DecisionSettings(), 50.0)
     for round_index in range(rounds):
         order = BACKENDS if round_index % 2 == 0 else BACKENDS[::-1]
@@ -90,7 +92,8 @@ def node_memory(repeats: int = 2, observations: int = 500) -> dict:
         try:
             for repeat in range(repeats):
                 for backend in (BACKENDS if repeat % 2 == 0 else BACKENDS[::-1]):
-                    process = bench.start('policy_node', '-p', f'backend:={backend}')
+                    process = bench.start('policy_node', '-p', f'backend:={backend}', '-p',
+                                          'checkpoint:=ua2mdc_lander')
                     bench.round_trips(observations, 0.0)
                     found[backend].append(resident_mb(process.pid))
                     bench.stop_all()

@@ -129,6 +129,28 @@ def alternatives_table(rec: dict) -> list:
     return out + ['']
 
 
+def crowd_section(c: dict) -> list:
+    """Section 3c: a crowd's decision beside the single policy's (bench/crowd.py)."""
+    m = c['machine']
+    out = ['', '## 3c. A crowd of policies as one decision', '',
+           provenance('crowd.py', m, m['cpu']) + ': PolicyRuntime.decide, deployed, the same '
+           'observations in alternating rounds, 1 thread. Target (3-4 members, 10 critics): '
+           'p99 <= 2 ms.', '', '| decider | members | parameters | p50 ms | p99 ms | target |',
+           '|---|---|---|---|---|---|']
+    for label, d in c['decision'].items():
+        target = verdict(d['p99_ms'], 2.0, False) if d['members'] in (3, 4) else ''
+        out.append(f"| {label} | {d['members'] or '-'} | {d['parameters']:,} | "
+                   f"{d['p50_ms']:.3f} | {d['p99_ms']:.3f} | {target} |")
+    out += ['', 'Over ROS, a real policy_node at 50 Hz (round trips from a probe vehicle; p99: '
+            'the worst of the alternating runs). Target: p99 <= 5 ms.', '',
+            '| policy | round trip p50 ms | p99 ms | in-node p99 ms | target |',
+            '|---|---|---|---|---|']
+    for label, d in c['ros_loop_50hz'].items():
+        out.append(f"| {label} | {d['p50_ms']:.2f} | {d['p99_ms']:.2f} | "
+                   f"{d['in_node_p99_ms']:.2f} | {verdict(d['p99_ms'], 5.0, False)} |")
+    return out
+
+
 def in_node(round_trips: dict) -> str:
     """Return the part of a round trip spent inside policy_node, where the run measured it."""
     node = round_trips.get('in_node')
@@ -259,6 +281,8 @@ def render(r: dict) -> str:
                        f"{d['explore']['p99_ms']:.3f} | {d['deploy']['p50_ms']:.3f} / "
                        f"{d['deploy']['p99_ms']:.3f} | "
                        f"{o['node_memory'][backend]['rss_mb']:.0f} |")
+    if 'crowd' in r:
+        out += crowd_section(r['crowd'])
     if 'ros' in r:
         ros = r['ros']
         ratio = ros['training']['updates_per_s'] / ros['in_process_ua2mdc_steps_per_s']

@@ -71,6 +71,9 @@ def main(argv=None) -> int:
         import onnx_backend
         results['onnx_backend'] = {'machine': this_machine(), **onnx_backend.measure(quick)}
         log(f"onnx backend: {results['onnx_backend']}")
+        import crowd
+        results['crowd'] = {'machine': this_machine(), **crowd.measure(quick)}
+        log(f"crowd: {results['crowd']}")
     if not args.skip_training:
         import training
         steps = ({'default': 60, 'sb3_tqc': 30} if quick else

@@ -419,6 +419,55 @@ def diagnostics_values(messages, name):
     return {}
 
 
+def call_service(node, srv_type, service, request):
+    client = node.create_client(srv_type, service)
+    assert client.wait_for_service(timeout_sec=20), service
+    future = client.call_async(request)
+    assert spin_until(node, future.done, 10), service
+    node.destroy_client(client)
+    return future.result()
+
+
+def test_a_malformed_parameter_request_is_refused_not_fatal(processes, ros_domain):
+    """
+    Issue 44.1: a ParameterValue of an unknown type raised out of rclpy and ended the node.
+
+    Each node answers it with a refusal, counted; the good parameter of the same request before
+    it stands; the node goes on, and answers the next request.
+    """
+    from rcl_interfaces.srv import SetParametersAtomically
+    node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
+    nodes = {'/lander/policy_node': ('policy_node', SINGLE),
+             '/trainer_node': ('trainer_node', ('-p', 'checkpoint_dir:=none')),
+             '/lander/sim_bridge': ('sim_bridge', ('-p', 'episodes:=0'))}
+    started = {service: processes.start(exe, *args) for service, (exe, args) in nodes.items()}
+    bad = Parameter(name='alpha', value=ParameterValue(type=99))
+    good = Parameter(name='alpha', value=ParameterValue(type=ParameterType.PARAMETER_DOUBLE,
+                                                        double_value=0.5))
+    for service, process in started.items():
+        answer = call_service(node, SetParameters, f'{service}/set_parameters',
+                              SetParameters.Request(parameters=[good, bad]))
+        assert len(answer.results) == 2 and not answer.results[1].successful
+        assert 'malformed request' in answer.results[1].reason
+        atomic = call_service(node, SetParametersAtomically,
+                              f'{service}/set_parameters_atomically',
+                              SetParametersAtomically.Request(parameters=[bad]))
+        assert not atomic.result.successful and 'malformed' in atomic.result.reason
+        assert process.poll() is None, processes.log(nodes[service][0])
+        # still serving: the next well-formed request gets its answer
+        again = set_parameter(node, f'{service}/set_parameters', 'use_sim_time', True)
+        assert not again.successful and 'read-only' in again.reason
+    policy_alpha = call_service(node, SetParameters, '/lander/policy_node/set_parameters',
+                                SetParameters.Request(parameters=[good]))
+    assert policy_alpha.results[0].successful      # the policy's alpha is a run-time setting
+    for name in ('policy_node', 'trainer_node'):
+        assert spin_until(node, lambda: int(float(diagnostics_values(
+            diagnostics, f'ua2mdc: {name}').get('parameter_changes_refused', 0))) >= 2, 20), \
+            processes.log(name)
+    node.destroy_subscription(sub)
+
+
 def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
     """
     A rogue process on the domain floods every input.

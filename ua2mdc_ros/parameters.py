@@ -130,6 +130,11 @@ def declare_parameters(node, spec: Sequence[Parameter], names: Sequence[str] = N
     return SimpleNamespace(**values)
 
 
+# rclpy's parameter services of every node (rclpy.parameter_service.ParameterService)
+PARAMETER_SERVICES = ('describe_parameters', 'get_parameters', 'get_parameter_types',
+                      'list_parameters', 'set_parameters', 'set_parameters_atomically')
+
+
 class ParameterGuard:
     """
     Who may change a running node's parameters, and what they changed.
@@ -148,6 +153,39 @@ class ParameterGuard:
         self.old: Dict[str, Any] = {}
         node.add_on_set_parameters_callback(self.on_set)
         node.add_post_set_parameters_callback(self.on_applied)
+        self.guard_parameter_services()
+
+    def guard_parameter_services(self) -> None:
+        """
+        Keep a malformed request to rclpy's parameter services from ending the node.
+
+        rclpy builds each request's Parameter before any callback of ours runs, and raises
+        out of the executor on what it cannot build (a ParameterValue of an unknown type, for
+        one): the node would exit. Guarded here, not in rclpy: each parameter service's
+        callback answers such a request with a refusal instead, counted in `refused`.
+        """
+        for service in self.node.services:
+            if service.srv_name.rsplit('/', 1)[-1] in PARAMETER_SERVICES:
+                service.callback = self.answer_safely(service.callback, service.srv_name)
+
+    def answer_safely(self, callback, name: str):
+        def answer(request, response):
+            try:
+                return callback(request, response)
+            except Exception as error:  # noqa: B902 -- whatever rclpy raised on a request
+                from rcl_interfaces.msg import SetParametersResult
+                self.refused += 1
+                reason = f'malformed request: {error}'[:200]
+                self.node.get_logger().warn(f'{name}: {reason} (refused, {self.refused} so '
+                                            'far)', throttle_duration_sec=5.0)
+                refusal = SetParametersResult(successful=False, reason=reason)
+                if hasattr(response, 'results'):        # set_parameters: one at a time, so
+                    done = list(response.results)       # those before the bad one stand
+                    response.results = done + [refusal] * (len(request.parameters) - len(done))
+                elif hasattr(response, 'result'):       # set_parameters_atomically
+                    response.result = refusal
+                return response
+        return answer
 
     def on_set(self, parameters):
         from rcl_interfaces.msg import SetParametersResult

@@ -70,6 +70,15 @@ def build(job: dict) -> None:
     save_crowd(crowd, MODEL, {'chosen_by': CHOSEN_BY})
 
 
+def exported_with(metadata: dict) -> bool:
+    """Whether ONNX is there and carries the crowd file's crash alarm (or, like it, none)."""
+    if not ONNX.exists():
+        return False
+    from policies.alarm import calibration_from_metadata
+    from ua2mdc_ros.onnx_policy import OnnxPolicy
+    return OnnxPolicy(ONNX).alarm == calibration_from_metadata(metadata)
+
+
 def steps(job: dict) -> list:
     """Return (name, done, command or None for build(), log) in order."""
     flights = ['--episodes', FLIGHTS, '--extreme-episodes', FLIGHTS]
@@ -91,8 +100,8 @@ def steps(job: dict) -> list:
           '--calibration', ALARM / 'calibration_flights.npz',
           '--evaluation', ALARM / 'evaluation_flights.npz', '--report', ALARM, '--write'],
          ALARM / 'fit.log'),
-        ('export to ONNX', built and ONNX.exists(), ['-m', 'ua2mdc_ros.export', MODEL, ONNX],
-         ALARM / 'export.log'),
+        ('export to ONNX', built and exported_with(metadata),
+         ['-m', 'ua2mdc_ros.export', MODEL, ONNX], ALARM / 'export.log'),
     ]
 
 

@@ -51,7 +51,8 @@ def test_uncertainty_names_its_vehicle_in_an_empty_segment():
     from policies.diagnostics import DecisionDiagnostics
     terms = DecisionDiagnostics(*range(8))
     layout, data = encode_uncertainty(terms, 3, True, vehicle='/lander_b')
-    assert layout[-1] == ('vehicle:/lander_b', 0) and data.size == 10
+    # the README's layout: 8 decision terms, member_spread, member, weights_version, explore
+    assert layout[-1] == ('vehicle:/lander_b', 0) and data.size == 12
     assert vehicle_of(layout) == '/lander_b'
     assert decode_segments(layout, data, ['cvar_mean'])['weights_version'][0] == 3
     assert vehicle_of(encode_uncertainty(terms, 3, True)[0]) is None

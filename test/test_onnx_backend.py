@@ -225,8 +225,31 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
         assert np.array_equal(a[0], b[0]) and a[1] == b[1]
 
 
+def test_shipped_onnx_crowd_is_the_export_of_the_shipped_crowd():
+    """The default ONNX file decides as the default crowd file: command, who flew, alarm."""
+    from policies.alarm import calibration_from_metadata
+    from policies.checkpoint import agent_from_checkpoint, read_checkpoint
+    saved = read_checkpoint(ROOT / 'models' / 'ua2mdc_crowd.pt')
+    crowd = agent_from_checkpoint(saved)
+    installed = OnnxPolicy(ROOT / 'models' / 'ua2mdc_crowd.onnx')
+    assert installed.algorithm == 'crowd' and installed.deploy_only
+    assert installed.alarm == calibration_from_metadata(saved.get('metadata'))
+    import torch
+    for obs in np.random.default_rng(6).normal(0.0, 0.5, size=(50, 8)).astype(np.float32):
+        a, da = installed.act(obs, explore=False)
+        b, db = crowd.act(obs)
+        assert np.abs(a - b).max() <= 1e-5
+        if da.member != db.member:   # only a tie parts them: members (near) saturated alike
+            with torch.no_grad():
+                actions = crowd.member_actions(torch.from_numpy(obs).view(1, -1)).numpy()
+            assert np.allclose(actions[int(da.member)], actions[int(db.member)], atol=1e-5)
+        assert da.member_spread == pytest.approx(db.member_spread, abs=1e-6)
+        assert da.cvar_mean == pytest.approx(db.cvar_mean, rel=1e-4, abs=1e-3)
+
+
 def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
-    policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, backend='onnx')[:2]
+    policy, version = load_policy('ua2mdc_lander', 'ua2mdc', 8, [-1, -1], [1, 1], 0,
+                                  backend='onnx')[:2]
     key = b'k' * 32
     runtime = PolicyRuntime(policy, version, DecisionSettings(), 50.0, key=key,
                             follow_trainer=True)
@@ -243,13 +266,15 @@ def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
         load_policy('', 'ua2mdc', 5, [-1, -1], [1, 1], 0, backend='onnx')
 
 
-def test_onnx_backend_never_imports_torch():
+@pytest.mark.parametrize('name, mode', [('ua2mdc_lander', 'explore'), ('', 'deploy')],
+                         ids=['single', 'crowd'])
+def test_onnx_backend_never_imports_torch(name, mode):
     script = (
         'import sys, numpy as np\n'
         'import ua2mdc_ros.policy_node\n'
         'from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime, load_policy\n'
-        "policy, version = load_policy('', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')[:2]\n"
-        'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="explore"), 50.0)\n'
+        f"policy, version = load_policy('{name}', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')[:2]\n"
+        f'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="{mode}"), 50.0)\n'
         'runtime.decide(np.zeros(8, np.float32))\n'
         "assert 'torch' not in sys.modules, 'torch was imported'\n"
         "print('no torch')\n")

@@ -1288,11 +1288,17 @@ def crowd_selection(folder: Path) -> list:
 
 
 def crowd_flight_auroc(evaluation: dict, key: str) -> Optional[float]:
-    """AUROC of a per-flight mean (key) telling heavy flights from extreme-wind ones."""
+    """
+    Return the AUROC of a per-flight mean (key) telling heavy flights from extreme-wind ones.
+
+    None where the flights lack it, or it never varies.
+    """
     rows = evaluation['episodes']
     if not all(key in r for s in ('heavy', 'extreme') for r in rows[s]):
         return None
     values = np.array([r[key] for s in ('heavy', 'extreme') for r in rows[s]])
+    if np.all(values == values[0]):   # a signal this decision does not have (no judges)
+        return None
     heavy = np.array([s == 'heavy' for s in ('heavy', 'extreme') for _ in rows[s]])
     return crash_auroc(values, heavy)
 
@@ -1300,6 +1306,9 @@ def crowd_flight_auroc(evaluation: dict, key: str) -> Optional[float]:
 def crowd_tests(folder: Path) -> list:
     tests = {name: json.loads((folder / 'test' / f'{name}.json').read_text())
              for name, _ in CROWD_TEST_ROWS if (folder / 'test' / f'{name}.json').exists()}
+    labels = dict(CROWD_TEST_ROWS)
+    if 'chosen' in tests:    # what it is; a peer that is the chosen crowd is flown once
+        labels['chosen'] += ': ' + crowd_rule_label(tests['chosen']['job'])
     if not tests:
         return ["The crowd's test flights are not yet committed.", '']
     goal = '; '.join(f'{s} crashes <= {100 * c:g} %, successes >= {100 * k:g} %'
@@ -1310,9 +1319,10 @@ def crowd_tests(folder: Path) -> list:
              f'{goal}.', '',
              '| decision | variable: crashes | successes | extreme: crashes | successes | '
              'heavy: crashes | successes | goal |', '|---|---|---|---|---|---|---|---|']
-    for name, label in CROWD_TEST_ROWS:
+    for name, _ in CROWD_TEST_ROWS:
         if name not in tests:
             continue
+        label = labels[name]
         cells, verdicts = [], []
         for scenario in CROWD_SCENARIOS:
             s = summary([(0, tests[name])], scenario)
@@ -1328,9 +1338,10 @@ def crowd_tests(folder: Path) -> list:
                   'the exact two-sided sign test on them (pooled: the three scenarios '
                   'together).', '',
                   '| decision | variable | extreme | heavy | pooled |', '|---|---|---|---|---|']
-        for name, label in CROWD_TEST_ROWS[:-1]:
+        for name, _ in CROWD_TEST_ROWS[:-1]:
             if name not in tests:
                 continue
+            label = labels[name]
             cells, pooled = [], [0, 0]
             for scenario in CROWD_SCENARIOS:
                 before = tests['single']['episodes'][scenario]
@@ -1344,16 +1355,21 @@ def crowd_tests(folder: Path) -> list:
             lines.append(f"| {label} | {' | '.join(cells)} |")
         lines.append('')
     rows = []
-    for name, label in CROWD_TEST_ROWS:
-        if name not in tests:
+    for name, _ in CROWD_TEST_ROWS:
+        if name not in tests or 'single' in tests[name]['job']:   # a single policy: no members
             continue
+        label = labels[name]
         member = crowd_flight_auroc(tests[name], 'mean_member_spread')
         critic = crowd_flight_auroc(tests[name], 'mean_epistemic_std')
-        judged = {s: np.mean([r.get('member_fraction', 0.0)
-                              for r in tests[name]['episodes'][s]]) for s in CROWD_SCENARIOS}
+        judged = {s: np.mean([r['member_fraction'] for r in tests[name]['episodes'][s]])
+                  for s in CROWD_SCENARIOS}
         rows.append(f'| {label} | ' + ' | '.join(
             '-' if v is None else f'{v:.2f}' for v in (member, critic)) + ' | ' +
             ' / '.join(f'{100 * judged[s]:.1f} %' for s in CROWD_SCENARIOS) + ' |')
+    single = tests.get('single')
+    critic = crowd_flight_auroc(single, 'mean_epistemic_std') if single else None
+    if critic is not None:
+        rows.append(f"| {dict(CROWD_TEST_ROWS)['single']} | - | {critic:.2f} | - |")
     lines += ['Does the crowd know an unfamiliar world? Per test flight, its mean member spread '
               "and its critics' mean epistemic spread: the AUROC of each telling heavy flights "
               'from extreme-wind ones (0.5: no better than chance; below 0.5: lower in heavy '
@@ -1368,7 +1384,7 @@ def crowd_tests(folder: Path) -> list:
         lines += ['The continuity row (test episodes 9000 / 9001, 500 each, which every '
                   'earlier test table reads):', '',
                   f'| decision | {TEST_COLUMNS[0]}', f'|---|{TEST_COLUMNS[1]}']
-        lines += [f'| {dict(CROWD_TEST_ROWS)[n]} | {goal_cells(e)} |' for n, e in continuity]
+        lines += [f'| {labels[n]} | {goal_cells(e)} |' for n, e in continuity]
         lines.append('')
     return lines
 

@@ -359,3 +359,23 @@ def test_make_crowd_mistake_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert code != 0 and 'needs judges' in err and len(err.splitlines()) == 1
     assert not (tmp_path / 'crowd.pt').exists()
+
+
+def test_evaluate_flies_a_crowd_file_and_refuses_settings_it_does_not_take(tmp_path, capsys):
+    from policies.checkpoint import atomic_write_bytes
+    from ua2mdc_ros.evaluate import main as evaluate_main
+    lander = [make_agent(algorithm, 8, [-1.0, -1.0], [1.0, 1.0],
+                         config(hidden_sizes=(16, 16)), seed=seed)
+              for seed, (algorithm, config) in enumerate([('td3', TD3Config),
+                                                          ('ua2mdc', UA2MDCConfig)])]
+    crowd = crowd_from_checkpoints([checkpoint(a) for a in lander], [checkpoint(lander[1])],
+                                   CrowdRule('judged'))
+    atomic_write_bytes(tmp_path / 'crowd.pt', to_bytes(crowd_to_dict(crowd)))
+    out = tmp_path / 'evaluation.json'
+    assert evaluate_main([str(tmp_path / 'crowd.pt'), '--episodes', '1', '--extreme-episodes',
+                          '1', '--output', str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result['variable']['episodes'] == result['extreme']['episodes'] == 1
+    for flag in (['--alpha', '0.2'], ['--shield-threshold', '1.0']):
+        with pytest.raises(SystemExit, match='its rule travels in its file'):
+            evaluate_main([str(tmp_path / 'crowd.pt'), '--episodes', '1', *flag])

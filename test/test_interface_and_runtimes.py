@@ -180,6 +180,21 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
                                 'other_run': 0, 'older': 0, 'replay': 1, 'unfit': 1}
 
 
+def test_a_training_start_is_no_error_but_refused_weights_are():
+    """Issue 44.9: the trainer's first, untrained shipment is expected, not an ERROR."""
+    key = b'\x01' * 32
+    runtime = PolicyRuntime(trained_agent(0), 0, DecisionSettings(mode='explore'), 1e9,
+                            key=key, follow_trainer=True, untrained=True)
+    runtime.decide(np.zeros(8), now=1.0)
+    with pytest.raises(ValueError, match='untrained'):
+        runtime.adopt(*Learner(trained_agent(0)).export_weights(key))
+    level, message = runtime.health(1.5, 5.0)
+    assert level == 'OK' and 'waiting for its first trained weights' in message
+    with pytest.raises(ValueError, match='signature'):
+        runtime.adopt(*Learner(trained_agent(10)).export_weights(b'\x02' * 32))
+    assert runtime.health(1.5, 5.0)[0] == 'ERROR'    # an operator must act: wrong key
+
+
 def trained_agent(updates, seed=5):
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL, seed=seed)
     agent.num_updates = updates

@@ -317,6 +317,7 @@ class PolicyRuntime:
         self.bad_inputs = 0
         self.bad_commands = 0
         self.weights_refused = 0
+        self.last_refusal_reason = ''    # its WeightsRefused.reason
         self.last_refusal: Optional[Tuple[float, str]] = None   # (time, why) of weights
         self.last_error = ''
         self.last_error_time: Optional[float] = None
@@ -518,6 +519,7 @@ class PolicyRuntime:
         self.weights_refused += 1
         self.refusals[error.reason] += 1
         self.last_refusal = (time.monotonic(), str(error)[:200])
+        self.last_refusal_reason = error.reason
 
     def install(self, prepared: PreparedWeights) -> int:
         """Fly prepared weights, unless weights installed meanwhile make them stale."""
@@ -562,6 +564,11 @@ class PolicyRuntime:
                 now - self.last_bad_command_time <= self.error_hold_s:
             return 'ERROR', f'{self.bad_commands} bad commands replaced by the fallback'
         if self.untrained and self.last_refusal is not None:
+            if self.last_refusal_reason == 'untrained':
+                # a trainer ships its first weights before its first update: expected at every
+                # training start, until its first trained weights arrive
+                return 'OK', ('untrained weights, as the trainer\'s: waiting for its first '
+                              'trained weights')
             return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
                              f'refused, the last because {self.last_refusal[1]}')
         if self.last_alarm is not None and self.last_alarm[1]:

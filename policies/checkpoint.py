@@ -16,6 +16,7 @@ import math
 import os
 from pathlib import Path
 import tempfile
+import warnings
 from typing import Optional, Sequence, Union
 
 from policies.agent import OffPolicyAgent
@@ -97,16 +98,36 @@ def to_bytes(obj: dict) -> bytes:
     return buffer.getvalue()
 
 
+def unreadable_reason(error: Exception) -> str:
+    """
+    Say in one line why torch could not read a file as tensors and plain values.
+
+    torch's own text suggests loading with weights_only=False, which would run any code the
+    file holds: never the advice here.
+    """
+    text = str(error)
+    if 'Weights only load failed' in text:
+        return ('it holds something other than tensors and plain values (perhaps code, '
+                'which is never run) or is not a torch file')
+    if 'zip archive' in text or 'central directory' in text:
+        return 'a truncated or corrupted torch file'
+    return (text.splitlines() or [type(error).__name__])[0][:160]
+
+
 def from_bytes(data: bytes) -> dict:
     """
     Parse checkpoint (or crowd file) bytes safely: weights_only, tensors and plain values only.
 
     A crowd file (policies.crowd) is checked as a crowd and returned as its dict.
     """
+    if not data:
+        raise ValueError('not a readable checkpoint: the file is empty')
     try:
-        obj = torch.load(io.BytesIO(data), weights_only=True, map_location='cpu')
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore')   # torch's notes on pickle protocols
+            obj = torch.load(io.BytesIO(data), weights_only=True, map_location='cpu')
     except Exception as error:  # torch raises several types for corrupt data
-        raise ValueError(f'not a readable checkpoint: {error}') from error
+        raise ValueError(f'not a readable checkpoint: {unreadable_reason(error)}') from None
     if is_crowd(obj):
         crowd_from_dict(obj)   # every field checked
         return obj

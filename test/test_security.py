@@ -142,3 +142,24 @@ def test_after_a_kill_the_trainer_says_what_was_lost_and_removes_temp_files(tmp_
     assert resumed.lost_since_checkpoint(resumed=True) == {'updates': 220, 'transitions': 230}
     assert resumed.checkpoint(final=True) is None       # a clean stop: nothing lost next time
     assert Learner.resume(tmp_path, 1.0).lost_since_checkpoint(resumed=True) is None
+
+
+@pytest.mark.parametrize('content, says', [
+    (b'', 'the file is empty'),
+    (bytes(range(256)) * 4, 'other than tensors'),
+    (b'PK\x03\x04' + b'\x00' * 60, 'truncated or corrupted'),
+])
+def test_an_unreadable_checkpoint_says_why_in_one_line_never_to_drop_weights_only(content, says):
+    """Issue 44.11: torch's own text advised weights_only=False, which would run a file's code."""
+    import pickle
+
+    from policies.checkpoint import from_bytes
+
+    class Payload:
+        def __reduce__(self):
+            return (print, ('ran code from a checkpoint',))
+    for data, expected in ((content, says), (pickle.dumps(Payload()), 'other than tensors')):
+        with pytest.raises(ValueError) as refused:
+            from_bytes(data)
+        text = str(refused.value)
+        assert expected in text and 'weights_only' not in text and len(text.splitlines()) == 1

@@ -99,6 +99,10 @@ def test_a_named_key_file_must_exist_and_lie_in_an_owner_only_folder(tmp_path):
         load_or_create_key(shared / 'weights.key')
     os.chmod(shared, 0o700)
     assert len(load_or_create_key(shared / 'weights.key')[0]) == 32
+    folder = shared / 'a_folder'                     # issue 44.11: said 'readable by others'
+    folder.mkdir(mode=0o700)
+    with pytest.raises(ValueError, match='not a file'):
+        load_or_create_key(folder)
 
 
 def test_episode_events():

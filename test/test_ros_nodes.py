@@ -609,6 +609,12 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     # the shipped policy is for 8 observations: a size set to another is named as such
     ('policy_node', ('-p', 'observation_size:=5'), 'the parameters observation_size'),
     ('policy_node', ('-p', 'weights_key_file:=typo.key'), 'does not exist'),
+    # issue 44.11: a traceback, and a typo ignored in silence
+    ('trainer_node', ('-p', 'vehicle_namespaces:=[]'), 'lists no vehicle'),
+    ('trainer_node', ('-p', 'checkpoint_dir:=none', '-p', 'foo:=1'), 'unknown parameter foo'),
+    ('policy_node', ('-p', 'checkpoit:=x.pt'), 'unknown parameter checkpoit'),
+    # the shipped crowd flies deployed only
+    ('policy_node', ('-p', 'mode:=explore'), 'deployed only'),
 ])
 def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, args,
                                                     expected):

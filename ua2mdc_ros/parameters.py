@@ -66,6 +66,8 @@ class Parameter:
         if self.low is not None and not self.low <= value <= self.high:
             raise ValueError(f'parameter {self.name} must be in [{self.low}, {self.high}], '
                              f'got {value!r}')
+        if self.kind is list and value is None:   # `[]` from -p or a params file: not set
+            return []
         return list(value) if self.kind is list else value
 
     def shown_default(self) -> str:
@@ -130,6 +132,26 @@ def declare_parameters(node, spec: Sequence[Parameter], names: Sequence[str] = N
     return SimpleNamespace(**values)
 
 
+# rclpy's own parameters of every node
+RCLPY_PARAMETERS = ('use_sim_time', 'start_type_description_service')
+
+
+def refuse_unknown_parameters(node, spec: Sequence[Parameter]) -> None:
+    """
+    Raise ValueError for a parameter given at start that this node does not have.
+
+    A typo (`-p checkpoit:=...`) would otherwise be ignored in silence and the node fly its
+    default. rclpy keeps what -p and parameter files gave this node in _parameter_overrides
+    (no public accessor in Jazzy).
+    """
+    given = set(getattr(node, '_parameter_overrides', {}))
+    unknown = sorted(given - {p.name for p in spec} - set(RCLPY_PARAMETERS))
+    if unknown:
+        raise ValueError(f"unknown parameter{'s' if len(unknown) > 1 else ''} "
+                         f"{', '.join(unknown)}: {node.get_name()} has "
+                         f"{', '.join(sorted(p.name for p in spec))}"[:400])
+
+
 # rclpy's parameter services of every node (rclpy.parameter_service.ParameterService)
 PARAMETER_SERVICES = ('describe_parameters', 'get_parameters', 'get_parameter_types',
                       'list_parameters', 'set_parameters', 'set_parameters_atomically')
@@ -151,6 +173,7 @@ class ParameterGuard:
         self.check, self.apply = check, apply
         self.refused = 0
         self.old: Dict[str, Any] = {}
+        refuse_unknown_parameters(node, spec)
         node.add_on_set_parameters_callback(self.on_set)
         node.add_post_set_parameters_callback(self.on_applied)
         self.guard_parameter_services()

@@ -94,7 +94,10 @@ class TrainerNode(Node):
         vehicles = p.vehicle_namespaces
         self.max_message_bytes = p.max_message_bytes
         self.vehicles = [ns.rstrip('/') or '/' for ns in vehicles]
-        if not vehicles or any(not ns.startswith('/') for ns in vehicles):
+        if not vehicles:
+            raise ValueError('vehicle_namespaces lists no vehicle: name at least one, such as '
+                             '"[/lander]"')
+        if any(not ns.startswith('/') for ns in vehicles):
             raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
                              f'got {vehicles}')
 

@@ -91,15 +91,16 @@ def load_or_create_key(path=None) -> Tuple[bytes, Path, bool]:
         path = default_key_path()
         if not path.exists():
             created = create_key(path)
+    if not path.is_file():
+        raise ValueError(f'weights key {path} is not a file (a folder?): name the key file')
     if path.stat().st_mode & 0o077:
         raise ValueError(f'weights key {path} is readable by others: chmod 600 {path}')
     if path.parent.stat().st_mode & 0o022:
         raise ValueError(f'weights key {path} lies in a folder others can write to '
                          f'({path.parent}): move it to a folder only its owner can write')
-    text = path.read_text().strip()
     try:
-        key = bytes.fromhex(text)
-    except ValueError:
+        key = bytes.fromhex(path.read_text().strip())
+    except (ValueError, UnicodeDecodeError):
         raise ValueError(f'weights key {path} is not hex') from None
     if len(key) < 16:
         raise ValueError(f'weights key {path} is too short ({len(key)} bytes, need >= 16)')

@@ -50,7 +50,7 @@ def deciders() -> dict:
 
 
 def members_of(policy) -> int:
-    """A crowd's members (torch or onnx: its config says), 0 for a single policy."""
+    """Return a crowd's members (torch or onnx: its config says), 0 for a single policy."""
     config = getattr(policy, 'config', None)
     return int(config.get('num_members', 0)) if isinstance(config, dict) else 0
 

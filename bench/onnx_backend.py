@@ -6,8 +6,9 @@ The policy node's two backends side by side: decision latency and resident memor
     python bench/onnx_backend.py          # measure, store in results.json, re-render RESULTS.md
 
 Latency: PolicyRuntime.decide (what policy_node runs per observation: checks, decision,
-diagnostics) with the single shipped policy (`ua2mdc_lander`), torch backend (the .pt) against onnx backend (the
-exported .onnx), on the same observations, in alternating rounds, 1 thread each.
+diagnostics) with the single shipped policy (`ua2mdc_lander`), torch backend (the .pt)
+against onnx backend (the exported .onnx), on the same observations, in alternating rounds,
+1 thread each.
 Memory: the resident set (VmRSS) of a real policy_node process per backend, after it has
 answered 500 lock-step observations; each backend started twice, alternating, median kept.
 """

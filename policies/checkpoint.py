@@ -16,8 +16,8 @@ import math
 import os
 from pathlib import Path
 import tempfile
-import warnings
 from typing import Optional, Sequence, Union
+import warnings
 
 from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata

@@ -567,7 +567,7 @@ class PolicyRuntime:
             if self.last_refusal_reason == 'untrained':
                 # a trainer ships its first weights before its first update: expected at every
                 # training start, until its first trained weights arrive
-                return 'OK', ('untrained weights, as the trainer\'s: waiting for its first '
+                return 'OK', ("untrained weights, as the trainer's: waiting for its first "
                               'trained weights')
             return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
                              f'refused, the last because {self.last_refusal[1]}')

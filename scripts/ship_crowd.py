@@ -12,8 +12,9 @@ shipment that was interrupted goes on where it stopped:
 1. models/ua2mdc_crowd.pt: the chosen members, judges and rule (ua2mdc_ros.make_crowd), each
    named by its checkpoint under results/runs/;
 2. the crash alarm's flights, with flight logs, into results/alarm/ua2mdc_crowd/: calibration
-   on the alarm's seeds (6500 / 6501) and report flights on the continuity seeds (5000 / 5001),
-   500 + 500 each;
+   on the alarm's seeds (6500 / 6501 / 6502) and report flights on the continuity seeds
+   (5000 / 5001 / 5002), 500 per scenario, the heavy lander's too: the crowd crashes too rarely
+   in wind alone (3 crashes in its first 1000 calibration flights) to fit an alarm on;
 3. the alarm fitted on the calibration flights and stored in the crowd file
    (scripts/fit_alarm.py; its report adds the members' spread as a raw signal beside the
    critics' epistemic spread);
@@ -70,6 +71,16 @@ def build(job: dict) -> None:
     save_crowd(crowd, MODEL, {'chosen_by': CHOSEN_BY})
 
 
+HEAVY_ONLY = ['--episodes', 0, '--extreme-episodes', 0, '--heavy-episodes', FLIGHTS]
+
+
+def fitted(metadata: dict) -> bool:
+    """Whether the alarm step ran: its calibration is stored, or its report says why not."""
+    report = ALARM / 'report.json'
+    return CALIBRATION_KEY in metadata or \
+        (report.exists() and json.loads(report.read_text()).get('not_fitted') is not None)
+
+
 def exported_with(metadata: dict) -> bool:
     """Whether ONNX is there and carries the crowd file's crash alarm (or, like it, none)."""
     if not ONNX.exists():
@@ -95,11 +106,19 @@ def steps(job: dict) -> list:
          ['-m', 'ua2mdc_ros.evaluate', MODEL, '--seed', EVALUATION_SEED, *flights,
           '--flight-log', ALARM / 'evaluation_flights.npz',
           '--output', ALARM / 'evaluation.json'], ALARM / 'evaluation.log'),
-        ('fit and store the alarm', CALIBRATION_KEY in metadata,
+        *[(f"fly the alarm's heavy {kind} flights",
+           built and (ALARM / f'{kind}_heavy_flights.npz').exists(),
+           ['-m', 'ua2mdc_ros.evaluate', MODEL, '--seed', seed, *HEAVY_ONLY,
+            '--flight-log', ALARM / f'{kind}_heavy_flights.npz',
+            '--output', ALARM / f'{kind}_heavy_evaluation.json'], ALARM / f'{kind}_heavy.log')
+          for kind, seed in (('calibration', ALARM_CALIBRATION_SEED),
+                             ('evaluation', EVALUATION_SEED))],
+        ('fit and store the alarm', fitted(metadata),
          [ROOT / 'scripts' / 'fit_alarm.py', MODEL,
           '--calibration', ALARM / 'calibration_flights.npz',
-          '--evaluation', ALARM / 'evaluation_flights.npz', '--report', ALARM, '--write'],
-         ALARM / 'fit.log'),
+          ALARM / 'calibration_heavy_flights.npz',
+          '--evaluation', ALARM / 'evaluation_flights.npz', ALARM / 'evaluation_heavy_flights.npz',
+          '--report', ALARM, '--write'], ALARM / 'fit.log'),
         ('export to ONNX', built and exported_with(metadata),
          ['-m', 'ua2mdc_ros.export', MODEL, ONNX], ALARM / 'export.log'),
     ]

@@ -2,12 +2,16 @@
 # SPDX-License-Identifier: Apache-2.0
 """The crash alarm (policies/alarm.py) against hand computations and known models."""
 
+import json
 import math
 
+from conftest import load_script
 import numpy as np
+from policies import make_agent
 from policies.alarm import (AlarmCalibration, calibration_from_metadata, CALIBRATION_KEY,
                             crash_labels, crash_risk, CrashAlarm, FEATURES, fit_alarm,
                             fit_logistic, flight_features)
+from policies.config import UA2MDCConfig
 import pytest
 
 
@@ -126,3 +130,48 @@ def test_a_calibration_round_trips_through_metadata_and_refuses_nonsense():
         calibration_from_metadata({CALIBRATION_KEY: {'weights': [1.0]}})
     with pytest.raises(ValueError):
         calibration(weights=(1.0, float('nan'), 0.0, 0.0, 0.0))
+
+
+def flight_log_of(flights, member_rise: bool):
+    """A FlightLog of synthetic flights; member spread rises 2 s before a crash if asked."""
+    from ua2mdc_ros.flight_log import FlightLog
+    rng = np.random.default_rng(9)
+    rows = []
+    for terms, crashed in flights:
+        member = rng.lognormal(-2, 0.1, len(terms))
+        if crashed and member_rise:
+            member[-100:] *= np.linspace(1, 8, 100)
+        rows.append(np.column_stack([terms, member]))
+    return FlightLog(np.concatenate(rows).astype(np.float32),
+                     np.array([len(t) for t, _ in flights]),
+                     np.array(['crashed' if c else 'landed' for _, c in flights]),
+                     np.array(['extreme'] * len(flights)), 50.0)
+
+
+def test_too_few_calibration_crashes_report_the_raw_signals_and_write_nothing(tmp_path):
+    """A crowd that crashes too rarely to fit: each raw signal still gets its report."""
+    from policies.checkpoint import read_checkpoint, save_checkpoint
+    from ua2mdc_ros.flight_log import save_flight_log
+    fit_script = load_script('fit_alarm')
+    rng = np.random.default_rng(3)
+    quiet = [f for f in synthetic_flights(rng, 200) if not f[1]]
+    one_crash = [next(f for f in synthetic_flights(rng, 6) if f[1])]
+    save_flight_log(flight_log_of(quiet + one_crash, True), tmp_path / 'calibration.npz')
+    save_flight_log(flight_log_of(synthetic_flights(rng, 60), True), tmp_path / 'report.npz')
+    agent = make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0], UA2MDCConfig(hidden_sizes=(8,)))
+    save_checkpoint(tmp_path / 'policy.pt', agent)
+    before = (tmp_path / 'policy.pt').read_bytes()
+    assert fit_script.main([str(tmp_path / 'policy.pt'), '--calibration',
+                            str(tmp_path / 'calibration.npz'), '--evaluation',
+                            str(tmp_path / 'report.npz'), '--report', str(tmp_path / 'r'),
+                            '--write']) == 0
+    assert (tmp_path / 'policy.pt').read_bytes() == before       # nothing stored
+    assert CALIBRATION_KEY not in read_checkpoint(tmp_path / 'policy.pt').get('metadata', {})
+    report = json.loads((tmp_path / 'r' / 'report.json').read_text())
+    assert report['calibration'] is None and '1 crashes in' in report['not_fitted']
+    rows = report['scenarios']['extreme']['alarm']['0.05']
+    # both rise before every crash here; both thresholds hold the calibration's 5 % of quiet time
+    for name in ('raw_spread', 'raw_member_spread'):
+        assert rows[name]['crashes'] == 20 and rows[name]['recall'] > 0.9
+        assert rows[name]['false_alarm_time'] == pytest.approx(0.05, abs=0.02)
+    assert 'not fitted' in (tmp_path / 'r' / 'report.md').read_text()

@@ -1130,12 +1130,14 @@ def alarm_section(results: Path) -> list:
         return []
     lines = ['### Crash alarm: warnings before a crash, on flights the fit never saw', '',
              "Each policy's alarm (`policies/alarm.py`) was fitted by `scripts/fit_alarm.py` on "
-             'its own calibration flights (seeds 6500 / 6501) and is reported on the evaluation '
-             'flights (5000 / 5001), at the threshold that puts 1 % of crash-free calibration '
+             'its own calibration flights (seeds 6500 / 6501, and 6502 for the heavy lander '
+             "where a policy's flights include it) and is reported on the evaluation flights "
+             '(5000 / 5001 / 5002), at the threshold that puts 1 % of crash-free calibration '
              'flight time under alarm. Warned: crashes with an alarm before the crash; >= 1 s: '
              'the first alarm came at least 1 s before it (95 % Wilson interval); warning times '
-             'count an unwarned crash as 0 s. The baseline is the raw epistemic spread with '
-             'its own threshold at the same false-alarm rate. Full reports, with 5 % and 10 % '
+             'count an unwarned crash as 0 s. The baselines are the raw epistemic spread and, '
+             "for a crowd, its members' spread, each with its own threshold at the same "
+             'false-alarm rate. Full reports, with 5 % and 10 % '
              'and the reliability diagrams: `alarm/<policy>/report.md`.', '',
              '| policy | scenario | crashes | alarm | warned | >= 1 s ahead | median warning '
              '(s) | non-crash time under alarm | Brier (constant) |',
@@ -1144,37 +1146,46 @@ def alarm_section(results: Path) -> list:
         for scenario, rows in report['scenarios'].items():
             pair = alarm_row(report, scenario)
             reliability = rows['reliability']
-            for kind, label in (('model', 'fitted'), ('raw_spread', 'raw spread')):
-                row = pair[kind]
-                if not row['crashes']:
+            for kind, label in (('model', 'fitted'), ('raw_spread', 'raw spread'),
+                                ('raw_member_spread', 'raw member spread')):
+                row = pair.get(kind)
+                if not row or not row['crashes']:
                     continue
                 low, high = row['recall_1s_interval']
                 brier = (f"{reliability['brier']:.4f} ({reliability['brier_constant']:.4f})"
                          if kind == 'model' else '')
                 lines.append(f"| {name} | {scenario} | {row['crashes']} | {label} | "
-                             f"{row['recall']:.0%} | {row['recall_1s']:.0%} [{low:.0%}, "
+                             f"{row['recall']:.0%} | {row['recall_1s']:.0%} [{max(low, 0):.0%}, "
                              f"{high:.0%}] | {row['median_warning_s']:.2f} | "
                              f"{row['false_alarm_time']:.1%} | {brier} |")
     return lines + ['']
 
 
+SHIPPED_ALARMS = ('ua2mdc_crowd', 'ua2mdc_lander')   # the shipped decision's first
+
+
 def alarm_line(results: Path) -> str:
-    """Return what the shipped policy's crash alarm does on unseen flights, for the guide."""
+    """Return what the shipped decision's crash alarm does on unseen flights, for the guide."""
     reports = dict(alarm_reports(results))
-    report = reports.get('ua2mdc_lander')
-    if report is None or 'extreme' not in report['scenarios']:
-        return "The shipped policy's crash alarm is not yet fitted."
+    name = next((n for n in SHIPPED_ALARMS if n in reports), None)
+    report = reports.get(name)
+    if report is None or 'extreme' not in report['scenarios'] or not report['calibration']:
+        return "The shipped decision's crash alarm is not yet fitted."
     model = alarm_row(report, 'extreme')['model']
     baseline = alarm_row(report, 'extreme')['raw_spread']
+    members = alarm_row(report, 'extreme').get('raw_member_spread')
     wide = alarm_row(report, 'extreme', '0.1')['model']
     low, high = model['recall_1s_interval']
     return (f"Measured on {report['scenarios']['extreme']['flights']} extreme-wind flights that "
-            'the fit never saw (`results/alarm/ua2mdc_lander/report.md`), at 1 % false-alarm time '
-            f"the shipped policy's alarm came before {model['recall']:.0%} of its "
+            f'the fit never saw (`results/alarm/{name}/report.md`), at 1 % false-alarm time '
+            f"the shipped {'crowd' if 'crowd' in name else 'policy'}'s alarm came before "
+            f"{model['recall']:.0%} of its "
             f"{model['crashes']} crashes, at least 1 s ahead for {model['recall_1s']:.0%} "
             f"[{low:.0%}, {high:.0%}] (median warning {model['median_warning_s']:.2f} s); the "
             f"raw epistemic spread with a threshold set the same way: {baseline['recall']:.0%} "
-            f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s). On "
+            f"and {baseline['recall_1s']:.0%} (median {baseline['median_warning_s']:.2f} s)"
+            + (f"; its members' spread: {members['recall']:.0%} and {members['recall_1s']:.0%} "
+               f"(median {members['median_warning_s']:.2f} s)" if members else '') + '. On '
             f"those flights {model['false_alarm_time']:.1%} of crash-free flight time was under "
             f"alarm; at 10 % false-alarm time, {wide['recall_1s']:.0%} of the crashes were "
             f"warned at least 1 s ahead (median {wide['median_warning_s']:.2f} s)."

@@ -1067,21 +1067,35 @@ def crowd_shipped_text(results: Path) -> list:
         return []
     job = json.loads((folder / 'choice.json').read_text())['chosen_job']
     members = ', '.join(Path(p).parent.name for p in job['members'])
+    judges = ', '.join(Path(p).parent.name for p in job['judges'])
+    rule = job['rule']
+    how = {'mean': 'flying their mean action',
+           'judged': 'flying the member its judges score highest',
+           'gated': f"flying their mean until they disagree by more than {rule['gate']:.3f}"}
     text = [f"The shipped decision is a crowd (`models/ua2mdc_crowd.pt`) of {len(job['members'])} "
-            f'validated policies ({members}), {crowd_rule_label(job)} '
-            f"({len(job['judges'])} UA2-MDC runs' critics), chosen on selection episodes alone "
-            '(`scripts/crowd_search.py`).']
-    test = folder / 'test' / 'chosen.json'
-    if test.exists():
-        evaluation = json.loads(test.read_text())
+            f"validated policies ({members}), {how[rule['name']]}"
+            + (f" (the critics of {judges}, CVaR at alpha {rule['alpha']:g})" if judges else '')
+            + ', chosen on selection episodes alone (`scripts/crowd_search.py`).']
+    tests = {n: folder / 'test' / f'{n}.json' for n in ('chosen', 'single')}
+    if tests['chosen'].exists():
+        flown = {n: json.loads(p.read_text()) for n, p in tests.items() if p.exists()}
         parts = []
         for scenario in CROWD_SCENARIOS:
-            s = summary([(0, evaluation)], scenario)
+            s = summary([(0, flown['chosen'])], scenario)
             parts.append(f"{scenario}: crashes {percent(s['crash_rate'], s['crash_interval'])}, "
                          f"successes {percent(s['success_rate'], s['success_interval'])}")
         text.append('On its test episodes (500 per scenario, flown once after every choice, '
                     '`results/crowd/test/chosen.json`; heavy: gravity -11.5, met by no '
                     f"training episode) it gives {'; '.join(parts)} (95 % Wilson intervals).")
+        if 'single' in flown:
+            changes = [crash_changes(flown['single']['episodes'][s],
+                                     flown['chosen']['episodes'][s]) for s in CROWD_SCENARIOS]
+            avoided, added = sum(c[0] for c in changes), sum(c[1] for c in changes)
+            crashes = {n: sum(e[s]['crashes'] for s in CROWD_SCENARIOS) for n, e in flown.items()}
+            text.append(f"On the same episodes the single policy crashed {crashes['single']} "
+                        f"times to the crowd's {crashes['chosen']}: {avoided} episodes crashed "
+                        f'by the single policy alone, {added} by the crowd alone (sign test p '
+                        f'= {sign_test(avoided, added):.2g}).')
     return text
 
 

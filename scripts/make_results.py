@@ -1118,7 +1118,9 @@ def shipped_line(results: Path) -> str:
                         'every choice, `results/shipped_training/evaluation_test.json`) it '
                         f'gives {scenario_rates(evaluation)}.')
     path = training / 'evaluation.json'
-    if path.exists():
+    if not path.exists():
+        text.append('Its evaluation on the fixed 500 + 500 episodes is not yet committed.')
+    else:
         evaluation = json.loads(path.read_text())
         text.append(f"On the fixed evaluation episodes ({evaluation['variable']['episodes']} + "
                     f"{evaluation['extreme']['episodes']}, `results/shipped_training/"
@@ -1271,11 +1273,12 @@ def outcome_cells(evaluation: dict, scenarios=('variable', 'extreme')) -> str:
                       f"{evaluation[s]['timed_out']}" for s in scenarios)
 
 
-def crowd_rule_label(job: dict) -> str:
+def crowd_rule_label(job: dict, choice: dict) -> str:
+    """Return what a flight's rule is; choice (choice.json) says which judges are of which kind."""
     rule = job['rule']
     if rule['name'] == 'mean':
         return "members' mean"
-    judges = 'UA2-MDC judges (CVaR)' if any('ua2mdc' in j for j in job['judges']) \
+    judges = 'UA2-MDC judges (CVaR)' if job['judges'] == choice['judges']['cvar'] \
         else 'TD3 judges (min Q)'
     if rule['name'] == 'judged':
         return f'judged by {judges}'
@@ -1305,7 +1308,7 @@ def crowd_selection(folder: Path) -> list:
                         if paths == job['members']), kept)
         mark = '**chosen**' if path.stem == choice['chosen'] else \
             ('kept (stage 1)' if path.stem == f'mean_{kept}' else '')
-        lines.append(f'| {path.stem} | {members} | {crowd_rule_label(job)} | '
+        lines.append(f'| {path.stem} | {members} | {crowd_rule_label(job, choice)} | '
                      f'{outcome_cells(evaluation)} | {mark} |')
     lines += ['', 'Member sets: ' + '; '.join(f'`{n}`: {m}' for n, m in member_names.items())
               + '.', '']
@@ -1333,7 +1336,8 @@ def crowd_tests(folder: Path) -> list:
              for name, _ in CROWD_TEST_ROWS if (folder / 'test' / f'{name}.json').exists()}
     labels = dict(CROWD_TEST_ROWS)
     if 'chosen' in tests:    # what it is; a peer that is the chosen crowd is flown once
-        labels['chosen'] += ': ' + crowd_rule_label(tests['chosen']['job'])
+        choice = json.loads((folder / 'choice.json').read_text())
+        labels['chosen'] += ': ' + crowd_rule_label(tests['chosen']['job'], choice)
     if not tests:
         return ["The crowd's test flights are not yet committed.", '']
     goal = '; '.join(f'{s} crashes <= {100 * c:g} %, successes >= {100 * k:g} %'

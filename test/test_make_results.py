@@ -437,3 +437,49 @@ def test_the_readme_results_lead_with_the_test_episodes_then_the_first_round(tmp
     # before any test flight, only the first round
     assert make_results.seeds_line(make_results.load_runs(runs), tmp_path / 'none') \
         .startswith('The first round')
+
+
+def crowd_flight(job, crashed, episodes=20, scenarios=('variable', 'extreme', 'heavy')):
+    """A crowd search flight: the listed episodes crashed in each scenario, the others landed."""
+    result = {'job': job, 'episodes': {}}
+    for scenario in scenarios:
+        rows = [{'outcome': 'crashed' if i in crashed else 'landed', 'success': i not in crashed,
+                 'mean_member_spread': 0.1 + 0.01 * i * (scenario == 'heavy'),
+                 'mean_epistemic_std': 1.0, 'member_fraction': 0.5} for i in range(episodes)]
+        result['episodes'][scenario] = rows
+        result[scenario] = {'episodes': episodes, 'crashes': len(crashed),
+                            'successes': episodes - len(crashed), 'timed_out': 0,
+                            'rewards': 0.0, 'steps': 0.0}
+    return result
+
+
+def test_the_crowd_tables_pair_the_crowd_with_the_single_policy(tmp_path):
+    crowd = {'members': ['results/runs/a/best.pt', 'results/runs/b/best.pt'],
+             'judges': ['results/runs/a/best.pt'],
+             'rule': {'name': 'judged', 'alpha': 0.1, 'ucb_lambda': 0.0, 'gate': 0.0,
+                      'margin': 0.0}}
+    folder = tmp_path / 'crowd'
+    (folder / 'test').mkdir(parents=True)
+    (folder / 'selection').mkdir()
+    (folder / 'choice.json').write_text(json.dumps({
+        'member_sets': {'both': crowd['members']}, 'kept_set': 'both',
+        'judges': {'cvar': crowd['judges'], 'min_q': ['results/runs/c/best.pt']},
+        'chosen': 'judged_cvar', 'chosen_job': crowd}))
+    (folder / 'selection' / 'judged_cvar.json').write_text(json.dumps(
+        crowd_flight(crowd, {1}, scenarios=('variable', 'extreme'))))
+    # the single policy crashes in episodes 0-5, the crowd in 5 only: 5 avoided, none added
+    (folder / 'test' / 'single.json').write_text(json.dumps(
+        crowd_flight({'single': 'models/x.pt'}, set(range(6)))))
+    (folder / 'test' / 'chosen.json').write_text(json.dumps(crowd_flight(crowd, {5})))
+    text = '\n'.join(make_results.crowd_section(tmp_path))
+    pooled = make_results.sign_test(15, 0)       # 5 avoided in each of three scenarios
+    assert f'| 15 / 0 (p = {pooled:.2g}) |' in text
+    assert '| judged_cvar | both | judged by UA2-MDC judges (CVaR)' in text
+    assert '**chosen**' in text
+    line = ' '.join(make_results.crowd_shipped_text(tmp_path))
+    assert 'crowd (`models/ua2mdc_crowd.pt`) of 2 validated policies (a, b)' in line
+    assert "the single policy crashed 18 times to the crowd's 3" in line
+    # member spread grows with the episode in heavy flights (0.10-0.29), stays 0.10 in extreme
+    # wind: 19 of 20 heavy flights above every extreme one, the first tied with all 20
+    expected = (19 * 20 + 0.5 * 20) / 400
+    assert f'| {expected:.2f} | - | 50.0 % / 50.0 % / 50.0 % |' in text

@@ -133,7 +133,7 @@ def test_a_calibration_round_trips_through_metadata_and_refuses_nonsense():
 
 
 def flight_log_of(flights, member_rise: bool):
-    """A FlightLog of synthetic flights; member spread rises 2 s before a crash if asked."""
+    """Return a FlightLog of synthetic flights; member spread rises before a crash if asked."""
     from ua2mdc_ros.flight_log import FlightLog
     rng = np.random.default_rng(9)
     rows = []

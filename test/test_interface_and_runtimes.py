@@ -194,6 +194,8 @@ def test_a_training_start_is_no_error_but_refused_weights_are():
         runtime.adopt(*Learner(trained_agent(0)).export_weights(key))
     level, message = runtime.health(1.5, 5.0)
     assert level == 'OK' and 'waiting for its first trained weights' in message
+    runtime.first_untrained_refusal -= 31.0          # still untrained after the warm-up: WARN
+    assert runtime.health(1.5, 5.0)[0] == 'WARN'
     with pytest.raises(ValueError, match='signature'):
         runtime.adopt(*Learner(trained_agent(10)).export_weights(b'\x02' * 32))
     assert runtime.health(1.5, 5.0)[0] == 'ERROR'    # an operator must act: wrong key

@@ -440,7 +440,7 @@ def test_the_readme_results_lead_with_the_test_episodes_then_the_first_round(tmp
 
 
 def crowd_flight(job, crashed, episodes=20, scenarios=('variable', 'extreme', 'heavy')):
-    """A crowd search flight: the listed episodes crashed in each scenario, the others landed."""
+    """Return a crowd search flight: the listed episodes crashed in each scenario."""
     result = {'job': job, 'episodes': {}}
     for scenario in scenarios:
         rows = [{'outcome': 'crashed' if i in crashed else 'landed', 'success': i not in crashed,

@@ -944,7 +944,7 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     A point mass (5 observations) beside a lander trainer (8).
 
     The trainer refuses its transitions with one ERROR, not one per message, and its policy, which
-    refuses the trainer's weights, says that it flies untrained weights.
+    refuses the trainer's untrained weights, says that it waits for trained ones.
     """
     node = ros_domain
     diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
@@ -976,7 +976,9 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     counts = {kv.key: kv.value for kv in trainer.values}
     # every transition refused, and every start event that declared the other sizes
     assert counts['stored'] == '0' and float(counts['events_refused']) >= 1
-    assert level_of(policy) == 2 and 'flying untrained weights' in policy.message
+    # the policy waits for trained weights (issue 44.9: no ERROR of its own at a training
+    # start); the trainer's ERROR above is what tells the operator to act
+    assert level_of(policy) < 2 and 'untrained' in policy.message
     assert processes.log('trainer_node').count('5 observations and 2 actions') == 1
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     assert processes.log('trainer_node').count('5 observations and 2 actions') == 1

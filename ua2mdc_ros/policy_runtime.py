@@ -30,6 +30,7 @@ BACKENDS = ('torch', 'onnx')
 DEFAULT_MODEL_NAME = 'ua2mdc_crowd.pt'         # the shipped decision: a crowd (policies/crowd.py)
 DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_crowd.onnx'  # the same crowd, exported (`export`)
 SINGLE_MODEL_NAME = 'ua2mdc_lander'            # the single shipped UA2-MDC policy, by name
+UNTRAINED_GRACE_S = 30.0   # a trainer's untrained shipments are expected this long (its warm-up)
 # what `ros2 param set` may not change on a crowd (its rule, alpha and lambda are its file's)
 CROWD_FIXED_SETTINGS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'shield')
 
@@ -318,6 +319,7 @@ class PolicyRuntime:
         self.bad_commands = 0
         self.weights_refused = 0
         self.last_refusal_reason = ''    # its WeightsRefused.reason
+        self.first_untrained_refusal: Optional[float] = None   # when the first 'untrained' came
         self.last_refusal: Optional[Tuple[float, str]] = None   # (time, why) of weights
         self.last_error = ''
         self.last_error_time: Optional[float] = None
@@ -520,6 +522,8 @@ class PolicyRuntime:
         self.refusals[error.reason] += 1
         self.last_refusal = (time.monotonic(), str(error)[:200])
         self.last_refusal_reason = error.reason
+        if error.reason == 'untrained' and self.first_untrained_refusal is None:
+            self.first_untrained_refusal = self.last_refusal[0]
 
     def install(self, prepared: PreparedWeights) -> int:
         """Fly prepared weights, unless weights installed meanwhile make them stale."""
@@ -566,9 +570,14 @@ class PolicyRuntime:
         if self.untrained and self.last_refusal is not None:
             if self.last_refusal_reason == 'untrained':
                 # a trainer ships its first weights before its first update: expected at every
-                # training start, until its first trained weights arrive
-                return 'OK', ("untrained weights, as the trainer's: waiting for its first "
-                              'trained weights')
+                # training start, until its first trained weights arrive; for long, the trainer
+                # is not learning (its own status says why)
+                waited = time.monotonic() - self.first_untrained_refusal
+                if waited <= UNTRAINED_GRACE_S:
+                    return 'OK', ("untrained weights, as the trainer's: waiting for its first "
+                                  'trained weights')
+                return 'WARN', (f'flying untrained weights: the trainer has shipped only '
+                                f'untrained weights for {waited:.0f} s (see its status)')
             return 'ERROR', (f'flying untrained weights: {self.weights_refused} weight messages '
                              f'refused, the last because {self.last_refusal[1]}')
         if self.last_alarm is not None and self.last_alarm[1]:

@@ -488,17 +488,23 @@ def test_the_intake_warns_on_losses_once_and_errors_on_a_mismatched_vehicle():
     level, message = small.health()
     assert level == 'ERROR' and 'sends 5 observations' in message and small.refused == 50
     assert small.handled == 50               # a paced vehicle does not wait for refusals
-    # a start event that declares other bounds is refused the same way, and the refusal holds
-    # (ERROR) until the vehicle has been silent for LEAVE_AFTER_S
+    # a start event that declares other bounds, from a vehicle not yet vetted, is refused the
+    # same way, and the refusal holds (ERROR) until the vehicle has been silent for
+    # LEAVE_AFTER_S
+    fresh = runtime.vehicle('/fresh')
     with pytest.raises(VehicleRefused):
-        declare(runtime, '/lander', low=(0, 0))
+        declare(runtime, '/fresh', low=(0, 0))
     with pytest.raises(VehicleRefused):
-        declare(runtime, '/lander')
-    assert lander.health()[0] == 'ERROR'
+        declare(runtime, '/fresh')
+    assert fresh.health()[0] == 'ERROR'
     import time
     runtime.notice_departures(time.monotonic() + 11.0)
-    declare(runtime, '/lander')
-    assert lander.health()[0] == 'OK'
+    declare(runtime, '/fresh')
+    assert fresh.health()[0] == 'OK'
+    # from the vetted lander, such a start is refused alone (issue 44.4): it stays OK
+    with pytest.raises(ValueError, match='the vehicle kept') as refused:
+        declare(runtime, '/lander', low=(0, 0))
+    assert not isinstance(refused.value, VehicleRefused) and lander.health()[0] == 'OK'
 
 
 def test_owed_updates_beyond_the_cap_are_forgone_and_counted():

@@ -88,6 +88,31 @@ def test_a_declared_mismatch_stores_nothing_sent_before_its_declaration_arrived(
     assert runtime.vehicles['/other'].health()[0] == 'ERROR'
 
 
+@pytest.mark.parametrize('how_vetted', ['declared', 'clean_episode'])
+def test_one_forged_start_event_does_not_stop_a_vetted_vehicle(how_vetted):
+    """Issue 44.4: one start declaring 7 observations refused the lander whole."""
+    runtime = intake()
+    if how_vetted == 'declared':
+        runtime.record_episode('/lander', parse_episode_event(json.dumps(
+            {'event': 'start', 'observation_size': 8, 'action_low': [-1, -1],
+             'action_high': [1, 1]})))
+    else:
+        for seq in range(5):
+            runtime.receive('/lander', *transition([0.2, -0.2], seq, end=seq == 4))
+    runtime.take()
+    stored = runtime.vehicles['/lander'].stored
+    with pytest.raises(ValueError, match='the event is refused, the vehicle kept') as refused:
+        runtime.record_episode('/lander', parse_episode_event(json.dumps(
+            {'event': 'start', 'observation_size': 7})))
+    assert not isinstance(refused.value, VehicleRefused)
+    for seq in range(10, 610):                     # the next 600 genuine transitions
+        runtime.receive('/lander', *transition([0.1, 0.1], seq))
+    runtime.take()
+    lander = runtime.vehicles['/lander']
+    assert lander.stored == stored + 600 and lander.refused == 0
+    assert lander.health()[0] != 'ERROR'
+
+
 def test_an_undeclared_vehicle_is_taken_in_after_a_clean_episode():
     runtime = intake()
     for seq in range(4):

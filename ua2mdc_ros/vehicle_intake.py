@@ -270,14 +270,18 @@ class VehicleIntake:
         return (f'this trainer learns {shape.obs_dim} observations and {shape.action_dim} '
                 f'actions within {shape.action_low}..{shape.action_high}')
 
-    def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
-        """Refuse the vehicle (VehicleRefused) unless its sizes (and bounds, if given) are ours."""
+    def fits(self, obs_size: int, action_low, action_high=None) -> bool:
+        """Whether sizes (and bounds, if given) are this trainer's."""
         shape = self.shape
         fits = obs_size == shape.obs_dim and len(action_low) == shape.action_dim
         if fits and action_high is not None:
             fits = np.allclose(action_low, shape.action_low) and \
                 np.allclose(action_high, shape.action_high)
-        if fits:
+        return fits
+
+    def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
+        """Refuse the vehicle (VehicleRefused) unless its sizes (and bounds, if given) are ours."""
+        if self.fits(obs_size, action_low, action_high):
             return
         bounds = '' if action_high is None else \
             f' within {list(action_low)}..{list(action_high)}'
@@ -328,6 +332,16 @@ class VehicleIntake:
             raise VehicleRefused(stats.refusal, first=False)
         if event.get('event') == 'start' and 'observation_size' in event:
             # parse_episode_event has checked the fields' types and ranges
+            if stats.vetted and not self.fits(event['observation_size'],
+                                              event.get('action_low', []),
+                                              event.get('action_high')):
+                # a vehicle that has shown our sizes (declared them, or flew an episode
+                # within them) does not change them mid-run: this start is another
+                # participant's on its topic, refused alone, not the vehicle (issue 44.4)
+                raise ValueError(f'a start event declaring {event["observation_size"]} '
+                                 'observations and other actions or bounds contradicts what '
+                                 f'{stats.name} has shown: the event is refused, the vehicle '
+                                 'kept')
             self.check_sizes(stats, event['observation_size'], event.get('action_low', []),
                              event.get('action_high'))
             if event.get('action_high') is not None:   # sizes and bounds: nothing to learn

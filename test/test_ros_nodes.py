@@ -468,6 +468,33 @@ def test_a_malformed_parameter_request_is_refused_not_fatal(processes, ros_domai
     node.destroy_subscription(sub)
 
 
+def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, ros_domain):
+    """Issue 44.7: bad CDR on the trainer's raw subscriptions was a callback error, uncounted."""
+    from ua2mdc_ros.node_helpers import EVENT_QOS, TRANSITION_QOS
+    node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
+    processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
+    raw = {topic: node.create_publisher(msg_type, f'/lander/{topic}', qos)
+           for topic, msg_type, qos in (('transition', Float32MultiArray, TRANSITION_QOS),
+                                        ('episode', String, EVENT_QOS))}
+    assert spin_until(node, lambda: all(p.get_subscription_count() for p in raw.values()), 30)
+    for _ in range(5):
+        for publisher in raw.values():
+            publisher.publish(b'\x00\x01\x00\x00' + b'\xff' * 12)   # a header, then no CDR
+        spin_until(node, lambda: False, 0.1)
+
+    def counted():
+        lander = diagnostics_values(diagnostics, 'ua2mdc: trainer_node /lander')
+        return lander and float(lander['refused']) >= 5 and float(lander['events_refused']) >= 5
+    assert spin_until(node, counted, 20), processes.log('trainer_node')
+    overall = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
+    assert float(overall['callback_errors']) == 0
+    assert 'malformed' in processes.log('trainer_node')
+    for publisher in raw.values():
+        node.destroy_publisher(publisher)
+    node.destroy_subscription(sub)
+
+
 def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
     """
     A rogue process on the domain floods every input.

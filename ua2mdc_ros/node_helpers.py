@@ -215,6 +215,22 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     return 0
 
 
+def read_message(data: bytes, msg_type):
+    """
+    Deserialise a raw sample, or InterfaceError: malformed CDR is a refused message.
+
+    rclpy raises a RuntimeError (RMWError) on bytes that are not a `msg_type`; a raw
+    subscription's callback would end in a callback error for what is only a bad message.
+    """
+    from rclpy.serialization import deserialize_message
+    from ua2mdc_ros.interface import InterfaceError
+    try:
+        return deserialize_message(data, msg_type)
+    except RuntimeError:
+        raise InterfaceError(f'malformed {msg_type.__name__} message ({len(data):,} bytes that '
+                             'do not deserialise), refused') from None
+
+
 def telemetry_float(value) -> float:
     """Return a statistic as a float for a message: NaN for what is not a float-sized number."""
     try:

@@ -23,13 +23,12 @@ from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import ALGORITHMS
 from policies.shield import Shield
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
 from ua2mdc_ros.interface import (check_vehicle, COMMAND_LABEL, decode_vector, encode_segments,
                                   encode_uncertainty, InterfaceError, MAX_EVENT_CHARS,
                                   OBSERVATION_LABEL, parse_episode_event)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, run_node, TELEMETRY_QOS)
+                                     LATCHED_QOS, read_message, run_node, TELEMETRY_QOS)
 from ua2mdc_ros.parameters import (declare_parameters, FromCheckpoint, Parameter,
                                    ParameterGuard)
 from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
@@ -278,7 +277,7 @@ class PolicyNode(Node):
         try:
             if len(data) > 2 * MAX_EVENT_CHARS:
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
-            event = parse_episode_event(deserialize_message(data, String).data)
+            event = parse_episode_event(read_message(data, String).data)
         except InterfaceError as error:
             self.runtime.record_bad_input(error)
             self.get_logger().warn(f'bad episode event: {error}', throttle_duration_sec=5.0)

@@ -24,14 +24,13 @@ from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import ALGORITHMS
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceError,
                                   MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
 from ua2mdc_ros.learner_process import LearnerProcess, LearnerSettings, learning_health
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, run_node, telemetry_float, TELEMETRY_QOS,
-                                     TRANSITION_QOS)
+                                     LATCHED_QOS, read_message, run_node, telemetry_float,
+                                     TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
@@ -171,7 +170,11 @@ class TrainerNode(Node):
             if len(data) > self.max_message_bytes:
                 self.intake.refuse(vehicle)
                 raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
-            msg = deserialize_message(data, Float32MultiArray)
+            try:
+                msg = read_message(data, Float32MultiArray)
+            except InterfaceError:
+                self.intake.refuse(vehicle)    # counted as received and refused, unread
+                raise
             self.intake.receive(vehicle, *from_multiarray(msg))
         except VehicleRefused as error:
             if error.first:  # one ERROR for the refusal, not one per message; diagnostics
@@ -185,7 +188,7 @@ class TrainerNode(Node):
         try:
             if len(data) > 2 * MAX_EVENT_CHARS:
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
-            event = parse_episode_event(deserialize_message(data, String).data)
+            event = parse_episode_event(read_message(data, String).data)
             self.intake.record_episode(vehicle, event)
         except VehicleRefused as error:
             self.intake.vehicle(vehicle).events_refused += 1

@@ -468,6 +468,33 @@ def test_a_malformed_parameter_request_is_refused_not_fatal(processes, ros_domai
     node.destroy_subscription(sub)
 
 
+def test_every_refused_parameter_change_is_counted_and_warned(processes, ros_domain):
+    """Issue 44.8: the refusals rclpy made itself (read-only, range, type, NaN, undeclared)."""
+    node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
+    processes.start('policy_node', *SINGLE)
+    service = '/lander/policy_node/set_parameters'
+
+    def value(kind, **fields):
+        return ParameterValue(type=kind, **fields)
+    attempts = [('checkpoint', value(ParameterType.PARAMETER_STRING, string_value='x.pt')),
+                ('alpha', value(ParameterType.PARAMETER_DOUBLE, double_value=5.0)),
+                ('alpha', value(ParameterType.PARAMETER_STRING, string_value='high')),
+                ('alpha', value(ParameterType.PARAMETER_DOUBLE, double_value=float('nan'))),
+                ('not_a_parameter', value(ParameterType.PARAMETER_DOUBLE, double_value=1.0))]
+    for name, parameter in attempts:
+        answer = call_service(node, SetParameters, service, SetParameters.Request(
+            parameters=[Parameter(name=name, value=parameter)]))
+        assert not answer.results[0].successful, name
+
+    def refused():
+        status = diagnostics_values(diagnostics, 'ua2mdc: policy_node')
+        return int(float(status.get('parameter_changes_refused', -1)))
+    assert spin_until(node, lambda: refused() == len(attempts), 20), refused()
+    assert processes.log('policy_node').count('parameter change refused') >= len(attempts)
+    node.destroy_subscription(sub)
+
+
 def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, ros_domain):
     """Issue 44.7: bad CDR on the trainer's raw subscriptions was a callback error, uncounted."""
     from ua2mdc_ros.node_helpers import EVENT_QOS, TRANSITION_QOS

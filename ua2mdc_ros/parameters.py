@@ -192,23 +192,48 @@ class ParameterGuard:
                 service.callback = self.answer_safely(service.callback, service.srv_name)
 
     def answer_safely(self, callback, name: str):
+        sets = name.endswith(('/set_parameters', '/set_parameters_atomically'))
+
         def answer(request, response):
+            before = self.refused
             try:
-                return callback(request, response)
+                response = callback(request, response)
             except Exception as error:  # noqa: B902 -- whatever rclpy raised on a request
-                from rcl_interfaces.msg import SetParametersResult
-                self.refused += 1
-                reason = f'malformed request: {error}'[:200]
-                self.node.get_logger().warn(f'{name}: {reason} (refused, {self.refused} so '
-                                            'far)', throttle_duration_sec=5.0)
-                refusal = SetParametersResult(successful=False, reason=reason)
-                if hasattr(response, 'results'):        # set_parameters: one at a time, so
-                    done = list(response.results)       # those before the bad one stand
-                    response.results = done + [refusal] * (len(request.parameters) - len(done))
-                elif hasattr(response, 'result'):       # set_parameters_atomically
-                    response.result = refusal
-                return response
+                return self.refusal(request, response, name, error)
+            if sets:
+                self.count_rclpy_refusals(response, self.refused - before)
+            return response
         return answer
+
+    def refusal(self, request, response, name: str, error: Exception):
+        """Answer a request rclpy could not read with a refusal, counted."""
+        from rcl_interfaces.msg import SetParametersResult
+        self.refused += 1
+        reason = f'malformed request: {error}'[:200]
+        self.node.get_logger().warn(f'{name}: {reason} (refused, {self.refused} so far)',
+                                    throttle_duration_sec=5.0)
+        refused = SetParametersResult(successful=False, reason=reason)
+        if name.endswith('/set_parameters'):        # one at a time: those before the bad one
+            done = list(response.results)            # stand
+            response.results = done + [refused] * (len(request.parameters) - len(done))
+        elif name.endswith('/set_parameters_atomically'):
+            response.result = refused
+        return response                              # the other services: an empty answer
+
+    def count_rclpy_refusals(self, response, counted: int) -> None:
+        """
+        Count and WARN the refusals rclpy made itself, before on_set ever ran.
+
+        rclpy refuses a read-only parameter, one out of its range or of another type, and an
+        undeclared one without calling on_set: they would go unseen.
+        """
+        results = list(getattr(response, 'results', None) or
+                       ([response.result] if hasattr(response, 'result') else []))
+        refused = [r.reason for r in results if not r.successful]
+        uncounted = len(refused) - counted
+        if uncounted > 0:
+            self.refused += uncounted
+            self.node.get_logger().warn(f"parameter change refused: {'; '.join(refused)}"[:300])
 
     def on_set(self, parameters):
         from rcl_interfaces.msg import SetParametersResult

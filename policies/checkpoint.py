@@ -111,7 +111,12 @@ def unreadable_reason(error: Exception) -> str:
                 'which is never run) or is not a torch file')
     if 'zip archive' in text or 'central directory' in text:
         return 'a truncated or corrupted torch file'
-    return (text.splitlines() or [type(error).__name__])[0][:160]
+    return f'not a readable torch file ({(text.splitlines() or [type(error).__name__])[0][:120]})'
+
+
+def reason_of(error: Exception) -> str:
+    """Our own refusals (ValueError) as they are; whatever torch raised, in one line."""
+    return str(error) if type(error) is ValueError else unreadable_reason(error)
 
 
 def from_bytes(data: bytes) -> dict:
@@ -337,7 +342,10 @@ def read_resume_state(path: Union[str, Path], unpickle: bool = True) -> dict:
 
     unpickle=False checks the digest only (and returns {}).
     """
-    outer = torch.load(path, weights_only=True)
+    try:
+        outer = torch.load(path, weights_only=True)
+    except Exception as error:  # torch raises several types for unreadable files
+        raise ValueError(unreadable_reason(error)) from None
     if isinstance(outer, dict) and outer.get('resume_format') == 1:
         payload = outer['state'].numpy().tobytes()
         if hashlib.sha256(payload).hexdigest() != outer['sha256']:
@@ -362,7 +370,9 @@ def load_resume_state(path: Union[str, Path], seed: int = 0, fallback: bool = Tr
         state = read_resume_state(path)
         agent = agent_from_checkpoint(state['checkpoint'], seed)
     except Exception as error:  # torch raises several types for unreadable files
-        problem = f'{path} is not a usable resume state: {error}'
+        empty = path.is_file() and path.stat().st_size == 0
+        problem = (f'{path} is not a usable resume state: '
+                   f"{'the file is empty' if empty else reason_of(error)}")
         previous = previous_path(path)
         if not (fallback and previous.exists()):
             raise ValueError(problem) from error

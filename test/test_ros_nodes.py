@@ -665,6 +665,7 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     ('policy_node', ('-p', 'weights_key_file:=typo.key'), 'does not exist'),
     # issue 44.11: a traceback, and a typo ignored in silence
     ('trainer_node', ('-p', 'vehicle_namespaces:=[]'), 'lists no vehicle'),
+    ('trainer_node', ('-p', 'checkpoint_dir:=/proc/no_such/folder'), 'cannot be written'),
     ('trainer_node', ('-p', 'checkpoint_dir:=none', '-p', 'foo:=1'), 'unknown parameter foo'),
     ('policy_node', ('-p', 'checkpoit:=x.pt'), 'unknown parameter checkpoit'),
     # the shipped crowd flies deployed only

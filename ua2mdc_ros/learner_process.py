@@ -103,7 +103,8 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     lost = learner.lost_since_checkpoint(resumed) or {}
     if lost:
         log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
-                    f"(killed?): its last {lost['updates']} updates and {lost['transitions']} "
+                    '(killed, or its final save failed, a full disk for one: its log says '
+                    f"which): its last {lost['updates']} updates and {lost['transitions']} "
                     'transitions were lost')
     return learner, {'shape': LearnerShape.of(learner.agent), 'lost_at_last_stop': lost,
                      'checkpoint_dir': None if folder is None else str(folder)}

@@ -31,6 +31,20 @@ class TrainerFiles:
     def __init__(self, checkpoint_dir: Optional[Path]):
         self.folder = Path(checkpoint_dir) if checkpoint_dir else None
 
+    def check_writable(self) -> None:
+        """Raise ValueError now, at start, if the folder cannot be made or written to."""
+        if self.folder is None:
+            return
+        probe = self.folder / '.write_check.tmp'
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            probe.write_bytes(b'')
+            probe.unlink()
+        except OSError as error:
+            raise ValueError(f'checkpoint_dir {self.folder} cannot be written '
+                             f'({error.strerror or error}): give a folder this user can write, '
+                             'or none to keep no files') from None
+
     def save(self, agent: OffPolicyAgent, counters: dict) -> None:
         """
         Write latest.pt and resume.pt; `counters` are the trainer's own (transitions, owed, ...).

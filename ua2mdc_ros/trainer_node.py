@@ -33,6 +33,7 @@ from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_arra
                                      TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
+from ua2mdc_ros.trainer_files import TrainerFiles
 from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.weights_auth import load_or_create_key
@@ -107,14 +108,16 @@ class TrainerNode(Node):
         self.last_learner_error = None       # (time, text): diagnostics ERROR for a while
         self.last_checkpoint_failure = None  # (time, why): the same
         self.learner_news = self.create_guard_condition(guard('learner', self.on_learner_news))
+        checkpoint_dir = p.checkpoint_dir if p.checkpoint_dir not in ('', 'none') else None
+        TrainerFiles(checkpoint_dir).check_writable()   # at start, not at the first save
         self.learner = LearnerProcess(LearnerSettings(
             algorithm=p.algorithm, observation_size=p.observation_size,
             action_low=tuple(p.action_low), action_high=tuple(p.action_high), key=key,
             updates_per_transition=p.updates_per_transition,
             max_updates_owed=p.max_updates_owed, buffer_size=p.buffer_size,
             initial_checkpoint=p.initial_checkpoint,
-            checkpoint_dir=p.checkpoint_dir if p.checkpoint_dir not in ('', 'none') else None,
-            resume=p.resume, overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
+            checkpoint_dir=checkpoint_dir, resume=p.resume,
+            overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
             publish_every_updates=p.publish_every_updates,
             checkpoint_every_updates=p.checkpoint_every_updates,
             checkpoint_every_s=p.checkpoint_every_s), self.learner_news.trigger, self.on_log)

@@ -188,3 +188,26 @@ def test_an_unreadable_checkpoint_says_why_in_one_line_never_to_drop_weights_onl
             from_bytes(data)
         text = str(refused.value)
         assert expected in text and 'weights_only' not in text and len(text.splitlines()) == 1
+
+
+@pytest.mark.parametrize('content, says', [(b'', 'the file is empty'),
+                                           (bytes(range(256)) * 4, 'other than tensors')])
+def test_an_unusable_resume_fallback_says_why(tmp_path, content, says):
+    """Issue 44.11: a corrupt resume.prev.pt ended in '[Errno 22] Invalid argument'."""
+    from ua2mdc_ros.trainer_files import TrainerFiles
+    (tmp_path / 'resume.prev.pt').write_bytes(content)
+    with pytest.raises(ValueError) as refused:
+        TrainerFiles(tmp_path).load(warn=lambda text: None)
+    text = str(refused.value)
+    assert 'resume.prev.pt is not a usable resume state' in text and says in text
+    assert 'Errno' not in text and len(text.splitlines()) == 1
+
+
+def test_an_unwritable_checkpoint_dir_is_refused_at_start(tmp_path):
+    from ua2mdc_ros.trainer_files import TrainerFiles
+    blocker = tmp_path / 'a_file'
+    blocker.write_text('not a folder')
+    with pytest.raises(ValueError, match='cannot be written'):
+        TrainerFiles(blocker / 'checkpoints').check_writable()
+    TrainerFiles(tmp_path / 'fine').check_writable()
+    assert list((tmp_path / 'fine').iterdir()) == []   # the probe leaves nothing behind

@@ -174,9 +174,10 @@ def validate_checkpoint(obj) -> dict:
     updates = obj.get('updates', 0)
     if not isinstance(updates, int) or isinstance(updates, bool) or not 0 <= updates < 2**63:
         raise ValueError(f'updates must be an integer in [0, 2^63), got {updates!r}'[:200])
-    version = metadata.get('weights_version', 0)
-    if not isinstance(version, int) or isinstance(version, bool) or not 0 <= version < 2**63:
-        raise ValueError(f'weights_version must be an integer in [0, 2^63), got {version!r}')
+    for key in ('weights_version', 'trainer_run'):
+        value = metadata.get(key, 0)
+        if not isinstance(value, int) or isinstance(value, bool) or not 0 <= value < 2**63:
+            raise ValueError(f'{key} must be an integer in [0, 2^63), got {value!r}'[:200])
     if not isinstance(obj['weights'], dict) or not all(
             isinstance(w, dict) for w in obj['weights'].values()):
         raise ValueError('weights must map network names to tensor dicts')

@@ -167,6 +167,7 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
     layout, payload = trainer.export_weights(b'\x02' * 32)
     with pytest.raises(ValueError, match='signature'):
         runtime.adopt(layout, payload)           # another key
+    trained.num_updates = 7                      # newer: only the body is wrong
     forged = bytearray(trainer.export_weights(key)[1])
     forged[-10] ^= 0xFF
     with pytest.raises(ValueError, match='signed digest'):
@@ -224,7 +225,7 @@ def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights(
     with pytest.raises(ValueError, match='untrained'):
         runtime.adopt(*untrained.export_weights(key))
     early = Learner(trained_agent(1200))           # an old message, replayed
-    with pytest.raises(ValueError, match='older than'):
+    with pytest.raises(ValueError, match='not newer than'):
         runtime.adopt(*early.export_weights(key))
     trainer = Learner(trained_agent(6000))
     assert runtime.adopt(*trainer.export_weights(key)) == 6000
@@ -270,6 +271,38 @@ def test_a_resumed_trainer_stays_the_run_its_policies_follow(tmp_path):
     assert resumed.run == trainer.run
     resumed.agent.num_updates = 200
     assert policy.adopt(*resumed.export_weights(key)) == 200
+
+
+def test_a_policy_restarted_from_a_trainers_checkpoint_follows_its_run_only(tmp_path):
+    """
+    Issue 44.3: a restarted policy took a recorded message of another run, or of its own count.
+
+    The trainer's latest.pt names its run; a policy started from it follows that run, refuses
+    a replay of exactly its count, and takes the run's next weights.
+    """
+    from ua2mdc_ros.policy_runtime import load_policy
+    key = b'\x01' * 32
+    run_b = Learner(trained_agent(500), checkpoint_dir=tmp_path)
+    run_b.save()
+    same_count = run_b.export_weights(key)                 # recorded: 500 updates, run B
+    loaded = load_policy(str(tmp_path / 'latest.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0)
+    assert loaded.trainer_run == run_b.run and loaded.updates == 500
+    policy = PolicyRuntime(loaded.agent, loaded.version, DecisionSettings(), 1e9, key=key,
+                           follow_trainer=True, trainer_run=loaded.trainer_run,
+                           updates=loaded.updates)
+    run_a = Learner(trained_agent(90_000))
+    run_a.run = run_b.run - 1                                # an earlier run, more updates
+    with pytest.raises(ValueError, match='follows run'):
+        policy.adopt(*run_a.export_weights(key))
+    with pytest.raises(ValueError, match='not newer'):
+        policy.adopt(*same_count)
+    run_b.agent.num_updates = 600
+    assert policy.adopt(*run_b.export_weights(key)) == 600
+    # unpinned (no run recorded), the same count is refused too
+    unpinned = PolicyRuntime(trained_agent(0), 0, DecisionSettings(), 1e9, key=key,
+                             follow_trainer=True, updates=500)
+    with pytest.raises(ValueError, match='not newer'):
+        unpinned.adopt(*same_count)
 
 
 def test_the_signed_header_is_checked_before_the_body_is_read():

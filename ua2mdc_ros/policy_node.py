@@ -139,7 +139,9 @@ class PolicyNode(Node):
             check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
                           sizes.action_high, whose='the parameters observation_size, action_low '
                           'and action_high say')
-        agent, version, source, untrained, calibrated, updates, alarm = loaded
+        agent, version, source, untrained, calibrated, updates, alarm = loaded[:7]
+        # a checkpoint a trainer wrote names its run: follow that run, unless told another
+        trainer_run = p.trainer_run or loaded.trainer_run
         # the decision settings default to the checkpoint's (what it was trained and is
         # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
         trained = checkpoint_decision_settings(agent)
@@ -151,7 +153,7 @@ class PolicyNode(Node):
                                      key=key, fallback_command=p.fallback_command or None,
                                      max_observation_abs=p.max_observation_abs,
                                      untrained=untrained, follow_trainer=p.follow_trainer,
-                                     trainer_run=p.trainer_run, updates=updates, alarm=alarm)
+                                     trainer_run=trainer_run, updates=updates, alarm=alarm)
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
         self.guard = CallbackGuard(self.get_logger())
@@ -187,7 +189,7 @@ class PolicyNode(Node):
         self.fallback_sent = False
         self.stop_noted = False
         self.in_node_latency = LatencyWindow()
-        follows = (f'follows trainer run {p.trainer_run}' if p.trainer_run else
+        follows = (f'follows trainer run {trainer_run}' if trainer_run else
                    'follows the first trainer run it adopts') if p.follow_trainer else \
             'flies this checkpoint only (follow_trainer false)'
         self.get_logger().info(f'policy: {source}, weights version {version}, '

@@ -137,6 +137,7 @@ class LoadedPolicy(NamedTuple):
     shield_threshold: float = 0.0   # calibrated (policies/shield.py); 0: not calibrated
     updates: int = 0      # the gradient updates behind its weights (0: unknown or untrained)
     alarm: Optional[AlarmCalibration] = None   # its calibrated crash alarm (policies/alarm.py)
+    trainer_run: int = 0  # the trainer run whose weights these are (0: none recorded)
 
 
 def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
@@ -167,7 +168,7 @@ def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, actio
     metadata = saved.get('metadata', {})
     return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
                         float(metadata.get(THRESHOLD_KEY, 0.0)), agent.num_updates,
-                        calibration_from_metadata(metadata))
+                        calibration_from_metadata(metadata), int(metadata.get('trainer_run', 0)))
 
 
 def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
@@ -479,11 +480,16 @@ class PolicyRuntime:
                                  f'policy follows run {self.trainer_run} (restart the policy, '
                                  'or set trainer_run, to follow another)')
         if updates < self.updates:
-            raise WeightsRefused('older', f'weights from {updates} updates are older than the '
-                                 f'{self.updates} behind the weights flying now')
+            raise WeightsRefused('older', f'weights from {updates} updates are not newer than '
+                                 f'the {self.updates} behind the weights flying now')
         if self.trainer_run is not None and version <= self.version:
             raise WeightsRefused('replay', f'weights version {tuple(version)} is not newer than '
                                  f'{tuple(self.version)} (a replay, or an older shipment)')
+        if updates == self.updates:
+            # within a run the updates only grow: the same count as the flying weights' is
+            # the same weights, or a recorded message of its checkpoint's count (issue 44.3)
+            raise WeightsRefused('older', f'weights from {updates} updates are not newer than '
+                                 f'the {self.updates} behind the weights flying now')
 
     def prepare_weights(self, header: SignedHeader, layout, payload: bytes) -> PreparedWeights:
         """

@@ -54,7 +54,9 @@ class TrainerFiles:
         """
         if self.folder is None:
             return
-        meta = {'weights_version': counters['weights_version'], 'updates': agent.num_updates}
+        # the trainer run too: a policy restarted from these files follows this run only
+        meta = {'weights_version': counters['weights_version'], 'updates': agent.num_updates,
+                'trainer_run': int(counters['run'])}
         save_checkpoint(self.folder / 'latest.pt', agent, meta)
         save_resume_state(self.folder / 'resume.pt', agent, {'trainer': counters}, meta)
 

@@ -153,6 +153,9 @@ class TrainerPacing:
         self.reported: Optional[int] = None
         self.anchor = 0
         self.trainer_gone = False   # gave up waiting; pacing resumes at the next report
+        # the vehicle's policy deploys (its decisions say explore 0): nothing trains from this
+        # vehicle, so no trainer's report holds it, a stray one's included (issue 44.5)
+        self.policy_deploys = False
 
     def on_sent(self) -> None:
         self.sent += 1
@@ -172,9 +175,14 @@ class TrainerPacing:
         learned = 0 if self.reported is None else self.reported - self.anchor
         return self.sent - learned
 
+    def on_policy_mode(self, explores: bool) -> None:
+        """Take the mode the vehicle's policy decides in (its `uncertainty`'s explore)."""
+        self.policy_deploys = not explores
+
     def behind(self) -> bool:
         return bool(self.max_unlearned) and self.reported is not None and \
-            not self.trainer_gone and self.unlearned > self.max_unlearned
+            not self.trainer_gone and not self.policy_deploys and \
+            self.unlearned > self.max_unlearned
 
     def give_up_waiting(self) -> None:
         """

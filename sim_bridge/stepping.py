@@ -72,6 +72,13 @@ class Stepper:
             observation, self.held = self.held, None
             self._send(observation, now)
 
+    def on_policy_mode(self, explores: bool, now: float) -> None:
+        """Take the policy's mode: a deploying policy's vehicle is never held for a trainer."""
+        self.pacing.on_policy_mode(explores)
+        if self.held is not None and not self.pacing.behind():
+            observation, self.held = self.held, None
+            self._send(observation, now)
+
     def on_tick(self, now: float) -> None:
         """Step in real time; in lock-step, repeat, time out or give up a hold when due."""
         if self.finished:

@@ -109,6 +109,25 @@ def test_paced_lockstep_holds_for_the_trainer_and_releases_on_its_count():
     assert len(out.steps()) == 4
 
 
+def test_a_stray_trainer_never_holds_a_vehicle_whose_policy_deploys():
+    """Issue 44.5: any node publishing `learned` paced a deployed vehicle, held it 10 s."""
+    stepping, _, out = stepper(max_unlearned=2)
+    stepping.on_learned(0, now=0.0)          # a stray trainer reports, and never learns
+    for i in range(3):
+        stepping.on_command(ENGINES, now=0.01 * (i + 1))
+    assert len(out.observations()) == 3      # held: the third step's observation waits
+    stepping.on_policy_mode(False, now=0.05)  # the policy's decisions say deploy
+    assert len(out.observations()) == 4      # released at once
+    for i in range(20):                      # and never held again, whatever is reported
+        stepping.on_learned(0, now=0.1 + i)
+        stepping.on_command(ENGINES, now=0.1 + i + 0.01)
+    assert len(out.steps()) == 23 and len(out.observations()) == 24
+    stepping.on_policy_mode(True, now=30.0)  # the policy explores: the trainer paces again
+    stepping.on_learned(0, now=30.1)
+    stepping.on_command(ENGINES, now=30.2)
+    assert len(out.observations()) == 24     # 24 unlearned > 2: held
+
+
 def test_a_silent_trainer_is_given_up_after_the_hold_limit():
     stepping, _, out = stepper(max_unlearned=1)
     stepping.on_learned(0, now=0.0)

@@ -24,9 +24,9 @@ from sim_bridge.bridge import make_vehicle, VehicleBridge, VEHICLES
 from sim_bridge.stepping import Stepper, STEPPING_MODES
 from sim_bridge.windy_lander import SCENARIOS
 from std_msgs.msg import Float32MultiArray, String, UInt64
-from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_vector, encode_segments,
-                                  encode_transition, episode_event, InterfaceError,
-                                  OBSERVATION_LABEL)
+from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_segments,
+                                  decode_vector, encode_segments, encode_transition,
+                                  episode_event, InterfaceError, OBSERVATION_LABEL)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, EVENT_QOS, LATCHED_QOS, run_node,
                                      TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
@@ -95,6 +95,10 @@ class SimBridgeNode(Node):
         if self.stepper.paced:
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
+            # whether its policy explores: only then does a trainer pace this vehicle
+            self.create_subscription(Float32MultiArray, 'uncertainty',
+                                     self.guard('uncertainty', self.on_uncertainty),
+                                     TELEMETRY_QOS)
         self.started = False
         self.ready_since = None   # when a policy (and, paced, the trainer) was first all there
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
@@ -124,6 +128,16 @@ class SimBridgeNode(Node):
 
     def on_learned(self, msg: UInt64) -> None:
         self.stepper.on_learned(msg.data, time.monotonic())
+
+    def on_uncertainty(self, msg: Float32MultiArray) -> None:
+        try:
+            explore = decode_segments(*from_multiarray(msg), ['explore'])['explore']
+            if explore.size != 1:
+                raise InterfaceError(f'explore has {explore.size} values, not 1')
+        except InterfaceError as error:
+            self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
+            return
+        self.stepper.on_policy_mode(bool(explore[0]), time.monotonic())
 
     def on_timer(self) -> None:
         if not self.started:

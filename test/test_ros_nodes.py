@@ -35,7 +35,7 @@ from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # no
 FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
 SINGLE = ('-p', 'checkpoint:=ua2mdc_lander')   # the single shipped policy, by name
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
-               'evaluate')
+               'evaluate', 'export', 'make_crowd')   # setup.py's console scripts, every one
 
 
 def executable_dir() -> Path:
@@ -121,6 +121,8 @@ def spin_until(node, condition, timeout):
 
 
 def test_executables_are_where_ros2_run_looks():
+    setup = (Path(__file__).resolve().parents[1] / 'setup.py').read_text()
+    assert set(re.findall(r"'(\w+) = ua2mdc_ros\.", setup)) == set(EXECUTABLES)
     folder = executable_dir()
     for exe in EXECUTABLES:
         assert os.access(folder / exe, os.X_OK), exe

@@ -16,15 +16,14 @@ in one go, and resumes as the others do.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
 Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
 
-resume.pt is not committed (tens of MB). A run should finish on the machine where it started;
-one that cannot may be carried to another machine (a fresh clone) once: stop the runner, then
-`--park`. Each unfinished run's resume state is written compactly (the replay memory keeps each
-observation once, not obs and next_obs; xz-compressed), split into pieces under the
-repository's 20 MB file limit (resume.pt.000, ...) with their digest (resume.pt.parked), and
-parked_once.json records it; commit those with the run's config.json, episodes.csv, train.log
-and validation.csv. The runner rebuilds resume.pt from them before it resumes the run
-(unfinished runs go before new ones) and removes the pieces once the run is trained;
-parked_once.json stays, and a second --park of that run is refused.
+Training state never enters git, in any form or size. A run should finish on the machine
+where it started; one that cannot finish in this session is parked with `--park` (stop the
+runner first): its resume state is written compactly (the replay memory keeps each observation
+once, not obs and next_obs; xz-compressed) with its digest under the user's cache folder
+(`$XDG_CACHE_HOME/ua2mdc_ros/parked/<run>/`, default `~/.cache`), and the runner rebuilds
+resume.pt from there before it resumes the run (unfinished runs go before new ones), removing
+it once the run is trained. On a new machine the cache is gone: the run starts again (say so in
+the notes).
 
 Every run uses 1 torch thread (two runs share the 2 cores) and the defaults of Table II.
 """
@@ -33,7 +32,6 @@ import argparse
 from dataclasses import dataclass
 import hashlib
 import io
-import json
 import lzma
 import os
 from pathlib import Path
@@ -70,9 +68,14 @@ HEAVY_EPISODES = 500   # the harder condition of the shield's evaluation (windy_
 # with two runs at once) in two sessions, parked once: 1000 episodes are about 340k-480k steps.
 VALIDATED_BUDGET = 1000
 VALIDATED_TRAINING = ['--validate-every', 50, '--validation-episodes', 50, '--until-safe']
-PARKED = 'resume.pt.parked'   # a parked resume.pt: its digest and the names of its pieces
-PARKED_ONCE = 'parked_once.json'   # committed for good: a run is parked at most once
-PIECE_BYTES = 19 * 2**20   # a parked resume.pt's pieces stay under the 20 MB a tracked file may be
+PARKED = 'resume.parked'         # a parked resume.pt, compact, in the user's cache folder
+PARKED_DIGEST = 'resume.parked.sha256'
+
+
+def parked_dir() -> Path:
+    """Where parked runs wait: the user's cache folder, never the repository."""
+    cache = os.environ.get('XDG_CACHE_HOME') or str(Path.home() / '.cache')
+    return Path(cache) / 'ua2mdc_ros' / 'parked'
 
 
 def plan():
@@ -205,7 +208,7 @@ def state(name: str, train_args=None) -> str:
         return 'done'
     if (folder / 'final.pt').exists():
         return 'trained'
-    if (folder / 'resume.pt').exists() or (folder / PARKED).exists():
+    if (folder / 'resume.pt').exists() or is_parked(folder):
         return 'in progress'
     return 'to do'
 
@@ -238,64 +241,61 @@ def same_state(a, b) -> bool:
     return a == b
 
 
-def park(folder: Path, piece_bytes: int = PIECE_BYTES) -> list:
+def park(folder: Path, cache: Path = None) -> list:
     """
-    Park folder/resume.pt compactly in pieces that can be committed; return the files written.
+    Park folder/resume.pt compactly in the user's cache folder; return the files written.
 
-    Refused (SystemExit) for a run parked before: training state travels through git once.
     The parked form is checked to rebuild the very same state before anything is written.
     """
-    if (folder / PARKED_ONCE).exists():
-        raise SystemExit(f'run_experiments: {folder.name} was parked once already '
-                         f'({(folder / PARKED_ONCE).read_text().strip()}); it must finish '
-                         'where it runs now')
+    place = (cache or parked_dir()) / folder.name
     state = read_resume_state(folder / 'resume.pt')
     data = parked_form(state)
     if not same_state(unparked_form(data), state):
         raise SystemExit(f'run_experiments: {folder.name}: the parked form does not rebuild '
                          'its resume state; nothing parked')
-    remove_parked(folder)
-    pieces = []
-    for index, start in enumerate(range(0, len(data), piece_bytes)):
-        pieces.append(folder / f'resume.pt.{index:03d}')
-        pieces[-1].write_bytes(data[start:start + piece_bytes])
-    manifest = {'format': 'compact-xz', 'sha256': hashlib.sha256(data).hexdigest(),
-                'pieces': [p.name for p in pieces]}
-    (folder / PARKED).write_text(json.dumps(manifest, indent=1) + '\n')
-    episodes = state['run']['episodes']
-    (folder / PARKED_ONCE).write_text(json.dumps({
-        'episode': episodes, 'parked_at': time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime()),
-        'resume_pt_bytes': (folder / 'resume.pt').stat().st_size,
-        'parked_bytes': len(data)}) + '\n')
-    return [folder / PARKED, *pieces, folder / PARKED_ONCE]
+    place.mkdir(parents=True, exist_ok=True)
+    write_atomically(place / PARKED, data)
+    write_atomically(place / PARKED_DIGEST, hashlib.sha256(data).hexdigest().encode())
+    return [place / PARKED, place / PARKED_DIGEST]
 
 
-def unpark(folder: Path) -> bool:
+def write_atomically(path: Path, data: bytes) -> None:
+    temporary = path.with_name(path.name + '.tmp')
+    temporary.write_bytes(data)
+    os.replace(temporary, path)
+
+
+def is_parked(folder: Path, cache: Path = None) -> bool:
+    return ((cache or parked_dir()) / folder.name / PARKED).exists()
+
+
+def unpark(folder: Path, cache: Path = None) -> bool:
     """
     Rebuild a parked resume.pt, unless the folder has its own; True if it did.
 
-    The joined pieces must match the digest taken when they were parked (SystemExit otherwise,
-    the pieces left as they are).
+    The parked form must match the digest taken when it was parked (SystemExit otherwise, left
+    as it is).
     """
-    if not (folder / PARKED).exists() or (folder / 'resume.pt').exists():
+    place = (cache or parked_dir()) / folder.name
+    if not (place / PARKED).exists() or (folder / 'resume.pt').exists():
         return False
-    manifest = json.loads((folder / PARKED).read_text())
-    try:
-        data = b''.join((folder / name).read_bytes() for name in manifest['pieces'])
-    except FileNotFoundError as error:
-        raise SystemExit(f'run_experiments: {folder.name}: a parked piece is missing: {error}')
-    if hashlib.sha256(data).hexdigest() != manifest['sha256']:
-        raise SystemExit(f'run_experiments: {folder.name}: the parked pieces do not match '
-                         f'their digest in {PARKED}; not resuming from them')
+    data = (place / PARKED).read_bytes()
+    digest = (place / PARKED_DIGEST).read_text().strip() if (place / PARKED_DIGEST).exists() \
+        else ''
+    if hashlib.sha256(data).hexdigest() != digest:
+        raise SystemExit(f'run_experiments: {folder.name}: its parked state in {place} does '
+                         'not match its digest; not resuming from it')
     write_resume_state(folder / 'resume.pt', unparked_form(data))   # atomic: never half a file
     return True
 
 
-def remove_parked(folder: Path) -> None:
-    """Remove a parked resume.pt's pieces and digest."""
-    for piece in folder.glob('resume.pt.[0-9][0-9][0-9]'):
-        piece.unlink()
-    (folder / PARKED).unlink(missing_ok=True)
+def remove_parked(folder: Path, cache: Path = None) -> None:
+    """Remove a run's parked state from the cache folder."""
+    place = (cache or parked_dir()) / folder.name
+    for name in (PARKED, PARKED_DIGEST):
+        (place / name).unlink(missing_ok=True)
+    if place.is_dir() and not any(place.iterdir()):
+        place.rmdir()
 
 
 def python_module(module: str, args, log: Path) -> subprocess.Popen:
@@ -346,8 +346,8 @@ def main(argv=None) -> int:
     parser.add_argument('--only', nargs='+', default=None, help='run names')
     parser.add_argument('--list', action='store_true')
     parser.add_argument('--park', action='store_true',
-                        help="split each unfinished run's resume.pt into pieces to commit "
-                             '(stop the runner first)')
+                        help="keep each unfinished run's resume state in the user's cache "
+                             'folder for a later session (stop the runner first)')
     args = parser.parse_args(argv)
     runs = [(n, a) for n, a in plan() if args.only is None or n in args.only]
     if args.list:
@@ -358,9 +358,9 @@ def main(argv=None) -> int:
         for name, train_args in runs:
             if (RUNS / name / 'resume.pt').exists() and state(name, train_args) == 'in progress':
                 written = park(RUNS / name)
-                print(f'run_experiments: parked {name}: commit '
-                      f'{", ".join(p.name for p in written)}, config.json, episodes.csv, '
-                      'validation.csv and train.log')
+                print(f'run_experiments: parked {name} in {written[0].parent} (never '
+                      'committed); commit its config.json, episodes.csv, validation.csv and '
+                      'train.log')
         return 0
     for name, train_args in runs:
         if state(name, train_args) == 'in progress':
@@ -368,7 +368,7 @@ def main(argv=None) -> int:
                 print(f'run_experiments: {name}: rebuilt resume.pt from its parked form',
                       flush=True)
         else:
-            remove_parked(RUNS / name)   # trained: the pieces are of no more use
+            remove_parked(RUNS / name)   # trained: its parked state is of no more use
     # unfinished runs first, in plan order: fewer runs are left to park at the end of a session
     owing = [(name, train_args) for name, train_args in runs if state(name, train_args) != 'done']
     owing.sort(key=lambda run: state(*run) != 'in progress')

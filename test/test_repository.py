@@ -34,13 +34,25 @@ def is_flight_log(path: Path) -> bool:
         return set(data.files) == {'terms', 'lengths', 'outcomes', 'scenarios', 'step_hz'}
 
 
-def test_no_resume_state_is_tracked_whole():
-    # a run that must move is parked compactly (scripts/run_experiments.py --park), never
-    # committed as resume.pt or replay memory; flight logs (the crash alarm's raw data) may be
-    whole = [str(p.relative_to(ROOT)) for p in tracked_files()
-             if p.name in ('resume.pt', 'resume.prev.pt') or
-             (p.suffix == '.npz' and not is_flight_log(p))]
-    assert not whole, whole
+def test_no_training_state_is_tracked_in_any_form():
+    """
+    Training state never enters git: no resume state, whole or in pieces, no replay memory.
+
+    Runs park in the user's cache folder (scripts/run_experiments.py --park); flight logs (the
+    crash alarm's raw data) are the only .npz allowed. Held against the tree, and against what
+    .gitignore keeps out.
+    """
+    def training_state(path: Path) -> bool:
+        return path.name.startswith('resume.') or path.suffix == '.parked' or \
+            (path.suffix == '.npz' and not is_flight_log(path))
+    tracked = [str(p.relative_to(ROOT)) for p in tracked_files() if training_state(p)]
+    assert not tracked, tracked
+    probes = ['results/runs/x/resume.pt', 'results/runs/x/resume.prev.pt',
+              'results/runs/x/resume.pt.000', 'results/runs/x/resume.pt.parked',
+              'results/runs/x/resume.zip', 'elsewhere/resume.pt', 'x/state.parked']
+    ignored = subprocess.run(['git', 'check-ignore', '--no-index', *probes], cwd=ROOT,
+                             capture_output=True, text=True).stdout.split()
+    assert sorted(ignored) == sorted(probes)
 
 
 def test_the_installed_environment_finds_the_message_packages():

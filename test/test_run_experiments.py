@@ -117,23 +117,25 @@ def test_the_risk_conditioned_agents_run_after_their_seeds_and_before_the_alpha_
     assert names.index('ua2mdc_risk_seed4') < names.index('ua2mdc_alpha0.1_seed0')
 
 
-def test_a_parked_run_resumes_exactly_is_parked_once_and_never_from_bad_pieces(
-        runner, tmp_path):
+def test_a_parked_run_waits_in_the_cache_folder_and_resumes_exactly(
+        runner, tmp_path, monkeypatch):
+    """Parking keeps training state out of the repository: in $XDG_CACHE_HOME, checked."""
     import csv
     import lzma
     from ua2mdc_ros import train
+    monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path / 'cache'))
     small = ['--algorithm', 'td3', '--buffer-size', '5000', '--hidden-sizes', '16',
              '--batch-size', '16', '--learning-starts', '32', '--validate-every', '0']
     train.main([*small, '--episodes', '4', '--output-dir', str(tmp_path / 'whole')])
     folder = tmp_path / 'td3_seed0'
     train.main([*small, '--episodes', '2', '--output-dir', str(folder)])
-    written = runner.park(folder, piece_bytes=4000)
-    names = [p.name for p in written]
-    assert names[0] == 'resume.pt.parked' and names[-1] == 'parked_once.json'
-    assert len(names) > 3 and all(p.stat().st_size <= 4000 for p in written[1:-1])
-    parked = b''.join(p.read_bytes() for p in written[1:-1])
-    assert b'next_obs_rows' in lzma.decompress(parked)   # each observation stored once
-    # what a fresh clone of a stopped run has: the pieces, no resume.pt (and no final.pt)
+    written = runner.park(folder)
+    place = tmp_path / 'cache' / 'ua2mdc_ros' / 'parked' / 'td3_seed0'
+    assert [p.parent for p in written] == [place, place]
+    assert b'next_obs_rows' in lzma.decompress(written[0].read_bytes())   # each obs once
+    assert not [p for p in folder.iterdir() if p.name.startswith('resume.') and
+                p.name not in ('resume.pt', 'resume.prev.pt')]   # nothing new in the run
+    # what a fresh clone of a stopped run has on this machine: no resume.pt, no final.pt
     for name in ('resume.pt', 'resume.prev.pt', 'final.pt'):
         (folder / name).unlink(missing_ok=True)
     args = ['--algorithm', 'td3', '--seed', '0']
@@ -145,18 +147,14 @@ def test_a_parked_run_resumes_exactly_is_parked_once_and_never_from_bad_pieces(
         return [(r['return'], r['steps'], r['critic_loss'])
                 for r in csv.DictReader((out / 'episodes.csv').open())]
     assert rows(folder) == rows(tmp_path / 'whole')
-    with pytest.raises(SystemExit, match='parked once already'):
-        runner.park(folder)
     (folder / 'resume.pt').unlink()
-    (folder / 'resume.pt.001').write_bytes(b'x' * 4000)   # a piece of another park
-    with pytest.raises(SystemExit, match='do not match their digest'):
+    (place / 'resume.parked').write_bytes(b'x' * 4000)   # corrupted while it waited
+    with pytest.raises(SystemExit, match='does not match its digest'):
         runner.unpark(folder)
     assert not (folder / 'resume.pt').exists()
-    (folder / 'resume.pt.002').unlink()
-    with pytest.raises(SystemExit, match='a parked piece is missing'):
-        runner.unpark(folder)
     runner.remove_parked(folder)
-    assert not list(folder.glob('resume.pt.*')) and (folder / 'parked_once.json').exists()
+    assert not place.exists()
+    assert runner.state('td3_seed0', args) != 'in progress'   # a new machine: it starts again
 
 
 def test_an_unfinished_run_resumes_before_a_new_one_starts(runner, tmp_path, monkeypatch):

@@ -463,7 +463,7 @@ def test_a_malformed_parameter_request_is_refused_not_fatal(processes, ros_domai
     policy_alpha = call_service(node, SetParameters, '/lander/policy_node/set_parameters',
                                 SetParameters.Request(parameters=[good]))
     assert policy_alpha.results[0].successful      # the policy's alpha is a run-time setting
-    for name in ('policy_node', 'trainer_node'):
+    for name in ('policy_node', 'trainer_node', 'sim_bridge'):   # sim_bridge's: issue 44.8
         assert spin_until(node, lambda: int(float(diagnostics_values(
             diagnostics, f'ua2mdc: {name}').get('parameter_changes_refused', 0))) >= 2, 20), \
             processes.log(name)

@@ -17,6 +17,7 @@ import math
 import sys
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
@@ -27,8 +28,8 @@ from std_msgs.msg import Float32MultiArray, String, UInt64
 from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_segments,
                                   decode_vector, encode_segments, encode_transition,
                                   episode_event, InterfaceError, OBSERVATION_LABEL)
-from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, EVENT_QOS, LATCHED_QOS, run_node,
-                                     TELEMETRY_QOS, TRANSITION_QOS)
+from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
+                                     LATCHED_QOS, run_node, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
@@ -102,9 +103,14 @@ class SimBridgeNode(Node):
         self.started = False
         self.ready_since = None   # when a policy (and, paced, the trainer) was first all there
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
+        self.rejected_seen = 0   # rejected commands at the last status: WARN for new ones
         self.successes = 0
         period = 1.0 / p.rate_hz if p.mode == 'realtime' else 0.01
         self.timer = self.create_timer(period, self.guard('step', self.on_timer))
+        # what it refused and replaced, counted where an operator looks (issue 44.8)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
+        self.create_timer(1.0, self.guard('diagnostics', self.publish_diagnostics))
         self.get_logger().info(
             f'{p.mode} bridge, {p.vehicle}, scenario {p.scenario}, seed {p.seed}, episodes '
             f'{p.episodes or "unlimited"}; waiting for a policy on '
@@ -241,6 +247,33 @@ class SimBridgeNode(Node):
         msg.twist.twist.linear.x, msg.twist.twist.linear.y = vx, vy
         msg.twist.twist.angular.z = wz
         self.odom_pub.publish(msg)
+
+    def status(self):
+        """Return the bridge's (level, message, values) for /diagnostics."""
+        bridge, stepper = self.bridge, self.stepper
+        if not self.started:
+            level, message = 'OK', 'waiting for a policy (and, paced, its trainer)'
+        elif stepper.finished:
+            level, message = 'OK', f'finished: {bridge.episode} episodes'
+        elif stepper.held is not None:
+            level, message = 'OK', 'held for the trainer (paced)'
+        else:
+            level, message = 'OK', f'episode {bridge.episode}'
+        if bridge.rejected_commands > self.rejected_seen:
+            level, message = 'WARN', f'{bridge.rejected_commands} commands rejected so far'
+        self.rejected_seen = bridge.rejected_commands
+        level, message = self.guard.worst(level, message, time.monotonic())
+        values = {'episodes': bridge.episode, **self.outcomes, 'successes': self.successes,
+                  'fallback_commands': bridge.fallbacks,
+                  'rejected_commands': bridge.rejected_commands,
+                  'paced': stepper.paced, 'policy_deploys': stepper.pacing.policy_deploys,
+                  'callback_errors': self.guard.total,
+                  'parameter_changes_refused': self.parameter_guard.refused}
+        return level, message, values
+
+    def publish_diagnostics(self) -> None:
+        self.diagnostics_pub.publish(
+            diagnostic_array(self, [('ua2mdc: sim_bridge', *self.status())]))
 
     def log_summary(self) -> None:
         n = sum(self.outcomes.values())

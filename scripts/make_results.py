@@ -1260,7 +1260,7 @@ CROWD_TEST_ROWS = (('chosen', 'the chosen crowd (shipped)'),
                    ('mean', "its members' mean"),
                    ('judged_cvar', 'its members judged by UA2-MDC critics (CVaR, eq. 9)'),
                    ('judged_min_q', 'its members judged by TD3 critics (min Q)'),
-                   ('single', 'the single shipped policy of before'))
+                   ('single', 'the single policy (`ua2mdc_lander`)'))
 
 
 CROWD_CALIBRATION_EPISODES_TEXT = ("the members' spread over the crash-free flights of 100 + "

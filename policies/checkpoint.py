@@ -23,7 +23,7 @@ from policies.agent import OffPolicyAgent
 from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
 from policies.crowd import Crowd, crowd_from_dict, crowd_from_parts, CrowdRule, is_crowd
-from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
+from policies.limits import check_vehicle_fields, MAX_PARAMETERS
 from policies.registry import algorithm_spec, config_from_dict, default_config, REGISTRY
 import torch
 
@@ -152,16 +152,7 @@ def validate_checkpoint(obj) -> dict:
         raise ValueError(f'checkpoint lacks {sorted(missing)}')
     if not isinstance(obj['algorithm'], str) or obj['algorithm'] not in REGISTRY:
         raise ValueError(f"unknown algorithm {obj['algorithm']!r}"[:200])
-    obs_dim = obj['obs_dim']
-    if not isinstance(obs_dim, int) or isinstance(obs_dim, bool) or \
-            not 1 <= obs_dim <= MAX_OBS_DIM:
-        raise ValueError(f'obs_dim must be an integer in [1, {MAX_OBS_DIM}], got {obs_dim!r}')
-    bounds = [obj['action_low'], obj['action_high']]
-    if not all(isinstance(b, list) and 1 <= len(b) <= MAX_ACTION_DIM and
-               all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                   for v in b) for b in bounds) or len(bounds[0]) != len(bounds[1]):
-        raise ValueError(f'action bounds must be two lists of 1-{MAX_ACTION_DIM} finite numbers '
-                         'of one length')
+    check_vehicle_fields(obj['obs_dim'], obj['action_low'], obj['action_high'])
     metadata = obj.get('metadata', {})
     if not isinstance(metadata, dict):
         raise ValueError(f'metadata must be a mapping, got {type(metadata).__name__}')
@@ -184,7 +175,7 @@ def validate_checkpoint(obj) -> dict:
     if 'digest' in obj and weights_digest(obj['weights']) != obj['digest']:
         raise ValueError('weights digest mismatch: the checkpoint is corrupted')
     config = config_from_dict(obj['algorithm'], obj['config'])  # types and ranges
-    count = estimated_parameters(obj['algorithm'], config, obs_dim, len(bounds[0]))
+    count = estimated_parameters(obj['algorithm'], config, obj['obs_dim'], len(obj['action_low']))
     if count > MAX_PARAMETERS:
         raise ValueError(f'checkpoint asks for {count:,} parameters, beyond {MAX_PARAMETERS:,}')
     return obj

@@ -40,7 +40,7 @@ import numpy as np
 from policies.agent import DecisionGraph
 from policies.diagnostics import DecisionDiagnostics
 from policies.inputs import check_observation
-from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, MAX_PARAMETERS
+from policies.limits import check_vehicle_fields, MAX_PARAMETERS
 from policies.losses import cvar_weights
 from policies.networks import ActionScaler
 import torch
@@ -79,10 +79,6 @@ class CrowdRule:
             raise ValueError('crowd gate and margin must be >= 0')
         if self.name != 'mean' and not has_judges:
             raise ValueError(f"crowd rule {self.name!r} needs judges; 'mean' needs none")
-
-
-class Source(dict):
-    """Where a member or judge came from: run, checkpoint, digest, algorithm (plain values)."""
 
 
 def stack_layers(per_member: Sequence[Sequence[Tuple[torch.Tensor, torch.Tensor]]]):
@@ -231,7 +227,7 @@ class Crowd(nn.Module):
         candidates = torch.cat([mean, actions])                              # (1 + E, A)
         if not self.has_judges:
             zero = torch.zeros(())
-            return (self.scaler_out(mean[0]), zero, zero, zero, zero, spread,
+            return (self.scaler.to_vehicle(mean[0]), zero, zero, zero, zero, spread,
                     torch.tensor(-1, dtype=torch.int64))
         score, value, epistemic, aleatoric = self.judge(obs, candidates)
         best_member = torch.argmax(score[1:]) + 1
@@ -244,11 +240,8 @@ class Crowd(nn.Module):
             judging = spread > rule.gate
             better = score[best_member] > score[0] + rule.margin
             chosen = torch.where(judging & better, best_member, torch.zeros_like(best_member))
-        return (self.scaler_out(candidates[chosen]), value[chosen], epistemic[chosen],
+        return (self.scaler.to_vehicle(candidates[chosen]), value[chosen], epistemic[chosen],
                 score[chosen], aleatoric[chosen], spread, chosen - 1)
-
-    def scaler_out(self, unit_action: torch.Tensor) -> torch.Tensor:
-        return self.scaler.to_vehicle(unit_action)
 
     @torch.no_grad()
     def act(self, obs, explore: bool = False, **overrides) -> Tuple[np.ndarray,
@@ -273,10 +266,6 @@ class Crowd(nn.Module):
         """Return the whole crowd as one graph: the observation in, no random inputs."""
         return DecisionGraph(self, (torch.zeros(self.obs_dim),), ['observation'], [], {},
                              (MEMBER_OUTPUT,))
-
-    def with_rule(self, rule: CrowdRule) -> 'Crowd':
-        """Return the same members and judges under another rule (the rule search)."""
-        return crowd_from_dict({**crowd_to_dict(self), 'rule': asdict(rule)})
 
 
 # -- building a crowd from checkpoints ---------------------------------------------------------
@@ -396,19 +385,10 @@ def crowd_from_dict(obj) -> Crowd:
     if missing:
         raise ValueError(f'crowd file lacks {sorted(missing)}')
     obs_dim, members = obj['obs_dim'], obj['num_members']
-    if not isinstance(obs_dim, int) or isinstance(obs_dim, bool) or \
-            not 1 <= obs_dim <= MAX_OBS_DIM:
-        raise ValueError(f'obs_dim must be an integer in [1, {MAX_OBS_DIM}], got {obs_dim!r}'
-                         [:200])
+    check_vehicle_fields(obs_dim, obj['action_low'], obj['action_high'])
     if not isinstance(members, int) or isinstance(members, bool) or \
             not 1 <= members <= MAX_MEMBERS:
         raise ValueError(f'a crowd has 1-{MAX_MEMBERS} members, got {members!r}'[:200])
-    bounds = [obj['action_low'], obj['action_high']]
-    if not all(isinstance(b, list) and 1 <= len(b) <= MAX_ACTION_DIM and
-               all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-                   for v in b) for b in bounds) or len(bounds[0]) != len(bounds[1]):
-        raise ValueError(f'action bounds must be two lists of 1-{MAX_ACTION_DIM} finite numbers '
-                         'of one length')
     tensors = obj['tensors']
     if not isinstance(tensors, dict) or not all(isinstance(t, torch.Tensor)
                                                 for t in tensors.values()):
@@ -453,5 +433,5 @@ def crowd_from_dict(obj) -> Crowd:
         crowd_rule = CrowdRule(**rule)
     except TypeError as error:
         raise ValueError(f'crowd rule: {error}') from None
-    return Crowd(member_layers, obs_dim, bounds[0], bounds[1], crowd_rule,
+    return Crowd(member_layers, obs_dim, obj['action_low'], obj['action_high'], crowd_rule,
                  list(zip(judge_w, judge_b)) or None, obj['judge_kind'], groups, sources)

@@ -45,7 +45,6 @@ def export_metadata(agent: OffPolicyAgent, graph: DecisionGraph, weights_version
         'noise_inputs': [noise._asdict() for noise in graph.noise_inputs],
         'decision_settings': list(decision_settings_of(agent)),
         'deploy_only': bool(getattr(agent, 'deploy_only', False)),
-        'outputs': list(OUTPUTS + graph.extra_outputs),
         **({CALIBRATION_KEY: alarm.to_dict()} if alarm is not None else {}),
     }
 

@@ -44,7 +44,8 @@ from typing import Tuple
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from policies.buffer import compact_state, expand_state  # noqa: E402
-from policies.checkpoint import read_resume_state, write_resume_state  # noqa: E402
+from policies.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa: E402
+                                 write_resume_state)
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.seeds import (SELECTION_EPISODES, SELECTION_SEED, TEST_EPISODES,  # noqa: E402
@@ -254,15 +255,9 @@ def park(folder: Path, cache: Path = None) -> list:
         raise SystemExit(f'run_experiments: {folder.name}: the parked form does not rebuild '
                          'its resume state; nothing parked')
     place.mkdir(parents=True, exist_ok=True)
-    write_atomically(place / PARKED, data)
-    write_atomically(place / PARKED_DIGEST, hashlib.sha256(data).hexdigest().encode())
+    atomic_write_bytes(place / PARKED, data)
+    atomic_write_bytes(place / PARKED_DIGEST, hashlib.sha256(data).hexdigest().encode())
     return [place / PARKED, place / PARKED_DIGEST]
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    temporary = path.with_name(path.name + '.tmp')
-    temporary.write_bytes(data)
-    os.replace(temporary, path)
 
 
 def is_parked(folder: Path, cache: Path = None) -> bool:

@@ -33,7 +33,7 @@ sys.path.insert(0, str(ROOT / 'scripts'))
 
 from policies.alarm import CALIBRATION_KEY  # noqa: E402
 from policies.checkpoint import read_checkpoint  # noqa: E402
-from ship_policy import FLIGHTS, run_command  # noqa: E402
+from ship_policy import FLIGHTS, run_steps  # noqa: E402
 from ua2mdc_ros.seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
 CHOICE = ROOT / 'results' / 'crowd' / 'choice.json'
@@ -132,15 +132,7 @@ def main(argv=None) -> int:
     job = chosen_job()
     print(f"ship_crowd: {len(job['members'])} members, {len(job['judges'])} judges, rule "
           f"{job['rule']['name']}")
-    for k in range(len(steps(job))):
-        name, done, command, log = steps(job)[k]   # each step sees the last one's work
-        print(f"{k + 1}. {name}: {'done' if done else 'owed'}", flush=True)
-        if done or args.list:
-            continue
-        if command is None:
-            build(job)
-        else:
-            run_command(command, log)
+    run_steps(lambda: steps(job), lambda: build(job), args.list, 'ship_crowd')
     if not args.list:
         print('ship_crowd: shipped; now python scripts/make_results.py')
     return 0

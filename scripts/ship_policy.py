@@ -135,7 +135,7 @@ def from_root(argument) -> str:
     return str(argument)
 
 
-def run_command(command: list, log: Path) -> None:
+def run_command(command: list, log: Path, prog: str = 'ship_policy') -> None:
     log.parent.mkdir(parents=True, exist_ok=True)
     arguments = [from_root(argument) for argument in command]   # run from ROOT
     with log.open('w') as handle:
@@ -144,7 +144,25 @@ def run_command(command: list, log: Path) -> None:
         done = subprocess.run([sys.executable, *arguments], cwd=ROOT, stdout=handle,
                               stderr=subprocess.STDOUT)
     if done.returncode != 0:
-        raise SystemExit(f'ship_policy: failed ({done.returncode}); see {log}')
+        raise SystemExit(f'{prog}: failed ({done.returncode}); see {log}')
+
+
+def run_steps(steps, own_step, list_only: bool, prog: str = 'ship_policy') -> None:
+    """
+    Run what is owed of a shipment's steps, in order; list_only: say what is owed, run nothing.
+
+    steps() -> [(name, done, command or None for own_step(), log)], read again before each
+    step, so that each sees the last one's work.
+    """
+    for k in range(len(steps())):
+        name, done, command, log = steps()[k]
+        print(f"{k + 1}. {name}: {'done' if done else 'owed'}", flush=True)
+        if done or list_only:
+            continue
+        if command is None:
+            own_step()
+        else:
+            run_command(command, log, prog)
 
 
 def main(argv=None) -> int:
@@ -155,15 +173,7 @@ def main(argv=None) -> int:
     shipment = Shipment()
     run = shipment.chosen_run()
     print(f'ship_policy: {METHOD} chose results/runs/{run}/best.pt')
-    for k in range(len(shipment.steps(run))):
-        name, done, command, log = shipment.steps(run)[k]   # each step sees the last one's work
-        print(f"{k + 1}. {name}: {'done' if done else 'owed'}", flush=True)
-        if done or args.list:
-            continue
-        if command is None:
-            shipment.copy(run)
-        else:
-            run_command(command, log)
+    run_steps(lambda: shipment.steps(run), lambda: shipment.copy(run), args.list)
     if not args.list:
         shipment.copy_records(run)
         shutil.copyfile(shipment.alarm / 'evaluation.json', shipment.training / 'evaluation.json')

@@ -47,11 +47,18 @@ class OnnxPolicy:
         self.risk_aware = set(RISK_SETTINGS) <= set(self.decision_settings)
         self.deploy_only = bool(meta.get('deploy_only', False))
         self.output_names = [o.name for o in self.session.get_outputs()]
+        # a crowd's graph (policies.crowd) says who flew; its alpha and lambda are its rule's
+        self.crowd = 'member' in self.output_names   # = policies.crowd.MEMBER_OUTPUT
         self.obs_dim = int(meta['obs_dim'])
         self.action_low = [float(v) for v in meta['action_low']]
         self.action_high = [float(v) for v in meta['action_high']]
         self.action_dim = len(self.action_low)
         self.config = meta['config']
+        if self.crowd:   # its min-Q judges (TD3's) score a mean: alpha 1, as TD3 reports
+            rule = self.config['rule']
+            self.crowd_alpha = float(rule['alpha']) \
+                if self.config.get('judge_kind', 'cvar') == 'cvar' else 1.0
+            self.crowd_lambda = float(rule['ucb_lambda'])
         self.weights_version = int(meta['weights_version'])
         self._parameter_count = int(meta['parameter_count'])
         self.noise_inputs = [NoiseInput.from_dict(noise) for noise in meta['noise_inputs']]
@@ -88,11 +95,9 @@ class OnnxPolicy:
         feed.update(noise if noise is not None else
                     draw_noise(self.rng, self.noise_inputs, explore, num))
         out = dict(zip(self.output_names, self.session.run(None, feed)))
-        crowd = 'member' in out     # a crowd's graph (policies.crowd): who flew, and the spread
+        crowd = self.crowd
         if crowd:
-            cvar = self.config.get('judge_kind', 'cvar') == 'cvar'
-            alpha = float(self.config['rule']['alpha']) if cvar else 1.0
-            ucb_lambda = float(self.config['rule']['ucb_lambda'])
+            alpha, ucb_lambda = self.crowd_alpha, self.crowd_lambda
         diagnostics = DecisionDiagnostics(
             cvar_mean=float(out['cvar_mean']), epistemic_std=float(out['epistemic_std']),
             ucb_score=float(out['ucb_score']), aleatoric_spread=float(out['aleatoric_spread']),

@@ -29,7 +29,6 @@ MODES = ('explore', 'deploy')
 BACKENDS = ('torch', 'onnx')
 DEFAULT_MODEL_NAME = 'ua2mdc_crowd.pt'         # the shipped decision: a crowd (policies/crowd.py)
 DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_crowd.onnx'  # the same crowd, exported (`export`)
-SINGLE_MODEL_NAME = 'ua2mdc_lander'            # the single shipped UA2-MDC policy, by name
 UNTRAINED_GRACE_S = 30.0   # a trainer's untrained shipments are expected this long (its warm-up)
 # what `ros2 param set` may not change on a crowd (its rule, alpha and lambda are its file's)
 CROWD_FIXED_SETTINGS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'shield')
@@ -319,9 +318,9 @@ class PolicyRuntime:
         self.bad_inputs = 0
         self.bad_commands = 0
         self.weights_refused = 0
-        self.last_refusal_reason = ''    # its WeightsRefused.reason
         self.first_untrained_refusal: Optional[float] = None   # when the first 'untrained' came
-        self.last_refusal: Optional[Tuple[float, str]] = None   # (time, why) of weights
+        # (time, why, WeightsRefused.reason) of the weights refused last
+        self.last_refusal: Optional[Tuple[float, str, str]] = None
         self.last_error = ''
         self.last_error_time: Optional[float] = None
         self.last_bad_command_time: Optional[float] = None
@@ -526,8 +525,7 @@ class PolicyRuntime:
     def record_refusal(self, error: WeightsRefused) -> None:
         self.weights_refused += 1
         self.refusals[error.reason] += 1
-        self.last_refusal = (time.monotonic(), str(error)[:200])
-        self.last_refusal_reason = error.reason
+        self.last_refusal = (time.monotonic(), str(error)[:200], error.reason)
         if error.reason == 'untrained' and self.first_untrained_refusal is None:
             self.first_untrained_refusal = self.last_refusal[0]
 
@@ -574,7 +572,7 @@ class PolicyRuntime:
                 now - self.last_bad_command_time <= self.error_hold_s:
             return 'ERROR', f'{self.bad_commands} bad commands replaced by the fallback'
         if self.untrained and self.last_refusal is not None:
-            if self.last_refusal_reason == 'untrained':
+            if self.last_refusal[2] == 'untrained':
                 # a trainer ships its first weights before its first update: expected at every
                 # training start, until its first trained weights arrive; for long, the trainer
                 # is not learning (its own status says why)

@@ -104,6 +104,7 @@ class SimBridgeNode(Node):
         self.ready_since = None   # when a policy (and, paced, the trainer) was first all there
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.rejected_seen = 0   # rejected commands at the last status: WARN for new ones
+        self.bad_uncertainty = 0   # malformed uncertainty messages refused (paced: its mode)
         self.successes = 0
         period = 1.0 / p.rate_hz if p.mode == 'realtime' else 0.01
         self.timer = self.create_timer(period, self.guard('step', self.on_timer))
@@ -141,6 +142,7 @@ class SimBridgeNode(Node):
             if explore.size != 1:
                 raise InterfaceError(f'explore has {explore.size} values, not 1')
         except InterfaceError as error:
+            self.bad_uncertainty += 1
             self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
             return
         self.stepper.on_policy_mode(bool(explore[0]), time.monotonic())
@@ -266,6 +268,7 @@ class SimBridgeNode(Node):
         values = {'episodes': bridge.episode, **self.outcomes, 'successes': self.successes,
                   'fallback_commands': bridge.fallbacks,
                   'rejected_commands': bridge.rejected_commands,
+                  'bad_uncertainty_messages': self.bad_uncertainty,
                   'paced': stepper.paced, 'policy_deploys': stepper.pacing.policy_deploys,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused}

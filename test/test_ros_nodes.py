@@ -12,6 +12,7 @@ import os
 from pathlib import Path
 import random
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -128,16 +129,36 @@ def test_executables_are_where_ros2_run_looks():
         assert os.access(folder / exe, os.X_OK), exe
 
 
+def start_setup(arguments, cwd) -> subprocess.Popen:
+    """
+    Start `python -m ua2mdc_ros.setups <arguments>` in a session of its own.
+
+    So that a setup that overruns is killed with every node it started (finish_setup), and none
+    of them lives on in this module's domain to answer the next test's vehicle.
+    """
+    return subprocess.Popen([sys.executable, '-m', 'ua2mdc_ros.setups', *arguments], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, OMP_NUM_THREADS='1'), start_new_session=True)
+
+
+def finish_setup(setup: subprocess.Popen, timeout: float) -> str:
+    """Wait for a started setup to exit; return its output. Past timeout: kill all, fail."""
+    try:
+        return setup.communicate(timeout=timeout)[0]
+    except subprocess.TimeoutExpired:
+        os.killpg(setup.pid, signal.SIGKILL)
+        output = setup.communicate()[0]
+        pytest.fail(f'the setup ran past {timeout} s:\n{output[-3000:]}')
+
+
 def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_domain):
     """Run the demo's nodes as scripts/demo.sh starts them; all exit after the summary."""
     executable_dir()  # skips where the package is not installed
     flight = tmp_path / 'flight.mcap'
-    result = subprocess.run(
-        [sys.executable, '-m', 'ua2mdc_ros.setups', 'demo', 'episodes:=2', 'mode:=lockstep',
-         f'record:={flight}'], capture_output=True, text=True, timeout=240, cwd=tmp_path,
-        env=dict(os.environ, OMP_NUM_THREADS='1'))
-    output = result.stdout + result.stderr
-    assert result.returncode == 0, output[-3000:]
+    setup = start_setup(['demo', 'episodes:=2', 'mode:=lockstep', f'record:={flight}'],
+                        tmp_path)
+    output = finish_setup(setup, timeout=240)
+    assert setup.returncode == 0, output[-3000:]
     assert 'summary of 2 landings' in output, output[-3000:]
     assert flight.stat().st_size > 10_000
     # a demo that ends as planned ends without an ERROR, a traceback or a lost log line
@@ -614,7 +635,6 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     newer, whatever the counters).
     """
     import re
-    import signal
     node = ros_domain
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
     uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
@@ -1119,7 +1139,6 @@ def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_dom
 
     The reader is a separate process, frozen with SIGSTOP: it cannot acknowledge until resumed.
     """
-    import signal
     from ua2mdc_ros.node_helpers import EVENT_QOS, wait_until_delivered
     node = ros_domain
     publisher = node.create_publisher(String, '/delivery_check', EVENT_QOS)
@@ -1218,7 +1237,6 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
 
     Then the vehicle dies: the policy falls back within its input timeout.
     """
-    import signal
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
     # the default input timeout (1 s): on a loaded machine a bridge can be stalled for half
@@ -1259,6 +1277,30 @@ def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
     assert 'ERROR' not in processes.log('policy_node')
 
 
+def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
+        processes, ros_domain):
+    """
+    A monitor or recorder waiting for a landing that never comes ends when the vehicle stops.
+
+    Told to wait for 3 landings of a vehicle that flies 2 (as one that missed a landing would
+    be), both end at the vehicle's `stop` event, say how many they saw, and exit 0: a demo
+    cannot hang on a landing its monitor missed.
+    """
+    node = ros_domain
+    monitor = processes.start('monitor', '-p', 'episodes:=3')
+    recorder = processes.start('recorder', '-p', 'episodes:=3', '-p', 'output:=flight.mcap')
+    processes.start('policy_node', '-p', 'input_timeout_s:=60.0')
+    bridge = processes.start('sim_bridge', '-p', 'episodes:=2')
+    assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
+    assert spin_until(node, lambda: monitor.poll() is not None and recorder.poll() is not None,
+                      60), processes.log('monitor') + processes.log('recorder')
+    assert monitor.returncode == 0 and recorder.returncode == 0
+    assert 'saw 2 of the 3 landings' in processes.log('monitor'), processes.log('monitor')
+    assert 'summary of 2 landings' in processes.log('monitor'), processes.log('monitor')
+    assert 'after 2 of the 3 landings' in processes.log('recorder'), processes.log('recorder')
+    assert (processes.tmp_path / 'flight.mcap').stat().st_size > 10_000
+
+
 def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
     """Issue 30.9: a policy for 5 observations needs no size parameters for a 5-value vehicle."""
     from policies.checkpoint import make_agent, save_checkpoint
@@ -1282,7 +1324,6 @@ def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
 def test_a_trainer_stopped_while_learning_writes_its_checkpoint_and_exits_0(
         processes, ros_domain, stop_signal):
     """Issue 31: the first signal stops every node with exit 0; the trainer saves first."""
-    import signal
     from policies.checkpoint import read_resume_state
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=ckpt', '-p',
@@ -1314,7 +1355,6 @@ def test_a_trainer_stopped_while_learning_writes_its_checkpoint_and_exits_0(
 def test_a_learner_that_dies_is_an_error_on_diagnostics_not_a_dead_trainer(processes,
                                                                            ros_domain):
     """Its learner process killed, the trainer node stays up, says so, and stops with exit 0."""
-    import signal
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=ckpt')
     diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
@@ -1342,19 +1382,15 @@ def test_a_learner_that_dies_is_an_error_on_diagnostics_not_a_dead_trainer(proce
 
 def test_the_train_setup_stops_on_sigint_with_its_checkpoint_and_no_error(tmp_path, ros_domain):
     """`python -m ua2mdc_ros.setups train`, Ctrl-C once training runs: as ros2 launch would."""
-    import signal
     executable_dir()
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
-    runner = subprocess.Popen(
-        [sys.executable, '-m', 'ua2mdc_ros.setups', 'train', 'episodes:=0'],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-        env=dict(os.environ, OMP_NUM_THREADS='1'))
+    runner = start_setup(['train', 'episodes:=0'], tmp_path)
     try:
         assert spin_until(node, lambda: len(training) >= 3, 120)
     finally:
         runner.send_signal(signal.SIGINT)
-        output = runner.communicate(timeout=60)[0]
+        output = finish_setup(runner, timeout=60)
     assert runner.returncode == 0, output[-3000:]
     assert (tmp_path / 'trainer_checkpoints' / 'resume.pt').exists(), output[-3000:]
     for noise in ('[ERROR]', 'Traceback', 'still running', 'Failed to publish log message'):

@@ -4,7 +4,8 @@
 Monitor.
 
 An operator's view. Each landing's outcome with the uncertainty the policy felt during it, and a
-summary after `episodes` landings (0: run until Ctrl-C).
+summary after `episodes` landings (0: run until Ctrl-C), or sooner when the vehicle says it has
+stopped (its `stop` event: no more landings will come).
 
 Subscribes: <vehicle>/uncertainty and <vehicle>/episode.
 """
@@ -56,6 +57,9 @@ class MonitorNode(Node):
         except InterfaceError as error:
             self.get_logger().warn(str(error), throttle_duration_sec=5.0)
             return
+        if event.get('event') == 'stop' and self.expected and not self.done:
+            self.on_vehicle_stopped(event)
+            return
         line = self.log.on_episode(event, self.seconds_now())
         if line is None:
             return
@@ -64,10 +68,26 @@ class MonitorNode(Node):
             self.get_logger().info(self.log.summary_line())
             self.done = True
 
+    def on_vehicle_stopped(self, event: dict) -> None:
+        """
+        The vehicle has flown all its episodes: no more landings will come, so stop here.
+
+        Says how many landings this monitor saw, so a landing missed (a monitor started late)
+        is not a silent gap in the summary.
+        """
+        seen = len(self.log.landings)
+        if seen < self.expected:
+            self.get_logger().info(
+                f'the vehicle stopped ({event.get("reason", "no reason given")}) after this '
+                f'monitor saw {seen} of the {self.expected} landings it waited for')
+        if seen:
+            self.get_logger().info(self.log.summary_line())
+        self.done = True
+
 
 def main(args=None) -> int:
     def summarise_if_stopped(node):
-        if not node.done and node.log.landings:
+        if not node.done and node.log.landings:   # Ctrl-C before the last landing
             node.get_logger().info(node.log.summary_line())
     return run_node(args, MonitorNode, done=lambda node: node.done,
                     on_exit=summarise_if_stopped)

@@ -5,9 +5,10 @@ Recorder: writes a flight to an MCAP file that Foxglove and `ros2 bag` open.
 
 Records the vehicle's observation, command, transition, episode, conditions and odom, and
 /ua2mdc/uncertainty, /ua2mdc/training and /diagnostics (ua2mdc_ros.recording.RECORDED_TOPICS),
-as serialised CDR with their ROS 2 schemas. Stops after `episodes` landings or on Ctrl-C, and
-closes the file either way. Its status on /diagnostics (`ua2mdc: recorder`, 1 Hz) counts the
-landings, the messages written and those not recorded (sent after the last landing).
+as serialised CDR with their ROS 2 schemas. Stops after `episodes` landings (sooner at the
+vehicle's `stop` event: no more will come) or on Ctrl-C, and closes the file either way. Its
+status on /diagnostics (`ua2mdc: recorder`, 1 Hz) counts the landings, the messages written and
+those not recorded (sent after the last landing).
 
     ros2 run ua2mdc_ros recorder --ros-args -p output:=flight.mcap
     python -m ua2mdc_ros.recording flight.mcap     # the landings again, from the file
@@ -86,13 +87,18 @@ class RecorderNode(Node):
             # an end event's JSON holds "event": "end" (no other field has that value), so the
             # CDR bytes tell without decoding them
             is_end = topic.endswith('/episode') and b'"end"' in data
+            # the vehicle's `stop`: it has flown all its episodes, no more landings will come
+            stopped = topic.endswith('/episode') and b'"stop"' in data
             if is_end:
                 self.landings += 1
             if self.expected and self.landings >= self.expected - 1:
                 self.held.append(record)
             else:
                 self.writer.write(*record[1:])
-            if is_end and self.expected and self.landings == self.expected:
+            if self.expected and (is_end and self.landings == self.expected or stopped):
+                if stopped:
+                    self.get_logger().info(f'the vehicle stopped after {self.landings} of the '
+                                           f'{self.expected} landings this recorder waited for')
                 self.landed_all_at = self.last_message_at
                 self.last_end_sent = record[0]
                 held, self.held = self.held, []

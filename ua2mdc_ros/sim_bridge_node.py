@@ -61,7 +61,8 @@ PARAMETERS = (
 )
 
 
-DISCOVERY_SETTLE_S = 1.0   # paced: the graph must look ready this long before the first step
+DISCOVERY_SETTLE_S = 1.0   # the graph must look ready this long before the first step
+UNMATCHED_WAIT_S = 5.0     # at most this long for readers our writers have not matched
 
 
 class SimBridgeNode(Node):
@@ -90,6 +91,8 @@ class SimBridgeNode(Node):
         self.episode_pub = self.create_publisher(String, 'episode', EVENT_QOS)
         self.conditions_pub = self.create_publisher(Float32MultiArray, 'conditions', LATCHED_QOS)
         self.odom_pub = self.create_publisher(Odometry, 'odom', TELEMETRY_QOS)
+        self.vehicle_publishers = (self.observation_pub, self.transition_pub, self.episode_pub,
+                                   self.conditions_pub, self.odom_pub)
         self.guard = CallbackGuard(self.get_logger())
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
@@ -102,6 +105,7 @@ class SimBridgeNode(Node):
                                      TELEMETRY_QOS)
         self.started = False
         self.ready_since = None   # when a policy (and, paced, the trainer) was first all there
+        self.started_unmatched = []   # topics begun without a reader discovery never matched
         self.outcomes = {'crashed': 0, 'landed': 0, 'timed_out': 0}
         self.rejected_seen = 0   # rejected commands at the last status: WARN for new ones
         self.bad_uncertainty = 0   # malformed uncertainty messages refused (paced: its mode)
@@ -158,13 +162,18 @@ class SimBridgeNode(Node):
         """
         Begin once a policy listens and speaks, so the first observation is not lost.
 
+        Also once every reader the graph lists on our topics (a monitor, a recorder started
+        before us) is matched by our writer: what is sent before discovery matches the two never
+        reaches it, and a monitor that missed a landing would wait for it forever. A reader that
+        never matches (a QoS our writer cannot serve) holds the start UNMATCHED_WAIT_S at most;
+        the bridge then begins and says which topics it begins without.
+
         Paced, also once a trainer on the graph (a node publishing `learned`) can hear
-        `transition` (`trainer_not_ready`): what is sent before discovery matches the two never
-        reaches it (the trainer counts it as `unheard`). Discovery announces a node's
-        publishers and subscriptions separately, so a trainer can appear a moment after the
-        policy: paced, the bridge begins only once all this has held for DISCOVERY_SETTLE_S.
-        A bridge that discovers the graph slower than that would miss the trainer and begin:
-        `wait_for_trainer` makes it wait for one however long that takes.
+        `transition` (`trainer_not_ready`). Discovery announces a node's publishers and
+        subscriptions separately, so a reader can appear a moment after the policy: the bridge
+        begins only once all this has held for DISCOVERY_SETTLE_S. A bridge that discovers the
+        graph slower than that would miss the trainer and begin: `wait_for_trainer` makes it
+        wait for one however long that takes.
         """
         now = time.monotonic()
         if (self.observation_pub.get_subscription_count() == 0
@@ -174,11 +183,24 @@ class SimBridgeNode(Node):
             return
         if self.ready_since is None:
             self.ready_since = now
-        if self.stepper.paced and now - self.ready_since < DISCOVERY_SETTLE_S:
+        unmatched = self.unmatched_topics()
+        if unmatched and now - self.ready_since < UNMATCHED_WAIT_S:
             return
+        if now - self.ready_since < DISCOVERY_SETTLE_S:
+            return
+        if unmatched:   # a fallback, said and counted
+            self.started_unmatched = unmatched
+            self.get_logger().warn(
+                f'beginning without readers that never matched on {", ".join(unmatched)} '
+                f'after {UNMATCHED_WAIT_S:.0f} s (a QoS this bridge cannot serve?)')
         self.started = True
         self.publish_event(self.bridge.start_episode())
         self.stepper.start(now)
+
+    def unmatched_topics(self) -> list:
+        """Our topics with a reader on the graph that our writer has not matched yet."""
+        return [pub.topic_name for pub in self.vehicle_publishers
+                if pub.get_subscription_count() < self.count_subscribers(pub.topic_name)]
 
     def trainer_not_ready(self) -> bool:
         """
@@ -269,6 +291,7 @@ class SimBridgeNode(Node):
                   'fallback_commands': bridge.fallbacks,
                   'rejected_commands': bridge.rejected_commands,
                   'bad_uncertainty_messages': self.bad_uncertainty,
+                  'begun_without_readers_on': ' '.join(self.started_unmatched),
                   'paced': stepper.paced, 'policy_deploys': stepper.pacing.policy_deploys,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused}

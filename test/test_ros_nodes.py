@@ -330,14 +330,20 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     # (one without an uncertainty message) while the recorder drains: not in this flight
     processes.start('policy_node', '-p', 'input_timeout_s:=60.0')
     node = ros_domain
-    # the recorder must have matched the policy's publishers before the first decision
-    watch, s1 = collect(node, '/lander/command', Float32MultiArray)
-    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 30)
-    # and the recorder's readers are in the graph (on a busy machine discovery takes a while)
-    assert spin_until(node, lambda: node.count_subscribers('/ua2mdc/uncertainty') > 0 and
-                      node.count_subscribers('/lander/command') > 1, 30)
-    spin_until(node, lambda: False, 2.0)
-    # the bridge flies one landing more than the recorder records: it stops at its second
+    # the recorder must have matched the policy's publishers before the first decision: the
+    # policy cannot know of a recorder, so this waits until the recorder says it hears them
+    diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
+
+    def recorder_hears(*topics):
+        heard = [kv.value.split() for m in diagnostics for st in m.status
+                 if st.name == 'ua2mdc: recorder' for kv in st.values
+                 if kv.key == 'topics_with_publishers']
+        return bool(heard) and all(t in heard[-1] for t in topics)
+    assert spin_until(node, lambda: recorder_hears('/lander/command', '/ua2mdc/uncertainty'),
+                      60), processes.log('recorder')
+    # the bridge flies one landing more than the recorder records: it stops at its second. It
+    # begins only once its writers have matched every reader on the graph (the recorder's), so
+    # the recording holds the flight from its first event and observation (issue 44.10)
     bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes + 1}', '-p',
                              'command_timeout_s:=5.0')
     assert spin_until(node, lambda: bridge.poll() is not None, 180), processes.log('sim_bridge')
@@ -364,11 +370,12 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     # one uncertainty message per command
     assert len(commands) - steps in (0, 1)
     assert len(by_topic['/ua2mdc/uncertainty']) == len(commands)
-    # in order: lock-step, the k-th command is the action of the k-th transition (the
-    # bridge's first transitions may go before the recorder has discovered the new bridge)
-    missed = steps - len(transitions)
-    assert 0 <= missed < steps / 2
-    assert commands[missed:steps] == [t['action'] for t in transitions]
+    # in order: lock-step, the k-th command is the action of the k-th transition, from the
+    # first: the bridge began once it had matched the recorder
+    assert commands[:steps] == [t['action'] for t in transitions]
+    first_event = json.loads(by_topic['/lander/episode'][0].message.data)
+    assert first_event['event'] == 'start' and first_event['episode'] == 1
+    assert len(by_topic['/lander/observation']) >= steps   # one per step, and each first one
     assert '/lander/observation' in by_topic and '/lander/odom' in by_topic
     assert '/lander/conditions' in by_topic
     # the recorder's own status is on /diagnostics (and so in its recording)

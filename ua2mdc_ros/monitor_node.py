@@ -70,7 +70,7 @@ class MonitorNode(Node):
 
     def on_vehicle_stopped(self, event: dict) -> None:
         """
-        The vehicle has flown all its episodes: no more landings will come, so stop here.
+        Stop: the vehicle has flown all its episodes, no more landings will come.
 
         Says how many landings this monitor saw, so a landing missed (a monitor started late)
         is not a silent gap in the summary.

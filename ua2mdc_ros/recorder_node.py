@@ -66,10 +66,11 @@ class RecorderNode(Node):
         self.guard = guard = CallbackGuard(self.get_logger())
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
+        self.subscriptions_by_topic = {}
         for topic, type_name in RECORDED_TOPICS:
             name = self.resolve_topic_name(topic)
             profile = LATCHED_QOS if topic == 'conditions' else RECORDING_QOS
-            self.create_subscription(
+            self.subscriptions_by_topic[name] = self.create_subscription(
                 message_class(type_name), topic,
                 guard(topic, self.make_callback(name, type_name), with_info=True), profile,
                 raw=True)
@@ -124,6 +125,10 @@ class RecorderNode(Node):
                   'messages_written': sum(self.writer.counts.values()),
                   'messages_held': len(self.held),
                   'sent_after_last_landing_not_recorded': self.after_last_landing,
+                  # what it hears: a topic with no publisher matched yet records nothing
+                  'topics_with_publishers': ' '.join(
+                      name for name, sub in self.subscriptions_by_topic.items()
+                      if sub.get_publisher_count() > 0),
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused}
         return level, message, values

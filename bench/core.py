@@ -14,10 +14,12 @@ from torch.utils._python_dispatch import TorchDispatchMode
 from torch.utils.flop_counter import FlopCounterMode
 
 
-def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0, seed=0):
+def filled_agent(algorithm='ua2mdc', transitions=2000, warmup_updates=0, seed=0,
+                 precision='fp32'):
     """Return a fresh agent with `transitions` random transitions, after `warmup_updates`."""
     seed_everything(seed)
     agent = make_agent(algorithm, 8, [-1, -1], [1, 1], seed=seed)
+    agent.set_precision(precision)
     rng = np.random.default_rng(seed)
     for _ in range(transitions):
         agent.store(Transition(rng.normal(size=8), rng.uniform(-1, 1, 2), rng.normal(),
@@ -84,9 +86,10 @@ def dominant_matmul_rate(threads: int, reps: int = 2000) -> float:
     return 2 * 5 * 128 * 256 * 256 / median_seconds(lambda: torch.bmm(a, b, out=c), reps)
 
 
-def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
+def update_floor(threads: int, n: int = 300, rounds: int = 5, precision: str = 'fp32',
+                 peers: bool = True) -> dict:
     """
-    Return the floor of one UA2-MDC update.
+    Return the floor of one UA2-MDC update (its matmuls in `precision`).
 
     Its matmuls alone, each timed by itself at the very shapes and memory layouts the update gives
     it (inputs recorded from a real update), summed. FLOPs come from torch's flop counter;
@@ -98,7 +101,7 @@ def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
     (as the throughput pairs do) rather than on one side of the ratio.
     """
     torch.set_num_threads(threads)
-    agent = filled_agent(warmup_updates=20)
+    agent = filled_agent(warmup_updates=20, precision=precision)
     counter = FlopCounterMode(display=False)
     with counter:
         agent.train_step()
@@ -116,8 +119,8 @@ def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
     update_s, floor_s = float(np.median(update_times)), float(np.median(floor_times))
     ratio = float(np.median([u / f for u, f in zip(update_times, floor_times)]))
     rate = dominant_matmul_rate(threads, 20 * reps)  # for reference
-    peers = {}
-    for algorithm in ('td3', 'ddpg'):  # for comparison: the baselines' work per update
+    baselines = {}
+    for algorithm in ('td3', 'ddpg') if peers else ():   # the baselines' work per update
         other = filled_agent(algorithm, transitions=300)
         for _ in range(2):  # TD3's actor runs every second update: count a pair, halve it
             other.train_step()
@@ -125,9 +128,10 @@ def update_floor(threads: int, n: int = 300, rounds: int = 5) -> dict:
         with pair:
             other.train_step()
             other.train_step()
-        peers[algorithm] = pair.get_total_flops() // 2
-    return {'threads': threads, 'flops_per_update': flops, 'flops_by_op': by_op,
-            'baseline_flops_per_update': peers, 'matmul_calls': len(recorder.calls),
+        baselines[algorithm] = pair.get_total_flops() // 2
+    return {'threads': threads, 'precision': precision, 'flops_per_update': flops,
+            'flops_by_op': by_op, 'baseline_flops_per_update': baselines,
+            'matmul_calls': len(recorder.calls),
             'dominant_matmul_gflops': rate / 1e9, 'dominant_rate_floor_ms': flops / rate * 1e3,
             'floor_ms': floor_s * 1e3, 'floor_gflops': flops / floor_s / 1e9,
             'update_ms': update_s * 1e3, 'update_over_floor': ratio,

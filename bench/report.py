@@ -151,6 +151,56 @@ def crowd_section(c: dict) -> list:
     return out
 
 
+def precision_section(c: dict) -> list:
+    """Section 2b: bf16 against fp32 training (bench/precision.py)."""
+    m = c['machine']
+    native = ', '.join(c['native_bf16_flags']) or 'none: bf16 is emulated here'
+    out = ['', '## 2b. Training precision: bf16 against fp32', '',
+           provenance('precision.py', m, m['cpu']) + f': native bf16 flags: {native}; '
+           f"`--precision auto` picks {c['auto_picks']} ({c['auto_reason']}). Medians of "
+           f"{c['rounds']} alternating rounds ({c['updates_timed']['fp32']} fp32 / "
+           f"{c['updates_timed']['bf16']} bf16 updates, {c['steps_timed']['fp32']} / "
+           f"{c['steps_timed']['bf16']} env steps a round). Goals, on a CPU with native bf16: "
+           'UA2-MDC >= 0.7x SB3 TD3 steps/s, the bf16 update within 1.5x its floor.', '',
+           '| threads | agent | precision | update ms | floor ms | update / floor | env steps/s '
+           '| / SB3 TD3 |', '|---|---|---|---|---|---|---|---|']
+    for threads, t in c['threads'].items():
+        for key, update in t['update_ms'].items():
+            agent, precision = key.split('/')
+            floor = t['floor'][precision] if agent == 'ua2mdc' else None
+            floor_cells = (f"{floor['floor_ms']:.2f} | {floor['update_over_floor']:.2f}"
+                           if floor else '- | -')
+            out.append(f'| {threads} | {agent} | {precision} | {update:.2f} | {floor_cells} | '
+                       f"{t['steps_per_s'][key]:.1f} | {t['over_sb3_td3'][key]:.2f} |")
+        out.append(f'| {threads} | SB3 TD3 | fp32 | - | - | - | '
+                   f"{t['steps_per_s']['sb3_td3']:.1f} | 1.00 |")
+    return out
+
+
+def weights_flood_section(c: dict) -> list:
+    """Section 4f: genuine weights through a flood of forged ones (bench/weights_flood.py)."""
+    m = c['machine']
+    out = ['', '## 4f. Genuine weights through a flood of forged ones', '',
+           provenance('weights_flood.py', m, m['cpu']) + ': a real policy_node following a '
+           f"trainer; genuine {c['weights_bytes'] / 1e6:.1f} MB shipments every "
+           f"{c['ship_every_s']:g} s for {c['seconds_per_rate']:g} s per rate while forged "
+           'weights (a random signature, 1 kB) arrive; 50 Hz observations. Goal: >= 95 % of '
+           'the shipments flown within 1 s at every rate.', '',
+           '| forged / s (asked) | forged / s (sent) | shipments flown within 1 s | delay p50 / '
+           'max ms | refusals counted | round trip p50 / p99 ms | goal |',
+           '|---|---|---|---|---|---|---|']
+    for row in c['rates']:
+        delay = ('-' if row['delay_ms_p50'] is None else
+                 f"{row['delay_ms_p50']:.0f} / {row['delay_ms_max']:.0f}")
+        trips = ('-' if row['round_trip_ms_p50'] is None else
+                 f"{row['round_trip_ms_p50']:.2f} / {row['round_trip_ms_p99']:.2f}")
+        out.append(f"| {row['forged_per_s']:g} | {row['forged_rate_achieved']:.0f} | "
+                   f"{row['flown_within_1s']} of {row['shipments']} | {delay} | "
+                   f"{row['policy_refusals_counted']:,} of {row['forged_sent']:,} | {trips} | "
+                   f"{verdict(row['flown_fraction'], 0.95)} |")
+    return out
+
+
 def in_node(round_trips: dict) -> str:
     """Return the part of a round trip spent inside policy_node, where the run measured it."""
     node = round_trips.get('in_node')
@@ -257,6 +307,8 @@ def render(r: dict) -> str:
         out += ['', 'For comparison, FLOPs per update of our baselines (same counter): ' +
                 ', '.join(f'{k.upper()} {v / 1e6:.0f} M' for k, v in peers.items()) +
                 f" (UA2-MDC: {r['floor'][0]['flops_per_update'] / 1e6:.0f} M)."]
+    if 'precision' in r:
+        out += precision_section(r['precision'])
     out += ['', '## 3. Decision latency in-process (M = 5 candidates, 5 critics, CVaR, argmax)',
             '',
             '| threads | mode | p50 ms | p99 ms | target p99 <= 2 ms |', '|---|---|---|---|---|']
@@ -388,6 +440,8 @@ def render(r: dict) -> str:
                 'for collecting.']
     if 'population' in r:
         out += population_section(r['population'])
+    if 'weights_flood' in r:
+        out += weights_flood_section(r['weights_flood'])
     if 'shutdown' in r:
         d = r['shutdown']
         dm = d['machine']

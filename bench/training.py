@@ -18,11 +18,12 @@ import torch
 class OursRunner:
     """Our agent in the same loop as `train` (act, step, store, train_step)."""
 
-    def __init__(self, algorithm: str, seed: int = 0):
+    def __init__(self, algorithm: str, seed: int = 0, precision: str = 'fp32'):
         seed_everything(seed)
         self.env = WindyLunarLander()
         self.agent = make_agent(algorithm, 8, self.env.action_space.low,
                                 self.env.action_space.high, seed=seed)
+        self.agent.set_precision(precision)
         self.obs, _ = self.env.reset(seed=seed)
 
     def run(self, steps: int) -> float:

@@ -134,6 +134,9 @@
     resume: true
     # replay memory T
     buffer_size: 1000000
+    # the updates' matmuls: `bf16` where the CPU has native bf16 (`auto`), or `fp32` / `bf16`;
+    # weights, losses and the policy stay float32; a resumed run keeps its own
+    precision: auto
     # start from these weights (and their algorithm) when not resuming
     initial_checkpoint: ""
     # transitions with an observation value beyond +- this are refused (counted)

@@ -109,6 +109,9 @@ class OffPolicyAgent:
                                    self.num_masks, mask_probability, rng_for(seed, 'replay'))
         self.num_updates = 0
         self.skipped_updates = 0      # updates whose loss or gradient was not finite
+        # 'bf16': the networks' matmuls of an update run in bfloat16 (update_precision);
+        # a training setting like its threads, not part of its weights or config
+        self.precision = 'fp32'
 
     # -- interface ---------------------------------------------------------------------------
     def networks(self) -> Dict[str, nn.Module]:
@@ -155,6 +158,24 @@ class OffPolicyAgent:
         self.actor_soft_update = SoftUpdate(self.actor_target, self.actor)
         self.actor_parameters = list(self.actor.parameters())
         self.critic_parameters = list(self.critic.parameters())
+
+    def set_precision(self, precision: str) -> None:
+        """Train in 'fp32' or 'bf16' from the next update (policies.cpu.resolve_precision)."""
+        if precision not in ('fp32', 'bf16'):
+            raise ValueError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+        self.precision = precision
+
+    def update_precision(self):
+        """
+        Return the context of an update's forward passes.
+
+        Under bf16, torch.autocast runs the linear layers and batched matmuls in bfloat16;
+        every loss casts the networks' outputs back to float32 before using them, so the
+        quantile Huber loss, CVaR and the TD targets are float32, as are the weights, their
+        gradients, the optimisers and the target updates (outside this context). Backward runs
+        outside it too, as torch recommends: it follows the forward's dtypes.
+        """
+        return torch.autocast('cpu', dtype=torch.bfloat16, enabled=self.precision == 'bf16')
 
     def store(self, transition: Transition) -> None:
         obs = self.check_obs(transition.obs, 'obs')

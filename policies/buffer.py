@@ -49,15 +49,38 @@ class ReplayBuffer:
         self.terminated = np.zeros(capacity, dtype=np.float32)
         self.truncated = np.zeros(capacity, dtype=bool)
         self.mask = np.zeros((capacity, num_masks), dtype=bool)
+        # slots whose transition was taken back (forget): never sampled, overwritten as usual
+        self.forgotten = np.zeros(capacity, dtype=bool)
+        self.forgotten_count = 0
         self.position = 0
         self.size = 0
 
     def __len__(self) -> int:
-        return self.size
+        """Return the transitions that can be sampled (forgotten ones are not)."""
+        return self.size - self.forgotten_count
+
+    def forget(self, slots) -> int:
+        """
+        Take back the transitions in these slots: never sampled again; -> how many were taken.
+
+        A trainer forgets what a vehicle it has come to refuse had sent (issue 44.6). Slots
+        stay where they are (the ring's order is kept) and are overwritten as usual; an empty
+        or already forgotten slot is left alone.
+        """
+        taken = 0
+        for slot in slots:
+            if 0 <= slot < self.size and not self.forgotten[slot]:
+                self.forgotten[slot] = True
+                taken += 1
+        self.forgotten_count += taken
+        return taken
 
     def add(self, obs, unit_action, reward: float, next_obs, terminated: bool,
             truncated: bool) -> None:
         i = self.position
+        if self.forgotten[i]:
+            self.forgotten[i] = False
+            self.forgotten_count -= 1
         self.obs[i] = obs
         self.action[i] = unit_action
         self.reward[i] = reward
@@ -70,9 +93,14 @@ class ReplayBuffer:
         self.size = min(self.size + 1, self.capacity)
 
     def sample(self, batch_size: int) -> ReplaySamples:
-        if self.size == 0:
+        if len(self) == 0:
             raise ValueError('cannot sample from an empty replay buffer')
         idx = self.rng.integers(0, self.size, size=batch_size)
+        if self.forgotten_count:   # uniform over what is left: draw again where forgotten
+            redraw = self.forgotten[idx]
+            while redraw.any():
+                idx[redraw] = self.rng.integers(0, self.size, size=int(redraw.sum()))
+                redraw = self.forgotten[idx]
         return ReplaySamples(
             obs=torch.from_numpy(self.obs[idx]),
             action=torch.from_numpy(self.action[idx]),
@@ -84,7 +112,8 @@ class ReplayBuffer:
 
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.obs, self.action, self.reward, self.next_obs,
-                                      self.terminated, self.truncated, self.mask))
+                                      self.terminated, self.truncated, self.mask,
+                                      self.forgotten))
 
     def state_dict(self) -> dict:
         """Return the filled part as tensors (loadable with torch.load(weights_only=True))."""
@@ -97,6 +126,7 @@ class ReplayBuffer:
             'terminated': torch.from_numpy(self.terminated[:n].copy()),
             'truncated': torch.from_numpy(self.truncated[:n].copy()),
             'mask': torch.from_numpy(self.mask[:n].copy()),
+            'forgotten': torch.from_numpy(self.forgotten[:n].copy()),
             'position': self.position,
             'size': self.size,
         }
@@ -107,6 +137,10 @@ class ReplayBuffer:
             raise ValueError(f'saved buffer holds {n} transitions, capacity is {self.capacity}')
         for name in ('obs', 'action', 'reward', 'next_obs', 'terminated', 'truncated', 'mask'):
             getattr(self, name)[:n] = state[name].numpy()
+        self.forgotten[:] = False   # files from before forgetting have none
+        if 'forgotten' in state:
+            self.forgotten[:n] = state['forgotten'].numpy()
+        self.forgotten_count = int(self.forgotten.sum())
         self.size = n
         self.position = int(state['position'])
 

@@ -7,6 +7,7 @@ Process-wide CPU settings, applied once by every entry point that trains or deci
 (`train`, `evaluate`, `trainer_node`, `policy_node`, the benchmarks).
 
     configure_cpu(threads=1)
+    precision, why = resolve_precision('auto')   # 'bf16' where the CPU has native bf16
 
 What it sets, and why (measurements in bench/RESULTS.md):
 - torch's intra-op threads: the nets are small, and with two training runs on a 2-core machine
@@ -22,8 +23,6 @@ What it sets, and why (measurements in bench/RESULTS.md):
 
 import ctypes
 import ctypes.util
-
-import torch
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -46,6 +45,7 @@ def keep_freed_memory() -> bool:
 
 
 def configure_cpu(threads: int = 1) -> None:
+    import torch   # here, not above: the ROS nodes read PRECISIONS without loading torch
     if threads < 1:
         raise ValueError(f'threads must be >= 1, got {threads}')
     torch.set_num_threads(threads)
@@ -60,4 +60,48 @@ def flush_denormals() -> None:
     The flag lives in each thread's floating-point control register, so a thread that trains
     (trainer_node's learner) must set it itself.
     """
+    import torch
     torch.set_flush_denormal(True)
+
+
+# Training precision. 'bf16' runs the networks' matmuls of an update in bfloat16 (torch.autocast);
+# weights, optimiser state, target updates, losses and decisions stay float32.
+PRECISIONS = ('auto', 'fp32', 'bf16')
+# what makes bf16 matmuls fast: AVX512-BF16's dot products, or AMX's tiles (Intel). Without
+# them torch converts to float32 and back, which is slower than float32 alone (bench/RESULTS.md)
+NATIVE_BF16_FLAGS = ('avx512_bf16', 'amx_bf16')
+
+
+def cpu_flags() -> set:
+    """Return the instruction-set flags of this machine's CPU (empty where /proc has none)."""
+    try:
+        text = open('/proc/cpuinfo').read()
+    except OSError:
+        return set()
+    for line in text.splitlines():
+        if line.startswith('flags'):
+            return set(line.partition(':')[2].split())
+    return set()
+
+
+def resolve_precision(requested: str, flags: set = None) -> tuple:
+    """
+    Return (precision, why): 'fp32' or 'bf16' for `requested`, and the reason, to say at start.
+
+    'auto' is bf16 only where the CPU has native bf16 (NATIVE_BF16_FLAGS, read from the CPU's
+    flags, never guessed from its vendor), fp32 elsewhere. An explicit choice is kept, with a
+    word when bf16 is asked for on a CPU that would emulate it.
+    """
+    if requested not in PRECISIONS:
+        raise ValueError(f'precision must be one of {", ".join(PRECISIONS)}, got {requested!r}')
+    flags = cpu_flags() if flags is None else flags
+    native = sorted(flags & set(NATIVE_BF16_FLAGS))
+    if requested == 'fp32':
+        return 'fp32', 'asked for'
+    if requested == 'bf16':
+        return 'bf16', ('asked for; this CPU has ' + ' and '.join(native) if native else
+                        'asked for; this CPU has no native bf16 (no avx512_bf16 or amx_bf16): '
+                        'slower than fp32 here')
+    if native:
+        return 'bf16', 'auto: this CPU has ' + ' and '.join(native)
+    return 'fp32', 'auto: this CPU has no native bf16 (no avx512_bf16 or amx_bf16)'

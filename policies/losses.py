@@ -122,6 +122,25 @@ class _QuantileHuberLoss(torch.autograd.Function):
         return grad_loss.unsqueeze(-1) * grad_predicted, None, None, None
 
 
+def in_float32(loss):
+    """
+    Run a loss in float32 even inside torch.autocast (an agent's bf16 updates).
+
+    Autocast would run the matmul of a CVaR in bfloat16; the losses are float32 whatever the
+    networks' matmuls ran in (OffPolicyAgent.update_precision). Outside autocast: the loss as
+    it is, untouched.
+    """
+    @functools.wraps(loss)
+    def float32_loss(*args, **kwargs):
+        if not torch.is_autocast_enabled('cpu'):
+            return loss(*args, **kwargs)
+        with torch.autocast('cpu', enabled=False):
+            return loss(*(a.float() if torch.is_tensor(a) and a.is_floating_point() else a
+                          for a in args), **kwargs)
+    return float32_loss
+
+
+@in_float32
 def quantile_huber_loss(
     predicted: torch.Tensor,
     target: torch.Tensor,
@@ -177,6 +196,7 @@ def _cvar_weights(level: torch.Tensor, num_quantiles: int) -> torch.Tensor:
     return covered / (level * num_quantiles)
 
 
+@in_float32
 def cvar_from_quantiles(quantiles: torch.Tensor, alpha) -> torch.Tensor:
     """
     CVaR_alpha (eq. 5) of each distribution in (..., N) quantiles -> (...).

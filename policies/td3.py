@@ -63,21 +63,24 @@ class TD3(OffPolicyAgent):
         with torch.no_grad():
             noise = (torch.randn_like(batch.action) * c.target_policy_noise).clamp(
                 -c.target_noise_clip, c.target_noise_clip)
-            next_action = (self.actor_target(batch.next_obs) + noise).clamp(-1.0, 1.0)
-            next_q = self.critic_target(batch.next_obs, next_action).min(dim=0).values  # (K, 1)
+            # .float(): the networks' outputs are bfloat16 under bf16, the loss float32
+            next_action = (self.actor_target(batch.next_obs).float() + noise).clamp(-1.0, 1.0)
+            next_q = self.critic_target(batch.next_obs, next_action).float().min(
+                dim=0).values                                                    # (K, 1)
             not_done = 1.0 - batch.terminated.view(k, 1)  # truncation still bootstraps
             target = batch.reward.view(k, 1) + c.gamma * not_done * next_q
-        q = self.critic(batch.obs, batch.action)                                 # (E, K, 1)
+        q = self.critic(batch.obs, batch.action).float()                         # (E, K, 1)
         return ((q - target.unsqueeze(0)) ** 2).mean(dim=(1, 2)).sum(), q
 
     def actor_loss(self, batch: ReplaySamples) -> torch.Tensor:
         """Return -Q_1(s, mu(s)) over the batch: the actor ascends the first critic."""
-        return -self.critic(batch.obs, self.actor(batch.obs))[0].mean()
+        return -self.critic(batch.obs, self.actor(batch.obs).float())[0].float().mean()
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
         """Update the critics every step; the actor and all targets every policy_delay steps."""
         c = self.config
-        critic_loss, q = self.critic_loss(batch)
+        with self.update_precision():
+            critic_loss, q = self.critic_loss(batch)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         if gradients_finite(critic_loss, self.critic_parameters):
@@ -89,7 +92,8 @@ class TD3(OffPolicyAgent):
         if self.num_updates % c.policy_delay == 0:
             # targets move every policy_delay updates; the critic's while it is still in cache
             self.critic_soft_update(c.tau)
-            actor_loss = self.actor_loss(batch)
+            with self.update_precision():
+                actor_loss = self.actor_loss(batch)
             self.actor_optimizer.zero_grad(set_to_none=True)
             # gradients for the actor's parameters only
             actor_loss.backward(inputs=self.actor_parameters)

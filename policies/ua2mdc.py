@@ -98,12 +98,14 @@ class UA2MDC(OffPolicyAgent):
         c = self.config
         k, m = batch.obs.shape[0], c.num_critics
         obs, next_obs = self.conditioned(batch.obs, alpha), self.conditioned(batch.next_obs, alpha)
+        # .float(): under bf16 (update_precision) the networks' outputs are bfloat16; the
+        # targets and the loss are float32 either way (a no-op in fp32)
         with torch.no_grad():
-            next_action = self.actor_target(next_obs)                            # mu_theta~'(s')
-            next_quantiles = self.critic_target(next_obs, next_action)           # (M, K, N)
+            next_action = self.actor_target(next_obs).float()                    # mu_theta~'(s')
+            next_quantiles = self.critic_target(next_obs, next_action).float()   # (M, K, N)
             not_done = (1.0 - batch.terminated).view(1, k, 1)  # truncation still bootstraps
             target = batch.reward.view(1, k, 1) + c.gamma * not_done * next_quantiles
-        quantiles = self.critic(obs, batch.action)                               # (M, K, N)
+        quantiles = self.critic(obs, batch.action).float()                       # (M, K, N)
         per_sample = quantile_huber_loss(quantiles, target, self.tau_hat, c.kappa)  # (M, K)
         mask = batch.mask.t()                                                    # (M, K)
         assert per_sample.shape == mask.shape == (m, k)
@@ -118,8 +120,8 @@ class UA2MDC(OffPolicyAgent):
         """
         alpha = self.config.cvar_alpha if alpha is None else alpha
         obs = self.conditioned(batch.obs, alpha)
-        action = self.actor(obs)                                                 # mu_theta~(s)
-        cvar = cvar_from_quantiles(self.critic(obs, action), alpha)
+        action = self.actor(obs).float()                                         # mu_theta~(s)
+        cvar = cvar_from_quantiles(self.critic(obs, action).float(), alpha)
         return -cvar.mean()                                                      # over (M, K)
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
@@ -130,7 +132,8 @@ class UA2MDC(OffPolicyAgent):
         """
         c = self.config
         alpha = self.sample_risk_levels(batch.obs.shape[0]) if c.risk_conditioned else None
-        critic_loss, mask = self.critic_loss(batch, alpha)
+        with self.update_precision():
+            critic_loss, mask = self.critic_loss(batch, alpha)
         self.critic_optimizer.zero_grad(set_to_none=True)
         critic_loss.backward()
         if gradients_finite(critic_loss, self.critic_parameters):
@@ -141,7 +144,8 @@ class UA2MDC(OffPolicyAgent):
         else:
             self.skipped_updates += 1
 
-        actor_loss = self.actor_loss(batch, alpha)
+        with self.update_precision():
+            actor_loss = self.actor_loss(batch, alpha)
         self.actor_optimizer.zero_grad(set_to_none=True)
         # gradients for the actor's parameters only: the critic's weight gradients are skipped
         actor_loss.backward(inputs=self.actor_parameters)

@@ -110,7 +110,7 @@ def plan():
         for seed in ALPHA_SEEDS:
             runs.append((f'ua2mdc_alpha{alpha}_seed{seed}',
                          ['--algorithm', 'ua2mdc', '--seed', str(seed), '--cvar-alpha', alpha]))
-    return runs + validated_plan()
+    return runs + validated_plan() + bf16_parity_plan()
 
 
 @dataclass(frozen=True)
@@ -140,6 +140,28 @@ VALIDATED_METHODS = {
     'sb3_td3': ValidatedMethod('SB3 TD3 (peer, EvalCallback)', 'sb3_td3_val',
                                tuple(range(SB3_SEEDS)), ('--seed', '{seed}'), best='best.zip'),
 }
+
+
+# issue 47's learning parity: the crowd's UA2-MDC members (alpha 0.1, seeds 3 and 4) trained
+# again with bf16 updates and the same validation, flown on the same selection and test
+# episodes. Run only where the CPU has native bf16: emulated, bf16 is many times slower than
+# fp32 (bench/RESULTS.md, section 2b). Every other run trains in fp32, the committed runs' own.
+BF16_PARITY = ValidatedMethod(
+    'UA2-MDC (alpha = 0.1), bf16 updates', 'ua2mdc_alpha0.1_bf16_val', (3, 4),
+    ('--algorithm', 'ua2mdc', '--seed', '{seed}', '--cvar-alpha', '0.1', '--precision', 'bf16'))
+
+
+def bf16_parity_plan():
+    return [(BF16_PARITY.run_name(seed), BF16_PARITY.arguments(seed))
+            for seed in BF16_PARITY.seeds]
+
+
+def waits_for_bf16(train_args) -> bool:
+    """Whether a run needs a CPU with native bf16 that this machine lacks."""
+    from policies.cpu import resolve_precision
+    return '--precision' in train_args and \
+        train_args[train_args.index('--precision') + 1] == 'bf16' and \
+        resolve_precision('auto')[0] != 'bf16'
 
 
 def validated_plan():
@@ -321,7 +343,9 @@ def steps(name: str, train_args):
         return
     if current in ('to do', 'in progress'):
         resume = ['--resume'] if current == 'in progress' else []
-        yield 'ua2mdc_ros.train', [*train_args, *budget, '--torch-threads', 1,
+        # fp32 unless the run says: auto would make a run's numbers depend on the CPU
+        precision = [] if '--precision' in train_args else ['--precision', 'fp32']
+        yield 'ua2mdc_ros.train', [*train_args, *budget, *precision, '--torch-threads', 1,
                                    '--checkpoint-every', CHECKPOINT_EVERY,
                                    '--output-dir', folder, *resume], folder / 'train.log'
     for output, checkpoint_name, arguments in evaluations(name, train_args):
@@ -347,7 +371,8 @@ def main(argv=None) -> int:
     runs = [(n, a) for n, a in plan() if args.only is None or n in args.only]
     if args.list:
         for name, train_args in runs:
-            print(f'{state(name, train_args):<12} {name}')
+            waits = ' (waits for a CPU with native bf16)' if waits_for_bf16(train_args) else ''
+            print(f'{state(name, train_args):<12} {name}{waits}')
         return 0
     if args.park:
         for name, train_args in runs:
@@ -365,7 +390,8 @@ def main(argv=None) -> int:
         else:
             remove_parked(RUNS / name)   # trained: its parked state is of no more use
     # unfinished runs first, in plan order: fewer runs are left to park at the end of a session
-    owing = [(name, train_args) for name, train_args in runs if state(name, train_args) != 'done']
+    owing = [(name, train_args) for name, train_args in runs if state(name, train_args) != 'done'
+             and not waits_for_bf16(train_args)]
     owing.sort(key=lambda run: state(*run) != 'in progress')
     queue = [(name, list(steps(name, train_args))) for name, train_args in owing]
     running = {}  # name -> (process, remaining steps)

@@ -6,6 +6,9 @@ A hostile or clumsy participant on the same ROS domain (run by test_ros_nodes.py
 Publishes at the lander and the learner, for `seconds`: forged, unsigned, wrongly signed,
 replayed, oversized and malformed weights; non-finite, huge and misshapen observations,
 commands and transitions; episode events that once killed nodes. Prints what it sent as JSON.
+
+    python test/rogue_neighbour.py SECONDS
+    python test/rogue_neighbour.py --forged-weights RATE SECONDS   # a flood of forged weights
 """
 
 import json
@@ -40,7 +43,42 @@ def forged_weights(replay):
     return messages
 
 
+def flood_forged_weights(rate: float, seconds: float) -> int:
+    """
+    Send forged weights at `rate` a second for `seconds`; print 'flooding', then what was sent.
+
+    A random signature over a header that claims newer weights, a 1 kB body: the cheapest
+    forgery to send, so the flood is as fast as a peer can make it.
+    """
+    rclpy.init()
+    node = rclpy.create_node('forger')
+    pub = node.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
+    end = time.monotonic() + 30
+    while pub.get_subscription_count() == 0 and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    rng = np.random.default_rng(0)
+    header = json.dumps({'run': 1, 'counter': 10**9, 'updates': 10**9,
+                         'body_sha256': '0' * 64}).encode()
+    body = bytes(1024)
+    layout = [('hmac', 32), ('header', len(header)), ('checkpoint', len(body))]
+    messages = [to_uint8_multiarray(layout, rng.bytes(32) + header + body) for _ in range(64)]
+    started, sent = time.perf_counter(), 0
+    print('flooding', flush=True)
+    while (now := time.perf_counter()) - started < seconds:
+        due = int((now - started) * rate)
+        while sent < due:
+            pub.publish(messages[sent % len(messages)])
+            sent += 1
+        time.sleep(0.0002)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    print(json.dumps({'sent': sent, 'seconds': time.perf_counter() - started}), flush=True)
+    return 0
+
+
 def main() -> int:
+    if sys.argv[1] == '--forged-weights':
+        return flood_forged_weights(float(sys.argv[2]), float(sys.argv[3]))
     seconds = float(sys.argv[1])
     rclpy.init()
     node = rclpy.create_node('rogue_neighbour')

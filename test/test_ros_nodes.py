@@ -632,6 +632,55 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
         node.destroy_subscription(sub)
 
 
+def test_genuine_weights_fly_through_a_flood_of_forged_ones(processes, ros_domain):
+    """
+    Issue 44.2: every genuine shipment flies while 2,000 forged weights a second arrive.
+
+    Before, the policy's weights reader held one sample, and forged ones pushed genuine ones
+    out before it read them (6 of 33 shipments flown at 1,000 forged a second). The forged
+    messages it read are counted, not lost in silence.
+    """
+    from policies.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
+    from std_msgs.msg import UInt8MultiArray
+    from ua2mdc_ros.node_helpers import LATCHED_QOS
+    from ua2mdc_ros.ros_messages import to_uint8_multiarray
+    from ua2mdc_ros.weights_auth import load_or_create_key, sign_weights, WeightsVersion
+    node = ros_domain
+    key = load_or_create_key()[0]   # the nodes' default key, in this module's ROS_HOME
+    body = to_bytes(checkpoint_dict(make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0]), {},
+                                    POLICY_NETWORKS))
+    diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
+    processes.start('policy_node', '-p', 'checkpoint:=none', '-p', 'follow_trainer:=true')
+    # latched and signed with the module's key: destroyed however the test ends, or the next
+    # test's policy would adopt these weights
+    weights_pub = node.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
+    try:
+        def policy(value):
+            return float(diagnostics_values(diagnostics, 'ua2mdc: policy_node').get(value, -1))
+        assert spin_until(node, lambda: weights_pub.get_subscription_count() > 0 and
+                          policy('weights_version') == 0, 60), processes.log('policy_node')
+        refused_before = policy('weights_refused_signature')
+        forger = processes.start('forger', command=[
+            sys.executable, str(Path(__file__).with_name('rogue_neighbour.py')),
+            '--forged-weights', '2000', '15'])
+        assert spin_until(node, lambda: 'flooding' in processes.log('forger'), 60)
+        run = time.time_ns()
+        for counter in range(1, 6):
+            weights_pub.publish(to_uint8_multiarray(
+                *sign_weights(key, WeightsVersion(run, counter), 100 * counter, body)))
+            assert spin_until(node, lambda: policy('weights_version') == counter, 5), \
+                f'shipment {counter} not flown: ' + processes.log('policy_node')[-2000:]
+        assert spin_until(node, lambda: forger.poll() is not None, 30)
+        forged = json.loads(processes.log('forger').strip().splitlines()[-1])['sent']
+        assert forged > 5000
+        spin_until(node, lambda: policy('weights_refused_signature') - refused_before >=
+                   forged / 2, 10)
+        assert policy('weights_refused_signature') - refused_before >= forged / 2
+    finally:
+        node.destroy_publisher(weights_pub)
+        node.destroy_subscription(s1)
+
+
 def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
         processes, ros_domain):
     """

@@ -122,6 +122,79 @@ def test_an_undeclared_vehicle_is_taken_in_after_a_clean_episode():
     assert len(runtime.take()) == 5 and runtime.vehicles['/quiet'].stored == 5
 
 
+def rewarded(action, seq, reward, end=False):
+    """Return a transition whose reward tells which vehicle sent it."""
+    obs = np.zeros(8)
+    return encode_transition(obs, action, reward, obs, end, False, seq=seq)
+
+
+def test_a_vehicle_refused_after_it_was_vetted_leaves_nothing_to_learn_from():
+    """
+    Issue 44.6: a vehicle vetted by a gentle first episode, then refused, kept what it stored.
+
+    Two vehicles interleave; /shifty (reward 7) flies a clean episode, is vetted and stored,
+    then sends an action beyond the trainer's bounds. Its transitions are taken back from the
+    replay memory: no batch sampled afterwards holds one, and /steady's (reward 1) all stay.
+    """
+    runtime, learning = intake(), learner()
+    for seq in range(60):
+        runtime.receive('/steady', *rewarded([0.1, 0.1], seq, 1.0, end=seq % 20 == 19))
+        runtime.receive('/shifty', *rewarded([0.2, -0.2], seq, 7.0, end=seq % 20 == 19))
+        learning.store(runtime.take())
+    buffer = learning.agent.buffer
+    assert len(buffer) == 120 and set(buffer.reward[:120]) == {1.0, 7.0}
+    with pytest.raises(VehicleRefused, match='60 transitions it had stored are taken back'):
+        runtime.receive('/shifty', *rewarded([3.0, 0.0], 60, 7.0))
+    learning.store(runtime.take())
+    assert learning.forget(runtime.take_forgotten()) == 60
+    assert runtime.take_forgotten() == []      # taken once
+    assert len(buffer) == 60 and runtime.vehicles['/shifty'].forgotten == 60
+    sampled = np.concatenate([buffer.sample(64).reward.numpy() for _ in range(50)])
+    assert set(sampled) == {1.0}
+    for seq in range(60, 600):     # what overwrites a forgotten slot is sampled as usual
+        runtime.receive('/steady', *rewarded([0.1, 0.1], seq, 2.0))
+        learning.store(runtime.take())
+    assert len(buffer) == buffer.capacity and not buffer.forgotten.any()
+
+
+def test_forgotten_transitions_stay_forgotten_over_a_resume():
+    """The replay memory's state carries what was taken back; older states have none."""
+    source = learner()
+    for seq in range(30):
+        source.store([runtime_transition(seq)])
+    source.forget(range(10, 20))
+    state = source.agent.buffer.state_dict()
+    restored = learner()
+    restored.agent.buffer.load_state_dict(state)
+    assert len(restored.agent.buffer) == 20
+    assert restored.agent.buffer.forgotten[10:20].all()
+    del state['forgotten']          # a state saved before forgetting existed
+    restored.agent.buffer.load_state_dict(state)
+    assert len(restored.agent.buffer) == 30
+
+
+def runtime_transition(seq):
+    from policies.transition import Transition
+    obs = np.full(8, float(seq))
+    return Transition(obs, [0.0, 0.0], float(seq), obs, False, False)
+
+
+def test_an_undeclared_vehicle_stored_is_a_warning_to_declare_its_bounds():
+    """Issue 44.6: a trainer with wider bounds than the vehicle's cannot tell: it says so."""
+    runtime = intake()
+    for seq in range(5):
+        runtime.receive('/quiet', *transition([0.2, -0.2], seq, end=seq == 4))
+    runtime.take()
+    level, message = runtime.vehicles['/quiet'].health()
+    assert level == 'WARN' and 'declare observation_size, action_low and action_high' in message
+    runtime.record_episode('/declared', parse_episode_event(json.dumps(
+        {'event': 'start', 'observation_size': 8, 'action_low': [-1, -1],
+         'action_high': [1, 1]})))
+    runtime.receive('/declared', *transition([0.2, -0.2], 0))
+    runtime.take()
+    assert runtime.vehicles['/declared'].health()[0] == 'OK'
+
+
 def test_a_corrupt_resume_state_is_never_rotated_over_its_good_fallback(tmp_path):
     """Issue 30.8: after a fall back to resume.prev.pt, the next save keeps that good file."""
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)

@@ -36,6 +36,9 @@ class Learner:
         self.files = TrainerFiles(checkpoint_dir)
         self.transitions = 0        # all stored, over resumes
         self.stored_here = 0        # stored by this process: what `learned` counts from
+        # where this process's first transition goes in the ring: store index -> slot
+        self.first_slot = agent.buffer.position
+        self.forgotten = 0          # transitions taken back (forget)
         self.owed = 0.0
         self.updates_forgone = 0.0  # owed beyond max_updates_owed: counted, not paid
         self.weights_version = 0
@@ -62,6 +65,19 @@ class Learner:
             self.owed = self.max_updates_owed
         return count
 
+    def forget(self, indices: Iterable[int]) -> int:
+        """
+        Take back transitions this process stored (by store index); -> how many were taken.
+
+        One stored `capacity` or more stores ago is overwritten already: nothing to take back.
+        """
+        buffer = self.agent.buffer
+        slots = [(self.first_slot + i) % buffer.capacity for i in indices
+                 if 0 <= i < self.stored_here and self.stored_here - i <= buffer.capacity]
+        taken = buffer.forget(slots)
+        self.forgotten += taken
+        return taken
+
     def run_owed_updates(self, max_updates: int) -> int:
         """Pay up to max_updates owed updates; -> how many were run."""
         done = 0
@@ -87,6 +103,7 @@ class Learner:
         rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and \
             times[-1] > times[0] else 0.0
         return {'transitions': self.transitions, 'buffer_size': len(self.agent.buffer),
+                'transitions_forgotten': self.forgotten,
                 'updates': self.agent.num_updates, 'updates_owed': self.owed,
                 'updates_forgone': self.updates_forgone, 'update_rate_hz': rate,
                 'weights_version': self.weights_version,
@@ -131,7 +148,8 @@ class Learner:
     def save(self) -> None:
         """Write latest.pt and resume.pt atomically (TrainerFiles.save)."""
         self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
-                                     'weights_version': self.weights_version, 'run': self.run})
+                                     'weights_version': self.weights_version, 'run': self.run,
+                                     'precision': self.agent.precision})
 
     def write_progress(self, clean: bool = False) -> None:
         """Note how far learning has come (each second, and at the final save: clean)."""
@@ -165,4 +183,5 @@ class Learner:
         learner.owed = float(counters['owed'])
         learner.weights_version = int(counters['weights_version'])
         learner.run = int(counters.get('run', learner.run))   # older files: a new run
+        agent.set_precision(counters.get('precision', 'fp32'))   # older files trained in fp32
         return learner

@@ -10,7 +10,8 @@ the intake (ua2mdc_ros.vehicle_intake) and a `Learner` (ua2mdc_ros.learner) runs
 of its own, with its own interpreter lock and core.
 
 The link is two multiprocessing queues (each with a feeder thread, so a put never blocks):
-- to the learner: ('transitions', [Transition, ...]) in the order they arrived, and ('stop',);
+- to the learner: ('transitions', [Transition, ...]) in the order they arrived, ('forget',
+  [store index, ...]) of transitions it must take back, and ('stop',);
 - from it: ('log', level, text) at any time, ('ready', facts) or ('failed', why) once, then
   ('learned', count) whenever that count changes, ('weights', layout, payload, version, ms)
   when due, ('status', stats, metrics, counters) every STATUS_EVERY_S, and ('stopped', failure)
@@ -31,7 +32,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 STATUS_EVERY_S = 0.5    # statistics and progress.json
 IDLE_WAIT_S = 0.05      # how long the learner waits for transitions when it owes no update
@@ -58,6 +59,7 @@ class LearnerSettings:
     publish_every_updates: int = 250
     checkpoint_every_updates: int = 5000
     checkpoint_every_s: float = 300.0
+    precision: str = 'auto'             # policies.cpu.PRECISIONS; a resumed run keeps its own
 
 
 # -- the learner process ---------------------------------------------------------------------
@@ -100,6 +102,7 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     else:
         log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
                     f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
+    log('info', choose_precision(learner.agent, settings.precision, resumed))
     lost = learner.lost_since_checkpoint(resumed) or {}
     if lost:
         log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
@@ -108,6 +111,26 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
                     'transitions were lost')
     return learner, {'shape': LearnerShape.of(learner.agent), 'lost_at_last_stop': lost,
                      'checkpoint_dir': None if folder is None else str(folder)}
+
+
+def choose_precision(agent, requested: str, resumed: bool) -> str:
+    """
+    Set the agent's training precision; -> the line that says which, and why.
+
+    A fresh run takes `requested` (auto: bf16 where the CPU has native bf16). A resumed run
+    keeps its own, whatever this CPU has; asking for another is refused (ValueError), so a run
+    never switches precision half-way.
+    """
+    from policies.cpu import resolve_precision
+    if resumed:
+        if requested not in ('auto', agent.precision):
+            raise ValueError(f'precision:={requested}, but the run in checkpoint_dir trains in '
+                             f'{agent.precision}: resume it with precision:={agent.precision} '
+                             '(or auto)')
+        return f"precision {agent.precision} (the resumed run's own)"
+    precision, why = resolve_precision(requested)
+    agent.set_precision(precision)
+    return f'precision {precision} ({why})'
 
 
 class LearnerService:
@@ -141,6 +164,8 @@ class LearnerService:
             for message in self.receive(0.0 if owing else IDLE_WAIT_S):
                 if message[0] == 'stop':
                     self.stop_asked = True
+                elif message[0] == 'forget':
+                    self.learner.forget(message[1])
                 else:
                     self.learner.store(message[1])
             if self.stop_asked or self.signalled.is_set():
@@ -372,10 +397,17 @@ class LearnerProcess:
             if self.stopped.is_set():
                 return
 
-    def send(self, transitions: list) -> None:
-        """Hand transitions to the learner, in order (never blocks)."""
+    def send(self, transitions: list, forgotten: Sequence[int] = ()) -> None:
+        """
+        Hand transitions to the learner, in order (never blocks).
+
+        forgotten: store indices of transitions handed before that the learner takes back
+        (a vehicle refused after it was vetted); they follow what was handed before them.
+        """
         if transitions:
             self.inbox.put(('transitions', transitions))
+        if forgotten:
+            self.inbox.put(('forget', list(forgotten)))
 
     def stop(self, timeout: float = 120.0) -> Optional[str]:
         """

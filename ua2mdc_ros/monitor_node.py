@@ -17,7 +17,8 @@ from std_msgs.msg import Float32MultiArray, String
 from ua2mdc_ros.interface import (decode_segments, InterfaceError, parse_episode_event,
                                   UNCERTAINTY_LABELS)
 from ua2mdc_ros.landing_log import decision_values, LandingLog
-from ua2mdc_ros.node_helpers import CallbackGuard, EVENT_QOS, run_node, TELEMETRY_QOS
+from ua2mdc_ros.node_helpers import (CallbackGuard, EVENT_QOS, LogThrottle, run_node,
+                                     TELEMETRY_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray
 
@@ -34,6 +35,7 @@ class MonitorNode(Node):
         self.expected = declare_parameters(self, PARAMETERS).episodes
         self.parameter_guard = ParameterGuard(self, PARAMETERS)
         guard = CallbackGuard(self.get_logger())
+        self.throttle = LogThrottle()
         self.create_subscription(Float32MultiArray, 'uncertainty',
                                  guard('uncertainty', self.on_uncertainty), TELEMETRY_QOS)
         self.create_subscription(String, 'episode', guard('episode', self.on_episode), EVENT_QOS)
@@ -44,7 +46,8 @@ class MonitorNode(Node):
         try:
             values = decode_segments(*from_multiarray(msg), UNCERTAINTY_LABELS)
         except InterfaceError as error:
-            self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
+            if self.throttle.due('bad uncertainty message', 5.0):
+                self.get_logger().warn(f'bad uncertainty message: {error}')
             return
         self.log.on_uncertainty(decision_values(values), self.seconds_now())
 
@@ -55,7 +58,8 @@ class MonitorNode(Node):
         try:
             event = parse_episode_event(msg.data)
         except InterfaceError as error:
-            self.get_logger().warn(str(error), throttle_duration_sec=5.0)
+            if self.throttle.due('bad episode event', 5.0):
+                self.get_logger().warn(str(error))
             return
         if event.get('event') == 'stop' and self.expected and not self.done:
             self.on_vehicle_stopped(event)

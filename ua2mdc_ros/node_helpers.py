@@ -7,6 +7,9 @@ QoS, callbacks that nothing can kill, diagnostics and main(); parameters: parame
 """
 
 import gc
+import math
+import os
+from pathlib import Path
 import signal
 import sys
 import time
@@ -33,6 +36,10 @@ TRANSITION_QOS = qos(depth=10000)
 EVENT_QOS = qos(depth=100)
 # conditions and weights: state, not a stream; transient-local hands a late joiner the latest.
 LATCHED_QOS = qos(depth=1, latched=True)
+# a policy's weights reader: latched, and deep enough that forged messages arriving in a flood
+#   cannot push a genuine one out before the policy reads it (it drains the queue at each
+#   callback: take_waiting). Its depth bounds what a flood can make it hold.
+WEIGHTS_READER_QOS = qos(depth=32, latched=True)
 # telemetry (uncertainty, odometry, diagnostics): reliable so default-QoS tools
 #   (ros2 topic echo, rqt, PlotJuggler) receive it; shallow so a slow reader never backs it up.
 TELEMETRY_QOS = qos(depth=10)
@@ -140,6 +147,33 @@ class StopSignals:
                   f'{signal.Signals(signum).name} noted)', file=sys.stderr, flush=True)
 
 
+FASTDDS_PROFILE = Path(__file__).with_name('fastdds_memory.xml')
+FASTDDS_SETTINGS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE',
+                    'RMW_FASTRTPS_USE_QOS_FROM_XML')
+
+
+def bound_middleware_memory() -> bool:
+    """
+    Have Fast DDS give back a message's memory once it is read; -> whether these settings apply.
+
+    Without this, rmw_fastrtps keeps each reader's sample buffers at the largest message it ever
+    held: one 100 MB message from any peer left a policy node 96 MB larger for good. With the
+    dynamic memory of FASTDDS_PROFILE, RSS was back within 1 MB after it (issue 44.8).
+    rmw_fastrtps reads Fast DDS's memory settings from XML only under
+    RMW_FASTRTPS_USE_QOS_FROM_XML, which still honours every QoS set in code. Set before
+    rclpy.init, where the middleware reads them. Another RMW, or a user's own Fast DDS settings
+    (any of FASTDDS_SETTINGS in the environment), are left as they are.
+    """
+    if os.environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp') not in (
+            'rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp'):
+        return False
+    if any(name in os.environ for name in FASTDDS_SETTINGS):
+        return False
+    os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(FASTDDS_PROFILE)
+    os.environ['RMW_FASTRTPS_USE_QOS_FROM_XML'] = '1'
+    return True
+
+
 def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -> int:
     """
     Run a node as main(): init, spin until done(node) or a stop signal, on_exit(node), clean up.
@@ -151,8 +185,6 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     most for readers to acknowledge the last messages (wait_until_delivered), and says so if
     some never did.
     """
-    from pathlib import Path
-
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -161,6 +193,7 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     # our own handlers, installed before init: rclpy's would invalidate the context at once,
     # and the handlers rclpy saves at init (and puts back at shutdown) are then ours
     stop = StopSignals(name)
+    bound_middleware_memory()
     try:
         rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     except Exception as error:  # rcl's own parse errors: a malformed --ros-args
@@ -215,20 +248,103 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     return 0
 
 
-def read_message(data: bytes, msg_type):
+def read_message(data: bytes, msg_type, max_bytes: Optional[int] = None):
     """
     Deserialise a raw sample, or InterfaceError: malformed CDR is a refused message.
 
     rclpy raises a RuntimeError (RMWError) on bytes that are not a `msg_type`; a raw
-    subscription's callback would end in a callback error for what is only a bad message.
+    subscription's callback would end in a callback error for what is only a bad message. A
+    sample over max_bytes is refused unread: deserialising it would cost its size again.
     """
     from rclpy.serialization import deserialize_message
     from ua2mdc_ros.interface import InterfaceError
+    if max_bytes is not None and len(data) > max_bytes:
+        raise InterfaceError(f'{msg_type.__name__} message of {len(data):,} bytes, over the '
+                             f'{max_bytes:,} it may have: refused unread')
     try:
         return deserialize_message(data, msg_type)
     except RuntimeError:
         raise InterfaceError(f'malformed {msg_type.__name__} message ({len(data):,} bytes that '
                              'do not deserialise), refused') from None
+
+
+TRIM_AFTER_BYTES = 256 * 1024   # a refused message this large: give the heap back
+
+
+class LogThrottle:
+    """
+    Rate limits for log lines that a flood can reach thousands of times a second.
+
+    rclpy's own throttle_duration_sec captures the caller's frame and builds the log record
+    before it throttles: 0.4 ms a call (measured), which held a policy node to about 1.5k forged
+    weights messages a second, the rest lost unread. This decides first, in well under a
+    microsecond; what is refused is counted on /diagnostics either way.
+
+        if self.throttle.due('bad observation', 2.0):
+            self.get_logger().warn(f'bad observation: {error}')
+    """
+
+    def __init__(self):
+        self.last = {}
+
+    def due(self, line: str, seconds: float) -> bool:
+        """Whether `line` may be logged now (at most once every `seconds`)."""
+        now = time.monotonic()
+        if now - self.last.get(line, -math.inf) < seconds:
+            return False
+        self.last[line] = now
+        return True
+
+
+class MemoryGiveBack:
+    """
+    Hand the C heap's free memory back to the system after a large message (glibc only).
+
+    A refused 4 MB observation is freed at once, yet glibc keeps the freed heap for reuse:
+    five of them left a policy node 17 MB larger for good; malloc_trim(0) gave it back (within
+    2 MB of before). Called when due() from a node's 1 Hz timer: trimming walks the heap, so
+    it runs at most once a second and only after a large refused message.
+    """
+
+    def __init__(self):
+        import ctypes
+        import ctypes.util
+        self.pending = False
+        self.trims = 0
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
+            self.malloc_trim = libc.malloc_trim
+        except (OSError, AttributeError):   # not glibc: nothing to trim
+            self.malloc_trim = None
+
+    def note_refused(self, size: int) -> None:
+        """Note a refused message of `size` bytes: a large one leaves the heap grown."""
+        if size > TRIM_AFTER_BYTES:
+            self.pending = True
+
+    def due(self) -> None:
+        if self.pending and self.malloc_trim is not None:
+            self.malloc_trim(0)
+            self.trims += 1
+        self.pending = False
+
+
+def take_waiting(subscription, limit: int):
+    """
+    Yield up to `limit` more samples already queued on a subscription, one at a time.
+
+    The executor takes one sample per subscription per wake-up, about 4k a second here: a
+    flood faster than that keeps a keep-last queue full, and a genuine sample in it is pushed
+    out before its turn. Draining the queue in the callback reads every sample (25k of 25k at
+    5k a second, measured, against 19-24k taken by the executor alone). rclpy's executor takes
+    samples the same way (Subscription.handle.take_message).
+    """
+    with subscription.handle:
+        for _ in range(limit):
+            taken = subscription.handle.take_message(subscription.msg_type, subscription.raw)
+            if taken is None:
+                return
+            yield taken[0]
 
 
 def telemetry_float(value) -> float:

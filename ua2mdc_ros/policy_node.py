@@ -28,7 +28,8 @@ from ua2mdc_ros.interface import (check_vehicle, COMMAND_LABEL, decode_vector, e
                                   encode_uncertainty, InterfaceError, MAX_EVENT_CHARS,
                                   OBSERVATION_LABEL, parse_episode_event)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, read_message, run_node, TELEMETRY_QOS)
+                                     LogThrottle, MemoryGiveBack, read_message, run_node,
+                                     take_waiting, TELEMETRY_QOS, WEIGHTS_READER_QOS)
 from ua2mdc_ros.parameters import (declare_parameters, FromCheckpoint, Parameter,
                                    ParameterGuard)
 from ua2mdc_ros.policy_runtime import (BACKENDS, checkpoint_decision_settings, DecisionSettings,
@@ -95,6 +96,12 @@ PARAMETERS = (
     Parameter('seed', 0, 'seed of the parameter noise'),
 )
 SPEC = {p.name: p for p in PARAMETERS}
+# an observation message is its float32 values and ~50 bytes of layout: one over this much more
+# is refused unread (a 1M-value observation cost 19 MB that was never given back, issue 44.8)
+OBSERVATION_FRAMING_BYTES = 4096
+# weights messages taken per callback beyond the first: a flood delays a decision by at most
+# about this many header checks (~20 us each)
+WEIGHTS_DRAIN = 256
 VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
 DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
                           and p.name not in VEHICLE_SIZES)
@@ -157,6 +164,8 @@ class PolicyNode(Node):
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
         self.guard = CallbackGuard(self.get_logger())
+        self.memory = MemoryGiveBack()
+        self.throttle = LogThrottle()
         # weights are verified, parsed and built on a worker thread, off the decision path
         self.weights_worker = ThreadPoolExecutor(max_workers=1)
         self.weights_job = None
@@ -175,13 +184,17 @@ class PolicyNode(Node):
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
         guard = self.guard
+        # raw: what is not a message, or far larger than an observation, is a counted refusal
+        self.max_observation_bytes = OBSERVATION_FRAMING_BYTES + 4 * agent.obs_dim
         self.create_subscription(Float32MultiArray, 'observation',
-                                 guard('observation', self.on_observation), CONTROL_QOS)
+                                 guard('observation', self.on_observation), CONTROL_QOS,
+                                 raw=True)
         self.create_subscription(String, 'episode', guard('episode', self.on_episode),
                                  EVENT_QOS, raw=True)
         if p.follow_trainer:   # a deployed policy does not even listen for weights
-            self.create_subscription(UInt8MultiArray, '/ua2mdc/weights',
-                                     guard('weights', self.on_weights), LATCHED_QOS)
+            self.weights_sub = self.create_subscription(
+                UInt8MultiArray, '/ua2mdc/weights', guard('weights', self.on_weights),
+                WEIGHTS_READER_QOS, raw=True)
         self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
         self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
         self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
@@ -208,18 +221,22 @@ class PolicyNode(Node):
                 f'calibration time); fitted on {alarm.fitted_on}')
 
     # -- callbacks ---------------------------------------------------------------------------
-    def on_observation(self, msg: Float32MultiArray) -> None:
+    def on_observation(self, data: bytes) -> None:
         started = time.perf_counter()
         try:
+            msg = read_message(data, Float32MultiArray, self.max_observation_bytes)
             observation = decode_vector(*from_multiarray(msg), OBSERVATION_LABEL)
         except InterfaceError as error:
+            self.memory.note_refused(len(data))
             self.runtime.record_bad_input(error)
-            self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
+            if self.throttle.due('bad observation', 2.0):
+                self.get_logger().warn(f'bad observation: {error}')
             return
         try:
             command, diagnostics = self.runtime.decide(observation)  # counts bad values itself
         except ValueError as error:
-            self.get_logger().warn(f'bad observation: {error}', throttle_duration_sec=2.0)
+            if self.throttle.due('bad observation', 2.0):
+                self.get_logger().warn(f'bad observation: {error}')
             return
         self.fallback_sent = False
         # the decision's uncertainty goes out before its command: the vehicle's answer to the
@@ -234,19 +251,30 @@ class PolicyNode(Node):
             *encode_segments([(COMMAND_LABEL, command)])))
         self.in_node_latency.record(time.perf_counter() - started)
 
-    def on_weights(self, msg: UInt8MultiArray) -> None:
+    def on_weights(self, data: bytes) -> None:
+        """Take this weights message and every one queued behind it (take_waiting)."""
+        self.take_weights(data)
+        for waiting in take_waiting(self.weights_sub, WEIGHTS_DRAIN):
+            self.take_weights(waiting)
+
+    def take_weights(self, data: bytes) -> None:
         """Check the signed header at once; hand the rest to the worker, newest waiting."""
-        message = bytes_from_uint8_multiarray(msg)
         try:
+            try:
+                message = bytes_from_uint8_multiarray(
+                    read_message(data, UInt8MultiArray, self.runtime.max_weights_bytes))
+            except InterfaceError as error:
+                self.memory.note_refused(len(data))
+                raise self.runtime.refuse_unreadable(len(data), str(error)) from None
             header = self.runtime.check_header(*message)   # microseconds: the header only
         except WeightsRefused as error:
-            # a trainer's first shipment is untrained: expected at the start of training. Two
-            # call sites: rclpy refuses one call site logging at two severities
-            text = f'weights refused ({self.runtime.weights_refused} so far): {error}'
-            if error.reason == 'untrained':
-                self.get_logger().info(text, throttle_duration_sec=5.0)
-            else:
-                self.get_logger().warn(text, throttle_duration_sec=5.0)
+            # a trainer's first shipment is untrained: expected at the start of training
+            if self.throttle.due(f'weights refused {error.reason == "untrained"}', 5.0):
+                text = f'weights refused ({self.runtime.weights_refused} so far): {error}'
+                if error.reason == 'untrained':
+                    self.get_logger().info(text)
+                else:
+                    self.get_logger().warn(text)
             return
         if self.weights_job is None:
             self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,
@@ -282,7 +310,8 @@ class PolicyNode(Node):
             event = parse_episode_event(read_message(data, String).data)
         except InterfaceError as error:
             self.runtime.record_bad_input(error)
-            self.get_logger().warn(f'bad episode event: {error}', throttle_duration_sec=5.0)
+            if self.throttle.due('bad episode event', 5.0):
+                self.get_logger().warn(f'bad episode event: {error}')
             return
         self.runtime.note_vehicle_event(event['event'])
         if event['event'] == 'start':
@@ -314,6 +343,7 @@ class PolicyNode(Node):
         setattr(self.runtime.settings, name, value)
 
     def publish_diagnostics(self) -> None:
+        self.memory.due()
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
         level, message = self.guard.worst(level, message, time.monotonic())
         d = self.runtime.last_diagnostics

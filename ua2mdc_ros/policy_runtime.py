@@ -266,8 +266,27 @@ class WeightsRefused(ValueError):
 
 
 # why weights are refused: each counted on /diagnostics as weights_refused_<reason>
-REFUSAL_REASONS = ('not_following', 'signature', 'untrained', 'other_run', 'older', 'replay',
-                   'unfit')
+REFUSAL_REASONS = ('not_following', 'malformed', 'signature', 'untrained', 'other_run', 'older',
+                   'replay', 'unfit')
+# a genuine weights message holds the flying agent's networks: anything much larger is refused
+# unread (its size is known before it is deserialised)
+WEIGHTS_SIZE_MARGIN = 2
+WEIGHTS_HEADER_ALLOWANCE = 1 << 20
+
+
+def weights_message_bound(agent) -> int:
+    """
+    Return the most bytes a weights message for this agent may have.
+
+    WEIGHTS_SIZE_MARGIN times its own networks as a trainer ships them, and an allowance for
+    the signature and the message's framing. A crowd or an ONNX graph takes no weights (its
+    refusal says why): the allowance alone.
+    """
+    if not hasattr(agent, 'load_state_dict') or getattr(agent, 'deploy_only', False):
+        return WEIGHTS_HEADER_ALLOWANCE
+    from policies.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
+    body = to_bytes(checkpoint_dict(agent, {}, POLICY_NETWORKS))
+    return WEIGHTS_SIZE_MARGIN * len(body) + WEIGHTS_HEADER_ALLOWANCE
 
 
 class PolicyRuntime:
@@ -301,6 +320,7 @@ class PolicyRuntime:
         self.trainer_run: Optional[int] = int(trainer_run) or None   # pinned run (None: first)
         self.updates = int(updates)     # the updates behind the weights flying now
         self.refusals = dict.fromkeys(REFUSAL_REASONS, 0)
+        self.max_weights_bytes = weights_message_bound(agent)
         self.settings = settings
         self.epistemic_warn_threshold = epistemic_warn_threshold
         self.key = key
@@ -521,6 +541,13 @@ class PolicyRuntime:
             self.record_refusal(error)
             raise
         return PreparedWeights(candidate, header.version, header.updates)
+
+    def refuse_unreadable(self, size: int, why: str) -> WeightsRefused:
+        """Count a weights message that cannot be read (too large, not a message); -> why."""
+        error = WeightsRefused('malformed', f'weights message of {size:,} bytes refused unread: '
+                               f'{why}')
+        self.record_refusal(error)
+        return error
 
     def record_refusal(self, error: WeightsRefused) -> None:
         self.weights_refused += 1

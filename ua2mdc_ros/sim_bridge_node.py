@@ -29,7 +29,8 @@ from ua2mdc_ros.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_segmen
                                   decode_vector, encode_segments, encode_transition,
                                   episode_event, InterfaceError, OBSERVATION_LABEL)
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, run_node, TELEMETRY_QOS, TRANSITION_QOS)
+                                     LATCHED_QOS, LogThrottle, run_node, TELEMETRY_QOS,
+                                     TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
 
@@ -94,6 +95,7 @@ class SimBridgeNode(Node):
         self.vehicle_publishers = (self.observation_pub, self.transition_pub, self.episode_pub,
                                    self.conditions_pub, self.odom_pub)
         self.guard = CallbackGuard(self.get_logger())
+        self.throttle = LogThrottle()
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
         if self.stepper.paced:
@@ -133,7 +135,8 @@ class SimBridgeNode(Node):
                 decode_vector(layout, data, COMMAND_LABEL, self.bridge.action_low.size))
         except (InterfaceError, ValueError) as error:
             self.bridge.rejected_commands += 1
-            self.get_logger().warn(f'rejected command: {error}', throttle_duration_sec=2.0)
+            if self.throttle.due('rejected command', 2.0):
+                self.get_logger().warn(f'rejected command: {error}')
             return
         self.stepper.on_command(command, time.monotonic())
 
@@ -147,7 +150,8 @@ class SimBridgeNode(Node):
                 raise InterfaceError(f'explore has {explore.size} values, not 1')
         except InterfaceError as error:
             self.bad_uncertainty += 1
-            self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
+            if self.throttle.due('bad uncertainty message', 5.0):
+                self.get_logger().warn(f'bad uncertainty message: {error}')
             return
         self.stepper.on_policy_mode(bool(explore[0]), time.monotonic())
 

@@ -34,7 +34,7 @@ import time
 from policies.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS, save_checkpoint,
                                  save_resume_state)
 from policies.config import field_meanings
-from policies.cpu import configure_cpu
+from policies.cpu import configure_cpu, PRECISIONS, resolve_precision
 from policies.registry import algorithm_spec, ALGORITHMS, default_config, REGISTRY
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
@@ -77,6 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
                              'by the seed (needed with several --seeds)')
     parser.add_argument('--torch-threads', type=int, default=1,
                         help='torch intra-op threads (1 lets two runs share 2 cores)')
+    parser.add_argument('--precision', choices=PRECISIONS, default='auto',
+                        help="the updates' matmuls: bf16 where the CPU has native bf16 (auto), "
+                        'or as asked; weights, losses and decisions stay float32. A resumed '
+                        'run keeps its own')
     parser.add_argument('--scenario', choices=SCENARIOS, default='variable')
     parser.add_argument('--wind-power', type=float, default=None, help='with --scenario fixed')
     parser.add_argument('--turbulence-power', type=float, default=None,
@@ -237,6 +241,7 @@ class SeedRun:
             if run['algorithm'] != args.algorithm or run['seed'] != seed:
                 raise SystemExit(f"train: {self.resume_path} is a {run['algorithm']} seed "
                                  f"{run['seed']} run")
+            self.precision = resumed_precision(args.precision, run, self.resume_path)
             env.reset(seed=seed)  # builds the world; the generators are then restored
             env.unwrapped.np_random.bit_generator.state = state['env_rng']
             env.schedule.rng.bit_generator.state = state['schedule_rng']
@@ -250,12 +255,15 @@ class SeedRun:
             self.agent = make_agent(args.algorithm, obs_dim, low, high, config_from_args(args),
                                     seed)
             self.done, self.total_steps, self.wall_before = 0, 0, 0.0
+            self.precision = args.chosen_precision
+        self.agent.set_precision(self.precision)
         self.torch_rng = torch.get_rng_state()
         agent = self.agent
         settings = {
             'algorithm': args.algorithm, 'seed': seed, 'episodes': args.episodes,
             'scenario': args.scenario, 'wind_power': args.wind_power,
             'turbulence_power': args.turbulence_power, 'torch_threads': args.torch_threads,
+            'precision': self.precision,
             'validate_every': args.validate_every,
             'validation_episodes': args.validation_episodes, 'until_safe': args.until_safe,
             'config': dataclasses.asdict(agent.config),
@@ -263,7 +271,8 @@ class SeedRun:
         }
         (out / 'config.json').write_text(json.dumps(settings, indent=2) + '\n')
         print(f'train: {args.algorithm}, seed {seed}, {agent.parameter_count():,} trainable '
-              f'parameters, {args.episodes} episodes -> {out}', file=sys.stderr)
+              f'parameters, {args.episodes} episodes, {self.precision} updates -> {out}',
+              file=sys.stderr)
         self.log = CsvLog(out / 'episodes.csv', LOG_FIELDS, self.done)
         self.validation_log = CsvLog(out / 'validation.csv', VALIDATION_FIELDS, self.done) \
             if args.validate_every else None
@@ -364,6 +373,7 @@ class SeedRun:
                 **env_generators(self.env), 'run': {
                     'algorithm': self.args.algorithm, 'seed': self.seed, 'episodes': self.done,
                     'total_steps': self.total_steps, 'wall_time_s': self.wall_time(),
+                    'precision': self.precision,
                     'validation': self.validation.state_dict()}})
 
     def close(self) -> None:
@@ -379,6 +389,21 @@ class SeedRun:
         print(f'train: done, {self.total_steps} steps in {wall / 60:.1f} min '
               f'({self.total_steps / max(wall, 1e-9):.0f} steps/s overall); final checkpoint '
               f"{self.out / 'final.pt'}", file=sys.stderr)
+
+
+def resumed_precision(requested: str, run: dict, path: Path) -> str:
+    """
+    Return the precision a resumed run trains in: its own (runs from before: fp32).
+
+    auto keeps it, whatever this CPU has (the CPU can change between a stop and its resume); an
+    explicit other choice is refused, so a run never switches precision half-way.
+    """
+    own = run.get('precision', 'fp32')
+    if requested not in ('auto', own):
+        raise SystemExit(f'train: {path} is a run that trains in {own}; resume it with '
+                         f'--precision {own} (or auto)')
+    print(f"train: precision {own} (the resumed run's own)", file=sys.stderr)
+    return own
 
 
 @one_line_errors('train')
@@ -400,6 +425,9 @@ def main(argv=None) -> int:
         raise SystemExit('train: --until-safe needs validation (--validate-every > 0)')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
+    args.chosen_precision, why = resolve_precision(args.precision)
+    if not args.resume:
+        print(f'train: precision {args.chosen_precision} ({why})', file=sys.stderr)
     folders = [output_dir(args, seed) for seed in seeds]
     for folder in folders:   # all checked before any is written
         check_output_dir(args, folder)

@@ -21,6 +21,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
+from policies.cpu import PRECISIONS
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import ALGORITHMS
 from rclpy.node import Node
@@ -29,8 +30,8 @@ from ua2mdc_ros.interface import (decode_segments, encode_segments, InterfaceErr
                                   MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
 from ua2mdc_ros.learner_process import LearnerProcess, LearnerSettings, learning_health
 from ua2mdc_ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                     LATCHED_QOS, read_message, run_node, telemetry_float,
-                                     TELEMETRY_QOS, TRANSITION_QOS)
+                                     LATCHED_QOS, LogThrottle, MemoryGiveBack, read_message,
+                                     run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
 from ua2mdc_ros.trainer_files import TrainerFiles
@@ -71,6 +72,9 @@ PARAMETERS = (
               '(`none` or "": none)'),
     Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
     Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
+    Parameter('precision', 'auto', "the updates' matmuls: `bf16` where the CPU has native "
+              'bf16 (`auto`), or `fp32` / `bf16`; weights, losses and the policy stay float32; '
+              'a resumed run keeps its own', choices=PRECISIONS),
     Parameter('initial_checkpoint', '', 'start from these weights (and their algorithm) when '
               'not resuming'),
     Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with an observation '
@@ -104,6 +108,8 @@ class TrainerNode(Node):
         key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
         self.guard = CallbackGuard(self.get_logger())
+        self.memory = MemoryGiveBack()
+        self.throttle = LogThrottle()
         guard = self.guard
         self.last_learner_error = None       # (time, text): diagnostics ERROR for a while
         self.last_checkpoint_failure = None  # (time, why): the same
@@ -120,13 +126,14 @@ class TrainerNode(Node):
             overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
             publish_every_updates=p.publish_every_updates,
             checkpoint_every_updates=p.checkpoint_every_updates,
-            checkpoint_every_s=p.checkpoint_every_s), self.learner_news.trigger, self.on_log)
+            checkpoint_every_s=p.checkpoint_every_s, precision=p.precision),
+            self.learner_news.trigger, self.on_log)
         facts = self.learner.facts
         self.checkpoint_dir = facts['checkpoint_dir']
         self.lost_at_last_stop = facts['lost_at_last_stop']
         self.intake = VehicleIntake(facts['shape'], self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
-                                    max_reward_abs=p.max_reward_abs)
+                                    max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
         self.forgone_seen = 0.0
         self.learner_gone_said = False
         self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
@@ -172,6 +179,7 @@ class TrainerNode(Node):
         try:
             if len(data) > self.max_message_bytes:
                 self.intake.refuse(vehicle)
+                self.memory.note_refused(len(data))
                 raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
             try:
                 msg = read_message(data, Float32MultiArray)
@@ -183,9 +191,9 @@ class TrainerNode(Node):
             if error.first:  # one ERROR for the refusal, not one per message; diagnostics
                 self.get_logger().error(str(error))   # stay ERROR until the vehicle leaves
         except ValueError as error:
-            self.get_logger().warn(f'rejected transition from {vehicle}: {error}',
-                                   throttle_duration_sec=2.0)
-        self.learner.send(self.intake.take())
+            if self.throttle.due(f'rejected transition {vehicle}', 2.0):
+                self.get_logger().warn(f'rejected transition from {vehicle}: {error}')
+        self.learner.send(self.intake.take(), self.intake.take_forgotten())
 
     def on_episode(self, vehicle: str, data: bytes) -> None:
         try:
@@ -200,11 +208,11 @@ class TrainerNode(Node):
             return
         except ValueError as error:  # InterfaceError is a ValueError
             self.intake.vehicle(vehicle).events_refused += 1
-            self.get_logger().warn(f'rejected episode event from {vehicle}: {error}',
-                                   throttle_duration_sec=2.0)
+            if self.throttle.due(f'rejected episode event {vehicle}', 2.0):
+                self.get_logger().warn(f'rejected episode event from {vehicle}: {error}')
             return
-        finally:
-            self.learner.send(self.intake.take())   # a vetted vehicle's held transitions
+        finally:   # a vetted vehicle's held transitions; a refused one's taken back
+            self.learner.send(self.intake.take(), self.intake.take_forgotten())
         if event['event'] == 'end' and self.tensorboard is not None:
             self.outcomes.add(event.get('outcome'), event.get('success') is True)
             self.logged_episodes += 1
@@ -216,7 +224,8 @@ class TrainerNode(Node):
             self.decisions[vehicle].add({k: v[0] for k, v in decode_segments(
                 *from_multiarray(msg), UNCERTAINTY_LABELS).items()})
         except InterfaceError as error:
-            self.get_logger().warn(f'bad uncertainty message: {error}', throttle_duration_sec=5.0)
+            if self.throttle.due('bad uncertainty message', 5.0):
+                self.get_logger().warn(f'bad uncertainty message: {error}')
 
     # -- what the learner says ---------------------------------------------------------------
     def on_learner_news(self) -> None:
@@ -314,6 +323,7 @@ class TrainerNode(Node):
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
                              vehicle_stats.stats()))
         self.diagnostics_pub.publish(diagnostic_array(self, statuses))
+        self.memory.due()
 
 
 def main(args=None) -> int:

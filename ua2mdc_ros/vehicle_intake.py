@@ -7,9 +7,11 @@ The trainer's intake, ROS-free: every vehicle's transitions, checked, counted an
 transition, counts it for its vehicle (received, refused, lost by its seq), and queues it for
 the learner (`queue`); a vehicle not yet vetted has its transitions held back until it is
 (a start event declaring the trainer's sizes and bounds, or a first episode within them), and a
-vehicle the trainer cannot learn from is refused as a whole. Episode events count for the
-outcome rates. `take` hands what is queued to the learner, in order, and `note_learned` counts,
-per vehicle, what the learner is done with: what a paced vehicle waits for.
+vehicle the trainer cannot learn from is refused as a whole: what it had stored is taken back
+from the replay memory (`take_forgotten`: the store indices the learner forgets). Episode
+events count for the outcome rates. `take` hands what is queued to the learner, in order, and
+`note_learned` counts, per vehicle, what the learner is done with: what a paced vehicle waits
+for.
 """
 
 from collections import deque
@@ -73,6 +75,10 @@ class VehicleStats:
         self.last_episode: Optional[int] = None
         self.next_seq: Optional[int] = None
         self.pending = deque()      # global store index of each stored, not yet learned
+        # [start, end) runs of the store indices of what it had stored: what a refusal takes
+        # back (forgotten) from the replay memory
+        self.stored_runs = deque()
+        self.forgotten = 0
         self.recent_episodes = deque(maxlen=window)
         self.alarms_seen = (0, 0, 0)    # (lost, refused, episodes missed) at the last look
 
@@ -111,6 +117,7 @@ class VehicleStats:
 
     def stats(self) -> Dict[str, float]:
         return {'received': self.received, 'stored': self.stored, 'refused': self.refused,
+                'forgotten': self.forgotten,
                 'lost': self.lost, 'unheard': self.unheard, 'learned': self.learned,
                 'restarts': self.restarts,
                 'events_refused': self.events_refused, 'episodes_missed': self.episodes_missed,
@@ -134,6 +141,12 @@ class VehicleStats:
         if self.episodes_missed > alarms[2]:
             return 'WARN', f'{self.episodes_missed} episode events missed so far'
         unheard = f', {self.unheard} sent before it heard the vehicle' if self.unheard else ''
+        if self.stored and not self.declared:
+            # vetted by its actions alone: a vehicle whose own bounds are narrower than the
+            # trainer's would fly commands it then clamps, and nothing here could tell
+            return 'WARN', (f'{self.stored} transitions stored from a vehicle that declared '
+                            'no sizes and bounds (vetted by its actions only): have its start '
+                            'events declare observation_size, action_low and action_high')
         return 'OK', f'{self.stored} transitions stored, none lost{unheard}'
 
 
@@ -156,8 +169,13 @@ class VehicleIntake:
 
     def __init__(self, shape: LearnerShape, vehicles=('/lander',), window: int = 100,
                  max_observation_abs: float = DEFAULT_MAX_VALUE_ABS,
-                 max_reward_abs: float = DEFAULT_MAX_VALUE_ABS):
+                 max_reward_abs: float = DEFAULT_MAX_VALUE_ABS,
+                 memory_size: Optional[int] = None):
         self.shape = shape              # sizes and bounds only: the intake never learns
+        # the replay memory's capacity: what was stored longer ago is overwritten already, so
+        # a refusal has nothing of it left to take back (None: remember every store index)
+        self.memory_size = memory_size
+        self.to_forget: List[int] = []   # store indices of refused vehicles: take_forgotten
         # poison limits: a value beyond these never reaches the replay memory
         self.max_observation_abs = float(max_observation_abs)
         self.max_reward_abs = float(max_reward_abs)
@@ -174,9 +192,24 @@ class VehicleIntake:
             stats, transition = self.queue.popleft()
             stats.stored += 1
             stats.pending.append(self.handed)
+            runs = stats.stored_runs
+            if runs and runs[-1][1] == self.handed:
+                runs[-1][1] += 1
+            else:
+                runs.append([self.handed, self.handed + 1])
             self.handed += 1
             taken.append(transition)
+        if self.memory_size is not None:
+            for stats in self.vehicles.values():   # overwritten in the memory by now
+                while stats.stored_runs and \
+                        stats.stored_runs[0][1] <= self.handed - self.memory_size:
+                    stats.stored_runs.popleft()
         return taken
+
+    def take_forgotten(self) -> List[int]:
+        """Return the store indices the learner must forget (of vehicles refused since)."""
+        forgotten, self.to_forget = self.to_forget, []
+        return forgotten
 
     def note_learned(self, learned: int) -> None:
         """Count as learned, per vehicle, the first `learned` transitions handed over."""
@@ -243,7 +276,20 @@ class VehicleIntake:
         stats.refusal = message
         stats.refused += len(stats.held)
         stats.held.clear()
+        # what it had stored (vetted by an earlier episode) is taken back, and what is still
+        # queued for the learner never goes (issue 44.6)
+        queued = [t for t in self.queue if t[0] is not stats]
+        stats.refused += len(self.queue) - len(queued)
+        self.queue = deque(queued)
+        taken_back = 0
+        for start, end in stats.stored_runs:
+            self.to_forget.extend(range(start, end))
+            taken_back += end - start
+        stats.forgotten += taken_back
+        stats.stored_runs.clear()
         stats.vetted = stats.declared = False
+        if taken_back:
+            message += f' ({taken_back} transitions it had stored are taken back)'
         raise VehicleRefused(message, first)
 
     def refuse_misfit(self, stats: VehicleStats, message: str) -> None:

@@ -50,9 +50,11 @@ def measure(quick: bool = False) -> dict:
         torch.set_num_threads(threads)
         agents = {(a, p): core.filled_agent(a, warmup_updates=5, precision=p)
                   for a in ALGORITHMS for p in PRECISIONS}
-        runners = {(a, p): OursRunner(a, precision=p) for a in ALGORITHMS for p in PRECISIONS}
-        for (a, p), runner in runners.items():   # past learning_starts
-            runner.run(max(steps[p], 300))
+        runners = {(a, p): OursRunner(a) for a in ALGORITHMS for p in PRECISIONS}
+        for (a, p), runner in runners.items():   # past learning_starts (in fp32: faster here)
+            runner.run(300)
+            runner.agent.set_precision(p)
+            runner.run(max(steps[p] // 10, 5))
         peer = SB3Runner('sb3_td3')
         peer.run(300)
         update_ms = {f'{a}/{p}': [] for a in ALGORITHMS for p in PRECISIONS}

@@ -552,6 +552,61 @@ def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, r
     node.destroy_subscription(sub)
 
 
+def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(processes,
+                                                                             ros_domain):
+    """
+    Issue 44.7 and 44.8 on the policy: bad CDR is counted, and huge messages leave nothing.
+
+    Its observation reader was typed (bad CDR vanished uncounted); a 100 MB weights message
+    left it 96 MB larger for good, five 4 MB observations 19 MB. Now each is a counted refusal
+    and its resident memory comes back within 10 MB of where it was.
+    """
+    from std_msgs.msg import UInt8MultiArray
+    from ua2mdc_ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS
+    node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
+    policy = processes.start('policy_node', '-p', 'checkpoint:=none', '-p', 'follow_trainer:=true')
+    publishers = {topic: node.create_publisher(msg_type, topic, qos) for topic, msg_type, qos in (
+        ('/lander/observation', Float32MultiArray, CONTROL_QOS),
+        ('/lander/episode', String, EVENT_QOS),
+        ('/ua2mdc/weights', UInt8MultiArray, LATCHED_QOS))}
+    try:
+        def status():
+            return diagnostics_values(diagnostics, 'ua2mdc: policy_node')
+
+        def resident_mb():
+            for line in open(f'/proc/{policy.pid}/status'):
+                if line.startswith('VmRSS'):
+                    return int(line.split()[1]) / 1024
+        assert spin_until(node, lambda: status() and all(
+            p.get_subscription_count() for p in publishers.values()), 60)
+        before = resident_mb()
+        for index in range(5):
+            for publisher in publishers.values():
+                publisher.publish(b'\x00\x01\x00\x00' + b'\xff' * 12)   # a header, no CDR
+            assert spin_until(node, lambda: float(status()['bad_inputs']) >= 2 * (index + 1),
+                              20), processes.log('policy_node')
+        assert spin_until(node, lambda: float(status()['weights_refused_malformed']) >= 5, 20)
+        huge_weights = UInt8MultiArray()
+        huge_weights.data = bytes(100_000_000)
+        publishers['/ua2mdc/weights'].publish(huge_weights)
+        huge_observation = Float32MultiArray()
+        huge_observation.data = [0.0] * 1_000_000
+        for count in range(5):
+            publishers['/lander/observation'].publish(huge_observation)
+            assert spin_until(node, lambda: float(status()['bad_inputs']) >= 11 + count, 30)
+        assert spin_until(node, lambda: float(status()['weights_refused_malformed']) >= 6, 30)
+        assert spin_until(node, lambda: resident_mb() <= before + 10, 30), (before,
+                                                                            resident_mb())
+        assert float(status()['callback_errors']) == 0
+        assert 'refused unread' in processes.log('policy_node')
+        assert policy.poll() is None
+    finally:
+        for publisher in publishers.values():
+            node.destroy_publisher(publisher)
+        node.destroy_subscription(sub)
+
+
 def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
     """
     A rogue process on the domain floods every input.

@@ -43,8 +43,10 @@ def wheels_prefix_hooks():
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, 'policies', 'sim_bridge'],
-    package_data={package_name: ['fastdds_memory.xml']},
+    packages=[package_name, *(f'{package_name}.{role}' for role in
+                              ('logs', 'nodes', 'ros', 'runtime', 'tools', 'wire')),
+              'policies', 'sim_bridge'],
+    package_data={f'{package_name}.ros': ['fastdds_memory.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -63,15 +65,18 @@ setup(
     extras_require={'test': ['pytest'], 'onnx': ['onnx', 'onnxruntime']},
     entry_points={
         'console_scripts': [
-            'sim_bridge = ua2mdc_ros.sim_bridge_node:main',
-            'policy_node = ua2mdc_ros.policy_node:main',
-            'trainer_node = ua2mdc_ros.trainer_node:main',
-            'monitor = ua2mdc_ros.monitor_node:main',
-            'recorder = ua2mdc_ros.recorder_node:main',
-            'train = ua2mdc_ros.train:main',
-            'evaluate = ua2mdc_ros.evaluate:main',
-            'export = ua2mdc_ros.export:main',
-            'make_crowd = ua2mdc_ros.make_crowd:main',
+            'sim_bridge = ua2mdc_ros.nodes.sim_bridge_node:main',
+            'policy_node = ua2mdc_ros.nodes.policy_node:main',
+            'trainer_node = ua2mdc_ros.nodes.trainer_node:main',
+            'monitor = ua2mdc_ros.nodes.monitor_node:main',
+            'recorder = ua2mdc_ros.nodes.recorder_node:main',
+            'train = ua2mdc_ros.tools.train:main',
+            'evaluate = ua2mdc_ros.tools.evaluate:main',
+            'export = ua2mdc_ros.tools.export_onnx:main',
+            'make_crowd = ua2mdc_ros.tools.make_crowd:main',
+            'calibrate_shield = ua2mdc_ros.tools.calibrate_shield:main',
+            'show_landings = ua2mdc_ros.logs.recording:main',
+            'make_weights_key = ua2mdc_ros.wire.weights_auth:main',
         ],
     },
 )

@@ -38,7 +38,7 @@ SEEDS = (0, 1, 2, 3, 4)
 def train_command(seeds, episodes: int, threads: int, output: str) -> list:
     chosen = ['--seed', str(seeds[0])] if len(seeds) == 1 else \
         ['--seeds', *map(str, seeds)]
-    return [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'ua2mdc', *chosen,
+    return [sys.executable, '-m', 'ua2mdc_ros.tools.train', '--algorithm', 'ua2mdc', *chosen,
             '--episodes', str(episodes), '--torch-threads', str(threads),
             '--checkpoint-every', str(episodes), '--output-dir', output]
 

@@ -450,7 +450,8 @@ def render(r: dict) -> str:
                            f"load average {dm['load_average'][0]:.1f}") +
                 ': each node stopped by SIGINT while '
                 'the trainer learns from a paced lander; each setup through '
-                '`python -m ua2mdc_ros.setups` (which stops its nodes as ros2 launch does).', '',
+                '`python -m ua2mdc_ros.ros.setups` (which stops its nodes as ros2 launch '
+                'does).', '',
                 '| what | SIGINT to exit s | exit code | checkpoint written |',
                 '|---|---|---|---|']
         shown = {True: 'yes', False: 'no', None: '-'}

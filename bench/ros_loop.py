@@ -84,7 +84,7 @@ class RosBench:
         the subscription).
         """
         from std_msgs.msg import Float32MultiArray
-        from ua2mdc_ros.node_helpers import TELEMETRY_QOS
+        from ua2mdc_ros.ros.node_helpers import TELEMETRY_QOS
         stats = []
         sub = self.node.create_subscription(
             Float32MultiArray, '/ua2mdc/training',
@@ -117,9 +117,9 @@ class RosBench:
         rate_hz 0 sends the next at once (lock-step at full speed).
         """
         from std_msgs.msg import Float32MultiArray
-        from ua2mdc_ros.interface import encode_segments
-        from ua2mdc_ros.node_helpers import CONTROL_QOS
-        from ua2mdc_ros.ros_messages import to_float32_multiarray
+        from ua2mdc_ros.ros.node_helpers import CONTROL_QOS
+        from ua2mdc_ros.ros.ros_messages import to_float32_multiarray
+        from ua2mdc_ros.wire.interface import encode_segments
         received = []
         sub = self.node.create_subscription(Float32MultiArray, '/lander/command',
                                             lambda m: received.append(time.perf_counter()),
@@ -180,12 +180,12 @@ class RosBench:
         """
         from policies import make_agent
         from std_msgs.msg import Float32MultiArray, UInt8MultiArray
-        from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
-        from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
-        from ua2mdc_ros.ros_messages import (from_multiarray, to_float32_multiarray,
-                                             to_uint8_multiarray)
-        from ua2mdc_ros.learner import Learner
-        from ua2mdc_ros.weights_auth import load_or_create_key
+        from ua2mdc_ros.ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
+        from ua2mdc_ros.ros.ros_messages import (from_multiarray, to_float32_multiarray,
+                                                 to_uint8_multiarray)
+        from ua2mdc_ros.runtime.learner import Learner
+        from ua2mdc_ros.wire.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
+        from ua2mdc_ros.wire.weights_auth import load_or_create_key
         key = load_or_create_key()[0]   # the default key, as the policy node's
         trainer = Learner(make_agent('ua2mdc', 8, [-1, -1], [1, 1]))
         versions = []

@@ -6,7 +6,7 @@ Time from SIGINT to exit, for each node and for both setups, and whether the che
     python bench/shutdown.py      # results.json ('shutdown'), RESULTS.md section 4d
 
 Each node runs as `ros2 run` starts it; the trainer is stopped while it learns from a paced
-lander (so its checkpoint is written then), each setup through `python -m ua2mdc_ros.setups`
+lander (so its checkpoint is written then), each setup through `python -m ua2mdc_ros.ros.setups`
 (which stops its nodes as ros2 launch does). Run it beside the load it is meant for (for
 example two training runs); the machine's CPU and load average are recorded.
 """
@@ -55,7 +55,7 @@ def main() -> int:
                                                           'resume.pt').exists()
             bench.node.destroy_subscription(sub)
             for setup in ('demo', 'train'):
-                runner = subprocess.Popen([sys.executable, '-m', 'ua2mdc_ros.setups', setup,
+                runner = subprocess.Popen([sys.executable, '-m', 'ua2mdc_ros.ros.setups', setup,
                                            'episodes:=0'], cwd=tmp, stdout=subprocess.DEVNULL,
                                           stderr=subprocess.DEVNULL,
                                           env=dict(os.environ, OMP_NUM_THREADS='1'))

@@ -33,7 +33,7 @@ SLOW_SUBSCRIBER = r"""
 import sys, time
 import rclpy
 from std_msgs.msg import Float32MultiArray
-from ua2mdc_ros.node_helpers import TELEMETRY_QOS
+from ua2mdc_ros.ros.node_helpers import TELEMETRY_QOS
 rclpy.init()
 node = rclpy.create_node('slow_subscriber')
 count = [0]
@@ -55,9 +55,9 @@ def soak(seconds: float) -> dict:
     from onnx_backend import resident_mb
     import ros_loop
     from std_msgs.msg import Float32MultiArray
-    from ua2mdc_ros.interface import encode_segments
-    from ua2mdc_ros.node_helpers import CONTROL_QOS
-    from ua2mdc_ros.ros_messages import to_float32_multiarray
+    from ua2mdc_ros.ros.node_helpers import CONTROL_QOS
+    from ua2mdc_ros.ros.ros_messages import to_float32_multiarray
+    from ua2mdc_ros.wire.interface import encode_segments
     with tempfile.TemporaryDirectory() as tmp:
         bench = ros_loop.RosBench(Path(tmp))
         try:

@@ -44,7 +44,7 @@ class Trainer:
 
     def __init__(self):
         from policies.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
-        from ua2mdc_ros.weights_auth import load_or_create_key
+        from ua2mdc_ros.wire.weights_auth import load_or_create_key
         agent = make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0])
         self.body = to_bytes(checkpoint_dict(agent, {}, POLICY_NETWORKS))
         self.key = load_or_create_key()[0]
@@ -52,8 +52,8 @@ class Trainer:
         self.counter = 0
 
     def next_message(self):
-        from ua2mdc_ros.ros_messages import to_uint8_multiarray
-        from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
+        from ua2mdc_ros.ros.ros_messages import to_uint8_multiarray
+        from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
         self.counter += 1
         updates = 100 * self.counter
         return self.counter, to_uint8_multiarray(
@@ -64,9 +64,9 @@ def fly_through_flood(bench, trainer, rate: float, seconds: float) -> dict:
     """One rate: ship every SHIP_EVERY_S while the forger floods; -> what flew and when."""
     from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float32MultiArray, UInt8MultiArray
-    from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
-    from ua2mdc_ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
-    from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray
+    from ua2mdc_ros.ros.node_helpers import CONTROL_QOS, LATCHED_QOS, TELEMETRY_QOS
+    from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray
+    from ua2mdc_ros.wire.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS
     node = bench.node
     flown = {}      # version -> first time a decision flew it
     answers = []    # (sent, answered) of each observation

@@ -1,5 +1,5 @@
 # Parameters of the lander setup: `--ros-args --params-file <share>/config/lander.yaml`.
-# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.parameter_docs --write):
+# Generated from the nodes' PARAMETERS (python -m ua2mdc_ros.tools.parameter_docs --write):
 # every parameter at its default. Node names are matched with a wildcard namespace, so the
 # file works under any vehicle namespace.
 
@@ -74,7 +74,7 @@
     # (docs/ALGORITHM.md: the uncertainty shield) (run-time)
     shield: false
     # epistemic spread above which the shield decides (the checkpoint's calibration, python -m
-    # ua2mdc_ros.shield; 0: not calibrated, the shield stays off) (run-time)
+    # ua2mdc_ros.tools.calibrate_shield; 0: not calibrated, the shield stays off) (run-time)
     # shield_threshold: the checkpoint's unless set here or with -p
     # the shield's CVaR level (never above `alpha`) (run-time)
     shield_alpha: 0.1

@@ -1,8 +1,8 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""Train through ROS from scratch: the 'train' setup of ua2mdc_ros/setups.py."""
+"""Train through ROS from scratch: the 'train' setup of ua2mdc_ros/ros/setups.py."""
 
-from ua2mdc_ros.setups import launch_description
+from ua2mdc_ros.ros.setups import launch_description
 
 
 def generate_launch_description():

@@ -384,7 +384,7 @@ def crowd_from_checkpoints(members: Sequence[dict], judges: Sequence[dict] = (),
 
     Each member flies its deployed actor (agent.deployed_actor_layers); member_layers gives,
     per member, layers to fly instead (None: its checkpoint's), for an actor converted from
-    another library whose dict then only names its vehicle (ua2mdc_ros.make_crowd).
+    another library whose dict then only names its vehicle (ua2mdc_ros.tools.make_crowd).
     """
     names = list(member_names or [f'member {i}' for i in range(len(members))])
     given = list(member_layers or [None] * len(members))

@@ -5,7 +5,7 @@ A crowd: several trained policies flown as one decision.
 
     crowd = crowd_from_checkpoints([ua2mdc_seed3, td3_seed2], judges=[ua2mdc_seed3],
                                    rule=CrowdRule('gated', gate=0.12, margin=5.0))
-                                   # (policies.checkpoint; ua2mdc_ros.make_crowd from files)
+                                   # (policies.checkpoint; ua2mdc_ros.tools.make_crowd from files)
     command, diagnostics = crowd.act(observation)
 
 - **Members** propose: each member is a trained policy's deployed actor (UA2-MDC's noise-free

@@ -9,7 +9,7 @@ agree on, and the shield decides again with a conservative rule: a lower CVaR le
 mean of the worst `alpha` of returns) and a negative lambda (candidates the critics disagree
 about score lower). The threshold is calibrated from data, not set per vehicle: the `quantile`
 (default 0.95) of the spreads of deployed decisions on calibration flights, stored in the
-checkpoint (ua2mdc_ros/shield.py calibrates one). Not in the paper.
+checkpoint (ua2mdc_ros/tools/calibrate_shield.py calibrates one). Not in the paper.
 
     action, diagnostics = ShieldedAgent(agent, Shield(threshold)).act(obs, explore=False)
 """

@@ -3,12 +3,12 @@
 r"""
 Fit a checkpoint's crash alarm on calibration flights and report on flights it never saw.
 
-    python -m ua2mdc_ros.evaluate CKPT --seed 6500 --flight-log DIR/calibration_flights.npz
-    python -m ua2mdc_ros.evaluate CKPT --seed 5000 --flight-log DIR/evaluation_flights.npz
+    python -m ua2mdc_ros.tools.evaluate CKPT --seed 6500 --flight-log DIR/calibration_flights.npz
+    python -m ua2mdc_ros.tools.evaluate CKPT --seed 5000 --flight-log DIR/evaluation_flights.npz
     python scripts/fit_alarm.py CKPT --calibration DIR/calibration_flights.npz \\
         --evaluation DIR/evaluation_flights.npz --report DIR [--write]
 
-The calibration flights use the alarm's own seeds (ua2mdc_ros.seeds.ALARM_CALIBRATION_SEED,
+The calibration flights use the alarm's own seeds (ua2mdc_ros.tools.episode_seeds.ALARM_CALIBRATION_SEED,
 6500 / 6501); the report's flights are others (the evaluation seeds 5000 / 5001). The report
 (DIR/report.json, DIR/report.md, DIR/reliability.png, DIR/crash_example.png) gives, per
 scenario and at each false-alarm rate, for the fitted model and for the raw-spread baseline (an
@@ -32,8 +32,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
                             crash_risk, fit_alarm, flight_features, threshold_for)
-from ua2mdc_ros.cli import one_line_errors  # noqa: E402
-from ua2mdc_ros.flight_log import join_flight_logs, load_flight_log  # noqa: E402
+from ua2mdc_ros.logs.flight_log import join_flight_logs, load_flight_log  # noqa: E402
+from ua2mdc_ros.tools.cli import one_line_errors  # noqa: E402
 
 FALSE_ALARM_RATES = (0.01, 0.05, 0.10)
 # the designs tried, each (history window in decisions, horizon in s), by two-fold

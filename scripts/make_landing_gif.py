@@ -26,7 +26,7 @@ from policies.checkpoint import agent_from_checkpoint, read_checkpoint  # noqa: 
 from policies.cpu import configure_cpu  # noqa: E402
 from sim_bridge.windy_lander import WindyLunarLander  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.evaluate import DEFAULT_EVAL_SEED, episode_seed  # noqa: E402
+from ua2mdc_ros.tools.evaluate import DEFAULT_EVAL_SEED, episode_seed  # noqa: E402
 
 PANEL_WIDTH = 300
 STEP_EVERY = 2

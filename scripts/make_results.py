@@ -166,7 +166,7 @@ def save_figure(fig, path: Path) -> None:
     plt.close(fig)
 
 
-# one line of the monitor's log per landing (ua2mdc_ros/monitor_node.py)
+# one line of the monitor's log per landing (ua2mdc_ros/nodes/monitor_node.py)
 LANDING = re.compile(
     r'landing (?P<episode>\d+): (?P<outcome>[A-Z_]+)(?P<success> \(success\))?, return '
     r'(?P<ret>-?[\d.]+), (?P<steps>\d+) steps, wind (?P<wind>-?[\d.]+), turbulence '

@@ -14,7 +14,7 @@ continued from it (`train --resume`), never patched; a run with final.pt is only
 The public peer, Stable-Baselines3 TD3 on seeds 0-2 (scripts/sb3_peer.py), trains and evaluates
 in one go, and resumes as the others do.
 Stop with Ctrl-C or SIGTERM: each training run finishes its episode, saves resume.pt and stops.
-Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.train` and go on with `-CONT`.
+Pause for a benchmark with `pkill -STOP -f ua2mdc_ros.tools.train` and go on with `-CONT`.
 
 Training state never enters git, in any form or size. A run should finish on the machine
 where it started; one that cannot finish in this session is parked with `--park` (stop the
@@ -48,8 +48,8 @@ from policies.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa:
                                  write_resume_state)
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.seeds import (SELECTION_EPISODES, SELECTION_SEED, TEST_EPISODES,  # noqa: E402
-                              TEST_SEED)
+from ua2mdc_ros.tools.episode_seeds import (SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
+                                    TEST_EPISODES, TEST_SEED)
 RUNS = ROOT / 'results' / 'runs'
 # written by scripts/select_policy.py --write once every validated run is scored: the choice
 SELECTION = ROOT / 'results' / 'selection.json'
@@ -345,17 +345,18 @@ def steps(name: str, train_args):
         resume = ['--resume'] if current == 'in progress' else []
         # fp32 unless the run says: auto would make a run's numbers depend on the CPU
         precision = [] if '--precision' in train_args else ['--precision', 'fp32']
-        yield 'ua2mdc_ros.train', [*train_args, *budget, *precision, '--torch-threads', 1,
-                                   '--checkpoint-every', CHECKPOINT_EVERY,
-                                   '--output-dir', folder, *resume], folder / 'train.log'
+        yield 'ua2mdc_ros.tools.train', [*train_args, *budget, *precision, '--torch-threads',
+                                         1, '--checkpoint-every', CHECKPOINT_EVERY,
+                                         '--output-dir', folder, *resume], folder / 'train.log'
     for output, checkpoint_name, arguments in evaluations(name, train_args):
         if (folder / output).exists():
             continue
         log = folder / output.replace('evaluation', 'evaluate').replace('.json', '.log')
         checkpoint = folder / checkpoint_name
         if '--shield' in arguments:
-            yield 'ua2mdc_ros.shield', [checkpoint], folder / 'shield.log'
-        yield 'ua2mdc_ros.evaluate', [checkpoint, *arguments, '--output', folder / output], log
+            yield 'ua2mdc_ros.tools.calibrate_shield', [checkpoint], folder / 'shield.log'
+        yield 'ua2mdc_ros.tools.evaluate', [checkpoint, *arguments, '--output',
+                                            folder / output], log
 
 
 def main(argv=None) -> int:

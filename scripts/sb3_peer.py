@@ -17,7 +17,7 @@ seeds ours, so a seed meets the same wind conditions in the same episodes as our
 Writes results/runs/sb3_td3_seed<k>/ as our runs write theirs: train.log (progress),
 episodes.csv (train's columns; the ones SB3 does not report are empty), config.json,
 final.zip (the SB3 model) and evaluation.json, made by `evaluate`'s own code
-(ua2mdc_ros.evaluate.evaluate_agent: the same episodes, seeds and summary) through a thin
+(ua2mdc_ros.tools.evaluate.evaluate_agent: the same episodes, seeds and summary) through a thin
 adapter. Resumable as our runs are: every --save-every episodes, and when SIGINT or SIGTERM
 stops it at the end of an episode, it saves resume.zip (the model and its optimisers) and
 resume.pt (the filled replay memory, every generator SB3 and the env draw from, the env's
@@ -27,13 +27,12 @@ would drop that step's transition and update, so the run saves and stops instead
 next step's action.
 
 Validated (`--validate-every E`): SB3's own EvalCallback, as its users select a model, on our
-validation episodes (ua2mdc_ros.validation: V/2 variable-wind and V/2 extreme-wind episodes on
-the validation seeds, the same episodes every time) every E training episodes and at the end.
-It keeps its best model by mean return, SB3's rule, as best.zip; validation.csv has our
-columns for every validation; `--until-safe` stops the run on our rule (SAFE_IN_A_ROW safe
-validations in a row); the best model is then scored on the selection episodes
-(evaluation_selection.json) instead of the evaluation ones, as our validated runs are.
-Needs the bench extra (requirements-bench.txt).
+validation episodes (ua2mdc_ros.tools.validation: V/2 variable-wind and V/2 extreme-wind episodes
+on the validation seeds, the same episodes every time) every E training episodes and at the end. It
+keeps its best model by mean return, SB3's rule, as best.zip; validation.csv has our columns for
+every validation; `--until-safe` stops the run on our rule (SAFE_IN_A_ROW safe validations in a
+row); the best model is then scored on the selection episodes (evaluation_selection.json) instead
+of the evaluation ones, as our validated runs are. Needs the bench extra (requirements-bench.txt).
 """
 
 import argparse
@@ -54,15 +53,15 @@ from policies.config import TD3Config  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.diagnostics import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.cli import one_line_errors  # noqa: E402
-from ua2mdc_ros.evaluate import (DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent,  # noqa
-                                 keep_episode_rows)
-from ua2mdc_ros.seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
-                              TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
-from ua2mdc_ros.train import build_parser as train_parser  # noqa: E402
-from ua2mdc_ros.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
-from ua2mdc_ros.validation import (FIELDS as VALIDATION_FIELDS, score, Validation,  # noqa: E402
-                                   ValidationTracker)
+from ua2mdc_ros.tools.cli import one_line_errors  # noqa: E402
+from ua2mdc_ros.tools.evaluate import (DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent,  # noqa
+                                       keep_episode_rows)
+from ua2mdc_ros.tools.episode_seeds import (episode_seed, SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
+                                    TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
+from ua2mdc_ros.tools.train import build_parser as train_parser  # noqa: E402
+from ua2mdc_ros.tools.train import CsvLog, env_generators, LOG_FIELDS, StopRequest  # noqa: E402
+from ua2mdc_ros.tools.validation import (FIELDS as VALIDATION_FIELDS,  # noqa: E402
+                                         score, Validation, ValidationTracker)
 
 SCENARIOS = ('variable', 'extreme')   # a validation's halves, in the order `validate` flies them
 
@@ -264,7 +263,7 @@ def validation_episodes(per_scenario: int, seed: int = VALIDATION_SEED):
 
     Episode k of a scenario is reset with the seed `validate` gives it, on envs built afresh at
     each restart, so every validation flies the same episodes as ours does; `records` holds
-    each finished episode's info, as attributes (ua2mdc_ros.validation.score reads them).
+    each finished episode's info, as attributes (ua2mdc_ros.tools.validation.score reads them).
     """
     import gymnasium as gym
     from sim_bridge.windy_lander import WindyLunarLander

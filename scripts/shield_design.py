@@ -16,7 +16,7 @@ crashes it adds, with an exact two-sided sign test on those discordant episodes.
 
 Writes results/shield_design/<run>/<rule>.json (evaluate's output, every episode in it) and
 .log, thresholds.json (the shield thresholds at each quantile of QUANTILES, from the run's
-calibration flights, as `python -m ua2mdc_ros.shield` calibrates them), and README.md, the
+calibration flights, as `python -m ua2mdc_ros.tools.calibrate_shield` calibrates them), and README.md, the
 table, regenerated from those files.
 """
 
@@ -29,7 +29,7 @@ import sys
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics and agents
 from make_results import (changes_cell, crash_changes, decisions_shielded,  # noqa: E402
                           percent, UA2MDC_AGENTS, wilson_interval)
-from ua2mdc_ros.seeds import SHIELD_DESIGN_SEED  # noqa: E402
+from ua2mdc_ros.tools.episode_seeds import SHIELD_DESIGN_SEED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / 'results' / 'shield_design'
@@ -63,7 +63,7 @@ def thresholds(run: str) -> dict:
     import numpy as np
     from policies.checkpoint import agent_from_checkpoint, read_checkpoint
     from policies.cpu import configure_cpu
-    from ua2mdc_ros.shield import CALIBRATION_SEED, calibration_spreads, DEFAULT_EPISODES
+    from ua2mdc_ros.tools.calibrate_shield import CALIBRATION_SEED, calibration_spreads, DEFAULT_EPISODES
     configure_cpu(1)
     agent = agent_from_checkpoint(read_checkpoint(RUNS / run / 'final.pt'),
                                   seed=CALIBRATION_SEED, buffer_size=1)
@@ -85,7 +85,7 @@ def evaluate(run: str, rule: str, arguments: list) -> None:
     if output.exists():
         return
     arguments = resolved(run, arguments)
-    command = [sys.executable, '-m', 'ua2mdc_ros.evaluate', str(RUNS / run / 'final.pt'),
+    command = [sys.executable, '-m', 'ua2mdc_ros.tools.evaluate', str(RUNS / run / 'final.pt'),
                '--seed', str(DEVELOPMENT_SEED), '--episodes', str(EPISODES),
                '--extreme-episodes', str(EPISODES), '--torch-threads', '1', *arguments,
                '--output', str(output)]

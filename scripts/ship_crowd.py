@@ -9,7 +9,7 @@ Ship the crowd that scripts/crowd_search.py chose: the crowd file, its alarm, it
 
 Nothing here reads a test episode. Each step is skipped once its output is there, so a
 shipment that was interrupted goes on where it stopped:
-1. models/ua2mdc_crowd.pt: the chosen members, judges and rule (ua2mdc_ros.make_crowd), each
+1. models/ua2mdc_crowd.pt: the chosen members, judges and rule (ua2mdc_ros.tools.make_crowd), each
    named by its checkpoint under results/runs/;
 2. the crash alarm's flights, with flight logs, into results/alarm/ua2mdc_crowd/: calibration
    on the alarm's seeds (6500 / 6501 / 6502) and report flights on the continuity seeds
@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT / 'scripts'))
 from policies.alarm import CALIBRATION_KEY  # noqa: E402
 from policies.checkpoint import read_checkpoint  # noqa: E402
 from ship_policy import FLIGHTS, run_steps  # noqa: E402
-from ua2mdc_ros.seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
+from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
 CHOICE = ROOT / 'results' / 'crowd' / 'choice.json'
 MODEL = ROOT / 'models' / 'ua2mdc_crowd.pt'
@@ -63,7 +63,7 @@ def built_from(job: dict) -> bool:
 def build(job: dict) -> None:
     """Step 1: the crowd file, from the chosen job's files (paths relative to the checkout)."""
     from policies.crowd import CrowdRule
-    from ua2mdc_ros.make_crowd import build_crowd, save_crowd
+    from ua2mdc_ros.tools.make_crowd import build_crowd, save_crowd
     for stale in (ONNX, *ALARM.glob('*')):
         stale.unlink(missing_ok=True)   # another crowd's: in git's history
     crowd = build_crowd([Path(p) for p in job['members']], [Path(p) for p in job['judges']],
@@ -86,7 +86,7 @@ def exported_with(metadata: dict) -> bool:
     if not ONNX.exists():
         return False
     from policies.alarm import calibration_from_metadata
-    from ua2mdc_ros.onnx_policy import OnnxPolicy
+    from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     return OnnxPolicy(ONNX).alarm == calibration_from_metadata(metadata)
 
 
@@ -99,16 +99,16 @@ def steps(job: dict) -> list:
         ('build the crowd file', built, None, None),
         ("fly the alarm's calibration flights",
          built and (ALARM / 'calibration_flights.npz').exists(),
-         ['-m', 'ua2mdc_ros.evaluate', MODEL, '--seed', ALARM_CALIBRATION_SEED, *flights,
+         ['-m', 'ua2mdc_ros.tools.evaluate', MODEL, '--seed', ALARM_CALIBRATION_SEED, *flights,
           '--flight-log', ALARM / 'calibration_flights.npz',
           '--output', ALARM / 'calibration_evaluation.json'], ALARM / 'calibration.log'),
         ("fly the alarm's report flights", built and (ALARM / 'evaluation_flights.npz').exists(),
-         ['-m', 'ua2mdc_ros.evaluate', MODEL, '--seed', EVALUATION_SEED, *flights,
+         ['-m', 'ua2mdc_ros.tools.evaluate', MODEL, '--seed', EVALUATION_SEED, *flights,
           '--flight-log', ALARM / 'evaluation_flights.npz',
           '--output', ALARM / 'evaluation.json'], ALARM / 'evaluation.log'),
         *[(f"fly the alarm's heavy {kind} flights",
            built and (ALARM / f'{kind}_heavy_flights.npz').exists(),
-           ['-m', 'ua2mdc_ros.evaluate', MODEL, '--seed', seed, *HEAVY_ONLY,
+           ['-m', 'ua2mdc_ros.tools.evaluate', MODEL, '--seed', seed, *HEAVY_ONLY,
             '--flight-log', ALARM / f'{kind}_heavy_flights.npz',
             '--output', ALARM / f'{kind}_heavy_evaluation.json'], ALARM / f'{kind}_heavy.log')
           for kind, seed in (('calibration', ALARM_CALIBRATION_SEED),
@@ -120,7 +120,7 @@ def steps(job: dict) -> list:
           '--evaluation', ALARM / 'evaluation_flights.npz', ALARM / 'evaluation_heavy_flights.npz',
           '--report', ALARM, '--write'], ALARM / 'fit.log'),
         ('export to ONNX', built and exported_with(metadata),
-         ['-m', 'ua2mdc_ros.export', MODEL, ONNX], ALARM / 'export.log'),
+         ['-m', 'ua2mdc_ros.tools.export_onnx', MODEL, ONNX], ALARM / 'export.log'),
     ]
 
 

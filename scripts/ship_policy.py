@@ -13,7 +13,8 @@ shipment that was interrupted goes on where it stopped:
 1. models/ua2mdc_lander.pt is the chosen best.pt, and results/shipped_training/ holds that
    run's logs and evaluations with source.json naming the run (the previous shipped policy's
    files there, its alarm's and its ONNX export are removed first: they are in git's history);
-2. the uncertainty shield's threshold, calibrated on the shield's own seeds (ua2mdc_ros.shield);
+2. the uncertainty shield's threshold, calibrated on the shield's own seeds
+   (ua2mdc_ros.tools.calibrate_shield);
 3. the crash alarm's flights, with flight logs, into results/alarm/ua2mdc_lander/: calibration
    on the alarm's seeds (6500 / 6501) and report flights on the continuity seeds (5000 / 5001),
    500 + 500 each; the report flights' evaluation is also the shipped policy's continuity row
@@ -39,7 +40,7 @@ from policies.alarm import CALIBRATION_KEY  # noqa: E402
 from policies.checkpoint import read_checkpoint  # noqa: E402
 from policies.shield import THRESHOLD_KEY  # noqa: E402
 from run_experiments import RUNS, SELECTION  # noqa: E402
-from ua2mdc_ros.seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
+from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
 METHOD = 'ua2mdc'          # the method whose choice flies (select_policy.py)
 FLIGHTS = 500              # per scenario, for the alarm's calibration and its report
@@ -84,15 +85,15 @@ class Shipment:
         return [
             ('copy the chosen policy and its logs', copied, None, None),
             ('calibrate the shield', THRESHOLD_KEY in metadata,
-             ['-m', 'ua2mdc_ros.shield', model], self.training / 'shield.log'),
+             ['-m', 'ua2mdc_ros.tools.calibrate_shield', model], self.training / 'shield.log'),
             ("fly the alarm's calibration flights",
              copied and (alarm / 'calibration_flights.npz').exists(),
-             ['-m', 'ua2mdc_ros.evaluate', model, '--seed', ALARM_CALIBRATION_SEED, *flights,
+             ['-m', 'ua2mdc_ros.tools.evaluate', model, '--seed', ALARM_CALIBRATION_SEED, *flights,
               '--flight-log', alarm / 'calibration_flights.npz',
               '--output', alarm / 'calibration_evaluation.json'], alarm / 'calibration.log'),
             ("fly the alarm's report flights",
              copied and (alarm / 'evaluation_flights.npz').exists(),
-             ['-m', 'ua2mdc_ros.evaluate', model, '--seed', EVALUATION_SEED, *flights,
+             ['-m', 'ua2mdc_ros.tools.evaluate', model, '--seed', EVALUATION_SEED, *flights,
               '--flight-log', alarm / 'evaluation_flights.npz',
               '--output', alarm / 'evaluation.json'], alarm / 'evaluation.log'),
             ('fit and store the alarm', CALIBRATION_KEY in metadata,
@@ -101,7 +102,7 @@ class Shipment:
               '--evaluation', alarm / 'evaluation_flights.npz', '--report', alarm, '--write'],
              alarm / 'fit.log'),
             ('export to ONNX', copied and self.onnx.exists(),
-             ['-m', 'ua2mdc_ros.export', model, self.onnx], self.training / 'export.log'),
+             ['-m', 'ua2mdc_ros.tools.export_onnx', model, self.onnx], self.training / 'export.log'),
         ]
 
     def copy(self, run: str) -> None:

@@ -37,8 +37,8 @@ def run_episode(env, agent: OffPolicyAgent, explore: bool, learn: bool,
     learn=True stores every transition and runs one update per step (Algorithm 1); explore selects
     the agent's exploration (training) or deployment mode. observer (optional) sees the flight:
     observer.on_reset(obs, info) once, then observer.on_step(obs, action, diagnostics, reward,
-    next_obs, terminated, truncated, info) each step (ua2mdc_ros.recording.EpisodeRecorder writes
-    it to a recording).
+    next_obs, terminated, truncated, info) each step
+    (ua2mdc_ros.logs.recording.EpisodeRecorder writes it to a recording).
     """
     obs, info = env.reset(seed=seed)
     if observer is not None:

@@ -19,10 +19,10 @@ import numpy as np
 from policies.checkpoint import checkpoint_dict, make_agent, to_bytes
 import rclpy
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
-from ua2mdc_ros.interface import encode_segments, encode_transition
-from ua2mdc_ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TRANSITION_QOS
-from ua2mdc_ros.ros_messages import to_float32_multiarray, to_uint8_multiarray
-from ua2mdc_ros.weights_auth import sign_weights, WeightsVersion
+from ua2mdc_ros.ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TRANSITION_QOS
+from ua2mdc_ros.ros.ros_messages import to_float32_multiarray, to_uint8_multiarray
+from ua2mdc_ros.wire.interface import encode_segments, encode_transition
+from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
 
 
 def forged_weights(replay):

@@ -134,7 +134,7 @@ def test_a_calibration_round_trips_through_metadata_and_refuses_nonsense():
 
 def flight_log_of(flights, member_rise: bool):
     """Return a FlightLog of synthetic flights; member spread rises before a crash if asked."""
-    from ua2mdc_ros.flight_log import FlightLog
+    from ua2mdc_ros.logs.flight_log import FlightLog
     rng = np.random.default_rng(9)
     rows = []
     for terms, crashed in flights:
@@ -151,7 +151,7 @@ def flight_log_of(flights, member_rise: bool):
 def test_too_few_calibration_crashes_report_the_raw_signals_and_write_nothing(tmp_path):
     """A crowd that crashes too rarely to fit: each raw signal still gets its report."""
     from policies.checkpoint import read_checkpoint, save_checkpoint
-    from ua2mdc_ros.flight_log import save_flight_log
+    from ua2mdc_ros.logs.flight_log import save_flight_log
     fit_script = load_script('fit_alarm')
     rng = np.random.default_rng(3)
     quiet = [f for f in synthetic_flights(rng, 200) if not f[1]]

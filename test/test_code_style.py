@@ -56,8 +56,9 @@ def package_imports() -> dict:
     """Return {module: the package's modules it imports}, imports inside functions included."""
     modules = {}
     for package in ('policies', 'sim_bridge', 'ua2mdc_ros'):
-        for path in (ROOT / package).glob('*.py'):
-            modules[package if path.stem == '__init__' else f'{package}.{path.stem}'] = path
+        for path in (ROOT / package).rglob('*.py'):
+            parts = path.relative_to(ROOT).with_suffix('').parts
+            modules['.'.join(parts[:-1] if path.stem == '__init__' else parts)] = path
     graph = {}
     for name, path in modules.items():
         imported = set()
@@ -74,13 +75,47 @@ def package_imports() -> dict:
 def test_no_module_imports_one_that_imports_it_back():
     """No import circle, direct or through others, even through a lazy import in a function."""
     graph = package_imports()
-    assert graph['ua2mdc_ros.policy_runtime'] >= {'policies.registry'}   # the walk sees imports
+    # the walk sees imports
+    assert graph['ua2mdc_ros.runtime.policy_runtime'] >= {'policies.registry'}
 
     def reaches(start, goal, seen):
         return any(nxt == goal or (nxt not in seen and not seen.add(nxt) and
                                    reaches(nxt, goal, seen)) for nxt in graph[start])
     circles = sorted(name for name in graph if reaches(name, name, set()))
     assert not circles, f'modules on an import circle: {circles}'
+
+
+# ua2mdc_ros/ by role, top down: each imports only the roles below it (docs/ARCHITECTURE.md)
+ROLES = ('tools', 'nodes', 'runtime', 'logs', 'ros', 'wire')
+
+
+def test_each_role_of_ua2mdc_ros_imports_only_the_roles_below_it():
+    graph = package_imports()
+    assert set(ROLES) == {p.name for p in (ROOT / 'ua2mdc_ros').iterdir() if p.is_dir()
+                          and (p / '__init__.py').exists()}, 'a role folder not in ROLES'
+    upward = []
+    for module, imported in graph.items():
+        parts = module.split('.')
+        if parts[0] != 'ua2mdc_ros' or len(parts) < 3:
+            continue
+        for other in imported:
+            other_parts = other.split('.')
+            if other_parts[0] == 'ua2mdc_ros' and len(other_parts) >= 2 and \
+                    other_parts[1] in ROLES and \
+                    ROLES.index(other_parts[1]) < ROLES.index(parts[1]):
+                upward.append(f'{module} -> {other}')
+    assert graph['ua2mdc_ros.nodes.policy_node'] >= {'ua2mdc_ros.runtime.policy_runtime'}
+    assert not upward, upward
+    # and docs/ARCHITECTURE.md lists the roles in this order, every module under its role
+    note = (ROOT / 'docs' / 'ARCHITECTURE.md').read_text()
+    places = [note.index(f'  - `{role}/`') for role in ROLES]
+    assert places == sorted(places)
+    for role in ROLES:
+        section = note[note.index(f'  - `{role}/`'):]
+        section = section[:section.index('\n  - `', 1)] if '\n  - `' in section[1:] else section
+        for module in (ROOT / 'ua2mdc_ros' / role).glob('*.py'):
+            if module.stem != '__init__':
+                assert module.stem in section, f'{role}/{module.name} not in its role'
 
 
 def test_every_source_file_carries_the_license_of_package_xml():

@@ -19,7 +19,7 @@ from policies.config import TD3Config, UA2MDCConfig
 from policies.crowd import Crowd, crowd_from_dict, crowd_to_dict, CrowdRule
 import pytest
 import torch
-from ua2mdc_ros.make_crowd import build_crowd, main as make_crowd_main, read_sb3_actor
+from ua2mdc_ros.tools.make_crowd import build_crowd, main as make_crowd_main, read_sb3_actor
 
 OBS_DIM = 6
 LOW, HIGH = [-2.0, -1.0], [2.0, 1.0]
@@ -265,7 +265,7 @@ def test_crowd_file_with_code_is_refused():
 def test_exported_crowd_decides_as_torch(tmp_path):
     pytest.importorskip('onnxruntime')
     from policies.export import export_onnx
-    from ua2mdc_ros.onnx_policy import OnnxPolicy
+    from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     crowd = a_crowd()
     export_onnx(crowd, tmp_path / 'crowd.onnx')
     onnx_crowd = OnnxPolicy(tmp_path / 'crowd.onnx')
@@ -363,7 +363,7 @@ def test_make_crowd_mistake_is_one_line(tmp_path, capsys):
 
 def test_evaluate_flies_a_crowd_file_and_refuses_settings_it_does_not_take(tmp_path, capsys):
     from policies.checkpoint import atomic_write_bytes
-    from ua2mdc_ros.evaluate import main as evaluate_main
+    from ua2mdc_ros.tools.evaluate import main as evaluate_main
     lander = [make_agent(algorithm, 8, [-1.0, -1.0], [1.0, 1.0],
                          config(hidden_sizes=(16, 16)), seed=seed)
               for seed, (algorithm, config) in enumerate([('td3', TD3Config),

@@ -24,10 +24,10 @@ from policies.checkpoint import (checkpoint_dict, estimated_parameters, from_byt
                                  make_agent, to_bytes, validate_checkpoint)
 from policies.config import ddpg_config, UA2MDCConfig  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.interface import (decode_segments, decode_transition, InterfaceError,  # noqa: E402
-                                  parse_episode_event)
-from ua2mdc_ros.landing_log import LandingLog  # noqa: E402
-from ua2mdc_ros.weights_auth import sign_weights, verify_weights, WeightsVersion  # noqa: E402
+from ua2mdc_ros.logs.landing_log import LandingLog  # noqa: E402
+from ua2mdc_ros.wire.interface import (decode_segments, decode_transition,  # noqa: E402
+                                       InterfaceError, parse_episode_event)
+from ua2mdc_ros.wire.weights_auth import sign_weights, verify_weights, WeightsVersion  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SMALL = UA2MDCConfig(hidden_sizes=(8,), num_quantiles=4, buffer_size=10, batch_size=4,
@@ -169,7 +169,7 @@ def test_entry_points_turn_mistakes_into_one_line(tmp_path, good_checkpoint):
 
 
 def test_resume_state_that_cannot_be_read_names_its_file(tmp_path):
-    from ua2mdc_ros import train
+    from ua2mdc_ros.tools import train
     out = tmp_path / 'run'
     out.mkdir()
     (out / 'resume.pt').write_bytes(b'garbage')

@@ -7,15 +7,15 @@ from policies import make_agent
 from policies.config import UA2MDCConfig
 import pytest
 from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge
-from ua2mdc_ros.interface import (decode_segments, decode_transition, decode_vector,
-                                  encode_segments, encode_transition, encode_uncertainty,
-                                  InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
-                                  vehicle_of)
-from ua2mdc_ros.learner import Learner
-from ua2mdc_ros.learner_process import learning_health
-from ua2mdc_ros.policy_runtime import (DecisionSettings, LatencyWindow, PolicyRuntime,
-                                       WatchdogClock)
-from ua2mdc_ros.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
+from ua2mdc_ros.runtime.learner import Learner
+from ua2mdc_ros.runtime.learner_process import learning_health
+from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, LatencyWindow, PolicyRuntime,
+                                               WatchdogClock)
+from ua2mdc_ros.runtime.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
+from ua2mdc_ros.wire.interface import (decode_segments, decode_transition, decode_vector,
+                                       encode_segments, encode_transition, encode_uncertainty,
+                                       InterfaceError, parse_episode_event, SEQUENCE_MODULUS,
+                                       vehicle_of)
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
@@ -70,7 +70,7 @@ def test_vector_accepts_plain_publishers_and_checks_size():
 def test_weights_key_is_created_owner_only_and_checked(tmp_path, monkeypatch):
     import os
 
-    from ua2mdc_ros.weights_auth import load_or_create_key
+    from ua2mdc_ros.wire.weights_auth import load_or_create_key
     monkeypatch.setenv('ROS_HOME', str(tmp_path / 'ros_home'))
     key, where, created = load_or_create_key()      # the default key: created on first use
     assert created and where == tmp_path / 'ros_home' / 'ua2mdc' / 'weights.key'
@@ -85,7 +85,7 @@ def test_weights_key_is_created_owner_only_and_checked(tmp_path, monkeypatch):
 def test_a_named_key_file_must_exist_and_lie_in_an_owner_only_folder(tmp_path):
     import os
 
-    from ua2mdc_ros.weights_auth import load_or_create_key, main
+    from ua2mdc_ros.wire.weights_auth import load_or_create_key, main
     missing = tmp_path / 'typo.key'
     with pytest.raises(ValueError, match='does not exist'):
         load_or_create_key(missing)                  # never a new key behind a typo
@@ -243,7 +243,7 @@ def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights(
 def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoint(tmp_path):
     """Issue 30.1: a captured message replayed to a restarted policy never rolls it back."""
     from policies.checkpoint import save_checkpoint
-    from ua2mdc_ros.policy_runtime import load_policy
+    from ua2mdc_ros.runtime.policy_runtime import load_policy
     key = b'\x01' * 32
     captured = Learner(trained_agent(0)).export_weights(key)   # version 1, 0 updates
     trained_early = Learner(trained_agent(300))
@@ -280,7 +280,7 @@ def test_a_policy_restarted_from_a_trainers_checkpoint_follows_its_run_only(tmp_
     The trainer's latest.pt names its run; a policy started from it follows that run, refuses
     a replay of exactly its count, and takes the run's next weights.
     """
-    from ua2mdc_ros.policy_runtime import load_policy
+    from ua2mdc_ros.runtime.policy_runtime import load_policy
     key = b'\x01' * 32
     run_b = Learner(trained_agent(500), checkpoint_dir=tmp_path)
     run_b.save()
@@ -306,7 +306,8 @@ def test_a_policy_restarted_from_a_trainers_checkpoint_follows_its_run_only(tmp_
 
 
 def test_the_signed_header_is_checked_before_the_body_is_read():
-    from ua2mdc_ros.weights_auth import sign_weights, verify_body, verify_header, WeightsVersion
+    from ua2mdc_ros.wire.weights_auth import (sign_weights, verify_body, verify_header,
+                                              WeightsVersion)
     layout, payload = sign_weights(b'k' * 32, WeightsVersion(7, 3), 42, b'checkpoint bytes')
     header = verify_header(b'k' * 32, layout, payload[:-5] + b'XXXXX')   # body not read
     assert header.version == (7, 3) and header.updates == 42
@@ -728,7 +729,7 @@ def test_a_policy_without_calibration_publishes_no_alarm_and_new_weights_drop_it
 def test_the_alarm_calibration_round_trips_through_the_checkpoint(tmp_path):
     from policies.alarm import CALIBRATION_KEY
     from policies.checkpoint import read_checkpoint, save_checkpoint, to_bytes
-    from ua2mdc_ros.policy_runtime import load_policy
+    from ua2mdc_ros.runtime.policy_runtime import load_policy
     save_checkpoint(tmp_path / 'plain.pt', trained_agent(10))
     assert load_policy(str(tmp_path / 'plain.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0).alarm is None
     saved = read_checkpoint(tmp_path / 'plain.pt')

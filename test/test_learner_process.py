@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The trainer's learner process (ua2mdc_ros.learner_process), started for real, without ROS."""
+"""The trainer's learner process (ua2mdc_ros.runtime.learner_process), started, without ROS."""
 
 import os
 from pathlib import Path
@@ -11,8 +11,8 @@ import numpy as np
 from policies.buffer import Transition
 from policies.config import TD3Config
 import pytest
-from ua2mdc_ros.learner import Learner
-from ua2mdc_ros.learner_process import LearnerProcess, LearnerSettings
+from ua2mdc_ros.runtime.learner import Learner
+from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings
 
 KEY = b'\x07' * 32
 HERE = Path(__file__).resolve().parent

@@ -8,8 +8,8 @@ from pathlib import Path
 from conftest import load_script
 import numpy as np
 import pytest
-from ua2mdc_ros.landing_log import decision_values, LandingLog
-from ua2mdc_ros.training_log import DecisionMeans, OutcomeWindow
+from ua2mdc_ros.logs.landing_log import decision_values, LandingLog
+from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -32,9 +32,10 @@ from policies.export import export_onnx  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
 from policies.ua2mdc import UA2MDCDecision  # noqa: E402
 import torch  # noqa: E402
-from ua2mdc_ros.learner import Learner  # noqa: E402
-from ua2mdc_ros.onnx_policy import OnnxPolicy  # noqa: E402
-from ua2mdc_ros.policy_runtime import DecisionSettings, load_policy, PolicyRuntime  # noqa: E402
+from ua2mdc_ros.runtime.learner import Learner  # noqa: E402
+from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy  # noqa: E402
+from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, load_policy,  # noqa: E402
+                                               PolicyRuntime)
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / 'models' / 'ua2mdc_lander.pt'
@@ -271,8 +272,9 @@ def test_onnx_runtime_refuses_trainer_weights_and_counts_them():
 def test_onnx_backend_never_imports_torch(name, mode):
     script = (
         'import sys, numpy as np\n'
-        'import ua2mdc_ros.policy_node\n'
-        'from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime, load_policy\n'
+        'import ua2mdc_ros.nodes.policy_node\n'
+        'from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, PolicyRuntime,\n'
+        '                                               load_policy)\n'
         f"policy, version = load_policy('{name}', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')[:2]\n"
         f'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="{mode}"), 50.0)\n'
         'runtime.decide(np.zeros(8, np.float32))\n'

@@ -17,8 +17,8 @@ rclpy = pytest.importorskip('rclpy')
 
 from rcl_interfaces.msg import ParameterType  # noqa: E402, I100 -- after importorskip
 from rclpy.parameter import Parameter as RosParameter  # noqa: E402
-from ua2mdc_ros import parameter_docs  # noqa: E402
-from ua2mdc_ros.parameters import declare_parameters, FromCheckpoint, Parameter  # noqa: E402
+from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parameter  # noqa: E402
+from ua2mdc_ros.tools import parameter_docs  # noqa: E402
 import yaml  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,7 +40,7 @@ def node():
 
 def test_lander_yaml_sets_every_parameter_at_its_default(specs):
     assert (ROOT / 'config' / 'lander.yaml').read_text() == parameter_docs.lander_yaml(specs), \
-        'config/lander.yaml is stale: python -m ua2mdc_ros.parameter_docs --write'
+        'config/lander.yaml is stale: python -m ua2mdc_ros.tools.parameter_docs --write'
     loaded = yaml.safe_load((ROOT / 'config' / 'lander.yaml').read_text())
     assert set(loaded) == {f'/**/{name}' for name in specs}
     for name, spec in specs.items():
@@ -59,7 +59,7 @@ def test_the_readme_table_is_the_specs(specs):
     named = [re.match(r'\| [^|]* \| `(\w+)`', r).group(1) for r in rows]
     assert named == [p.name for spec in specs.values() for p in spec]
     assert parameter_docs.with_table(readme, parameter_docs.readme_table(specs)) == readme, \
-        'the README parameter table is stale: python -m ua2mdc_ros.parameter_docs --write'
+        'the README parameter table is stale: python -m ua2mdc_ros.tools.parameter_docs --write'
 
 
 def test_names_are_unique_and_defaults_valid(specs):
@@ -107,7 +107,7 @@ def test_start_values_outside_the_spec_are_one_line_errors():
 
 def test_a_node_declares_exactly_its_spec(node, specs):
     """The monitor's parameters, declared through a real node class, are its spec's."""
-    from ua2mdc_ros.monitor_node import MonitorNode
+    from ua2mdc_ros.nodes.monitor_node import MonitorNode
     monitor = MonitorNode()
     try:
         declared = set(monitor._parameters) - {'use_sim_time', 'start_type_description_service'}

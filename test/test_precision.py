@@ -15,7 +15,7 @@ from policies.cpu import cpu_flags, NATIVE_BF16_FLAGS, resolve_precision
 from policies.transition import Transition
 import pytest
 import torch
-from ua2mdc_ros import train
+from ua2mdc_ros.tools import train
 
 CONFIGS = {'ua2mdc': UA2MDCConfig(hidden_sizes=(64, 64), num_quantiles=8, buffer_size=2000,
                                   batch_size=64, learning_starts=64),

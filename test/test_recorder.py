@@ -17,7 +17,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from rclpy.serialization import serialize_message  # noqa: E402, I100 -- after importorskip
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-from ua2mdc_ros.recording import read_flight  # noqa: E402
+from ua2mdc_ros.logs.recording import read_flight  # noqa: E402
 
 
 @pytest.fixture
@@ -26,7 +26,7 @@ def recorder(tmp_path, monkeypatch):
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=['--ros-args', '-p', f'output:={tmp_path / "flight.mcap"}',
                      '-p', 'episodes:=2'])
-    from ua2mdc_ros.recorder_node import RecorderNode
+    from ua2mdc_ros.nodes.recorder_node import RecorderNode
     node = RecorderNode()
     yield node
     node.destroy_node()

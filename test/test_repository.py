@@ -28,7 +28,7 @@ def test_no_tracked_file_is_over_20_mb():
 
 
 def is_flight_log(path: Path) -> bool:
-    """Tell whether an .npz holds a flight log (ua2mdc_ros.flight_log) and nothing else."""
+    """Tell whether an .npz holds a flight log (ua2mdc_ros.logs.flight_log) and nothing else."""
     import numpy as np
     with np.load(path, allow_pickle=False) as data:
         return set(data.files) == {'terms', 'lengths', 'outcomes', 'scenarios', 'step_hz'}

@@ -109,7 +109,7 @@ def test_a_risk_conditioned_agent_learns_and_round_trips_through_a_checkpoint():
 def test_the_exported_graph_takes_alpha_into_the_networks(tmp_path):
     pytest.importorskip('onnxruntime')
     from policies.export import export_onnx
-    from ua2mdc_ros.onnx_policy import OnnxPolicy
+    from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     torch.manual_seed(0)
     a = agent()
     export_onnx(a, tmp_path / 'policy.onnx')

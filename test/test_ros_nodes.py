@@ -28,15 +28,16 @@ from rcl_interfaces.srv import SetParameters  # noqa: E402
 from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sim_bridge.windy_lander import OUTCOMES  # noqa: E402
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-from ua2mdc_ros.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
-from ua2mdc_ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
+from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
+from ua2mdc_ros.wire.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
 
 # a policy beside a trainer takes its weights only when told to, from fresh weights as in the
 # train setup (a policy flying the shipped checkpoint refuses a fresh trainer's: they are older)
 FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
 SINGLE = ('-p', 'checkpoint:=ua2mdc_lander')   # the single shipped policy, by name
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
-               'evaluate', 'export', 'make_crowd')   # setup.py's console scripts, every one
+               'evaluate', 'export', 'make_crowd', 'calibrate_shield', 'show_landings',
+               'make_weights_key')   # setup.py's console scripts, every one
 
 
 def executable_dir() -> Path:
@@ -131,12 +132,12 @@ def test_executables_are_where_ros2_run_looks():
 
 def start_setup(arguments, cwd) -> subprocess.Popen:
     """
-    Start `python -m ua2mdc_ros.setups <arguments>` in a session of its own.
+    Start `python -m ua2mdc_ros.ros.setups <arguments>` in a session of its own.
 
     So that a setup that overruns is killed with every node it started (finish_setup), and none
     of them lives on in this module's domain to answer the next test's vehicle.
     """
-    return subprocess.Popen([sys.executable, '-m', 'ua2mdc_ros.setups', *arguments], cwd=cwd,
+    return subprocess.Popen([sys.executable, '-m', 'ua2mdc_ros.ros.setups', *arguments], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, OMP_NUM_THREADS='1'), start_new_session=True)
 
@@ -169,7 +170,7 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
 def shipped_checkpoint(name: str = '') -> dict:
     """Return a shipped checkpoint ('': the crowd the nodes load by default), as on disk."""
     from policies.checkpoint import read_checkpoint
-    from ua2mdc_ros.policy_runtime import DEFAULT_MODEL_NAME, policy_path
+    from ua2mdc_ros.runtime.policy_runtime import DEFAULT_MODEL_NAME, policy_path
     return read_checkpoint(policy_path(name, DEFAULT_MODEL_NAME))
 
 
@@ -323,7 +324,7 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
 
 def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes, ros_domain):
     """A lock-step flight recorded to MCAP and read back with the file's own schemas."""
-    from ua2mdc_ros.recording import landing_lines, read_flight, segments_of
+    from ua2mdc_ros.logs.recording import landing_lines, read_flight, segments_of
     episodes = 2
     processes.start('recorder', '-p', 'output:=flight.mcap', '-p', f'episodes:={episodes}')
     # once the bridge has finished, the policy's watchdog would publish a fallback command
@@ -527,7 +528,7 @@ def test_every_refused_parameter_change_is_counted_and_warned(processes, ros_dom
 
 def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, ros_domain):
     """Issue 44.7: bad CDR on the trainer's raw subscriptions was a callback error, uncounted."""
-    from ua2mdc_ros.node_helpers import EVENT_QOS, TRANSITION_QOS
+    from ua2mdc_ros.ros.node_helpers import EVENT_QOS, TRANSITION_QOS
     node = ros_domain
     diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
     processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
@@ -552,8 +553,8 @@ def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, r
     node.destroy_subscription(sub)
 
 
-def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(processes,
-                                                                             ros_domain):
+def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(
+        processes, ros_domain):
     """
     Issue 44.7 and 44.8 on the policy: bad CDR is counted, and huge messages leave nothing.
 
@@ -562,7 +563,7 @@ def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(pr
     and its resident memory comes back within 10 MB of where it was.
     """
     from std_msgs.msg import UInt8MultiArray
-    from ua2mdc_ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS
+    from ua2mdc_ros.ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS
     node = ros_domain
     diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
     policy = processes.start('policy_node', '-p', 'checkpoint:=none', '-p', 'follow_trainer:=true')
@@ -629,7 +630,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
                              'max_unlearned:=4')
     monitor = processes.start('monitor')
     from std_msgs.msg import UInt8MultiArray
-    from ua2mdc_ros.node_helpers import LATCHED_QOS
+    from ua2mdc_ros.ros.node_helpers import LATCHED_QOS
     shipped, s4 = collect(node, '/ua2mdc/weights', UInt8MultiArray, LATCHED_QOS)
     # the rogue replays the trainer's weights: it starts once they are out (a loaded machine
     # takes a while to start a trainer), and the policy flies
@@ -697,9 +698,9 @@ def test_genuine_weights_fly_through_a_flood_of_forged_ones(processes, ros_domai
     """
     from policies.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
     from std_msgs.msg import UInt8MultiArray
-    from ua2mdc_ros.node_helpers import LATCHED_QOS
-    from ua2mdc_ros.ros_messages import to_uint8_multiarray
-    from ua2mdc_ros.weights_auth import load_or_create_key, sign_weights, WeightsVersion
+    from ua2mdc_ros.ros.node_helpers import LATCHED_QOS
+    from ua2mdc_ros.ros.ros_messages import to_uint8_multiarray
+    from ua2mdc_ros.wire.weights_auth import load_or_create_key, sign_weights, WeightsVersion
     node = ros_domain
     key = load_or_create_key()[0]   # the nodes' default key, in this module's ROS_HOME
     body = to_bytes(checkpoint_dict(make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0]), {},
@@ -841,7 +842,7 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
                               "checkpoint_dir:=''")
     assert spin_until(node, lambda: len(training) > 0, 60), processes.log('trainer_node')
     before = resident_mb(trainer.pid)
-    from ua2mdc_ros.node_helpers import TRANSITION_QOS
+    from ua2mdc_ros.ros.node_helpers import TRANSITION_QOS
     pub = node.create_publisher(Float32MultiArray, '/lander/transition', TRANSITION_QOS)
     assert spin_until(node, lambda: pub.get_subscription_count() > 0, 30)
     huge = to_float32_multiarray(*encode_segments([('obs', np.zeros(100_000))]))  # 400 KB
@@ -896,7 +897,7 @@ def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
     than the learner's updates: every one is stored, and the trainer says none were lost.
     """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy
-    from ua2mdc_ros.interface import encode_transition
+    from ua2mdc_ros.wire.interface import encode_transition
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
     processes.start('trainer_node', '-p', "checkpoint_dir:=''", '-p', 'buffer_size:=10000')
@@ -938,7 +939,7 @@ def stand_in_trainer(node):
 def report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions):
     """Report on `learned` until 5 transitions arrive; the bridge must have begun at seq 0."""
     from std_msgs.msg import UInt64
-    from ua2mdc_ros.interface import decode_transition
+    from ua2mdc_ros.wire.interface import decode_transition
 
     def learned_so_far():   # this node learns from nothing: it only reports
         learned.publish(UInt64(data=0))
@@ -1074,7 +1075,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
     assert spin_until(node, lambda: policy_versions() == [str(int(final))] * 2, 30), \
         (policy_versions(), final)
     # the shared uncertainty topic names each message's vehicle
-    from ua2mdc_ros.interface import vehicle_of
+    from ua2mdc_ros.wire.interface import vehicle_of
     assert {vehicle_of(from_multiarray(m)[0]) for m in shared} == set(vehicles)
     for sub in (s1, s2, s3, *(sub for _, sub in events.values())):
         node.destroy_subscription(sub)
@@ -1236,7 +1237,7 @@ def test_a_policy_flies_its_checkpoints_alpha_unless_the_operator_sets_one(proce
 READER = """
 import sys, rclpy
 from std_msgs.msg import String
-from ua2mdc_ros.node_helpers import EVENT_QOS
+from ua2mdc_ros.ros.node_helpers import EVENT_QOS
 rclpy.init(args=sys.argv)
 node = rclpy.create_node('delivery_reader')
 node.create_subscription(String, '/delivery_check', lambda m: print(m.data, flush=True), EVENT_QOS)
@@ -1250,7 +1251,7 @@ def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_dom
 
     The reader is a separate process, frozen with SIGSTOP: it cannot acknowledge until resumed.
     """
-    from ua2mdc_ros.node_helpers import EVENT_QOS, wait_until_delivered
+    from ua2mdc_ros.ros.node_helpers import EVENT_QOS, wait_until_delivered
     node = ros_domain
     publisher = node.create_publisher(String, '/delivery_check', EVENT_QOS)
     reader = processes.start('', command=[sys.executable, '-c', READER], name='reader')
@@ -1270,9 +1271,9 @@ def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_dom
 def signed_weights_from_the_domain_key(updates: int, run: int):
     """Return genuinely signed weights (the nodes' own key, ROS_HOME), as any trainer signs."""
     from policies.checkpoint import make_agent
-    from ua2mdc_ros.ros_messages import to_uint8_multiarray
-    from ua2mdc_ros.learner import Learner
-    from ua2mdc_ros.weights_auth import load_or_create_key
+    from ua2mdc_ros.ros.ros_messages import to_uint8_multiarray
+    from ua2mdc_ros.runtime.learner import Learner
+    from ua2mdc_ros.wire.weights_auth import load_or_create_key
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1])
     agent.num_updates = updates
     trainer = Learner(agent)
@@ -1492,7 +1493,7 @@ def test_a_learner_that_dies_is_an_error_on_diagnostics_not_a_dead_trainer(proce
 
 
 def test_the_train_setup_stops_on_sigint_with_its_checkpoint_and_no_error(tmp_path, ros_domain):
-    """`python -m ua2mdc_ros.setups train`, Ctrl-C once training runs: as ros2 launch would."""
+    """`python -m ua2mdc_ros.ros.setups train`, Ctrl-C once training runs: as ros2 launch would."""
     executable_dir()
     node = ros_domain
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)

@@ -32,7 +32,7 @@ def test_a_validated_run_trains_until_safe_then_scores_best_pt_on_the_selection_
         runner, tmp_path):
     args = ['--algorithm', 'td3', '--seed', '3']
     owed = list(runner.steps('td3_val_seed3', args))
-    assert [m for m, _, _ in owed] == ['ua2mdc_ros.train', 'ua2mdc_ros.evaluate']
+    assert [m for m, _, _ in owed] == ['ua2mdc_ros.tools.train', 'ua2mdc_ros.tools.evaluate']
     train_args, evaluate_args = owed[0][1], owed[1][1]
     assert '--until-safe' in train_args and '--validate-every' in train_args
     assert train_args[train_args.index('--episodes') + 1] == runner.VALIDATED_BUDGET
@@ -79,7 +79,7 @@ def test_a_run_owes_only_what_is_missing(runner, tmp_path):
     folder = tmp_path / 'ua2mdc_seed0'
     folder.mkdir()
     assert runner.state('ua2mdc_seed0', args) == 'to do'
-    assert [m for m, _, _ in runner.steps('ua2mdc_seed0', args)][0] == 'ua2mdc_ros.train'
+    assert [m for m, _, _ in runner.steps('ua2mdc_seed0', args)][0] == 'ua2mdc_ros.tools.train'
     (folder / 'resume.pt').write_bytes(b'')
     first = next(runner.steps('ua2mdc_seed0', args))
     assert runner.state('ua2mdc_seed0', args) == 'in progress' and '--resume' in first[1]
@@ -88,8 +88,8 @@ def test_a_run_owes_only_what_is_missing(runner, tmp_path):
     # trained and evaluated before the shield existed: calibrate, then evaluate with it
     assert runner.state('ua2mdc_seed0', args) == 'trained'
     owed = list(runner.steps('ua2mdc_seed0', args))
-    assert [m for m, _, _ in owed] == ['ua2mdc_ros.evaluate', 'ua2mdc_ros.shield',
-                                       'ua2mdc_ros.evaluate']
+    assert [m for m, _, _ in owed] == ['ua2mdc_ros.tools.evaluate', 'ua2mdc_ros.tools.calibrate_shield',
+                                       'ua2mdc_ros.tools.evaluate']
     assert '--heavy-episodes' in owed[0][1] and '--shield' in owed[2][1]
     (folder / 'evaluation_heavy.json').write_bytes(b'')
     (folder / 'evaluation_shield.json').write_bytes(b'')
@@ -105,7 +105,7 @@ def test_a_risk_conditioned_run_owes_each_risk_level_and_the_shield(runner, tmp_
     owed = [(module, args) for module, args, _ in runner.steps('ua2mdc_risk_seed0', args)]
     levels = [a[a.index('--alpha') + 1] for m, a in owed if '--alpha' in a]
     assert levels == ['0.05', '0.1', '0.5', '1.0']
-    assert [m for m, _ in owed].count('ua2mdc_ros.shield') == 1
+    assert [m for m, _ in owed].count('ua2mdc_ros.tools.calibrate_shield') == 1
     assert owed[-1][1][-1].name == 'evaluation.json'
     assert any('--shield' in a for _, a in owed) and any('--heavy-episodes' in a for _, a in owed)
 
@@ -122,7 +122,7 @@ def test_a_parked_run_waits_in_the_cache_folder_and_resumes_exactly(
     """Parking keeps training state out of the repository: in $XDG_CACHE_HOME, checked."""
     import csv
     import lzma
-    from ua2mdc_ros import train
+    from ua2mdc_ros.tools import train
     monkeypatch.setenv('XDG_CACHE_HOME', str(tmp_path / 'cache'))
     small = ['--algorithm', 'td3', '--buffer-size', '5000', '--hidden-sizes', '16',
              '--batch-size', '16', '--learning-starts', '32', '--validate-every', '0']
@@ -177,5 +177,5 @@ def test_an_unfinished_run_resumes_before_a_new_one_starts(runner, tmp_path, mon
     assert runner.main(['--jobs', '1', '--only', 'ua2mdc_risk_seed2',
                         'ua2mdc_alpha0.1_seed0']) == 0
     firsts = [(name, resumed) for name, module, resumed in started
-              if module == 'ua2mdc_ros.train']
+              if module == 'ua2mdc_ros.tools.train']
     assert firsts == [('ua2mdc_alpha0.1_seed0', True), ('ua2mdc_risk_seed2', False)]

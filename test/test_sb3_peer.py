@@ -15,8 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_the_peer_logs_and_evaluates_as_our_runs_do(tmp_path):
     pytest.importorskip('stable_baselines3')
-    from ua2mdc_ros import evaluate
-    from ua2mdc_ros.train import LOG_FIELDS
+    from ua2mdc_ros.tools import evaluate
+    from ua2mdc_ros.tools.train import LOG_FIELDS
     peer = load_script('sb3_peer')
     assert peer.main(['--seed', '3', '--episodes', '2', '--eval-episodes', '2',
                       '--output-dir', str(tmp_path)]) == 0
@@ -103,7 +103,7 @@ def test_the_validation_env_flies_the_episodes_of_our_validation():
     """SB3's evaluate_policy on validation_episodes and our validate() give the same episodes."""
     pytest.importorskip('stable_baselines3')
     from stable_baselines3.common.evaluation import evaluate_policy
-    from ua2mdc_ros.validation import score, validate
+    from ua2mdc_ros.tools.validation import score, validate
     import gymnasium as gym
     import sim_bridge.windy_lander
     peer = load_script('sb3_peer')
@@ -130,7 +130,7 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
     test episodes, and run again it flies only what is missing.
     """
     pytest.importorskip('stable_baselines3')
-    from ua2mdc_ros.seeds import SELECTION_SEED
+    from ua2mdc_ros.tools.episode_seeds import SELECTION_SEED
     peer = load_script('sb3_peer')
     plain, validated, resumed = tmp_path / 'plain', tmp_path / 'validated', tmp_path / 'resumed'
     common = ['--seed', '4', '--episodes', '4', '--eval-episodes', '1']

@@ -9,10 +9,10 @@ from policies.checkpoint import (load_resume_state, make_agent, previous_path,
                                  remove_stale_temp_files, save_resume_state)
 from policies.config import UA2MDCConfig
 import pytest
-from ua2mdc_ros.interface import encode_transition, InterfaceError, parse_episode_event
-from ua2mdc_ros.learner import Learner
-from ua2mdc_ros.node_helpers import telemetry_float
-from ua2mdc_ros.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
+from ua2mdc_ros.ros.node_helpers import telemetry_float
+from ua2mdc_ros.runtime.learner import Learner
+from ua2mdc_ros.runtime.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
+from ua2mdc_ros.wire.interface import encode_transition, InterfaceError, parse_episode_event
 
 SMALL = UA2MDCConfig(hidden_sizes=(16,), num_quantiles=4, buffer_size=500, batch_size=8,
                      learning_starts=8)
@@ -267,7 +267,7 @@ def test_an_unreadable_checkpoint_says_why_in_one_line_never_to_drop_weights_onl
                                            (bytes(range(256)) * 4, 'other than tensors')])
 def test_an_unusable_resume_fallback_says_why(tmp_path, content, says):
     """Issue 44.11: a corrupt resume.prev.pt ended in '[Errno 22] Invalid argument'."""
-    from ua2mdc_ros.trainer_files import TrainerFiles
+    from ua2mdc_ros.runtime.trainer_files import TrainerFiles
     (tmp_path / 'resume.prev.pt').write_bytes(content)
     with pytest.raises(ValueError) as refused:
         TrainerFiles(tmp_path).load(warn=lambda text: None)
@@ -277,7 +277,7 @@ def test_an_unusable_resume_fallback_says_why(tmp_path, content, says):
 
 
 def test_an_unwritable_checkpoint_dir_is_refused_at_start(tmp_path):
-    from ua2mdc_ros.trainer_files import TrainerFiles
+    from ua2mdc_ros.runtime.trainer_files import TrainerFiles
     blocker = tmp_path / 'a_file'
     blocker.write_text('not a folder')
     with pytest.raises(ValueError, match='cannot be written'):

@@ -6,7 +6,7 @@ The launch files and the scripts start the same nodes with the same parameters.
 launch cannot run here (it is not on the registry), so each launch file is executed against
 stand-ins of launch / launch_ros that record what it asks for; a recorded description is then
 evaluated for given arguments as launch would (conditions, substitutions) and compared with the
-command lines `python -m ua2mdc_ros.setups` starts, which are what the scripts run.
+command lines `python -m ua2mdc_ros.ros.setups` starts, which are what the scripts run.
 """
 
 from pathlib import Path
@@ -15,7 +15,7 @@ import sys
 import types
 
 import pytest
-from ua2mdc_ros import setups
+from ua2mdc_ros.ros import setups
 
 ROOT = Path(__file__).resolve().parents[1]
 PAIRS = [('lander_demo.launch.py', 'demo.sh'), ('train.launch.py', 'train_ros.sh')]
@@ -109,10 +109,10 @@ def script_nodes(setup_name: str, given: dict):
 
 
 def script_invocation(script: str):
-    """Return (setup name, {argument: the script's default}) of `python -m ua2mdc_ros.setups`."""
+    """Return (setup name, {argument: the script's default}) of the script's setups call."""
     text = (ROOT / 'scripts' / script).read_text()
     call = re.search(r'python -m ua2mdc_ros\.setups (\w+)(.*)', text)
-    assert call, f'{script} does not run ua2mdc_ros.setups'
+    assert call, f'{script} does not run ua2mdc_ros.ros.setups'
     defaults = {}
     for name, value in re.findall(r'(\w+):="([^"]*)"', call.group(2)):
         variable = re.fullmatch(r'\$\{?(\w+)(?::-([^}]*))?\}?', value)

@@ -17,8 +17,8 @@ from policies.config import UA2MDCConfig
 from policies.shield import Shield, shielded_act, ShieldedAgent, THRESHOLD_KEY
 import pytest
 import torch
-from ua2mdc_ros import shield as calibration
-from ua2mdc_ros.policy_runtime import DecisionSettings, PolicyRuntime
+from ua2mdc_ros.runtime.policy_runtime import DecisionSettings, PolicyRuntime
+from ua2mdc_ros.tools import calibrate_shield as calibration
 
 OBS = np.linspace(-0.5, 0.5, 8).astype(np.float32)
 
@@ -93,7 +93,7 @@ def test_calibration_writes_the_quantile_of_its_flights_spreads(agent, tmp_path)
 
 
 def test_evaluate_flies_the_shield_and_refuses_an_uncalibrated_one(agent, tmp_path, capsys):
-    from ua2mdc_ros import evaluate
+    from ua2mdc_ros.tools import evaluate
     path = tmp_path / 'policy.pt'
     save_checkpoint(path, agent)
     assert evaluate.main([str(path), '--episodes', '1', '--extreme-episodes', '1',

@@ -10,7 +10,7 @@ from policies.checkpoint import POLICY_NETWORKS, save_checkpoint
 from policies.config import UA2MDCConfig
 from policies.shield import THRESHOLD_KEY
 import pytest
-from ua2mdc_ros import shield as calibration
+from ua2mdc_ros.tools import calibrate_shield as calibration
 
 RUN = 'ua2mdc_alpha0.1_val_seed3'
 
@@ -58,7 +58,7 @@ def test_each_later_step_is_owed_until_its_output_is_there(shipment):
     shipping, _, _ = shipment
     shipping.copy(RUN)
     _, _, shield, _ = shipping.steps(RUN)[1]
-    assert shield[:2] == ['-m', 'ua2mdc_ros.shield']
+    assert shield[:2] == ['-m', 'ua2mdc_ros.tools.calibrate_shield']
     calibration.main([str(shipping.model), '--episodes', '2'])    # the step, in small
     assert THRESHOLD_KEY in shipping.metadata()
     steps = shipping.steps(RUN)

@@ -27,9 +27,9 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from torch import nn
-from ua2mdc_ros import evaluate
-from ua2mdc_ros.policy_runtime import (checkpoint_decision_settings, load_policy,
-                                       PolicyRuntime)
+from ua2mdc_ros.runtime.policy_runtime import (checkpoint_decision_settings, load_policy,
+                                               PolicyRuntime)
+from ua2mdc_ros.tools import evaluate
 
 OBS_DIM, LOW, HIGH = 8, [-1.0, -1.0], [1.0, 1.0]
 

@@ -6,7 +6,7 @@ import csv
 import json
 
 import pytest
-from ua2mdc_ros import evaluate, train
+from ua2mdc_ros.tools import evaluate, train
 
 SMALL = ['--buffer-size', '5000', '--hidden-sizes', '32', '32', '--batch-size', '32',
          '--learning-starts', '64', '--validate-every', '0']
@@ -112,7 +112,7 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     import sys
     out = tmp_path / 'run'
     process = subprocess.Popen(
-        [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'td3', '--episodes', '500',
+        [sys.executable, '-m', 'ua2mdc_ros.tools.train', '--algorithm', 'td3', '--episodes', '500',
          '--output-dir', str(out), *SMALL], stderr=subprocess.PIPE, text=True)
     for line in process.stderr:  # the first progress line: an episode is done
         if line.startswith('episode '):
@@ -133,7 +133,7 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
 def test_evaluation_recording_reads_back_as_the_evaluation(tmp_path):
     pytest.importorskip('rclpy')
     pytest.importorskip('mcap_ros2')
-    from ua2mdc_ros.recording import landing_lines, read_flight, segments_of
+    from ua2mdc_ros.logs.recording import landing_lines, read_flight, segments_of
     out = tmp_path / 'run'
     train.main(['--algorithm', 'ua2mdc', '--episodes', '1', '--output-dir', str(out), *SMALL])
     output = tmp_path / 'evaluation.json'
@@ -160,7 +160,7 @@ def test_evaluation_recording_reads_back_as_the_evaluation(tmp_path):
 def test_tensorboard_event_files_hold_the_csv_scalars(tmp_path):
     pytest.importorskip('tensorboard')
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-    from ua2mdc_ros.training_log import SCALARS
+    from ua2mdc_ros.logs.training_log import SCALARS
     out = tmp_path / 'run'
     train.main(['--algorithm', 'ua2mdc', '--episodes', '3', '--output-dir', str(out),
                 '--tensorboard', str(tmp_path / 'tb'), *SMALL])
@@ -187,7 +187,7 @@ def test_a_fresh_run_never_overwrites_a_trained_one(tmp_path):
 
 
 def test_train_help_gives_every_hyperparameter_its_meaning_and_defaults():
-    from ua2mdc_ros.train import build_parser, hyperparameter_fields
+    from ua2mdc_ros.tools.train import build_parser, hyperparameter_fields
     helps = {a.dest: a.help for a in build_parser()._actions}
     for name in hyperparameter_fields():
         text = helps[name]
@@ -270,7 +270,7 @@ def test_sigterm_stops_a_population_with_every_seed_resumable(tmp_path):
     import sys
     pattern = str(tmp_path / 'run_{seed}')
     process = subprocess.Popen(
-        [sys.executable, '-m', 'ua2mdc_ros.train', '--algorithm', 'td3', '--episodes', '500',
+        [sys.executable, '-m', 'ua2mdc_ros.tools.train', '--algorithm', 'td3', '--episodes', '500',
          '--seeds', '3', '4', '--output-dir', pattern, *SMALL], stderr=subprocess.PIPE,
         text=True)
     for line in process.stderr:  # a progress line: episodes are done
@@ -354,7 +354,7 @@ def test_a_resumed_run_keeps_its_validation_state_exactly(tmp_path):
 
 
 def safe_validation(agent, episode, episodes, seed=None):
-    from ua2mdc_ros.validation import ScenarioScore, Validation
+    from ua2mdc_ros.tools.validation import ScenarioScore, Validation
     n = episodes // 2
     perfect = ScenarioScore(crashes=0, successes=n, mean_return=250.0)
     return Validation(episode, n, perfect, perfect)

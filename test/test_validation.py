@@ -2,8 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The validation rules of train: which validation is best, when a run is safe."""
 
-from ua2mdc_ros import seeds
-from ua2mdc_ros.validation import ScenarioScore, Validation, ValidationTracker
+from ua2mdc_ros.tools import episode_seeds
+from ua2mdc_ros.tools.validation import ScenarioScore, Validation, ValidationTracker
 
 
 def validation(episode, variable, extreme, n=25):
@@ -51,7 +51,8 @@ def test_the_tracker_round_trips_through_its_state():
 
 def test_every_fixed_seed_set_is_its_own():
     # each scenario seed S also owns S + 1 (extreme wind) and S + 2 (heavy lander)
-    owned = [set(range(s, s + 3)) for s in seeds.FIXED_SEEDS.values()]
+    owned = [set(range(s, s + 3)) for s in episode_seeds.FIXED_SEEDS.values()]
     assert all(not a & b for i, a in enumerate(owned) for b in owned[i + 1:])
-    assert not set().union(*owned) & set(seeds.TRAINING_SEEDS)
-    assert seeds.VALIDATION_SEED not in (seeds.EVALUATION_SEED, seeds.TEST_SEED)
+    assert not set().union(*owned) & set(episode_seeds.TRAINING_SEEDS)
+    assert episode_seeds.VALIDATION_SEED not in (episode_seeds.EVALUATION_SEED,
+                                                 episode_seeds.TEST_SEED)

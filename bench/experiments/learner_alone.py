@@ -9,7 +9,7 @@ Time UA2-MDC updates in the trainer's learner process against the calling proces
 Training through ROS runs at about 0.8x in-process `train` (bench/RESULTS.md 4a) with the
 learner never idle, so its update rate is the whole story. This times the same `Learner`
 doing nothing but updates (transitions stored in advance, 20 updates owed for each, so it
-never waits) in the calling process and in a learner process (ua2mdc_ros.learner_process:
+never waits) in the calling process and in a learner process (ua2mdc_ros.runtime.learner_process:
 spawned, as trainer_node starts it), in alternating rounds, no ROS at all. The ratio of the
 two in each round says whether the process itself costs anything.
 """
@@ -31,8 +31,8 @@ from policies.buffer import Transition  # noqa: E402
 from policies.checkpoint import make_agent  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.registry import default_config  # noqa: E402
-from ua2mdc_ros.learner import Learner  # noqa: E402
-from ua2mdc_ros.learner_process import LearnerProcess, LearnerSettings  # noqa: E402
+from ua2mdc_ros.runtime.learner import Learner  # noqa: E402
+from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings  # noqa: E402
 
 OBS, LOW, HIGH = 8, (-1.0, -1.0), (1.0, 1.0)   # the lander's sizes and bounds
 TRANSITIONS = 2000

@@ -6,11 +6,11 @@ Where the trainer's learner process spends its time while it trains one paced la
     python bench/experiments/profile_ros_trainer.py --record    # 20 s, needs py-spy
     python bench/experiments/profile_ros_trainer.py             # the summary, from the record
 
-Records a py-spy profile of trainer_node's learner process (ua2mdc_ros.learner_process) while
-it learns UA2-MDC from one paced lock-step sim_bridge and an exploring policy_node
+Records a py-spy profile of trainer_node's learner process (ua2mdc_ros.runtime.learner_process)
+while it learns UA2-MDC from one paced lock-step sim_bridge and an exploring policy_node
 (bench/ros_training.py's setup), every sample of every thread at work (a queue feeder thread
-waiting is left out). The summary splits them between the updates, taking transitions in
-(receive, store), reporting (learned counts, statistics, weights) and the rest.
+waiting is left out). The summary splits them between the updates, taking transitions in (receive,
+store), reporting (learned counts, statistics, weights) and the rest.
 """
 
 import argparse

@@ -1,0 +1,385 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+policy_node: UCB-chosen commands for each observation, live uncertainty, weight hot-swap.
+
+Subscribes: observation and episode (vehicle namespace; the vehicle's 'hold' and 'stop'
+events tell a held or finished vehicle from a lost one), /ua2mdc/weights (only with
+follow_trainer: which weights it takes, policy_runtime.PolicyRuntime.check_header). Publishes:
+command,
+uncertainty (self-describing Float32MultiArray, in the vehicle namespace) and the same on
+/ua2mdc/uncertainty with the vehicle named (an empty segment 'vehicle:<namespace>'),
+/diagnostics.
+alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ros2 param set).
+backend:=onnx runs an exported decision graph with onnxruntime and never imports torch.
+"""
+
+from concurrent.futures import ThreadPoolExecutor
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
+from policies.registry import ALGORITHMS
+from policies.shield import Shield
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
+from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
+                                         LogThrottle, MemoryGiveBack, read_message, run_node,
+                                         take_waiting, TELEMETRY_QOS, WEIGHTS_READER_QOS)
+from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parameter, ParameterGuard
+from ua2mdc_ros.ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
+                                         to_float32_multiarray)
+from ua2mdc_ros.runtime.policy_runtime import (BACKENDS, checkpoint_decision_settings,
+                                               DecisionSettings, flies_fresh_weights,
+                                               LatencyWindow, load_policy, MODES, PolicyRuntime,
+                                               REFUSAL_REASONS, WatchdogClock, WeightsRefused)
+from ua2mdc_ros.wire.interface import (check_vehicle, COMMAND_LABEL, decode_vector,
+                                       encode_segments, encode_uncertainty, InterfaceError,
+                                       MAX_EVENT_CHARS, OBSERVATION_LABEL, parse_episode_event)
+from ua2mdc_ros.wire.weights_auth import load_or_create_key
+
+PARAMETERS = (
+    Parameter('checkpoint', '', 'checkpoint or crowd file; "" the shipped crowd (fresh weights '
+              'if none ships), `ua2mdc_lander` the single shipped policy, `none` fresh '
+              'weights; with `backend` onnx an exported `.onnx` ("" the shipped one)'),
+    Parameter('backend', 'torch', '`torch` (a checkpoint; takes weights from a trainer) or '
+              '`onnx` (an exported graph run by onnxruntime, never imports torch, flies fixed '
+              'weights)', choices=BACKENDS),
+    Parameter('algorithm', 'ua2mdc', 'algorithm for fresh weights', choices=ALGORITHMS),
+    Parameter('observation_size', FromCheckpoint(int, fresh=8), 'observation values per message '
+              '(set: checked against the checkpoint)', 1, MAX_OBS_DIM),
+    Parameter('action_low', FromCheckpoint(list, fresh=[-1.0, -1.0]), 'command lower bounds '
+              '(set: checked against the checkpoint)'),
+    Parameter('action_high', FromCheckpoint(list, fresh=[1.0, 1.0]), 'command upper bounds '
+              '(set: checked against the checkpoint)'),
+    Parameter('mode', 'deploy', '`explore` (training: noisy candidates, `ucb_lambda`) or '
+              '`deploy` (noise-free action among the candidates, `deploy_lambda`)',
+              choices=MODES, runtime=True),
+    Parameter('alpha', FromCheckpoint(float), 'CVaR level of the decisions', 0.001, 1.0,
+              runtime=True),
+    Parameter('ucb_lambda', FromCheckpoint(float), 'UCB lambda while exploring', -10.0, 10.0,
+              runtime=True),
+    Parameter('deploy_lambda', FromCheckpoint(float), 'lambda when deployed; negative '
+              'penalises critic disagreement (pessimistic)', -10.0, 10.0, runtime=True),
+    Parameter('num_candidates', FromCheckpoint(int), 'candidate actions per decision', 1, 256,
+              runtime=True),
+    Parameter('shield', False, 'deployed decisions go through the uncertainty shield: where the '
+              "chosen action's epistemic spread exceeds `shield_threshold`, decide again at "
+              '`shield_alpha` with `shield_lambda` (docs/ALGORITHM.md: the uncertainty shield)',
+              runtime=True),
+    Parameter('shield_threshold', FromCheckpoint(float), 'epistemic spread above which the '
+              "shield decides (the checkpoint's calibration, python -m ua2mdc_ros.tools.calibrate_shield; "
+              '0: not calibrated, the shield stays off)', 0.0, 1e9, runtime=True),
+    Parameter('shield_alpha', Shield.alpha, "the shield's CVaR level (never above `alpha`)",
+              0.001, 1.0, runtime=True),
+    Parameter('shield_lambda', Shield.ucb_lambda, "the shield's lambda (negative: penalise "
+              'critic disagreement)', -10.0, 10.0, runtime=True),
+    Parameter('epistemic_warn_threshold', 50.0, 'diagnostics WARN above this epistemic spread',
+              0.0, 1e9),
+    Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'an observation with a value '
+              'beyond +- this is refused (counted)', 0.0, 1e30),
+    Parameter('follow_trainer', False, 'take weights from a trainer (training through ROS); '
+              'false: fly the checkpoint and nothing else (a deployed vehicle)'),
+    Parameter('trainer_run', 0, 'with `follow_trainer`: the trainer run to follow (its first '
+              'start, ns since the epoch, as the trainer logs it); 0: the first run adopted. '
+              'Never: weights of another run, untrained, older than those flying, or a replay',
+              0, 2**63 - 1),
+    Parameter('weights_key_file', '', 'the key weights must be signed with ("": '
+              '$ROS_HOME/ua2mdc/weights.key, created on first use; a named file must exist)'),
+    Parameter('input_timeout_s', 1.0, 'no observation for this long: fallback command, '
+              'diagnostics ERROR', 0.01, 3600.0),
+    Parameter('fallback_command', [], 'published when input stops, and in place of any '
+              'non-finite or out-of-bounds decision; [] the middle of the bounds; checked '
+              "against the vehicle's size and bounds at start"),
+    Parameter('seed', 0, 'seed of the parameter noise'),
+)
+SPEC = {p.name: p for p in PARAMETERS}
+# an observation message is its float32 values and ~50 bytes of layout: one over this much more
+# is refused unread (a 1M-value observation cost 19 MB that was never given back, issue 44.8)
+OBSERVATION_FRAMING_BYTES = 4096
+# weights messages taken per callback beyond the first: a flood delays a decision by at most
+# about this many header checks (~20 us each)
+WEIGHTS_DRAIN = 256
+VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
+DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
+                          and p.name not in VEHICLE_SIZES)
+
+
+def crowd_line(config: dict) -> str:
+    """Return what a crowd (policies/crowd.py) decides by, for the log."""
+    rule, judges = config['rule'], config.get('num_critics', 0)
+    judged = f"{judges} {'UA2-MDC' if config.get('judge_kind') == 'cvar' else 'TD3'} critics " \
+        f"judge (alpha {rule['alpha']:g}, lambda {rule['ucb_lambda']:g})" if judges else \
+        'no judges'
+    gate = f", gate {rule['gate']:g}, margin {rule['margin']:g}" if rule['name'] == 'gated' \
+        else ''
+    return (f"crowd: {config.get('num_members', '?')} members, rule {rule['name']}{gate}; "
+            f"{judged}; deployed only, its settings are its file's")
+
+
+class PolicyNode(Node):
+    def __init__(self):
+        super().__init__('policy_node', namespace='lander')
+        p = declare_parameters(self, PARAMETERS, names=[
+            n for n in SPEC if n not in DECISION_SETTINGS + VEHICLE_SIZES])
+        self.input_timeout = p.input_timeout_s
+        if p.backend == 'torch':
+            from policies.cpu import configure_cpu
+            import torch
+            configure_cpu(1)
+            torch.manual_seed(p.seed)
+        key, key_path, _ = load_or_create_key(p.weights_key_file or None)
+        # the vehicle's sizes default to the checkpoint's; set, they are checked against it
+        if flies_fresh_weights(p.checkpoint, p.backend):
+            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+                n: SPEC[n].default.fresh for n in VEHICLE_SIZES})
+            loaded = load_policy(p.checkpoint, p.algorithm, sizes.observation_size,
+                                 sizes.action_low, sizes.action_high, p.seed, p.backend)
+        else:
+            loaded = load_policy(p.checkpoint, p.algorithm, None, None, None, p.seed, p.backend)
+            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+                'observation_size': loaded.agent.obs_dim,
+                'action_low': list(loaded.agent.action_low),
+                'action_high': list(loaded.agent.action_high)})
+            check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
+                          sizes.action_high, whose='the parameters observation_size, action_low '
+                          'and action_high say')
+        agent, version, source, untrained, calibrated, updates, alarm = loaded[:7]
+        # a checkpoint a trainer wrote names its run: follow that run, unless told another
+        trainer_run = p.trainer_run or loaded.trainer_run
+        # the decision settings default to the checkpoint's (what it was trained and is
+        # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
+        trained = checkpoint_decision_settings(agent)
+        decision = declare_parameters(self, PARAMETERS, names=DECISION_SETTINGS,
+                                      defaults={**vars(trained), 'shield_threshold': calibrated})
+        settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
+                                    shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
+        self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
+                                     key=key, fallback_command=p.fallback_command or None,
+                                     max_observation_abs=p.max_observation_abs,
+                                     untrained=untrained, follow_trainer=p.follow_trainer,
+                                     trainer_run=trainer_run, updates=updates, alarm=alarm)
+        self.fallback_message = to_float32_multiarray(
+            *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
+        self.guard = CallbackGuard(self.get_logger())
+        self.memory = MemoryGiveBack()
+        self.throttle = LogThrottle()
+        # weights are verified, parsed and built on a worker thread, off the decision path
+        self.weights_worker = ThreadPoolExecutor(max_workers=1)
+        self.weights_job = None
+        self.weights_waiting = None
+        self.weights_superseded = 0
+        self.parameter_guard = ParameterGuard(self, PARAMETERS, check=self.check_settings,
+                                              apply=self.apply_setting)
+
+        self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
+        # per vehicle, and on the shared topic that operators watch, naming the vehicle
+        self.uncertainty_pub = self.create_publisher(Float32MultiArray, 'uncertainty',
+                                                     TELEMETRY_QOS)
+        self.shared_uncertainty_pub = self.create_publisher(
+            Float32MultiArray, '/ua2mdc/uncertainty', TELEMETRY_QOS)
+        self.vehicle = self.get_namespace()
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
+        guard = self.guard
+        # raw: what is not a message, or far larger than an observation, is a counted refusal
+        self.max_observation_bytes = OBSERVATION_FRAMING_BYTES + 4 * agent.obs_dim
+        self.create_subscription(Float32MultiArray, 'observation',
+                                 guard('observation', self.on_observation), CONTROL_QOS,
+                                 raw=True)
+        self.create_subscription(String, 'episode', guard('episode', self.on_episode),
+                                 EVENT_QOS, raw=True)
+        if p.follow_trainer:   # a deployed policy does not even listen for weights
+            self.weights_sub = self.create_subscription(
+                UInt8MultiArray, '/ua2mdc/weights', guard('weights', self.on_weights),
+                WEIGHTS_READER_QOS, raw=True)
+        self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
+        self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
+        self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
+        self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
+        self.fallback_sent = False
+        self.stop_noted = False
+        self.in_node_latency = LatencyWindow()
+        follows = (f'follows trainer run {trainer_run}' if trainer_run else
+                   'follows the first trainer run it adopts') if p.follow_trainer else \
+            'flies this checkpoint only (follow_trainer false)'
+        self.get_logger().info(f'policy: {source}, weights version {version}, '
+                               f'{agent.parameter_count():,} parameters, mode {settings.mode}; '
+                               f'{follows}; weights must be signed with {key_path}')
+        if agent.algorithm == 'crowd':
+            self.get_logger().info(crowd_line(agent.config))
+        if alarm is None:
+            self.get_logger().info('crash alarm: none (these weights have no calibration; '
+                                   'scripts/fit_alarm.py fits one): /ua2mdc/uncertainty '
+                                   'carries no crash_risk or alarm')
+        else:
+            self.get_logger().info(
+                f'crash alarm: risk of a crash within {alarm.horizon_s:g} s, alarm at '
+                f'{alarm.threshold:.3g} ({alarm.false_alarm_rate:.0%} of crash-free '
+                f'calibration time); fitted on {alarm.fitted_on}')
+
+    # -- callbacks ---------------------------------------------------------------------------
+    def on_observation(self, data: bytes) -> None:
+        started = time.perf_counter()
+        try:
+            msg = read_message(data, Float32MultiArray, self.max_observation_bytes)
+            observation = decode_vector(*from_multiarray(msg), OBSERVATION_LABEL)
+        except InterfaceError as error:
+            self.memory.note_refused(len(data))
+            self.runtime.record_bad_input(error)
+            if self.throttle.due('bad observation', 2.0):
+                self.get_logger().warn(f'bad observation: {error}')
+            return
+        try:
+            command, diagnostics = self.runtime.decide(observation)  # counts bad values itself
+        except ValueError as error:
+            if self.throttle.due('bad observation', 2.0):
+                self.get_logger().warn(f'bad observation: {error}')
+            return
+        self.fallback_sent = False
+        # the decision's uncertainty goes out before its command: the vehicle's answer to the
+        # command (its next transition, the episode's end) always comes after it, so a
+        # recording that ends at a landing's end event holds the uncertainty of every command
+        message = to_float32_multiarray(*encode_uncertainty(
+            diagnostics, self.runtime.weights_version, self.runtime.settings.explore,
+            self.vehicle, self.runtime.last_alarm))
+        self.uncertainty_pub.publish(message)
+        self.shared_uncertainty_pub.publish(message)
+        self.command_pub.publish(to_float32_multiarray(
+            *encode_segments([(COMMAND_LABEL, command)])))
+        self.in_node_latency.record(time.perf_counter() - started)
+
+    def on_weights(self, data: bytes) -> None:
+        """Take this weights message and every one queued behind it (take_waiting)."""
+        self.take_weights(data)
+        for waiting in take_waiting(self.weights_sub, WEIGHTS_DRAIN):
+            self.take_weights(waiting)
+
+    def take_weights(self, data: bytes) -> None:
+        """Check the signed header at once; hand the rest to the worker, newest waiting."""
+        try:
+            try:
+                message = bytes_from_uint8_multiarray(
+                    read_message(data, UInt8MultiArray, self.runtime.max_weights_bytes))
+            except InterfaceError as error:
+                self.memory.note_refused(len(data))
+                raise self.runtime.refuse_unreadable(len(data), str(error)) from None
+            header = self.runtime.check_header(*message)   # microseconds: the header only
+        except WeightsRefused as error:
+            # a trainer's first shipment is untrained: expected at the start of training
+            if self.throttle.due(f'weights refused {error.reason == "untrained"}', 5.0):
+                text = f'weights refused ({self.runtime.weights_refused} so far): {error}'
+                if error.reason == 'untrained':
+                    self.get_logger().info(text)
+                else:
+                    self.get_logger().warn(text)
+            return
+        if self.weights_job is None:
+            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,
+                                                          *message)
+        else:
+            if self.weights_waiting is not None:
+                self.weights_superseded += 1   # a newer message came before it was looked at
+            self.weights_waiting = (header, *message)
+
+    def install_ready_weights(self) -> None:
+        job = self.weights_job
+        if job is None or not job.done():
+            return
+        self.weights_job = None
+        if self.weights_waiting is not None:
+            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights,
+                                                          *self.weights_waiting)
+            self.weights_waiting = None
+        try:
+            version = self.runtime.install(job.result())
+        except WeightsRefused as error:
+            self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
+                                   f'{error}', throttle_duration_sec=5.0)
+            return
+        self.get_logger().info(f'adopted weights version {version} of trainer run '
+                               f'{self.runtime.trainer_run}', throttle_duration_sec=5.0)
+
+    def on_episode(self, data: bytes) -> None:
+        """Take a vehicle's events: 'hold' and 'stop' say why it is quiet (no fallback then)."""
+        try:
+            if len(data) > 2 * MAX_EVENT_CHARS:
+                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
+            event = parse_episode_event(read_message(data, String).data)
+        except InterfaceError as error:
+            self.runtime.record_bad_input(error)
+            if self.throttle.due('bad episode event', 5.0):
+                self.get_logger().warn(f'bad episode event: {error}')
+            return
+        self.runtime.note_vehicle_event(event['event'])
+        if event['event'] == 'start':
+            self.stop_noted = False
+
+    def on_watchdog(self) -> None:
+        now = time.monotonic()
+        if not self.watchdog_clock.on_time(now):
+            return   # this node was stalled: read what waits in its queue before judging
+        state = self.runtime.input_state(now, self.input_timeout)
+        if state == 'lost' and not self.fallback_sent:
+            self.command_pub.publish(self.fallback_message)
+            self.fallback_sent = True
+            self.get_logger().error(f'no observation for {self.input_timeout} s: '
+                                    'fallback command published')
+            self.publish_diagnostics()
+        elif state == 'stopped' and not self.stop_noted:
+            self.stop_noted = True
+            self.get_logger().info('the vehicle has finished: standing by')
+
+    def check_settings(self, parameters) -> None:
+        """Validate run-time changes as a whole before any is applied (ValueError)."""
+        trial = DecisionSettings(**vars(self.runtime.settings))
+        for p in parameters:
+            setattr(trial, p.name, SPEC[p.name].check(p.value))
+        self.runtime.check_settings(trial)
+
+    def apply_setting(self, name: str, value) -> None:
+        setattr(self.runtime.settings, name, value)
+
+    def publish_diagnostics(self) -> None:
+        self.memory.due()
+        level, message = self.runtime.health(time.monotonic(), self.input_timeout)
+        level, message = self.guard.worst(level, message, time.monotonic())
+        d = self.runtime.last_diagnostics
+        values = {'weights_version': self.runtime.weights_version,
+                  'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
+                  'weights_refused': self.runtime.weights_refused,
+                  'shielded_decisions': self.runtime.shielded,
+                  'shield': self.runtime.settings.shield_rule() is not None,
+                  'weights_superseded': self.weights_superseded,
+                  'bad_commands': self.runtime.bad_commands,
+                  'callback_errors': self.guard.total,
+                  'parameter_changes_refused': self.parameter_guard.refused,
+                  'follow_trainer': self.runtime.follow_trainer,
+                  'trainer_run': self.runtime.trainer_run or 0,
+                  'weights_updates': self.runtime.updates,
+                  **{f'weights_refused_{reason}': self.runtime.refusals[reason]
+                     for reason in REFUSAL_REASONS},
+                  'mode': self.runtime.settings.mode,
+                  'crash_alarm': self.runtime.alarm is not None,
+                  'alarm_decisions': self.runtime.alarm_decisions,
+                  'alarms_raised': self.runtime.alarms_raised,
+                  'watchdog_late_ticks': self.watchdog_clock.late_ticks,
+                  **{f'decisions_by_{who}': count
+                     for who, count in sorted(self.runtime.member_decisions.items())}}
+        if self.runtime.last_alarm is not None:
+            values['crash_risk'] = self.runtime.last_alarm[0]
+        values.update(self.in_node_latency.summary())
+        if d is not None:
+            values.update(d._asdict())
+        self.diagnostics_pub.publish(
+            diagnostic_array(self, [('ua2mdc: policy_node', level, message, values)]))
+
+
+def main(args=None) -> int:
+    return run_node(args, PolicyNode, on_exit=lambda node: node.weights_worker.shutdown(
+        wait=False, cancel_futures=True))
+
+
+if __name__ == '__main__':
+    sys.exit(main())

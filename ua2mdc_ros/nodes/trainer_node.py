@@ -1,0 +1,344 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+trainer_node: learns from the transitions of one or several vehicles, ships weights.
+
+Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
+<vehicle>/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic spread
+per episode go to TensorBoard with the episode's return, outcome rates and losses). Publishes:
+/ua2mdc/weights (UInt8MultiArray, reliable + transient-local, signed with the weights key:
+ua2mdc_ros.wire.weights_auth), /ua2mdc/training (Float32MultiArray of training statistics, overall
+and per vehicle), /diagnostics (one status for the learner, one per vehicle), and <vehicle>/learned
+(UInt64: that vehicle's transitions this process is done with, for a vehicle that paces itself).
+The node takes every transition in (ua2mdc_ros.runtime.vehicle_intake) and hands it to the learner,
+which runs in a process of its own (ua2mdc_ros.runtime.learner_process): updates never wait on the
+ROS thread, and the ROS thread never waits on updates. Checkpoints go to checkpoint_dir atomically;
+on restart the run resumes from resume.pt there; a stop writes the final checkpoint first.
+"""
+
+import sys
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray
+from policies.cpu import PRECISIONS
+from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
+from policies.registry import ALGORITHMS
+from rclpy.node import Node
+from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
+from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
+                                         LATCHED_QOS, LogThrottle, MemoryGiveBack, read_message,
+                                         run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
+from ua2mdc_ros.ros.parameters import declare_parameters, Parameter, ParameterGuard
+from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
+from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings, learning_health
+from ua2mdc_ros.runtime.trainer_files import TrainerFiles
+from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
+from ua2mdc_ros.wire.interface import (decode_segments, encode_segments, InterfaceError,
+                                       MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
+from ua2mdc_ros.wire.weights_auth import load_or_create_key
+
+# Paced vehicles hear what was learned when it changes: the learner's news wake the ROS thread
+# (a guard condition). A slow timer notices a vehicle's writer matching (the first report) and
+# repeats the count each second.
+PROGRESS_CHECK_S = 0.1
+ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERROR this long
+
+
+PARAMETERS = (
+    Parameter('algorithm', 'ua2mdc', 'ua2mdc, td3 or ddpg (Table II defaults)',
+              choices=ALGORITHMS),
+    Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
+              '(absolute names)'),
+    Parameter('observation_size', 8, 'the observation size every vehicle must have (checked '
+              'per vehicle, and against `resume.pt` at start)', 1, MAX_OBS_DIM),
+    Parameter('action_low', [-1.0, -1.0], 'command lower bounds every vehicle must have'),
+    Parameter('action_high', [1.0, 1.0], 'command upper bounds every vehicle must have'),
+    Parameter('max_updates_owed', 10_000.0, 'owed updates beyond this are forgone and counted '
+              '(`updates_forgone`, diagnostics WARN): vehicles faster than the learner should '
+              'be paced', 1.0, 1e12),
+    Parameter('updates_per_transition', 1.0, 'gradient updates owed per stored transition',
+              0.0, 64.0),
+    Parameter('publish_every_updates', 250, 'ship weights after this many updates', 1,
+              10_000_000),
+    Parameter('checkpoint_every_updates', 5000, 'write `latest.pt` and `resume.pt` this often '
+              '(and at shutdown)', 1, 100_000_000),
+    Parameter('checkpoint_every_s', 300.0, 'and at least this often (seconds) while learning',
+              1.0, 1e6),
+    Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
+              'files in `checkpoint_dir` (refused otherwise)'),
+    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt` and `resume.pt` '
+              '(`none` or "": none)'),
+    Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
+    Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
+    Parameter('precision', 'auto', "the updates' matmuls: `bf16` where the CPU has native "
+              'bf16 (`auto`), or `fp32` / `bf16`; weights, losses and the policy stay float32; '
+              'a resumed run keeps its own', choices=PRECISIONS),
+    Parameter('initial_checkpoint', '', 'start from these weights (and their algorithm) when '
+              'not resuming'),
+    Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with an observation '
+              'value beyond +- this are refused (counted)', 0.0, 1e30),
+    Parameter('max_reward_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with a reward beyond +- '
+              'this are refused (counted)', 0.0, 1e30),
+    Parameter('max_message_bytes', 65536, 'transition messages larger than this are refused '
+              'before they are deserialised (counted)', 256, 1 << 30),
+    Parameter('weights_key_file', '', 'the key that signs the weights ("": '
+              '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
+    Parameter('tensorboard_dir', '', 'log per-episode scalars to TensorBoard here ("": off)'),
+    Parameter('seed', 0, 'seed of initialisation, masks and sampling'),
+)
+
+
+class TrainerNode(Node):
+    def __init__(self):
+        super().__init__('trainer_node')
+        p = declare_parameters(self, PARAMETERS)
+        self.parameter_guard = ParameterGuard(self, PARAMETERS)
+        vehicles = p.vehicle_namespaces
+        self.max_message_bytes = p.max_message_bytes
+        self.vehicles = [ns.rstrip('/') or '/' for ns in vehicles]
+        if not vehicles:
+            raise ValueError('vehicle_namespaces lists no vehicle: name at least one, such as '
+                             '"[/lander]"')
+        if any(not ns.startswith('/') for ns in vehicles):
+            raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
+                             f'got {vehicles}')
+
+        key, key_path, created = load_or_create_key(p.weights_key_file or None)
+        self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
+        self.guard = CallbackGuard(self.get_logger())
+        self.memory = MemoryGiveBack()
+        self.throttle = LogThrottle()
+        guard = self.guard
+        self.last_learner_error = None       # (time, text): diagnostics ERROR for a while
+        self.last_checkpoint_failure = None  # (time, why): the same
+        self.learner_news = self.create_guard_condition(guard('learner', self.on_learner_news))
+        checkpoint_dir = p.checkpoint_dir if p.checkpoint_dir not in ('', 'none') else None
+        TrainerFiles(checkpoint_dir).check_writable()   # at start, not at the first save
+        self.learner = LearnerProcess(LearnerSettings(
+            algorithm=p.algorithm, observation_size=p.observation_size,
+            action_low=tuple(p.action_low), action_high=tuple(p.action_high), key=key,
+            updates_per_transition=p.updates_per_transition,
+            max_updates_owed=p.max_updates_owed, buffer_size=p.buffer_size,
+            initial_checkpoint=p.initial_checkpoint,
+            checkpoint_dir=checkpoint_dir, resume=p.resume,
+            overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
+            publish_every_updates=p.publish_every_updates,
+            checkpoint_every_updates=p.checkpoint_every_updates,
+            checkpoint_every_s=p.checkpoint_every_s, precision=p.precision),
+            self.learner_news.trigger, self.on_log)
+        facts = self.learner.facts
+        self.checkpoint_dir = facts['checkpoint_dir']
+        self.lost_at_last_stop = facts['lost_at_last_stop']
+        self.intake = VehicleIntake(facts['shape'], self.vehicles,
+                                    max_observation_abs=p.max_observation_abs,
+                                    max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
+        self.forgone_seen = 0.0
+        self.learner_gone_said = False
+        self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
+        self.training_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/training',
+                                                  TELEMETRY_QOS)
+        self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                     TELEMETRY_QOS)
+        self.learned_pubs, self.transition_subs = {}, {}
+        for base in self.vehicles:
+            self.learned_pubs[base] = self.create_publisher(UInt64, f'{base}/learned',
+                                                            CONTROL_QOS)
+            # raw: a message's size is checked before it is turned into Python objects, so a
+            # flood of huge messages is refused cheaply and never held in memory
+            self.transition_subs[base] = self.create_subscription(
+                Float32MultiArray, f'{base}/transition',
+                guard('transition', lambda data, v=base: self.on_transition(v, data)),
+                TRANSITION_QOS, raw=True)
+            self.create_subscription(
+                String, f'{base}/episode',
+                guard('episode', lambda data, v=base: self.on_episode(v, data)),
+                EVENT_QOS, raw=True)
+        self.tensorboard = None
+        if p.tensorboard_dir:
+            try:
+                self.tensorboard = TensorBoardLog(p.tensorboard_dir)
+            except RuntimeError as error:
+                self.learner.stop()
+                raise SystemExit(f'trainer_node: {error}')
+            self.outcomes = OutcomeWindow()
+            self.decisions = {v: DecisionMeans(time.monotonic) for v in self.vehicles}
+            for base in self.vehicles:
+                self.create_subscription(
+                    Float32MultiArray, f'{base}/uncertainty',
+                    guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
+                    TELEMETRY_QOS)
+            self.logged_episodes = 0
+        self.create_timer(PROGRESS_CHECK_S, guard('progress', self.publish_progress))
+        self.create_timer(1.0, guard('status', self.publish_status))
+        self.reported = {}          # vehicle -> (handled count, time) last sent on learned
+
+    # -- what arrives from the vehicles ------------------------------------------------------
+    def on_transition(self, vehicle: str, data: bytes) -> None:
+        try:
+            if len(data) > self.max_message_bytes:
+                self.intake.refuse(vehicle)
+                self.memory.note_refused(len(data))
+                raise ValueError(f'{len(data):,} bytes, over max_message_bytes')
+            try:
+                msg = read_message(data, Float32MultiArray)
+            except InterfaceError:
+                self.intake.refuse(vehicle)    # counted as received and refused, unread
+                raise
+            self.intake.receive(vehicle, *from_multiarray(msg))
+        except VehicleRefused as error:
+            if error.first:  # one ERROR for the refusal, not one per message; diagnostics
+                self.get_logger().error(str(error))   # stay ERROR until the vehicle leaves
+        except ValueError as error:
+            if self.throttle.due(f'rejected transition {vehicle}', 2.0):
+                self.get_logger().warn(f'rejected transition from {vehicle}: {error}')
+        self.learner.send(self.intake.take(), self.intake.take_forgotten())
+
+    def on_episode(self, vehicle: str, data: bytes) -> None:
+        try:
+            if len(data) > 2 * MAX_EVENT_CHARS:
+                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
+            event = parse_episode_event(read_message(data, String).data)
+            self.intake.record_episode(vehicle, event)
+        except VehicleRefused as error:
+            self.intake.vehicle(vehicle).events_refused += 1
+            if error.first:
+                self.get_logger().error(str(error))
+            return
+        except ValueError as error:  # InterfaceError is a ValueError
+            self.intake.vehicle(vehicle).events_refused += 1
+            if self.throttle.due(f'rejected episode event {vehicle}', 2.0):
+                self.get_logger().warn(f'rejected episode event from {vehicle}: {error}')
+            return
+        finally:   # a vetted vehicle's held transitions; a refused one's taken back
+            self.learner.send(self.intake.take(), self.intake.take_forgotten())
+        if event['event'] == 'end' and self.tensorboard is not None:
+            self.outcomes.add(event.get('outcome'), event.get('success') is True)
+            self.logged_episodes += 1
+            self.tensorboard.log(self.logged_episodes, self.decisions[vehicle].end_episode(
+                event, self.learner_metrics(), self.outcomes.rates()))
+
+    def on_uncertainty(self, vehicle: str, msg: Float32MultiArray) -> None:
+        try:
+            self.decisions[vehicle].add({k: v[0] for k, v in decode_segments(
+                *from_multiarray(msg), UNCERTAINTY_LABELS).items()})
+        except InterfaceError as error:
+            if self.throttle.due('bad uncertainty message', 5.0):
+                self.get_logger().warn(f'bad uncertainty message: {error}')
+
+    # -- what the learner says ---------------------------------------------------------------
+    def on_learner_news(self) -> None:
+        """Log what the learner said, ship its newest weights, tell vehicles what it learned."""
+        learner = self.learner
+        while learner.logs:
+            self.on_log(*learner.logs.popleft())
+        if learner.weights:
+            self.publish_weights(*learner.weights.popleft())
+        self.intake.note_learned(learner.learned)
+        self.publish_progress()
+        if learner.exit_code is not None and not self.learner_gone_said:
+            self.learner_gone_said = True
+            if learner.exit_code == 0:   # a signal to it alone (or it beat ours): work kept
+                self.get_logger().warn('the learner process stopped after its final checkpoint:'
+                                       ' training has stopped; restart trainer_node to go on')
+            else:
+                self.get_logger().error(f'the learner process died (exit code '
+                                        f'{learner.exit_code}): training has stopped; restart '
+                                        'trainer_node (it resumes from its last checkpoint)')
+
+    def on_log(self, level: str, text: str) -> None:
+        logger, now = self.get_logger(), time.monotonic()
+        if level == 'update_error':
+            self.last_learner_error = (now, text)
+            logger.error(f'update failed, going on: {text}', throttle_duration_sec=5.0)
+        elif level == 'checkpoint_error':
+            self.last_checkpoint_failure = (now, text)
+            logger.error(f'checkpoint not written: {text}', throttle_duration_sec=10.0)
+        elif level == 'warn':
+            logger.warn(text)
+        else:
+            logger.info(text)
+
+    def learner_metrics(self) -> dict:
+        return self.learner.status[1] if self.learner.status else {}
+
+    def publish_weights(self, layout, payload, version: int, milliseconds: float) -> None:
+        self.weights_pub.publish(to_uint8_multiarray(layout, payload))
+        self.get_logger().info(f'shipped weights version {version} ({len(payload) / 1e6:.1f} MB, '
+                               f'{milliseconds:.0f} ms)', throttle_duration_sec=10.0)
+
+    def publish_progress(self) -> None:
+        """
+        Publish each paced vehicle's learned count.
+
+        Tell each paced vehicle how far learning has come (on change, and every second so
+        that a vehicle knows the trainer is there), once our reader has matched its writer:
+        a paced vehicle starts only on a report, so nothing it sends goes unheard.
+        """
+        now = time.monotonic()
+        for vehicle, publisher in self.learned_pubs.items():
+            if self.transition_subs[vehicle].get_publisher_count() == 0:
+                continue
+            handled = self.intake.vehicle(vehicle).handled
+            last = self.reported.get(vehicle)
+            if last is None or last[0] != handled or now - last[1] >= 1.0:
+                publisher.publish(UInt64(data=handled))
+                self.reported[vehicle] = (handled, now)
+
+    def publish_status(self) -> None:
+        now = time.monotonic()
+        self.intake.notice_departures(now)
+        learned, metrics, counters = self.learner.status or ({}, {}, {})
+        stats = {**learned, **self.intake.stats(),
+                 'queued_transitions': self.intake.handed - counters.get('stored_here', 0)}
+        if learned:   # the same statistics in every message: from the learner's first report
+            self.training_pub.publish(to_float32_multiarray(
+                *encode_segments((k, [telemetry_float(v)]) for k, v in stats.items())))
+        level, message = ('OK', 'waiting for the learner') if not learned else \
+            learning_health(learned, metrics, self.forgone_seen)
+        self.forgone_seen = learned.get('updates_forgone', 0.0)
+        intake_level, intake_message = self.intake.health()
+        if level == 'OK' and intake_level != 'OK':
+            level, message = intake_level, intake_message
+        level, message = self.guard.worst(level, message, now)
+        for failure, what in ((self.last_learner_error, 'update failed'),
+                              (self.last_checkpoint_failure, 'checkpoint not written')):
+            if failure is not None and now - failure[0] <= ERROR_SHOWN_S:
+                level, message = 'ERROR', f'{what}: {failure[1][:200]}'
+        if self.learner.exit_code is not None:
+            level, message = 'ERROR', (f'the learner process ended (exit code '
+                                       f'{self.learner.exit_code}): training has stopped; '
+                                       'restart trainer_node')
+        overall = {k: telemetry_float(v) for k, v in stats.items() if not k.startswith('/')}
+        statuses = [('ua2mdc: trainer_node', level, message,
+                     {**overall, 'callback_errors': self.guard.total,
+                      'learner_errors': counters.get('learner_errors', 0),
+                      'checkpoint_failures': counters.get('checkpoint_failures', 0),
+                      'parameter_changes_refused': self.parameter_guard.refused,
+                      'updates_lost_at_last_stop': self.lost_at_last_stop.get('updates', 0),
+                      'transitions_lost_at_last_stop':
+                          self.lost_at_last_stop.get('transitions', 0)})]
+        for vehicle, vehicle_stats in self.intake.vehicles.items():
+            statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
+                             vehicle_stats.stats()))
+        self.diagnostics_pub.publish(diagnostic_array(self, statuses))
+        self.memory.due()
+
+
+def main(args=None) -> int:
+    def on_exit(node):
+        failure = node.learner.stop()   # its final checkpoint first
+        if failure is not None:
+            node.get_logger().error(f'final checkpoint not written: {failure}')
+        elif node.learner.stopped_while_starting:
+            node.get_logger().info('stopped while the learner was warming up: nothing learned, '
+                                   'nothing to save')
+        elif node.checkpoint_dir is not None:
+            node.get_logger().info(f'checkpoint written: {node.checkpoint_dir}')
+        if node.tensorboard is not None:
+            node.tensorboard.close()
+    return run_node(args, TrainerNode, on_exit=on_exit)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

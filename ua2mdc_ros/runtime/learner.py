@@ -1,0 +1,187 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The trainer's learning side, ROS-free: store transitions, pay owed updates, sign, keep files.
+
+A `Learner` runs in the trainer's learner process (ua2mdc_ros.runtime.learner_process), away from
+the ROS thread. Each transition stored owes `updates_per_transition` updates (once learning has
+started); `run_owed_updates` pays them. Owed updates beyond `max_updates_owed` (vehicles faster
+than the learner) are forgone and counted, never silently skipped. `learned` is how many of the
+transitions stored by this process have all their updates paid: what paced vehicles wait for. The
+weights it ships are signed (`export_weights`); `checkpoint` and `resume` keep its state in its
+checkpoint_dir (ua2mdc_ros.runtime.trainer_files).
+"""
+
+from collections import deque
+import math
+from pathlib import Path
+import time
+from typing import Dict, Iterable, Optional
+
+from policies.agent import OffPolicyAgent
+from policies.buffer import Transition
+from policies.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
+from ua2mdc_ros.runtime.trainer_files import TrainerFiles
+from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
+
+
+class Learner:
+    def __init__(self, agent: OffPolicyAgent, updates_per_transition: float = 1.0,
+                 checkpoint_dir: Optional[Path] = None, max_updates_owed: float = 10_000.0):
+        if updates_per_transition < 0:
+            raise ValueError('updates_per_transition must be >= 0')
+        self.agent = agent
+        self.updates_per_transition = updates_per_transition
+        self.max_updates_owed = float(max_updates_owed)
+        self.files = TrainerFiles(checkpoint_dir)
+        self.transitions = 0        # all stored, over resumes
+        self.stored_here = 0        # stored by this process: what `learned` counts from
+        # where this process's first transition goes in the ring: store index -> slot
+        self.first_slot = agent.buffer.position
+        self.forgotten = 0          # transitions taken back (forget)
+        self.owed = 0.0
+        self.updates_forgone = 0.0  # owed beyond max_updates_owed: counted, not paid
+        self.weights_version = 0
+        # the run, for the weights' versions: set at a fresh start, kept by resume.pt, so a
+        # policy that follows this run follows it over the trainer's restarts (and a fresh
+        # trainer is another run, which such a policy refuses)
+        self.run = time.time_ns()
+        self.checkpoint_failures = 0
+        self.last_metrics: Dict[str, float] = {}
+        self.update_times = deque(maxlen=200)
+
+    def store(self, transitions: Iterable[Transition]) -> int:
+        """Store transitions (in the order they arrived), owing their updates; -> how many."""
+        count = 0
+        for transition in transitions:
+            self.agent.store(transition)
+            self.stored_here += 1
+            self.transitions += 1
+            count += 1
+            if self.agent.ready_to_update():
+                self.owed += self.updates_per_transition
+        if self.owed > self.max_updates_owed:
+            self.updates_forgone += self.owed - self.max_updates_owed
+            self.owed = self.max_updates_owed
+        return count
+
+    def forget(self, indices: Iterable[int]) -> int:
+        """
+        Take back transitions this process stored (by store index); -> how many were taken.
+
+        One stored `capacity` or more stores ago is overwritten already: nothing to take back.
+        """
+        buffer = self.agent.buffer
+        slots = [(self.first_slot + i) % buffer.capacity for i in indices
+                 if 0 <= i < self.stored_here and self.stored_here - i <= buffer.capacity]
+        taken = buffer.forget(slots)
+        self.forgotten += taken
+        return taken
+
+    def run_owed_updates(self, max_updates: int) -> int:
+        """Pay up to max_updates owed updates; -> how many were run."""
+        done = 0
+        while self.owed >= 1.0 and done < max_updates:
+            metrics = self.agent.train_step()
+            if metrics is None:
+                break
+            self.last_metrics = metrics
+            self.owed -= 1.0
+            done += 1
+            self.update_times.append(time.monotonic())
+        return done
+
+    @property
+    def learned(self) -> int:
+        """Transitions stored by this process whose owed updates are all paid."""
+        return max(self.stored_here - math.ceil(self.owed), 0)
+
+    # -- reporting ---------------------------------------------------------------------------
+    def stats(self) -> Dict[str, float]:
+        """Return the learner's statistics of /ua2mdc/training (the losses under their names)."""
+        times = self.update_times
+        rate = (len(times) - 1) / (times[-1] - times[0]) if len(times) > 1 and \
+            times[-1] > times[0] else 0.0
+        return {'transitions': self.transitions, 'buffer_size': len(self.agent.buffer),
+                'transitions_forgotten': self.forgotten,
+                'updates': self.agent.num_updates, 'updates_owed': self.owed,
+                'updates_forgone': self.updates_forgone, 'update_rate_hz': rate,
+                'weights_version': self.weights_version,
+                'updates_skipped': self.agent.skipped_updates,
+                **{k.replace('/', '_'): v for k, v in self.last_metrics.items()}}
+
+    def export_weights(self, key: bytes):
+        """
+        Sign and serialise the weights a policy needs.
+
+        The actor and critics, signed with `key`, under a new version (this run, a higher
+        counter) -> (layout, payload) of the weights message.
+        """
+        self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
+        policy = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
+                                              'updates': self.agent.num_updates},
+                                 POLICY_NETWORKS)
+        return sign_weights(key, WeightsVersion(self.run, self.weights_version),
+                            self.agent.num_updates, to_bytes(policy))
+
+    # -- persistence: ua2mdc_ros.runtime.trainer_files -------------------------------------
+    @property
+    def checkpoint_dir(self) -> Optional[Path]:
+        """Return the folder its files go to (None: it keeps none)."""
+        return self.files.folder
+
+    def checkpoint(self, final: bool = False) -> Optional[str]:
+        """
+        Save, and note the progress (final: a clean stop); -> None, or why it failed.
+
+        A failure (non-finite weights, a full disk or any other I/O error) is counted in
+        checkpoint_failures and leaves the last good files as they were; learning goes on.
+        """
+        try:
+            self.save()
+            self.write_progress(clean=final)
+        except (ValueError, OSError) as error:
+            self.checkpoint_failures += 1
+            return f'{type(error).__name__}: {error}'[:200]
+        return None
+
+    def save(self) -> None:
+        """Write latest.pt and resume.pt atomically (TrainerFiles.save)."""
+        self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
+                                     'weights_version': self.weights_version, 'run': self.run,
+                                     'precision': self.agent.precision})
+
+    def write_progress(self, clean: bool = False) -> None:
+        """Note how far learning has come (each second, and at the final save: clean)."""
+        self.files.write_progress(self.run, self.agent.num_updates, self.transitions, clean)
+
+    def lost_since_checkpoint(self, resumed: bool) -> Optional[Dict[str, int]]:
+        """Return what a killed predecessor learned after its last checkpoint, or None."""
+        return self.files.lost_since_checkpoint(
+            self.run, (self.agent.num_updates, self.transitions), resumed)
+
+    @staticmethod
+    def check_fresh_start(checkpoint_dir: Optional[Path], overwrite: bool) -> None:
+        """Refuse a fresh start over a trained run's files unless asked (ValueError)."""
+        TrainerFiles(checkpoint_dir).check_fresh_start(overwrite)
+
+    @classmethod
+    def resume(cls, checkpoint_dir: Path, updates_per_transition: float, seed: int = 0,
+               warn=None, vehicle_sizes=None, **options) -> Optional['Learner']:
+        """
+        Return the learner saved in checkpoint_dir (TrainerFiles.load), or None if none is.
+
+        vehicle_sizes, when given, must be the saved agent's (ValueError otherwise); options go
+        to the constructor.
+        """
+        saved = TrainerFiles(checkpoint_dir).load(seed, warn, vehicle_sizes)
+        if saved is None:
+            return None
+        agent, counters = saved
+        learner = cls(agent, updates_per_transition, checkpoint_dir, **options)
+        learner.transitions = int(counters['transitions'])
+        learner.owed = float(counters['owed'])
+        learner.weights_version = int(counters['weights_version'])
+        learner.run = int(counters.get('run', learner.run))   # older files: a new run
+        agent.set_precision(counters.get('precision', 'fp32'))   # older files trained in fp32
+        return learner

@@ -1,0 +1,436 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+The trainer's learner in a process of its own, so that updates never wait on the ROS thread.
+
+With the learner as a thread of the trainer node, every wake-up of the ROS thread took the
+interpreter lock from it (py-spy: the ROS thread held it in 54 % of the lock's samples), and
+training through ROS ran at 0.83x the speed of training in-process. Here the trainer node keeps
+the intake (ua2mdc_ros.runtime.vehicle_intake) and a `Learner` (ua2mdc_ros.runtime.learner)
+runs in a process of its own, with its own interpreter lock and core.
+
+The link is two multiprocessing queues (each with a feeder thread, so a put never blocks):
+- to the learner: ('transitions', [Transition, ...]) in the order they arrived, ('forget',
+  [store index, ...]) of transitions it must take back, and ('stop',);
+- from it: ('log', level, text) at any time, ('ready', facts) or ('failed', why) once, then
+  ('learned', count) whenever that count changes, ('weights', layout, payload, version, ms)
+  when due, ('status', stats, metrics, counters) every STATUS_EVERY_S, and ('stopped', failure)
+  last (failure: None when the final checkpoint was written, else why not).
+The learner stops on ('stop',), on SIGINT or SIGTERM (a terminal's Ctrl-C reaches the whole
+process group) or when the trainer node's process is gone: it finishes its update, writes its
+final checkpoint and ends. A second signal is ignored, so it never cuts that write short.
+"""
+
+from collections import deque
+from dataclasses import dataclass
+import math
+import multiprocessing
+import os
+from pathlib import Path
+import queue
+import signal
+import sys
+import threading
+import time
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
+
+STATUS_EVERY_S = 0.5    # statistics and progress.json
+IDLE_WAIT_S = 0.05      # how long the learner waits for transitions when it owes no update
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+@dataclass(frozen=True)
+class LearnerSettings:
+    """What the learner process is started with: the trainer node's parameters."""
+
+    algorithm: str
+    observation_size: int
+    action_low: Tuple[float, ...]
+    action_high: Tuple[float, ...]
+    key: bytes                          # signs the weights (handed over the spawn pipe)
+    updates_per_transition: float = 1.0
+    max_updates_owed: float = 10_000.0
+    buffer_size: int = 1_000_000
+    initial_checkpoint: str = ''
+    checkpoint_dir: Optional[str] = None
+    resume: bool = True
+    overwrite_checkpoints: bool = False
+    seed: int = 0
+    publish_every_updates: int = 250
+    checkpoint_every_updates: int = 5000
+    checkpoint_every_s: float = 300.0
+    precision: str = 'auto'             # policies.cpu.PRECISIONS; a resumed run keeps its own
+
+
+# -- the learner process ---------------------------------------------------------------------
+def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
+    """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
+    from policies.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
+                                     remove_stale_temp_files)
+    from policies.registry import default_config
+    from policies.seeding import seed_everything
+    from ua2mdc_ros.runtime.learner import Learner
+    from ua2mdc_ros.runtime.vehicle_intake import LearnerShape
+    from ua2mdc_ros.wire.interface import check_vehicle
+    folder = Path(settings.checkpoint_dir) if settings.checkpoint_dir else None
+    if folder is not None and folder.is_dir():
+        stale = remove_stale_temp_files(folder)
+        if stale:
+            log('info', f'removed {stale} temporary files of an interrupted save in {folder}')
+    sizes = (settings.observation_size, list(settings.action_low), list(settings.action_high))
+    options = {'max_updates_owed': settings.max_updates_owed}
+    learner = Learner.resume(folder, settings.updates_per_transition, settings.seed,
+                             lambda text: log('warn', text), vehicle_sizes=sizes, **options) \
+        if (settings.resume and folder) else None
+    resumed = learner is not None
+    if learner is None:
+        Learner.check_fresh_start(folder, settings.overwrite_checkpoints)
+        seed_everything(settings.seed)
+        if settings.initial_checkpoint:
+            agent = agent_from_checkpoint(read_checkpoint(settings.initial_checkpoint),
+                                          settings.seed, settings.buffer_size)
+            check_vehicle(agent, *sizes)
+            origin = f'{agent.algorithm} from {settings.initial_checkpoint}'
+        else:
+            config = default_config(settings.algorithm, buffer_size=settings.buffer_size)
+            agent = make_agent(settings.algorithm, settings.observation_size, sizes[1], sizes[2],
+                               config, settings.seed)
+            origin = f'a fresh {settings.algorithm}'
+        learner = Learner(agent, settings.updates_per_transition, folder, **options)
+        log('info', f'training {origin} ({agent.parameter_count():,} parameters), '
+                    f'trainer run {learner.run}')
+    else:
+        log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
+                    f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
+    log('info', choose_precision(learner.agent, settings.precision, resumed))
+    lost = learner.lost_since_checkpoint(resumed) or {}
+    if lost:
+        log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
+                    '(killed, or its final save failed, a full disk for one: its log says '
+                    f"which): its last {lost['updates']} updates and {lost['transitions']} "
+                    'transitions were lost')
+    return learner, {'shape': LearnerShape.of(learner.agent), 'lost_at_last_stop': lost,
+                     'checkpoint_dir': None if folder is None else str(folder)}
+
+
+def choose_precision(agent, requested: str, resumed: bool) -> str:
+    """
+    Set the agent's training precision; -> the line that says which, and why.
+
+    A fresh run takes `requested` (auto: bf16 where the CPU has native bf16). A resumed run
+    keeps its own, whatever this CPU has; asking for another is refused (ValueError), so a run
+    never switches precision half-way.
+    """
+    from policies.cpu import resolve_precision
+    if resumed:
+        if requested not in ('auto', agent.precision):
+            raise ValueError(f'precision:={requested}, but the run in checkpoint_dir trains in '
+                             f'{agent.precision}: resume it with precision:={agent.precision} '
+                             '(or auto)')
+        return f"precision {agent.precision} (the resumed run's own)"
+    precision, why = resolve_precision(requested)
+    agent.set_precision(precision)
+    return f'precision {precision} ({why})'
+
+
+class LearnerService:
+    """The learner process's loop: store what arrives, pay owed updates, ship, checkpoint."""
+
+    def __init__(self, learner, settings: LearnerSettings, inbox, outbox,
+                 signalled: threading.Event):
+        self.learner, self.settings = learner, settings
+        self.inbox, self.outbox = inbox, outbox
+        self.signalled = signalled     # SIGINT or SIGTERM came (a second changes nothing)
+        self.stop_asked = False
+        self.errors = 0
+        self.last_published = self.last_checkpoint = learner.agent.num_updates
+        self.checkpoint_at = time.monotonic() + settings.checkpoint_every_s
+        self.status_at = 0.0
+        self.reported_learned = None
+        # time spent waiting for transitions with no update owed: near 0 while the learner is
+        # what limits training, large while it waits for vehicles
+        self.idle_s = 0.0
+        self.idle_since = (time.monotonic(), 0.0)   # (time, idle_s) at the last status
+
+    def run(self) -> None:
+        started = time.monotonic()
+        self.learner.agent.warm_up()   # now, not at the first update: a stop would wait on it
+        self.outbox.put(('log', 'info', f'ready to learn ({time.monotonic() - started:.1f} s to '
+                                        'warm up)'))
+        self.outbox.put(('learning',))
+        self.publish_weights()
+        while not (self.stop_asked or self.signalled.is_set()):
+            owing = self.learner.owed >= 1.0
+            for message in self.receive(0.0 if owing else IDLE_WAIT_S):
+                if message[0] == 'stop':
+                    self.stop_asked = True
+                elif message[0] == 'forget':
+                    self.learner.forget(message[1])
+                else:
+                    self.learner.store(message[1])
+            if self.stop_asked or self.signalled.is_set():
+                break
+            try:
+                self.learner.run_owed_updates(1)
+                self.ship_and_keep()
+            except Exception as error:  # noqa: B902 -- the learner must not die silently
+                self.errors += 1
+                self.outbox.put(('log', 'update_error', f'{type(error).__name__}: {error}'))
+                time.sleep(1.0)
+            self.report()
+        failure = self.learner.checkpoint(final=True)   # and progress.json says: clean
+        self.report(final=True)
+        self.outbox.put(('stopped', failure))
+
+    def receive(self, wait: float) -> List[tuple]:
+        """Return every message waiting (after waiting up to `wait` s for a first one)."""
+        messages = []
+        try:
+            if wait > 0:
+                started = time.monotonic()
+                try:
+                    messages.append(self.inbox.get(timeout=wait))
+                finally:
+                    self.idle_s += time.monotonic() - started
+            while True:
+                messages.append(self.inbox.get_nowait())
+        except queue.Empty:
+            return messages
+
+    def ship_and_keep(self) -> None:
+        """Ship weights and write checkpoints when due."""
+        updates = self.learner.agent.num_updates
+        if updates - self.last_published >= self.settings.publish_every_updates:
+            self.publish_weights()
+        due = updates - self.last_checkpoint >= self.settings.checkpoint_every_updates or \
+            (time.monotonic() >= self.checkpoint_at and updates > self.last_checkpoint)
+        if due:
+            failure = self.learner.checkpoint()
+            self.last_checkpoint = updates
+            self.checkpoint_at = time.monotonic() + self.settings.checkpoint_every_s
+            if failure is not None:
+                self.outbox.put(('log', 'checkpoint_error', failure))
+
+    def publish_weights(self) -> None:
+        started = time.monotonic()
+        layout, payload = self.learner.export_weights(self.settings.key)
+        self.last_published = self.learner.agent.num_updates
+        self.outbox.put(('weights', layout, payload, self.learner.weights_version,
+                         (time.monotonic() - started) * 1e3))
+
+    def report(self, final: bool = False) -> None:
+        """
+        Say what was learned when it changes; statistics and progress every STATUS_EVERY_S.
+
+        final: the last statistics, after the final checkpoint (which wrote the progress).
+        """
+        learner = self.learner
+        if learner.learned != self.reported_learned:
+            self.reported_learned = learner.learned
+            self.outbox.put(('learned', learner.learned))
+        now = time.monotonic()
+        if not final and now < self.status_at:
+            return
+        self.status_at = now + STATUS_EVERY_S
+        since, idle_then = self.idle_since
+        self.idle_since = (now, self.idle_s)
+        idle_fraction = (self.idle_s - idle_then) / (now - since) if now > since else 0.0
+        try:
+            if not final:
+                learner.write_progress()   # nothing without a checkpoint_dir
+        except OSError:
+            pass   # a full disk: the next checkpoint's failure is counted and says so
+        self.outbox.put(('status', {**learner.stats(), 'learner_idle_fraction': idle_fraction},
+                         dict(learner.last_metrics),
+                         {'learner_errors': self.errors,
+                          'checkpoint_failures': learner.checkpoint_failures,
+                          'stored_here': learner.stored_here}))
+        parent = multiprocessing.parent_process()
+        if parent is not None and not parent.is_alive():
+            self.stop_asked = True     # the node is gone: keep what was learned, and end
+
+
+def serve(settings: LearnerSettings, inbox, outbox) -> None:
+    """Run the learner process (the target of LearnerProcess)."""
+    signalled = threading.Event()
+    for signum in STOP_SIGNALS:
+        signal.signal(signum, lambda signum, frame: signalled.set())
+    # the node blocked the stop signals while it started this process: now they are handled
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+    from policies.cpu import configure_cpu
+    configure_cpu(1)
+    try:
+        learner, facts = open_learner(settings, lambda level, text: outbox.put(('log', level,
+                                                                               text)))
+    except (ValueError, OSError) as error:
+        outbox.put(('failed', str(error)))
+        end(outbox)
+    outbox.put(('ready', facts))
+    LearnerService(learner, settings, inbox, outbox, signalled).run()
+    end(outbox)
+
+
+def end(outbox) -> None:
+    """
+    End the learner process once what it said has reached the node.
+
+    Its files are written and closed by now; the interpreter's own exit (freeing torch, a
+    full garbage collection: seconds, measured by bench/shutdown.py) would only delay the
+    node's stop, so it is skipped.
+    """
+    parent = multiprocessing.parent_process()
+    if parent is not None and parent.is_alive():
+        outbox.close()
+        outbox.join_thread()   # the node reads until 'stopped': this returns
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
+
+
+# -- the trainer node's side -----------------------------------------------------------------
+def learning_health(stats: Dict[str, float], metrics: Dict[str, float],
+                    forgone_before: float) -> tuple:
+    """
+    -> (level, message) of the learning, from a learner's stats() and last losses.
+
+    ERROR when the last update's losses are not finite, WARN when updates were forgone since
+    forgone_before (the count at the last look).
+    """
+    bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+    if bad:
+        return 'ERROR', f'non-finite {", ".join(bad)} in the last update'
+    if stats['updates_forgone'] > forgone_before:
+        return 'WARN', (f"{stats['updates_forgone']:.0f} owed updates forgone: vehicles step "
+                        'faster than the learner (pace them: max_unlearned)')
+    return 'OK', f"{stats['updates']} updates"
+
+
+class LearnerProcess:
+    """
+    The learner process, seen from the trainer node.
+
+    A reader thread takes in what the learner says and calls on_news() (the node triggers a
+    guard condition, so that its ROS thread handles it); `learned`, `status`, `weights` and
+    `logs` hold what it said.
+    """
+
+    def __init__(self, settings: LearnerSettings, on_news: Callable[[], None],
+                 log: Callable[[str, str], None]):
+        context = multiprocessing.get_context('spawn')   # never fork a process with DDS threads
+        self.inbox, self.outbox = context.Queue(), context.Queue()
+        self.process = context.Process(target=serve, args=(settings, self.inbox, self.outbox),
+                                       name='learner', daemon=True)
+        # a stop signal while the learner starts reaches it once it can handle it
+        signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+        try:
+            self.process.start()
+        finally:
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+        self.on_news = on_news
+        self.learned = 0
+        self.status: Optional[tuple] = None    # (stats, metrics, counters)
+        self.weights = deque(maxlen=1)          # only the newest is worth shipping
+        self.logs = deque()
+        self.stopped = threading.Event()
+        self.learning = threading.Event()       # warmed up: from now on it has work to keep
+        self.stopped_while_starting = False
+        self.final_failure: Optional[str] = 'the learner process ended before its final save'
+        self.exit_code: Optional[int] = None   # set when it ended without being asked
+        self.stop_requested = False
+        self.facts = self.wait_until_ready(log)
+        self.reader = threading.Thread(target=self.read, name='learner link', daemon=True)
+        self.reader.start()
+
+    def wait_until_ready(self, log) -> dict:
+        while True:
+            message = self.next_message()
+            if message is None:
+                raise ValueError(f'the learner process ended while starting (exit code '
+                                 f'{self.process.exitcode})')
+            if message[0] == 'log':
+                log(*message[1:])
+            elif message[0] == 'failed':
+                self.process.join()
+                raise ValueError(message[1])
+            elif message[0] == 'ready':
+                return message[1]
+
+    def next_message(self) -> Optional[tuple]:
+        """Return the learner's next message, or None once it has ended."""
+        while True:
+            try:
+                return self.outbox.get(timeout=0.5)
+            except queue.Empty:
+                if not self.process.is_alive():
+                    return None
+            except (EOFError, OSError):
+                return None
+
+    def read(self) -> None:
+        """Run the reader thread."""
+        while True:
+            message = self.next_message()
+            if message is None:
+                self.process.join(1.0)
+                self.exit_code = self.process.exitcode if self.process.exitcode is not None \
+                    else -1
+                self.stopped.set()
+            elif message[0] == 'learned':
+                self.learned = message[1]
+            elif message[0] == 'status':
+                self.status = message[1:]
+            elif message[0] == 'weights':
+                self.weights.append(message[1:])
+            elif message[0] == 'log':
+                self.logs.append(message[1:])
+            elif message[0] == 'learning':
+                self.learning.set()
+            elif message[0] == 'stopped':
+                self.final_failure = message[1]
+                if not self.stop_requested:
+                    self.exit_code = 0     # a signal to the learner alone: it saved and ended
+                self.stopped.set()
+            try:
+                self.on_news()
+            except Exception:  # noqa: B902 -- the node is going: nobody to tell
+                pass
+            if self.stopped.is_set():
+                return
+
+    def send(self, transitions: list, forgotten: Sequence[int] = ()) -> None:
+        """
+        Hand transitions to the learner, in order (never blocks).
+
+        forgotten: store indices of transitions handed before that the learner takes back
+        (a vehicle refused after it was vetted); they follow what was handed before them.
+        """
+        if transitions:
+            self.inbox.put(('transitions', transitions))
+        if forgotten:
+            self.inbox.put(('forget', list(forgotten)))
+
+    def stop(self, timeout: float = 120.0) -> Optional[str]:
+        """
+        Ask the learner for its final checkpoint and wait for it to end.
+
+        -> None once the checkpoint is written (or there was nothing to write: still warming
+        up, stopped_while_starting), else why it is not (the learner had ended, or took longer
+        than `timeout`: it is then killed).
+        """
+        self.stop_requested = True
+        if not self.learning.is_set() and self.process.is_alive():
+            # still warming up: nothing learned yet, what it holds is what it loaded (a stop
+            # would wait seconds for the warm-up). What it was handed meanwhile is not stored
+            self.process.kill()
+            self.process.join(10.0)
+            self.inbox.cancel_join_thread()
+            self.stopped_while_starting = True
+            return None
+        if self.process.is_alive():
+            self.inbox.put(('stop',))
+        if not self.stopped.wait(timeout):
+            self.process.kill()
+            self.final_failure = f'the learner took over {timeout:g} s to stop and was killed'
+        self.process.join(timeout=10.0)
+        self.inbox.cancel_join_thread()   # what it never read must not hold this process up
+        return self.final_failure

@@ -57,7 +57,11 @@ class VehicleNode(Node):
         self.create_timer(0.5, self.start)         # until a policy listens
 
     def start(self):
-        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0:
+        # a policy listens, and every reader on the graph (a trainer's) has matched our writers,
+        # so what we send first is not lost to discovery
+        matched = all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name)
+                      for pub in (self.obs_pub, self.transition_pub, self.episode_pub))
+        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0 and matched:
             self.begin_episode()
             self.obs_pub.publish(segments(('observation', self.obs)))
 

@@ -16,11 +16,11 @@ a flight already written is never flown again, so both commands resume where the
 
 1. The pool: every validated run's best.pt (UA2-MDC alpha 0.1, TD3: five seeds each) and the
    Stable-Baselines3 peer's best.zip (three seeds; its actor converts,
-   ua2mdc_ros.tools.make_crowd),
-   each already scored on the selection episodes (`evaluation_selection.json`, 200 variable +
-   200 extreme, ua2mdc_ros.tools.episode_seeds.SELECTION_SEED). Runs that do not land (select_policy.lands)
-   are left out; the rest are ranked by select_policy.ranking_key (fewest crashes, then most
-   successes, then mean return).
+   ua2mdc_ros.tools.make_crowd), each already scored on the selection episodes
+   (`evaluation_selection.json`, 200 variable + 200 extreme,
+   ua2mdc_ros.tools.episode_seeds.SELECTION_SEED). Runs that do not land (select_policy.lands) are
+   left out; the rest are ranked by select_policy.ranking_key (fewest crashes, then most successes,
+   then mean return).
 2. Member sets (by that ranking): `per_method` the best run of each method; `top3` and `top5`
    the best three and five; `ua2mdc2_td3` the best two UA2-MDC runs and the best TD3 run;
    `two_per_method` the best two of each method.

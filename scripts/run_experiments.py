@@ -49,7 +49,7 @@ from policies.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa:
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import (SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
-                                    TEST_EPISODES, TEST_SEED)
+                                            TEST_EPISODES, TEST_SEED)
 RUNS = ROOT / 'results' / 'runs'
 # written by scripts/select_policy.py --write once every validated run is scored: the choice
 SELECTION = ROOT / 'results' / 'selection.json'

@@ -14,9 +14,9 @@ them. Every rule meets the very same episodes (evaluate seeds each episode on it
 rule is compared with the deployment rule episode by episode: the crashes it avoids and the
 crashes it adds, with an exact two-sided sign test on those discordant episodes.
 
-Writes results/shield_design/<run>/<rule>.json (evaluate's output, every episode in it) and
-.log, thresholds.json (the shield thresholds at each quantile of QUANTILES, from the run's
-calibration flights, as `python -m ua2mdc_ros.tools.calibrate_shield` calibrates them), and README.md, the
+Writes results/shield_design/<run>/<rule>.json (evaluate's output, every episode in it) and .log,
+thresholds.json (the shield thresholds at each quantile of QUANTILES, from the run's calibration
+flights, as `python -m ua2mdc_ros.tools.calibrate_shield` calibrates them), and README.md, the
 table, regenerated from those files.
 """
 
@@ -63,7 +63,8 @@ def thresholds(run: str) -> dict:
     import numpy as np
     from policies.checkpoint import agent_from_checkpoint, read_checkpoint
     from policies.cpu import configure_cpu
-    from ua2mdc_ros.tools.calibrate_shield import CALIBRATION_SEED, calibration_spreads, DEFAULT_EPISODES
+    from ua2mdc_ros.tools.calibrate_shield import (CALIBRATION_SEED, calibration_spreads,
+                                                   DEFAULT_EPISODES)
     configure_cpu(1)
     agent = agent_from_checkpoint(read_checkpoint(RUNS / run / 'final.pt'),
                                   seed=CALIBRATION_SEED, buffer_size=1)

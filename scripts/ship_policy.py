@@ -102,7 +102,8 @@ class Shipment:
               '--evaluation', alarm / 'evaluation_flights.npz', '--report', alarm, '--write'],
              alarm / 'fit.log'),
             ('export to ONNX', copied and self.onnx.exists(),
-             ['-m', 'ua2mdc_ros.tools.export_onnx', model, self.onnx], self.training / 'export.log'),
+             ['-m', 'ua2mdc_ros.tools.export_onnx', model, self.onnx],
+             self.training / 'export.log'),
         ]
 
     def copy(self, run: str) -> None:

@@ -158,9 +158,10 @@ def test_entry_points_turn_mistakes_into_one_line(tmp_path, good_checkpoint):
     torch.save({**good_checkpoint, 'metadata': {'weights_version': float('inf')}}, bad)
     corrupt = tmp_path / 'corrupt.pt'
     corrupt.write_bytes(b'PK\x03\x04 not really a zip')
+    modules = {'evaluate': 'ua2mdc_ros.tools.evaluate', 'export': 'ua2mdc_ros.tools.export_onnx'}
     for args in (['evaluate', str(tmp_path / 'missing.pt')], ['evaluate', str(bad)],
                  ['evaluate', str(corrupt)], ['export', str(bad), str(tmp_path / 'x.onnx')]):
-        module = f'ua2mdc_ros.{args[0]}'
+        module = modules[args[0]]
         result = subprocess.run([sys.executable, '-m', module, *args[1:]], cwd=ROOT,
                                 capture_output=True, text=True, timeout=120)
         assert result.returncode == 2, result.stderr

@@ -181,8 +181,9 @@ def test_policy_adopts_only_signed_newer_weights_that_fit():
     with pytest.raises(ValueError, match='observations'):
         runtime.adopt(*other_trainer.export_weights(key))
     assert runtime.weights_refused == 5 and runtime.weights_version == 6
-    assert runtime.refusals == {'not_following': 0, 'signature': 3, 'untrained': 0,
-                                'other_run': 0, 'older': 0, 'replay': 1, 'unfit': 1}
+    assert runtime.refusals == {'not_following': 0, 'malformed': 0, 'signature': 3,
+                                'untrained': 0, 'other_run': 0, 'older': 0, 'replay': 1,
+                                'unfit': 1}
 
 
 def test_a_training_start_is_no_error_but_refused_weights_are():
@@ -236,8 +237,9 @@ def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights(
         runtime.adopt(*rival.export_weights(key))
     trainer.agent.num_updates = 6500
     assert runtime.adopt(*trainer.export_weights(key)) == 6500
-    assert runtime.refusals == {'not_following': 0, 'signature': 0, 'untrained': 1,
-                                'other_run': 1, 'older': 1, 'replay': 0, 'unfit': 0}
+    assert runtime.refusals == {'not_following': 0, 'malformed': 0, 'signature': 0,
+                                'untrained': 1, 'other_run': 1, 'older': 1, 'replay': 0,
+                                'unfit': 0}
 
 
 def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoint(tmp_path):

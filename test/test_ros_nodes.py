@@ -1402,6 +1402,8 @@ def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
     monitor = processes.start('monitor', '-p', 'episodes:=3')
     recorder = processes.start('recorder', '-p', 'episodes:=3', '-p', 'output:=flight.mcap')
     processes.start('policy_node', '-p', 'input_timeout_s:=60.0')
+    # all three listen on episode before the vehicle starts (as a monitor started before it)
+    assert spin_until(node, lambda: node.count_subscribers('/lander/episode') >= 3, 60)
     bridge = processes.start('sim_bridge', '-p', 'episodes:=2')
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     assert spin_until(node, lambda: monitor.poll() is not None and recorder.poll() is not None,

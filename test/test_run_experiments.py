@@ -24,8 +24,28 @@ def test_the_plan_holds_every_run_of_the_results():
                 + [f'ua2mdc_alpha{a}_seed{s}' for a in ('0.1', '0.5', '1.0') for s in (0, 1)]
                 + [f'ua2mdc_risk_seed{s}' for s in range(5)]
                 + [f'{a}_val_seed{s}' for a in ('ua2mdc_alpha0.1', 'td3') for s in range(5)]
-                + [f'sb3_td3_val_seed{s}' for s in range(3)])
+                + [f'sb3_td3_val_seed{s}' for s in range(3)]
+                + [f'ua2mdc_alpha0.1_bf16_val_seed{s}' for s in (3, 4)])   # issue 47's parity
     assert sorted(names) == sorted(expected) and len(names) == len(set(names))
+
+
+def test_every_run_trains_in_fp32_but_the_bf16_parity_runs_which_wait_for_native_bf16(
+        runner, monkeypatch):
+    """Pin fp32 (auto would tie a run's numbers to the CPU); the bf16 parity runs wait."""
+    import policies.cpu
+    for name, args in runner.plan():
+        if name.startswith('sb3'):
+            continue
+        owed = [step for step in runner.steps(name, args) if step[0] == 'ua2mdc_ros.tools.train']
+        if runner.state(name, args) in ('to do', 'in progress'):
+            train_args = [str(a) for a in owed[0][1]]
+            precision = train_args[train_args.index('--precision') + 1]
+            assert precision == ('bf16' if '_bf16_' in name else 'fp32'), name
+    parity = [args for name, args in runner.plan() if '_bf16_' in name]
+    monkeypatch.setattr(policies.cpu, 'cpu_flags', lambda: {'avx2'})
+    assert all(runner.waits_for_bf16(args) for args in parity)
+    monkeypatch.setattr(policies.cpu, 'cpu_flags', lambda: {'avx512_bf16'})
+    assert not any(runner.waits_for_bf16(args) for args in parity)
 
 
 def test_a_validated_run_trains_until_safe_then_scores_best_pt_on_the_selection_set(
@@ -88,7 +108,8 @@ def test_a_run_owes_only_what_is_missing(runner, tmp_path):
     # trained and evaluated before the shield existed: calibrate, then evaluate with it
     assert runner.state('ua2mdc_seed0', args) == 'trained'
     owed = list(runner.steps('ua2mdc_seed0', args))
-    assert [m for m, _, _ in owed] == ['ua2mdc_ros.tools.evaluate', 'ua2mdc_ros.tools.calibrate_shield',
+    assert [m for m, _, _ in owed] == ['ua2mdc_ros.tools.evaluate',
+                                       'ua2mdc_ros.tools.calibrate_shield',
                                        'ua2mdc_ros.tools.evaluate']
     assert '--heavy-episodes' in owed[0][1] and '--shield' in owed[2][1]
     (folder / 'evaluation_heavy.json').write_bytes(b'')

@@ -111,7 +111,7 @@ def script_nodes(setup_name: str, given: dict):
 def script_invocation(script: str):
     """Return (setup name, {argument: the script's default}) of the script's setups call."""
     text = (ROOT / 'scripts' / script).read_text()
-    call = re.search(r'python -m ua2mdc_ros\.setups (\w+)(.*)', text)
+    call = re.search(r'python -m ua2mdc_ros\.ros\.setups (\w+)(.*)', text)
     assert call, f'{script} does not run ua2mdc_ros.ros.setups'
     defaults = {}
     for name, value in re.findall(r'(\w+):="([^"]*)"', call.group(2)):

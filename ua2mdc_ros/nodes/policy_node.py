@@ -69,8 +69,8 @@ PARAMETERS = (
               '`shield_alpha` with `shield_lambda` (docs/ALGORITHM.md: the uncertainty shield)',
               runtime=True),
     Parameter('shield_threshold', FromCheckpoint(float), 'epistemic spread above which the '
-              "shield decides (the checkpoint's calibration, python -m ua2mdc_ros.tools.calibrate_shield; "
-              '0: not calibrated, the shield stays off)', 0.0, 1e9, runtime=True),
+              "shield decides (the checkpoint's calibration: calibrate_shield; 0: not "
+              'calibrated, the shield stays off)', 0.0, 1e9, runtime=True),
     Parameter('shield_alpha', Shield.alpha, "the shield's CVaR level (never above `alpha`)",
               0.001, 1.0, runtime=True),
     Parameter('shield_lambda', Shield.ucb_lambda, "the shield's lambda (negative: penalise "

@@ -26,8 +26,9 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.tools.cli import one_line_errors
+from ua2mdc_ros.tools.episode_seeds import (episode_seed,
+                                            SHIELD_CALIBRATION_SEED as CALIBRATION_SEED)
 from ua2mdc_ros.tools.evaluate import DEFAULT_EVAL_SEED
-from ua2mdc_ros.tools.episode_seeds import episode_seed, SHIELD_CALIBRATION_SEED as CALIBRATION_SEED
 
 DEFAULT_QUANTILE = 0.95
 DEFAULT_EPISODES = 20

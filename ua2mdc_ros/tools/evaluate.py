@@ -34,8 +34,8 @@ from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.logs.flight_log import FlightLogger, save_flight_log
 from ua2mdc_ros.tools.cli import one_line_errors
-from ua2mdc_ros.tools.progress import EpisodeProgress
 from ua2mdc_ros.tools.episode_seeds import episode_seed, EVALUATION_SEED
+from ua2mdc_ros.tools.progress import EpisodeProgress
 
 DEFAULT_EVAL_SEED = EVALUATION_SEED   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1
 DEFAULT_EPISODES = 500
@@ -201,7 +201,7 @@ def build_parser() -> argparse.ArgumentParser:
                              'outcome to FILE (.npz; scripts/fit_alarm.py reads it)')
     parser.add_argument('--shield', action='store_true',
                         help='decide through the uncertainty shield, at the threshold the '
-                             'checkpoint was calibrated with (python -m ua2mdc_ros.tools.calibrate_shield)')
+                             'checkpoint was calibrated with (calibrate_shield)')
     parser.add_argument('--shield-threshold', type=float, default=None,
                         help='the shield at this epistemic spread instead (implies --shield)')
     parser.add_argument('--shield-alpha', type=float, default=Shield.alpha,
@@ -224,8 +224,8 @@ def shield_from(args, checkpoint: dict) -> Optional[Shield]:
         threshold = checkpoint.get('metadata', {}).get(THRESHOLD_KEY)
         if threshold is None:
             raise ValueError(f'{args.checkpoint} has no calibrated shield threshold: run '
-                             f'python -m ua2mdc_ros.tools.calibrate_shield {args.checkpoint}, or give '
-                             '--shield-threshold')
+                             f'python -m ua2mdc_ros.tools.calibrate_shield {args.checkpoint}, '
+                             'or give --shield-threshold')
     return Shield(threshold, args.shield_alpha, args.shield_lambda)
 
 

@@ -5,8 +5,8 @@ Validation while training: fly the current policy on fixed episodes, keep the be
 
 Every `validate_every` training episodes, `train` flies the policy in deployment mode (as
 `evaluate` and the policy node fly it) on half variable-wind, half extreme-wind validation episodes
-(ua2mdc_ros.tools.episode_seeds.VALIDATION_SEED, + 1 for extreme wind). Validation neither learns nor
-touches the training streams: it builds its own envs, seeds torch per episode itself, and the
+(ua2mdc_ros.tools.episode_seeds.VALIDATION_SEED, + 1 for extreme wind). Validation neither learns
+nor touches the training streams: it builds its own envs, seeds torch per episode itself, and the
 training run's own torch generator is swapped back in before the next training episode.
 
 The rules, fixed before any run that uses them:
@@ -20,8 +20,8 @@ from dataclasses import asdict, dataclass
 from typing import Optional
 
 import numpy as np
-from ua2mdc_ros.tools.evaluate import evaluate_scenario
 from ua2mdc_ros.tools.episode_seeds import VALIDATION_SEED
+from ua2mdc_ros.tools.evaluate import evaluate_scenario
 
 SAFE_SUCCESS_RATE = 0.9   # per scenario, with no crash at all
 SAFE_IN_A_ROW = 2

@@ -73,8 +73,8 @@
     # spread exceeds `shield_threshold`, decide again at `shield_alpha` with `shield_lambda`
     # (docs/ALGORITHM.md: the uncertainty shield) (run-time)
     shield: false
-    # epistemic spread above which the shield decides (the checkpoint's calibration, python -m
-    # ua2mdc_ros.tools.calibrate_shield; 0: not calibrated, the shield stays off) (run-time)
+    # epistemic spread above which the shield decides (the checkpoint's calibration:
+    # calibrate_shield; 0: not calibrated, the shield stays off) (run-time)
     # shield_threshold: the checkpoint's unless set here or with -p
     # the shield's CVaR level (never above `alpha`) (run-time)
     shield_alpha: 0.1

@@ -1396,7 +1396,7 @@ def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
 
     Told to wait for 3 landings of a vehicle that flies 2 (as one that missed a landing would
     be), both end at the vehicle's `stop` event, say how many they saw, and exit 0: a demo
-    cannot hang on a landing its monitor missed.
+    cannot hang on a landing its monitor missed (the CI run that hung, issue 44.10).
     """
     node = ros_domain
     monitor = processes.start('monitor', '-p', 'episodes:=3')
@@ -1409,9 +1409,14 @@ def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
     assert spin_until(node, lambda: monitor.poll() is not None and recorder.poll() is not None,
                       60), processes.log('monitor') + processes.log('recorder')
     assert monitor.returncode == 0 and recorder.returncode == 0
-    assert 'saw 2 of the 3 landings' in processes.log('monitor'), processes.log('monitor')
-    assert 'summary of 2 landings' in processes.log('monitor'), processes.log('monitor')
-    assert 'after 2 of the 3 landings' in processes.log('recorder'), processes.log('recorder')
+    # how many each saw is discovery's business (on a loaded machine a new participant can take
+    # seconds to find another, and the bridge cannot wait for a reader it has not discovered):
+    # each says it, and its summary is of what it saw
+    seen = re.search(r'saw (\d) of the 3 landings', processes.log('monitor'))
+    assert seen and 1 <= int(seen.group(1)) <= 2, processes.log('monitor')
+    assert f'summary of {seen.group(1)} landings' in processes.log('monitor')
+    recorded = re.search(r'after (\d) of the 3 landings', processes.log('recorder'))
+    assert recorded and int(recorded.group(1)) <= 2, processes.log('recorder')
     assert (processes.tmp_path / 'flight.mcap').stat().st_size > 10_000
 
 

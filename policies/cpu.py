@@ -105,3 +105,19 @@ def resolve_precision(requested: str, flags: set = None) -> tuple:
     if native:
         return 'bf16', 'auto: this CPU has ' + ' and '.join(native)
     return 'fp32', 'auto: this CPU has no native bf16 (no avx512_bf16 or amx_bf16)'
+
+
+def run_precision(requested: str, resumed_in: str = None, option: str = '--precision ') -> tuple:
+    """
+    Return (precision, why) for a training run; `resumed_in`: the precision a resumed run had.
+
+    A fresh run: resolve_precision. A resumed run keeps its own, whatever this CPU has (it can
+    change between a stop and its resume); asking for another is refused (ValueError, naming
+    `option`), so a run never switches precision half-way.
+    """
+    if resumed_in is None:
+        return resolve_precision(requested)
+    if requested not in ('auto', resumed_in):
+        raise ValueError(f'the run trains in {resumed_in}; resume it with {option}{resumed_in} '
+                         '(or auto)')
+    return resumed_in, "the resumed run's own"

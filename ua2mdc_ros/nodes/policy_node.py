@@ -96,7 +96,7 @@ PARAMETERS = (
 )
 SPEC = {p.name: p for p in PARAMETERS}
 # an observation message is its float32 values and ~50 bytes of layout: one over this much more
-# is refused unread (a 1M-value observation cost 19 MB that was never given back, issue 44.8)
+# is refused unread (five 1M-value observations cost 15-19 MB never given back, issue 44.8)
 OBSERVATION_FRAMING_BYTES = 4096
 # weights messages taken per callback beyond the first: a flood delays a decision by at most
 # about this many header checks (~20 us each)

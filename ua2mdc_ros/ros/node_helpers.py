@@ -301,16 +301,15 @@ class MemoryGiveBack:
     Hand the C heap's free memory back to the system after a large message (glibc only).
 
     A refused 4 MB observation is freed at once, yet glibc keeps the freed heap for reuse:
-    five of them left a policy node 17 MB larger for good; malloc_trim(0) gave it back (within
-    2 MB of before). Called when due() from a node's 1 Hz timer: trimming walks the heap, so
-    it runs at most once a second and only after a large refused message.
+    five of them left a policy node 15-19 MB larger for good (three runs); malloc_trim(0) gave
+    it back (within 2 MB of before). Called when due() from a node's 1 Hz timer: trimming walks
+    the heap, so it runs at most once a second and only after a large refused message.
     """
 
     def __init__(self):
         import ctypes
         import ctypes.util
         self.pending = False
-        self.trims = 0
         try:
             libc = ctypes.CDLL(ctypes.util.find_library('c') or 'libc.so.6')
             self.malloc_trim = libc.malloc_trim
@@ -325,7 +324,6 @@ class MemoryGiveBack:
     def due(self) -> None:
         if self.pending and self.malloc_trim is not None:
             self.malloc_trim(0)
-            self.trims += 1
         self.pending = False
 
 

@@ -114,21 +114,10 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
 
 
 def choose_precision(agent, requested: str, resumed: bool) -> str:
-    """
-    Set the agent's training precision; -> the line that says which, and why.
-
-    A fresh run takes `requested` (auto: bf16 where the CPU has native bf16). A resumed run
-    keeps its own, whatever this CPU has; asking for another is refused (ValueError), so a run
-    never switches precision half-way.
-    """
-    from policies.cpu import resolve_precision
-    if resumed:
-        if requested not in ('auto', agent.precision):
-            raise ValueError(f'precision:={requested}, but the run in checkpoint_dir trains in '
-                             f'{agent.precision}: resume it with precision:={agent.precision} '
-                             '(or auto)')
-        return f"precision {agent.precision} (the resumed run's own)"
-    precision, why = resolve_precision(requested)
+    """Set the agent's training precision (policies.cpu.run_precision); -> the line to log."""
+    from policies.cpu import run_precision
+    precision, why = run_precision(requested, agent.precision if resumed else None,
+                                   option='precision:=')
     agent.set_precision(precision)
     return f'precision {precision} ({why})'
 

@@ -320,7 +320,8 @@ class PolicyRuntime:
         self.trainer_run: Optional[int] = int(trainer_run) or None   # pinned run (None: first)
         self.updates = int(updates)     # the updates behind the weights flying now
         self.refusals = dict.fromkeys(REFUSAL_REASONS, 0)
-        self.max_weights_bytes = weights_message_bound(agent)
+        # a deployed policy takes no weights: no bound to compute (it serialises the networks)
+        self.max_weights_bytes = weights_message_bound(agent) if follow_trainer else 0
         self.settings = settings
         self.epistemic_warn_threshold = epistemic_warn_threshold
         self.key = key

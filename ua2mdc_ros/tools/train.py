@@ -34,7 +34,7 @@ import time
 from policies.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS, save_checkpoint,
                                  save_resume_state)
 from policies.config import field_meanings
-from policies.cpu import configure_cpu, PRECISIONS, resolve_precision
+from policies.cpu import configure_cpu, PRECISIONS, run_precision
 from policies.registry import algorithm_spec, ALGORITHMS, default_config, REGISTRY
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
@@ -241,7 +241,7 @@ class SeedRun:
             if run['algorithm'] != args.algorithm or run['seed'] != seed:
                 raise SystemExit(f"train: {self.resume_path} is a {run['algorithm']} seed "
                                  f"{run['seed']} run")
-            self.precision = resumed_precision(args.precision, run, self.resume_path)
+            resumed_in = run.get('precision', 'fp32')   # runs from before: fp32
             env.reset(seed=seed)  # builds the world; the generators are then restored
             env.unwrapped.np_random.bit_generator.state = state['env_rng']
             env.schedule.rng.bit_generator.state = state['schedule_rng']
@@ -255,7 +255,12 @@ class SeedRun:
             self.agent = make_agent(args.algorithm, obs_dim, low, high, config_from_args(args),
                                     seed)
             self.done, self.total_steps, self.wall_before = 0, 0, 0.0
-            self.precision = args.chosen_precision
+            resumed_in = None
+        try:
+            self.precision, why = run_precision(args.precision, resumed_in)
+        except ValueError as error:
+            raise SystemExit(f'train: {self.resume_path}: {error}') from None
+        print(f'train: precision {self.precision} ({why})', file=sys.stderr)
         self.agent.set_precision(self.precision)
         self.torch_rng = torch.get_rng_state()
         agent = self.agent
@@ -391,21 +396,6 @@ class SeedRun:
               f"{self.out / 'final.pt'}", file=sys.stderr)
 
 
-def resumed_precision(requested: str, run: dict, path: Path) -> str:
-    """
-    Return the precision a resumed run trains in: its own (runs from before: fp32).
-
-    auto keeps it, whatever this CPU has (the CPU can change between a stop and its resume); an
-    explicit other choice is refused, so a run never switches precision half-way.
-    """
-    own = run.get('precision', 'fp32')
-    if requested not in ('auto', own):
-        raise SystemExit(f'train: {path} is a run that trains in {own}; resume it with '
-                         f'--precision {own} (or auto)')
-    print(f"train: precision {own} (the resumed run's own)", file=sys.stderr)
-    return own
-
-
 @one_line_errors('train')
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
@@ -425,9 +415,6 @@ def main(argv=None) -> int:
         raise SystemExit('train: --until-safe needs validation (--validate-every > 0)')
     os.environ.setdefault('OMP_NUM_THREADS', str(args.torch_threads))
     configure_cpu(args.torch_threads)
-    args.chosen_precision, why = resolve_precision(args.precision)
-    if not args.resume:
-        print(f'train: precision {args.chosen_precision} ({why})', file=sys.stderr)
     folders = [output_dir(args, seed) for seed in seeds]
     for folder in folders:   # all checked before any is written
         check_output_dir(args, folder)

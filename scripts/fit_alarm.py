@@ -23,16 +23,17 @@ the first false-alarm rate) in the checkpoint's metadata, where policy_node and 
 
 import argparse
 import json
-import math
 from pathlib import Path
 import sys
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics
 
 from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
                             crash_risk, fit_alarm, flight_features, threshold_for)
+from report.stats import wilson_interval  # noqa: E402
 from ua2mdc_ros.logs.flight_log import join_flight_logs, load_flight_log  # noqa: E402
 from ua2mdc_ros.tools.cli import one_line_errors  # noqa: E402
 
@@ -45,16 +46,6 @@ DESIGNS = ((25, 2.0), (25, 1.0), (25, 3.0), (50, 2.0), (50, 1.0), (50, 3.0), (10
 WARNED_AHEAD_S = 1.0
 RELIABILITY_BINS = 10
 MIN_BIN_DECISIONS = 200      # bins with fewer decisions are drawn but not judged
-
-
-def wilson(successes: int, trials: int, z: float = 1.96):
-    if trials == 0:
-        return [float('nan'), float('nan')]
-    p = successes / trials
-    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / \
-        (1 + z * z / trials)
-    return [centre - half, centre + half]
 
 
 def flights_of(log):
@@ -85,10 +76,10 @@ def alarm_outcome(flights, signals, threshold: float, step_hz: float) -> dict:
     ahead = int((warnings >= WARNED_AHEAD_S).sum())
     return {
         'crashes': crashes, 'warned': warned, 'recall': warned / crashes if crashes else None,
-        'recall_interval': wilson(warned, crashes),
+        'recall_interval': list(wilson_interval(warned, crashes)),
         f'warned_{WARNED_AHEAD_S:g}s_ahead': ahead,
         f'recall_{WARNED_AHEAD_S:g}s': ahead / crashes if crashes else None,
-        f'recall_{WARNED_AHEAD_S:g}s_interval': wilson(ahead, crashes),
+        f'recall_{WARNED_AHEAD_S:g}s_interval': list(wilson_interval(ahead, crashes)),
         'median_warning_s': float(np.median(warnings)) if crashes else None,
         'p10_warning_s': float(np.percentile(warnings, 10)) if crashes else None,
         'false_alarm_time': quiet_on / quiet_total if quiet_total else None,

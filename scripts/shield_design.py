@@ -27,8 +27,10 @@ import subprocess
 import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics and agents
-from make_results import (changes_cell, crash_changes, decisions_shielded,  # noqa: E402
-                          percent, UA2MDC_AGENTS, wilson_interval)
+from report.common import (changes_cell, crash_changes, percent,  # noqa: E402
+                           UA2MDC_AGENTS)
+from report.safety import decisions_shielded  # noqa: E402
+from report.stats import wilson_interval  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import SHIELD_DESIGN_SEED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

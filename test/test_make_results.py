@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-make_results = load_script('make_results')
+make_results = load_script('make_results')   # puts scripts/ on the path for its report/
+from report import common, safety, shipped, stats, validated  # noqa: E402,I100
+from report.crowd import crowd_section  # noqa: E402,I100
 
 
 @pytest.mark.parametrize('count, n, low, high', [
@@ -19,7 +21,7 @@ make_results = load_script('make_results')
     (81, 263, 0.2553, 0.3662), (15, 148, 0.0624, 0.1605), (0, 20, 0.0, 0.1611),
     (1, 29, 0.0061, 0.1718)])
 def test_wilson_interval_matches_newcombe_1998(count, n, low, high):
-    interval = make_results.wilson_interval(count, n)
+    interval = stats.wilson_interval(count, n)
     assert interval == pytest.approx((low, high), abs=5e-5)
 
 
@@ -145,7 +147,7 @@ def test_the_dial_and_the_shield_are_tabulated_over_seeds(tmp_path):
     (0, 6, 2 / 64), (6, 0, 2 / 64), (1, 5, 14 / 64), (3, 3, 1.0), (0, 0, 1.0),
     (2, 10, 2 * (1 + 12 + 66) / 4096)])
 def test_the_sign_test_is_the_exact_binomial_one(avoided, added, p):
-    assert make_results.sign_test(avoided, added) == pytest.approx(p)
+    assert stats.sign_test(avoided, added) == pytest.approx(p)
 
 
 def flown(outcomes, evaluation_seed, shield_fraction=0.0):
@@ -170,14 +172,14 @@ def test_the_shield_is_read_episode_by_episode_against_the_same_episodes_unshiel
     # seed 2 flew its shielded episodes on another evaluation seed: nothing to pair
     runs = {'ua2mdc_seed0': run(5001, 5001), 'ua2mdc_seed1': run(5001, 5001),
             'ua2mdc_seed2': run(5001, 9999)}
-    assert [seed for seed, _, _ in make_results.shield_pairs(runs, 'ua2mdc', 'extreme')] == [0, 1]
+    assert [seed for seed, _, _ in safety.shield_pairs(runs, 'ua2mdc', 'extreme')] == [0, 1]
     # episodes 1 and 3 avoid a crash, episode 4 adds one
-    rows = [r for r in make_results.shield_per_seed(runs) if r.startswith('| alpha 0.25 |')]
+    rows = [r for r in safety.shield_per_seed(runs) if r.startswith('| alpha 0.25 |')]
     assert rows == [f'| alpha 0.25 | {seed} | extreme | 3 -> 2 of 6 | 2 -> 2 | 50.0% | '
                     '2 / 1 (p = 1) |' for seed in (0, 1)]
-    found = make_results.evaluated(runs, 'ua2mdc', 'evaluation_shield.json')
-    pooled = make_results.shield_row('extreme', 'alpha 0.25', 'on', found,
-                                     make_results.shield_pairs(runs, 'ua2mdc', 'extreme'))
+    found = common.evaluated(runs, 'ua2mdc', 'evaluation_shield.json')
+    pooled = safety.shield_row('extreme', 'alpha 0.25', 'on', found,
+                               safety.shield_pairs(runs, 'ua2mdc', 'extreme'))
     assert '| 4 / 2 (p = 0.69), 2 seeds |' in pooled
 
 
@@ -186,17 +188,15 @@ def test_the_shield_is_read_episode_by_episode_against_the_same_episodes_unshiel
     (0.076, 0.79, 'missed: crashes 7.1 points above 0.5%, successes 16.0 points below 95%'),
     (0.02, 0.99, 'missed: crashes 1.5 points above 0.5%')])
 def test_the_goal_verdict_says_by_how_much_it_is_missed(crash_rate, success_rate, verdict):
-    make_results = load_script('make_results')
-    assert make_results.goal_verdict(crash_rate, success_rate, 0.005, 0.95) == verdict
+    assert common.goal_verdict(crash_rate, success_rate, 0.005, 0.95) == verdict
 
 
 def test_crash_auroc_counts_pairs_and_half_ties():
-    make_results = load_script('make_results')
     spread = np.array([3.0, 4.0, 1.0, 2.0, 3.0])
     crashed = np.array([True, True, False, False, False])
     # crashed {3, 4} against others {1, 2, 3}: 5 pairs above, 1 tie, of 6 -> 5.5 / 6
-    assert make_results.crash_auroc(spread, crashed) == pytest.approx(5.5 / 6)
-    assert make_results.crash_auroc(spread, np.zeros(5, dtype=bool)) is None
+    assert stats.crash_auroc(spread, crashed) == pytest.approx(5.5 / 6)
+    assert stats.crash_auroc(spread, np.zeros(5, dtype=bool)) is None
 
 
 def test_each_seed_says_when_it_learned_to_land(tmp_path):
@@ -218,11 +218,11 @@ def test_each_seed_says_when_it_learned_to_land(tmp_path):
 
 def test_spearman_ranks_ties_at_their_mean_rank():
     # no ties: 1 - 6 * sum(d^2) / (n (n^2 - 1)) = 1 - 6 * 4 / 120
-    assert make_results.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8)
+    assert stats.spearman([1, 2, 3, 4, 5], [2, 1, 4, 3, 5]) == pytest.approx(0.8)
     # x's tie takes ranks 2.5, 2.5: Pearson of [1, 2.5, 2.5, 4] and [1, 3, 2, 4] = 4.5 / sqrt(22.5)
-    assert list(make_results.average_ranks([1, 2, 2, 3])) == [1, 2.5, 2.5, 4]
-    assert make_results.spearman([1, 2, 2, 3], [1, 3, 2, 4]) == pytest.approx(4.5 / 22.5 ** 0.5)
-    assert make_results.spearman([1, 1, 1], [1, 2, 3]) is None
+    assert list(stats.average_ranks([1, 2, 2, 3])) == [1, 2.5, 2.5, 4]
+    assert stats.spearman([1, 2, 2, 3], [1, 3, 2, 4]) == pytest.approx(4.5 / 22.5 ** 0.5)
+    assert stats.spearman([1, 1, 1], [1, 2, 3]) is None
 
 
 def test_seeds_are_ranked_by_what_training_says_of_evaluation(tmp_path):
@@ -275,7 +275,7 @@ def test_validated_runs_say_why_they_stopped_and_pool_their_test_episodes(tmp_pa
     write_validated(runs / 'td3_val_seed1', 1000, [(950, 0, 0, 1), (1000, 1, 0, 0)], True, {
         'evaluation_test.json': ((7, 490), (14, 460))})
     write_validated(runs / 'td3_val_seed2', 120, [(50, 9, 9, 1), (100, 4, 8, 1)], False)
-    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    lines = validated.validated_section(runs, tmp_path / 'validation.png')
     text = '\n'.join(lines)
     # 150 episodes, every 5th crashed: 30; best.pt is the last validation marked best
     assert '| TD3 | 0 | 150 | safe twice in a row | 30 | episode 100: 0 crashes of 50 | - |' \
@@ -285,7 +285,7 @@ def test_validated_runs_say_why_they_stopped_and_pool_their_test_episodes(tmp_pa
     assert '| TD3 | 3 | not started |' in text
     # best.pt over seeds 0-1: variable crashes 3 + 7 of 1000 (seed range 0.6-1.4 %)
     best = next(line for line in lines if line.startswith('| TD3 | best | 2 |'))
-    low, high = make_results.wilson_interval(10, 1000)
+    low, high = stats.wilson_interval(10, 1000)
     assert f'1.0 % [{100 * low:.1f}, {100 * high:.1f}] (0.6-1.4)' in best
     assert '(92.0-94.0)' in best.split(' | ')[6]          # extreme successes 470 and 460
     assert [line for line in lines if line.startswith('| TD3 | final | 1 |')]
@@ -299,9 +299,9 @@ def test_the_best_validation_is_set_beside_the_last_ones_and_the_selection_score
                     [(50, 10, 10, 1), (100, 2, 3, 0), (150, 0, 1, 1), (200, 4, 2, 0)], True,
                     {'evaluation_selection.json': ((8, 180), (12, 170))})
     write_validated(runs / 'td3_val_seed1', 100, [(50, 1, 1, 1)], False)   # no selection yet
-    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    lines = validated.validated_section(runs, tmp_path / 'validation.png')
     rows = [line for line in lines if line.startswith('| TD3 | ') and line.count('%') >= 3]
-    low, high = make_results.wilson_interval(20, 1000)     # 500 + 500 selection episodes
+    low, high = stats.wilson_interval(20, 1000)     # 500 + 500 selection episodes
     assert rows == [f'| TD3 | 0 | 150 | 2.0 % | 16.0 % | 2.0 % [{100 * low:.1f}, '
                     f'{100 * high:.1f}] | not flown |']
     assert not [line for line in lines if 'rank correlation of the selection' in line]
@@ -318,10 +318,10 @@ def test_selection_scores_are_set_beside_the_test_scores_and_ranked_against_them
     # a run scored on the selection episodes only is in the table, not in the correlation
     write_validated(runs / 'td3_val_seed3', 100, [(100, 0, 0, 1)], True,
                     {'evaluation_selection.json': ((5, 450), (0, 450))})
-    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    lines = validated.validated_section(runs, tmp_path / 'validation.png')
     assert any(line.startswith('| TD3 | 3 | 100 |') and line.endswith('| not flown |')
                for line in lines)
-    low, high = make_results.wilson_interval(10, 1000)
+    low, high = stats.wilson_interval(10, 1000)
     assert any(line.startswith('| TD3 | 1 | 100 |') and
                line.endswith(f'| 1.0 % [{100 * low:.1f}, {100 * high:.1f}] |') for line in lines)
     assert "Spearman's rank correlation of the selection and test crash rates over the 3 " \
@@ -340,7 +340,7 @@ def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared
     (tmp_path / 'selection.json').write_text(json.dumps({
         'ua2mdc': {'chosen': {'seed': 0, 'run': 'ua2mdc_alpha0.1_val_seed0'}},
         'td3': {'chosen': {'seed': 0, 'run': 'td3_val_seed0'}}, 'sb3_td3': {'chosen': None}}))
-    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    lines = validated.validated_section(runs, tmp_path / 'validation.png')
     chosen = next(line for line in lines if line.startswith('| UA2-MDC (alpha = 0.1) | seed 0'))
     # 2 of 500 = 0.4 % meets <= 0.5 %; 480 of 500 = 96 %; extreme 4 = 0.8 %, but 92 % >= 90 %
     assert chosen.endswith('| variable met; extreme met |')
@@ -350,7 +350,7 @@ def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared
     assert 'extreme missed: crashes 11.0 points above 1.0%' in td3
     assert not any(line.startswith('| SB3') and 'seed' in line for line in lines)
     # pooled extreme: UA2-MDC 34 of 1000, TD3 60 of 500; apart only if the intervals are
-    ours, theirs = make_results.wilson_interval(34, 1000), make_results.wilson_interval(60, 500)
+    ours, theirs = stats.wilson_interval(34, 1000), stats.wilson_interval(60, 500)
     assert ours[1] < theirs[0]
     recipe = next(line for line in lines if line.startswith('Extreme-wind test crashes'))
     assert 'over 2 seeds; TD3 12.0 %' in recipe and '(below, intervals apart)' in recipe
@@ -364,14 +364,14 @@ def test_each_method_s_chosen_policy_is_held_to_the_goal_and_the_recipe_compared
 def test_the_shipped_line_names_the_chosen_run_and_its_test_episodes(tmp_path):
     training = tmp_path / 'shipped_training'
     training.mkdir()
-    assert 'not yet committed' in make_results.shipped_line(tmp_path)
+    assert 'not yet committed' in shipped.shipped_line(tmp_path)
     (training / 'source.json').write_text(json.dumps({'run': 'ua2mdc_alpha0.1_val_seed3'}))
     (training / 'evaluation_test.json').write_text(json.dumps({
         scenario: {'episodes': 500, 'crashes': c, 'successes': 475, 'rewards': 0, 'steps': 0}
         for scenario, c in (('variable', 0), ('extreme', 5))}))
-    line = make_results.shipped_line(tmp_path)
+    line = shipped.shipped_line(tmp_path)
     assert line.startswith('The shipped policy is `ua2mdc_alpha0.1_val_seed3` (best.pt)')
-    low, high = make_results.wilson_interval(5, 500)
+    low, high = stats.wilson_interval(5, 500)
     assert (f'extreme wind: crashes 1.0 % [{100 * low:.1f}, {100 * high:.1f}], successes '
             '95.0 %') in line
     assert 'variable wind: crashes 0.0 % [0.0, 0.8]' in line
@@ -405,7 +405,7 @@ def test_best_and_final_and_the_chosen_policies_are_paired_episode_by_episode(tm
     (tmp_path / 'selection.json').write_text(json.dumps({
         'ua2mdc': {'chosen': {'seed': 0, 'run': 'ua2mdc_alpha0.1_val_seed0'}},
         'td3': {'chosen': {'seed': 0, 'run': 'td3_val_seed0'}}}))
-    lines = make_results.validated_section(runs, tmp_path / 'validation.png')
+    lines = validated.validated_section(runs, tmp_path / 'validation.png')
     # pooled over seeds 0-1: final crashed in episodes 0 and 1 that best.pt landed, best in 3
     assert '| TD3: final.pt -> best.pt | 2 | 4 -> 3 | 2 / 1 (p = 1) | 6 -> 0 | 6 / 0 ' \
         '(p = 0.031) |' in lines
@@ -417,7 +417,7 @@ def test_best_and_final_and_the_chosen_policies_are_paired_episode_by_episode(tm
 
 def test_no_validated_run_no_section(tmp_path):
     (tmp_path / 'runs').mkdir()
-    assert make_results.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []
+    assert validated.validated_section(tmp_path / 'runs', tmp_path / 'v.png') == []
 
 
 def test_the_readme_results_lead_with_the_test_episodes_then_the_first_round(tmp_path):
@@ -427,15 +427,15 @@ def test_the_readme_results_lead_with_the_test_episodes_then_the_first_round(tmp
                     {'evaluation_test.json': ((3, 480), (6, 470))})
     write_validated(runs / 'td3_val_seed1', 100, [(100, 0, 0, 1)], True,
                     {'evaluation_test.json': ((7, 490), (14, 460))})
-    text = make_results.seeds_line(make_results.load_runs(runs), runs)
+    text = shipped.seeds_line(common.load_runs(runs), runs)
     tested, first = text.split('\n\n')
-    low, high = make_results.wilson_interval(20, 1000)     # extreme: 6 + 14 of 500 + 500
+    low, high = stats.wilson_interval(20, 1000)     # extreme: 6 + 14 of 500 + 500
     assert tested.startswith('Validated while training')
     assert 'TD3, 2 seeds: crashes 1.0 % [' in tested
     assert f'/ 2.0 % [{100 * low:.1f}, {100 * high:.1f}] (extreme)' in tested
     assert first.startswith('The first round') and 'TD3, 1 seed: crashes 2.0 % [' in first
     # before any test flight, only the first round
-    assert make_results.seeds_line(make_results.load_runs(runs), tmp_path / 'none') \
+    assert shipped.seeds_line(common.load_runs(runs), tmp_path / 'none') \
         .startswith('The first round')
 
 
@@ -471,12 +471,12 @@ def test_the_crowd_tables_pair_the_crowd_with_the_single_policy(tmp_path):
     (folder / 'test' / 'single.json').write_text(json.dumps(
         crowd_flight({'single': 'models/x.pt'}, set(range(6)))))
     (folder / 'test' / 'chosen.json').write_text(json.dumps(crowd_flight(crowd, {5})))
-    text = '\n'.join(make_results.crowd_section(tmp_path))
-    pooled = make_results.sign_test(15, 0)       # 5 avoided in each of three scenarios
+    text = '\n'.join(crowd_section(tmp_path))
+    pooled = stats.sign_test(15, 0)       # 5 avoided in each of three scenarios
     assert f'| 15 / 0 (p = {pooled:.2g}) |' in text
     assert '| judged_cvar | both | judged by UA2-MDC judges (CVaR)' in text
     assert '**chosen**' in text
-    line = ' '.join(make_results.crowd_shipped_text(tmp_path))
+    line = ' '.join(shipped.crowd_shipped_text(tmp_path))
     assert 'crowd (`models/ua2mdc_crowd.pt`) of 2 validated policies (a, b)' in line
     assert "the single policy crashed 18 times to the crowd's 3" in line
     # member spread grows with the episode in heavy flights (0.10-0.29), stays 0.10 in extreme

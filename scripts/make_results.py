@@ -27,6 +27,7 @@ import sys
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
 from report.common import load_runs, replace_between_markers, RESULTS, ROOT  # noqa: E402
 from report.crowd import crowd_section  # noqa: E402
+from report.left_out import left_out_section  # noqa: E402
 from report.safety import alpha_sweep, safety_sections  # noqa: E402
 from report.shipped import alarm_line, alarm_section, seeds_line, shipped_line  # noqa: E402
 from report.training import (evaluation_tables, load_ros_training,  # noqa: E402
@@ -76,6 +77,7 @@ def main(argv=None) -> int:
     lines += alarm_section(results)
     lines += validated_section(results / 'runs', results / 'validation.png')
     lines += crowd_section(results)
+    lines += left_out_section()
     if (results / 'notes.md').exists():
         lines += ['## Discussion', '', 'What the tables mean, how each run was made and what is '
                   'left: [notes.md](notes.md).', '']

@@ -27,29 +27,25 @@ def test_no_tracked_file_is_over_20_mb():
     assert not large, f'tracked files over 20 MB: {large}'
 
 
-def is_flight_log(path: Path) -> bool:
-    """Tell whether an .npz holds a flight log (ua2mdc_ros.logs.flight_log) and nothing else."""
-    import numpy as np
-    with np.load(path, allow_pickle=False) as data:
-        return set(data.files) == {'terms', 'lengths', 'outcomes', 'scenarios', 'step_hz'}
-
-
 def test_no_training_state_is_tracked_in_any_form():
     """
     Training state never enters git: no resume state, whole or in pieces, no replay memory.
 
-    Runs park in the user's cache folder (scripts/run_experiments.py --park); flight logs (the
-    crash alarm's raw data) are the only .npz allowed. Held against the tree, and against what
+    Runs park in the user's cache folder (scripts/run_experiments.py --park). No .npz either:
+    a replay memory is state, and a flight log (the crash alarm's raw data) regenerates from its
+    checkpoint and seeds (results/README.md says how). Held against the tree, and against what
     .gitignore keeps out.
     """
     def training_state(path: Path) -> bool:
-        return path.name.startswith('resume.') or path.suffix == '.parked' or \
-            (path.suffix == '.npz' and not is_flight_log(path))
+        return (path.name.startswith('resume') and path.suffix != '.log') or \
+            path.suffix in ('.parked', '.npz')
     tracked = [str(p.relative_to(ROOT)) for p in tracked_files() if training_state(p)]
     assert not tracked, tracked
     probes = ['results/runs/x/resume.pt', 'results/runs/x/resume.prev.pt',
               'results/runs/x/resume.pt.000', 'results/runs/x/resume.pt.parked',
-              'results/runs/x/resume.zip', 'elsewhere/resume.pt', 'x/state.parked']
+              'results/runs/x/resume.zip', 'elsewhere/resume.pt', 'x/state.parked',
+              'results/runs/x/resume_1.pt', 'results/runs/x/resume-state.tar.gz',
+              'results/runs/x/replay.npz', 'results/alarm/x/calibration_flights.npz']
     ignored = subprocess.run(['git', 'check-ignore', '--no-index', *probes], cwd=ROOT,
                              capture_output=True, text=True).stdout.split()
     assert sorted(ignored) == sorted(probes)

@@ -104,7 +104,7 @@
 
 /**/trainer_node:
   ros__parameters:
-    # ua2mdc, td3 or ddpg (Table II defaults)
+    # a registered algorithm, with its defaults (Table II for ua2mdc)
     algorithm: ua2mdc
     # one or several vehicles to learn from (absolute names)
     vehicle_namespaces: ["/lander"]

@@ -24,7 +24,7 @@ from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
 from policies.crowd import Crowd, crowd_from_dict, crowd_from_parts, CrowdRule, is_crowd
 from policies.limits import check_vehicle_fields, MAX_PARAMETERS
-from policies.registry import algorithm_spec, config_from_dict, default_config, REGISTRY
+from policies.registry import algorithm_spec, config_from_dict, REGISTRY
 import torch
 
 FORMAT_VERSION = 1
@@ -33,12 +33,13 @@ FORMAT_VERSION = 1
 def make_agent(algorithm: str, obs_dim: int, action_low, action_high,
                config: Optional[AgentConfig] = None, seed: int = 0) -> OffPolicyAgent:
     """Build a registered algorithm's agent for a vehicle of obs_dim observations and bounds."""
-    config = default_config(algorithm) if config is None else config
-    agent = algorithm_spec(algorithm).agent_class()(config, obs_dim, action_low, action_high,
-                                                    seed)
-    if agent.algorithm != algorithm:
-        raise ValueError(f'a {algorithm} agent needs its own configuration, got one for '
-                         f'{agent.algorithm}')
+    spec = algorithm_spec(algorithm)
+    config = spec.default_config() if config is None else config
+    if not isinstance(config, spec.config_class):
+        raise ValueError(f'a {algorithm} agent needs a {spec.config_class.__name__}, got a '
+                         f'{type(config).__name__}')
+    agent = spec.agent_class()(config, obs_dim, action_low, action_high, seed)
+    agent.algorithm = spec.name     # the registry names it (td3 and ddpg share one class)
     return agent
 
 

@@ -86,17 +86,17 @@ def ddpg_config(**overrides) -> TD3Config:
 AgentConfig = Union[UA2MDCConfig, TD3Config]
 
 
-def field_meanings() -> dict:
+def field_meanings(config_classes) -> dict:
     """
     Return each hyperparameter's meaning, by name, for `train --help`.
 
-    Read from the comments beside the fields above (the one place they are written), UA2-MDC's
-    first.
+    Read from the comments beside the configuration classes' fields (the one place they are
+    written), the first class's first.
     """
     import inspect
     import re
     meanings = {}
-    for cls in (UA2MDCConfig, TD3Config):
+    for cls in config_classes:
         for line in inspect.getsource(cls).splitlines():
             match = re.match(r'\s+(\w+): [^#]*#\s*(.+)$', line)
             if match and match[1] not in meanings:

@@ -3,7 +3,7 @@
 """
 The one list of algorithms: name -> configuration and agent class.
 
-    from policies.registry import ALGORITHMS, algorithm_spec
+    from policies.registry import algorithm_names, algorithm_spec
     spec = algorithm_spec('td3')
     agent = spec.agent_class()(spec.default_config(batch_size=64), obs_dim, low, high, seed)
 
@@ -15,13 +15,15 @@ Everything that varies with an algorithm sits behind its spec: its configuration
 defaults, its agent class (update, act, parameter estimate, exported decision graph) and the
 decision settings it takes. A new algorithm is one module and one `register_algorithm` call
 (test/test_toy_algorithm.py flies one through checkpoints, the policy runtime, export and
-evaluate). ALGORITHMS names the built-in ones, which the command line and parameters offer.
+evaluate) and reaches `train --algorithm`, the nodes' `algorithm` parameter and the
+parameter docs: they all ask `algorithm_names()` when they need the list, never at import.
 """
 
 import importlib
 from typing import Callable, NamedTuple, Tuple
 
-from policies.config import AgentConfig, config_from_fields, ddpg_config, TD3Config, UA2MDCConfig
+from policies.config import (AgentConfig, config_from_fields, ddpg_config, field_meanings,
+                             TD3Config, UA2MDCConfig)
 
 
 RISK_SETTINGS = ('alpha', 'ucb_lambda', 'num_candidates')   # a risk-aware decision's
@@ -56,7 +58,11 @@ _SPECS = (
                   TD3Config, ddpg_config, 'policies.td3:TD3', ('random_warmup',)),
 )
 REGISTRY = {spec.name: spec for spec in _SPECS}
-ALGORITHMS = tuple(REGISTRY)
+
+
+def algorithm_names() -> Tuple[str, ...]:
+    """Return the registered algorithms' names, the built-in ones first (read when needed)."""
+    return tuple(REGISTRY)
 
 
 def register_algorithm(spec: AlgorithmSpec) -> None:
@@ -71,6 +77,11 @@ def algorithm_spec(name: str) -> AlgorithmSpec:
     if name not in REGISTRY:
         raise ValueError(f'unknown algorithm {name!r}: choose one of {", ".join(REGISTRY)}')
     return REGISTRY[name]
+
+
+def config_meanings() -> dict:
+    """Return each hyperparameter's meaning over the registered configurations, for --help."""
+    return field_meanings(spec.config_class for spec in REGISTRY.values())
 
 
 def decision_settings_of(decider) -> Tuple[str, ...]:

@@ -22,11 +22,12 @@ from torch import nn
 
 
 class TD3(OffPolicyAgent):
+    algorithm = 'td3'   # make_agent names it from the registry: td3 or ddpg
+
     def __init__(self, config: TD3Config, obs_dim: int, action_low: Sequence[float],
                  action_high: Sequence[float], seed: int = 0):
         super().__init__(config, obs_dim, action_low, action_high, seed)
         c = config
-        self.algorithm = 'td3' if c.num_critics > 1 else 'ddpg'
         self.actor = Actor(obs_dim, self.action_dim, c.hidden_sizes)
         self.actor_target = make_target(Actor(obs_dim, self.action_dim, c.hidden_sizes),
                                         self.actor)

@@ -261,9 +261,9 @@ def test_an_update_with_non_finite_loss_is_skipped_and_counted(algorithm):
 
 def test_the_registry_is_the_one_list_of_algorithms():
     from policies.checkpoint import agent_from_checkpoint, checkpoint_dict
-    from policies.registry import algorithm_spec, ALGORITHMS
-    assert ALGORITHMS == ('ua2mdc', 'td3', 'ddpg')
-    for name in ALGORITHMS:
+    from policies.registry import algorithm_names, algorithm_spec
+    assert algorithm_names() == ('ua2mdc', 'td3', 'ddpg')
+    for name in algorithm_names():
         spec = algorithm_spec(name)
         agent = make_agent(name, 8, LOW, HIGH, spec.default_config(hidden_sizes=(8,)))
         assert agent.algorithm == name and isinstance(agent.config, spec.config_class)
@@ -272,6 +272,8 @@ def test_the_registry_is_the_one_list_of_algorithms():
     assert make_agent('ddpg', 8, LOW, HIGH).config.num_critics == 1
     with pytest.raises(ValueError, match='choose one of ua2mdc, td3, ddpg'):
         algorithm_spec('sac')
+    with pytest.raises(ValueError, match='a ua2mdc agent needs a UA2MDCConfig, got a TD3Config'):
+        make_agent('ua2mdc', 8, LOW, HIGH, algorithm_spec('td3').default_config())
     # the base agent stores no masks unless told: TD3 / DDPG carry none, UA2-MDC one per critic
     assert make_agent('td3', 8, LOW, HIGH).buffer.mask.shape[1] == 0
     assert make_agent('ua2mdc', 8, LOW, HIGH).buffer.mask.shape[1] == 5

@@ -10,6 +10,10 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 MAX_FILE_BYTES = 20 * 10**6   # per tracked file
+# What a clone of main fetches, packed as git sends it. The goal was 515 MiB; the crowd's
+# shipment (its models twice and its flight logs, 30 MB) had already brought it to 526.6 MiB,
+# and history is never rewritten, so the budget holds it there: a few MiB for code and logs.
+HISTORY_BUDGET_MIB = 530
 
 
 def tracked_files():
@@ -49,6 +53,23 @@ def test_no_training_state_is_tracked_in_any_form():
     ignored = subprocess.run(['git', 'check-ignore', '--no-index', *probes], cwd=ROOT,
                              capture_output=True, text=True).stdout.split()
     assert sorted(ignored) == sorted(probes)
+
+
+@pytest.mark.slow
+def test_the_history_a_clone_fetches_stays_within_its_budget():
+    tracked_files()   # skips without git or outside a checkout
+    if subprocess.run(['git', 'rev-parse', '--is-shallow-repository'], cwd=ROOT,
+                      capture_output=True, text=True).stdout.strip() == 'true':
+        pytest.skip('a shallow clone holds only part of the history')
+    packing = subprocess.Popen(['git', 'pack-objects', '--revs', '--stdout', '-q'], cwd=ROOT,
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    packing.stdin.write(b'HEAD\n')
+    packing.stdin.close()
+    size = sum(len(chunk) for chunk in iter(lambda: packing.stdout.read(1 << 20), b''))
+    assert packing.wait() == 0
+    assert size / 2**20 <= HISTORY_BUDGET_MIB, \
+        f'a clone fetches {size / 2**20:.1f} MiB of history, over the {HISTORY_BUDGET_MIB} MiB ' \
+        'budget: keep regenerable and training files out of git (results/README.md)'
 
 
 def test_the_installed_environment_finds_the_message_packages():

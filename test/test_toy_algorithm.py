@@ -207,3 +207,23 @@ def test_evaluate_scores_a_toy_checkpoint(trained, tmp_path, capsys):
     assert result['algorithm'] == 'toy'
     assert len(result['episodes']['variable']) == 2 and len(result['episodes']['extreme']) == 1
     assert 'Variable landing conditions (toy, 2 episodes)' in capsys.readouterr().out
+
+
+def test_train_the_nodes_and_the_parameter_docs_offer_a_registered_toy(registered, tmp_path):
+    """Registered here alone, the toy reaches `train --algorithm`, the nodes and the docs."""
+    from ua2mdc_ros.nodes import policy_node, trainer_node
+    from ua2mdc_ros.tools import parameter_docs, train
+    out = tmp_path / 'toy_run'
+    assert train.main(['--algorithm', 'toy', '--episodes', '2', '--seed', '5',
+                       '--output-dir', str(out), '--validate-every', '0',
+                       '--learning-starts', '32']) == 0
+    saved = read_checkpoint(out / 'final.pt')
+    assert saved['algorithm'] == 'toy' and saved['config']['learning_starts'] == 32
+    assert len((out / 'episodes.csv').read_text().splitlines()) == 1 + 2
+    for node in (policy_node, trainer_node):
+        algorithm = next(p for p in node.PARAMETERS if p.name == 'algorithm')
+        assert 'toy' in algorithm.options and algorithm.check('toy') == 'toy'
+        with pytest.raises(ValueError, match='must be one of ua2mdc, td3, ddpg, toy'):
+            algorithm.check('nope')
+    table = parameter_docs.readme_table(parameter_docs.node_specs())
+    assert 'ua2mdc \\| td3 \\| ddpg \\| toy' in table

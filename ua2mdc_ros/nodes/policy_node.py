@@ -20,7 +20,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
-from policies.registry import ALGORITHMS
+from policies.registry import algorithm_names
 from policies.shield import Shield
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
@@ -46,7 +46,7 @@ PARAMETERS = (
     Parameter('backend', 'torch', '`torch` (a checkpoint; takes weights from a trainer) or '
               '`onnx` (an exported graph run by onnxruntime, never imports torch, flies fixed '
               'weights)', choices=BACKENDS),
-    Parameter('algorithm', 'ua2mdc', 'algorithm for fresh weights', choices=ALGORITHMS),
+    Parameter('algorithm', 'ua2mdc', 'algorithm for fresh weights', choices=algorithm_names),
     Parameter('observation_size', FromCheckpoint(int, fresh=8), 'observation values per message '
               '(set: checked against the checkpoint)', 1, MAX_OBS_DIM),
     Parameter('action_low', FromCheckpoint(list, fresh=[-1.0, -1.0]), 'command lower bounds '

@@ -22,7 +22,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.cpu import PRECISIONS
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
-from policies.registry import ALGORITHMS
+from policies.registry import algorithm_names
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
@@ -46,8 +46,8 @@ ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERR
 
 
 PARAMETERS = (
-    Parameter('algorithm', 'ua2mdc', 'ua2mdc, td3 or ddpg (Table II defaults)',
-              choices=ALGORITHMS),
+    Parameter('algorithm', 'ua2mdc', 'a registered algorithm, with its defaults (Table II for '
+              'ua2mdc)', choices=algorithm_names),
     Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
               '(absolute names)'),
     Parameter('observation_size', 8, 'the observation size every vehicle must have (checked '

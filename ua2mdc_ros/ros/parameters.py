@@ -14,7 +14,7 @@ them).
 import array
 from dataclasses import dataclass
 from types import SimpleNamespace
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Union
 
 
 class FromCheckpoint:
@@ -36,8 +36,14 @@ class Parameter:
     description: str      # the descriptor's text, the YAML comment and the README's meaning
     low: Optional[float] = None
     high: Optional[float] = None
-    choices: Tuple[str, ...] = ()
+    # the values it takes, or a function that lists them when asked (the registered algorithms:
+    # one registered after import is offered too)
+    choices: Union[Tuple[str, ...], Callable[[], Tuple[str, ...]]] = ()
     runtime: bool = False  # changes with `ros2 param set`; otherwise read-only after start
+
+    @property
+    def options(self) -> Tuple[str, ...]:
+        return tuple(self.choices()) if callable(self.choices) else tuple(self.choices)
 
     @property
     def kind(self) -> type:
@@ -61,8 +67,8 @@ class Parameter:
                 raise ValueError(f'parameter {self.name} must be a list of numbers such as '
                                  f'[0.0, -2.0], got {value!r}')
             return [float(v) for v in value]
-        if self.choices and value not in self.choices:
-            raise ValueError(f'parameter {self.name} must be one of {", ".join(self.choices)}, '
+        if self.options and value not in self.options:
+            raise ValueError(f'parameter {self.name} must be one of {", ".join(self.options)}, '
                              f'got {value!r}')
         if self.low is not None and not self.low <= value <= self.high:
             raise ValueError(f'parameter {self.name} must be in [{self.low}, {self.high}], '
@@ -85,8 +91,8 @@ class Parameter:
         return str(self.default)
 
     def shown_values(self) -> str:
-        if self.choices:
-            return ' \\| '.join(self.choices)
+        if self.options:
+            return ' \\| '.join(self.options)
         if self.low is not None:
             shown = '{:,}' if self.kind is int else '{:g}'
             return f'[{shown.format(self.low)}, {shown.format(self.high)}]'
@@ -121,8 +127,8 @@ def declare_parameters(node, spec: Sequence[Parameter], names: Sequence[str] = N
             # declared with dynamic typing so that [0, -2] (integers) is taken too
             descriptor.dynamic_typing = True
             descriptor.additional_constraints = 'a list of numbers'
-        if p.choices:
-            descriptor.additional_constraints = 'one of: ' + ', '.join(p.choices)
+        if p.options:
+            descriptor.additional_constraints = 'one of: ' + ', '.join(p.options)
         if p.low is not None and kind == ParameterType.PARAMETER_DOUBLE:
             descriptor.floating_point_range = [
                 FloatingPointRange(from_value=float(p.low), to_value=float(p.high), step=0.0)]

@@ -33,9 +33,9 @@ import time
 
 from policies.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS, save_checkpoint,
                                  save_resume_state)
-from policies.config import field_meanings
 from policies.cpu import configure_cpu, PRECISIONS, run_precision
-from policies.registry import algorithm_spec, ALGORITHMS, default_config, REGISTRY
+from policies.registry import (algorithm_names, algorithm_spec, config_meanings,
+                               default_config, REGISTRY)
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
@@ -65,7 +65,7 @@ def hyperparameter_fields():
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog='train', description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument('--algorithm', choices=ALGORITHMS, default='ua2mdc')
+    parser.add_argument('--algorithm', choices=algorithm_names(), default='ua2mdc')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--seeds', type=int, nargs='+', default=None, metavar='SEED',
                         help='train these seeds in one process (a population), each in its '
@@ -104,9 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
                         'crash, >= 90%% successes in each scenario), else after --episodes')
     group = parser.add_argument_group(
         'hyperparameters', 'defaults: Table II for ua2mdc, Fujimoto et al. for td3/ddpg')
-    meanings = field_meanings()
+    meanings = config_meanings()
     defaults = {algorithm: dataclasses.asdict(default_config(algorithm))
-                for algorithm in ALGORITHMS}
+                for algorithm in algorithm_names()}
     for name, field in hyperparameter_fields().items():
         flag = '--' + name.replace('_', '-')
         shown = ', '.join(f'{algorithm} {values[name]}' for algorithm, values in defaults.items()

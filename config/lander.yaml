@@ -11,7 +11,8 @@
     # env seed of the first episode; seeds the condition schedule too
     seed: 0
     # wind conditions per episode (lander): `variable` (Table I), `extreme` (wind 20,
-    # turbulence 2), `fixed`
+    # turbulence 2), `fixed` (wind_power, turbulence_power), `heavy` (extreme wind, gravity
+    # -11.5: never met in training)
     scenario: variable
     # wind power with scenario `fixed`
     wind_power: 10.0

@@ -55,6 +55,7 @@ class VehicleNode(Node):
         self.sent, self.learned = 0, None          # learned: None until a trainer reports
         self.episode, self.held, self.done = 0, False, False
         self.create_timer(0.5, self.start)         # until a policy listens
+        self.get_logger().info(f'waiting for a policy on {self.obs_pub.topic_name}')
 
     def start(self):
         # a policy listens, and every reader on the graph (a trainer's) has matched our writers,
@@ -88,8 +89,11 @@ class VehicleNode(Node):
         if truncated:
             self.event('end', episode=self.episode, outcome='timed_out', success=False,
                        steps=self.cart.t, **{'return': self.ret})
+            self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '
+                                   f'{self.cart.t} steps, {self.sent} transitions sent')
             self.done = self.episode >= self.episodes
             if self.done:
+                self.event('stop')     # finished: a monitor or recorder waiting stops too
                 return
             self.begin_episode()
         # a real vehicle also steps on when the trainer goes silent (sim_bridge: after 10 s)

@@ -33,6 +33,11 @@ def check_decision_inputs(alpha: float, ucb_lambda: float, num_candidates: int) 
         raise ValueError(f'num_candidates must be >= 1, got {num_candidates}')
 
 
+def lambda_in_force(explore: bool, ucb_lambda: float, deploy_lambda: float) -> float:
+    """Return the UCB lambda a decision uses: ucb_lambda exploring, deploy_lambda deployed."""
+    return ucb_lambda if explore else deploy_lambda
+
+
 def resolve_decision(config, explore: bool, alpha: Optional[float] = None,
                      ucb_lambda: Optional[float] = None,
                      num_candidates: Optional[int] = None) -> DecisionInputs:
@@ -46,7 +51,7 @@ def resolve_decision(config, explore: bool, alpha: Optional[float] = None,
         return config[name] if isinstance(config, dict) else getattr(config, name)
     alpha = float(setting('cvar_alpha') if alpha is None else alpha)
     if ucb_lambda is None:
-        ucb_lambda = setting('ucb_lambda') if explore else setting('deploy_lambda')
+        ucb_lambda = lambda_in_force(explore, setting('ucb_lambda'), setting('deploy_lambda'))
     num = int(setting('num_candidates') if num_candidates is None else num_candidates)
     check_decision_inputs(alpha, float(ucb_lambda), num)
     return DecisionInputs(alpha, float(ucb_lambda), num)

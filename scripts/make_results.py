@@ -29,7 +29,8 @@ from report.common import load_runs, replace_between_markers, RESULTS, ROOT  # n
 from report.crowd import crowd_section  # noqa: E402
 from report.left_out import left_out_section  # noqa: E402
 from report.safety import alpha_sweep, safety_sections  # noqa: E402
-from report.shipped import alarm_line, alarm_section, seeds_line, shipped_line  # noqa: E402
+from report.shipped import (alarm_line, alarm_section, seeds_line, shipped_line,  # noqa: E402
+                            summary_lines)
 from report.training import (evaluation_tables, load_ros_training,  # noqa: E402
                              plot_learning_curves, ros_training_section, seed_traces,
                              training_table)
@@ -53,7 +54,8 @@ def main(argv=None) -> int:
              'discussion is [notes.md](notes.md). Definitions: a crash is '
              'the -100 terminal (hull on the ground or out of bounds); a success is a landing '
              '(the lander came to rest) with return >= 200; a timed-out episode is never a '
-             'success.', '', '## The tables', '']
+             'success.', '', '## In short', '', shipped_line(results), '',
+             seeds_line(runs, results / 'runs'), '', '## The tables', '']
     lines += training_table(runs)
     lines += ['![crash and success rates over training](learning_curves.png)', '']
     lines += seed_traces(runs, results / 'seed_traces.png')
@@ -83,9 +85,8 @@ def main(argv=None) -> int:
                   'left: [notes.md](notes.md).', '']
     (results / 'README.md').write_text('\n'.join(lines) + '\n')
     if results == RESULTS:  # the package's README and guide quote these lines
-        replace_between_markers(ROOT / 'README.md', 'results:seeds',
-                                seeds_line(runs, results / 'runs'))
-        replace_between_markers(ROOT / 'README.md', 'results:shipped', shipped_line(results))
+        replace_between_markers(ROOT / 'README.md', 'results:summary',
+                                summary_lines(results / 'runs', results))
         replace_between_markers(ROOT / 'docs' / 'GUIDE.md', 'results:alarm',
                                 alarm_line(results))
     print(f"make_results: wrote {results / 'README.md'}, learning_curves.png, seed_traces.png, "

@@ -11,6 +11,7 @@ transition, and episode events. When to call step is sim_bridge/stepping.py's `S
 from typing import List, NamedTuple, Optional
 
 import numpy as np
+from policies.limits import within_bounds
 from sim_bridge.point_mass import PointMass
 from sim_bridge.windy_lander import WindyLunarLander
 
@@ -70,7 +71,7 @@ class VehicleBridge:
             raise ValueError(f'command must have {self.action_low.size} values, got {array.size}')
         if not np.all(np.isfinite(array)):
             raise ValueError(f'command has non-finite values: {array.tolist()}')
-        if np.any(array < self.action_low - 1e-6) or np.any(array > self.action_high + 1e-6):
+        if not within_bounds(array, self.action_low, self.action_high):
             raise ValueError(f'command {array.tolist()} outside bounds '
                              f'{self.action_low.tolist()}..{self.action_high.tolist()}')
         return array

@@ -25,3 +25,6 @@ def load_script(name: str):
 def pytest_configure(config):
     # ament_lint's pytest plugin registers these where it is installed; it is not on the registry
     config.addinivalue_line('markers', 'linter: a code style check (ament_flake8, ament_pep257)')
+    # the fast suite is `pytest -m "not ros and not slow"` (CONTRIBUTING.md)
+    config.addinivalue_line('markers', 'ros: starts ROS 2 nodes or a ROS context (rclpy)')
+    config.addinivalue_line('markers', 'slow: takes over ~10 s on a 2-core machine')

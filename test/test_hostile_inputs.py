@@ -20,7 +20,8 @@ import pytest
 hypothesis = pytest.importorskip('hypothesis')
 from hypothesis import given, settings  # noqa: E402, I100 -- after importorskip
 from hypothesis import strategies as st  # noqa: E402
-from policies.checkpoint import (checkpoint_dict, estimated_parameters, from_bytes,  # noqa
+from policies.checkpoint import (agent_from_checkpoint, checkpoint_dict,  # noqa: E402
+                                 estimated_parameters, from_bytes,
                                  make_agent, to_bytes, validate_checkpoint)
 from policies.config import ddpg_config, UA2MDCConfig  # noqa: E402
 import torch  # noqa: E402
@@ -109,6 +110,29 @@ def test_checkpoint_validation_accepts_or_refuses(good_checkpoint, mutation, val
         validate_checkpoint(broken)
     except ValueError:
         return
+    # accepted: then it is a checkpoint a node can fly, with a configuration that makes sense
+    # (written out here, not read from the validator)
+    sensible = {
+        'hidden_sizes': lambda v: isinstance(v, (list, tuple)) and 1 <= len(v) <= 8 and all(
+            isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 4096 for n in v),
+        'num_critics': lambda v: type(v) is int and 1 <= v <= 64,
+        'num_quantiles': lambda v: type(v) is int and 1 <= v <= 1024,
+        'buffer_size': lambda v: type(v) is int and 1 <= v <= 100_000_000,
+        'cvar_alpha': lambda v: type(v) in (int, float) and 0.0 < v <= 1.0,
+        'gamma': lambda v: type(v) in (int, float) and 0.0 <= v <= 1.0}
+    for name, ok in sensible.items():
+        if name in broken['config']:
+            assert ok(broken['config'][name]), (name, broken['config'][name])
+    # building it either gives the checkpoint's networks or refuses it in one line: weights
+    # that do not fit the configuration are found only there
+    try:
+        agent = agent_from_checkpoint(broken)
+    except ValueError as refusal:
+        assert 'tensors' in str(refusal) or 'shape' in str(refusal), refusal
+        return
+    assert (agent.algorithm, agent.obs_dim, agent.parameter_count()) == \
+        (good_checkpoint['algorithm'], good_checkpoint['obs_dim'],
+         good_checkpoint['parameter_count'])
 
 
 @pytest.mark.parametrize('extra', [

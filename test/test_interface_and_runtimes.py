@@ -743,3 +743,30 @@ def test_the_alarm_calibration_round_trips_through_the_checkpoint(tmp_path):
     (tmp_path / 'broken.pt').write_bytes(to_bytes(saved))
     with pytest.raises(ValueError):
         read_checkpoint(tmp_path / 'broken.pt')
+
+
+# float32 of the lander's bound, as a command crosses the wire, and a real overshoot
+ON_THE_BOUND = float(np.nextafter(np.float32(1.0), np.float32(2.0)))
+
+
+@pytest.mark.parametrize('action, inside', [
+    ([1.0, -1.0], True), ([ON_THE_BOUND, 0.0], True), ([1.0 + 1.5e-6, 0.0], True),
+    ([1.0 + 1e-4, 0.0], False), ([0.0, -1.01], False), ([float('nan'), 0.0], False)])
+def test_the_bridge_the_policy_and_the_trainer_read_one_bounds_rule(action, inside):
+    """An action is within the lander's bounds for all three readers, or for none of them."""
+    from ua2mdc_ros.runtime.policy_runtime import check_command_fits
+    bridge = VehicleBridge(make_vehicle('lander'))
+    intake = VehicleIntake(LANDER)
+    send(intake, np.zeros(8), [0.0, 0.0])          # declared: a misfit is refused alone
+    verdicts = []
+    for check in (lambda: bridge.check_command(action),
+                  lambda: check_command_fits(action, bridge.action_low, bridge.action_high,
+                                             'command'),
+                  lambda: send(intake, np.zeros(8), action)):
+        try:
+            check()
+            verdicts.append(True)
+        except ValueError:
+            verdicts.append(False)
+    bridge.close()
+    assert verdicts == [inside] * 3

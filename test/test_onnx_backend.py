@@ -103,6 +103,8 @@ def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monke
             torch_command, torch_terms = agent.act(obs, explore=explore)
             feed = recorder.feed(policy, explore)
             onnx_command, onnx_terms = policy.act(obs, explore=explore, noise=feed)
+            for command in (torch_command, onnx_command):    # never a hair beyond the bounds
+                assert np.all(command >= agent.action_low) and np.all(command <= agent.action_high)
             with torch.no_grad():
                 ref = [t.numpy() for t in reference(
                     torch.from_numpy(obs).double(), torch.tensor(alpha, dtype=torch.float64),

@@ -21,6 +21,8 @@ from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parame
 from ua2mdc_ros.tools import parameter_docs  # noqa: E402
 import yaml  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -58,8 +60,8 @@ def test_the_readme_table_is_the_specs(specs):
     rows = [r for r in table.splitlines() if r.startswith('| ') and '---' not in r][1:]
     named = [re.match(r'\| [^|]* \| `(\w+)`', r).group(1) for r in rows]
     assert named == [p.name for spec in specs.values() for p in spec]
-    assert parameter_docs.with_table(readme, parameter_docs.readme_table(specs)) == readme, \
-        'the README parameter table is stale: python -m ua2mdc_ros.tools.parameter_docs --write'
+    assert parameter_docs.readme_with_tables(readme, specs) == readme, \
+        'the README tables are stale: python -m ua2mdc_ros.tools.parameter_docs --write'
 
 
 def test_names_are_unique_and_defaults_valid(specs):

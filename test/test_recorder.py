@@ -19,9 +19,12 @@ from rclpy.serialization import serialize_message  # noqa: E402, I100 -- after i
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 from ua2mdc_ros.logs.recording import read_flight  # noqa: E402
 
+pytestmark = pytest.mark.ros
+
 
 @pytest.fixture
 def recorder(tmp_path, monkeypatch):
+    # unseeded on purpose: two suites on one host must not share a domain
     monkeypatch.setenv('ROS_DOMAIN_ID', str(random.randint(100, 200)))
     monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     rclpy.init(args=['--ros-args', '-p', f'output:={tmp_path / "flight.mcap"}',

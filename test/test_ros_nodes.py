@@ -31,6 +31,8 @@ from std_msgs.msg import Float32MultiArray, String  # noqa: E402
 from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray  # noqa: E402
 from ua2mdc_ros.wire.interface import decode_segments, encode_segments, UNCERTAINTY_LABELS  # noqa
 
+pytestmark = pytest.mark.ros
+
 # a policy beside a trainer takes its weights only when told to, from fresh weights as in the
 # train setup (a policy flying the shipped checkpoint refuses a fresh trainer's: they are older)
 FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
@@ -61,6 +63,7 @@ def ros_domain(tmp_path_factory):
     create and find their weights key.
     """
     os.environ['ROS_HOME'] = str(tmp_path_factory.mktemp('ros_home'))
+    # unseeded on purpose: two suites on one host must not share a domain
     os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     rclpy.init()
@@ -118,6 +121,15 @@ def spin_until(node, condition, timeout):
     while time.monotonic() < end:
         rclpy.spin_once(node, timeout_sec=0.05)
         if condition():
+            return True
+    return False
+
+
+def heard_event(events, kind, **fields):
+    """Whether the episode events collected include one of `kind` with these field values."""
+    for message in events:
+        event = json.loads(message.data)
+        if event.get('event') == kind and all(event.get(k) == v for k, v in fields.items()):
             return True
     return False
 
@@ -203,7 +215,7 @@ def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes}',
                              '-p', 'command_timeout_s:=5.0')
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
-    spin_until(node, lambda: False, 1.0)
+    assert spin_until(node, lambda: heard_event(events, 'stop'), 10)    # its last message
     assert bridge.returncode == 0
     ends = [e for e in (__import__('json').loads(m.data) for m in events)
             if e['event'] == 'end']
@@ -257,9 +269,11 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
         processes, ros_domain):
     """A vehicle of our own (this test) speaks to a policy remapped to /rover."""
     node = ros_domain
+    from diagnostic_msgs.msg import DiagnosticArray
     processes.start('policy_node', '-r', '__ns:=/rover', *SINGLE)
     commands, s1 = collect(node, '/rover/command', Float32MultiArray)
     uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
+    diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
     pub = node.create_publisher(Float32MultiArray, '/rover/observation',
                                 QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE))
     assert spin_until(node, lambda: pub.get_subscription_count() > 0, 30)
@@ -267,15 +281,19 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
     def send(values, label='observation'):
         pub.publish(to_float32_multiarray(*encode_segments([(label, values)])))
 
+    def bad_inputs():
+        return int(diagnostics_values(diagnostics, 'ua2mdc: policy_node').get('bad_inputs', 0))
+
     good = np.zeros(8, dtype=np.float32)
     send(good)
     assert spin_until(node, lambda: len(commands) >= 1, 20)
-    # malformed input: wrong size, NaN, wrong label -- no command, node stays up
-    for bad in (np.zeros(5), np.array([np.nan] * 8)):
-        send(bad)
-        spin_until(node, lambda: False, 0.2)
-    send(good, label='speed')
-    spin_until(node, lambda: False, 0.5)
+    # malformed input: wrong size, NaN, wrong label -- each counted, no command, node stays up
+    # (one at a time: the observation queue keeps the newest only)
+    for count, (bad, label) in enumerate(((np.zeros(5), 'observation'),
+                                          (np.array([np.nan] * 8), 'observation'),
+                                          (good, 'speed')), start=1):
+        send(bad, label)
+        assert spin_until(node, lambda: bad_inputs() >= count, 20), processes.log('policy_node')
     assert len(commands) == 1
     result = set_parameter(node, '/rover/policy_node/set_parameters', 'alpha', 0.5)
     assert result.successful
@@ -285,7 +303,7 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
     assert spin_until(node, lambda: len(commands) >= 2 and len(uncertainty) >= 2, 20)
     last = decode_segments(*from_multiarray(uncertainty[-1]), UNCERTAINTY_LABELS)
     assert last['alpha'][0] == pytest.approx(0.5)
-    for sub in (s1, s2):
+    for sub in (s1, s2, s3):
         node.destroy_subscription(sub)
     node.destroy_publisher(pub)
 
@@ -399,7 +417,7 @@ def fly_lockstep(processes, node, episodes, *policy_args, name):
     watch, s1 = collect(node, '/lander/command', Float32MultiArray)
     assert spin_until(node, lambda: bridge.poll() is not None, 180), \
         processes.log(f'bridge_{name}')
-    spin_until(node, lambda: False, 0.5)
+    assert spin_until(node, lambda: heard_event(events, 'stop'), 10)    # its last message
     policy.send_signal(2)
     policy.wait(10)
     for s in (sub, s1):
@@ -420,12 +438,15 @@ def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain, po
     differ in the last bits (within 1e-6 of each other on the single policy;
     test_onnx_backend.py holds both to a float64 referee), and the lander's contact dynamics
     amplify that within a few steps, so the flights are not bit for bit the same (measured on
-    the single policy's first three episodes: the same outcomes, returns 0.1-14.4 apart). Both
-    must fly the same conditions without a fallback, end each episode the same way and earn
-    about the same return.
+    the single policy's first three episodes: the same outcomes, one episode landed after a
+    919-step hover where torch's landed in 213, returns 0.1-53 apart, means 22 apart). Both must
+    fly the same conditions without a fallback or a bad command, end each episode the same way
+    and earn about the same mean return.
     """
+    from diagnostic_msgs.msg import DiagnosticArray
     pytest.importorskip('onnxruntime')
     node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
     runs = {backend: fly_lockstep(processes, node, 3, '-p', f'backend:={backend}', *policy,
                                   name=backend)
             for backend in ('torch', 'onnx')}
@@ -435,7 +456,14 @@ def test_onnx_backend_flies_the_same_landings_as_torch(processes, ros_domain, po
         conditions = ('episode', 'wind_power', 'turbulence_power')
         assert [torch_end[k] for k in conditions] == [onnx_end[k] for k in conditions]
         assert torch_end['outcome'] == onnx_end['outcome']
-        assert torch_end['return'] == pytest.approx(onnx_end['return'], abs=30.0)
+    mean_return = {b: np.mean([end['return'] for end in ends]) for b, ends in runs.items()}
+    assert mean_return['torch'] == pytest.approx(mean_return['onnx'], abs=30.0)
+    # every decision was the policy's own: none replaced by the fallback as out of bounds
+    bad = {kv.value for msg in diagnostics for status in msg.status
+           if status.name == 'ua2mdc: policy_node' for kv in status.values
+           if kv.key == 'bad_commands'}
+    assert bad == {'0'}, bad
+    node.destroy_subscription(sub)
     assert 'onnx backend' in processes.log('policy_onnx')
 
 
@@ -536,10 +564,9 @@ def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, r
            for topic, msg_type, qos in (('transition', Float32MultiArray, TRANSITION_QOS),
                                         ('episode', String, EVENT_QOS))}
     assert spin_until(node, lambda: all(p.get_subscription_count() for p in raw.values()), 30)
-    for _ in range(5):
+    for _ in range(5):   # the readers keep 10000 transitions and 100 events: none is dropped
         for publisher in raw.values():
             publisher.publish(b'\x00\x01\x00\x00' + b'\xff' * 12)   # a header, then no CDR
-        spin_until(node, lambda: False, 0.1)
 
     def counted():
         lander = diagnostics_values(diagnostics, 'ua2mdc: trainer_node /lander')
@@ -649,8 +676,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     def trainer_counted():
         status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
         return float(status.get('rejected_transitions', 0)) >= sent['transition'] * 0.9
-    spin_until(node, trainer_counted, 30.0)
-    spin_until(node, lambda: False, 2.0)
+    assert spin_until(node, trainer_counted, 30.0), processes.log('trainer_node')
     for proc in (trainer, policy, bridge, monitor):
         assert proc.poll() is None, 'a node died'
 
@@ -757,13 +783,15 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'max_unlearned:=4')
     resume = processes.tmp_path / 'ckpt' / 'resume.pt'
     assert spin_until(node, resume.exists, 120), processes.log('trainer_first')
-    spin_until(node, lambda: False, random.uniform(0.5, 3.0))
+    # killed at an arbitrary step after its first checkpoint (seeded: the same step each run)
+    kill_after = len(observations) + random.Random(765).randint(25, 150)
+    assert spin_until(node, lambda: len(observations) >= kill_after, 60)
     trainer.send_signal(signal.SIGKILL)
     trainer.wait(10)
     killed_at = len(observations)
     # the hold timeout is 10 s: then the bridge must step on at full rate, not crawl
-    spin_until(node, lambda: False, 16.0)
-    assert len(observations) - killed_at > 200, 'the bridge crawled without its trainer'
+    assert spin_until(node, lambda: len(observations) - killed_at > 200, 16.0), \
+        'the bridge crawled without its trainer'
     version_before = max(decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)
                          ['weights_version'][0] for m in uncertainty)
     count_before = len(uncertainty)
@@ -853,9 +881,13 @@ def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
         pub.publish(huge)
         sent += 1
         rclpy.spin_once(node, timeout_sec=0.01)
-    spin_until(node, lambda: False, 4.0)
+
+    def latest():
+        return dict(zip([d.label for d in training[-1].layout.dim], training[-1].data))
+    assert spin_until(node, lambda: latest()['rejected_transitions'] >= 0.9 * sent, 30), \
+        (latest()['rejected_transitions'], sent)
     after = resident_mb(trainer.pid)
-    stats = dict(zip([d.label for d in training[-1].layout.dim], training[-1].data))
+    stats = latest()
     assert trainer.poll() is None
     assert stats['rejected_transitions'] >= 0.9 * sent and stats['transitions'] == 0
     assert after - before < 50, f'trainer RSS {before:.0f} -> {after:.0f} MB, {sent} sent'
@@ -949,6 +981,12 @@ def report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions)
         [0, 1, 2, 3, 4]
 
 
+def bridge_waiting_statuses(messages) -> int:
+    """Count the bridge's /diagnostics statuses that say it has not begun."""
+    return sum(status.name == 'ua2mdc: sim_bridge' and status.message.startswith('waiting')
+               for msg in messages for status in msg.status)
+
+
 def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, ros_domain):
     """
     A node that publishes <vehicle>/learned is a trainer.
@@ -957,9 +995,11 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
     reports on learned, as a trainer does once its reader has matched the bridge's writer (what
     it sent before would be lost to discovery), so the first transition it hears is seq 0.
     """
+    from diagnostic_msgs.msg import DiagnosticArray
     node = ros_domain   # this test's node plays the trainer
     learned = stand_in_trainer(node)
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
     # the bridge first, and the policy only once the bridge and this node have matched: a
     # bridge that has not yet discovered the trainer when the policy appears cannot wait for it
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
@@ -969,16 +1009,19 @@ def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, 
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
                       node.count_publishers('/lander/observation') > 0, 60)
-    # the policy listens and speaks, the trainer does not listen yet: the bridge waits
-    spin_until(node, lambda: False, 3.0)
+    # the policy listens and speaks, the trainer does not listen yet: the bridge says it waits
+    assert spin_until(node, lambda: 'waiting for the trainer' in processes.log('sim_bridge'),
+                      30), processes.log('sim_bridge')
     assert observations == [], processes.log('sim_bridge')
     transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
     assert spin_until(node, lambda: s2.get_publisher_count() > 0, 60)
-    # listening, matched, not yet reporting: still nothing
-    spin_until(node, lambda: False, 2.0)
+    # listening, matched, not yet reporting: still nothing, in two statuses the bridge sends
+    # after the match (1 Hz), each of a bridge still waiting
+    seen = len(diagnostics)
+    assert spin_until(node, lambda: bridge_waiting_statuses(diagnostics[seen:]) >= 2, 30)
     assert transitions == [], processes.log('sim_bridge')
     report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions)
-    for entity in (s1, s2):
+    for entity in (s1, s2, s3):
         node.destroy_subscription(entity)
     node.destroy_publisher(learned)
 
@@ -990,21 +1033,26 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     Without it a paced bridge that sees no trainer begins after a second (the demo has none);
     with it, it begins only once a trainer listens and reports, and that trainer hears seq 0.
     """
+    from diagnostic_msgs.msg import DiagnosticArray
     node = ros_domain   # this test's node plays the trainer, late
     observations, s1 = collect(node, '/lander/observation', Float32MultiArray)
+    diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'wait_for_trainer:=true')
     processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW, '-p', 'algorithm:=td3',
                     '-p',
                     'checkpoint:=none')
     assert spin_until(node, lambda: node.count_publishers('/lander/command') > 0 and
                       s1.get_publisher_count() > 0, 60)
-    spin_until(node, lambda: False, 3.0)    # three times the bridge's discovery settling
+    assert spin_until(node, lambda: 'waiting for the trainer (none named on the graph yet)' in
+                      processes.log('sim_bridge'), 30), processes.log('sim_bridge')
+    # three statuses (1 Hz) of a bridge still waiting: three times its discovery settling
+    seen = len(diagnostics)
+    assert spin_until(node, lambda: bridge_waiting_statuses(diagnostics[seen:]) >= 3, 30)
     assert observations == [], processes.log('sim_bridge')
-    assert 'waiting for the trainer (none on the graph yet)' in processes.log('sim_bridge')
     learned = stand_in_trainer(node)
     transitions, s2 = collect(node, '/lander/transition', Float32MultiArray)
     report_learned_until_seq_0_to_4_heard(node, processes, learned, transitions)
-    for entity in (s1, s2):
+    for entity in (s1, s2, s3):
         node.destroy_subscription(entity)
     node.destroy_publisher(learned)
 
@@ -1190,6 +1238,7 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
                               command=[sys.executable, str(example)])
     assert spin_until(node, lambda: vehicle.poll() is not None, 120), processes.log('cart')
     assert vehicle.returncode == 0, processes.log('cart')
+    assert 'episode 6: return' in processes.log('cart')     # it says what it flew
     assert spin_until(node, lambda: training_stats(training).get('/cart/stored') == 300, 20), \
         training_stats(training)
     stats = training_stats(training)
@@ -1304,9 +1353,16 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
     replayer = node.create_publisher(UInt8MultiArray, '/ua2mdc/weights', QoSProfile(
         depth=1, reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    assert spin_until(node, lambda: replayer.get_subscription_count() > 0, 20)
+
+    def refused():
+        status = diagnostics_values(diagnostics, 'ua2mdc: policy_node')
+        return int(status.get('weights_refused', 0))
     for updates in (1, 10**9):   # a captured early message, and a "better" one
+        seen = refused()
         replayer.publish(signed_weights_from_the_domain_key(updates, run=2**62))
-        spin_until(node, lambda: False, 1.0)
+        # the policy has read it before the next one replaces it (writer depth 1)
+        assert spin_until(node, lambda: refused() > seen, 20), processes.log('policy_node')
     before = len(uncertainty)
     assert spin_until(node, lambda: len(uncertainty) > before + 100, 60)
     versions = {decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)['weights_version'][0]
@@ -1328,7 +1384,11 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
         depth=100, reliability=ReliabilityPolicy.RELIABLE))
     spin_until(node, lambda: events.get_subscription_count() > 0, 20)
     events.publish(String(data='{"event": "end", "episode": 1' + '0' * 400 + '}'))
-    spin_until(node, lambda: False, 2.0)
+
+    def event_refused():
+        lander = diagnostics_values(diagnostics, 'ua2mdc: trainer_node /lander')
+        return int(float(lander.get('events_refused', 0))) >= 1
+    assert spin_until(node, event_refused, 20), processes.log('trainer_node')
     heard = len(training)
     assert spin_until(node, lambda: len(training) >= heard + 3, 20), processes.log('trainer_node')
     trainer_status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
@@ -1357,16 +1417,21 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
     bridge = processes.start('sim_bridge', '-p', 'wait_for_trainer:=true', '-p',
                              'command_timeout_s:=5.0')
     transitions, s1 = collect(node, '/lander/transition', Float32MultiArray)
+    events, s2 = collect(node, '/lander/episode', String)
     assert spin_until(node, lambda: len(transitions) > 100, 120), processes.log('sim_bridge')
 
     def fallbacks():
         return processes.log('policy_node').count('fallback command published')
+
+    def held_for(seconds):     # the bridge announces how long it has held, every 0.1 s
+        return any(e.get('event') == 'hold' and e['held_s'] >= seconds
+                   for e in (json.loads(m.data) for m in events))
     before = fallbacks()   # the hold is what is tested: count from here
     trainer.send_signal(signal.SIGSTOP)         # the trainer node is away: the bridge holds
     try:
-        spin_until(node, lambda: False, 3.0)
+        assert spin_until(node, lambda: held_for(3.0), 30), processes.log('sim_bridge')
         held = len(transitions)
-        spin_until(node, lambda: False, 1.0)
+        assert spin_until(node, lambda: held_for(4.0), 10), processes.log('sim_bridge')
         assert len(transitions) <= held + 5     # it really was held
     finally:
         trainer.send_signal(signal.SIGCONT)
@@ -1374,19 +1439,31 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
     assert fallbacks() == before, processes.log('policy_node')[-3000:]
     bridge.kill()                               # a real loss
     assert spin_until(node, lambda: fallbacks() > before, 10), processes.log('policy_node')
-    node.destroy_subscription(s1)
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)
 
 
 def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
     """A bridge that has flown its episodes says so: the policy stands by, with no ERROR."""
+    from diagnostic_msgs.msg import DiagnosticArray
     node = ros_domain
+    diagnostics, sub = collect(node, '/diagnostics', DiagnosticArray)
     processes.start('policy_node', '-p', 'input_timeout_s:=0.5')
     bridge = processes.start('sim_bridge', '-p', 'episodes:=1')
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     assert spin_until(node, lambda: 'the vehicle has finished' in
                       processes.log('policy_node'), 10), processes.log('policy_node')
-    spin_until(node, lambda: False, 1.0)
+    # its status says so, twice (1 Hz), beyond its 0.5 s input timeout: standing by, not lost
+    seen = len(diagnostics)
+
+    def standing_by():
+        return [status.level for msg in diagnostics[seen:] for status in msg.status
+                if status.name == 'ua2mdc: policy_node'
+                and status.message.startswith('the vehicle has finished')]
+    assert spin_until(node, lambda: len(standing_by()) >= 2, 10), processes.log('policy_node')
+    assert all(level in (b'\x00', 0) for level in standing_by())        # OK
     assert 'ERROR' not in processes.log('policy_node')
+    node.destroy_subscription(sub)
 
 
 def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(

@@ -13,7 +13,7 @@ def left_out_section() -> list:
         'The repository keeps the logs, configs, checkpoints and evaluations that a table reads. '
         'What regenerates, or no table reads, stays out of the tree (the history keeps what '
         'was once committed):', '',
-        '- **Flight logs** (`alarm/<name>/*_flights.npz`, the crash alarm\'s raw data): fly them '
+        "- **Flight logs** (`alarm/<name>/*_flights.npz`, the crash alarm's raw data): fly them "
         'again, deterministically, with the `evaluate --flight-log` commands at the top of '
         '`scripts/fit_alarm.py` (the seeds are `ua2mdc_ros.tools.episode_seeds`), or take the '
         f'committed ones from the history: `git show {LAST_FULL_TREE}:results/alarm/<name>/'
@@ -24,6 +24,6 @@ def left_out_section() -> list:
         '`python -m ua2mdc_ros.tools.evaluate <checkpoint> --seed <seed>` flies the same '
         f'episodes again; or `git show {LAST_FULL_TREE}:<path>` gives the file with its rows.',
         '- **Training state** (`resume.pt`, replay memories) never enters git: '
-        '`scripts/run_experiments.py --park` moves an unfinished run\'s state to the user\'s '
+        "`scripts/run_experiments.py --park` moves an unfinished run's state to the user's "
         'cache folder (`$XDG_CACHE_HOME` or `~/.cache`, `ua2mdc_ros/parked/`), and a run whose '
         'state is gone restarts from its first episode.', '']

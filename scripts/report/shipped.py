@@ -182,3 +182,53 @@ def seeds_line(runs: dict, runs_dir: Path) -> str:
                      '5000 / 5001): ' + '; '.join(first)
                      + '. The paper: 0 crashes for UA2-MDC in both.')
     return '\n\n'.join(lines) or 'No run is evaluated yet.'
+
+
+def crash_cells(evaluation: dict, scenarios) -> str:
+    """Return an evaluation's crash rate per scenario, with its interval, as one clause."""
+    return ', '.join(f"{percent(s['crash_rate'], s['crash_interval'])} {scenario}"
+                     for scenario in scenarios
+                     for s in [summary([(0, evaluation)], scenario)])
+
+
+def summary_lines(runs_dir: Path, results: Path) -> str:
+    """Return the README's five-line summary of the results, each line with its source."""
+    lines = []
+    crowd_tests = {n: results / 'crowd' / 'test' / f'{n}.json' for n in ('chosen', 'single')}
+    if crowd_tests['chosen'].exists():
+        flights = {n: json.loads(p.read_text()) for n, p in crowd_tests.items() if p.exists()}
+        members = len(json.loads((results / 'crowd' / 'choice.json').read_text())
+                      ['chosen_job']['members'])
+        lines.append(f'- **What ships**: a crowd of {members} validated policies, chosen on '
+                     'selection episodes alone; test crashes (500 episodes each; heavy: '
+                     'gravity -11.5, never met in training) '
+                     f"{crash_cells(flights['chosen'], CROWD_SCENARIOS)}.")
+        if 'single' in flights:
+            crashes = {n: sum(e[s]['crashes'] for s in CROWD_SCENARIOS)
+                       for n, e in flights.items()}
+            changes = [crash_changes(flights['single']['episodes'][s],
+                                     flights['chosen']['episodes'][s]) for s in CROWD_SCENARIOS]
+            avoided, added = sum(c[0] for c in changes), sum(c[1] for c in changes)
+            lines.append(f"- **The crowd against the single policy**: {crashes['chosen']} "
+                         f"crashes to {crashes['single']} on the same episodes (sign test p = "
+                         f'{sign_test(avoided, added):.2g}).')
+    single = results / 'shipped_training' / 'evaluation_test.json'
+    if single.exists():
+        evaluation = json.loads(single.read_text())
+        lines.append('- **The single UA2-MDC policy** (`checkpoint:=ua2mdc_lander`): test '
+                     f"crashes {crash_cells(evaluation, ('variable', 'extreme'))}.")
+    validated = load_all_validated(runs_dir)
+    methods = []
+    for method in VALIDATED_METHODS.values():
+        found = list(flown(validated, method, 'evaluation_test.json').items())
+        if found:
+            s = summary(found, 'extreme')
+            methods.append(f"{method.label} {percent(s['crash_rate'], s['crash_interval'])} "
+                           f'({len(found)} seeds)')
+    if methods:
+        lines.append('- **Over seeds** (validated, best checkpoint, extreme-wind test crashes): '
+                     + '; '.join(methods) + '.')
+    lines.append('- How each number was made, every table and plot, and the paper side by side: '
+                 '[results/README.md](results/README.md); speed: '
+                 '[bench/RESULTS.md](bench/RESULTS.md).')
+    return '\n'.join(lines)

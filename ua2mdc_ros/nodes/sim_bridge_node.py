@@ -39,7 +39,9 @@ PARAMETERS = (
               'vehicle: sim_bridge/point_mass.py)', choices=VEHICLES),
     Parameter('seed', 0, 'env seed of the first episode; seeds the condition schedule too'),
     Parameter('scenario', 'variable', 'wind conditions per episode (lander): `variable` '
-              '(Table I), `extreme` (wind 20, turbulence 2), `fixed`', choices=SCENARIOS),
+              '(Table I), `extreme` (wind 20, turbulence 2), `fixed` (wind_power, '
+              'turbulence_power), `heavy` (extreme wind, gravity -11.5: never met in training)',
+              choices=SCENARIOS),
     Parameter('wind_power', 10.0, 'wind power with scenario `fixed`', 0.0, 20.0),
     Parameter('turbulence_power', 1.0, 'turbulence power with scenario `fixed`', 0.0, 2.0),
     Parameter('episodes', 0, 'stop after this many episodes (0: never)', 0, 1_000_000),
@@ -225,7 +227,9 @@ class SimBridgeNode(Node):
             trainer_readers == 0 or self.transition_pub.get_subscription_count() < trainer_readers
             or self.stepper.pacing.reported is None)
         if waiting:   # said once, so a trainer that never listens is not a silent stall
-            names = ', '.join(name for _, name in sorted(trainers)) or 'none on the graph yet'
+            # a participant discovered before its node's name is '_NODE_NAME_UNKNOWN_'
+            names = ', '.join(name for _, name in sorted(trainers)
+                              if name != '_NODE_NAME_UNKNOWN_') or 'none named on the graph yet'
             self.get_logger().info(f'waiting for the trainer ({names}) to listen on {topic} '
                                    'and report on learned', once=True)
         return waiting

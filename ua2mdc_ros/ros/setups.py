@@ -84,10 +84,12 @@ SETUPS: Dict[str, Setup] = {
          NodeLaunch('sim_bridge', FromArgument('namespace'),
                     (('episodes', EPISODES), ('mode', FromArgument('mode')))))),
     'train': Setup(
-        'train UA2-MDC through ROS from scratch (checkpoints in trainer_checkpoints/, resumed)',
-        (Argument('episodes', '600', 'training episodes (0: until Ctrl-C)'),),
+        'train UA2-MDC through ROS from scratch, resuming where it stopped',
+        (Argument('episodes', '600', 'training episodes (0: until Ctrl-C)'),
+         Argument('checkpoint_dir', 'trainer_checkpoints', "the trainer's folder for latest.pt "
+                  'and resume.pt, relative to where you start it (delete it to start afresh)')),
         # the trainer listens to the vehicles of its vehicle_namespaces (lander.yaml: /lander)
-        (NodeLaunch('trainer_node', ''),
+        (NodeLaunch('trainer_node', '', (('checkpoint_dir', FromArgument('checkpoint_dir')),)),
          NodeLaunch('policy_node', 'lander', (('mode', 'explore'), ('checkpoint', 'none'),
                                               ('follow_trainer', True))),
          NodeLaunch('monitor', 'lander', (('episodes', EPISODES),), params_file=False,

@@ -105,4 +105,6 @@ class OnnxPolicy:
             ucb_lambda=float(ucb_lambda),
             member_spread=float(out['candidate_spread']) if crowd else 0.0,
             member=float(out['member']) if crowd else 0.0)
-        return out['command'], diagnostics
+        # onnxruntime's tanh can return 1 + one ulp: clipped to the bounds, as torch's never
+        # leaves them (the runtime's check would take such a command for a bad one)
+        return np.clip(out['command'], self.action_low, self.action_high), diagnostics

@@ -17,9 +17,9 @@ from typing import NamedTuple, Optional, Tuple
 import numpy as np
 from policies.alarm import AlarmCalibration, calibration_from_metadata, CrashAlarm
 from policies.config import UA2MDCConfig
-from policies.decisions import check_decision_inputs
+from policies.decisions import check_decision_inputs, lambda_in_force
 from policies.diagnostics import DecisionDiagnostics
-from policies.limits import DEFAULT_MAX_VALUE_ABS
+from policies.limits import DEFAULT_MAX_VALUE_ABS, within_bounds
 from policies.registry import decision_settings_of, default_config, RISK_SETTINGS
 from policies.shield import Shield, shielded_act, THRESHOLD_KEY
 from ua2mdc_ros.wire.interface import check_vehicle
@@ -106,7 +106,7 @@ class DecisionSettings:
 
     @property
     def lambda_in_force(self) -> float:
-        return self.ucb_lambda if self.explore else self.deploy_lambda
+        return lambda_in_force(self.explore, self.ucb_lambda, self.deploy_lambda)
 
 
 def checkpoint_decision_settings(agent) -> DecisionSettings:
@@ -189,8 +189,7 @@ def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, see
 def check_command_fits(command, low, high, name: str) -> np.ndarray:
     """Return a command of the vehicle's size, finite and within its bounds, or ValueError."""
     array = np.asarray(command, dtype=np.float32).reshape(-1)
-    if array.shape != np.shape(low) or not np.all(np.isfinite(array)) or \
-            np.any(array < low) or np.any(array > high):
+    if not within_bounds(array, low, high):
         raise ValueError(f'{name} {array.tolist()} does not fit the vehicle: '
                          f'{np.size(low)} values within {np.asarray(low).tolist()}..'
                          f'{np.asarray(high).tolist()}')
@@ -430,8 +429,8 @@ class PolicyRuntime:
             command, diagnostics = shielded_act(self.agent, obs, shield, **overrides)
             self.shielded += int(diagnostics.shield > 0)
         command = np.asarray(command, dtype=np.float32)
-        if not (np.all(np.isfinite(command)) and np.all(np.isfinite(diagnostics))
-                and np.all(command >= self.low) and np.all(command <= self.high)):
+        if not (within_bounds(command, self.low, self.high)
+                and np.all(np.isfinite(diagnostics))):
             self.bad_commands += 1
             self.last_bad_command_time = now
             self.last_error = f'non-finite or out-of-bounds command {command.tolist()}: fallback'

@@ -19,7 +19,7 @@ import time
 from typing import Dict, List, NamedTuple, Optional, Sequence
 
 import numpy as np
-from policies.limits import DEFAULT_MAX_VALUE_ABS
+from policies.limits import DEFAULT_MAX_VALUE_ABS, same_vehicle, within_bounds
 from policies.transition import Transition
 from ua2mdc_ros.logs.training_log import outcome_rates
 from ua2mdc_ros.wire.interface import decode_transition, SEQUENCE_MODULUS
@@ -319,11 +319,10 @@ class VehicleIntake:
     def fits(self, obs_size: int, action_low, action_high=None) -> bool:
         """Whether sizes (and bounds, if given) are this trainer's."""
         shape = self.shape
-        fits = obs_size == shape.obs_dim and len(action_low) == shape.action_dim
-        if fits and action_high is not None:
-            fits = np.allclose(action_low, shape.action_low) and \
-                np.allclose(action_high, shape.action_high)
-        return fits
+        if action_high is None:
+            return obs_size == shape.obs_dim and len(action_low) == shape.action_dim
+        return same_vehicle(obs_size, action_low, action_high, shape.obs_dim, shape.action_low,
+                            shape.action_high)
 
     def check_sizes(self, stats: VehicleStats, obs_size: int, action_low, action_high=None):
         """Refuse the vehicle (VehicleRefused) unless its sizes (and bounds, if given) are ours."""
@@ -350,9 +349,7 @@ class VehicleIntake:
         if np.size(obs) != shape.obs_dim or action.size != shape.action_dim:
             self.refuse_misfit(stats, f'{stats.name} sends {np.size(obs)} observations and '
                                f'{action.size} actions; {self.trainer_shape()}')
-        low, high = np.asarray(shape.action_low), np.asarray(shape.action_high)
-        slack = 1e-6 * (high - low)
-        if not np.all((action >= low - slack) & (action <= high + slack)):
+        if not within_bounds(action, shape.action_low, shape.action_high):
             # the replay memory would clamp it: not what the vehicle did
             self.refuse_misfit(stats, f'{stats.name} sent action {action.tolist()}, outside '
                                f"the trainer's bounds ({self.trainer_shape()})")

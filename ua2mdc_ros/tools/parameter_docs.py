@@ -1,11 +1,11 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-config/lander.yaml and the README's parameter table, generated from the nodes' PARAMETERS.
+config/lander.yaml and the README's tables, generated from the nodes' PARAMETERS and the setups.
 
-A test keeps both equal to what this module writes:
+A test keeps them equal to what this module writes:
 
-    python -m ua2mdc_ros.tools.parameter_docs --write   # config/lander.yaml and the table
+    python -m ua2mdc_ros.tools.parameter_docs --write   # config/lander.yaml and the tables
 """
 
 import argparse
@@ -19,6 +19,7 @@ from ua2mdc_ros.ros.parameters import FromCheckpoint, Parameter
 ROOT = Path(__file__).resolve().parents[2]
 NODES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder')
 TABLE_BEGIN, TABLE_END = '<!-- parameters: generated -->', '<!-- parameters: end -->'
+LAUNCH_BEGIN, LAUNCH_END = '<!-- launch arguments: generated -->', '<!-- launch arguments: end -->'
 
 
 def node_specs() -> Dict[str, Tuple[Parameter, ...]]:
@@ -74,24 +75,45 @@ def readme_table(specs) -> str:
     return '\n'.join(rows)
 
 
-def with_table(readme: str, table: str) -> str:
-    begin, end = readme.index(TABLE_BEGIN) + len(TABLE_BEGIN), readme.index(TABLE_END)
+def launch_table() -> str:
+    """Return the README's table of the setups' (launch files') arguments."""
+    from ua2mdc_ros.ros.setups import SETUPS
+    rows = ['| launch file (setup) | argument | default | meaning |', '|---|---|---|---|']
+    launch_files = {name: path.name for path in sorted((ROOT / 'launch').glob('*.launch.py'))
+                    for name in SETUPS if f"launch_description('{name}')" in path.read_text()}
+    for name, setup in SETUPS.items():
+        for i, argument in enumerate(setup.arguments):
+            shown = f'`{launch_files[name]}` ({setup.description})' if i == 0 else ''
+            default = argument.default if argument.default else '""'
+            meaning = argument.description.replace('|', '\\|')
+            rows.append(f'| {shown} | `{argument.name}` | {default} | {meaning} |')
+    return '\n'.join(rows)
+
+
+def with_table(readme: str, table: str, markers=(TABLE_BEGIN, TABLE_END)) -> str:
+    begin, end = readme.index(markers[0]) + len(markers[0]), readme.index(markers[1])
     return readme[:begin] + '\n' + table + '\n' + readme[end:]
+
+
+def readme_with_tables(readme: str, specs) -> str:
+    """Return the README with its parameter and launch argument tables regenerated."""
+    return with_table(with_table(readme, readme_table(specs)), launch_table(),
+                      (LAUNCH_BEGIN, LAUNCH_END))
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--write', action='store_true',
-                        help='rewrite config/lander.yaml and the README table (else print)')
+                        help='rewrite config/lander.yaml and the README tables (else print)')
     args = parser.parse_args(argv)
     specs = node_specs()
     if not args.write:
-        print(lander_yaml(specs) + '\n' + readme_table(specs))
+        print(lander_yaml(specs) + '\n' + readme_table(specs) + '\n\n' + launch_table())
         return 0
     (ROOT / 'config' / 'lander.yaml').write_text(lander_yaml(specs))
     readme = ROOT / 'README.md'
-    readme.write_text(with_table(readme.read_text(), readme_table(specs)))
+    readme.write_text(readme_with_tables(readme.read_text(), specs))
     return 0
 
 

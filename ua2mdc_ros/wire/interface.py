@@ -29,7 +29,7 @@ from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 from policies.diagnostics import DecisionDiagnostics
-from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM
+from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, same_vehicle
 
 OBSERVATION_LABEL = 'observation'
 COMMAND_LABEL = 'command'
@@ -248,9 +248,8 @@ def parse_episode_event(text: str) -> dict:
 def check_vehicle(agent, obs_dim: int, action_low, action_high,
                   whose: str = 'this vehicle has') -> None:
     """Raise ValueError unless the agent is for obs_dim observations and the bounds given."""
-    if agent.obs_dim != obs_dim or np.shape(agent.action_low) != np.shape(action_low) or \
-            not np.allclose(agent.action_low, action_low) \
-            or not np.allclose(agent.action_high, action_high):
+    if not same_vehicle(agent.obs_dim, agent.action_low, agent.action_high, obs_dim,
+                        action_low, action_high):
         raise ValueError(
             f'policy is for {agent.obs_dim} observations and actions in '
             f'{agent.action_low}..{agent.action_high}; {whose} {obs_dim} and '

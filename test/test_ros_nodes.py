@@ -270,7 +270,8 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
     """A vehicle of our own (this test) speaks to a policy remapped to /rover."""
     node = ros_domain
     from diagnostic_msgs.msg import DiagnosticArray
-    processes.start('policy_node', '-r', '__ns:=/rover', *SINGLE)
+    # a long input timeout: the watchdog's fallback is not what this test is about
+    processes.start('policy_node', '-r', '__ns:=/rover', *SINGLE, '-p', 'input_timeout_s:=60.0')
     commands, s1 = collect(node, '/rover/command', Float32MultiArray)
     uncertainty, s2 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
     diagnostics, s3 = collect(node, '/diagnostics', DiagnosticArray)
@@ -1353,16 +1354,10 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
     replayer = node.create_publisher(UInt8MultiArray, '/ua2mdc/weights', QoSProfile(
         depth=1, reliability=ReliabilityPolicy.RELIABLE,
         durability=DurabilityPolicy.TRANSIENT_LOCAL))
-    assert spin_until(node, lambda: replayer.get_subscription_count() > 0, 20)
-
-    def refused():
-        status = diagnostics_values(diagnostics, 'ua2mdc: policy_node')
-        return int(status.get('weights_refused', 0))
+    # a deployed policy does not even listen for weights: what it flies over the next 100
+    # decisions is the test (a policy that listened would get the latched "better" one)
     for updates in (1, 10**9):   # a captured early message, and a "better" one
-        seen = refused()
         replayer.publish(signed_weights_from_the_domain_key(updates, run=2**62))
-        # the policy has read it before the next one replaces it (writer depth 1)
-        assert spin_until(node, lambda: refused() > seen, 20), processes.log('policy_node')
     before = len(uncertainty)
     assert spin_until(node, lambda: len(uncertainty) > before + 100, 60)
     versions = {decode_segments(*from_multiarray(m), UNCERTAINTY_LABELS)['weights_version'][0]

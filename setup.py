@@ -5,7 +5,7 @@
 from glob import glob
 import os
 
-from setuptools import setup
+from setuptools import find_packages, setup
 
 package_name = 'ua2mdc_ros'
 
@@ -43,9 +43,8 @@ def wheels_prefix_hooks():
 setup(
     name=package_name,
     version='0.1.0',
-    packages=[package_name, *(f'{package_name}.{role}' for role in
-                              ('logs', 'nodes', 'ros', 'runtime', 'tools', 'wire')),
-              'policies', 'sim_bridge'],
+    packages=find_packages(include=[package_name, f'{package_name}.*', 'policies',
+                                    'policies.*', 'sim_bridge']),
     package_data={f'{package_name}.ros': ['fastdds_memory.xml']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),

@@ -1,7 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-A crowd's decision (policies/crowd.py) beside the single policy's: in-process and over ROS.
+A crowd's decision (policies/safety/crowd.py) beside the single policy's: in-process and over ROS.
 
     python bench/crowd.py          # measure, store in results.json, re-render RESULTS.md
 
@@ -37,8 +37,8 @@ SMALL_CROWDS = {'crowd of 3 (10 critics)': UA2MDC + TD3[:1],
 
 def deciders() -> dict:
     """{label: (policy, weights version)}, all flying the lander's sizes."""
-    from policies.crowd import CrowdRule
-    from ua2mdc_ros.runtime.policy_runtime import load_policy
+    from policies.safety.crowd import CrowdRule
+    from ua2mdc_ros.runtime.policy_loading import load_policy
     from ua2mdc_ros.tools.make_crowd import build_crowd
     found = {'single policy (5 candidates)':
              load_policy('ua2mdc_lander', 'ua2mdc', None, None, None, 0)[:2]}
@@ -57,7 +57,8 @@ def members_of(policy) -> int:
 
 def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
     from policies.cpu import configure_cpu
-    from ua2mdc_ros.runtime.policy_runtime import DecisionSettings, PolicyRuntime
+    from ua2mdc_ros.runtime.policy_loading import DecisionSettings
+    from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
     configure_cpu(1)
     observations = np.random.default_rng(0).normal(0.0, 0.5, (per_round, 8)).astype(np.float32)
     runtimes = {label: PolicyRuntime(policy, version, DecisionSettings(), 50.0)

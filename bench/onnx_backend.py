@@ -31,7 +31,8 @@ BACKENDS = ('torch', 'onnx')
 
 def decision_latency(rounds: int = 5, per_round: int = 1000) -> dict:
     from policies.cpu import configure_cpu
-    from ua2mdc_ros.runtime.policy_runtime import DecisionSettings, load_policy, PolicyRuntime
+    from ua2mdc_ros.runtime.policy_loading import DecisionSettings, load_policy
+    from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
     configure_cpu(1)
     rng = np.random.default_rng(0)
     observations = rng.normal(0.0, 0.5, size=(per_round, 8)).astype(np.float32)

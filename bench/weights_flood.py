@@ -43,7 +43,8 @@ class Trainer:
     """Genuine shipments: the policy's networks, signed with the nodes' key, newer each time."""
 
     def __init__(self):
-        from policies.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
+        from policies.files.checkpoint import (checkpoint_dict, make_agent, POLICY_NETWORKS,
+                                               to_bytes)
         from ua2mdc_ros.wire.weights_auth import load_or_create_key
         agent = make_agent('ua2mdc', 8, [-1.0, -1.0], [1.0, 1.0])
         self.body = to_bytes(checkpoint_dict(agent, {}, POLICY_NETWORKS))

@@ -107,8 +107,6 @@
   ros__parameters:
     # a registered algorithm, with its defaults (Table II for ua2mdc)
     algorithm: ua2mdc
-    # one or several vehicles to learn from (absolute names)
-    vehicle_namespaces: ["/lander"]
     # the observation size every vehicle must have (checked per vehicle, and against
     # `resume.pt` at start)
     observation_size: 8
@@ -140,6 +138,10 @@
     precision: auto
     # start from these weights (and their algorithm) when not resuming
     initial_checkpoint: ""
+    # seed of initialisation, masks and sampling
+    seed: 0
+    # one or several vehicles to learn from (absolute names)
+    vehicle_namespaces: ["/lander"]
     # transitions with an observation value beyond +- this are refused (counted)
     max_observation_abs: 10000.0
     # transitions with a reward beyond +- this are refused (counted)
@@ -150,8 +152,6 @@
     weights_key_file: ""
     # log per-episode scalars to TensorBoard here ("": off)
     tensorboard_dir: ""
-    # seed of initialisation, masks and sampling
-    seed: 0
 
 /**/monitor:
   ros__parameters:

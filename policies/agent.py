@@ -16,9 +16,8 @@ from typing import Dict, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
 from policies.buffer import ReplayBuffer, ReplaySamples, Transition
-from policies.decisions import NoiseInput
-from policies.diagnostics import DecisionDiagnostics
-from policies.inputs import check_observation
+from policies.decisions import DecisionDiagnostics, NoiseInput
+from policies.limits import check_observation
 from policies.networks import ActionScaler, count_parameters
 from policies.seeding import rng_for
 import torch
@@ -68,9 +67,10 @@ def make_adam(module: nn.Module, lr: float) -> torch.optim.Adam:
 
 class DecisionGraph(NamedTuple):
     """
-    An agent's decision as a module to export to ONNX (policies.export), with its inputs.
+    An agent's decision as a module to export to ONNX (policies.files.export), with its inputs.
 
-    The module maps (observation, *settings, *noise) to the six outputs of policies.export.OUTPUTS;
+    The module maps (observation, *settings, *noise) to the six outputs of
+    policies.files.export.OUTPUTS;
     noise_inputs say how the ONNX backend draws the random inputs (policies.decisions).
     """
 
@@ -79,7 +79,7 @@ class DecisionGraph(NamedTuple):
     input_names: List[str]
     noise_inputs: List[NoiseInput]
     dynamic_axes: Dict[str, Dict[int, str]]
-    extra_outputs: Tuple[str, ...] = ()   # after policies.export.OUTPUTS (a crowd's `member`)
+    extra_outputs: Tuple[str, ...] = ()   # after export.OUTPUTS (a crowd's `member`)
 
 
 class OffPolicyAgent:
@@ -141,7 +141,7 @@ class OffPolicyAgent:
         Return its deployed actor as (weight (out, in), bias (out,)) per layer.
 
         The noise-free actor that deployment flies, as an MLP with ReLU between layers and tanh
-        on the unit action: what a crowd (policies/crowd.py) stacks. ValueError where the
+        on the unit action: what a crowd (policies/safety/crowd.py) stacks. ValueError where the
         deployed action is not such an MLP of the observation.
         """
         raise ValueError(f'{self.algorithm} has no deployed actor a crowd can fly')

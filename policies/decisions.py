@@ -7,6 +7,9 @@ UA2-MDC decides with a CVaR level alpha, a lambda (ucb_lambda while exploring, d
 when deployed) and a number of candidates. Each defaults to the policy's configuration and may
 be overridden per decision (the policy node's run-time parameters, evaluate's flags).
 
+What a decision knew is its DecisionDiagnostics: the terms published on /ua2mdc/uncertainty
+(torch-free, so a policy that runs without PyTorch reports the same fields).
+
 An exported decision graph declares its random inputs (`NoiseInput`), and the ONNX backend draws
 them here (`draw_noise`), so that backend knows kinds of noise, not algorithms. Torch-free.
 """
@@ -15,6 +18,24 @@ import math
 from typing import NamedTuple, Optional
 
 import numpy as np
+
+
+class DecisionDiagnostics(NamedTuple):
+    """Field order is the layout of /ua2mdc/uncertainty (see README)."""
+
+    cvar_mean: float          # mean over critics of CVaR_alpha of the chosen action (zeta mean)
+    epistemic_std: float      # std over critics of that CVaR (zeta std): epistemic uncertainty
+    ucb_score: float          # cvar_mean + lambda * epistemic_std, the score that won
+    aleatoric_spread: float   # std of the chosen action's return quantiles, mean over critics
+    candidate_spread: float   # std of the candidate actions across candidates, mean over axes
+    alpha: float              # CVaR level in force
+    ucb_lambda: float         # lambda in force
+    shield: float = 0.0       # 1 when the uncertainty shield made this decision (safety/shield)
+    # a crowd's (policies/safety/crowd.py): its members' disagreement, the std of their actions
+    # (unit scale) mean over axes, and which member's action flew (-1: the members' mean); a
+    # single policy is a crowd of one, so 0 and 0
+    member_spread: float = 0.0
+    member: float = 0.0
 
 
 class DecisionInputs(NamedTuple):

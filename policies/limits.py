@@ -65,3 +65,13 @@ def check_vehicle_fields(obs_dim, action_low, action_high) -> None:
                    for v in b) for b in bounds) or len(bounds[0]) != len(bounds[1]):
         raise ValueError(f'action bounds must be two lists of 1-{MAX_ACTION_DIM} finite numbers '
                          'of one length')
+
+
+def check_observation(obs, obs_dim: int, name: str = 'observation') -> np.ndarray:
+    """Obs as a flat float32 array of obs_dim finite values, or ValueError saying why not."""
+    array = np.asarray(obs, dtype=np.float32).reshape(-1)
+    if array.shape != (obs_dim,):
+        raise ValueError(f'{name} must have {obs_dim} values, got {array.size}')
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f'{name} has non-finite values: {array.tolist()}')
+    return array

@@ -88,7 +88,8 @@ def decision_settings_of(decider) -> Tuple[str, ...]:
     """
     Return what a decider's act() takes per decision beyond (obs, explore).
 
-    Its own `decision_settings` where it declares them (a crowd, policies/crowd.py, takes none;
+    Its own `decision_settings` where it declares them (a crowd, policies/safety/crowd.py, takes
+    none;
     the ONNX backend reads them from the exported file), else its algorithm's.
     """
     own = getattr(decider, 'decision_settings', None)

@@ -1,7 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Choose the shipped crowd (policies/crowd.py) by a rule fixed before any of its flights.
+Choose the shipped crowd (policies/safety/crowd.py) by a rule fixed before any of its flights.
 
     python scripts/crowd_search.py select --jobs 2   # the search on selection episodes
     python scripts/crowd_search.py test --jobs 2     # then the test episodes, flown once
@@ -128,9 +128,9 @@ class SpreadObserver:
 
 def fly(job):
     """One flight (a worker process): job -> its output file, written once."""
-    from policies.checkpoint import load_agent
+    from policies.files.checkpoint import load_agent
     from policies.cpu import configure_cpu
-    from policies.crowd import CrowdRule
+    from policies.safety.crowd import CrowdRule
     from ua2mdc_ros.tools.evaluate import evaluate_scenario, keep_episode_rows, summarise
     from ua2mdc_ros.tools.make_crowd import build_crowd
     configure_cpu(1)
@@ -238,7 +238,7 @@ def select(workers: int, log) -> dict:
 
 
 def asdict_rule(name, **settings):
-    from policies.crowd import CrowdRule
+    from policies.safety.crowd import CrowdRule
     return asdict(CrowdRule(name, alpha=JUDGE_ALPHA, **settings))
 
 

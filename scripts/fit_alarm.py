@@ -31,8 +31,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics
 
-from policies.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
-                            crash_risk, fit_alarm, flight_features, threshold_for)
+from policies.safety.alarm import (AlarmCalibration, CALIBRATION_KEY, crash_labels,  # noqa: E402
+                                   crash_risk, fit_alarm, flight_features, threshold_for)
 from report.stats import wilson_interval  # noqa: E402
 from ua2mdc_ros.logs.flight_log import join_flight_logs, load_flight_log  # noqa: E402
 from ua2mdc_ros.tools.cli import one_line_errors  # noqa: E402
@@ -340,8 +340,8 @@ def main(argv=None) -> int:
     plots(result, calibration, evaluation_log, args.report)
     print(markdown(result))
     if args.write:
-        from policies.checkpoint import atomic_write_bytes, from_bytes, read_checkpoint
-        from policies.checkpoint import to_bytes
+        from policies.files.checkpoint import atomic_write_bytes, from_bytes, read_checkpoint
+        from policies.files.checkpoint import to_bytes
         checkpoint = read_checkpoint(args.checkpoint)     # a checkpoint or a crowd file
         checkpoint['metadata'] = {**checkpoint.get('metadata', {}),
                                   CALIBRATION_KEY: calibration.to_dict()}

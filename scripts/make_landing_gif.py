@@ -22,8 +22,8 @@ from PIL import Image, ImageDraw
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from policies.checkpoint import agent_from_checkpoint, read_checkpoint  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
+from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint  # noqa: E402
 from sim_bridge.windy_lander import WindyLunarLander  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.tools.evaluate import DEFAULT_EVAL_SEED, episode_seed  # noqa: E402

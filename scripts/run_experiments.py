@@ -44,8 +44,8 @@ from typing import Tuple
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from policies.buffer import compact_state, expand_state  # noqa: E402
-from policies.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa: E402
-                                 write_resume_state)
+from policies.files.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa: E402
+                                       write_resume_state)
 from policies.registry import algorithm_spec  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import (SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402

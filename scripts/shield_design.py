@@ -27,8 +27,7 @@ import subprocess
 import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statistics and agents
-from report.common import (changes_cell, crash_changes, percent,  # noqa: E402
-                           UA2MDC_AGENTS)
+from report.common import changes_cell, crash_changes, percent, UA2MDC_AGENTS  # noqa: E402
 from report.safety import decisions_shielded  # noqa: E402
 from report.stats import wilson_interval  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import SHIELD_DESIGN_SEED  # noqa: E402
@@ -63,7 +62,7 @@ def thresholds(run: str) -> dict:
     if path.exists():
         return json.loads(path.read_text())
     import numpy as np
-    from policies.checkpoint import agent_from_checkpoint, read_checkpoint
+    from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint
     from policies.cpu import configure_cpu
     from ua2mdc_ros.tools.calibrate_shield import (CALIBRATION_SEED, calibration_spreads,
                                                    DEFAULT_EPISODES)

@@ -31,8 +31,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'scripts'))
 
-from policies.alarm import CALIBRATION_KEY  # noqa: E402
-from policies.checkpoint import read_checkpoint  # noqa: E402
+from policies.files.checkpoint import read_checkpoint  # noqa: E402
+from policies.safety.alarm import CALIBRATION_KEY  # noqa: E402
 from ship_policy import FLIGHTS, run_steps  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
@@ -62,7 +62,7 @@ def built_from(job: dict) -> bool:
 
 def build(job: dict) -> None:
     """Step 1: the crowd file, from the chosen job's files (paths relative to the checkout)."""
-    from policies.crowd import CrowdRule
+    from policies.safety.crowd import CrowdRule
     from ua2mdc_ros.tools.make_crowd import build_crowd, save_crowd
     for stale in (ONNX, *ALARM.glob('*')):
         stale.unlink(missing_ok=True)   # another crowd's: in git's history
@@ -85,7 +85,7 @@ def exported_with(metadata: dict) -> bool:
     """Whether ONNX is there and carries the crowd file's crash alarm (or, like it, none)."""
     if not ONNX.exists():
         return False
-    from policies.alarm import calibration_from_metadata
+    from policies.safety.alarm import calibration_from_metadata
     from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     return OnnxPolicy(ONNX).alarm == calibration_from_metadata(metadata)
 

@@ -36,9 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'scripts'))
 
-from policies.alarm import CALIBRATION_KEY  # noqa: E402
-from policies.checkpoint import read_checkpoint  # noqa: E402
-from policies.shield import THRESHOLD_KEY  # noqa: E402
+from policies.files.checkpoint import read_checkpoint  # noqa: E402
+from policies.safety.alarm import CALIBRATION_KEY  # noqa: E402
+from policies.safety.shield import THRESHOLD_KEY  # noqa: E402
 from run_experiments import RUNS, SELECTION  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 

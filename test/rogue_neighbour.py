@@ -16,7 +16,7 @@ import sys
 import time
 
 import numpy as np
-from policies.checkpoint import checkpoint_dict, make_agent, to_bytes
+from policies.files.checkpoint import checkpoint_dict, make_agent, to_bytes
 import rclpy
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
 from ua2mdc_ros.ros.node_helpers import CONTROL_QOS, EVENT_QOS, LATCHED_QOS, TRANSITION_QOS

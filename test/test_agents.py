@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 from policies import load_agent, make_agent, save_checkpoint, seed_everything, Transition
 from policies.buffer import ReplaySamples
-from policies.checkpoint import checkpoint_dict, from_bytes, to_bytes
 from policies.config import UA2MDCConfig
+from policies.files.checkpoint import checkpoint_dict, from_bytes, to_bytes
 from policies.registry import default_config
 import pytest
 import torch
@@ -196,7 +196,7 @@ def test_checkpoint_round_trip(tmp_path, algorithm):
 @pytest.mark.parametrize('algorithm', ['ua2mdc', 'td3'])
 def test_a_policy_checkpoint_holds_half_and_its_targets_start_as_copies(tmp_path, algorithm):
     """POLICY_NETWORKS only: half the bytes; loaded, each target equals its trained network."""
-    from policies.checkpoint import POLICY_NETWORKS
+    from policies.files.checkpoint import POLICY_NETWORKS
     seed_everything(0)
     config = default_config(algorithm, hidden_sizes=(32, 32), buffer_size=200, batch_size=8,
                             learning_starts=8)
@@ -260,7 +260,7 @@ def test_an_update_with_non_finite_loss_is_skipped_and_counted(algorithm):
 
 
 def test_the_registry_is_the_one_list_of_algorithms():
-    from policies.checkpoint import agent_from_checkpoint, checkpoint_dict
+    from policies.files.checkpoint import agent_from_checkpoint, checkpoint_dict
     from policies.registry import algorithm_names, algorithm_spec
     assert algorithm_names() == ('ua2mdc', 'td3', 'ddpg')
     for name in algorithm_names():

@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The crash alarm (policies/alarm.py) against hand computations and known models."""
+"""The crash alarm (policies/safety/alarm.py) against hand computations and known models."""
 
 import json
 import math
@@ -8,10 +8,10 @@ import math
 from conftest import load_script
 import numpy as np
 from policies import make_agent
-from policies.alarm import (AlarmCalibration, calibration_from_metadata, CALIBRATION_KEY,
-                            crash_labels, crash_risk, CrashAlarm, FEATURES, fit_alarm,
-                            fit_logistic, flight_features)
 from policies.config import UA2MDCConfig
+from policies.safety.alarm import (AlarmCalibration, calibration_from_metadata, CALIBRATION_KEY,
+                                   crash_labels, crash_risk, CrashAlarm, FEATURES, fit_alarm,
+                                   fit_logistic, flight_features)
 import pytest
 
 
@@ -150,7 +150,7 @@ def flight_log_of(flights, member_rise: bool):
 
 def test_too_few_calibration_crashes_report_the_raw_signals_and_write_nothing(tmp_path):
     """A crowd that crashes too rarely to fit: each raw signal still gets its report."""
-    from policies.checkpoint import read_checkpoint, save_checkpoint
+    from policies.files.checkpoint import read_checkpoint, save_checkpoint
     from ua2mdc_ros.logs.flight_log import save_flight_log
     fit_script = load_script('fit_alarm')
     rng = np.random.default_rng(3)

@@ -45,7 +45,7 @@ def test_package_xml_is_format_3_ament_python():
 
 def test_policies_never_import_rclpy():
     """The learning core must import on a machine without ROS."""
-    code = ('import sys, policies, policies.checkpoint, sim_bridge, sim_bridge.bridge; '
+    code = ('import sys, policies, policies.files.checkpoint, sim_bridge, sim_bridge.bridge; '
             'assert "rclpy" not in sys.modules, "rclpy was imported"')
     result = subprocess.run([sys.executable, '-c', code], cwd=ROOT, capture_output=True,
                             text=True)
@@ -154,3 +154,21 @@ def test_the_architecture_note_names_only_what_exists():
         for name in re.findall(r'`([\w.]+)`', names):
             assert re.search(rf'(def|class) {name.split(".")[-1]}\b|^{name} = ', source,
                              re.MULTILINE), (path, name)
+
+
+# a house a newcomer can read: rooms of about a dozen modules, modules of about 400 lines
+MAX_MODULES_PER_FOLDER = 13
+MAX_MODULE_LINES = 410
+
+
+def test_no_folder_of_the_product_is_crowded_and_no_module_is_long():
+    folders = [p for package in ('policies', 'sim_bridge', 'ua2mdc_ros')
+               for p in [ROOT / package, *(ROOT / package).rglob('*')]
+               if p.is_dir() and (p / '__init__.py').exists()]
+    crowded = {str(f.relative_to(ROOT)): n for f in folders
+               if (n := len([m for m in f.glob('*.py') if m.stem != '__init__'])) >
+               MAX_MODULES_PER_FOLDER}
+    assert not crowded, f'folders of over {MAX_MODULES_PER_FOLDER} modules: {crowded}'
+    long = {str(m.relative_to(ROOT)): n for f in folders for m in f.glob('*.py')
+            if (n := len(m.read_text().splitlines())) > MAX_MODULE_LINES}
+    assert not long, f'modules of over {MAX_MODULE_LINES} lines: {long}'

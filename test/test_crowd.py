@@ -1,7 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-A crowd (policies/crowd.py): each rule against a NumPy computation of its own, and its file.
+A crowd (policies/safety/crowd.py): each rule against a NumPy computation of its own, and its file.
 
 The references are written from the rule's statement: members' actions from each agent's own
 actor, judges' quantiles and Q values from each agent's own critics, CVaR as the integral of
@@ -14,9 +14,10 @@ import zipfile
 
 import numpy as np
 from policies import make_agent
-from policies.checkpoint import checkpoint_dict, crowd_from_checkpoints, from_bytes, to_bytes
 from policies.config import TD3Config, UA2MDCConfig
-from policies.crowd import Crowd, crowd_from_dict, crowd_to_dict, CrowdRule
+from policies.files.checkpoint import checkpoint_dict, crowd_from_checkpoints, from_bytes, to_bytes
+from policies.files.crowd_file import crowd_from_dict, crowd_to_dict
+from policies.safety.crowd import Crowd, CrowdRule
 import pytest
 import torch
 from ua2mdc_ros.tools.make_crowd import build_crowd, main as make_crowd_main, read_sb3_actor
@@ -243,7 +244,7 @@ def test_corrupt_crowd_files_are_refused(corrupt, message):
 
 
 def test_non_finite_crowd_weights_are_refused_even_with_a_matching_digest():
-    from policies.crowd import tensors_digest
+    from policies.files.crowd_file import tensors_digest
     data = crowd_to_dict(a_crowd())
     data['tensors']['judge_weights.0'][0, 0, 0] = float('inf')
     data['digest'] = tensors_digest(data['tensors'])
@@ -264,7 +265,7 @@ def test_crowd_file_with_code_is_refused():
 
 def test_exported_crowd_decides_as_torch(tmp_path):
     pytest.importorskip('onnxruntime')
-    from policies.export import export_onnx
+    from policies.files.export import export_onnx
     from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     crowd = a_crowd()
     export_onnx(crowd, tmp_path / 'crowd.onnx')
@@ -336,7 +337,7 @@ def test_not_an_sb3_model_is_refused(tmp_path):
 
 
 def test_make_crowd_writes_a_file_policy_tools_read(tmp_path, capsys):
-    from policies.checkpoint import agent_from_checkpoint, read_checkpoint, save_checkpoint
+    from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint, save_checkpoint
     paths = []
     for index, agent in enumerate([ua2mdc(0), td3(1)]):
         paths.append(tmp_path / f'm{index}.pt')
@@ -352,7 +353,7 @@ def test_make_crowd_writes_a_file_policy_tools_read(tmp_path, capsys):
 
 
 def test_make_crowd_mistake_is_one_line(tmp_path, capsys):
-    from policies.checkpoint import save_checkpoint
+    from policies.files.checkpoint import save_checkpoint
     save_checkpoint(tmp_path / 'm.pt', td3(0))
     code = make_crowd_main([str(tmp_path / 'crowd.pt'), '--member', str(tmp_path / 'm.pt'),
                             '--rule', 'gated'])
@@ -362,7 +363,7 @@ def test_make_crowd_mistake_is_one_line(tmp_path, capsys):
 
 
 def test_evaluate_flies_a_crowd_file_and_refuses_settings_it_does_not_take(tmp_path, capsys):
-    from policies.checkpoint import atomic_write_bytes
+    from policies.files.checkpoint import atomic_write_bytes
     from ua2mdc_ros.tools.evaluate import main as evaluate_main
     lander = [make_agent(algorithm, 8, [-1.0, -1.0], [1.0, 1.0],
                          config(hidden_sizes=(16, 16)), seed=seed)

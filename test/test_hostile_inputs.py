@@ -20,10 +20,10 @@ import pytest
 hypothesis = pytest.importorskip('hypothesis')
 from hypothesis import given, settings  # noqa: E402, I100 -- after importorskip
 from hypothesis import strategies as st  # noqa: E402
-from policies.checkpoint import (agent_from_checkpoint, checkpoint_dict,  # noqa: E402
-                                 estimated_parameters, from_bytes,
-                                 make_agent, to_bytes, validate_checkpoint)
 from policies.config import ddpg_config, UA2MDCConfig  # noqa: E402
+from policies.files.checkpoint import (agent_from_checkpoint, checkpoint_dict,  # noqa: E402
+                                       estimated_parameters, from_bytes, make_agent, to_bytes,
+                                       validate_checkpoint)
 import torch  # noqa: E402
 from ua2mdc_ros.logs.landing_log import LandingLog  # noqa: E402
 from ua2mdc_ros.wire.interface import (decode_segments, decode_transition,  # noqa: E402
@@ -177,6 +177,7 @@ def test_signed_header_with_a_bad_version_is_refused():
         verify_weights(b'k' * 32, layout, payload)
 
 
+@pytest.mark.slow
 def test_entry_points_turn_mistakes_into_one_line(tmp_path, good_checkpoint):
     bad = tmp_path / 'bad.pt'
     torch.save({**good_checkpoint, 'metadata': {'weights_version': float('inf')}}, bad)

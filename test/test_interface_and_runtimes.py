@@ -9,8 +9,9 @@ import pytest
 from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge
 from ua2mdc_ros.runtime.learner import Learner
 from ua2mdc_ros.runtime.learner_process import learning_health
-from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, LatencyWindow, PolicyRuntime,
-                                               WatchdogClock)
+from ua2mdc_ros.runtime.policy_loading import DecisionSettings
+from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
+from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
 from ua2mdc_ros.runtime.vehicle_intake import LearnerShape, VehicleIntake, VehicleRefused
 from ua2mdc_ros.wire.interface import (decode_segments, decode_transition, decode_vector,
                                        encode_segments, encode_transition, encode_uncertainty,
@@ -48,7 +49,7 @@ def test_transition_round_trip_and_errors():
 
 
 def test_uncertainty_names_its_vehicle_in_an_empty_segment():
-    from policies.diagnostics import DecisionDiagnostics
+    from policies.decisions import DecisionDiagnostics
     terms = DecisionDiagnostics(*range(8))
     layout, data = encode_uncertainty(terms, 3, True, vehicle='/lander_b')
     # the README's layout: 8 decision terms, member_spread, member, weights_version, explore
@@ -244,8 +245,8 @@ def test_a_following_policy_never_takes_untrained_older_or_another_runs_weights(
 
 def test_a_restarted_policy_refuses_a_replay_of_weights_older_than_its_checkpoint(tmp_path):
     """Issue 30.1: a captured message replayed to a restarted policy never rolls it back."""
-    from policies.checkpoint import save_checkpoint
-    from ua2mdc_ros.runtime.policy_runtime import load_policy
+    from policies.files.checkpoint import save_checkpoint
+    from ua2mdc_ros.runtime.policy_loading import load_policy
     key = b'\x01' * 32
     captured = Learner(trained_agent(0)).export_weights(key)   # version 1, 0 updates
     trained_early = Learner(trained_agent(300))
@@ -282,7 +283,7 @@ def test_a_policy_restarted_from_a_trainers_checkpoint_follows_its_run_only(tmp_
     The trainer's latest.pt names its run; a policy started from it follows that run, refuses
     a replay of exactly its count, and takes the run's next weights.
     """
-    from ua2mdc_ros.runtime.policy_runtime import load_policy
+    from ua2mdc_ros.runtime.policy_loading import load_policy
     key = b'\x01' * 32
     run_b = Learner(trained_agent(500), checkpoint_dir=tmp_path)
     run_b.save()
@@ -614,8 +615,8 @@ def test_pacing_survives_either_side_restarting():
 
 
 def test_corrupted_tensor_bytes_and_non_finite_weights_never_load_or_save(tmp_path):
-    from policies.checkpoint import (checkpoint_dict, from_bytes, read_checkpoint, save_checkpoint,
-                                     to_bytes)
+    from policies.files.checkpoint import (checkpoint_dict, from_bytes, read_checkpoint,
+                                           save_checkpoint, to_bytes)
     import torch
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     save_checkpoint(tmp_path / 'good.pt', agent)
@@ -632,7 +633,7 @@ def test_corrupted_tensor_bytes_and_non_finite_weights_never_load_or_save(tmp_pa
 
 
 def test_an_unusable_resume_state_falls_back_to_the_previous_one(tmp_path):
-    from policies.checkpoint import load_resume_state, previous_path, save_resume_state
+    from policies.files.checkpoint import load_resume_state, previous_path, save_resume_state
     agent = make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL)
     path = tmp_path / 'resume.pt'
     save_resume_state(path, agent, {'run': {'episodes': 1}})
@@ -651,7 +652,7 @@ def test_an_unusable_resume_state_falls_back_to_the_previous_one(tmp_path):
 
 
 def test_a_fresh_trainer_never_overwrites_a_trained_run(tmp_path):
-    from policies.checkpoint import save_checkpoint
+    from policies.files.checkpoint import save_checkpoint
     Learner.check_fresh_start(tmp_path, overwrite=False)      # empty: fine
     save_checkpoint(tmp_path / 'latest.pt', make_agent('ua2mdc', 8, [-1, -1], [1, 1], SMALL))
     with pytest.raises(ValueError, match='overwrite_checkpoints'):
@@ -682,7 +683,7 @@ def test_td3_explores_randomly_through_a_policy_only_while_its_weights_are_untra
 
 
 def hand_made_alarm(threshold=0.5):
-    from policies.alarm import AlarmCalibration
+    from policies.safety.alarm import AlarmCalibration
     return AlarmCalibration(weights=(2.0, 1.0, 0.0, 0.0, 0.0), bias=0.0,
                             feature_mean=(0.0,) * 5, feature_scale=(1.0,) * 5,
                             window=5, horizon_s=2.0, step_hz=50.0, threshold=threshold,
@@ -729,9 +730,9 @@ def test_a_policy_without_calibration_publishes_no_alarm_and_new_weights_drop_it
 
 
 def test_the_alarm_calibration_round_trips_through_the_checkpoint(tmp_path):
-    from policies.alarm import CALIBRATION_KEY
-    from policies.checkpoint import read_checkpoint, save_checkpoint, to_bytes
-    from ua2mdc_ros.runtime.policy_runtime import load_policy
+    from policies.safety.alarm import CALIBRATION_KEY
+    from policies.files.checkpoint import read_checkpoint, save_checkpoint, to_bytes
+    from ua2mdc_ros.runtime.policy_loading import load_policy
     save_checkpoint(tmp_path / 'plain.pt', trained_agent(10))
     assert load_policy(str(tmp_path / 'plain.pt'), 'ua2mdc', 8, [-1, -1], [1, 1], 0).alarm is None
     saved = read_checkpoint(tmp_path / 'plain.pt')
@@ -754,7 +755,7 @@ ON_THE_BOUND = float(np.nextafter(np.float32(1.0), np.float32(2.0)))
     ([1.0 + 1e-4, 0.0], False), ([0.0, -1.01], False), ([float('nan'), 0.0], False)])
 def test_the_bridge_the_policy_and_the_trainer_read_one_bounds_rule(action, inside):
     """An action is within the lander's bounds for all three readers, or for none of them."""
-    from ua2mdc_ros.runtime.policy_runtime import check_command_fits
+    from ua2mdc_ros.runtime.policy_loading import check_command_fits
     bridge = VehicleBridge(make_vehicle('lander'))
     intake = VehicleIntake(LANDER)
     send(intake, np.zeros(8), [0.0, 0.0])          # declared: a misfit is refused alone

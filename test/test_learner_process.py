@@ -12,18 +12,19 @@ from policies.buffer import Transition
 from policies.config import TD3Config
 import pytest
 from ua2mdc_ros.runtime.learner import Learner
-from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings
+from ua2mdc_ros.runtime.learner_process import LearnerProcess
+from ua2mdc_ros.runtime.learner_settings import learner_settings
 
 KEY = b'\x07' * 32
 HERE = Path(__file__).resolve().parent
 
 
 def settings(folder, **changes):
-    values = {'algorithm': 'td3', 'observation_size': 8, 'action_low': (-1.0, -1.0),
-              'action_high': (1.0, 1.0), 'key': KEY, 'checkpoint_dir': str(folder),
-              'buffer_size': 5000, 'publish_every_updates': 100}
+    values = {'algorithm': 'td3', 'observation_size': 8, 'action_low': [-1.0, -1.0],
+              'action_high': [1.0, 1.0], 'checkpoint_dir': str(folder), 'buffer_size': 5000,
+              'publish_every_updates': 100}
     values.update(changes)
-    return LearnerSettings(**values)
+    return learner_settings(KEY, **values)
 
 
 def start(folder, **changes):
@@ -53,7 +54,7 @@ def stats(link):
 def test_a_flood_is_stored_whole_its_updates_counted_and_the_stop_checkpointed(tmp_path):
     """The node never waits on the learner: 3000 transitions sent one by one are all stored."""
     link, logs = start(tmp_path, max_updates_owed=50)
-    assert link.facts['shape'].obs_dim == 8 and link.facts['lost_at_last_stop'] == {}
+    assert link.facts['lost_at_last_stop'] == {} and link.facts['checkpoint_dir'] == str(tmp_path)
     assert any('training a fresh td3' in text for _, text in logs)
     for index in range(3000):
         link.send(transitions(1, index))
@@ -92,6 +93,7 @@ def test_a_signal_to_the_learner_ends_it_after_its_final_checkpoint(tmp_path, si
     assert link.stop() is None                   # asking again afterwards changes nothing
 
 
+@pytest.mark.slow
 def test_a_start_the_learner_refuses_is_one_line_for_the_node(tmp_path):
     link, _ = start(tmp_path)
     link.send(transitions(200))
@@ -103,6 +105,7 @@ def test_a_start_the_learner_refuses_is_one_line_for_the_node(tmp_path):
         start(tmp_path, observation_size=5)
 
 
+@pytest.mark.slow
 def test_a_killed_node_leaves_no_learner_behind_and_its_learning_is_kept(tmp_path):
     """A kill -9 of the trainer node: its learner notices, writes its checkpoint and ends."""
     import subprocess

@@ -26,16 +26,16 @@ import pytest
 pytest.importorskip('onnxruntime')
 pytest.importorskip('onnx')
 
-from policies.checkpoint import load_agent, make_agent  # noqa: E402, I100 -- after importorskip
-from policies.decisions import draw_noise  # noqa: E402
-from policies.export import export_onnx  # noqa: E402
+from policies.decisions import draw_noise  # noqa: E402, I100 -- after importorskip
+from policies.files.checkpoint import load_agent, make_agent  # noqa: E402
+from policies.files.export import export_onnx  # noqa: E402
 from policies.networks import NoisyLinear  # noqa: E402
 from policies.ua2mdc import UA2MDCDecision  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.runtime.learner import Learner  # noqa: E402
 from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy  # noqa: E402
-from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, load_policy,  # noqa: E402
-                                               PolicyRuntime)
+from ua2mdc_ros.runtime.policy_loading import DecisionSettings, load_policy  # noqa: E402
+from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / 'models' / 'ua2mdc_lander.pt'
@@ -88,6 +88,7 @@ class NoiseRecorder:
         return feed
 
 
+@pytest.mark.slow
 def test_onnx_decision_equals_torch_decision_on_1000_observations(shipped, monkeypatch):
     agent, policy = shipped
     reference = UA2MDCDecision(copy.deepcopy(agent)).double()
@@ -214,8 +215,8 @@ def test_td3_and_ddpg_export_actor_and_critics(tmp_path, algorithm):
 
 
 def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
-    from policies.alarm import calibration_from_metadata
-    from policies.checkpoint import read_checkpoint
+    from policies.safety.alarm import calibration_from_metadata
+    from policies.files.checkpoint import read_checkpoint
     _, fresh = shipped
     installed = OnnxPolicy(ROOT / 'models' / 'ua2mdc_lander.onnx')
     # the same crash alarm (or none) as the checkpoint it was exported from
@@ -230,8 +231,8 @@ def test_shipped_onnx_policy_is_the_export_of_the_shipped_checkpoint(shipped):
 
 def test_shipped_onnx_crowd_is_the_export_of_the_shipped_crowd():
     """The default ONNX file decides as the default crowd file: command, who flew, alarm."""
-    from policies.alarm import calibration_from_metadata
-    from policies.checkpoint import agent_from_checkpoint, read_checkpoint
+    from policies.safety.alarm import calibration_from_metadata
+    from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint
     saved = read_checkpoint(ROOT / 'models' / 'ua2mdc_crowd.pt')
     crowd = agent_from_checkpoint(saved)
     installed = OnnxPolicy(ROOT / 'models' / 'ua2mdc_crowd.onnx')
@@ -275,8 +276,8 @@ def test_onnx_backend_never_imports_torch(name, mode):
     script = (
         'import sys, numpy as np\n'
         'import ua2mdc_ros.nodes.policy_node\n'
-        'from ua2mdc_ros.runtime.policy_runtime import (DecisionSettings, PolicyRuntime,\n'
-        '                                               load_policy)\n'
+        'from ua2mdc_ros.runtime.policy_loading import DecisionSettings, load_policy\n'
+        'from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime\n'
         f"policy, version = load_policy('{name}', 'ua2mdc', 8, [-1, -1], [1, 1], 0, 'onnx')[:2]\n"
         f'runtime = PolicyRuntime(policy, version, DecisionSettings(mode="{mode}"), 50.0)\n'
         'runtime.decide(np.zeros(8, np.float32))\n'
@@ -290,7 +291,7 @@ def test_onnx_backend_never_imports_torch(name, mode):
 
 def test_the_crash_alarm_travels_with_the_onnx_export_and_scores_alike(tmp_path):
     """The same calibration, and so the same crash_risk for the same decision, in both backends."""
-    from policies.alarm import AlarmCalibration, CrashAlarm
+    from policies.safety.alarm import AlarmCalibration, CrashAlarm
     calibration = AlarmCalibration(weights=(1.0, 0.5, 0.1, 0.2, -0.2), bias=-1.0,
                                    feature_mean=(-3.0, -3.0, 0.0, 0.0, 0.0),
                                    feature_scale=(1.0, 1.0, 10.0, 1.0, 1.0), window=5,

@@ -9,9 +9,9 @@ These hold on any CPU: where bf16 is emulated the updates are slower, not differ
 import csv
 
 import numpy as np
-from policies.checkpoint import checkpoint_dict, make_agent
 from policies.config import TD3Config, UA2MDCConfig
 from policies.cpu import cpu_flags, NATIVE_BF16_FLAGS, resolve_precision
+from policies.files.checkpoint import checkpoint_dict, make_agent
 from policies.transition import Transition
 import pytest
 import torch

@@ -12,8 +12,8 @@ fixed-alpha agent, whose noise-free action cannot depend on alpha.
 import numpy as np
 from policies import make_agent
 from policies.buffer import ReplaySamples
-from policies.checkpoint import agent_from_checkpoint, checkpoint_dict, estimated_parameters
 from policies.config import UA2MDCConfig
+from policies.files.checkpoint import agent_from_checkpoint, checkpoint_dict, estimated_parameters
 from policies.losses import cvar_from_quantiles
 import pytest
 import torch
@@ -108,7 +108,7 @@ def test_a_risk_conditioned_agent_learns_and_round_trips_through_a_checkpoint():
 
 def test_the_exported_graph_takes_alpha_into_the_networks(tmp_path):
     pytest.importorskip('onnxruntime')
-    from policies.export import export_onnx
+    from policies.files.export import export_onnx
     from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
     torch.manual_seed(0)
     a = agent()

@@ -181,14 +181,14 @@ def test_the_demo_setup_lands_records_and_stops_with_its_monitor(tmp_path, ros_d
 
 def shipped_checkpoint(name: str = '') -> dict:
     """Return a shipped checkpoint ('': the crowd the nodes load by default), as on disk."""
-    from policies.checkpoint import read_checkpoint
-    from ua2mdc_ros.runtime.policy_runtime import DEFAULT_MODEL_NAME, policy_path
+    from policies.files.checkpoint import read_checkpoint
+    from ua2mdc_ros.runtime.policy_loading import DEFAULT_MODEL_NAME, policy_path
     return read_checkpoint(policy_path(name, DEFAULT_MODEL_NAME))
 
 
 def shipped_alarm():
     """Return the shipped checkpoint's crash alarm calibration (None: it has none)."""
-    from policies.alarm import calibration_from_metadata
+    from policies.safety.alarm import calibration_from_metadata
     return calibration_from_metadata(shipped_checkpoint().get('metadata'))
 
 
@@ -197,6 +197,7 @@ def single_alpha() -> float:
     return shipped_checkpoint('ua2mdc_lander')['config']['cvar_alpha']
 
 
+@pytest.mark.slow
 def test_lockstep_episodes_every_observation_answered(processes, ros_domain):
     """The shipped crowd, as the demo flies it: every observation answered, who flew counted."""
     from diagnostic_msgs.msg import DiagnosticArray
@@ -309,6 +310,7 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
     node.destroy_publisher(pub)
 
 
+@pytest.mark.slow
 def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ros_domain):
     node = ros_domain
     uncertainty, s1 = collect(node, '/ua2mdc/uncertainty', Float32MultiArray)
@@ -341,6 +343,7 @@ def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ro
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes, ros_domain):
     """A lock-step flight recorded to MCAP and read back with the file's own schemas."""
     from ua2mdc_ros.logs.recording import landing_lines, read_flight, segments_of
@@ -426,6 +429,7 @@ def fly_lockstep(processes, node, episodes, *policy_args, name):
     return [e for e in (json.loads(m.data) for m in events) if e['event'] == 'end']
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('policy', [
     ('-p', 'checkpoint:=ua2mdc_lander', '-p', 'num_candidates:=1'),   # noise-free action only
     (),                                                                 # the shipped crowd
@@ -581,6 +585,7 @@ def test_malformed_samples_are_counted_refusals_not_callback_errors(processes, r
     node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(
         processes, ros_domain):
     """
@@ -636,6 +641,7 @@ def test_the_policy_counts_malformed_samples_and_keeps_no_memory_of_huge_ones(
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_domain, tmp_path):
     """
     A rogue process on the domain floods every input.
@@ -701,7 +707,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
         proc.send_signal(2)
         assert proc.wait(20) == 0
     # no forged weights flew: every version the policy reported is one the trainer shipped
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     state = read_resume_state(processes.tmp_path / 'ckpt' / 'resume.pt')
     assert 1 < max(versions) <= state['trainer']['weights_version'] < 10**9
     # nothing bad in the replay memory the trainer saved at shutdown
@@ -715,6 +721,7 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_genuine_weights_fly_through_a_flood_of_forged_ones(processes, ros_domain):
     """
     Issue 44.2: every genuine shipment flies while 2,000 forged weights a second arrive.
@@ -723,7 +730,7 @@ def test_genuine_weights_fly_through_a_flood_of_forged_ones(processes, ros_domai
     out before it read them (6 of 33 shipments flown at 1,000 forged a second). The forged
     messages it read are counted, not lost in silence.
     """
-    from policies.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
+    from policies.files.checkpoint import checkpoint_dict, make_agent, POLICY_NETWORKS, to_bytes
     from std_msgs.msg import UInt8MultiArray
     from ua2mdc_ros.ros.node_helpers import LATCHED_QOS
     from ua2mdc_ros.ros.ros_messages import to_uint8_multiarray
@@ -764,6 +771,7 @@ def test_genuine_weights_fly_through_a_flood_of_forged_ones(processes, ros_domai
         node.destroy_subscription(s1)
 
 
+@pytest.mark.slow
 def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
         processes, ros_domain):
     """
@@ -856,6 +864,7 @@ def resident_mb(pid):
     return total / 1024.0
 
 
+@pytest.mark.slow
 def test_a_flood_of_huge_transitions_is_refused_unread(processes, ros_domain):
     """
     10 s of 400 KB transition messages.
@@ -922,6 +931,7 @@ def end_events(messages):
     return [e for e in (json.loads(m.data) for m in messages) if e['event'] == 'end']
 
 
+@pytest.mark.slow
 def test_an_unpaced_flood_of_transitions_is_stored_whole(processes, ros_domain):
     """
     An unpaced flood of transitions is stored in full.
@@ -988,6 +998,7 @@ def bridge_waiting_statuses(messages) -> int:
                for msg in messages for status in msg.status)
 
 
+@pytest.mark.slow
 def test_a_paced_bridge_waits_until_the_trainer_on_the_graph_listens(processes, ros_domain):
     """
     A node that publishes <vehicle>/learned is a trainer.
@@ -1058,6 +1069,7 @@ def test_a_bridge_told_to_wait_for_a_trainer_waits_for_one_yet_to_come(processes
     node.destroy_publisher(learned)
 
 
+@pytest.mark.slow
 def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_domain):
     node = ros_domain
     vehicles = ('/lander_a', '/lander_b')
@@ -1130,6 +1142,7 @@ def test_two_paced_vehicles_share_one_trainer_and_lose_nothing(processes, ros_do
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain):
     """
     A vehicle of other sizes trains through the same nodes.
@@ -1177,6 +1190,7 @@ def test_the_point_mass_learns_through_the_unchanged_nodes(processes, ros_domain
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros_domain):
     """
     A point mass (5 observations) beside a lander trainer (8).
@@ -1224,6 +1238,7 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     node.destroy_subscription(s1)
 
 
+@pytest.mark.slow
 def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_domain):
     node = ros_domain
     example = Path(__file__).resolve().parents[1] / 'examples' / 'minimal_vehicle.py'
@@ -1320,7 +1335,7 @@ def test_a_stopping_node_waits_for_its_readers_to_acknowledge(processes, ros_dom
 
 def signed_weights_from_the_domain_key(updates: int, run: int):
     """Return genuinely signed weights (the nodes' own key, ROS_HOME), as any trainer signs."""
-    from policies.checkpoint import make_agent
+    from policies.files.checkpoint import make_agent
     from ua2mdc_ros.ros.ros_messages import to_uint8_multiarray
     from ua2mdc_ros.runtime.learner import Learner
     from ua2mdc_ros.wire.weights_auth import load_or_create_key
@@ -1331,6 +1346,7 @@ def signed_weights_from_the_domain_key(updates: int, run: int):
     return to_uint8_multiarray(*trainer.export_weights(load_or_create_key()[0]))
 
 
+@pytest.mark.slow
 def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_domain):
     """
     Issue 30.1-3: no trainer, replay or peer changes what a deployed vehicle flies.
@@ -1398,6 +1414,7 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
         node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ros_domain):
     """
     Issue 30.4: pacing holds the vehicle (trainer stopped for 3 s): the policy stands by.
@@ -1461,6 +1478,7 @@ def test_the_end_of_a_demo_is_no_error(processes, ros_domain):
     node.destroy_subscription(sub)
 
 
+@pytest.mark.slow
 def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
         processes, ros_domain):
     """
@@ -1494,7 +1512,7 @@ def test_a_monitor_and_recorder_waiting_for_more_landings_stop_with_the_vehicle(
 
 def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
     """Issue 30.9: a policy for 5 observations needs no size parameters for a 5-value vehicle."""
-    from policies.checkpoint import make_agent, save_checkpoint
+    from policies.files.checkpoint import make_agent, save_checkpoint
     node = ros_domain
     save_checkpoint(processes.tmp_path / 'five.pt', make_agent('td3', 5, [-2, -1], [2, 3]))
     processes.start('policy_node', '-r', '__ns:=/five', '-p', 'checkpoint:=five.pt')
@@ -1511,11 +1529,12 @@ def test_a_policy_takes_its_sizes_from_its_checkpoint(processes, ros_domain):
     node.destroy_subscription(s1)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('stop_signal', ['SIGINT', 'SIGTERM'])
 def test_a_trainer_stopped_while_learning_writes_its_checkpoint_and_exits_0(
         processes, ros_domain, stop_signal):
     """Issue 31: the first signal stops every node with exit 0; the trainer saves first."""
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=ckpt', '-p',
                               'buffer_size:=20000')
@@ -1571,6 +1590,7 @@ def test_a_learner_that_dies_is_an_error_on_diagnostics_not_a_dead_trainer(proce
     node.destroy_subscription(s1)
 
 
+@pytest.mark.slow
 def test_the_train_setup_stops_on_sigint_with_its_checkpoint_and_no_error(tmp_path, ros_domain):
     """`python -m ua2mdc_ros.ros.setups train`, Ctrl-C once training runs: as ros2 launch would."""
     executable_dir()

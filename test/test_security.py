@@ -5,9 +5,9 @@
 import json
 
 import numpy as np
-from policies.checkpoint import (load_resume_state, make_agent, previous_path,
-                                 remove_stale_temp_files, save_resume_state)
 from policies.config import UA2MDCConfig
+from policies.files.checkpoint import (load_resume_state, make_agent, previous_path,
+                                       remove_stale_temp_files, save_resume_state)
 import pytest
 from ua2mdc_ros.ros.node_helpers import telemetry_float
 from ua2mdc_ros.runtime.learner import Learner
@@ -251,7 +251,7 @@ def test_an_unreadable_checkpoint_says_why_in_one_line_never_to_drop_weights_onl
     """Issue 44.11: torch's own text advised weights_only=False, which would run a file's code."""
     import pickle
 
-    from policies.checkpoint import from_bytes
+    from policies.files.checkpoint import from_bytes
 
     class Payload:
         def __reduce__(self):

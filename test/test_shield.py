@@ -12,12 +12,13 @@ import json
 
 import numpy as np
 from policies import make_agent
-from policies.checkpoint import read_checkpoint, save_checkpoint
 from policies.config import UA2MDCConfig
-from policies.shield import Shield, shielded_act, ShieldedAgent, THRESHOLD_KEY
+from policies.files.checkpoint import read_checkpoint, save_checkpoint
+from policies.safety.shield import Shield, shielded_act, ShieldedAgent, THRESHOLD_KEY
 import pytest
 import torch
-from ua2mdc_ros.runtime.policy_runtime import DecisionSettings, PolicyRuntime
+from ua2mdc_ros.runtime.policy_loading import DecisionSettings
+from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.tools import calibrate_shield as calibration
 
 OBS = np.linspace(-0.5, 0.5, 8).astype(np.float32)

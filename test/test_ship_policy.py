@@ -6,9 +6,9 @@ import json
 
 from conftest import load_script
 from policies import make_agent
-from policies.checkpoint import POLICY_NETWORKS, save_checkpoint
 from policies.config import UA2MDCConfig
-from policies.shield import THRESHOLD_KEY
+from policies.files.checkpoint import POLICY_NETWORKS, save_checkpoint
+from policies.safety.shield import THRESHOLD_KEY
 import pytest
 from ua2mdc_ros.tools import calibrate_shield as calibration
 

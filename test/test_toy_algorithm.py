@@ -17,9 +17,9 @@ from typing import Tuple
 import numpy as np
 from policies.agent import DecisionGraph, OffPolicyAgent
 from policies.buffer import ReplaySamples
-from policies.checkpoint import make_agent, read_checkpoint, save_checkpoint, validate_checkpoint
-from policies.decisions import ACTION_NOISE, NoiseInput
-from policies.diagnostics import DecisionDiagnostics
+from policies.decisions import ACTION_NOISE, DecisionDiagnostics, NoiseInput
+from policies.files.checkpoint import (make_agent, read_checkpoint, save_checkpoint,
+                                       validate_checkpoint)
 from policies.networks import EnsembleCritic, mlp_parameters
 from policies.registry import AlgorithmSpec, register_algorithm, REGISTRY
 import pytest
@@ -27,8 +27,8 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from torch import nn
-from ua2mdc_ros.runtime.policy_runtime import (checkpoint_decision_settings, load_policy,
-                                               PolicyRuntime)
+from ua2mdc_ros.runtime.policy_loading import checkpoint_decision_settings, load_policy
+from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.tools import evaluate
 
 OBS_DIM, LOW, HIGH = 8, [-1.0, -1.0], [1.0, 1.0]
@@ -178,8 +178,8 @@ def test_the_policy_runtime_flies_a_toy_checkpoint(trained):
 
 def test_a_toy_exports_to_onnx_and_the_onnx_backend_flies_it(trained, tmp_path):
     pytest.importorskip('onnxruntime')
-    from policies.checkpoint import agent_from_checkpoint
-    from policies.export import export_onnx
+    from policies.files.checkpoint import agent_from_checkpoint
+    from policies.files.export import export_onnx
     path, saved = trained
     onnx_path = tmp_path / 'toy.onnx'
     export_onnx(agent_from_checkpoint(saved), onnx_path, weights_version=4)

@@ -121,7 +121,7 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     rest = process.stderr.read()
     assert process.wait(timeout=60) == 130, rest
     assert 'stopped after episode' in rest
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     saved = read_resume_state(out / 'resume.pt')['run']['episodes']
     rows = list(csv.DictReader((out / 'episodes.csv').open()))
     assert 0 < saved == len(rows) < 500
@@ -130,6 +130,7 @@ def test_sigterm_stops_after_the_episode_and_saves_resume_state(tmp_path):
     assert len(list(csv.DictReader((out / 'episodes.csv').open()))) == saved + 1
 
 
+@pytest.mark.ros
 def test_evaluation_recording_reads_back_as_the_evaluation(tmp_path):
     pytest.importorskip('rclpy')
     pytest.importorskip('mcap_ros2')
@@ -206,7 +207,7 @@ def run_rows(folder):
 
 def training_state(folder):
     """Return the resume state's weights digest, Adam moments, replay memory and generators."""
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     state = read_resume_state(folder / 'resume.pt')
     moments = [tensor for optimizer in state['training']['optimizers'].values()
                for slot in optimizer['state'].values() for tensor in slot.values()]
@@ -233,6 +234,7 @@ def test_a_seed_of_a_population_is_that_seed_trained_alone(tmp_path, algorithm):
     assert run_rows(tmp_path / 'population_5') != run_rows(alone)
 
 
+@pytest.mark.slow
 def test_a_population_resumes_and_its_seeds_resume_alone(tmp_path):
     common = ['--algorithm', 'ua2mdc', '--checkpoint-every', '2', *SMALL]
     whole, split = str(tmp_path / 'whole_{seed}'), str(tmp_path / 'split_{seed}')
@@ -279,7 +281,7 @@ def test_sigterm_stops_a_population_with_every_seed_resumable(tmp_path):
     process.terminate()
     rest = process.stderr.read()
     assert process.wait(timeout=60) == 130, rest
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     for seed in (3, 4):
         folder = tmp_path / f'run_{seed}'
         saved = read_resume_state(folder / 'resume.pt')['run']['episodes']
@@ -293,7 +295,7 @@ def training_rows(out):
 
 
 def weights(path):
-    from policies.checkpoint import read_checkpoint
+    from policies.files.checkpoint import read_checkpoint
     return read_checkpoint(path)['weights']
 
 
@@ -328,7 +330,7 @@ def test_best_pt_is_the_checkpoint_of_the_best_validation(tmp_path):
                (float(r['variable_return']) + float(r['extreme_return'])) / 2) for r in rows]
     best = max(range(len(rows)), key=lambda i: (ranked[i], -i))   # the first of equals
     assert [int(r['best']) for r in rows][best] == 1
-    from policies.checkpoint import read_checkpoint
+    from policies.files.checkpoint import read_checkpoint
     best_pt = read_checkpoint(out / 'best.pt')
     assert best_pt['metadata']['episodes'] == best + 1
     assert best_pt['metadata']['validation']['episode'] == best + 1

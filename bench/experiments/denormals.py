@@ -29,7 +29,7 @@ sys.path.insert(0, sys.argv[1]); sys.path.insert(0, sys.argv[1] + '/bench')
 torch.set_num_threads(1)
 torch.set_flush_denormal(sys.argv[3] == 'flush')
 from core import median_seconds
-from policies.checkpoint import load_resume_state
+from policies.files.checkpoint import load_resume_state
 agent, _ = load_resume_state(sys.argv[2], 0)
 print(json.dumps({'update_ms': median_seconds(agent.train_step, 100) * 1e3,
                   'critic_adam_ms': median_seconds(agent.critic_optimizer.step, 100) * 1e3}))
@@ -39,7 +39,7 @@ print(json.dumps({'update_ms': median_seconds(agent.train_step, 100) * 1e3,
 def count_denormals(path: Path) -> dict:
     import torch
     sys.path.insert(0, str(ROOT))
-    from policies.checkpoint import read_resume_state
+    from policies.files.checkpoint import read_resume_state
     state = read_resume_state(path)
     counts = {'values': 0, 'denormal': 0}
 

@@ -28,11 +28,12 @@ sys.path.insert(0, str(HERE.parent.parent))
 from machine import machine  # noqa: E402
 import numpy as np  # noqa: E402
 from policies.buffer import Transition  # noqa: E402
-from policies.checkpoint import make_agent  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
+from policies.files.checkpoint import make_agent  # noqa: E402
 from policies.registry import default_config  # noqa: E402
 from ua2mdc_ros.runtime.learner import Learner  # noqa: E402
-from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings  # noqa: E402
+from ua2mdc_ros.runtime.learner_process import LearnerProcess  # noqa: E402
+from ua2mdc_ros.runtime.learner_settings import learner_settings  # noqa: E402
 
 OBS, LOW, HIGH = 8, (-1.0, -1.0), (1.0, 1.0)   # the lander's sizes and bounds
 TRANSITIONS = 2000
@@ -71,10 +72,11 @@ def next_status(learner: LearnerProcess, previous) -> tuple:
 
 def process_rate(data: list, seconds: float) -> float:
     """Updates/s of a Learner in a learner process, from its own reports."""
-    settings = LearnerSettings('ua2mdc', OBS, LOW, HIGH, key=b'k' * 32,
-                               updates_per_transition=UPDATES_PER_TRANSITION,
-                               max_updates_owed=1e9, buffer_size=100_000,
-                               checkpoint_dir=None, resume=False)
+    settings = learner_settings(b'k' * 32, algorithm='ua2mdc', observation_size=OBS,
+                                action_low=list(LOW), action_high=list(HIGH),
+                                updates_per_transition=UPDATES_PER_TRANSITION,
+                                max_updates_owed=1e9, buffer_size=100_000,
+                                checkpoint_dir='none', resume=False)
     learner = LearnerProcess(settings, on_news=lambda: None, log=lambda level, text: None)
     try:
         learner.send(data)

@@ -45,7 +45,8 @@ def crowd_selection(folder: Path) -> list:
     member_names = {name: ', '.join(Path(p).parent.name for p in paths)
                     for name, paths in choice['member_sets'].items()}
     lines = ['### Several validated policies flown as one: the crowd', '',
-             "A crowd (`policies/crowd.py`) flies the members' actions as one decision under a "
+             "A crowd (`policies/safety/crowd.py`) flies the members' actions as one decision "
+             'under a '
              'rule; `scripts/crowd_search.py` holds the rule that chose it, committed before '
              'its first flight, and the search log (`results/crowd/select.log`). Selection: '
              "the 200 + 200 selection episodes (8500 / 8501) of the single policies' choice; "

@@ -98,7 +98,8 @@ def alarm_section(results: Path) -> list:
     if not reports:
         return []
     lines = ['### Crash alarm: warnings before a crash, on flights the fit never saw', '',
-             "Each policy's alarm (`policies/alarm.py`) was fitted by `scripts/fit_alarm.py` on "
+             "Each policy's alarm (`policies/safety/alarm.py`) was fitted by "
+             '`scripts/fit_alarm.py` on '
              'its own calibration flights (seeds 6500 / 6501, and 6502 for the heavy lander '
              "where a policy's flights include it) and is reported on the evaluation flights "
              '(5000 / 5001 / 5002), at the threshold that puts 1 % of crash-free calibration '

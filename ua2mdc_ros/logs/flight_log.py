@@ -4,10 +4,10 @@
 Flight logs: what each deployed decision knew, step by step, and how each flight ended.
 
 `evaluate --flight-log FILE` writes one for the flights it flies; scripts/fit_alarm.py fits the
-crash alarm (policies/alarm.py) on them and reports on others. A log is a compressed .npz:
+crash alarm (policies/safety/alarm.py) on them and reports on others. A log is a compressed .npz:
 
     terms      (decisions, 4) float32: cvar_mean, epistemic_std, aleatoric_spread and
-               member_spread (a crowd's members' disagreement, policies/crowd.py; 0 for a
+               member_spread (a crowd's members' disagreement, policies/safety/crowd.py; 0 for a
                single policy) per decision; logs written before member_spread read as 0
     lengths    (flights,) int: decisions of each flight, in order
     outcomes   (flights,) str: crashed | landed | timed_out | ...
@@ -20,7 +20,7 @@ from typing import List, NamedTuple
 
 import numpy as np
 
-# the columns of `terms`; the crash alarm (policies/alarm.py) reads the first three
+# the columns of `terms`; the crash alarm (policies/safety/alarm.py) reads the first three
 TERMS = ('cvar_mean', 'epistemic_std', 'aleatoric_spread', 'member_spread')
 
 

@@ -11,7 +11,7 @@ recording.
     line = log.on_episode(event, t)   # an episode event; a landing line at 'end', else None
     log.summary_line()                # after some landings
 
-A policy with a calibrated crash alarm (policies/alarm.py) adds 'alarm' to its decisions; a
+A policy with a calibrated crash alarm (policies/safety/alarm.py) adds 'alarm' to its decisions; a
 landing's line then says when the alarm first came on, in seconds before the landing's end
 (the warning an operator had), and the summary how many crashes were warned.
 

@@ -10,7 +10,9 @@ files under the same names; `trainer_node` (parameter tensorboard_dir) writes th
 """
 
 from collections import deque
+import csv
 import math
+from pathlib import Path
 from typing import Dict, Optional
 
 # scalar name (= the episodes.csv column) -> what it is
@@ -124,3 +126,32 @@ class DecisionMeans:
             row.update({k: v / self.count for k, v in self.sums.items()})
         self.__init__(self.clock)
         return row
+
+
+class CsvLog:
+    """
+    A run's CSV log (episodes.csv, validation.csv), flushed every row.
+
+    So a long run's log is readable while it runs. A resumed run keeps the rows up to the
+    episode it resumes at and drops any written after that (they will be written again).
+    """
+
+    def __init__(self, path: Path, fields, keep_through_episode: int):
+        rows = []
+        if keep_through_episode and path.exists():
+            with path.open(newline='') as f:
+                rows = [row for row in csv.DictReader(f)
+                        if int(row['episode']) <= keep_through_episode]
+        self.kept_rows = rows
+        self.file = path.open('w', newline='')
+        self.writer = csv.DictWriter(self.file, fieldnames=fields)
+        self.writer.writeheader()
+        self.writer.writerows(rows)
+        self.file.flush()
+
+    def write(self, row: dict) -> None:
+        self.writer.writerow(row)
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()

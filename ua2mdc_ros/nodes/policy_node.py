@@ -21,7 +21,7 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import algorithm_names
-from policies.shield import Shield
+from policies.safety.shield import Shield
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
@@ -30,10 +30,12 @@ from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_
 from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parameter, ParameterGuard
 from ua2mdc_ros.ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
                                          to_float32_multiarray)
-from ua2mdc_ros.runtime.policy_runtime import (BACKENDS, checkpoint_decision_settings,
-                                               DecisionSettings, flies_fresh_weights,
-                                               LatencyWindow, load_policy, MODES, PolicyRuntime,
-                                               REFUSAL_REASONS, WatchdogClock, WeightsRefused)
+from ua2mdc_ros.runtime.policy_loading import (BACKENDS, checkpoint_decision_settings,
+                                               DecisionSettings, flies_fresh_weights, load_policy,
+                                               MODES)
+from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
+from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
+from ua2mdc_ros.runtime.weights_rule import REFUSAL_REASONS, WeightsRefused
 from ua2mdc_ros.wire.interface import (check_vehicle, COMMAND_LABEL, decode_vector,
                                        encode_segments, encode_uncertainty, InterfaceError,
                                        MAX_EVENT_CHARS, OBSERVATION_LABEL, parse_episode_event)
@@ -107,7 +109,7 @@ DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, Fr
 
 
 def crowd_line(config: dict) -> str:
-    """Return what a crowd (policies/crowd.py) decides by, for the log."""
+    """Return what a crowd (policies/safety/crowd.py) decides by, for the log."""
     rule, judges = config['rule'], config.get('num_critics', 0)
     judged = f"{judges} {'UA2-MDC' if config.get('judge_kind') == 'cvar' else 'TD3'} critics " \
         f"judge (alpha {rule['alpha']:g}, lambda {rule['ucb_lambda']:g})" if judges else \
@@ -130,36 +132,8 @@ class PolicyNode(Node):
             configure_cpu(1)
             torch.manual_seed(p.seed)
         key, key_path, _ = load_or_create_key(p.weights_key_file or None)
-        # the vehicle's sizes default to the checkpoint's; set, they are checked against it
-        if flies_fresh_weights(p.checkpoint, p.backend):
-            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
-                n: SPEC[n].default.fresh for n in VEHICLE_SIZES})
-            loaded = load_policy(p.checkpoint, p.algorithm, sizes.observation_size,
-                                 sizes.action_low, sizes.action_high, p.seed, p.backend)
-        else:
-            loaded = load_policy(p.checkpoint, p.algorithm, None, None, None, p.seed, p.backend)
-            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
-                'observation_size': loaded.agent.obs_dim,
-                'action_low': list(loaded.agent.action_low),
-                'action_high': list(loaded.agent.action_high)})
-            check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
-                          sizes.action_high, whose='the parameters observation_size, action_low '
-                          'and action_high say')
-        agent, version, source, untrained, calibrated, updates, alarm = loaded[:7]
-        # a checkpoint a trainer wrote names its run: follow that run, unless told another
-        trainer_run = p.trainer_run or loaded.trainer_run
-        # the decision settings default to the checkpoint's (what it was trained and is
-        # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
-        trained = checkpoint_decision_settings(agent)
-        decision = declare_parameters(self, PARAMETERS, names=DECISION_SETTINGS,
-                                      defaults={**vars(trained), 'shield_threshold': calibrated})
-        settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
-                                    shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
-        self.runtime = PolicyRuntime(agent, version, settings, p.epistemic_warn_threshold,
-                                     key=key, fallback_command=p.fallback_command or None,
-                                     max_observation_abs=p.max_observation_abs,
-                                     untrained=untrained, follow_trainer=p.follow_trainer,
-                                     trainer_run=trainer_run, updates=updates, alarm=alarm)
+        loaded = self.load_weights(p)
+        self.runtime = self.make_runtime(p, loaded, key)
         self.fallback_message = to_float32_multiarray(
             *encode_segments([(COMMAND_LABEL, self.runtime.fallback_command)]))
         self.guard = CallbackGuard(self.get_logger())
@@ -172,7 +146,48 @@ class PolicyNode(Node):
         self.weights_superseded = 0
         self.parameter_guard = ParameterGuard(self, PARAMETERS, check=self.check_settings,
                                               apply=self.apply_setting)
+        self.fallback_sent = False
+        self.stop_noted = False
+        self.in_node_latency = LatencyWindow()
+        self.create_interfaces(p.follow_trainer, loaded.agent.obs_dim)
+        self.say_what_flies(p, loaded, key_path)
 
+    def load_weights(self, p):
+        """Load what the node flies; the vehicle's sizes default to it, and are checked."""
+        if flies_fresh_weights(p.checkpoint, p.backend):
+            sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+                n: SPEC[n].default.fresh for n in VEHICLE_SIZES})
+            return load_policy(p.checkpoint, p.algorithm, sizes.observation_size,
+                               sizes.action_low, sizes.action_high, p.seed, p.backend)
+        loaded = load_policy(p.checkpoint, p.algorithm, None, None, None, p.seed, p.backend)
+        sizes = declare_parameters(self, PARAMETERS, names=VEHICLE_SIZES, defaults={
+            'observation_size': loaded.agent.obs_dim,
+            'action_low': list(loaded.agent.action_low),
+            'action_high': list(loaded.agent.action_high)})
+        check_vehicle(loaded.agent, sizes.observation_size, sizes.action_low,
+                      sizes.action_high, whose='the parameters observation_size, action_low '
+                      'and action_high say')
+        return loaded
+
+    def make_runtime(self, p, loaded, key) -> PolicyRuntime:
+        """Return the runtime that flies the weights, with its decision settings declared."""
+        # the decision settings default to the checkpoint's (what it was trained and is
+        # evaluated with); -p or a parameter file overrides them, and so does ros2 param set
+        trained = checkpoint_decision_settings(loaded.agent)
+        decision = declare_parameters(self, PARAMETERS, names=DECISION_SETTINGS, defaults={
+            **vars(trained), 'shield_threshold': loaded.shield_threshold})
+        settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
+                                    shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
+        # a checkpoint a trainer wrote names its run: follow that run, unless told another
+        return PolicyRuntime(loaded.agent, loaded.version, settings, p.epistemic_warn_threshold,
+                             key=key, fallback_command=p.fallback_command or None,
+                             max_observation_abs=p.max_observation_abs,
+                             untrained=loaded.untrained, follow_trainer=p.follow_trainer,
+                             trainer_run=p.trainer_run or loaded.trainer_run,
+                             updates=loaded.updates, alarm=loaded.alarm)
+
+    def create_interfaces(self, follow_trainer: bool, obs_dim: int) -> None:
+        """Create the publishers, the raw subscriptions and the timers."""
         self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
         # per vehicle, and on the shared topic that operators watch, naming the vehicle
         self.uncertainty_pub = self.create_publisher(Float32MultiArray, 'uncertainty',
@@ -184,13 +199,13 @@ class PolicyNode(Node):
                                                      TELEMETRY_QOS)
         guard = self.guard
         # raw: what is not a message, or far larger than an observation, is a counted refusal
-        self.max_observation_bytes = OBSERVATION_FRAMING_BYTES + 4 * agent.obs_dim
+        self.max_observation_bytes = OBSERVATION_FRAMING_BYTES + 4 * obs_dim
         self.create_subscription(Float32MultiArray, 'observation',
                                  guard('observation', self.on_observation), CONTROL_QOS,
                                  raw=True)
         self.create_subscription(String, 'episode', guard('episode', self.on_episode),
                                  EVENT_QOS, raw=True)
-        if p.follow_trainer:   # a deployed policy does not even listen for weights
+        if follow_trainer:   # a deployed policy does not even listen for weights
             self.weights_sub = self.create_subscription(
                 UInt8MultiArray, '/ua2mdc/weights', guard('weights', self.on_weights),
                 WEIGHTS_READER_QOS, raw=True)
@@ -198,9 +213,11 @@ class PolicyNode(Node):
         self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
         self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
         self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
-        self.fallback_sent = False
-        self.stop_noted = False
-        self.in_node_latency = LatencyWindow()
+
+    def say_what_flies(self, p, loaded, key_path) -> None:
+        """Log the weights, who may change them, the crowd's rule and the crash alarm."""
+        agent, source, version, alarm = loaded.agent, loaded.source, loaded.version, loaded.alarm
+        trainer_run, settings = self.runtime.trainer_run, self.runtime.settings
         follows = (f'follows trainer run {trainer_run}' if trainer_run else
                    'follows the first trainer run it adopts') if p.follow_trainer else \
             'flies this checkpoint only (follow_trainer false)'

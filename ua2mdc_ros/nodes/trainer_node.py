@@ -20,9 +20,7 @@ import sys
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
-from policies.cpu import PRECISIONS
-from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
-from policies.registry import algorithm_names
+from policies.limits import DEFAULT_MAX_VALUE_ABS
 from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
@@ -31,7 +29,8 @@ from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_
                                          run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
-from ua2mdc_ros.runtime.learner_process import LearnerProcess, LearnerSettings, learning_health
+from ua2mdc_ros.runtime.learner_process import LearnerProcess, learning_health
+from ua2mdc_ros.runtime.learner_settings import LEARNER_PARAMETERS, learner_settings
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
 from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.wire.interface import (decode_segments, encode_segments, InterfaceError,
@@ -46,36 +45,9 @@ ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERR
 
 
 PARAMETERS = (
-    Parameter('algorithm', 'ua2mdc', 'a registered algorithm, with its defaults (Table II for '
-              'ua2mdc)', choices=algorithm_names),
+    *LEARNER_PARAMETERS,   # what the learner process is started with
     Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
               '(absolute names)'),
-    Parameter('observation_size', 8, 'the observation size every vehicle must have (checked '
-              'per vehicle, and against `resume.pt` at start)', 1, MAX_OBS_DIM),
-    Parameter('action_low', [-1.0, -1.0], 'command lower bounds every vehicle must have'),
-    Parameter('action_high', [1.0, 1.0], 'command upper bounds every vehicle must have'),
-    Parameter('max_updates_owed', 10_000.0, 'owed updates beyond this are forgone and counted '
-              '(`updates_forgone`, diagnostics WARN): vehicles faster than the learner should '
-              'be paced', 1.0, 1e12),
-    Parameter('updates_per_transition', 1.0, 'gradient updates owed per stored transition',
-              0.0, 64.0),
-    Parameter('publish_every_updates', 250, 'ship weights after this many updates', 1,
-              10_000_000),
-    Parameter('checkpoint_every_updates', 5000, 'write `latest.pt` and `resume.pt` this often '
-              '(and at shutdown)', 1, 100_000_000),
-    Parameter('checkpoint_every_s', 300.0, 'and at least this often (seconds) while learning',
-              1.0, 1e6),
-    Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
-              'files in `checkpoint_dir` (refused otherwise)'),
-    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt` and `resume.pt` '
-              '(`none` or "": none)'),
-    Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
-    Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
-    Parameter('precision', 'auto', "the updates' matmuls: `bf16` where the CPU has native "
-              'bf16 (`auto`), or `fp32` / `bf16`; weights, losses and the policy stay float32; '
-              'a resumed run keeps its own', choices=PRECISIONS),
-    Parameter('initial_checkpoint', '', 'start from these weights (and their algorithm) when '
-              'not resuming'),
     Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with an observation '
               'value beyond +- this are refused (counted)', 0.0, 1e30),
     Parameter('max_reward_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with a reward beyond +- '
@@ -85,7 +57,6 @@ PARAMETERS = (
     Parameter('weights_key_file', '', 'the key that signs the weights ("": '
               '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
     Parameter('tensorboard_dir', '', 'log per-episode scalars to TensorBoard here ("": off)'),
-    Parameter('seed', 0, 'seed of initialisation, masks and sampling'),
 )
 
 
@@ -113,24 +84,14 @@ class TrainerNode(Node):
         self.last_learner_error = None       # (time, text): diagnostics ERROR for a while
         self.last_checkpoint_failure = None  # (time, why): the same
         self.learner_news = self.create_guard_condition(guard('learner', self.on_learner_news))
-        checkpoint_dir = p.checkpoint_dir if p.checkpoint_dir not in ('', 'none') else None
-        TrainerFiles(checkpoint_dir).check_writable()   # at start, not at the first save
-        self.learner = LearnerProcess(LearnerSettings(
-            algorithm=p.algorithm, observation_size=p.observation_size,
-            action_low=tuple(p.action_low), action_high=tuple(p.action_high), key=key,
-            updates_per_transition=p.updates_per_transition,
-            max_updates_owed=p.max_updates_owed, buffer_size=p.buffer_size,
-            initial_checkpoint=p.initial_checkpoint,
-            checkpoint_dir=checkpoint_dir, resume=p.resume,
-            overwrite_checkpoints=p.overwrite_checkpoints, seed=p.seed,
-            publish_every_updates=p.publish_every_updates,
-            checkpoint_every_updates=p.checkpoint_every_updates,
-            checkpoint_every_s=p.checkpoint_every_s, precision=p.precision),
-            self.learner_news.trigger, self.on_log)
+        settings = learner_settings(key, **{q.name: getattr(p, q.name)
+                                            for q in LEARNER_PARAMETERS})
+        TrainerFiles(settings.checkpoint_dir).check_writable()   # at start, not at the first save
+        self.learner = LearnerProcess(settings, self.learner_news.trigger, self.on_log)
         facts = self.learner.facts
         self.checkpoint_dir = facts['checkpoint_dir']
         self.lost_at_last_stop = facts['lost_at_last_stop']
-        self.intake = VehicleIntake(facts['shape'], self.vehicles,
+        self.intake = VehicleIntake(settings.shape, self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
                                     max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
         self.forgone_seen = 0.0

@@ -20,7 +20,7 @@ from typing import Dict, Iterable, Optional
 
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
-from policies.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
+from policies.files.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
 from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
 

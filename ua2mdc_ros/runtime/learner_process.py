@@ -22,7 +22,6 @@ final checkpoint and ends. A second signal is ignored, so it never cuts that wri
 """
 
 from collections import deque
-from dataclasses import dataclass
 import math
 import multiprocessing
 import os
@@ -32,45 +31,23 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Dict, List, Optional, Sequence, Tuple
+from typing import Callable, Dict, List, Optional, Sequence
+
+from ua2mdc_ros.runtime.learner_settings import LearnerSettings
 
 STATUS_EVERY_S = 0.5    # statistics and progress.json
 IDLE_WAIT_S = 0.05      # how long the learner waits for transitions when it owes no update
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
-@dataclass(frozen=True)
-class LearnerSettings:
-    """What the learner process is started with: the trainer node's parameters."""
-
-    algorithm: str
-    observation_size: int
-    action_low: Tuple[float, ...]
-    action_high: Tuple[float, ...]
-    key: bytes                          # signs the weights (handed over the spawn pipe)
-    updates_per_transition: float = 1.0
-    max_updates_owed: float = 10_000.0
-    buffer_size: int = 1_000_000
-    initial_checkpoint: str = ''
-    checkpoint_dir: Optional[str] = None
-    resume: bool = True
-    overwrite_checkpoints: bool = False
-    seed: int = 0
-    publish_every_updates: int = 250
-    checkpoint_every_updates: int = 5000
-    checkpoint_every_s: float = 300.0
-    precision: str = 'auto'             # policies.cpu.PRECISIONS; a resumed run keeps its own
-
-
 # -- the learner process ---------------------------------------------------------------------
 def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
-    from policies.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
-                                     remove_stale_temp_files)
+    from policies.files.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
+                                           remove_stale_temp_files)
     from policies.registry import default_config
     from policies.seeding import seed_everything
     from ua2mdc_ros.runtime.learner import Learner
-    from ua2mdc_ros.runtime.vehicle_intake import LearnerShape
     from ua2mdc_ros.wire.interface import check_vehicle
     folder = Path(settings.checkpoint_dir) if settings.checkpoint_dir else None
     if folder is not None and folder.is_dir():
@@ -109,7 +86,7 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
                     '(killed, or its final save failed, a full disk for one: its log says '
                     f"which): its last {lost['updates']} updates and {lost['transitions']} "
                     'transitions were lost')
-    return learner, {'shape': LearnerShape.of(learner.agent), 'lost_at_last_stop': lost,
+    return learner, {'lost_at_last_stop': lost,
                      'checkpoint_dir': None if folder is None else str(folder)}
 
 

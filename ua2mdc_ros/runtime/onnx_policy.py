@@ -7,7 +7,7 @@ The decision without PyTorch: an exported ONNX graph run by onnxruntime (torch-f
 parameter_count), so `PolicyRuntime` and every parameter, topic, safety check and diagnostic
 work the same with either backend. The graph's random inputs are drawn here with NumPy as its
 metadata describes them (policies.decisions.draw_noise), and a risk-aware algorithm's settings
-are resolved as the torch backend resolves them; see policies.export for the outputs. This
+are resolved as the torch backend resolves them; see policies.files.export for the outputs. This
 backend flies the weights it was exported with: weight messages from a trainer are refused
 (and counted) by the policy node.
 """
@@ -17,13 +17,12 @@ from pathlib import Path
 from typing import Tuple
 
 import numpy as np
-from policies.alarm import calibration_from_metadata
-from policies.decisions import draw_noise, NoiseInput, resolve_decision
-from policies.diagnostics import DecisionDiagnostics
-from policies.inputs import check_observation
+from policies.decisions import DecisionDiagnostics, draw_noise, NoiseInput, resolve_decision
+from policies.limits import check_observation
 from policies.registry import algorithm_spec, RISK_SETTINGS
+from policies.safety.alarm import calibration_from_metadata
 
-METADATA_KEY = 'ua2mdc'  # = policies.export.METADATA_KEY (that module imports torch)
+METADATA_KEY = 'ua2mdc'  # = policies.files.export.METADATA_KEY (that module imports torch)
 
 
 class OnnxPolicy:
@@ -47,8 +46,9 @@ class OnnxPolicy:
         self.risk_aware = set(RISK_SETTINGS) <= set(self.decision_settings)
         self.deploy_only = bool(meta.get('deploy_only', False))
         self.output_names = [o.name for o in self.session.get_outputs()]
-        # a crowd's graph (policies.crowd) says who flew; its alpha and lambda are its rule's
-        self.crowd = 'member' in self.output_names   # = policies.crowd.MEMBER_OUTPUT
+        # a crowd's graph (policies/safety/crowd.py) says who flew; its alpha and lambda are its
+        # rule's
+        self.crowd = 'member' in self.output_names   # = policies.safety.crowd.MEMBER_OUTPUT
         self.obs_dim = int(meta['obs_dim'])
         self.action_low = [float(v) for v in meta['action_low']]
         self.action_high = [float(v) for v in meta['action_high']]

@@ -8,284 +8,24 @@ backend (ua2mdc_ros.runtime.onnx_policy) runs without PyTorch installed.
 """
 
 import collections
-import dataclasses
-from dataclasses import dataclass
-from pathlib import Path
 import time
-from typing import NamedTuple, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
-from policies.alarm import AlarmCalibration, calibration_from_metadata, CrashAlarm
-from policies.config import UA2MDCConfig
-from policies.decisions import check_decision_inputs, lambda_in_force
-from policies.diagnostics import DecisionDiagnostics
+from policies.decisions import DecisionDiagnostics
 from policies.limits import DEFAULT_MAX_VALUE_ABS, within_bounds
-from policies.registry import decision_settings_of, default_config, RISK_SETTINGS
-from policies.shield import Shield, shielded_act, THRESHOLD_KEY
+from policies.registry import decision_settings_of, RISK_SETTINGS
+from policies.safety.alarm import AlarmCalibration, CrashAlarm
+from policies.safety.shield import shielded_act
+from ua2mdc_ros.runtime.policy_loading import check_command_fits, DecisionSettings
+from ua2mdc_ros.runtime.weights_rule import (PreparedWeights, REFUSAL_REASONS,
+                                             weights_message_bound, WeightsRefused)
 from ua2mdc_ros.wire.interface import check_vehicle
 from ua2mdc_ros.wire.weights_auth import SignedHeader, verify_body, verify_header, WeightsVersion
 
-MODES = ('explore', 'deploy')
-BACKENDS = ('torch', 'onnx')
-DEFAULT_MODEL_NAME = 'ua2mdc_crowd.pt'         # the shipped decision: a crowd (policies/crowd.py)
-DEFAULT_ONNX_MODEL_NAME = 'ua2mdc_crowd.onnx'  # the same crowd, exported (`export`)
 UNTRAINED_GRACE_S = 30.0   # a trainer's untrained shipments are expected this long (its warm-up)
 # what `ros2 param set` may not change on a crowd (its rule, alpha and lambda are its file's)
 CROWD_FIXED_SETTINGS = ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates', 'shield')
-
-
-def policy_path(checkpoint: str, default_name: str) -> Optional[Path]:
-    """
-    Return where a `checkpoint` value points.
-
-    '' the shipped default; a file; or a shipped model by name (`ua2mdc_lander`: the single
-    policy), with or without its suffix.
-    """
-    if not checkpoint:
-        return shipped_model_path(default_name)
-    path = Path(checkpoint)
-    if not path.exists() and path.name == checkpoint:
-        suffix = Path(default_name).suffix
-        named = shipped_model_path(checkpoint if checkpoint.endswith(suffix)
-                                   else checkpoint + suffix)
-        if named is not None:
-            return named
-    return path
-
-
-def shipped_model_path(name: str = DEFAULT_MODEL_NAME) -> Optional[Path]:
-    """
-    Find the pretrained policy shipped with the package.
-
-    The pretrained policy installed with the package (share/ua2mdc_ros/models), or the
-    checkout's models/ folder; None when neither holds it.
-    """
-    candidates = []
-    try:
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('ua2mdc_ros')) / 'models')
-    except Exception:  # not installed through ament: fall back to the checkout
-        pass
-    candidates.append(Path(__file__).resolve().parents[2] / 'models')
-    for folder in candidates:
-        if (folder / name).exists():
-            return folder / name
-    return None
-
-
-@dataclass
-class DecisionSettings:
-    """What `ros2 param set` may change while the node runs."""
-
-    alpha: float = UA2MDCConfig.cvar_alpha          # the defaults are Table II's, written once
-    ucb_lambda: float = UA2MDCConfig.ucb_lambda
-    deploy_lambda: float = UA2MDCConfig.deploy_lambda
-    num_candidates: int = UA2MDCConfig.num_candidates
-    mode: str = 'deploy'
-    shield: bool = False                # deployed decisions go through the uncertainty shield
-    shield_threshold: float = 0.0       # its epistemic spread (0: not calibrated, shield off)
-    shield_alpha: float = Shield.alpha
-    shield_lambda: float = Shield.ucb_lambda
-
-    def validate(self) -> None:
-        for lam in (self.ucb_lambda, self.deploy_lambda):   # the checks every decision makes
-            check_decision_inputs(self.alpha, lam, self.num_candidates)
-        if self.mode not in MODES:
-            raise ValueError(f'mode must be one of {MODES}, got {self.mode!r}')
-        Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)   # its checks
-
-    def shield_rule(self) -> Optional[Shield]:
-        """Return the shield in force (None: off, exploring, or no threshold)."""
-        if not self.shield or self.explore or self.shield_threshold <= 0.0:
-            return None
-        return Shield(self.shield_threshold, self.shield_alpha, self.shield_lambda)
-
-    @property
-    def explore(self) -> bool:
-        return self.mode == 'explore'
-
-    @property
-    def lambda_in_force(self) -> float:
-        return lambda_in_force(self.explore, self.ucb_lambda, self.deploy_lambda)
-
-
-def checkpoint_decision_settings(agent) -> DecisionSettings:
-    """
-    Return the decision settings a policy was trained with.
-
-    The decision settings a policy was trained with (UA2-MDC's config; a dict for the onnx
-    backend), defaulting to DecisionSettings' own for what it does not set (TD3 / DDPG).
-    """
-    config = getattr(agent, 'config', None)
-    if config is not None and not isinstance(config, dict):
-        config = dataclasses.asdict(config)
-    config = config or {}
-    defaults = DecisionSettings()
-    return DecisionSettings(
-        alpha=float(config.get('cvar_alpha', defaults.alpha)),
-        ucb_lambda=float(config.get('ucb_lambda', defaults.ucb_lambda)),
-        deploy_lambda=float(config.get('deploy_lambda', defaults.deploy_lambda)),
-        num_candidates=int(config.get('num_candidates', defaults.num_candidates)))
-
-
-class LoadedPolicy(NamedTuple):
-    agent: object
-    version: int
-    source: str           # where it came from, for the log
-    untrained: bool       # freshly initialised weights
-    shield_threshold: float = 0.0   # calibrated (policies/shield.py); 0: not calibrated
-    updates: int = 0      # the gradient updates behind its weights (0: unknown or untrained)
-    alarm: Optional[AlarmCalibration] = None   # its calibrated crash alarm (policies/alarm.py)
-    trainer_run: int = 0  # the trainer run whose weights these are (0: none recorded)
-
-
-def load_policy(checkpoint: str, algorithm: str, obs_dim: int, action_low, action_high,
-                seed: int, backend: str = 'torch') -> LoadedPolicy:
-    """
-    -> LoadedPolicy (agent, weights version, where it came from, untrained, ...).
-
-    obs_dim, action_low, action_high: the vehicle's, checked against a checkpoint's (None: take
-    the checkpoint's; fresh weights need them). '' means the shipped model when it exists,
-    otherwise freshly initialised weights for `algorithm`; 'none' always means fresh weights
-    (to train from scratch through ROS). backend 'onnx': an exported .onnx file ('' the shipped
-    one), run by onnxruntime without torch.
-    """
-    if backend not in BACKENDS:
-        raise ValueError(f'backend must be one of {BACKENDS}, got {backend!r}')
-    if backend == 'onnx':
-        return load_onnx_policy(checkpoint, obs_dim, action_low, action_high, seed)
-    from policies.checkpoint import agent_from_checkpoint, make_agent, read_checkpoint
-    path = None if checkpoint == 'none' else policy_path(checkpoint, DEFAULT_MODEL_NAME)
-    if path is None:
-        config = dataclasses.replace(default_config(algorithm), buffer_size=1)
-        agent = make_agent(algorithm, obs_dim, action_low, action_high, config, seed)
-        return LoadedPolicy(agent, 0, f'untrained {algorithm} (fresh weights)', True)
-    saved = read_checkpoint(path)
-    agent = agent_from_checkpoint(saved, seed=seed, buffer_size=1)
-    if obs_dim is not None:
-        check_vehicle(agent, obs_dim, action_low, action_high)
-    metadata = saved.get('metadata', {})
-    return LoadedPolicy(agent, int(metadata.get('weights_version', 0)), str(path), False,
-                        float(metadata.get(THRESHOLD_KEY, 0.0)), agent.num_updates,
-                        calibration_from_metadata(metadata), int(metadata.get('trainer_run', 0)))
-
-
-def load_onnx_policy(checkpoint: str, obs_dim: int, action_low, action_high, seed: int):
-    from ua2mdc_ros.runtime.onnx_policy import OnnxPolicy
-    if checkpoint == 'none':
-        raise ValueError('the onnx backend flies exported weights: give checkpoint:=FILE.onnx '
-                         '(fresh weights need backend:=torch)')
-    path = policy_path(checkpoint, DEFAULT_ONNX_MODEL_NAME)
-    if path is None or not path.is_file():
-        raise ValueError(f'no ONNX policy at {path or DEFAULT_ONNX_MODEL_NAME!r}; make one with '
-                         '`ros2 run ua2mdc_ros export CHECKPOINT OUT.onnx`')
-    policy = OnnxPolicy(path, seed=seed)
-    if obs_dim is not None:
-        check_vehicle(policy, obs_dim, action_low, action_high)
-    return LoadedPolicy(policy, policy.weights_version, f'{path} (onnx backend)', False,
-                        alarm=policy.alarm)
-
-
-def check_command_fits(command, low, high, name: str) -> np.ndarray:
-    """Return a command of the vehicle's size, finite and within its bounds, or ValueError."""
-    array = np.asarray(command, dtype=np.float32).reshape(-1)
-    if not within_bounds(array, low, high):
-        raise ValueError(f'{name} {array.tolist()} does not fit the vehicle: '
-                         f'{np.size(low)} values within {np.asarray(low).tolist()}..'
-                         f'{np.asarray(high).tolist()}')
-    return array
-
-
-def flies_fresh_weights(checkpoint: str, backend: str) -> bool:
-    """Whether load_policy would build fresh weights (no checkpoint to take the sizes from)."""
-    return backend == 'torch' and (checkpoint == 'none' or
-                                   (checkpoint == '' and shipped_model_path() is None))
-
-
-class LatencyWindow:
-    """
-    A window of decision latencies inside the node.
-
-    The last `size` observation-to-command times inside the node, for the p50 / p99 that
-    the diagnostics report (what the node itself adds to a vehicle's control loop).
-    """
-
-    def __init__(self, size: int = 500):
-        self.samples = collections.deque(maxlen=size)
-
-    def record(self, seconds: float) -> None:
-        self.samples.append(seconds)
-
-    def summary(self) -> dict:
-        if not self.samples:
-            return {}
-        ms = np.array(self.samples) * 1e3
-        return {'in_node_ms_p50': float(np.percentile(ms, 50)),
-                'in_node_ms_p99': float(np.percentile(ms, 99)),
-                'in_node_samples': len(ms)}
-
-
-class WatchdogClock:
-    """
-    Tell the input watchdog's ticks that come on time from those that come late.
-
-    A late tick means this process itself was stalled (a long callback, no CPU): what the
-    vehicle sent meanwhile may still wait in the node's queue, and an executor runs due timers
-    before waiting messages, so judging the vehicle lost then would be judging it by the
-    node's own stall. Such a tick is counted (late_ticks) and the verdict waits for the next.
-    """
-
-    def __init__(self, period: float):
-        self.period = float(period)
-        self.last_tick: Optional[float] = None
-        self.late_ticks = 0
-
-    def on_time(self, now: float) -> bool:
-        """Record a tick at `now`; False when it came over two periods after the last one."""
-        late = self.last_tick is not None and now - self.last_tick > 2 * self.period
-        self.last_tick = now
-        self.late_ticks += late
-        return not late
-
-
-class PreparedWeights(NamedTuple):
-    """Weights verified, parsed and built, ready to fly (PolicyRuntime.install)."""
-
-    agent: object
-    version: WeightsVersion
-    updates: int
-
-
-class WeightsRefused(ValueError):
-    """Weights a policy will not fly; `reason` names the rule (a /diagnostics counter)."""
-
-    def __init__(self, reason: str, message: str):
-        super().__init__(message)
-        self.reason = reason
-
-
-# why weights are refused: each counted on /diagnostics as weights_refused_<reason>
-REFUSAL_REASONS = ('not_following', 'malformed', 'signature', 'untrained', 'other_run', 'older',
-                   'replay', 'unfit')
-# a genuine weights message holds the flying agent's networks: anything much larger is refused
-# unread (its size is known before it is deserialised)
-WEIGHTS_SIZE_MARGIN = 2
-WEIGHTS_HEADER_ALLOWANCE = 1 << 20
-
-
-def weights_message_bound(agent) -> int:
-    """
-    Return the most bytes a weights message for this agent may have.
-
-    WEIGHTS_SIZE_MARGIN times its own networks as a trainer ships them, and an allowance for
-    the signature and the message's framing. A crowd or an ONNX graph takes no weights (its
-    refusal says why): the allowance alone.
-    """
-    if not hasattr(agent, 'load_state_dict') or getattr(agent, 'deploy_only', False):
-        return WEIGHTS_HEADER_ALLOWANCE
-    from policies.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
-    body = to_bytes(checkpoint_dict(agent, {}, POLICY_NETWORKS))
-    return WEIGHTS_SIZE_MARGIN * len(body) + WEIGHTS_HEADER_ALLOWANCE
 
 
 class PolicyRuntime:
@@ -529,7 +269,7 @@ class PolicyRuntime:
             if getattr(self.agent, 'deploy_only', False):
                 raise WeightsRefused('unfit', f'a {self.agent.algorithm} flies its own '
                                      "members: a trainer's weights would replace them")
-            from policies.checkpoint import agent_from_checkpoint, from_bytes
+            from policies.files.checkpoint import agent_from_checkpoint, from_bytes
             try:
                 # a new agent (a policy never trains: a one-slot buffer), never the flying one
                 candidate = agent_from_checkpoint(from_bytes(body), buffer_size=1)

@@ -18,8 +18,8 @@ from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 from policies.agent import OffPolicyAgent
-from policies.checkpoint import (load_resume_state, previous_path, save_checkpoint,
-                                 save_resume_state)
+from policies.files.checkpoint import (load_resume_state, previous_path, save_checkpoint,
+                                       save_resume_state)
 from ua2mdc_ros.wire.interface import check_vehicle
 
 PROGRESS_FILE = 'progress.json'

@@ -1,7 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-Calibrate a checkpoint's uncertainty shield (policies/shield.py) from its own flights.
+Calibrate a checkpoint's uncertainty shield (policies/safety/shield.py) from its own flights.
 
     ros2 run ua2mdc_ros calibrate_shield runs/ua2mdc_seed0/final.pt   # 20 flights, 0.95 quantile
     python -m ua2mdc_ros.tools.calibrate_shield runs/ua2mdc_seed0/final.pt   # the same
@@ -17,11 +17,11 @@ import argparse
 import sys
 
 import numpy as np
-from policies.checkpoint import agent_from_checkpoint, atomic_write_bytes, read_checkpoint
-from policies.checkpoint import to_bytes, validate_checkpoint
 from policies.cpu import configure_cpu
+from policies.files.checkpoint import (agent_from_checkpoint, atomic_write_bytes, read_checkpoint,
+                                       to_bytes, validate_checkpoint)
 from policies.registry import algorithm_spec
-from policies.shield import THRESHOLD_KEY
+from policies.safety.shield import THRESHOLD_KEY
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch

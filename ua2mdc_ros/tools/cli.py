@@ -11,6 +11,7 @@ ValueError and OSError (a bad checkpoint, a missing file, a value out of range) 
 """
 
 import functools
+import signal
 import sys
 
 
@@ -27,3 +28,28 @@ def one_line_errors(prog: str):
                 return 2
         return guarded
     return wrap
+
+
+class StopRequest:
+    """
+    Stop a run at the end of an episode on SIGINT or SIGTERM.
+
+    SIGINT (Ctrl-C) or SIGTERM asks the run to stop at the end of the current episode,
+    where its resume state can be saved exactly; a second signal stops it at once.
+    """
+
+    def __init__(self):
+        self.requested = False
+        self.previous = {sig: signal.signal(sig, self._handle)
+                         for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print('train: stopping at the end of this episode (resume state will be saved; '
+              'signal again to stop now)', file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        for sig, handler in self.previous.items():
+            signal.signal(sig, handler)

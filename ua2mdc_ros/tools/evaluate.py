@@ -25,10 +25,10 @@ import time
 from typing import Optional
 
 import numpy as np
-from policies.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.cpu import configure_cpu
+from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.registry import decision_settings_of, RISK_SETTINGS
-from policies.shield import Shield, ShieldedAgent, THRESHOLD_KEY
+from policies.safety.shield import Shield, ShieldedAgent, THRESHOLD_KEY
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch

@@ -1,7 +1,7 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-`export`: write a checkpoint's whole decision as one ONNX graph (policies.export).
+`export`: write a checkpoint's whole decision as one ONNX graph (policies.files.export).
 
     export models/ua2mdc_lander.pt policy.onnx
     ros2 run ua2mdc_ros policy_node --ros-args -p backend:=onnx -p checkpoint:=policy.onnx
@@ -29,9 +29,9 @@ def main(argv=None) -> int:
     except ImportError:
         print('export: needs the onnx package (pip install onnx onnxruntime)', file=sys.stderr)
         return 2
-    from policies.alarm import calibration_from_metadata
-    from policies.checkpoint import load_agent, read_checkpoint
-    from policies.export import export_onnx
+    from policies.safety.alarm import calibration_from_metadata
+    from policies.files.checkpoint import load_agent, read_checkpoint
+    from policies.files.export import export_onnx
     if not args.checkpoint.is_file():
         print(f'export: no checkpoint at {args.checkpoint}', file=sys.stderr)
         return 2

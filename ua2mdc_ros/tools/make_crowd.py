@@ -13,7 +13,7 @@ checkpoints (their twin critics, by min Q), never both. Every file is read with 
 refusals (sizes, non-finite weights, digest, no code on load), and a member or judge that flies
 another vehicle (observation size or action bounds) is refused. The crowd file records where
 each came from (its path, digest and algorithm); policy_node, evaluate and export take it as
-they take a checkpoint. The rule: policies/crowd.py.
+they take a checkpoint. The rule: policies/safety/crowd.py.
 """
 
 import argparse
@@ -24,9 +24,10 @@ from pathlib import Path
 import sys
 import zipfile
 
-from policies.checkpoint import (atomic_write_bytes, crowd_from_checkpoints, read_checkpoint,
-                                 to_bytes)
-from policies.crowd import Crowd, crowd_to_dict, CrowdRule, RULES
+from policies.files.checkpoint import (atomic_write_bytes, crowd_from_checkpoints, read_checkpoint,
+                                       to_bytes)
+from policies.files.crowd_file import crowd_to_dict
+from policies.safety.crowd import Crowd, CrowdRule, RULES
 import torch
 from ua2mdc_ros.tools.cli import one_line_errors
 

@@ -22,26 +22,24 @@ episodes.csv columns; see ua2mdc_ros.logs.training_log.SCALARS).
 
 import argparse
 import contextlib
-import csv
 import dataclasses
 import json
 import os
 from pathlib import Path
-import signal
 import sys
 import time
 
-from policies.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS, save_checkpoint,
-                                 save_resume_state)
 from policies.cpu import configure_cpu, PRECISIONS, run_precision
-from policies.registry import (algorithm_names, algorithm_spec, config_meanings,
-                               default_config, REGISTRY)
+from policies.files.checkpoint import (load_resume_state, make_agent, POLICY_NETWORKS,
+                                       save_checkpoint, save_resume_state)
+from policies.registry import (algorithm_names, algorithm_spec, config_meanings, default_config,
+                               REGISTRY)
 from policies.seeding import seed_everything
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
 import torch
-from ua2mdc_ros.logs.training_log import OutcomeWindow, TensorBoardLog
-from ua2mdc_ros.tools.cli import one_line_errors
+from ua2mdc_ros.logs.training_log import CsvLog, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.tools.cli import one_line_errors, StopRequest
 from ua2mdc_ros.tools.progress import EpisodeProgress
 from ua2mdc_ros.tools.validation import (DEFAULT_VALIDATE_EVERY, DEFAULT_VALIDATION_EPISODES,
                                          FIELDS as VALIDATION_FIELDS, SAFE_IN_A_ROW, validate,
@@ -135,60 +133,6 @@ def config_from_args(args):
     if wrong:
         raise SystemExit(f'train: {args.algorithm} has no hyperparameter(s) {wrong}')
     return default_config(args.algorithm, **overrides)
-
-
-class CsvLog:
-    """
-    A run's CSV log (episodes.csv, validation.csv), flushed every row.
-
-    So a long run's log is readable while it runs. A resumed run keeps the rows up to the
-    episode it resumes at and drops any written after that (they will be written again).
-    """
-
-    def __init__(self, path: Path, fields, keep_through_episode: int):
-        rows = []
-        if keep_through_episode and path.exists():
-            with path.open(newline='') as f:
-                rows = [row for row in csv.DictReader(f)
-                        if int(row['episode']) <= keep_through_episode]
-        self.kept_rows = rows
-        self.file = path.open('w', newline='')
-        self.writer = csv.DictWriter(self.file, fieldnames=fields)
-        self.writer.writeheader()
-        self.writer.writerows(rows)
-        self.file.flush()
-
-    def write(self, row: dict) -> None:
-        self.writer.writerow(row)
-        self.file.flush()
-
-    def close(self) -> None:
-        self.file.close()
-
-
-class StopRequest:
-    """
-    Stop a run at the end of an episode on SIGINT or SIGTERM.
-
-    SIGINT (Ctrl-C) or SIGTERM asks the run to stop at the end of the current episode,
-    where its resume state can be saved exactly; a second signal stops it at once.
-    """
-
-    def __init__(self):
-        self.requested = False
-        self.previous = {sig: signal.signal(sig, self._handle)
-                         for sig in (signal.SIGINT, signal.SIGTERM)}
-
-    def _handle(self, signum, frame):
-        if self.requested:
-            raise KeyboardInterrupt
-        self.requested = True
-        print('train: stopping at the end of this episode (resume state will be saved; '
-              'signal again to stop now)', file=sys.stderr, flush=True)
-
-    def restore(self) -> None:
-        for sig, handler in self.previous.items():
-            signal.signal(sig, handler)
 
 
 def env_generators(env) -> dict:

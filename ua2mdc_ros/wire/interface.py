@@ -28,7 +28,7 @@ import math
 from typing import Dict, Iterable, List, NamedTuple, Optional, Sequence, Tuple
 
 import numpy as np
-from policies.diagnostics import DecisionDiagnostics
+from policies.decisions import DecisionDiagnostics
 from policies.limits import MAX_ACTION_DIM, MAX_OBS_DIM, same_vehicle
 
 OBSERVATION_LABEL = 'observation'
@@ -38,7 +38,7 @@ CONDITION_LABELS = ('wind_power', 'turbulence_power')
 SEQUENCE_LABEL = 'seq'
 SEQUENCE_MODULUS = 1 << 24
 UNCERTAINTY_LABELS = DecisionDiagnostics._fields + ('weights_version', 'explore')
-# after those, from a policy with a calibrated crash alarm only (policies/alarm.py)
+# after those, from a policy with a calibrated crash alarm only (policies/safety/alarm.py)
 ALARM_LABELS = ('crash_risk', 'alarm')
 VEHICLE_PREFIX = 'vehicle:'
 

@@ -8,7 +8,7 @@ A weights message (std_msgs/UInt8MultiArray) has three segments:
     hmac        32 bytes  HMAC-SHA256(key, header)
     header      JSON      {"run": <the trainer run: its first start, ns since the epoch>,
                            "counter": n, "updates": u, "body_sha256": <hex digest of checkpoint>}
-    checkpoint  bytes     policies.checkpoint format (actor and critics)
+    checkpoint  bytes     policies.files.checkpoint format (actor and critics)
 
 The header is signed and names the checkpoint's digest, so a policy checks the signature of a
 message in microseconds, on arrival, before it queues anything: a flood of forged messages

@@ -22,9 +22,9 @@ from typing import Optional
 import warnings
 
 from policies.agent import DecisionGraph, OffPolicyAgent
-from policies.alarm import AlarmCalibration, CALIBRATION_KEY
 from policies.config import config_to_dict
 from policies.registry import decision_settings_of
+from policies.safety.alarm import AlarmCalibration, CALIBRATION_KEY
 import torch
 
 OUTPUTS = ('command', 'cvar_mean', 'epistemic_std', 'ucb_score', 'aleatoric_spread',

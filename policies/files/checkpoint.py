@@ -20,11 +20,12 @@ from typing import Optional, Sequence, Union
 import warnings
 
 from policies.agent import OffPolicyAgent
-from policies.alarm import calibration_from_metadata
 from policies.config import AgentConfig, config_to_dict
-from policies.crowd import Crowd, crowd_from_dict, crowd_from_parts, CrowdRule, is_crowd
+from policies.files.crowd_file import crowd_from_dict, crowd_from_parts, is_crowd
 from policies.limits import check_vehicle_fields, MAX_PARAMETERS
 from policies.registry import algorithm_spec, config_from_dict, REGISTRY
+from policies.safety.alarm import calibration_from_metadata
+from policies.safety.crowd import Crowd, CrowdRule
 import torch
 
 FORMAT_VERSION = 1
@@ -124,7 +125,7 @@ def from_bytes(data: bytes) -> dict:
     """
     Parse checkpoint (or crowd file) bytes safely: weights_only, tensors and plain values only.
 
-    A crowd file (policies.crowd) is checked as a crowd and returned as its dict.
+    A crowd file (policies.safety.crowd) is checked as a crowd and returned as its dict.
     """
     if not data:
         raise ValueError('not a readable checkpoint: the file is empty')
@@ -157,7 +158,7 @@ def validate_checkpoint(obj) -> dict:
     metadata = obj.get('metadata', {})
     if not isinstance(metadata, dict):
         raise ValueError(f'metadata must be a mapping, got {type(metadata).__name__}')
-    threshold = metadata.get('shield_threshold', 0.0)   # policies.shield.THRESHOLD_KEY
+    threshold = metadata.get('shield_threshold', 0.0)   # policies.safety.shield.THRESHOLD_KEY
     if not isinstance(threshold, (int, float)) or isinstance(threshold, bool) or \
             not math.isfinite(threshold) or threshold < 0:
         raise ValueError(f'shield_threshold must be a finite number >= 0, got {threshold!r}'
@@ -381,7 +382,7 @@ def crowd_from_checkpoints(members: Sequence[dict], judges: Sequence[dict] = (),
                            rule: CrowdRule = CrowdRule(), member_names=None, judge_names=None,
                            member_layers=None) -> Crowd:
     """
-    Build a crowd (policies/crowd.py) from checkpoint dicts (read_checkpoint's).
+    Build a crowd (policies/safety/crowd.py) from checkpoint dicts (read_checkpoint's).
 
     Each member flies its deployed actor (agent.deployed_actor_layers); member_layers gives,
     per member, layers to fly instead (None: its checkpoint's), for an actor converted from

@@ -10,14 +10,17 @@ episode events declaring its sizes, one step per command, pacing on the trainer'
 """
 
 import json
+import time
 
 import numpy as np
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from sim_bridge.bridge import TrainerPacing
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String, UInt64
 
 MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
+HOLD_TIMEOUT_S = 10.0    # a trainer silent this long is given up on: step on at full rate
 
 
 class Cart:
@@ -52,9 +55,11 @@ class VehicleNode(Node):
         self.create_subscription(Float32MultiArray, 'command', self.on_command, reliable)
         self.create_subscription(UInt64, 'learned', self.on_learned, reliable)
         self.cart, self.rng = Cart(), np.random.default_rng(0)
-        self.sent, self.learned = 0, None          # learned: None until a trainer reports
-        self.episode, self.held, self.done = 0, False, False
+        # what was sent and learned; it counts what never reached the trainer as learned
+        self.pacing = TrainerPacing(MAX_UNLEARNED)
+        self.episode, self.held_since, self.done = 0, None, False
         self.create_timer(0.5, self.start)         # until a policy listens
+        self.create_timer(0.1, self.while_held)
         self.get_logger().info(f'waiting for a policy on {self.obs_pub.topic_name}')
 
     def start(self):
@@ -76,7 +81,7 @@ class VehicleNode(Node):
         self.episode_pub.publish(String(data=json.dumps({'event': kind, **fields})))
 
     def on_command(self, msg):
-        if self.done or self.episode == 0 or self.held:
+        if self.done or self.episode == 0 or self.held_since is not None:
             return
         command = list(msg.data)
         next_obs, reward, truncated = self.cart.step(command)
@@ -84,29 +89,43 @@ class VehicleNode(Node):
         self.transition_pub.publish(segments(
             ('obs', self.obs), ('action', command), ('reward', [reward]),
             ('next_obs', next_obs), ('terminated', [0.0]), ('truncated', [float(truncated)]),
-            ('seq', [self.sent % (1 << 24)])))
-        self.sent, self.obs = self.sent + 1, next_obs
+            ('seq', [self.pacing.sent % (1 << 24)])))
+        self.pacing.on_sent()
+        self.obs = next_obs
         if truncated:
             self.event('end', episode=self.episode, outcome='timed_out', success=False,
                        steps=self.cart.t, **{'return': self.ret})
             self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '
-                                   f'{self.cart.t} steps, {self.sent} transitions sent')
+                                   f'{self.cart.t} steps, {self.pacing.sent} transitions sent')
             self.done = self.episode >= self.episodes
             if self.done:
                 self.event('stop')     # finished: a monitor or recorder waiting stops too
                 return
             self.begin_episode()
-        # a real vehicle also steps on when the trainer goes silent (sim_bridge: after 10 s)
-        self.held = self.learned is not None and self.sent - self.learned > MAX_UNLEARNED
-        if not self.held:
+        if self.pacing.behind():
+            self.held_since = time.monotonic()
+        else:
             self.obs_pub.publish(segments(('observation', self.obs)))
 
     def on_learned(self, msg):
-        # the trainer counts from its own start: enough for a vehicle that starts after it
-        self.learned = msg.data
-        if self.held and self.sent - self.learned <= MAX_UNLEARNED:
-            self.held = False
-            self.obs_pub.publish(segments(('observation', self.obs)))
+        self.pacing.on_learned(msg.data)
+        if self.held_since is not None and not self.pacing.behind():
+            self.step_on()
+
+    def while_held(self):
+        if self.held_since is None:
+            return
+        held_s = time.monotonic() - self.held_since
+        self.event('hold', held_s=round(held_s, 3))    # so the policy stands by, no fallback
+        if held_s > HOLD_TIMEOUT_S:
+            self.get_logger().warn(f'the trainer has been silent for {HOLD_TIMEOUT_S:g} s: '
+                                   'stepping on without it')
+            self.pacing.give_up_waiting()
+            self.step_on()
+
+    def step_on(self):
+        self.held_since = None
+        self.obs_pub.publish(segments(('observation', self.obs)))
 
 
 def main():

@@ -1255,6 +1255,8 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     assert spin_until(node, lambda: vehicle.poll() is not None, 120), processes.log('cart')
     assert vehicle.returncode == 0, processes.log('cart')
     assert 'episode 6: return' in processes.log('cart')     # it says what it flew
+    # held, it said so: its policy stood by, never taking it for lost
+    assert 'fallback command published' not in processes.log('policy_node')
     assert spin_until(node, lambda: training_stats(training).get('/cart/stored') == 300, 20), \
         training_stats(training)
     stats = training_stats(training)

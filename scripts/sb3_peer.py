@@ -54,6 +54,8 @@ from policies.cpu import configure_cpu  # noqa: E402
 from policies.decisions import DecisionDiagnostics  # noqa: E402
 import torch  # noqa: E402
 from ua2mdc_ros.logs.training_log import CsvLog  # noqa: E402
+from ua2mdc_ros.runtime.validation_rule import (FIELDS as VALIDATION_FIELDS, score,  # noqa: E402
+                                                Validation, ValidationTracker)
 from ua2mdc_ros.tools.cli import one_line_errors, StopRequest  # noqa: E402
 from ua2mdc_ros.tools.episode_seeds import (episode_seed, SELECTION_EPISODES,  # noqa: E402
                                             SELECTION_SEED, TEST_EPISODES, TEST_SEED,
@@ -62,8 +64,6 @@ from ua2mdc_ros.tools.evaluate import (DEFAULT_EPISODES, DEFAULT_EVAL_SEED, eval
                                        keep_episode_rows)
 from ua2mdc_ros.tools.train import build_parser as train_parser  # noqa: E402
 from ua2mdc_ros.tools.train import env_generators, LOG_FIELDS  # noqa: E402
-from ua2mdc_ros.tools.validation import (FIELDS as VALIDATION_FIELDS, score,  # noqa: E402
-                                         Validation, ValidationTracker)
 
 SCENARIOS = ('variable', 'extreme')   # a validation's halves, in the order `validate` flies them
 

@@ -103,7 +103,8 @@ def test_the_validation_env_flies_the_episodes_of_our_validation():
     """SB3's evaluate_policy on validation_episodes and our validate() give the same episodes."""
     pytest.importorskip('stable_baselines3')
     from stable_baselines3.common.evaluation import evaluate_policy
-    from ua2mdc_ros.tools.validation import score, validate
+    from ua2mdc_ros.runtime.validation_rule import score
+    from ua2mdc_ros.tools.validation import validate
     import gymnasium as gym
     import sim_bridge.windy_lander
     peer = load_script('sb3_peer')

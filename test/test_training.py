@@ -356,7 +356,7 @@ def test_a_resumed_run_keeps_its_validation_state_exactly(tmp_path):
 
 
 def safe_validation(agent, episode, episodes, seed=None):
-    from ua2mdc_ros.tools.validation import ScenarioScore, Validation
+    from ua2mdc_ros.runtime.validation_rule import ScenarioScore, Validation
     n = episodes // 2
     perfect = ScenarioScore(crashes=0, successes=n, mean_return=250.0)
     return Validation(episode, n, perfect, perfect)

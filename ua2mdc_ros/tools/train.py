@@ -39,11 +39,13 @@ from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import SCENARIOS, WindyLunarLander
 import torch
 from ua2mdc_ros.logs.training_log import CsvLog, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.runtime.validation_rule import (DEFAULT_VALIDATE_EVERY,
+                                                DEFAULT_VALIDATION_EPISODES,
+                                                FIELDS as VALIDATION_FIELDS, SAFE_IN_A_ROW,
+                                                ValidationTracker)
 from ua2mdc_ros.tools.cli import one_line_errors, StopRequest
 from ua2mdc_ros.tools.progress import EpisodeProgress
-from ua2mdc_ros.tools.validation import (DEFAULT_VALIDATE_EVERY, DEFAULT_VALIDATION_EPISODES,
-                                         FIELDS as VALIDATION_FIELDS, SAFE_IN_A_ROW, validate,
-                                         ValidationTracker)
+from ua2mdc_ros.tools.validation import validate
 
 LOG_FIELDS = ('episode', 'return', 'steps', 'outcome', 'success', 'wind_power',
               'turbulence_power', 'wall_time_s', 'total_steps', 'updates', 'epistemic_std',

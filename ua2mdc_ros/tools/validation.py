@@ -9,92 +9,12 @@ Every `validate_every` training episodes, `train` flies the policy in deployment
 nor touches the training streams: it builds its own envs, seeds torch per episode itself, and the
 training run's own torch generator is swapped back in before the next training episode.
 
-The rules, fixed before any run that uses them:
-- best.pt: the validation with the fewest crashes over both scenarios; ties go to more successes,
-  then to the higher mean return; a later validation must be strictly better to replace it.
-- safe (`train --until-safe`): no crash in either scenario and at least 90 % successes in each;
-  training stops after SAFE_IN_A_ROW safe validations in a row.
+The rule that keeps best.pt and says when a run is safe is ua2mdc_ros.runtime.validation_rule.
 """
 
-from dataclasses import asdict, dataclass
-from typing import Optional
-
-import numpy as np
+from ua2mdc_ros.runtime.validation_rule import score, Validation
 from ua2mdc_ros.tools.episode_seeds import VALIDATION_SEED
 from ua2mdc_ros.tools.evaluate import evaluate_scenario
-
-SAFE_SUCCESS_RATE = 0.9   # per scenario, with no crash at all
-SAFE_IN_A_ROW = 2
-DEFAULT_VALIDATE_EVERY = 50
-DEFAULT_VALIDATION_EPISODES = 50   # 25 variable-wind + 25 extreme-wind
-
-FIELDS = ('episode', 'variable_crashes', 'variable_successes', 'variable_return',
-          'extreme_crashes', 'extreme_successes', 'extreme_return', 'episodes_per_scenario',
-          'safe', 'best')
-
-
-@dataclass(frozen=True)
-class ScenarioScore:
-    crashes: int
-    successes: int
-    mean_return: float
-
-
-@dataclass(frozen=True)
-class Validation:
-    """One validation: the training episode it followed and each scenario's score."""
-
-    episode: int
-    episodes_per_scenario: int
-    variable: ScenarioScore
-    extreme: ScenarioScore
-
-    @property
-    def crashes(self) -> int:
-        return self.variable.crashes + self.extreme.crashes
-
-    @property
-    def successes(self) -> int:
-        return self.variable.successes + self.extreme.successes
-
-    def ranking(self) -> tuple:
-        """Larger is better: fewest crashes, then most successes, then the higher mean return."""
-        mean_return = (self.variable.mean_return + self.extreme.mean_return) / 2
-        return (-self.crashes, self.successes, mean_return)
-
-    def safe(self) -> bool:
-        needed = SAFE_SUCCESS_RATE * self.episodes_per_scenario
-        return all(score.crashes == 0 and score.successes >= needed
-                   for score in (self.variable, self.extreme))
-
-    def row(self, best: bool) -> dict:
-        row = {'episode': self.episode, 'episodes_per_scenario': self.episodes_per_scenario,
-               'safe': int(self.safe()), 'best': int(best)}
-        for name in ('variable', 'extreme'):
-            score = getattr(self, name)
-            row.update({f'{name}_crashes': score.crashes, f'{name}_successes': score.successes,
-                        f'{name}_return': f'{score.mean_return:.3f}'})
-        return row
-
-    def summary(self) -> str:
-        n = self.episodes_per_scenario
-        return ' | '.join(f'{name} crashes {s.crashes}/{n} successes {s.successes}/{n} '
-                          f'return {s.mean_return:.0f}'
-                          for name, s in (('variable', self.variable), ('extreme', self.extreme)))
-
-    def to_dict(self) -> dict:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict) -> 'Validation':
-        return cls(int(data['episode']), int(data['episodes_per_scenario']),
-                   ScenarioScore(**data['variable']), ScenarioScore(**data['extreme']))
-
-
-def score(records) -> ScenarioScore:
-    return ScenarioScore(crashes=sum(r.outcome == 'crashed' for r in records),
-                         successes=sum(bool(r.success) for r in records),
-                         mean_return=float(np.mean([r.episode_return for r in records])))
 
 
 def validate(agent, episode: int, episodes: int, seed: int = VALIDATION_SEED) -> Validation:
@@ -104,31 +24,3 @@ def validate(agent, episode: int, episodes: int, seed: int = VALIDATION_SEED) ->
                                       {}, quiet=True))
               for offset, scenario in enumerate(('variable', 'extreme'))]
     return Validation(episode, per_scenario, *scores)
-
-
-class ValidationTracker:
-    """The best validation so far and the run of safe ones: what resume.pt keeps of validation."""
-
-    def __init__(self):
-        self.best: Optional[Validation] = None
-        self.safe_in_a_row = 0
-
-    def add(self, validation: Validation) -> bool:
-        """Take a validation in; True if it is the new best."""
-        self.safe_in_a_row = self.safe_in_a_row + 1 if validation.safe() else 0
-        if self.best is None or validation.ranking() > self.best.ranking():
-            self.best = validation
-            return True
-        return False
-
-    @property
-    def safe_enough(self) -> bool:
-        return self.safe_in_a_row >= SAFE_IN_A_ROW
-
-    def state_dict(self) -> dict:
-        return {'best': None if self.best is None else self.best.to_dict(),
-                'safe_in_a_row': self.safe_in_a_row}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.best = None if state['best'] is None else Validation.from_dict(state['best'])
-        self.safe_in_a_row = int(state['safe_in_a_row'])

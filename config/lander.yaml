@@ -41,6 +41,9 @@
     # discovery takes (training through ROS); false: begin without one if none is on the graph
     # yet (the demo)
     wait_for_trainer: false
+    # begin only once this many readers listen to `observation` (the policy; 2 with a recorder
+    # that must hold the flight from its first step, however long discovery takes)
+    wait_for_readers: 1
 
 /**/policy_node:
   ros__parameters:

@@ -365,10 +365,11 @@ def test_recorded_flight_holds_every_command_and_uncertainty_in_order(processes,
     assert spin_until(node, lambda: recorder_hears('/lander/command', '/ua2mdc/uncertainty'),
                       60), processes.log('recorder')
     # the bridge flies one landing more than the recorder records: it stops at its second. It
-    # begins only once its writers have matched every reader on the graph (the recorder's), so
-    # the recording holds the flight from its first event and observation (issue 44.10)
+    # begins only once two readers (the policy, the recorder) listen to its observation, so the
+    # recording holds the flight from its first event and observation, however slow discovery
+    # is on a loaded machine (issue 44.10)
     bridge = processes.start('sim_bridge', '-p', f'episodes:={episodes + 1}', '-p',
-                             'command_timeout_s:=5.0')
+                             'command_timeout_s:=5.0', '-p', 'wait_for_readers:=2')
     assert spin_until(node, lambda: bridge.poll() is not None, 180), processes.log('sim_bridge')
     recorder = processes.procs[0][0]
     # it stops once it has both episodes' ends and has written the file; on a busy machine that

@@ -61,6 +61,9 @@ PARAMETERS = (
     Parameter('wait_for_trainer', False, 'paced: begin only once a trainer listens and has '
               'reported on `learned`, however long discovery takes (training through ROS); '
               'false: begin without one if none is on the graph yet (the demo)'),
+    Parameter('wait_for_readers', 1, 'begin only once this many readers listen to `observation` '
+              '(the policy; 2 with a recorder that must hold the flight from its first step, '
+              'however long discovery takes)', 1, 1000),
 )
 
 
@@ -87,6 +90,7 @@ class SimBridgeNode(Node):
             raise ValueError('wait_for_trainer needs a paced bridge (mode lockstep, '
                              'max_unlearned > 0)')
         self.wait_for_trainer = p.wait_for_trainer
+        self.wait_for_readers = p.wait_for_readers
         self.observation_pub = self.create_publisher(Float32MultiArray, 'observation',
                                                      CONTROL_QOS)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition',
@@ -182,7 +186,7 @@ class SimBridgeNode(Node):
         wait for one however long that takes.
         """
         now = time.monotonic()
-        if (self.observation_pub.get_subscription_count() == 0
+        if (self.observation_pub.get_subscription_count() < self.wait_for_readers
                 or self.count_publishers(self.resolve_topic_name('command')) == 0
                 or self.stepper.paced and self.trainer_not_ready()):
             self.ready_since = None

@@ -18,7 +18,7 @@ a flight already written is never flown again, so both commands resume where the
    Stable-Baselines3 peer's best.zip (three seeds; its actor converts,
    ua2mdc_ros.tools.make_crowd), each already scored on the selection episodes
    (`evaluation_selection.json`, 200 variable + 200 extreme,
-   ua2mdc_ros.tools.episode_seeds.SELECTION_SEED). Runs that do not land (select_policy.lands) are
+   sim_bridge.episode_seeds.SELECTION_SEED). Runs that do not land (select_policy.lands) are
    left out; the rest are ranked by select_policy.ranking_key (fewest crashes, then most successes,
    then mean return).
 2. Member sets (by that ranking): `per_method` the best run of each method; `top3` and `top5`
@@ -41,7 +41,7 @@ a flight already written is never flown again, so both commands resume where the
 chosen crowd, its set's mean and UA2-MDC- and TD3-judged crowds (the peers: which part pays; a
 peer that is the chosen crowd is flown once), and the single shipped policy
 (models/ua2mdc_lander.pt); and the chosen crowd and the single policy on the continuity test
-episodes (ua2mdc_ros.tools.episode_seeds.TEST_SEED, 9000 / 9001, 500 each).
+episodes (sim_bridge.episode_seeds.TEST_SEED, 9000 / 9001, 500 each).
 """
 
 import argparse
@@ -197,7 +197,7 @@ def run_jobs(jobs, workers: int, log):
 
 
 def select(workers: int, log) -> dict:
-    from ua2mdc_ros.tools.episode_seeds import CROWD_CALIBRATION_SEED, SELECTION_SEED
+    from sim_bridge.episode_seeds import CROWD_CALIBRATION_SEED, SELECTION_SEED
     ranked = pool()
     sets, judge_sets = member_sets(ranked), judges(ranked)
     selection = {'variable': SELECTION_EPISODES, 'extreme': SELECTION_EPISODES}
@@ -243,7 +243,7 @@ def asdict_rule(name, **settings):
 
 
 def test(workers: int, log) -> None:
-    from ua2mdc_ros.tools.episode_seeds import CROWD_TEST_SEED, TEST_SEED
+    from sim_bridge.episode_seeds import CROWD_TEST_SEED, TEST_SEED
     choice = json.loads((OUT / 'choice.json').read_text())
     members, judge_sets = choice['member_sets'][choice['kept_set']], choice['judges']
     episodes = {s: TEST_EPISODES for s in ('variable', 'extreme', 'heavy')}

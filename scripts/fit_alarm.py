@@ -9,7 +9,7 @@ Fit a checkpoint's crash alarm on calibration flights and report on flights it n
         --evaluation DIR/evaluation_flights.npz --report DIR [--write]
 
 The calibration flights use the alarm's own seeds
-(ua2mdc_ros.tools.episode_seeds.ALARM_CALIBRATION_SEED,
+(sim_bridge.episode_seeds.ALARM_CALIBRATION_SEED,
 6500 / 6501); the report's flights are others (the evaluation seeds 5000 / 5001). The report
 (DIR/report.json, DIR/report.md, DIR/reliability.png, DIR/crash_example.png) gives, per
 scenario and at each false-alarm rate, for the fitted model and for the raw-spread baseline (an

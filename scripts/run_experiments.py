@@ -47,9 +47,9 @@ from policies.buffer import compact_state, expand_state  # noqa: E402
 from policies.files.checkpoint import (atomic_write_bytes, read_resume_state,  # noqa: E402
                                        write_resume_state)
 from policies.registry import algorithm_spec  # noqa: E402
+from sim_bridge.episode_seeds import (SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
+                                      TEST_EPISODES, TEST_SEED)
 import torch  # noqa: E402
-from ua2mdc_ros.tools.episode_seeds import (SELECTION_EPISODES, SELECTION_SEED,  # noqa: E402
-                                            TEST_EPISODES, TEST_SEED)
 RUNS = ROOT / 'results' / 'runs'
 # written by scripts/select_policy.py --write once every validated run is scored: the choice
 SELECTION = ROOT / 'results' / 'selection.json'

@@ -52,14 +52,13 @@ sys.path.insert(0, str(ROOT))
 from policies.config import TD3Config  # noqa: E402
 from policies.cpu import configure_cpu  # noqa: E402
 from policies.decisions import DecisionDiagnostics  # noqa: E402
+from sim_bridge.episode_seeds import (episode_seed, SELECTION_EPISODES,  # noqa: E402
+                                      SELECTION_SEED, TEST_EPISODES, TEST_SEED, VALIDATION_SEED)
 import torch  # noqa: E402
 from ua2mdc_ros.logs.training_log import CsvLog  # noqa: E402
 from ua2mdc_ros.runtime.validation_rule import (FIELDS as VALIDATION_FIELDS, score,  # noqa: E402
                                                 Validation, ValidationTracker)
 from ua2mdc_ros.tools.cli import one_line_errors, StopRequest  # noqa: E402
-from ua2mdc_ros.tools.episode_seeds import (episode_seed, SELECTION_EPISODES,  # noqa: E402
-                                            SELECTION_SEED, TEST_EPISODES, TEST_SEED,
-                                            VALIDATION_SEED)
 from ua2mdc_ros.tools.evaluate import (DEFAULT_EPISODES, DEFAULT_EVAL_SEED, evaluate_agent,  # noqa
                                        keep_episode_rows)
 from ua2mdc_ros.tools.train import build_parser as train_parser  # noqa: E402

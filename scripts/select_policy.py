@@ -9,12 +9,12 @@ Choose a policy among a method's validated runs by the selection episodes alone.
 The rule, fixed before any validated run finished: each candidate is a run's best.pt (itself kept
 by validation, ua2mdc_ros.tools.validation; the Stable-Baselines3 peer's best.zip, kept by its
 EvalCallback, scripts/sb3_peer.py), scored once on the selection set
-(ua2mdc_ros.tools.episode_seeds.SELECTION_SEED: 200 variable-wind + 200 extreme-wind episodes that
+(sim_bridge.episode_seeds.SELECTION_SEED: 200 variable-wind + 200 extreme-wind episodes that
 neither training nor validation met; evaluation_selection.json). The chosen candidate has the
 fewest crashes over both scenarios; ties go to more successes, then to the higher mean return (the
 mean of the two scenarios' means), then to the lower seed. The shipped policy is UA2-MDC's choice;
 TD3's and the Stable-Baselines3 peer's are chosen by the same rule, so the test episodes compare
-like with like. No test episode (ua2mdc_ros.tools.episode_seeds.TEST_SEED) is read here.
+like with like. No test episode (sim_bridge.episode_seeds.TEST_SEED) is read here.
 
 One amendment, made after td3_val_seed3's selection evaluation and before any test episode was
 flown: a candidate must land. That run never learned to; its best.pt hovers until the time

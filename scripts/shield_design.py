@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the results' statist
 from report.common import changes_cell, crash_changes, percent, UA2MDC_AGENTS  # noqa: E402
 from report.safety import decisions_shielded  # noqa: E402
 from report.stats import wilson_interval  # noqa: E402
-from ua2mdc_ros.tools.episode_seeds import SHIELD_DESIGN_SEED  # noqa: E402
+from sim_bridge.episode_seeds import SHIELD_DESIGN_SEED  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 OUTPUT = ROOT / 'results' / 'shield_design'

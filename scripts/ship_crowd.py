@@ -34,7 +34,7 @@ sys.path.insert(0, str(ROOT / 'scripts'))
 from policies.files.checkpoint import read_checkpoint  # noqa: E402
 from policies.safety.alarm import CALIBRATION_KEY  # noqa: E402
 from ship_policy import FLIGHTS, run_steps  # noqa: E402
-from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
+from sim_bridge.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
 CHOICE = ROOT / 'results' / 'crowd' / 'choice.json'
 MODEL = ROOT / 'models' / 'ua2mdc_crowd.pt'

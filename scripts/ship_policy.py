@@ -40,7 +40,7 @@ from policies.files.checkpoint import read_checkpoint  # noqa: E402
 from policies.safety.alarm import CALIBRATION_KEY  # noqa: E402
 from policies.safety.shield import THRESHOLD_KEY  # noqa: E402
 from run_experiments import RUNS, SELECTION  # noqa: E402
-from ua2mdc_ros.tools.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
+from sim_bridge.episode_seeds import ALARM_CALIBRATION_SEED, EVALUATION_SEED  # noqa: E402
 
 METHOD = 'ua2mdc'          # the method whose choice flies (select_policy.py)
 FLIGHTS = 500              # per scenario, for the alarm's calibration and its report

@@ -131,7 +131,7 @@ def test_a_validated_peer_trains_the_same_episodes_and_resumes_its_validation(tm
     test episodes, and run again it flies only what is missing.
     """
     pytest.importorskip('stable_baselines3')
-    from ua2mdc_ros.tools.episode_seeds import SELECTION_SEED
+    from sim_bridge.episode_seeds import SELECTION_SEED
     peer = load_script('sb3_peer')
     plain, validated, resumed = tmp_path / 'plain', tmp_path / 'validated', tmp_path / 'resumed'
     common = ['--seed', '4', '--episodes', '4', '--eval-episodes', '1']

@@ -2,8 +2,8 @@
 # SPDX-License-Identifier: Apache-2.0
 """The validation rules of train: which validation is best, when a run is safe."""
 
+from sim_bridge import episode_seeds
 from ua2mdc_ros.runtime.validation_rule import ScenarioScore, Validation, ValidationTracker
-from ua2mdc_ros.tools import episode_seeds
 
 
 def validation(episode, variable, extreme, n=25):

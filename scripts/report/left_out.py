@@ -15,7 +15,7 @@ def left_out_section() -> list:
         'was once committed):', '',
         "- **Flight logs** (`alarm/<name>/*_flights.npz`, the crash alarm's raw data): fly them "
         'again, deterministically, with the `evaluate --flight-log` commands at the top of '
-        '`scripts/fit_alarm.py` (the seeds are `ua2mdc_ros.tools.episode_seeds`), or take the '
+        '`scripts/fit_alarm.py` (the seeds are `sim_bridge.episode_seeds`), or take the '
         f'committed ones from the history: `git show {LAST_FULL_TREE}:results/alarm/<name>/'
         'calibration_flights.npz > calibration_flights.npz`.',
         '- **Per-episode rows** of evaluations no table pairs episode by episode (the `episodes` '

@@ -22,12 +22,11 @@ from policies.files.checkpoint import (agent_from_checkpoint, atomic_write_bytes
                                        to_bytes, validate_checkpoint)
 from policies.registry import algorithm_spec
 from policies.safety.shield import THRESHOLD_KEY
+from sim_bridge.episode_seeds import episode_seed, SHIELD_CALIBRATION_SEED as CALIBRATION_SEED
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.tools.cli import one_line_errors
-from ua2mdc_ros.tools.episode_seeds import (episode_seed,
-                                            SHIELD_CALIBRATION_SEED as CALIBRATION_SEED)
 from ua2mdc_ros.tools.evaluate import DEFAULT_EVAL_SEED
 
 DEFAULT_QUANTILE = 0.95

@@ -29,12 +29,12 @@ from policies.cpu import configure_cpu
 from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint
 from policies.registry import decision_settings_of, RISK_SETTINGS
 from policies.safety.shield import Shield, ShieldedAgent, THRESHOLD_KEY
+from sim_bridge.episode_seeds import episode_seed, EVALUATION_SEED
 from sim_bridge.rollout import run_episode
 from sim_bridge.windy_lander import WindyLunarLander
 import torch
 from ua2mdc_ros.logs.flight_log import FlightLogger, save_flight_log
 from ua2mdc_ros.tools.cli import one_line_errors
-from ua2mdc_ros.tools.episode_seeds import episode_seed, EVALUATION_SEED
 from ua2mdc_ros.tools.progress import EpisodeProgress
 
 DEFAULT_EVAL_SEED = EVALUATION_SEED   # variable wind; extreme wind uses DEFAULT_EVAL_SEED + 1

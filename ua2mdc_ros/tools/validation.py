@@ -5,15 +5,15 @@ Validation while training: fly the current policy on fixed episodes, keep the be
 
 Every `validate_every` training episodes, `train` flies the policy in deployment mode (as
 `evaluate` and the policy node fly it) on half variable-wind, half extreme-wind validation episodes
-(ua2mdc_ros.tools.episode_seeds.VALIDATION_SEED, + 1 for extreme wind). Validation neither learns
+(sim_bridge.episode_seeds.VALIDATION_SEED, + 1 for extreme wind). Validation neither learns
 nor touches the training streams: it builds its own envs, seeds torch per episode itself, and the
 training run's own torch generator is swapped back in before the next training episode.
 
 The rule that keeps best.pt and says when a run is safe is ua2mdc_ros.runtime.validation_rule.
 """
 
+from sim_bridge.episode_seeds import VALIDATION_SEED
 from ua2mdc_ros.runtime.validation_rule import score, Validation
-from ua2mdc_ros.tools.episode_seeds import VALIDATION_SEED
 from ua2mdc_ros.tools.evaluate import evaluate_scenario
 
 

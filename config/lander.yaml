@@ -130,7 +130,8 @@
     checkpoint_every_s: 300.0
     # let a fresh start overwrite a trained run's files in `checkpoint_dir` (refused otherwise)
     overwrite_checkpoints: false
-    # folder for `latest.pt` and `resume.pt` (`none` or "": none)
+    # folder for `latest.pt`, `best.pt` (the best window of 100 training episodes) and
+    # `resume.pt` (`none` or "": none)
     checkpoint_dir: trainer_checkpoints
     # continue from `checkpoint_dir/resume.pt` when present
     resume: true

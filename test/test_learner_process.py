@@ -136,3 +136,27 @@ def test_a_killed_node_leaves_no_learner_behind_and_its_learning_is_kept(tmp_pat
     wait_for(ended, 'the orphaned learner to end')
     resumed = Learner.resume(tmp_path, 1.0)
     assert resumed.transitions == 300 and resumed.agent.num_updates > 0
+
+
+def test_best_pt_is_the_best_training_window_and_its_tracker_resumes(tmp_path):
+    """No vehicle validates through ROS: best.pt follows the weaker rule, over restarts."""
+    from policies.files.checkpoint import read_checkpoint, read_resume_state
+    link, _ = start(tmp_path)
+    link.send(transitions(50))
+    # episodes 1-10 crash, then none does: the window of 100 ending at episode 110 is clean
+    for episode in range(1, 121):
+        link.end_episode(crashed=episode <= 10, success=episode > 10)
+    wait_for(lambda: any('ending at episode 110, 0 crashes' in text for _, text in link.logs),
+             'best.pt of the clean window')
+    assert link.stop() is None
+    best = read_checkpoint(tmp_path / 'best.pt')
+    assert best['metadata']['best_by'] == ('training window: the 100 episodes ending at '
+                                           'episode 110 (0 crashes, 100 successes)')
+    window = read_resume_state(tmp_path / 'resume.pt')['trainer']['training_window']
+    assert window['episodes'] == 120 and window['best']['episode'] == 110
+    # resumed, the window goes on from episode 120: a clean episode ties, and keeps 110
+    link, _ = start(tmp_path)
+    link.end_episode(crashed=False, success=True)
+    assert link.stop() is None
+    window = read_resume_state(tmp_path / 'resume.pt')['trainer']['training_window']
+    assert window['episodes'] == 121 and window['best']['episode'] == 110

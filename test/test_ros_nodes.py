@@ -793,6 +793,7 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0', '-p', 'max_unlearned:=4')
     resume = processes.tmp_path / 'ckpt' / 'resume.pt'
     assert spin_until(node, resume.exists, 120), processes.log('trainer_first')
+    assert 'a weaker rule than validation' in processes.log('trainer_first')   # best.pt's
     # killed at an arbitrary step after its first checkpoint (seeded: the same step each run)
     kill_after = len(observations) + random.Random(765).randint(25, 150)
     assert spin_until(node, lambda: len(observations) >= kill_after, 60)

@@ -3,7 +3,8 @@
 """The validation rules of train: which validation is best, when a run is safe."""
 
 from sim_bridge import episode_seeds
-from ua2mdc_ros.runtime.validation_rule import ScenarioScore, Validation, ValidationTracker
+from ua2mdc_ros.runtime.validation_rule import (ScenarioScore, TrainingWindowTracker, Validation,
+                                                ValidationTracker)
 
 
 def validation(episode, variable, extreme, n=25):
@@ -56,3 +57,23 @@ def test_every_fixed_seed_set_is_its_own():
     assert not set().union(*owned) & set(episode_seeds.TRAINING_SEEDS)
     assert episode_seeds.VALIDATION_SEED not in (episode_seeds.EVALUATION_SEED,
                                                  episode_seeds.TEST_SEED)
+
+
+def test_the_weaker_rule_keeps_the_training_window_with_fewest_crashes_then_successes():
+    """Windows of 4 episodes (crashed, success), judged once full; a tie keeps the older."""
+    tracker = TrainingWindowTracker(window=4)
+    flown = [(True, False), (False, True), (False, False)]        # not yet a full window
+    assert not any(tracker.add(*episode) for episode in flown)
+    assert tracker.add(False, True)       # episodes 1-4: 1 crash, 2 successes: the first
+    assert tracker.best == {'episode': 4, 'crashes': 1, 'successes': 2, 'window': 4}
+    assert tracker.add(False, True)       # 2-5: no crash, 3 successes
+    assert not tracker.add(True, False)   # 3-6: episode 6 crashed
+    for _ in range(3):                    # 4-7, 5-8, 6-9: each holds episode 6's crash
+        assert not tracker.add(False, True)
+    assert tracker.add(False, True)       # 7-10: no crash, 4 successes
+    assert tracker.best == {'episode': 10, 'crashes': 0, 'successes': 4, 'window': 4}
+    resumed = TrainingWindowTracker()
+    resumed.load_state_dict(tracker.state_dict())
+    assert resumed.best == tracker.best and list(resumed.recent) == list(tracker.recent)
+    assert not resumed.add(False, True)   # 8-11: the same as the best: a tie keeps the older
+    assert resumed.best['episode'] == 10

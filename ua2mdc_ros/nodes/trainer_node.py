@@ -12,8 +12,9 @@ and per vehicle), /diagnostics (one status for the learner, one per vehicle), an
 (UInt64: that vehicle's transitions this process is done with, for a vehicle that paces itself).
 The node takes every transition in (ua2mdc_ros.runtime.vehicle_intake) and hands it to the learner,
 which runs in a process of its own (ua2mdc_ros.runtime.learner_process): updates never wait on the
-ROS thread, and the ROS thread never waits on updates. Checkpoints go to checkpoint_dir atomically;
-on restart the run resumes from resume.pt there; a stop writes the final checkpoint first.
+ROS thread, and the ROS thread never waits on updates. Checkpoints go to checkpoint_dir atomically
+(best.pt: the best window of training episodes); on restart the run resumes from resume.pt
+there; a stop writes the final checkpoint first.
 """
 
 import sys
@@ -32,6 +33,7 @@ from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray, 
 from ua2mdc_ros.runtime.learner_process import LearnerProcess, learning_health
 from ua2mdc_ros.runtime.learner_settings import LEARNER_PARAMETERS, learner_settings
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
+from ua2mdc_ros.runtime.validation_rule import TRAINING_WINDOW
 from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.wire.interface import (decode_segments, encode_segments, InterfaceError,
                                        MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
@@ -91,6 +93,11 @@ class TrainerNode(Node):
         facts = self.learner.facts
         self.checkpoint_dir = facts['checkpoint_dir']
         self.lost_at_last_stop = facts['lost_at_last_stop']
+        if self.checkpoint_dir is not None:
+            self.get_logger().info(
+                f'best.pt in {self.checkpoint_dir}: the weights after the best window of '
+                f'{TRAINING_WINDOW} training episodes (fewest crashes, then most successes), a '
+                'weaker rule than validation, which no vehicle flies through ROS yet')
         self.intake = VehicleIntake(settings.shape, self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
                                     max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
@@ -161,6 +168,9 @@ class TrainerNode(Node):
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
             event = parse_episode_event(read_message(data, String).data)
             self.intake.record_episode(vehicle, event)
+            if event['event'] == 'end' and self.intake.vehicle(vehicle).vetted:
+                self.learner.end_episode(event.get('outcome') == 'crashed',
+                                         event.get('success') is True)
         except VehicleRefused as error:
             self.intake.vehicle(vehicle).events_refused += 1
             if error.first:

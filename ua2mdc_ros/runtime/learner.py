@@ -16,12 +16,14 @@ from collections import deque
 import math
 from pathlib import Path
 import time
-from typing import Dict, Iterable, Optional
+from typing import Callable, Dict, Iterable, Optional
 
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 from policies.files.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
+from ua2mdc_ros.runtime.learner_settings import LearnerSettings
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
+from ua2mdc_ros.runtime.validation_rule import TrainingWindowTracker
 from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
 
 
@@ -49,6 +51,7 @@ class Learner:
         self.checkpoint_failures = 0
         self.last_metrics: Dict[str, float] = {}
         self.update_times = deque(maxlen=200)
+        self.training_window = TrainingWindowTracker()   # best.pt, by the weaker rule
 
     def store(self, transitions: Iterable[Transition]) -> int:
         """Store transitions (in the order they arrived), owing their updates; -> how many."""
@@ -145,11 +148,30 @@ class Learner:
             return f'{type(error).__name__}: {error}'[:200]
         return None
 
+    def end_episode(self, crashed: bool, success: bool) -> Optional[dict]:
+        """
+        Take a training episode's outcome; -> the new best window when best.pt was written.
+
+        Raises ValueError or OSError when best.pt could not be written (the window still counts
+        as the best one, so the next better window is held to it).
+        """
+        if not self.training_window.add(crashed, success):
+            return None
+        best = self.training_window.best
+        self.files.save_best(self.agent, {
+            'weights_version': self.weights_version, 'updates': self.agent.num_updates,
+            'trainer_run': int(self.run),
+            'best_by': f"training window: the {best['window']} episodes ending at episode "
+                       f"{best['episode']} ({best['crashes']} crashes, {best['successes']} "
+                       'successes)'})
+        return best
+
     def save(self) -> None:
         """Write latest.pt and resume.pt atomically (TrainerFiles.save)."""
         self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
                                      'weights_version': self.weights_version, 'run': self.run,
-                                     'precision': self.agent.precision})
+                                     'precision': self.agent.precision,
+                                     'training_window': self.training_window.state_dict()})
 
     def write_progress(self, clean: bool = False) -> None:
         """Note how far learning has come (each second, and at the final save: clean)."""
@@ -184,4 +206,65 @@ class Learner:
         learner.weights_version = int(counters['weights_version'])
         learner.run = int(counters.get('run', learner.run))   # older files: a new run
         agent.set_precision(counters.get('precision', 'fp32'))   # older files trained in fp32
+        if 'training_window' in counters:    # older files: the window starts afresh
+            learner.training_window.load_state_dict(counters['training_window'])
         return learner
+
+
+# -- opening one: resumed, from a checkpoint, or fresh --------------------------------------
+# -- the learner process ---------------------------------------------------------------------
+def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
+    """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
+    from policies.files.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
+                                           remove_stale_temp_files)
+    from policies.registry import default_config
+    from policies.seeding import seed_everything
+    from ua2mdc_ros.wire.interface import check_vehicle
+    folder = Path(settings.checkpoint_dir) if settings.checkpoint_dir else None
+    if folder is not None and folder.is_dir():
+        stale = remove_stale_temp_files(folder)
+        if stale:
+            log('info', f'removed {stale} temporary files of an interrupted save in {folder}')
+    sizes = (settings.observation_size, list(settings.action_low), list(settings.action_high))
+    options = {'max_updates_owed': settings.max_updates_owed}
+    learner = Learner.resume(folder, settings.updates_per_transition, settings.seed,
+                             lambda text: log('warn', text), vehicle_sizes=sizes, **options) \
+        if (settings.resume and folder) else None
+    resumed = learner is not None
+    if learner is None:
+        Learner.check_fresh_start(folder, settings.overwrite_checkpoints)
+        seed_everything(settings.seed)
+        if settings.initial_checkpoint:
+            agent = agent_from_checkpoint(read_checkpoint(settings.initial_checkpoint),
+                                          settings.seed, settings.buffer_size)
+            check_vehicle(agent, *sizes)
+            origin = f'{agent.algorithm} from {settings.initial_checkpoint}'
+        else:
+            config = default_config(settings.algorithm, buffer_size=settings.buffer_size)
+            agent = make_agent(settings.algorithm, settings.observation_size, sizes[1], sizes[2],
+                               config, settings.seed)
+            origin = f'a fresh {settings.algorithm}'
+        learner = Learner(agent, settings.updates_per_transition, folder, **options)
+        log('info', f'training {origin} ({agent.parameter_count():,} parameters), '
+                    f'trainer run {learner.run}')
+    else:
+        log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
+                    f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
+    log('info', choose_precision(learner.agent, settings.precision, resumed))
+    lost = learner.lost_since_checkpoint(resumed) or {}
+    if lost:
+        log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
+                    '(killed, or its final save failed, a full disk for one: its log says '
+                    f"which): its last {lost['updates']} updates and {lost['transitions']} "
+                    'transitions were lost')
+    return learner, {'lost_at_last_stop': lost,
+                     'checkpoint_dir': None if folder is None else str(folder)}
+
+
+def choose_precision(agent, requested: str, resumed: bool) -> str:
+    """Set the agent's training precision (policies.cpu.run_precision); -> the line to log."""
+    from policies.cpu import run_precision
+    precision, why = run_precision(requested, agent.precision if resumed else None,
+                                   option='precision:=')
+    agent.set_precision(precision)
+    return f'precision {precision} ({why})'

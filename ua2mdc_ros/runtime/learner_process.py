@@ -11,7 +11,8 @@ runs in a process of its own, with its own interpreter lock and core.
 
 The link is two multiprocessing queues (each with a feeder thread, so a put never blocks):
 - to the learner: ('transitions', [Transition, ...]) in the order they arrived, ('forget',
-  [store index, ...]) of transitions it must take back, and ('stop',);
+  [store index, ...]) of transitions it must take back, ('episode', crashed, success) of each
+  training episode's end (best.pt), and ('stop',);
 - from it: ('log', level, text) at any time, ('ready', facts) or ('failed', why) once, then
   ('learned', count) whenever that count changes, ('weights', layout, payload, version, ms)
   when due, ('status', stats, metrics, counters) every STATUS_EVERY_S, and ('stopped', failure)
@@ -25,7 +26,6 @@ from collections import deque
 import math
 import multiprocessing
 import os
-from pathlib import Path
 import queue
 import signal
 import sys
@@ -33,70 +33,12 @@ import threading
 import time
 from typing import Callable, Dict, List, Optional, Sequence
 
+from ua2mdc_ros.runtime.learner import open_learner
 from ua2mdc_ros.runtime.learner_settings import LearnerSettings
 
 STATUS_EVERY_S = 0.5    # statistics and progress.json
 IDLE_WAIT_S = 0.05      # how long the learner waits for transitions when it owes no update
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-
-# -- the learner process ---------------------------------------------------------------------
-def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
-    """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
-    from policies.files.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
-                                           remove_stale_temp_files)
-    from policies.registry import default_config
-    from policies.seeding import seed_everything
-    from ua2mdc_ros.runtime.learner import Learner
-    from ua2mdc_ros.wire.interface import check_vehicle
-    folder = Path(settings.checkpoint_dir) if settings.checkpoint_dir else None
-    if folder is not None and folder.is_dir():
-        stale = remove_stale_temp_files(folder)
-        if stale:
-            log('info', f'removed {stale} temporary files of an interrupted save in {folder}')
-    sizes = (settings.observation_size, list(settings.action_low), list(settings.action_high))
-    options = {'max_updates_owed': settings.max_updates_owed}
-    learner = Learner.resume(folder, settings.updates_per_transition, settings.seed,
-                             lambda text: log('warn', text), vehicle_sizes=sizes, **options) \
-        if (settings.resume and folder) else None
-    resumed = learner is not None
-    if learner is None:
-        Learner.check_fresh_start(folder, settings.overwrite_checkpoints)
-        seed_everything(settings.seed)
-        if settings.initial_checkpoint:
-            agent = agent_from_checkpoint(read_checkpoint(settings.initial_checkpoint),
-                                          settings.seed, settings.buffer_size)
-            check_vehicle(agent, *sizes)
-            origin = f'{agent.algorithm} from {settings.initial_checkpoint}'
-        else:
-            config = default_config(settings.algorithm, buffer_size=settings.buffer_size)
-            agent = make_agent(settings.algorithm, settings.observation_size, sizes[1], sizes[2],
-                               config, settings.seed)
-            origin = f'a fresh {settings.algorithm}'
-        learner = Learner(agent, settings.updates_per_transition, folder, **options)
-        log('info', f'training {origin} ({agent.parameter_count():,} parameters), '
-                    f'trainer run {learner.run}')
-    else:
-        log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
-                    f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
-    log('info', choose_precision(learner.agent, settings.precision, resumed))
-    lost = learner.lost_since_checkpoint(resumed) or {}
-    if lost:
-        log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
-                    '(killed, or its final save failed, a full disk for one: its log says '
-                    f"which): its last {lost['updates']} updates and {lost['transitions']} "
-                    'transitions were lost')
-    return learner, {'lost_at_last_stop': lost,
-                     'checkpoint_dir': None if folder is None else str(folder)}
-
-
-def choose_precision(agent, requested: str, resumed: bool) -> str:
-    """Set the agent's training precision (policies.cpu.run_precision); -> the line to log."""
-    from policies.cpu import run_precision
-    precision, why = run_precision(requested, agent.precision if resumed else None,
-                                   option='precision:=')
-    agent.set_precision(precision)
-    return f'precision {precision} ({why})'
 
 
 class LearnerService:
@@ -132,6 +74,8 @@ class LearnerService:
                     self.stop_asked = True
                 elif message[0] == 'forget':
                     self.learner.forget(message[1])
+                elif message[0] == 'episode':
+                    self.keep_best(*message[1:])
                 else:
                     self.learner.store(message[1])
             if self.stop_asked or self.signalled.is_set():
@@ -176,6 +120,19 @@ class LearnerService:
             self.checkpoint_at = time.monotonic() + self.settings.checkpoint_every_s
             if failure is not None:
                 self.outbox.put(('log', 'checkpoint_error', failure))
+
+    def keep_best(self, crashed: bool, success: bool) -> None:
+        """Take an episode's outcome in; write best.pt when its window is the best so far."""
+        try:
+            best = self.learner.end_episode(crashed, success)
+        except (ValueError, OSError) as error:
+            self.outbox.put(('log', 'checkpoint_error', f'best.pt: {type(error).__name__}: '
+                                                        f'{error}'[:200]))
+            return
+        if best is not None and self.learner.checkpoint_dir is not None:
+            self.outbox.put(('log', 'info', f"best.pt: the {best['window']} training episodes "
+                             f"ending at episode {best['episode']}, {best['crashes']} crashes, "
+                             f"{best['successes']} successes"))
 
     def publish_weights(self) -> None:
         started = time.monotonic()
@@ -374,6 +331,10 @@ class LearnerProcess:
             self.inbox.put(('transitions', transitions))
         if forgotten:
             self.inbox.put(('forget', list(forgotten)))
+
+    def end_episode(self, crashed: bool, success: bool) -> None:
+        """Tell the learner a training episode ended, for best.pt (never blocks)."""
+        self.inbox.put(('episode', bool(crashed), bool(success)))
 
     def stop(self, timeout: float = 120.0) -> Optional[str]:
         """

@@ -36,8 +36,8 @@ LEARNER_PARAMETERS = (
               1.0, 1e6),
     Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
               'files in `checkpoint_dir` (refused otherwise)'),
-    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt` and `resume.pt` '
-              '(`none` or "": none)'),
+    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt`, `best.pt` (the '
+              'best window of 100 training episodes) and `resume.pt` (`none` or "": none)'),
     Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
     Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
     Parameter('precision', 'auto', "the updates' matmuls: `bf16` where the CPU has native "

@@ -4,6 +4,8 @@
 Where a trainer's work is kept: latest.pt, resume.pt and progress.json in its checkpoint_dir.
 
 - latest.pt: a policy checkpoint of the weights (what a policy node or `evaluate` can load);
+- best.pt: the weights at the end of the best window of training episodes so far (the weaker
+  rule of ua2mdc_ros.runtime.validation_rule.TrainingWindowTracker; its metadata says which);
 - resume.pt: all training state (weights, optimisers, replay memory, generators) and the
   trainer's own counters, from which a restarted trainer goes on exactly (resume.prev.pt keeps
   the one before, should the newest be unreadable);
@@ -59,6 +61,11 @@ class TrainerFiles:
                 'trainer_run': int(counters['run'])}
         save_checkpoint(self.folder / 'latest.pt', agent, meta)
         save_resume_state(self.folder / 'resume.pt', agent, {'trainer': counters}, meta)
+
+    def save_best(self, agent: OffPolicyAgent, meta: dict) -> None:
+        """Write best.pt (a policy checkpoint), atomically; ValueError if not finite."""
+        if self.folder is not None:
+            save_checkpoint(self.folder / 'best.pt', agent, meta)
 
     def write_progress(self, run: int, updates: int, transitions: int, clean: bool) -> None:
         """Note how far learning has come; clean false until the final save of a clean stop."""

@@ -9,9 +9,11 @@ The validation rule: which validation is best, and when a run is safe (fixed bef
 - safe (`train --until-safe`): no crash in either scenario and at least 90 % successes in each;
   training stops after SAFE_IN_A_ROW safe validations in a row.
 
-ROS-free, so that `train` and a trainer node keep best.pt by the one rule.
+ROS-free, so that `train` and a trainer node keep best.pt by the one rule. A trainer whose
+vehicles fly no validation episodes keeps best.pt by a weaker rule, TrainingWindowTracker's.
 """
 
+from collections import deque
 from dataclasses import asdict, dataclass
 from typing import Optional
 
@@ -117,3 +119,47 @@ class ValidationTracker:
     def load_state_dict(self, state: dict) -> None:
         self.best = None if state['best'] is None else Validation.from_dict(state['best'])
         self.safe_in_a_row = int(state['safe_in_a_row'])
+
+
+TRAINING_WINDOW = 100   # episodes the weaker rule judges together
+
+
+class TrainingWindowTracker:
+    """
+    The weaker rule: best.pt by the outcomes of the last TRAINING_WINDOW training episodes.
+
+    For a trainer whose vehicles fly no validation episodes (through ROS, today). Once that
+    many episodes have ended, the window with the fewest crashes, then the most successes, is
+    the best; a later window must be strictly better. Weaker than validation: the episodes were
+    flown exploring, by weights that changed while they flew, and the weights kept are those
+    of the window's last episode.
+    """
+
+    def __init__(self, window: int = TRAINING_WINDOW):
+        self.recent = deque(maxlen=window)   # (crashed, success) of the last episodes
+        self.episodes = 0
+        self.best: Optional[dict] = None      # episode, crashes, successes, window
+
+    def add(self, crashed: bool, success: bool) -> bool:
+        """Take an episode's outcome in; True if the window is now the best one."""
+        self.recent.append((bool(crashed), bool(success)))
+        self.episodes += 1
+        if len(self.recent) < self.recent.maxlen:
+            return False
+        crashes = sum(c for c, _ in self.recent)
+        successes = sum(s for _, s in self.recent)
+        if self.best is not None and \
+                (-crashes, successes) <= (-self.best['crashes'], self.best['successes']):
+            return False
+        self.best = {'episode': self.episodes, 'crashes': crashes, 'successes': successes,
+                     'window': len(self.recent)}
+        return True
+
+    def state_dict(self) -> dict:
+        return {'recent': [list(r) for r in self.recent], 'episodes': self.episodes,
+                'best': self.best, 'window': self.recent.maxlen}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.recent = deque((tuple(r) for r in state['recent']), maxlen=int(state['window']))
+        self.episodes = int(state['episodes'])
+        self.best = state['best']

@@ -91,6 +91,9 @@
     # take weights from a trainer (training through ROS); false: fly the checkpoint and nothing
     # else (a deployed vehicle)
     follow_trainer: false
+    # with `follow_trainer`: where its trainer ships weights (an absolute name: its trainer's
+    # `weights_topic`)
+    weights_topic: /ua2mdc/weights
     # with `follow_trainer`: the trainer run to follow (its first start, ns since the epoch, as
     # the trainer logs it); 0: the first run adopted. Never: weights of another run, untrained,
     # older than those flying, or a replay
@@ -152,6 +155,9 @@
     max_reward_abs: 10000.0
     # transition messages larger than this are refused before they are deserialised (counted)
     max_message_bytes: 65536
+    # where the signed weights are shipped (an absolute name; several trainers on one domain:
+    # one each, and their policies follow it with their own `weights_topic`)
+    weights_topic: /ua2mdc/weights
     # the key that signs the weights ("": $ROS_HOME/ua2mdc/weights.key, created on first use)
     weights_key_file: ""
     # log per-episode scalars to TensorBoard here ("": off)

@@ -310,6 +310,26 @@ def test_policy_in_a_namespace_survives_bad_input_and_takes_alpha_at_run_time(
     node.destroy_publisher(pub)
 
 
+def test_a_policy_takes_weights_only_on_its_trainers_weights_topic(processes, ros_domain):
+    """Several trainers on one domain ship on their own `weights_topic`: none reaches another."""
+    node = ros_domain
+    processes.start('trainer_node', '-p', 'checkpoint_dir:=none', '-p',
+                    'publish_every_updates:=20', '-p', 'weights_topic:=/run_a/weights',
+                    name='trainer_a')
+    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW, '-p',
+                    'weights_topic:=/run_a/weights', name='policy_a')
+    # another run's policy, on the default topic, which no trainer here ships on
+    processes.start('policy_node', '-r', '__ns:=/other', '-p', 'mode:=explore', *FOLLOW,
+                    name='policy_other')
+    processes.start('sim_bridge', '-p', 'command_timeout_s:=5.0')
+    assert spin_until(node, lambda: 'adopted weights version' in processes.log('policy_a'),
+                      120), processes.log('policy_a')
+    assert node.count_publishers('/run_a/weights') == 1
+    assert node.count_publishers('/ua2mdc/weights') == 0
+    other = processes.log('policy_other')
+    assert 'adopted' not in other and 'weights refused' not in other, other
+
+
 @pytest.mark.slow
 def test_trainer_learns_from_transitions_and_policy_adopts_weights(processes, ros_domain):
     node = ros_domain
@@ -843,6 +863,10 @@ def test_trainer_killed_at_a_random_moment_resumes_and_the_vehicle_flies_on(
     ('policy_node', ('-p', 'checkpoit:=x.pt'), 'unknown parameter checkpoit'),
     # the shipped crowd flies deployed only
     ('policy_node', ('-p', 'mode:=explore'), 'deployed only'),
+    # a relative weights topic would land in the node's namespace, where no trainer ships
+    ('trainer_node', ('-p', 'checkpoint_dir:=none', '-p', 'weights_topic:=weights'),
+     'absolute name'),
+    ('policy_node', (*FOLLOW, '-p', 'weights_topic:=weights'), 'absolute name'),
 ])
 def test_a_set_up_mistake_ends_a_node_with_one_line(processes, ros_domain, exe, args,
                                                     expected):

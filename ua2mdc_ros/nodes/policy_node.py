@@ -17,6 +17,7 @@ backend:=onnx runs an exported decision graph with onnxruntime and never imports
 from concurrent.futures import ThreadPoolExecutor
 import sys
 import time
+from typing import Optional
 
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
@@ -83,6 +84,8 @@ PARAMETERS = (
               'beyond +- this is refused (counted)', 0.0, 1e30),
     Parameter('follow_trainer', False, 'take weights from a trainer (training through ROS); '
               'false: fly the checkpoint and nothing else (a deployed vehicle)'),
+    Parameter('weights_topic', '/ua2mdc/weights', 'with `follow_trainer`: where its trainer '
+              "ships weights (an absolute name: its trainer's `weights_topic`)"),
     Parameter('trainer_run', 0, 'with `follow_trainer`: the trainer run to follow (its first '
               'start, ns since the epoch, as the trainer logs it); 0: the first run adopted. '
               'Never: weights of another run, untrained, older than those flying, or a replay',
@@ -126,6 +129,9 @@ class PolicyNode(Node):
         p = declare_parameters(self, PARAMETERS, names=[
             n for n in SPEC if n not in DECISION_SETTINGS + VEHICLE_SIZES])
         self.input_timeout = p.input_timeout_s
+        if p.follow_trainer and not p.weights_topic.startswith('/'):
+            raise ValueError('weights_topic must be an absolute name such as /ua2mdc/weights, '
+                             f'got {p.weights_topic!r}')
         if p.backend == 'torch':
             from policies.cpu import configure_cpu
             import torch
@@ -149,7 +155,8 @@ class PolicyNode(Node):
         self.fallback_sent = False
         self.stop_noted = False
         self.in_node_latency = LatencyWindow()
-        self.create_interfaces(p.follow_trainer, loaded.agent.obs_dim)
+        self.create_interfaces(p.weights_topic if p.follow_trainer else None,
+                               loaded.agent.obs_dim)
         self.say_what_flies(p, loaded, key_path)
 
     def load_weights(self, p):
@@ -186,8 +193,8 @@ class PolicyNode(Node):
                              trainer_run=p.trainer_run or loaded.trainer_run,
                              updates=loaded.updates, alarm=loaded.alarm)
 
-    def create_interfaces(self, follow_trainer: bool, obs_dim: int) -> None:
-        """Create the publishers, the raw subscriptions and the timers."""
+    def create_interfaces(self, weights_topic: Optional[str], obs_dim: int) -> None:
+        """Create the publishers, the raw subscriptions (weights_topic: None, none) and timers."""
         self.command_pub = self.create_publisher(Float32MultiArray, 'command', CONTROL_QOS)
         # per vehicle, and on the shared topic that operators watch, naming the vehicle
         self.uncertainty_pub = self.create_publisher(Float32MultiArray, 'uncertainty',
@@ -205,9 +212,9 @@ class PolicyNode(Node):
                                  raw=True)
         self.create_subscription(String, 'episode', guard('episode', self.on_episode),
                                  EVENT_QOS, raw=True)
-        if follow_trainer:   # a deployed policy does not even listen for weights
+        if weights_topic is not None:   # a deployed policy does not even listen for weights
             self.weights_sub = self.create_subscription(
-                UInt8MultiArray, '/ua2mdc/weights', guard('weights', self.on_weights),
+                UInt8MultiArray, weights_topic, guard('weights', self.on_weights),
                 WEIGHTS_READER_QOS, raw=True)
         self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
         self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))

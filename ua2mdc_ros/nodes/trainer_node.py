@@ -56,6 +56,9 @@ PARAMETERS = (
               'this are refused (counted)', 0.0, 1e30),
     Parameter('max_message_bytes', 65536, 'transition messages larger than this are refused '
               'before they are deserialised (counted)', 256, 1 << 30),
+    Parameter('weights_topic', '/ua2mdc/weights', 'where the signed weights are shipped (an '
+              'absolute name; several trainers on one domain: one each, and their policies '
+              'follow it with their own `weights_topic`)'),
     Parameter('weights_key_file', '', 'the key that signs the weights ("": '
               '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
     Parameter('tensorboard_dir', '', 'log per-episode scalars to TensorBoard here ("": off)'),
@@ -76,6 +79,9 @@ class TrainerNode(Node):
         if any(not ns.startswith('/') for ns in vehicles):
             raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
                              f'got {vehicles}')
+        if not p.weights_topic.startswith('/'):
+            raise ValueError('weights_topic must be an absolute name such as /ua2mdc/weights, '
+                             f'got {p.weights_topic!r}')
 
         key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")
@@ -103,7 +109,7 @@ class TrainerNode(Node):
                                     max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
         self.forgone_seen = 0.0
         self.learner_gone_said = False
-        self.weights_pub = self.create_publisher(UInt8MultiArray, '/ua2mdc/weights', LATCHED_QOS)
+        self.weights_pub = self.create_publisher(UInt8MultiArray, p.weights_topic, LATCHED_QOS)
         self.training_pub = self.create_publisher(Float32MultiArray, '/ua2mdc/training',
                                                   TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',

@@ -13,6 +13,20 @@ from .stats import sign_test
 from .validated import flown, load_all_validated
 
 
+def crowd_test_flights(results: Path) -> dict:
+    """Return the crowd's test flights, {'chosen': ..., 'single': ...} of those committed."""
+    paths = {n: results / 'crowd' / 'test' / f'{n}.json' for n in ('chosen', 'single')}
+    return {n: json.loads(p.read_text()) for n, p in paths.items() if p.exists()}
+
+
+def crowd_against_single(flown: dict) -> tuple:
+    """Return ({name: crashes}, avoided, added): the crowd and the single policy, paired."""
+    crashes = {n: sum(e[s]['crashes'] for s in CROWD_SCENARIOS) for n, e in flown.items()}
+    changes = [crash_changes(flown['single']['episodes'][s], flown['chosen']['episodes'][s])
+               for s in CROWD_SCENARIOS]
+    return crashes, sum(c[0] for c in changes), sum(c[1] for c in changes)
+
+
 def crowd_shipped_text(results: Path) -> list:
     """Return what the shipped crowd is and how it flies its test episodes (the README's)."""
     folder = results / 'crowd'
@@ -29,9 +43,8 @@ def crowd_shipped_text(results: Path) -> list:
             f"validated policies ({members}), {how[rule['name']]}"
             + (f" (the critics of {judges}, CVaR at alpha {rule['alpha']:g})" if judges else '')
             + ', chosen on selection episodes alone (`scripts/crowd_search.py`).']
-    tests = {n: folder / 'test' / f'{n}.json' for n in ('chosen', 'single')}
-    if tests['chosen'].exists():
-        flown = {n: json.loads(p.read_text()) for n, p in tests.items() if p.exists()}
+    flown = crowd_test_flights(results)
+    if 'chosen' in flown:
         parts = []
         for scenario in CROWD_SCENARIOS:
             s = summary([(0, flown['chosen'])], scenario)
@@ -41,10 +54,7 @@ def crowd_shipped_text(results: Path) -> list:
                     '`results/crowd/test/chosen.json`; heavy: gravity -11.5, met by no '
                     f"training episode) it gives {'; '.join(parts)} (95 % Wilson intervals).")
         if 'single' in flown:
-            changes = [crash_changes(flown['single']['episodes'][s],
-                                     flown['chosen']['episodes'][s]) for s in CROWD_SCENARIOS]
-            avoided, added = sum(c[0] for c in changes), sum(c[1] for c in changes)
-            crashes = {n: sum(e[s]['crashes'] for s in CROWD_SCENARIOS) for n, e in flown.items()}
+            crashes, avoided, added = crowd_against_single(flown)
             text.append(f"On the same episodes the single policy crashed {crashes['single']} "
                         f"times to the crowd's {crashes['chosen']}: {avoided} episodes crashed "
                         f'by the single policy alone, {added} by the crowd alone (sign test p '
@@ -195,9 +205,8 @@ def crash_cells(evaluation: dict, scenarios) -> str:
 def summary_lines(runs_dir: Path, results: Path) -> str:
     """Return the README's five-line summary of the results, each line with its source."""
     lines = []
-    crowd_tests = {n: results / 'crowd' / 'test' / f'{n}.json' for n in ('chosen', 'single')}
-    if crowd_tests['chosen'].exists():
-        flights = {n: json.loads(p.read_text()) for n, p in crowd_tests.items() if p.exists()}
+    flights = crowd_test_flights(results)
+    if 'chosen' in flights:
         members = len(json.loads((results / 'crowd' / 'choice.json').read_text())
                       ['chosen_job']['members'])
         lines.append(f'- **What ships**: a crowd of {members} validated policies, chosen on '
@@ -205,11 +214,7 @@ def summary_lines(runs_dir: Path, results: Path) -> str:
                      'gravity -11.5, never met in training) '
                      f"{crash_cells(flights['chosen'], CROWD_SCENARIOS)}.")
         if 'single' in flights:
-            crashes = {n: sum(e[s]['crashes'] for s in CROWD_SCENARIOS)
-                       for n, e in flights.items()}
-            changes = [crash_changes(flights['single']['episodes'][s],
-                                     flights['chosen']['episodes'][s]) for s in CROWD_SCENARIOS]
-            avoided, added = sum(c[0] for c in changes), sum(c[1] for c in changes)
+            crashes, avoided, added = crowd_against_single(flights)
             lines.append(f"- **The crowd against the single policy**: {crashes['chosen']} "
                          f"crashes to {crashes['single']} on the same episodes (sign test p = "
                          f'{sign_test(avoided, added):.2g}).')

@@ -158,12 +158,10 @@ class Learner:
         if not self.training_window.add(crashed, success):
             return None
         best = self.training_window.best
-        self.files.save_best(self.agent, {
-            'weights_version': self.weights_version, 'updates': self.agent.num_updates,
-            'trainer_run': int(self.run),
-            'best_by': f"training window: the {best['window']} episodes ending at episode "
-                       f"{best['episode']} ({best['crashes']} crashes, {best['successes']} "
-                       'successes)'})
+        self.files.save_best(self.agent, self.weights_version, self.run,
+                             f"training window: the {best['window']} episodes ending at episode "
+                             f"{best['episode']} ({best['crashes']} crashes, "
+                             f"{best['successes']} successes)")
         return best
 
     def save(self) -> None:

@@ -27,6 +27,16 @@ from ua2mdc_ros.wire.interface import check_vehicle
 PROGRESS_FILE = 'progress.json'
 
 
+def policy_meta(agent: OffPolicyAgent, weights_version: int, run: int) -> dict:
+    """
+    Return a policy checkpoint's metadata (latest.pt, best.pt).
+
+    The trainer run too: a policy restarted from the file follows this run only.
+    """
+    return {'weights_version': int(weights_version), 'updates': agent.num_updates,
+            'trainer_run': int(run)}
+
+
 class TrainerFiles:
     """A trainer's checkpoint_dir (None: it keeps nothing, and every method does nothing)."""
 
@@ -56,16 +66,16 @@ class TrainerFiles:
         """
         if self.folder is None:
             return
-        # the trainer run too: a policy restarted from these files follows this run only
-        meta = {'weights_version': counters['weights_version'], 'updates': agent.num_updates,
-                'trainer_run': int(counters['run'])}
+        meta = policy_meta(agent, counters['weights_version'], counters['run'])
         save_checkpoint(self.folder / 'latest.pt', agent, meta)
         save_resume_state(self.folder / 'resume.pt', agent, {'trainer': counters}, meta)
 
-    def save_best(self, agent: OffPolicyAgent, meta: dict) -> None:
+    def save_best(self, agent: OffPolicyAgent, weights_version: int, run: int,
+                  best_by: str) -> None:
         """Write best.pt (a policy checkpoint), atomically; ValueError if not finite."""
         if self.folder is not None:
-            save_checkpoint(self.folder / 'best.pt', agent, meta)
+            save_checkpoint(self.folder / 'best.pt', agent,
+                            {**policy_meta(agent, weights_version, run), 'best_by': best_by})
 
     def write_progress(self, run: int, updates: int, transitions: int, clean: bool) -> None:
         """Note how far learning has come; clean false until the final save of a clean stop."""

@@ -119,3 +119,13 @@ def test_a_node_declares_exactly_its_spec(node, specs):
         assert monitor.get_parameter('episodes').value == 0
     finally:
         monitor.destroy_node()
+
+
+def test_names_that_must_be_absolute_refuse_a_relative_one(specs):
+    absolute = [p for spec in specs.values() for p in spec if p.absolute]
+    assert {p.name for p in absolute} >= {'weights_topic', 'vehicle_namespaces'}
+    for p in absolute:
+        relative = ['lander'] if p.kind is list else 'weights'
+        with pytest.raises(ValueError, match=f'parameter {p.name} must .*absolute name'):
+            p.check(relative)
+        assert p.check(p.default) == p.default

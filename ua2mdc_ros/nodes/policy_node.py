@@ -85,7 +85,7 @@ PARAMETERS = (
     Parameter('follow_trainer', False, 'take weights from a trainer (training through ROS); '
               'false: fly the checkpoint and nothing else (a deployed vehicle)'),
     Parameter('weights_topic', '/ua2mdc/weights', 'with `follow_trainer`: where its trainer '
-              "ships weights (an absolute name: its trainer's `weights_topic`)"),
+              "ships weights (an absolute name: its trainer's `weights_topic`)", absolute=True),
     Parameter('trainer_run', 0, 'with `follow_trainer`: the trainer run to follow (its first '
               'start, ns since the epoch, as the trainer logs it); 0: the first run adopted. '
               'Never: weights of another run, untrained, older than those flying, or a replay',
@@ -129,9 +129,6 @@ class PolicyNode(Node):
         p = declare_parameters(self, PARAMETERS, names=[
             n for n in SPEC if n not in DECISION_SETTINGS + VEHICLE_SIZES])
         self.input_timeout = p.input_timeout_s
-        if p.follow_trainer and not p.weights_topic.startswith('/'):
-            raise ValueError('weights_topic must be an absolute name such as /ua2mdc/weights, '
-                             f'got {p.weights_topic!r}')
         if p.backend == 'torch':
             from policies.cpu import configure_cpu
             import torch

@@ -49,7 +49,7 @@ ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERR
 PARAMETERS = (
     *LEARNER_PARAMETERS,   # what the learner process is started with
     Parameter('vehicle_namespaces', ['/lander'], 'one or several vehicles to learn from '
-              '(absolute names)'),
+              '(absolute names)', absolute=True),
     Parameter('max_observation_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with an observation '
               'value beyond +- this are refused (counted)', 0.0, 1e30),
     Parameter('max_reward_abs', DEFAULT_MAX_VALUE_ABS, 'transitions with a reward beyond +- '
@@ -58,7 +58,7 @@ PARAMETERS = (
               'before they are deserialised (counted)', 256, 1 << 30),
     Parameter('weights_topic', '/ua2mdc/weights', 'where the signed weights are shipped (an '
               'absolute name; several trainers on one domain: one each, and their policies '
-              'follow it with their own `weights_topic`)'),
+              'follow it with their own `weights_topic`)', absolute=True),
     Parameter('weights_key_file', '', 'the key that signs the weights ("": '
               '$ROS_HOME/ua2mdc/weights.key, created on first use)'),
     Parameter('tensorboard_dir', '', 'log per-episode scalars to TensorBoard here ("": off)'),
@@ -76,12 +76,6 @@ class TrainerNode(Node):
         if not vehicles:
             raise ValueError('vehicle_namespaces lists no vehicle: name at least one, such as '
                              '"[/lander]"')
-        if any(not ns.startswith('/') for ns in vehicles):
-            raise ValueError(f'vehicle_namespaces must be absolute names such as /lander, '
-                             f'got {vehicles}')
-        if not p.weights_topic.startswith('/'):
-            raise ValueError('weights_topic must be an absolute name such as /ua2mdc/weights, '
-                             f'got {p.weights_topic!r}')
 
         key, key_path, created = load_or_create_key(p.weights_key_file or None)
         self.get_logger().info(f"{'created' if created else 'using'} weights key {key_path}")

@@ -40,6 +40,9 @@ class Parameter:
     # one registered after import is offered too)
     choices: Union[Tuple[str, ...], Callable[[], Tuple[str, ...]]] = ()
     runtime: bool = False  # changes with `ros2 param set`; otherwise read-only after start
+    # a ROS name (or a list of them) that must be absolute: a relative one would resolve into
+    # the node's own namespace, where nothing else speaks
+    absolute: bool = False
 
     @property
     def options(self) -> Tuple[str, ...]:
@@ -75,6 +78,11 @@ class Parameter:
                              f'got {value!r}')
         if self.kind is list and value is None:   # `[]` from -p or a params file: not set
             return []
+        names = value if self.kind is list else [value]
+        if self.absolute and any(not str(n).startswith('/') for n in names):
+            what = ('hold absolute names such as ' + self.default[0] if self.kind is list else
+                    'be an absolute name such as ' + self.default)
+            raise ValueError(f'parameter {self.name} must {what}, got {value!r}')
         return list(value) if self.kind is list else value
 
     def shown_default(self) -> str:

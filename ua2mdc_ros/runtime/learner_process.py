@@ -126,6 +126,7 @@ class LearnerService:
         try:
             best = self.learner.end_episode(crashed, success)
         except (ValueError, OSError) as error:
+            self.learner.checkpoint_failures += 1    # counted as latest.pt's failures are
             self.outbox.put(('log', 'checkpoint_error', f'best.pt: {type(error).__name__}: '
                                                         f'{error}'[:200]))
             return

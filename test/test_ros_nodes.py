@@ -1409,6 +1409,8 @@ def test_a_deployed_policy_flies_only_what_its_operator_chose(processes, ros_dom
     assert versions == {0.0}, versions                 # the shipped checkpoint throughout
     log = processes.log('policy_node')
     assert 'adopted' not in log and 'flies this checkpoint only' in log
+    # gone with its latched replay, which a later test's following policy would adopt
+    node.destroy_publisher(replayer)
 
     for service in ('/lander/policy_node', '/lander/sim_bridge', '/trainer_node'):
         result = set_parameter(node, f'{service}/set_parameters', 'use_sim_time', True)

@@ -44,6 +44,12 @@
     # begin only once this many readers listen to `observation` (the policy; 2 with a recorder
     # that must hold the flight from its first step, however long discovery takes)
     wait_for_readers: 1
+    # fly validation episodes on a trainer's signed request (the episodes `train --validate-
+    # every` flies, no transitions sent); false: the vehicle says it cannot
+    accept_validation: true
+    # the key that signs the trainer's requests, the weights key ("":
+    # $ROS_HOME/ua2mdc/weights.key)
+    weights_key_file: ""
 
 /**/policy_node:
   ros__parameters:
@@ -133,9 +139,20 @@
     checkpoint_every_s: 300.0
     # let a fresh start overwrite a trained run's files in `checkpoint_dir` (refused otherwise)
     overwrite_checkpoints: false
-    # folder for `latest.pt`, `best.pt` (the best window of 100 training episodes) and
-    # `resume.pt` (`none` or "": none)
+    # folder for `latest.pt`, `best.pt` (by validation; without one, the best window of 100
+    # training episodes), `validation.csv` and `resume.pt` (`none` or "": none)
     checkpoint_dir: trainer_checkpoints
+    # ask a vehicle that can for validation episodes every this many training episodes (0:
+    # never)
+    validate_every: 50
+    # episodes per validation: half in normal conditions, half in the hardest (an even number)
+    validation_episodes: 50
+    # stop training once 2 validations in a row are safe (no crash, >= 90 % successes in each
+    # half), and ask the vehicles to stop
+    until_safe: false
+    # the algorithm's hyperparameters that differ from its defaults, as a JSON object
+    # (`{"cvar_alpha": 0.1}`; `train --help` lists them); a fresh start only
+    config: ""
     # continue from `checkpoint_dir/resume.pt` when present
     resume: true
     # replay memory T

@@ -6,12 +6,19 @@ The simulator side of the sim_bridge node, ROS-free: episodes, commands, fallbac
 `VehicleBridge.step(command)` advances a simulated vehicle (the windy lander, or the point
 mass: VEHICLES) one step and returns what the node must publish: the next observation, the
 transition, and episode events. When to call step is sim_bridge/stepping.py's `Stepper`.
+
+On a trainer's request (`request_validation`) the bridge flies validation episodes after its
+current training episode: the episodes of sim_bridge.episode_seeds.validation_episodes, each
+on an env of its own scenario, so the training episodes that follow are those it would have
+flown anyway. Their steps are no training data: no transition is sent for them. Their start and
+end events say `validation` (the request's id) and which episode of it they are.
 """
 
-from typing import List, NamedTuple, Optional
+from typing import Callable, List, NamedTuple, Optional
 
 import numpy as np
 from policies.limits import within_bounds
+from sim_bridge.episode_seeds import validation_episodes
 from sim_bridge.point_mass import PointMass
 from sim_bridge.windy_lander import WindyLunarLander
 
@@ -30,7 +37,8 @@ def make_vehicle(vehicle: str = 'lander', scenario: str = 'variable',
 
 class StepOutput(NamedTuple):
     observation: np.ndarray            # to publish next (the new episode's first one after an end)
-    transition: tuple                  # (obs, action, reward, next_obs, terminated, truncated)
+    transition: Optional[tuple]        # (obs, action, reward, next_obs, terminated, truncated);
+    #                                    None in a validation episode: not training data
     events: List[dict]                 # episode 'end' and, if another episode follows, 'start'
     finished: bool                     # the episode limit has been reached
     seq: int                           # the transition's number: 0, 1, 2, ... since the start
@@ -44,8 +52,17 @@ class VehicleBridge:
     'success'); the lander's also its wind conditions.
     """
 
-    def __init__(self, env, seed: int = 0, episode_limit: int = 0, fallback_command=None):
+    def __init__(self, env, seed: int = 0, episode_limit: int = 0, fallback_command=None,
+                 validation_env: Optional[Callable[[str], object]] = None):
         self.env = env
+        self.flying = env               # the env of the current episode
+        # scenario -> the env validation episodes of that scenario fly (None: no validation)
+        self.validation_env = validation_env
+        self.validation_envs: dict = {}
+        self.pending_validation: Optional[dict] = None   # requested, begins at the next start
+        self.validation: Optional[dict] = None           # being flown
+        self.validation_episodes_flown = 0
+        self.stop_reason: Optional[str] = None           # asked to stop after this episode
         self.action_low = self.env.action_space.low.astype(np.float32)
         self.action_high = self.env.action_space.high.astype(np.float32)
         if fallback_command is None or len(fallback_command) == 0:
@@ -76,18 +93,57 @@ class VehicleBridge:
                              f'{self.action_low.tolist()}..{self.action_high.tolist()}')
         return array
 
+    @property
+    def can_validate(self) -> bool:
+        return self.validation_env is not None
+
+    def request_validation(self, request_id: int, episodes: int, weights_version: int) -> bool:
+        """Fly a validation after the current episode; False if one is asked or flying."""
+        if not self.can_validate or self.validation is not None or \
+                self.pending_validation is not None:
+            return False
+        self.pending_validation = {'id': int(request_id), 'weights_version': int(weights_version),
+                                   'plan': validation_episodes(int(episodes)), 'index': 0}
+        return True
+
+    def request_stop(self, reason: str) -> None:
+        """Finish after the current episode."""
+        self.stop_reason = reason
+
     def start_episode(self) -> dict:
-        """Reset for the next episode; returns the 'start' event."""
+        """Reset for the next episode (a validation one while one is due); -> the 'start' event."""
+        if self.validation is None and self.pending_validation is not None:
+            self.validation, self.pending_validation = self.pending_validation, None
+        if self.validation is not None:
+            return self.start_validation_episode()
         seed = self.seed if self.episode == 0 else None  # later episodes continue the env RNG
+        self.flying = self.env
         self.observation, info = self.env.reset(seed=seed)
         self.episode += 1
         self.start_info = {'episode': self.episode,
                            **{k: info[k] for k in ('wind_power', 'turbulence_power') if k in info}}
-        # the vehicle's sizes, so that a trainer can refuse a vehicle it cannot learn from
-        declaration = {'observation_size': self.observation_size,
-                       'action_low': self.action_low.tolist(),
-                       'action_high': self.action_high.tolist()}
-        return {'event': 'start', **self.start_info, **declaration}
+        return {'event': 'start', **self.start_info, **self.declaration()}
+
+    def start_validation_episode(self) -> dict:
+        validation = self.validation
+        scenario, seed = validation['plan'][validation['index']]
+        if scenario not in self.validation_envs:
+            self.validation_envs[scenario] = self.validation_env(scenario)
+        self.flying = self.validation_envs[scenario]
+        self.observation, info = self.flying.reset(seed=seed)
+        self.start_info = {'episode': self.episode, 'validation': validation['id'],
+                           'validation_episode': validation['index'],
+                           'validation_episodes': len(validation['plan']),
+                           'scenario': scenario, 'seed': seed,
+                           'weights_version': validation['weights_version'],
+                           **{k: info[k] for k in ('wind_power', 'turbulence_power') if k in info}}
+        return {'event': 'start', **self.start_info, **self.declaration()}
+
+    def declaration(self) -> dict:
+        """Declare the vehicle's sizes (a trainer refuses a vehicle it cannot learn from)."""
+        return {'observation_size': self.observation_size,
+                'action_low': self.action_low.tolist(),
+                'action_high': self.action_high.tolist(), 'can_validate': self.can_validate}
 
     def step(self, command: Optional[np.ndarray]) -> StepOutput:
         """Apply a checked command, or the fallback when command is None (timeout)."""
@@ -95,8 +151,10 @@ class VehicleBridge:
             self.fallbacks += 1
             command = self.fallback_command
         obs = self.observation
-        next_obs, reward, terminated, truncated, info = self.env.step(command)
-        transition = (obs, command, float(reward), next_obs, bool(terminated), bool(truncated))
+        next_obs, reward, terminated, truncated, info = self.flying.step(command)
+        validating = self.validation is not None
+        transition = None if validating else \
+            (obs, command, float(reward), next_obs, bool(terminated), bool(truncated))
         events: List[dict] = []
         finished = False
         if terminated or truncated:
@@ -104,13 +162,22 @@ class VehicleBridge:
                 'event': 'end', **self.start_info, 'outcome': info['outcome'],
                 'return': info['episode_return'], 'steps': info['episode_steps'],
                 'success': info['success'], 'fallbacks': self.fallbacks})
-            finished = self.episode_limit > 0 and self.episode >= self.episode_limit
+            if validating:
+                self.validation_episodes_flown += 1
+                self.validation['index'] += 1
+                if self.validation['index'] == len(self.validation['plan']):
+                    self.validation = None
+            finished = self.stop_reason is not None or (
+                self.validation is None and self.episode_limit > 0 and
+                self.episode >= self.episode_limit)
             if not finished:
                 events.append(self.start_episode())
         else:
             self.observation = next_obs
-        self.transitions += 1
-        return StepOutput(self.observation, transition, events, finished, self.transitions - 1)
+        seq = self.transitions
+        if transition is not None:
+            self.transitions += 1
+        return StepOutput(self.observation, transition, events, finished, seq)
 
     def odometry(self):
         """
@@ -119,15 +186,16 @@ class VehicleBridge:
         (x, y, angle, vx, vy, angular velocity) of the vehicle (the lander's hull in Box2D
         world units).
         """
-        if hasattr(self.env, 'odometry'):
-            return self.env.odometry()
-        body = self.env.unwrapped.lander
+        if hasattr(self.flying, 'odometry'):
+            return self.flying.odometry()
+        body = self.flying.unwrapped.lander
         return (float(body.position.x), float(body.position.y), float(body.angle),
                 float(body.linearVelocity.x), float(body.linearVelocity.y),
                 float(body.angularVelocity))
 
     def close(self) -> None:
-        self.env.close()
+        for env in (self.env, *self.validation_envs.values()):
+            env.close()
 
 
 class TrainerPacing:

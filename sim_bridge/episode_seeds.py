@@ -25,6 +25,8 @@ TEST_SEED = 9000                # test episodes, flown once after every choice i
 CROWD_TEST_SEED = 9200
 SELECTION_EPISODES = 200        # per scenario: each candidate's selection episodes
 TEST_EPISODES = 500             # per scenario: each validated run's test episodes
+# a validation's two halves: normal conditions, then the hardest (VALIDATION_SEED + 1)
+VALIDATION_SCENARIOS = ('variable', 'extreme')
 
 FIXED_SEEDS = {
     'evaluation': EVALUATION_SEED, 'shield calibration': SHIELD_CALIBRATION_SEED,
@@ -42,3 +44,15 @@ def episode_seed(scenario_seed: int, episode: int) -> int:
     practice.
     """
     return int(np.random.SeedSequence([scenario_seed, episode]).generate_state(1)[0])
+
+
+def validation_episodes(episodes: int, seed: int = VALIDATION_SEED) -> list:
+    """
+    Return a validation's episodes, in the order they are flown: [(scenario, episode seed)].
+
+    episodes // 2 of each of VALIDATION_SCENARIOS, the k-th scenario on scenario seed seed + k:
+    what `train --validate-every` flies, and what a vehicle flies on a trainer's request.
+    """
+    per_scenario = episodes // 2
+    return [(scenario, episode_seed(seed + offset, i))
+            for offset, scenario in enumerate(VALIDATION_SCENARIOS) for i in range(per_scenario)]

@@ -114,7 +114,8 @@ class Stepper:
             self.warn(f'no command within {self.command_timeout_s} s: fallback applied '
                       f'({self.bridge.fallbacks + 1} so far)')
         output = self.bridge.step(command)
-        self.pacing.on_sent()
+        if output.transition is not None:   # a validation episode's steps are not sent
+            self.pacing.on_sent()
         self.send_step(output)
         if output.finished:
             self.finished = True

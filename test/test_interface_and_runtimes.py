@@ -8,7 +8,7 @@ from policies.config import UA2MDCConfig
 import pytest
 from sim_bridge.bridge import make_vehicle, TrainerPacing, VehicleBridge
 from ua2mdc_ros.runtime.learner import Learner
-from ua2mdc_ros.runtime.learner_process import learning_health
+from ua2mdc_ros.runtime.learner import learning_health
 from ua2mdc_ros.runtime.policy_loading import DecisionSettings
 from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
@@ -324,16 +324,16 @@ def test_a_held_or_finished_vehicle_is_not_lost_but_a_silent_one_is():
     assert runtime.input_state(0.0, 1.0) == 'waiting'
     runtime.decide(np.zeros(8), now=10.0)
     assert runtime.input_state(10.5, 1.0) == 'flying'
-    runtime.note_vehicle_event('hold', now=10.6)     # paced: the bridge waits for the trainer
-    runtime.note_vehicle_event('hold', now=11.4)
+    runtime.note_vehicle_event({'event': 'hold'}, now=10.6)   # paced: the bridge waits
+    runtime.note_vehicle_event({'event': 'hold'}, now=11.4)
     assert runtime.input_state(12.0, 1.0) == 'held'
     assert runtime.health(12.0, 1.0)[0] == 'OK'
     assert runtime.input_state(12.5, 1.0) == 'lost'   # the announcements stopped: lost
     assert runtime.health(12.5, 1.0)[0] == 'ERROR'
     runtime.decide(np.zeros(8), now=20.0)
-    runtime.note_vehicle_event('stop', now=20.1)      # it finished its episodes
+    runtime.note_vehicle_event({'event': 'stop'}, now=20.1)   # it finished its episodes
     assert runtime.input_state(30.0, 1.0) == 'stopped'
-    runtime.note_vehicle_event('start', now=31.0)
+    runtime.note_vehicle_event({'event': 'start'}, now=31.0)
     assert runtime.input_state(31.5, 1.0) == 'lost'
 
 

@@ -63,7 +63,8 @@ def test_the_bridge_flies_the_point_mass_with_its_own_sizes_and_fallback():
     bridge = VehicleBridge(make_vehicle('point_mass'), seed=4, episode_limit=1)
     start = bridge.start_episode()
     assert start == {'event': 'start', 'episode': 1, 'observation_size': 5,
-                     'action_low': [-2.0, -1.0], 'action_high': [2.0, 3.0]}
+                     'action_low': [-2.0, -1.0], 'action_high': [2.0, 3.0],
+                     'can_validate': False}   # no validation env given
     # no fallback given: the middle of the bounds
     assert bridge.fallback_command.tolist() == [0.0, 1.0]
     with pytest.raises(ValueError, match='bounds'):

@@ -36,7 +36,7 @@ from ua2mdc_ros.runtime.policy_loading import (BACKENDS, checkpoint_decision_set
                                                MODES)
 from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
-from ua2mdc_ros.runtime.weights_rule import REFUSAL_REASONS, WeightsRefused
+from ua2mdc_ros.runtime.weights_rule import WeightsRefused
 from ua2mdc_ros.wire.interface import (check_vehicle, COMMAND_LABEL, decode_vector,
                                        encode_segments, encode_uncertainty, InterfaceError,
                                        MAX_EVENT_CHARS, OBSERVATION_LABEL, parse_episode_event)
@@ -106,6 +106,7 @@ OBSERVATION_FRAMING_BYTES = 4096
 # weights messages taken per callback beyond the first: a flood delays a decision by at most
 # about this many header checks (~20 us each)
 WEIGHTS_DRAIN = 256
+EVENTS_DRAIN = 16   # episode events read before an observation (a flood delays it little)
 VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
 DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
                           and p.name not in VEHICLE_SIZES)
@@ -204,11 +205,12 @@ class PolicyNode(Node):
         guard = self.guard
         # raw: what is not a message, or far larger than an observation, is a counted refusal
         self.max_observation_bytes = OBSERVATION_FRAMING_BYTES + 4 * obs_dim
+        # the episode events first: an executor serves ready subscriptions in creation order
+        self.episode_sub = self.create_subscription(
+            String, 'episode', guard('episode', self.on_episode), EVENT_QOS, raw=True)
         self.create_subscription(Float32MultiArray, 'observation',
                                  guard('observation', self.on_observation), CONTROL_QOS,
                                  raw=True)
-        self.create_subscription(String, 'episode', guard('episode', self.on_episode),
-                                 EVENT_QOS, raw=True)
         if weights_topic is not None:   # a deployed policy does not even listen for weights
             self.weights_sub = self.create_subscription(
                 UInt8MultiArray, weights_topic, guard('weights', self.on_weights),
@@ -243,6 +245,9 @@ class PolicyNode(Node):
     # -- callbacks ---------------------------------------------------------------------------
     def on_observation(self, data: bytes) -> None:
         started = time.perf_counter()
+        # what the vehicle said before this observation (a validation episode's start) first
+        for event in take_waiting(self.episode_sub, EVENTS_DRAIN):
+            self.on_episode(event)
         try:
             msg = read_message(data, Float32MultiArray, self.max_observation_bytes)
             observation = decode_vector(*from_multiarray(msg), OBSERVATION_LABEL)
@@ -263,7 +268,7 @@ class PolicyNode(Node):
         # command (its next transition, the episode's end) always comes after it, so a
         # recording that ends at a landing's end event holds the uncertainty of every command
         message = to_float32_multiarray(*encode_uncertainty(
-            diagnostics, self.runtime.weights_version, self.runtime.settings.explore,
+            diagnostics, self.runtime.weights_version, self.runtime.explores,
             self.vehicle, self.runtime.last_alarm))
         self.uncertainty_pub.publish(message)
         self.shared_uncertainty_pub.publish(message)
@@ -306,8 +311,8 @@ class PolicyNode(Node):
 
     def install_ready_weights(self) -> None:
         job = self.weights_job
-        if job is None or not job.done():
-            return
+        if job is None or not job.done() or self.runtime.validating is not None:
+            return   # (a validation flies the weights it began with to its end)
         self.weights_job = None
         if self.weights_waiting is not None:
             self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights,
@@ -333,7 +338,9 @@ class PolicyNode(Node):
             if self.throttle.due('bad episode event', 5.0):
                 self.get_logger().warn(f'bad episode event: {error}')
             return
-        self.runtime.note_vehicle_event(event['event'])
+        said = self.runtime.note_vehicle_event(event)
+        if said is not None:
+            self.get_logger().info(said)
         if event['event'] == 'start':
             self.stop_noted = False
 
@@ -366,33 +373,12 @@ class PolicyNode(Node):
         self.memory.due()
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
         level, message = self.guard.worst(level, message, time.monotonic())
-        d = self.runtime.last_diagnostics
-        values = {'weights_version': self.runtime.weights_version,
-                  'decisions': self.runtime.decisions, 'bad_inputs': self.runtime.bad_inputs,
-                  'weights_refused': self.runtime.weights_refused,
-                  'shielded_decisions': self.runtime.shielded,
-                  'shield': self.runtime.settings.shield_rule() is not None,
+        values = {**self.runtime.status_values(),
                   'weights_superseded': self.weights_superseded,
-                  'bad_commands': self.runtime.bad_commands,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused,
-                  'follow_trainer': self.runtime.follow_trainer,
-                  'trainer_run': self.runtime.trainer_run or 0,
-                  'weights_updates': self.runtime.updates,
-                  **{f'weights_refused_{reason}': self.runtime.refusals[reason]
-                     for reason in REFUSAL_REASONS},
-                  'mode': self.runtime.settings.mode,
-                  'crash_alarm': self.runtime.alarm is not None,
-                  'alarm_decisions': self.runtime.alarm_decisions,
-                  'alarms_raised': self.runtime.alarms_raised,
                   'watchdog_late_ticks': self.watchdog_clock.late_ticks,
-                  **{f'decisions_by_{who}': count
-                     for who, count in sorted(self.runtime.member_decisions.items())}}
-        if self.runtime.last_alarm is not None:
-            values['crash_risk'] = self.runtime.last_alarm[0]
-        values.update(self.in_node_latency.summary())
-        if d is not None:
-            values.update(d._asdict())
+                  **self.in_node_latency.summary()}
         self.diagnostics_pub.publish(
             diagnostic_array(self, [('ua2mdc: policy_node', level, message, values)]))
 

@@ -5,12 +5,13 @@ sim_bridge: the windy Lunar Lander (or the point mass) as a ROS 2 vehicle.
 
 Publishes (relative to the vehicle namespace, default /lander): observation, transition (with
 its seq), episode (start and end of each episode; 'hold' while pacing holds it, 'stop' once it
-has finished), conditions (lander), odom. Subscribes: command, and learned (the trainer's
-count of this vehicle's transitions learned, for pacing). Modes: lockstep (step when the
-command for the latest observation arrives; for training) and realtime (a timer at rate_hz
-holds the latest command). A command timeout applies fallback_command and counts it. When to
-step is decided by sim_bridge/stepping.py, what a step does by sim_bridge/bridge.py; this node
-only converts messages.
+has finished), conditions (lander), odom. Subscribes: command, learned (the trainer's
+count of this vehicle's transitions learned, for pacing) and validation (the trainer's signed
+requests: fly validation episodes, or stop; ua2mdc_ros.wire.validation_request). Modes:
+lockstep (step when the command for the latest observation arrives; for training) and realtime
+(a timer at rate_hz holds the latest command). A command timeout applies fallback_command and
+counts it. When to step is decided by sim_bridge/stepping.py, what a step does by
+sim_bridge/bridge.py; this node only converts messages.
 """
 
 import math
@@ -26,13 +27,15 @@ from sim_bridge.stepping import Stepper, STEPPING_MODES
 from sim_bridge.windy_lander import SCENARIOS
 from std_msgs.msg import Float32MultiArray, String, UInt64
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
-                                         LATCHED_QOS, LogThrottle, run_node, TELEMETRY_QOS,
-                                         TRANSITION_QOS)
+                                         LATCHED_QOS, LogThrottle, read_message, run_node,
+                                         TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray
 from ua2mdc_ros.wire.interface import (COMMAND_LABEL, CONDITION_LABELS, decode_segments,
                                        decode_vector, encode_segments, encode_transition,
                                        episode_event, InterfaceError, OBSERVATION_LABEL)
+from ua2mdc_ros.wire.validation_request import MAX_REQUEST_CHARS, RequestGate
+from ua2mdc_ros.wire.weights_auth import load_or_create_key
 
 PARAMETERS = (
     Parameter('vehicle', 'lander', '`lander` (windy Lunar Lander) or `point_mass` (the second '
@@ -64,6 +67,11 @@ PARAMETERS = (
     Parameter('wait_for_readers', 1, 'begin only once this many readers listen to `observation` '
               '(the policy; 2 with a recorder that must hold the flight from its first step, '
               'however long discovery takes)', 1, 1000),
+    Parameter('accept_validation', True, "fly validation episodes on a trainer's signed "
+              'request (the episodes `train --validate-every` flies, no transitions sent); '
+              'false: the vehicle says it cannot'),
+    Parameter('weights_key_file', '', "the key that signs the trainer's requests, the weights "
+              'key ("": $ROS_HOME/ua2mdc/weights.key)'),
 )
 
 
@@ -80,7 +88,13 @@ class SimBridgeNode(Node):
         fixed = p.scenario == 'fixed'
         env = make_vehicle(p.vehicle, p.scenario, p.wind_power if fixed else None,
                            p.turbulence_power if fixed else None)
-        self.bridge = VehicleBridge(env, p.seed, p.episodes, p.fallback_command)
+        self.bridge = VehicleBridge(
+            env, p.seed, p.episodes, p.fallback_command,
+            (lambda scenario: make_vehicle(p.vehicle, scenario)) if p.accept_validation
+            else None)
+        self.weights_key_file = p.weights_key_file
+        self.requests = RequestGate(None)   # its key is read at the first request
+        self.requests_taken = 0
         self.stepper = Stepper(self.bridge, p.mode, p.command_timeout_s, p.max_unlearned,
                                self.publish_observation, self.publish_step,
                                lambda text: self.get_logger().warn(text,
@@ -104,6 +118,10 @@ class SimBridgeNode(Node):
         self.throttle = LogThrottle()
         self.create_subscription(Float32MultiArray, 'command',
                                  self.guard('command', self.on_command), CONTROL_QOS)
+        if p.accept_validation:
+            self.create_subscription(String, 'validation',
+                                     self.guard('validation', self.on_request), EVENT_QOS,
+                                     raw=True)
         if self.stepper.paced:
             self.create_subscription(UInt64, 'learned',
                                      self.guard('learned', self.on_learned), CONTROL_QOS)
@@ -145,6 +163,36 @@ class SimBridgeNode(Node):
                 self.get_logger().warn(f'rejected command: {error}')
             return
         self.stepper.on_command(command, time.monotonic())
+
+    def on_request(self, data: bytes) -> None:
+        """Take a trainer's signed request: fly a validation next, or stop after this episode."""
+        try:
+            if self.requests.key is None:
+                try:
+                    self.requests.key = load_or_create_key(self.weights_key_file or None)[0]
+                except ValueError as error:
+                    self.get_logger().error(f'no key to check requests with: {error}',
+                                            throttle_duration_sec=30.0)
+            try:
+                text = read_message(data, String, 2 * MAX_REQUEST_CHARS).data
+            except InterfaceError:
+                text = ''   # unreadable or oversized: the gate refuses it (and counts it)
+            request = self.requests.accept(text)
+        except InterfaceError as error:
+            if self.throttle.due('refused request', 5.0):
+                self.get_logger().warn(f'refused a request ({self.requests.refused} so far): '
+                                       f'{error}')
+            return
+        self.requests_taken += 1
+        if request['request'] == 'stop':
+            self.get_logger().info(f"the trainer asks to stop: {request.get('reason', '')}")
+            self.bridge.request_stop(str(request.get('reason', 'the trainer asked')))
+        elif self.bridge.request_validation(request['id'], request['episodes'],
+                                            request['weights_version']):
+            self.get_logger().info(f"validation {request['id']}: {request['episodes']} episodes "
+                                   'after this one')
+        else:
+            self.get_logger().info(f"validation {request['id']} not flown: one is already due")
 
     def on_learned(self, msg: UInt64) -> None:
         self.stepper.on_learned(msg.data, time.monotonic())
@@ -239,12 +287,14 @@ class SimBridgeNode(Node):
         return waiting
 
     def publish_step(self, output) -> None:
-        self.transition_pub.publish(to_float32_multiarray(
-            *encode_transition(*output.transition, seq=output.seq)))
+        if output.transition is not None:     # None: a validation episode's step
+            self.transition_pub.publish(to_float32_multiarray(
+                *encode_transition(*output.transition, seq=output.seq)))
         for event in output.events:
             self.publish_event(event)
         if output.finished:
-            self.episode_pub.publish(String(data=episode_event('stop', reason='episodes done')))
+            self.episode_pub.publish(String(data=episode_event(
+                'stop', reason=self.bridge.stop_reason or 'episodes done')))
             self.log_summary()
 
     def announce_hold(self, held_s: float) -> None:
@@ -263,6 +313,11 @@ class SimBridgeNode(Node):
             if all(label in event for label in CONDITION_LABELS):
                 self.conditions_pub.publish(to_float32_multiarray(*encode_segments(
                     (label, [event[label]]) for label in CONDITION_LABELS)))
+        elif 'validation' in event:
+            self.get_logger().info(
+                f"validation {event['validation']} episode {event['validation_episode'] + 1}/"
+                f"{event['validation_episodes']} ({event['scenario']}): {event['outcome']}, "
+                f"return {event['return']:.1f}", throttle_duration_sec=5.0)
         else:
             self.outcomes[event['outcome']] += 1
             self.successes += int(event['success'])
@@ -293,6 +348,10 @@ class SimBridgeNode(Node):
             level, message = 'OK', f'finished: {bridge.episode} episodes'
         elif stepper.held is not None:
             level, message = 'OK', 'held for the trainer (paced)'
+        elif bridge.validation is not None:
+            level, message = 'OK', (f"validation {bridge.validation['id']}: episode "
+                                    f"{bridge.validation['index'] + 1} of "
+                                    f"{len(bridge.validation['plan'])}")
         else:
             level, message = 'OK', f'episode {bridge.episode}'
         if bridge.rejected_commands > self.rejected_seen:
@@ -305,6 +364,9 @@ class SimBridgeNode(Node):
                   'bad_uncertainty_messages': self.bad_uncertainty,
                   'begun_without_readers_on': ' '.join(self.started_unmatched),
                   'paced': stepper.paced, 'policy_deploys': stepper.pacing.policy_deploys,
+                  'validation_episodes': bridge.validation_episodes_flown,
+                  'requests_taken': self.requests_taken,
+                  'requests_refused': self.requests.refused,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused}
         return level, message, values

@@ -3,9 +3,11 @@
 """
 trainer_node: learns from the transitions of one or several vehicles, ships weights.
 
-Subscribes: <vehicle>/transition and <vehicle>/episode for each vehicle namespace (and
-<vehicle>/uncertainty when tensorboard_dir is set: the decisions' mean CVaR and epistemic spread
-per episode go to TensorBoard with the episode's return, outcome rates and losses). Publishes:
+Subscribes: <vehicle>/transition, <vehicle>/episode and <vehicle>/uncertainty for each
+vehicle namespace (the decisions: which weights flew a validation; with tensorboard_dir, their
+mean CVaR and epistemic spread per episode go to TensorBoard with the episode's return, outcome
+rates and losses). Publishes <vehicle>/validation (the signed requests of validation through
+ROS: ua2mdc_ros.runtime.validation_flights) and
 /ua2mdc/weights (UInt8MultiArray, reliable + transient-local, signed with the weights key:
 ua2mdc_ros.wire.weights_auth), /ua2mdc/training (Float32MultiArray of training statistics, overall
 and per vehicle), /diagnostics (one status for the learner, one per vehicle), and <vehicle>/learned
@@ -13,8 +15,8 @@ and per vehicle), /diagnostics (one status for the learner, one per vehicle), an
 The node takes every transition in (ua2mdc_ros.runtime.vehicle_intake) and hands it to the learner,
 which runs in a process of its own (ua2mdc_ros.runtime.learner_process): updates never wait on the
 ROS thread, and the ROS thread never waits on updates. Checkpoints go to checkpoint_dir atomically
-(best.pt: the best window of training episodes); on restart the run resumes from resume.pt
-there; a stop writes the final checkpoint first.
+(best.pt: the best validation; without one, the best window of training episodes); on
+restart the run resumes from resume.pt there; a stop writes the final checkpoint first.
 """
 
 import sys
@@ -30,10 +32,12 @@ from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_
                                          run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, Parameter, ParameterGuard
 from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
-from ua2mdc_ros.runtime.learner_process import LearnerProcess, learning_health
+from ua2mdc_ros.runtime.learner import learning_health
+from ua2mdc_ros.runtime.learner_process import LearnerProcess
 from ua2mdc_ros.runtime.learner_settings import LEARNER_PARAMETERS, learner_settings
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
-from ua2mdc_ros.runtime.validation_rule import TRAINING_WINDOW
+from ua2mdc_ros.runtime.validation_flights import TrainerValidation
+from ua2mdc_ros.runtime.validation_rule import SAFE_IN_A_ROW, TRAINING_WINDOW, Validation
 from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.wire.interface import (decode_segments, encode_segments, InterfaceError,
                                        MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
@@ -93,11 +97,9 @@ class TrainerNode(Node):
         facts = self.learner.facts
         self.checkpoint_dir = facts['checkpoint_dir']
         self.lost_at_last_stop = facts['lost_at_last_stop']
-        if self.checkpoint_dir is not None:
-            self.get_logger().info(
-                f'best.pt in {self.checkpoint_dir}: the weights after the best window of '
-                f'{TRAINING_WINDOW} training episodes (fewest crashes, then most successes), a '
-                'weaker rule than validation, which no vehicle flies through ROS yet')
+        self.validation = TrainerValidation(key, facts['run'])
+        self.training_done = False      # until_safe: safe, the vehicles asked to stop
+        self.say_how_best_is_kept(settings)
         self.intake = VehicleIntake(settings.shape, self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
                                     max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
@@ -108,10 +110,17 @@ class TrainerNode(Node):
                                                   TELEMETRY_QOS)
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      TELEMETRY_QOS)
-        self.learned_pubs, self.transition_subs = {}, {}
+        self.learned_pubs, self.transition_subs, self.request_pubs = {}, {}, {}
         for base in self.vehicles:
             self.learned_pubs[base] = self.create_publisher(UInt64, f'{base}/learned',
                                                             CONTROL_QOS)
+            self.request_pubs[base] = self.create_publisher(String, f'{base}/validation',
+                                                            EVENT_QOS)
+            # raw: read only while it counts (a validation flown, or TensorBoard)
+            self.create_subscription(
+                Float32MultiArray, f'{base}/uncertainty',
+                guard('uncertainty', lambda data, v=base: self.on_uncertainty(v, data)),
+                TELEMETRY_QOS, raw=True)
             # raw: a message's size is checked before it is turned into Python objects, so a
             # flood of huge messages is refused cheaply and never held in memory
             self.transition_subs[base] = self.create_subscription(
@@ -131,11 +140,6 @@ class TrainerNode(Node):
                 raise SystemExit(f'trainer_node: {error}')
             self.outcomes = OutcomeWindow()
             self.decisions = {v: DecisionMeans(time.monotonic) for v in self.vehicles}
-            for base in self.vehicles:
-                self.create_subscription(
-                    Float32MultiArray, f'{base}/uncertainty',
-                    guard('uncertainty', lambda msg, v=base: self.on_uncertainty(v, msg)),
-                    TELEMETRY_QOS)
             self.logged_episodes = 0
         self.create_timer(PROGRESS_CHECK_S, guard('progress', self.publish_progress))
         self.create_timer(1.0, guard('status', self.publish_status))
@@ -168,9 +172,13 @@ class TrainerNode(Node):
                 raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
             event = parse_episode_event(read_message(data, String).data)
             self.intake.record_episode(vehicle, event)
+            self.follow_validation(vehicle, event)
+            if 'validation' in event:
+                return
             if event['event'] == 'end' and self.intake.vehicle(vehicle).vetted:
+                able = self.validation.can_validate.get(vehicle, False)
                 self.learner.end_episode(event.get('outcome') == 'crashed',
-                                         event.get('success') is True)
+                                         event.get('success') is True, vehicle if able else None)
         except VehicleRefused as error:
             self.intake.vehicle(vehicle).events_refused += 1
             if error.first:
@@ -189,13 +197,84 @@ class TrainerNode(Node):
             self.tensorboard.log(self.logged_episodes, self.decisions[vehicle].end_episode(
                 event, self.learner_metrics(), self.outcomes.rates()))
 
-    def on_uncertainty(self, vehicle: str, msg: Float32MultiArray) -> None:
+    def on_uncertainty(self, vehicle: str, data: bytes) -> None:
+        flight = self.validation.flight
+        validating = flight is not None and flight.vehicle == vehicle
+        if self.tensorboard is None and not validating:
+            return
         try:
-            self.decisions[vehicle].add({k: v[0] for k, v in decode_segments(
-                *from_multiarray(msg), UNCERTAINTY_LABELS).items()})
+            segments = decode_segments(*from_multiarray(read_message(
+                data, Float32MultiArray, 4096)), UNCERTAINTY_LABELS)
+            if any(segments[label].size != 1 for label in UNCERTAINTY_LABELS):
+                raise InterfaceError('an uncertainty segment without exactly one value')
+            decision = {label: float(segments[label][0]) for label in UNCERTAINTY_LABELS}
+            if validating:
+                self.validation.on_decision(vehicle, int(decision['weights_version']),
+                                            bool(decision['explore']))
+            if self.tensorboard is not None:
+                self.decisions[vehicle].add(decision)
         except InterfaceError as error:
             if self.throttle.due('bad uncertainty message', 5.0):
                 self.get_logger().warn(f'bad uncertainty message: {error}')
+
+    # -- validation through ROS: ua2mdc_ros.runtime.validation_flights ----------------------
+    def say_how_best_is_kept(self, settings) -> None:
+        if self.checkpoint_dir is None:
+            return
+        weaker = (f'the weights after the best window of {TRAINING_WINDOW} training episodes '
+                  '(fewest crashes, then most successes), a weaker rule than validation')
+        if settings.validate_every:
+            self.get_logger().info(
+                f'best.pt in {self.checkpoint_dir}: by a validation of '
+                f'{settings.validation_episodes} episodes every {settings.validate_every} '
+                'training episodes when a vehicle can fly them; until then, ' + weaker +
+                (f'; training stops once {SAFE_IN_A_ROW} validations in a row are safe'
+                 if settings.until_safe else ''))
+        else:
+            self.get_logger().info(f'best.pt in {self.checkpoint_dir}: {weaker} '
+                                   '(validate_every 0: no validation)')
+
+    def follow_validation(self, vehicle: str, event: dict) -> None:
+        """Take a vehicle's event for the validation in flight (or its ability to fly one)."""
+        if event['event'] == 'start' and 'validation' not in event:
+            said = self.validation.note_start(vehicle, event)
+            if said is not None:
+                self.get_logger().info(said)
+        self.on_verdict(self.validation.on_event(vehicle, event))
+
+    def on_verdict(self, verdict) -> None:
+        if verdict is None:
+            return
+        kind, flight, what = verdict
+        if kind == 'scored':
+            self.learner.finish_validation(flight.request_id, what.to_dict())
+            return
+        self.get_logger().warn(f'validation {flight.request_id} void: {what}; shipping resumes')
+        self.learner.finish_validation(flight.request_id, None)
+
+    def on_validation_news(self, message: tuple) -> None:
+        """Ask a validation of its vehicle, or take its score (and stop when safe, if asked)."""
+        if message[0] == 'validate':
+            request_id, episodes, version, training_episode, vehicle = message[1:]
+            self.request_pubs[vehicle].publish(String(data=self.validation.ask(
+                request_id, vehicle, episodes, version, training_episode)))
+            self.get_logger().info(f'validation {request_id}: {episodes} episodes of {vehicle} '
+                                   f'with weights version {version}')
+            return
+        row, validation, safe_in_a_row, safe_enough = message[1:]
+        result = Validation.from_dict(validation)
+        self.get_logger().info(f'validation after training episode {row["episode"]}: '
+                               f'{result.summary()}' + (', the best so far: best.pt'
+                                                        if row['best'] else '') +
+                               (f', safe {safe_in_a_row} in a row' if row['safe'] else ''))
+        if self.tensorboard is not None:
+            self.tensorboard.log_validation(result.episode, result)
+        if safe_enough and not self.training_done:
+            self.get_logger().info(f'validation safe {SAFE_IN_A_ROW} times in a row '
+                                   '(until_safe): training is done; asking the vehicles to stop')
+            for publisher in self.request_pubs.values():
+                publisher.publish(String(data=self.validation.stop_request('the run is safe')))
+            self.training_done = True
 
     # -- what the learner says ---------------------------------------------------------------
     def on_learner_news(self) -> None:
@@ -205,6 +284,8 @@ class TrainerNode(Node):
             self.on_log(*learner.logs.popleft())
         if learner.weights:
             self.publish_weights(*learner.weights.popleft())
+        while learner.validations:
+            self.on_validation_news(learner.validations.popleft())
         self.intake.note_learned(learner.learned)
         self.publish_progress()
         if learner.exit_code is not None and not self.learner_gone_said:
@@ -259,6 +340,7 @@ class TrainerNode(Node):
     def publish_status(self) -> None:
         now = time.monotonic()
         self.intake.notice_departures(now)
+        self.on_verdict(self.validation.check(now))
         learned, metrics, counters = self.learner.status or ({}, {}, {})
         stats = {**learned, **self.intake.stats(),
                  'queued_transitions': self.intake.handed - counters.get('stored_here', 0)}
@@ -288,7 +370,8 @@ class TrainerNode(Node):
                       'parameter_changes_refused': self.parameter_guard.refused,
                       'updates_lost_at_last_stop': self.lost_at_last_stop.get('updates', 0),
                       'transitions_lost_at_last_stop':
-                          self.lost_at_last_stop.get('transitions', 0)})]
+                          self.lost_at_last_stop.get('transitions', 0),
+                      **self.validation.status_values()})]
         for vehicle, vehicle_stats in self.intake.vehicles.items():
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),
                              vehicle_stats.stats()))
@@ -308,7 +391,9 @@ def main(args=None) -> int:
             node.get_logger().info(f'checkpoint written: {node.checkpoint_dir}')
         if node.tensorboard is not None:
             node.tensorboard.close()
-    return run_node(args, TrainerNode, on_exit=on_exit)
+    # until_safe: done once the vehicles were asked to stop (the requests' delivery awaited)
+    return run_node(args, TrainerNode, done=lambda node: node.training_done, on_exit=on_exit,
+                    deliver_s=3.0)
 
 
 if __name__ == '__main__':

@@ -10,9 +10,15 @@ than the learner) are forgone and counted, never silently skipped. `learned` is 
 transitions stored by this process have all their updates paid: what paced vehicles wait for. The
 weights it ships are signed (`export_weights`); `checkpoint` and `resume` keep its state in its
 checkpoint_dir (ua2mdc_ros.runtime.trainer_files).
+
+best.pt is kept by validation (`begin_validation` / `finish_validation`, every `validate_every`
+training episodes when a vehicle can fly validation episodes: ua2mdc_ros.runtime.
+validation_flights), by the rule `train` keeps it by (ua2mdc_ros.runtime.validation_rule);
+until a first validation is scored, by the weaker rule of the training episodes' outcomes.
 """
 
 from collections import deque
+import dataclasses
 import math
 from pathlib import Path
 import time
@@ -21,15 +27,17 @@ from typing import Callable, Dict, Iterable, Optional
 from policies.agent import OffPolicyAgent
 from policies.buffer import Transition
 from policies.files.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
-from ua2mdc_ros.runtime.learner_settings import LearnerSettings
-from ua2mdc_ros.runtime.trainer_files import TrainerFiles
-from ua2mdc_ros.runtime.validation_rule import TrainingWindowTracker
+from ua2mdc_ros.runtime.learner_settings import config_overrides, LearnerSettings
+from ua2mdc_ros.runtime.trainer_files import policy_meta, TrainerFiles
+from ua2mdc_ros.runtime.validation_rule import (TrainingWindowTracker, Validation,
+                                                ValidationTracker)
 from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
 
 
 class Learner:
     def __init__(self, agent: OffPolicyAgent, updates_per_transition: float = 1.0,
-                 checkpoint_dir: Optional[Path] = None, max_updates_owed: float = 10_000.0):
+                 checkpoint_dir: Optional[Path] = None, max_updates_owed: float = 10_000.0,
+                 validate_every: int = 0, validation_episodes: int = 50):
         if updates_per_transition < 0:
             raise ValueError('updates_per_transition must be >= 0')
         self.agent = agent
@@ -52,6 +60,14 @@ class Learner:
         self.last_metrics: Dict[str, float] = {}
         self.update_times = deque(maxlen=200)
         self.training_window = TrainingWindowTracker()   # best.pt, by the weaker rule
+        self.validate_every = int(validate_every)     # training episodes (0: no validation)
+        self.validation_episodes = int(validation_episodes)
+        self.validation = ValidationTracker()         # best.pt by validation, the safe streak
+        self.validations = 0                          # asked, over resumes: the next one's id
+        self.validations_skipped = 0                  # due while one was being flown
+        self.last_validation: Optional[Validation] = None
+        # (id, weights version, the training episode, the weights under test as bytes)
+        self.under_test: Optional[tuple] = None
 
     def store(self, transitions: Iterable[Transition]) -> int:
         """Store transitions (in the order they arrived), owing their updates; -> how many."""
@@ -111,6 +127,7 @@ class Learner:
                 'updates_forgone': self.updates_forgone, 'update_rate_hz': rate,
                 'weights_version': self.weights_version,
                 'updates_skipped': self.agent.skipped_updates,
+                **self.validation_stats(),
                 **{k.replace('/', '_'): v for k, v in self.last_metrics.items()}}
 
     def export_weights(self, key: bytes):
@@ -152,10 +169,11 @@ class Learner:
         """
         Take a training episode's outcome; -> the new best window when best.pt was written.
 
-        Raises ValueError or OSError when best.pt could not be written (the window still counts
-        as the best one, so the next better window is held to it).
+        The weaker rule writes best.pt only while no validation has been scored. Raises
+        ValueError or OSError when best.pt could not be written (the window still counts as
+        the best one, so the next better window is held to it).
         """
-        if not self.training_window.add(crashed, success):
+        if not self.training_window.add(crashed, success) or self.validation.best is not None:
             return None
         best = self.training_window.best
         self.files.save_best(self.agent, self.weights_version, self.run,
@@ -164,12 +182,77 @@ class Learner:
                              f"{best['successes']} successes)")
         return best
 
+    # -- validation: ua2mdc_ros.runtime.validation_flights ----------------------------------
+    def validation_due(self, can_validate: bool) -> bool:
+        """Whether the training episode just ended calls for a validation (and none is out)."""
+        episodes = self.training_window.episodes
+        if not (self.validate_every and can_validate and episodes % self.validate_every == 0):
+            return False
+        if self.under_test is not None:
+            self.validations_skipped += 1
+            return False
+        return True
+
+    def begin_validation(self, key: bytes) -> tuple:
+        """
+        Pay every owed update and sign the weights under test.
+
+        -> (id, episodes, training episode, (layout, payload) of the weights message). The
+        caller ships those weights and then ships nothing till finish_validation, so that the
+        weights the policies fly are the weights under test.
+        """
+        self.run_owed_updates(math.ceil(self.owed))
+        signed = self.export_weights(key)
+        weights = to_bytes(checkpoint_dict(self.agent, policy_meta(
+            self.agent, self.weights_version, self.run), POLICY_NETWORKS))
+        self.validations += 1
+        self.under_test = (self.validations, self.weights_version,
+                           self.training_window.episodes, weights)
+        return self.validations, self.validation_episodes, self.training_window.episodes, signed
+
+    def finish_validation(self, request_id: int, result: Optional[dict]) -> Optional[dict]:
+        """
+        Take a validation's score (None: void) -> its validation.csv row, or None.
+
+        Keeps best.pt by the rule, writes the row, and saves resume.pt at once so that a restart
+        resumes the tracker with it. Raises ValueError or OSError when a file was not written.
+        """
+        if self.under_test is None or self.under_test[0] != request_id:
+            return None
+        _, version, _, weights = self.under_test
+        self.under_test = None
+        if result is None:
+            return None
+        validation = Validation.from_dict(result)
+        is_best = self.validation.add(validation)
+        self.last_validation = validation
+        row = validation.row(is_best)
+        if is_best:
+            self.files.save_best_bytes(weights, f'validation after training episode '
+                                                f'{validation.episode}: {validation.summary()}')
+        self.files.write_validation(row, validation.episode)
+        self.save()
+        return row
+
+    def validation_stats(self) -> Dict[str, float]:
+        best, last = self.validation.best, self.last_validation
+        return {'validations': self.validations, 'validations_skipped': self.validations_skipped,
+                'validation_safe_in_a_row': self.validation.safe_in_a_row,
+                'validating': float(self.under_test is not None),
+                **({} if last is None else {'validation_crashes': last.crashes,
+                                            'validation_successes': last.successes}),
+                **({} if best is None else {'best_validation_episode': best.episode,
+                                            'best_validation_crashes': best.crashes,
+                                            'best_validation_successes': best.successes})}
+
     def save(self) -> None:
         """Write latest.pt and resume.pt atomically (TrainerFiles.save)."""
         self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
                                      'weights_version': self.weights_version, 'run': self.run,
                                      'precision': self.agent.precision,
-                                     'training_window': self.training_window.state_dict()})
+                                     'training_window': self.training_window.state_dict(),
+                                     'validation': self.validation.state_dict(),
+                                     'validations': self.validations})
 
     def write_progress(self, clean: bool = False) -> None:
         """Note how far learning has come (each second, and at the final save: clean)."""
@@ -206,6 +289,10 @@ class Learner:
         agent.set_precision(counters.get('precision', 'fp32'))   # older files trained in fp32
         if 'training_window' in counters:    # older files: the window starts afresh
             learner.training_window.load_state_dict(counters['training_window'])
+        if 'validation' in counters:         # older files: validation starts afresh
+            learner.validation.load_state_dict(counters['validation'])
+            learner.validations = int(counters['validations'])
+        learner.files.resume_validation_log(learner.training_window.episodes)
         return learner
 
 
@@ -215,7 +302,7 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
     from policies.files.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
                                            remove_stale_temp_files)
-    from policies.registry import default_config
+    from policies.registry import config_from_dict, default_config
     from policies.seeding import seed_everything
     from ua2mdc_ros.wire.interface import check_vehicle
     folder = Path(settings.checkpoint_dir) if settings.checkpoint_dir else None
@@ -224,7 +311,9 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
         if stale:
             log('info', f'removed {stale} temporary files of an interrupted save in {folder}')
     sizes = (settings.observation_size, list(settings.action_low), list(settings.action_high))
-    options = {'max_updates_owed': settings.max_updates_owed}
+    options = {'max_updates_owed': settings.max_updates_owed,
+               'validate_every': settings.validate_every,
+               'validation_episodes': settings.validation_episodes}
     learner = Learner.resume(folder, settings.updates_per_transition, settings.seed,
                              lambda text: log('warn', text), vehicle_sizes=sizes, **options) \
         if (settings.resume and folder) else None
@@ -238,7 +327,9 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
             check_vehicle(agent, *sizes)
             origin = f'{agent.algorithm} from {settings.initial_checkpoint}'
         else:
-            config = default_config(settings.algorithm, buffer_size=settings.buffer_size)
+            config = config_from_dict(settings.algorithm, {
+                **dataclasses.asdict(default_config(settings.algorithm)),
+                'buffer_size': settings.buffer_size, **config_overrides(settings.config)})
             agent = make_agent(settings.algorithm, settings.observation_size, sizes[1], sizes[2],
                                config, settings.seed)
             origin = f'a fresh {settings.algorithm}'
@@ -255,7 +346,7 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
                     '(killed, or its final save failed, a full disk for one: its log says '
                     f"which): its last {lost['updates']} updates and {lost['transitions']} "
                     'transitions were lost')
-    return learner, {'lost_at_last_stop': lost,
+    return learner, {'lost_at_last_stop': lost, 'run': learner.run,
                      'checkpoint_dir': None if folder is None else str(folder)}
 
 
@@ -266,3 +357,20 @@ def choose_precision(agent, requested: str, resumed: bool) -> str:
                                    option='precision:=')
     agent.set_precision(precision)
     return f'precision {precision} ({why})'
+
+
+def learning_health(stats: Dict[str, float], metrics: Dict[str, float],
+                    forgone_before: float) -> tuple:
+    """
+    -> (level, message) of the learning, from a learner's stats() and last losses.
+
+    ERROR when the last update's losses are not finite, WARN when updates were forgone since
+    forgone_before (the count at the last look).
+    """
+    bad = [k for k, v in metrics.items() if not math.isfinite(v)]
+    if bad:
+        return 'ERROR', f'non-finite {", ".join(bad)} in the last update'
+    if stats['updates_forgone'] > forgone_before:
+        return 'WARN', (f"{stats['updates_forgone']:.0f} owed updates forgone: vehicles step "
+                        'faster than the learner (pace them: max_unlearned)')
+    return 'OK', f"{stats['updates']} updates"

@@ -11,19 +11,23 @@ runs in a process of its own, with its own interpreter lock and core.
 
 The link is two multiprocessing queues (each with a feeder thread, so a put never blocks):
 - to the learner: ('transitions', [Transition, ...]) in the order they arrived, ('forget',
-  [store index, ...]) of transitions it must take back, ('episode', crashed, success) of each
-  training episode's end (best.pt), and ('stop',);
+  [store index, ...]) of transitions it must take back, ('episode', crashed, success, vehicle)
+  of each training episode's end (best.pt; vehicle: the one that ended it if it can fly
+  validation episodes, else None), ('validated', id, validation or None) when a validation is
+  scored (or void), and ('stop',);
 - from it: ('log', level, text) at any time, ('ready', facts) or ('failed', why) once, then
   ('learned', count) whenever that count changes, ('weights', layout, payload, version, ms)
-  when due, ('status', stats, metrics, counters) every STATUS_EVERY_S, and ('stopped', failure)
-  last (failure: None when the final checkpoint was written, else why not).
+  when due, ('validate', id, episodes, weights version, training episode, vehicle) when a
+  validation is due (its weights shipped just before; none after it till it is scored),
+  ('validation', row, validation, safe in a row, safe enough) once scored, ('status', stats,
+  metrics, counters) every STATUS_EVERY_S, and ('stopped', failure) last (failure: None when
+  the final checkpoint was written, else why not).
 The learner stops on ('stop',), on SIGINT or SIGTERM (a terminal's Ctrl-C reaches the whole
 process group) or when the trainer node's process is gone: it finishes its update, writes its
 final checkpoint and ends. A second signal is ignored, so it never cuts that write short.
 """
 
 from collections import deque
-import math
 import multiprocessing
 import os
 import queue
@@ -31,7 +35,7 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Dict, List, Optional, Sequence
+from typing import Callable, List, Optional, Sequence
 
 from ua2mdc_ros.runtime.learner import open_learner
 from ua2mdc_ros.runtime.learner_settings import LearnerSettings
@@ -75,7 +79,9 @@ class LearnerService:
                 elif message[0] == 'forget':
                     self.learner.forget(message[1])
                 elif message[0] == 'episode':
-                    self.keep_best(*message[1:])
+                    self.end_episode(*message[1:])
+                elif message[0] == 'validated':
+                    self.finish_validation(*message[1:])
                 else:
                     self.learner.store(message[1])
             if self.stop_asked or self.signalled.is_set():
@@ -110,7 +116,8 @@ class LearnerService:
     def ship_and_keep(self) -> None:
         """Ship weights and write checkpoints when due."""
         updates = self.learner.agent.num_updates
-        if updates - self.last_published >= self.settings.publish_every_updates:
+        if updates - self.last_published >= self.settings.publish_every_updates and \
+                self.learner.under_test is None:   # a validation flies the weights under test
             self.publish_weights()
         due = updates - self.last_checkpoint >= self.settings.checkpoint_every_updates or \
             (time.monotonic() >= self.checkpoint_at and updates > self.last_checkpoint)
@@ -121,19 +128,50 @@ class LearnerService:
             if failure is not None:
                 self.outbox.put(('log', 'checkpoint_error', failure))
 
-    def keep_best(self, crashed: bool, success: bool) -> None:
-        """Take an episode's outcome in; write best.pt when its window is the best so far."""
+    def end_episode(self, crashed: bool, success: bool, vehicle=None) -> None:
+        """Take a training episode's outcome in: best.pt by its window; a validation if due."""
         try:
             best = self.learner.end_episode(crashed, success)
         except (ValueError, OSError) as error:
-            self.learner.checkpoint_failures += 1    # counted as latest.pt's failures are
-            self.outbox.put(('log', 'checkpoint_error', f'best.pt: {type(error).__name__}: '
-                                                        f'{error}'[:200]))
-            return
+            self.file_failed('best.pt', error)
+            best = None
         if best is not None and self.learner.checkpoint_dir is not None:
             self.outbox.put(('log', 'info', f"best.pt: the {best['window']} training episodes "
                              f"ending at episode {best['episode']}, {best['crashes']} crashes, "
                              f"{best['successes']} successes"))
+        skipped = self.learner.validations_skipped
+        if not self.learner.validation_due(vehicle is not None):
+            if self.learner.validations_skipped > skipped:
+                self.outbox.put(('log', 'info', 'a validation fell due while one is flown: '
+                                                'skipped'))
+            return
+        started = time.monotonic()
+        request_id, episodes, training_episode, (layout, payload) = \
+            self.learner.begin_validation(self.settings.key)
+        self.last_published = self.learner.agent.num_updates
+        version = self.learner.weights_version
+        self.outbox.put(('weights', layout, payload, version,
+                         (time.monotonic() - started) * 1e3))
+        self.outbox.put(('validate', request_id, episodes, version, training_episode, vehicle))
+
+    def finish_validation(self, request_id: int, result) -> None:
+        """Take a validation's score (None: void); ship again."""
+        learner = self.learner
+        try:
+            row = learner.finish_validation(request_id, result)
+        except (ValueError, OSError) as error:
+            self.file_failed('validation', error)
+            row = None
+        if row is not None:
+            self.outbox.put(('validation', row, learner.last_validation.to_dict(),
+                             learner.validation.safe_in_a_row,
+                             self.settings.until_safe and learner.validation.safe_enough))
+        self.publish_weights()   # what was learned meanwhile
+
+    def file_failed(self, what: str, error: Exception) -> None:
+        self.learner.checkpoint_failures += 1    # counted as latest.pt's failures are
+        self.outbox.put(('log', 'checkpoint_error', f'{what}: {type(error).__name__}: '
+                                                    f'{error}'[:200]))
 
     def publish_weights(self) -> None:
         started = time.monotonic()
@@ -212,23 +250,6 @@ def end(outbox) -> None:
 
 
 # -- the trainer node's side -----------------------------------------------------------------
-def learning_health(stats: Dict[str, float], metrics: Dict[str, float],
-                    forgone_before: float) -> tuple:
-    """
-    -> (level, message) of the learning, from a learner's stats() and last losses.
-
-    ERROR when the last update's losses are not finite, WARN when updates were forgone since
-    forgone_before (the count at the last look).
-    """
-    bad = [k for k, v in metrics.items() if not math.isfinite(v)]
-    if bad:
-        return 'ERROR', f'non-finite {", ".join(bad)} in the last update'
-    if stats['updates_forgone'] > forgone_before:
-        return 'WARN', (f"{stats['updates_forgone']:.0f} owed updates forgone: vehicles step "
-                        'faster than the learner (pace them: max_unlearned)')
-    return 'OK', f"{stats['updates']} updates"
-
-
 class LearnerProcess:
     """
     The learner process, seen from the trainer node.
@@ -254,6 +275,7 @@ class LearnerProcess:
         self.learned = 0
         self.status: Optional[tuple] = None    # (stats, metrics, counters)
         self.weights = deque(maxlen=1)          # only the newest is worth shipping
+        self.validations = deque()              # ('validate', ...) and ('validation', ...)
         self.logs = deque()
         self.stopped = threading.Event()
         self.learning = threading.Event()       # warmed up: from now on it has work to keep
@@ -309,6 +331,8 @@ class LearnerProcess:
                 self.logs.append(message[1:])
             elif message[0] == 'learning':
                 self.learning.set()
+            elif message[0] in ('validate', 'validation'):
+                self.validations.append(message)
             elif message[0] == 'stopped':
                 self.final_failure = message[1]
                 if not self.stop_requested:
@@ -333,9 +357,18 @@ class LearnerProcess:
         if forgotten:
             self.inbox.put(('forget', list(forgotten)))
 
-    def end_episode(self, crashed: bool, success: bool) -> None:
-        """Tell the learner a training episode ended, for best.pt (never blocks)."""
-        self.inbox.put(('episode', bool(crashed), bool(success)))
+    def end_episode(self, crashed: bool, success: bool, vehicle: Optional[str] = None) -> None:
+        """
+        Tell the learner a training episode ended (never blocks).
+
+        For best.pt, and a validation when one is due: vehicle, the one that ended it if it
+        can fly validation episodes (else None).
+        """
+        self.inbox.put(('episode', bool(crashed), bool(success), vehicle))
+
+    def finish_validation(self, request_id: int, validation: Optional[dict]) -> None:
+        """Hand the learner a validation's score (Validation.to_dict; None: void)."""
+        self.inbox.put(('validated', int(request_id), validation))
 
     def stop(self, timeout: float = 120.0) -> Optional[str]:
         """

@@ -9,12 +9,15 @@ same defaults from here.
 """
 
 from dataclasses import dataclass
+import json
 from typing import Optional, Tuple
 
 from policies.cpu import PRECISIONS
 from policies.limits import MAX_OBS_DIM
 from policies.registry import algorithm_names
 from ua2mdc_ros.ros.parameters import Parameter
+from ua2mdc_ros.runtime.validation_rule import (DEFAULT_VALIDATE_EVERY,
+                                                DEFAULT_VALIDATION_EPISODES, SAFE_IN_A_ROW)
 
 LEARNER_PARAMETERS = (
     Parameter('algorithm', 'ua2mdc', 'a registered algorithm, with its defaults (Table II for '
@@ -36,8 +39,18 @@ LEARNER_PARAMETERS = (
               1.0, 1e6),
     Parameter('overwrite_checkpoints', False, "let a fresh start overwrite a trained run's "
               'files in `checkpoint_dir` (refused otherwise)'),
-    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt`, `best.pt` (the '
-              'best window of 100 training episodes) and `resume.pt` (`none` or "": none)'),
+    Parameter('checkpoint_dir', 'trainer_checkpoints', 'folder for `latest.pt`, `best.pt` (by '
+              'validation; without one, the best window of 100 training episodes), '
+              '`validation.csv` and `resume.pt` (`none` or "": none)'),
+    Parameter('validate_every', DEFAULT_VALIDATE_EVERY, 'ask a vehicle that can for validation '
+              'episodes every this many training episodes (0: never)', 0, 1_000_000),
+    Parameter('validation_episodes', DEFAULT_VALIDATION_EPISODES, 'episodes per validation: '
+              'half in normal conditions, half in the hardest (an even number)', 2, 10_000),
+    Parameter('until_safe', False, f'stop training once {SAFE_IN_A_ROW} validations in a row are '
+              'safe (no crash, >= 90 % successes in each half), and ask the vehicles to stop'),
+    Parameter('config', '', "the algorithm's hyperparameters that differ from its defaults, as "
+              'a JSON object (`{"cvar_alpha": 0.1}`; `train --help` lists them); a fresh start '
+              'only'),
     Parameter('resume', True, 'continue from `checkpoint_dir/resume.pt` when present'),
     Parameter('buffer_size', 1_000_000, 'replay memory T', 1, 100_000_000),
     Parameter('precision', 'auto', "the updates' matmuls: `bf16` where the CPU has native "
@@ -67,6 +80,10 @@ class LearnerSettings:
     checkpoint_dir: Optional[str]       # None: no checkpoints ('' or 'none' as a parameter)
     resume: bool
     buffer_size: int
+    validate_every: int
+    validation_episodes: int
+    until_safe: bool
+    config: str                         # JSON: overrides of the algorithm's defaults
     precision: str                      # policies.cpu.PRECISIONS; a resumed run keeps its own
     initial_checkpoint: str
     seed: int
@@ -89,6 +106,24 @@ def learner_settings(key: bytes, **values) -> LearnerSettings:
               for name, p in spec.items()}
     chosen['action_low'] = tuple(chosen['action_low'])
     chosen['action_high'] = tuple(chosen['action_high'])
+    config_overrides(chosen['config'])   # a mistake is one line now, not in the learner
+    if chosen['validation_episodes'] % 2:
+        raise ValueError('validation_episodes must be even (half in each condition), got '
+                         f"{chosen['validation_episodes']}")
     if chosen['checkpoint_dir'] in ('', 'none'):
         chosen['checkpoint_dir'] = None
     return LearnerSettings(key=key, **chosen)
+
+
+def config_overrides(text: str) -> dict:
+    """Return the `config` parameter's overrides (ValueError unless a JSON object)."""
+    if not text.strip():
+        return {}
+    try:
+        overrides = json.loads(text)
+    except ValueError:
+        raise ValueError('config must be a JSON object such as {"cvar_alpha": 0.1}, got '
+                         f'{text[:80]!r}') from None
+    if not isinstance(overrides, dict):
+        raise ValueError(f'config must be a JSON object, got {text[:80]!r}')
+    return overrides

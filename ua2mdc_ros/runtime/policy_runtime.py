@@ -12,12 +12,14 @@ import time
 from typing import Optional, Tuple
 
 import numpy as np
-from policies.decisions import DecisionDiagnostics
+from policies.decisions import DecisionDiagnostics, lambda_in_force
 from policies.limits import DEFAULT_MAX_VALUE_ABS, within_bounds
 from policies.registry import decision_settings_of, RISK_SETTINGS
 from policies.safety.alarm import AlarmCalibration, CrashAlarm
 from policies.safety.shield import shielded_act
 from ua2mdc_ros.runtime.policy_loading import check_command_fits, DecisionSettings
+from ua2mdc_ros.runtime.policy_timing import VehicleWatch
+from ua2mdc_ros.runtime.validation_flights import PolicyValidation
 from ua2mdc_ros.runtime.weights_rule import (PreparedWeights, REFUSAL_REASONS,
                                              weights_message_bound, WeightsRefused)
 from ua2mdc_ros.wire.interface import check_vehicle
@@ -85,11 +87,10 @@ class PolicyRuntime:
         self.last_error_time: Optional[float] = None
         self.last_bad_command_time: Optional[float] = None
         self.last_diagnostics: Optional[DecisionDiagnostics] = None
-        self.last_observation_time: Optional[float] = None
-        # the vehicle's own word on why it is quiet (its episode events): held by pacing,
-        # or finished; a quiet vehicle that said neither is lost
-        self.vehicle_held_at: Optional[float] = None
-        self.vehicle_stopped_at: Optional[float] = None
+        self.vehicle = VehicleWatch()   # when it was last heard, and why it is quiet
+        # a trainer's validation (the vehicle's start events say `validation`): deployed,
+        # seeded decisions with the weights flying when it began, which are held till its end
+        self.validation = PolicyValidation()
 
     def check_settings(self, settings: DecisionSettings) -> None:
         """Raise ValueError for settings these weights cannot fly (a crowd's are its file's)."""
@@ -106,37 +107,38 @@ class PolicyRuntime:
             raise ValueError(f"a {self.agent.algorithm}'s rule travels in its file (make_crowd): "
                              f"{', '.join(changed)} do not apply to it")
 
-    def note_vehicle_event(self, kind: str, now: Optional[float] = None) -> None:
-        """Take a vehicle's 'hold', 'stop' or 'start' event (interface.EVENT_KINDS)."""
+    def note_vehicle_event(self, event: dict, now: Optional[float] = None) -> Optional[str]:
+        """
+        Take a vehicle's 'hold', 'stop', 'start' or 'end' event (interface.EVENT_KINDS).
+
+        -> a line worth logging (a validation begun or ended), or None.
+        """
         now = time.monotonic() if now is None else now
-        if kind == 'hold':
-            self.vehicle_held_at = now
-        elif kind == 'stop':
-            self.vehicle_stopped_at = now
+        kind, said = event['event'], None
+        self.vehicle.note_event(kind, now)
+        if kind == 'stop':
+            said = self.validation.end(self.agent)
         elif kind == 'start':
-            self.vehicle_stopped_at = None
             if self.alarm is not None:
                 self.alarm.reset()    # a new flight: the alarm's history starts afresh
                 self.last_alarm = None
+            said = self.validation.begin_episode(self.agent, event, self.weights_version) \
+                if 'validation' in event else self.validation.end(self.agent)
+        return said
+
+    @property
+    def validating(self) -> Optional[int]:
+        """Return the id of the validation being flown, or None."""
+        return self.validation.validation_id
+
+    @property
+    def explores(self) -> bool:
+        """Whether decisions explore now: the mode asks it and no validation is being flown."""
+        return self.settings.explore and self.validation.validation_id is None
 
     def input_state(self, now: float, input_timeout: float) -> str:
-        """
-        -> 'waiting' (nothing heard yet), 'flying', 'held', 'stopped' or 'lost'.
-
-        Held: a paced lock-step vehicle said it waits for the trainer, within the timeout;
-        stopped: it said it has finished. Only a lost vehicle gets the fallback command.
-        """
-        last = self.last_observation_time
-        if last is None:
-            return 'waiting'
-        if now - last <= input_timeout:
-            return 'flying'
-        if self.vehicle_stopped_at is not None and self.vehicle_stopped_at >= last:
-            return 'stopped'
-        held = self.vehicle_held_at
-        if held is not None and held >= last and now - held <= input_timeout:
-            return 'held'
-        return 'lost'
+        """-> 'waiting', 'flying', 'held', 'stopped' or 'lost' (VehicleWatch.state)."""
+        return self.vehicle.state(now, input_timeout)
 
     def decide(self, observation, now: Optional[float] = None):
         """
@@ -153,18 +155,21 @@ class PolicyRuntime:
         except ValueError as error:
             self.record_bad_input(error, now)
             raise
-        s = self.settings
+        s, explore = self.settings, self.explores
         settings = decision_settings_of(self.agent)
-        offered = {'alpha': s.alpha, 'ucb_lambda': s.lambda_in_force,
+        offered = {'alpha': s.alpha,
+                   'ucb_lambda': lambda_in_force(explore, s.ucb_lambda, s.deploy_lambda),
                    'num_candidates': s.num_candidates,
                    # uniform random actions while exploring with untrained weights (until a
                    # trainer's first weights arrive), as in-process training does before
                    # learning starts; the policy's own one-slot buffer says nothing about that
-                   'random_warmup': s.explore and self.untrained}
+                   'random_warmup': explore and self.untrained}
         overrides = {name: offered[name] for name in settings}
-        shield = s.shield_rule() if set(RISK_SETTINGS) <= set(settings) else None
+        # a validation flies the bare policy, as `train --validate-every` does: no shield
+        shield = s.shield_rule() if set(RISK_SETTINGS) <= set(settings) and \
+            self.validating is None else None
         if shield is None:
-            command, diagnostics = self.agent.act(obs, explore=s.explore, **overrides)
+            command, diagnostics = self.agent.act(obs, explore=explore, **overrides)
         else:
             command, diagnostics = shielded_act(self.agent, obs, shield, **overrides)
             self.shielded += int(diagnostics.shield > 0)
@@ -183,7 +188,7 @@ class PolicyRuntime:
         self.last_diagnostics = diagnostics
         if self.alarm is not None:
             self.update_alarm(diagnostics)
-        self.last_observation_time = now
+        self.vehicle.observation_at = now
         return command, diagnostics
 
     def update_alarm(self, diagnostics: DecisionDiagnostics) -> None:
@@ -318,6 +323,27 @@ class PolicyRuntime:
         header = self.check_header(layout, payload)
         return self.install(self.prepare_weights(header, layout, payload))
 
+    def status_values(self) -> dict:
+        """Return the runtime's values of the policy's /diagnostics status."""
+        values = {'weights_version': self.weights_version, 'decisions': self.decisions,
+                  'bad_inputs': self.bad_inputs, 'weights_refused': self.weights_refused,
+                  'shielded_decisions': self.shielded,
+                  'shield': self.settings.shield_rule() is not None,
+                  'bad_commands': self.bad_commands, 'follow_trainer': self.follow_trainer,
+                  'trainer_run': self.trainer_run or 0, 'weights_updates': self.updates,
+                  **{f'weights_refused_{reason}': self.refusals[reason]
+                     for reason in REFUSAL_REASONS},
+                  'mode': self.settings.mode, 'crash_alarm': self.alarm is not None,
+                  'alarm_decisions': self.alarm_decisions, 'alarms_raised': self.alarms_raised,
+                  **self.validation.status_values(),
+                  **{f'decisions_by_{who}': count
+                     for who, count in sorted(self.member_decisions.items())}}
+        if self.last_alarm is not None:
+            values['crash_risk'] = self.last_alarm[0]
+        if self.last_diagnostics is not None:
+            values.update(self.last_diagnostics._asdict())
+        return values
+
     def health(self, now: float, input_timeout: float) -> Tuple[str, str]:
         """
         -> (level 'OK' | 'WARN' | 'ERROR', message) for /diagnostics.
@@ -329,7 +355,7 @@ class PolicyRuntime:
         if state == 'waiting':
             return 'WARN', 'no observation received yet'
         if state == 'lost':
-            silent = now - self.last_observation_time
+            silent = now - self.vehicle.observation_at
             return 'ERROR', f'no observation for {silent:.1f} s: fallback command'
         if state == 'stopped':
             return 'OK', 'the vehicle has finished: standing by'

@@ -1,6 +1,6 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""The policy node's clocks: its decision latencies and its input watchdog's ticks."""
+"""The policy node's clocks: its decision latencies, its input watchdog's ticks, its vehicle."""
 
 import collections
 from typing import Optional
@@ -52,3 +52,44 @@ class WatchdogClock:
         self.last_tick = now
         self.late_ticks += late
         return not late
+
+
+class VehicleWatch:
+    """
+    When the vehicle was last heard, and its own word on why it is quiet.
+
+    Its episode events say it is held by pacing ('hold') or has finished ('stop'); a quiet
+    vehicle that said neither is lost, and only a lost vehicle gets the fallback command.
+    """
+
+    def __init__(self):
+        self.observation_at: Optional[float] = None
+        self.held_at: Optional[float] = None
+        self.stopped_at: Optional[float] = None
+
+    def note_event(self, kind: str, now: float) -> None:
+        if kind == 'hold':
+            self.held_at = now
+        elif kind == 'stop':
+            self.stopped_at = now
+        elif kind == 'start':
+            self.stopped_at = None
+
+    def state(self, now: float, input_timeout: float) -> str:
+        """
+        -> 'waiting' (nothing heard yet), 'flying', 'held', 'stopped' or 'lost'.
+
+        Held: a paced lock-step vehicle said it waits for the trainer, within the timeout;
+        stopped: it said it has finished.
+        """
+        last = self.observation_at
+        if last is None:
+            return 'waiting'
+        if now - last <= input_timeout:
+            return 'flying'
+        if self.stopped_at is not None and self.stopped_at >= last:
+            return 'stopped'
+        if self.held_at is not None and self.held_at >= last and \
+                now - self.held_at <= input_timeout:
+            return 'held'
+        return 'lost'

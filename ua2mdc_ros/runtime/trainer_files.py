@@ -4,8 +4,10 @@
 Where a trainer's work is kept: latest.pt, resume.pt and progress.json in its checkpoint_dir.
 
 - latest.pt: a policy checkpoint of the weights (what a policy node or `evaluate` can load);
-- best.pt: the weights at the end of the best window of training episodes so far (the weaker
-  rule of ua2mdc_ros.runtime.validation_rule.TrainingWindowTracker; its metadata says which);
+- best.pt: the weights of the best validation so far (ua2mdc_ros.runtime.validation_rule), or,
+  until one is scored, at the end of the best window of training episodes (the weaker rule,
+  TrainingWindowTracker); its metadata says which;
+- validation.csv: one row per validation, with `train`'s columns;
 - resume.pt: all training state (weights, optimisers, replay memory, generators) and the
   trainer's own counters, from which a restarted trainer goes on exactly (resume.prev.pt keeps
   the one before, should the newest be unreadable);
@@ -20,8 +22,11 @@ from pathlib import Path
 from typing import Dict, Optional, Tuple
 
 from policies.agent import OffPolicyAgent
-from policies.files.checkpoint import (load_resume_state, previous_path, save_checkpoint,
-                                       save_resume_state)
+from policies.files.checkpoint import (atomic_write_bytes, check_finite, from_bytes,
+                                       load_resume_state, previous_path, save_checkpoint,
+                                       save_resume_state, to_bytes)
+from ua2mdc_ros.logs.training_log import CsvLog
+from ua2mdc_ros.runtime.validation_rule import FIELDS
 from ua2mdc_ros.wire.interface import check_vehicle
 
 PROGRESS_FILE = 'progress.json'
@@ -42,6 +47,8 @@ class TrainerFiles:
 
     def __init__(self, checkpoint_dir: Optional[Path]):
         self.folder = Path(checkpoint_dir) if checkpoint_dir else None
+        self.validation_log: Optional[CsvLog] = None   # opened at the first validation
+        self.validation_rows_kept = 0                   # a fresh run starts it afresh
 
     def check_writable(self) -> None:
         """Raise ValueError now, at start, if the folder cannot be made or written to."""
@@ -76,6 +83,28 @@ class TrainerFiles:
         if self.folder is not None:
             save_checkpoint(self.folder / 'best.pt', agent,
                             {**policy_meta(agent, weights_version, run), 'best_by': best_by})
+
+    def save_best_bytes(self, weights: bytes, best_by: str) -> None:
+        """Write best.pt from weights kept as bytes (a policy checkpoint), atomically."""
+        if self.folder is None:
+            return
+        saved = from_bytes(weights)
+        check_finite(saved['weights'])
+        saved['metadata']['best_by'] = best_by
+        atomic_write_bytes(self.folder / 'best.pt', to_bytes(saved))
+
+    def resume_validation_log(self, training_episodes: int) -> None:
+        """Keep validation.csv's rows up to the episode the run resumes at (CsvLog)."""
+        self.validation_rows_kept = training_episodes
+
+    def write_validation(self, row: dict, episode: int) -> None:
+        """Add a row to validation.csv (train's columns: validation_rule.FIELDS)."""
+        if self.folder is None:
+            return
+        if self.validation_log is None:
+            self.validation_log = CsvLog(self.folder / 'validation.csv', FIELDS,
+                                         self.validation_rows_kept)
+        self.validation_log.write(row)
 
     def write_progress(self, run: int, updates: int, transitions: int, clean: bool) -> None:
         """Note how far learning has come; clean false until the final save of a clean stop."""

@@ -264,6 +264,8 @@ class VehicleIntake:
         stats.last_heard = time.monotonic()
         if stats.refusal:
             raise VehicleRefused(stats.refusal, first=False)
+        if 'validation' in event:   # no training episode: ua2mdc_ros.runtime.validation_flights
+            return
         if event.get('event') == 'start' and 'observation_size' in event:
             # parse_episode_event has checked the fields' types and ranges
             if stats.vetted and not self.fits(event['observation_size'],

@@ -76,9 +76,14 @@ class Observers:
 
 def evaluate_scenario(agent, scenario: str, episodes: int, seed: int, label: str,
                       decision_overrides: dict, record_dir: Optional[Path] = None,
-                      quiet: bool = False, flight_logger: Optional[FlightLogger] = None) -> list:
-    """Fly `episodes` deployed episodes of a scenario seed; quiet: no progress lines."""
-    env = WindyLunarLander(scenario)
+                      quiet: bool = False, flight_logger: Optional[FlightLogger] = None,
+                      env=None) -> list:
+    """
+    Fly `episodes` deployed episodes of a scenario seed; quiet: no progress lines.
+
+    env: the vehicle's env (None: the windy lander in `scenario`); it is closed afterwards.
+    """
+    env = WindyLunarLander(scenario) if env is None else env
     progress = None if quiet else EpisodeProgress(episodes, every=25)
     recorder = None
     if record_dir is not None:  # ROS message types are needed only for recording

@@ -12,15 +12,22 @@ training run's own torch generator is swapped back in before the next training e
 The rule that keeps best.pt and says when a run is safe is ua2mdc_ros.runtime.validation_rule.
 """
 
-from sim_bridge.episode_seeds import VALIDATION_SEED
+from sim_bridge.bridge import make_vehicle
+from sim_bridge.episode_seeds import VALIDATION_SCENARIOS, VALIDATION_SEED
 from ua2mdc_ros.runtime.validation_rule import score, Validation
 from ua2mdc_ros.tools.evaluate import evaluate_scenario
 
 
-def validate(agent, episode: int, episodes: int, seed: int = VALIDATION_SEED) -> Validation:
-    """Fly episodes // 2 variable-wind and episodes // 2 extreme-wind validation episodes."""
+def validate(agent, episode: int, episodes: int, seed: int = VALIDATION_SEED,
+             vehicle: str = 'lander') -> Validation:
+    """
+    Fly episodes // 2 variable-wind and episodes // 2 extreme-wind validation episodes.
+
+    The episodes of sim_bridge.episode_seeds.validation_episodes; vehicle: one of
+    sim_bridge.bridge.VEHICLES (the point mass flies both halves in its one condition).
+    """
     per_scenario = episodes // 2
     scores = [score(evaluate_scenario(agent, scenario, per_scenario, seed + offset, scenario,
-                                      {}, quiet=True))
-              for offset, scenario in enumerate(('variable', 'extreme'))]
+                                      {}, quiet=True, env=make_vehicle(vehicle, scenario)))
+              for offset, scenario in enumerate(VALIDATION_SCENARIOS)]
     return Validation(episode, per_scenario, *scores)

@@ -217,6 +217,15 @@ EVENT_FIELDS = {
     and all(map(_finite, v)),
     'action_high': lambda v: isinstance(v, list) and 1 <= len(v) <= MAX_ACTION_DIM
     and all(map(_finite, v)),
+    # validation (ua2mdc_ros.wire.validation_request): a vehicle that can fly it says so in its
+    # start events; a validation episode's events name the request and which episode they are
+    'can_validate': lambda v: isinstance(v, bool),
+    'validation': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'validation_episode': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'validation_episodes': lambda v: _integer(v, 1, MAX_EVENT_INTEGER),
+    'scenario': lambda v: isinstance(v, str) and 1 <= len(v) <= 64,
+    'seed': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
+    'weights_version': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
 }
 
 

@@ -31,10 +31,11 @@ class Recorded:
 
 def stand_in_modules():
     names = {'launch': ['LaunchDescription'],
-             'launch.actions': ['DeclareLaunchArgument', 'Shutdown'],
+             'launch.actions': ['DeclareLaunchArgument', 'OpaqueFunction', 'Shutdown'],
              'launch.conditions': ['IfCondition'],
              'launch.substitutions': ['LaunchConfiguration', 'NotEqualsSubstitution'],
-             'launch_ros': [], 'launch_ros.actions': ['Node']}
+             'launch_ros': [], 'launch_ros.actions': ['Node'],
+             'launch_ros.parameter_descriptions': ['ParameterValue']}
     modules = {}
     for module_name, classes in names.items():
         module = types.ModuleType(module_name)
@@ -55,6 +56,9 @@ def substitute(value, arguments):
     if name == 'NotEqualsSubstitution':
         left, right = (substitute(v, arguments) for v in value.args)
         return 'true' if left != right else 'false'
+    if name == 'ParameterValue':   # a text parameter, passed as it is
+        assert value.kwargs == {'value_type': str}
+        return substitute(value.args[0], arguments)
     return value
 
 
@@ -72,8 +76,15 @@ def launched_nodes(launch_file: str, given: dict, monkeypatch):
     unknown = set(given) - set(arguments)
     assert not unknown, f'{launch_file} declares no {unknown}'
     arguments.update(given)
+    expanded = []
+    for e in entities:   # a setup of runs: its nodes come from an OpaqueFunction, as launched
+        if type(e).__name__ == 'OpaqueFunction':
+            expanded += e.kwargs['function'](types.SimpleNamespace(
+                launch_configurations=arguments))
+        else:
+            expanded.append(e)
     nodes = []
-    for e in entities:
+    for e in expanded:
         if type(e).__name__ != 'Node':
             continue
         condition = e.kwargs.get('condition')
@@ -85,9 +96,10 @@ def launched_nodes(launch_file: str, given: dict, monkeypatch):
             if isinstance(p, dict):
                 overrides.update({k: str(substitute(v, arguments)) for k, v in p.items()})
         assert e.kwargs['package'] == 'ua2mdc_ros'
+        on_exit = e.kwargs.get('on_exit')
         nodes.append((e.kwargs['executable'],
                       '/' + substitute(e.kwargs['namespace'], arguments).strip('/'), files,
-                      overrides, type(e.kwargs.get('on_exit')).__name__ == 'Shutdown'))
+                      overrides, type(on_exit).__name__ == 'Shutdown' or callable(on_exit)))
     return nodes
 
 
@@ -103,7 +115,9 @@ def script_nodes(setup_name: str, given: dict):
         files = [options[i + 1] for i, o in enumerate(options) if o == '--params-file']
         overrides = dict(options[i + 1].split(':=', 1) for i, o in enumerate(options)
                          if o == '-p')
-        overrides = {k: '' if v == '""' else v for k, v in overrides.items()}
+        # "" is an empty string, '...' a text parameter (setups.TEXT_PARAMETERS)
+        overrides = {k: '' if v == '""' else v[1:-1].replace("''", "'")
+                     if k in setups.TEXT_PARAMETERS else v for k, v in overrides.items()}
         nodes.append((node.executable, namespace, files, overrides, node.ends_setup))
     return nodes
 
@@ -149,8 +163,34 @@ def test_training_setups_pace_the_vehicle_and_stop_with_the_monitor(monkeypatch)
     assert nodes['sim_bridge'][2] == [PARAMS_FILE]
     assert 'max_unlearned: 4' in (ROOT / 'config' / 'lander.yaml').read_text()
     assert nodes['policy_node'][3] == {'mode': 'explore', 'checkpoint': 'none',
-                                       'follow_trainer': 'True'}
+                                       'follow_trainer': 'True', 'seed': '0',
+                                       'weights_topic': '/ua2mdc/weights'}
     assert [n[0] for n in nodes.values() if n[4]] == ['monitor']
+
+
+def test_many_seeds_start_independent_runs_as_launch_and_the_script_do(monkeypatch):
+    """seeds:=3,4 -> two runs, each its own namespace, weights topic and checkpoint folder."""
+    given = {'seeds': '3,4', 'checkpoint_dir': 'runs', 'config': '{"cvar_alpha": 0.1}'}
+    launched = launched_nodes('train.launch.py', given, monkeypatch)
+    assert launched == script_nodes('train', given)
+    assert len(launched) == 2 * len(setups.SETUPS['train'].nodes)
+    for seed in (3, 4):
+        run = {n[0]: n for n in launched if n[1] == f'/lander_seed{seed}'}
+        assert set(run) == {'trainer_node', 'policy_node', 'monitor', 'sim_bridge'}
+        trainer, policy = run['trainer_node'][3], run['policy_node'][3]
+        assert trainer['vehicle_namespaces'] == f"['/lander_seed{seed}']"
+        assert trainer['weights_topic'] == policy['weights_topic'] == \
+            f'/ua2mdc/lander_seed{seed}/weights'
+        assert trainer['checkpoint_dir'] == f'runs/seed{seed}'
+        assert trainer['config'] == '{"cvar_alpha": 0.1}'
+        assert trainer['seed'] == policy['seed'] == run['sim_bridge'][3]['seed'] == str(seed)
+        assert run['monitor'][4]    # the setup ends once both monitors have
+    with pytest.raises(ValueError, match='repeats'):
+        setups.train_runs({'seeds': '3,3', 'namespace': 'lander', 'checkpoint_dir': 'x'})
+    train = setups.SETUPS['train']
+    with pytest.raises(ValueError, match='integers'):
+        setups.command_lines(train, setups.argument_values(train, ['seeds:=3,x']), Path('/bin'),
+                             Path(PARAMS_FILE))
 
 
 def test_an_unknown_argument_is_one_line_naming_the_choices(capsys):

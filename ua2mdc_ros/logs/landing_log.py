@@ -51,6 +51,7 @@ class LandingLog:
         self.first_alarm: Optional[float] = None   # time the alarm first came on this flight
         self.alarmed = False                         # some decision of this flight had 'alarm'
         self.landings: List[dict] = []
+        self.validation_landings: List[dict] = []   # flown for a trainer's validation
 
     def on_uncertainty(self, values: Dict[str, float], time_s: Optional[float] = None) -> None:
         for key in SHOWN:
@@ -84,6 +85,11 @@ class LandingLog:
                    'success': event.get('success') is True,
                    'wind_power': _number(event, 'wind_power'),
                    'turbulence_power': _number(event, 'turbulence_power'), **means, **alarm}
+        if 'validation' in event:   # a trainer's validation: shown, kept apart from the flight
+            self.validation_landings.append(landing)
+            return (f"validation {event['validation']} episode "
+                    f"{event.get('validation_episode', 0) + 1}/"
+                    f"{event.get('validation_episodes', '?')}: " + self.landing_line(landing))
         self.landings.append(landing)
         return self.landing_line(landing)
 

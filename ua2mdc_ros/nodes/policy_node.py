@@ -183,13 +183,18 @@ class PolicyNode(Node):
             **vars(trained), 'shield_threshold': loaded.shield_threshold})
         settings = DecisionSettings(**vars(decision), mode=p.mode, shield=p.shield,
                                     shield_alpha=p.shield_alpha, shield_lambda=p.shield_lambda)
+        # following a trainer, those not set follow its weights' (a run's cvar_alpha: 0.1)
+        runtime_settings = [n for n in ('alpha', 'ucb_lambda', 'deploy_lambda', 'num_candidates')
+                            if getattr(decision, n) == getattr(trained, n)]
         # a checkpoint a trainer wrote names its run: follow that run, unless told another
-        return PolicyRuntime(loaded.agent, loaded.version, settings, p.epistemic_warn_threshold,
-                             key=key, fallback_command=p.fallback_command or None,
-                             max_observation_abs=p.max_observation_abs,
-                             untrained=loaded.untrained, follow_trainer=p.follow_trainer,
-                             trainer_run=p.trainer_run or loaded.trainer_run,
-                             updates=loaded.updates, alarm=loaded.alarm)
+        runtime = PolicyRuntime(
+            loaded.agent, loaded.version, settings, p.epistemic_warn_threshold, key=key,
+            fallback_command=p.fallback_command or None, max_observation_abs=p.max_observation_abs,
+            untrained=loaded.untrained, follow_trainer=p.follow_trainer,
+            trainer_run=p.trainer_run or loaded.trainer_run, updates=loaded.updates,
+            alarm=loaded.alarm)
+        runtime.settings_from_weights = set(runtime_settings if p.follow_trainer else ())
+        return runtime
 
     def create_interfaces(self, weights_topic: Optional[str], obs_dim: int) -> None:
         """Create the publishers, the raw subscriptions (weights_topic: None, none) and timers."""
@@ -368,6 +373,7 @@ class PolicyNode(Node):
 
     def apply_setting(self, name: str, value) -> None:
         setattr(self.runtime.settings, name, value)
+        self.runtime.settings_from_weights.discard(name)   # the operator's from now on
 
     def publish_diagnostics(self) -> None:
         self.memory.due()

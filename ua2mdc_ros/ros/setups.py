@@ -11,10 +11,13 @@ so a launch file and its script cannot start different nodes or parameters.
 
     python -m ua2mdc_ros.ros.setups demo episodes:=5 mode:=realtime record:=flight.mcap
     python -m ua2mdc_ros.ros.setups train episodes:=600
+    python -m ua2mdc_ros.ros.setups train seeds:=3,4 config:='{"cvar_alpha": 0.1}'
     python -m ua2mdc_ros.ros.setups demo --print      # the command lines only
 
-A setup ends when its monitor has seen `episodes` landings; the other nodes then get SIGINT, as
-Ctrl-C gives every node.
+A setup ends when its monitors have seen `episodes` landings (or their vehicles stopped); the
+other nodes then get SIGINT, as Ctrl-C gives every node. The train setup starts one run per seed
+of `seeds`: its own trainer, policy, vehicle and monitor (`train_runs` names their namespace,
+weights topic and checkpoint folder), independent of the others on the same ROS domain.
 """
 
 import argparse
@@ -23,7 +26,7 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Callable, Dict, List, Optional, Tuple, Union
 
 PACKAGE = 'ua2mdc_ros'
 
@@ -44,7 +47,7 @@ class FromArgument:
     name: str
 
 
-Value = Union[str, int, float, FromArgument]
+Value = Union[str, int, float, list, FromArgument]
 
 
 @dataclass(frozen=True)
@@ -64,6 +67,40 @@ class Setup:
     description: str
     arguments: Tuple[Argument, ...]
     nodes: Tuple[NodeLaunch, ...]
+    # the nodes are started once per run: each run's own values (FromArgument names) from the
+    # arguments (None: one run, the arguments alone)
+    runs: Optional[Callable[[Dict[str, str]], List[Dict[str, object]]]] = None
+
+
+def train_runs(arguments: Dict[str, str]) -> List[Dict[str, object]]:
+    """
+    Return each training run's values: one run per seed of `seeds`.
+
+    A run's namespace is `namespace` (one seed) or `<namespace>_seed<seed>` (several); its
+    trainer's weights go to /ua2mdc/weights for the run in /lander, else to
+    /ua2mdc/<namespace>/weights, so that no policy hears another run's trainer; its checkpoint
+    folder is `checkpoint_dir` (one seed) or `checkpoint_dir/seed<seed>`.
+    """
+    try:
+        seeds = [int(seed) for seed in arguments['seeds'].split(',')]
+    except ValueError:
+        raise ValueError('seeds must be integers separated by commas, got '
+                         f"{arguments['seeds']!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds repeats a seed: {arguments['seeds']!r}")
+    base, folder = arguments['namespace'].strip('/'), arguments['checkpoint_dir']
+    runs = []
+    for seed in seeds:
+        namespace = base if len(seeds) == 1 else f'{base}_seed{seed}'
+        runs.append({
+            'seed': seed, 'run_namespace': namespace,
+            'trainer_namespace': '' if namespace == 'lander' else namespace,
+            'vehicle_namespaces': [f'/{namespace}'],
+            'weights_topic': '/ua2mdc/weights' if namespace == 'lander' else
+            f'/ua2mdc/{namespace}/weights',
+            'run_checkpoint_dir': folder if len(seeds) == 1 or folder in ('', 'none') else
+            str(Path(folder) / f'seed{seed}')})
+    return runs
 
 
 EPISODES = FromArgument('episodes')
@@ -85,18 +122,41 @@ SETUPS: Dict[str, Setup] = {
                     (('episodes', EPISODES), ('mode', FromArgument('mode')))))),
     'train': Setup(
         'train UA2-MDC through ROS from scratch, resuming where it stopped',
-        (Argument('episodes', '600', 'training episodes (0: until Ctrl-C)'),
-         Argument('checkpoint_dir', 'trainer_checkpoints', "the trainer's folder for latest.pt "
-                  'and resume.pt, relative to where you start it (delete it to start afresh)')),
-        # the trainer listens to the vehicles of its vehicle_namespaces (lander.yaml: /lander)
-        (NodeLaunch('trainer_node', '', (('checkpoint_dir', FromArgument('checkpoint_dir')),)),
-         NodeLaunch('policy_node', 'lander', (('mode', 'explore'), ('checkpoint', 'none'),
-                                              ('follow_trainer', True))),
-         NodeLaunch('monitor', 'lander', (('episodes', EPISODES),), params_file=False,
-                    ends_setup=True),
-         NodeLaunch('sim_bridge', 'lander', (('episodes', EPISODES), ('mode', 'lockstep'),
-                                             ('wait_for_trainer', True))))),
+        (Argument('episodes', '600', 'training episodes per run (0: until Ctrl-C)'),
+         Argument('checkpoint_dir', 'trainer_checkpoints', "the trainer's folder for latest.pt, "
+                  'best.pt, validation.csv and resume.pt, relative to where you start it (delete '
+                  'it to start afresh); several seeds: a folder seed<seed> in it per run'),
+         Argument('seeds', '0', 'one run per seed, each its own trainer, policy and vehicle '
+                  '(`3,4`: two runs, in <namespace>_seed3 and <namespace>_seed4)'),
+         Argument('namespace', 'lander', "the vehicle's namespace (several seeds: each run's "
+                  'begins with it; on several hosts, give each host its own)'),
+         Argument('config', '', "the algorithm's hyperparameters that differ from its defaults, "
+                  'as JSON (`{"cvar_alpha": 0.1}`)'),
+         Argument('validate_every', '50', 'validate every this many training episodes (0: '
+                  'never; best.pt then by the best window of training episodes)'),
+         Argument('until_safe', 'false', 'stop a run once its validation is safe twice in a '
+                  'row')),
+        (NodeLaunch('trainer_node', FromArgument('trainer_namespace'), (
+            ('checkpoint_dir', FromArgument('run_checkpoint_dir')),
+            ('vehicle_namespaces', FromArgument('vehicle_namespaces')),
+            ('weights_topic', FromArgument('weights_topic')), ('seed', FromArgument('seed')),
+            ('config', FromArgument('config')),
+            ('validate_every', FromArgument('validate_every')),
+            ('until_safe', FromArgument('until_safe')))),
+         NodeLaunch('policy_node', FromArgument('run_namespace'), (
+             ('mode', 'explore'), ('checkpoint', 'none'), ('follow_trainer', True),
+             ('weights_topic', FromArgument('weights_topic')), ('seed', FromArgument('seed')))),
+         NodeLaunch('monitor', FromArgument('run_namespace'), (('episodes', EPISODES),),
+                    params_file=False, ends_setup=True),
+         NodeLaunch('sim_bridge', FromArgument('run_namespace'), (
+             ('episodes', EPISODES), ('mode', 'lockstep'), ('wait_for_trainer', True),
+             ('seed', FromArgument('seed'))))),
+        runs=train_runs),
 }
+
+
+# parameters whose value is text (JSON), never to be read as YAML on the way to the node
+TEXT_PARAMETERS = ('config',)
 
 
 def resolve(value: Value, arguments: Dict[str, str]):
@@ -115,23 +175,34 @@ def argument_values(setup: Setup, given: List[str]) -> Dict[str, str]:
     return values
 
 
+def each_run(setup: Setup, arguments: Dict[str, str]) -> List[Dict[str, object]]:
+    """Return the arguments of each run (ValueError: arguments that name no run)."""
+    if setup.runs is None:
+        return [dict(arguments)]
+    return [{**arguments, **run} for run in setup.runs(arguments)]
+
+
 def command_lines(setup: Setup, arguments: Dict[str, str], bin_dir: Path,
                   params_file: Path) -> List[Tuple[NodeLaunch, List[str]]]:
     """Return each started node with its command line, as `ros2 run` would start it."""
     started = []
-    for node in setup.nodes:
-        if node.only_if and not arguments[node.only_if]:
-            continue
-        line = [str(bin_dir / node.executable), '--ros-args']
-        namespace = resolve(node.namespace, arguments)
-        line += ['-r', f'__ns:=/{namespace.strip("/")}']
-        if node.params_file:
-            line += ['--params-file', str(params_file)]
-        for name, value in node.parameters:
-            value = resolve(value, arguments)
-            # "" must reach the node as an empty string, not as YAML's null
-            line += ['-p', f'{name}:={value}' if value != '' else f'{name}:=""']
-        started.append((node, line))
+    for run in each_run(setup, arguments):
+        for node in setup.nodes:
+            if node.only_if and not run[node.only_if]:
+                continue
+            line = [str(bin_dir / node.executable), '--ros-args']
+            namespace = resolve(node.namespace, run)
+            line += ['-r', f'__ns:=/{namespace.strip("/")}']
+            if node.params_file:
+                line += ['--params-file', str(params_file)]
+            for name, value in node.parameters:
+                value = resolve(value, run)
+                # "" must reach the node as an empty string, not as YAML's null, and a text
+                # parameter as a string, not as the YAML it may look like
+                if name in TEXT_PARAMETERS and value != '':
+                    value = "'" + str(value).replace("'", "''") + "'"
+                line += ['-p', f'{name}:={value}' if value != '' else f'{name}:=""']
+            started.append((node, line))
     return started
 
 
@@ -174,7 +245,9 @@ def stop_all(processes, names) -> None:
 
 def run(started: List[Tuple[NodeLaunch, List[str]]]) -> int:
     """
-    Start the nodes in order; when an ending node exits, or on SIGINT or SIGTERM, stop the rest.
+    Start the nodes in order; stop them once every ending node has exited, or on a signal.
+
+    The signals: SIGINT or SIGTERM.
 
     Stopping is ros2 launch's: SIGINT to every node, SIGTERM to those still running after
     SIGTERM_AFTER_S, SIGKILL after SIGKILL_AFTER_S more. -> 0 when every node exited 0.
@@ -204,37 +277,67 @@ def run(started: List[Tuple[NodeLaunch, List[str]]]) -> int:
 
 
 def launch_description(name: str):
-    """Return the setup `name` as a LaunchDescription (what its launch file returns)."""
+    """
+    Return the setup `name` as a LaunchDescription (what its launch file returns).
+
+    A setup of runs is expanded when launched (an OpaqueFunction: the runs depend on the
+    arguments given); it shuts down once every run's ending node has exited.
+    """
     import os
 
     from ament_index_python.packages import get_package_share_directory
     from launch import LaunchDescription
-    from launch.actions import DeclareLaunchArgument, Shutdown
+    from launch.actions import DeclareLaunchArgument, OpaqueFunction, Shutdown
     from launch.conditions import IfCondition
     from launch.substitutions import LaunchConfiguration, NotEqualsSubstitution
     from launch_ros.actions import Node
-
-    def value(v):
-        return LaunchConfiguration(v.name) if isinstance(v, FromArgument) else v
+    from launch_ros.parameter_descriptions import ParameterValue
 
     setup = SETUPS[name]
     params_file = os.path.join(get_package_share_directory(PACKAGE), 'config', 'lander.yaml')
     entities = [DeclareLaunchArgument(a.name, default_value=a.default, description=a.description)
                 for a in setup.arguments]
-    for node in setup.nodes:
-        parameters = [params_file] if node.params_file else []
-        if node.parameters:
-            parameters.append({name: value(v) for name, v in node.parameters})
-        options = {}
-        if node.only_if:
-            options['condition'] = IfCondition(
-                NotEqualsSubstitution(LaunchConfiguration(node.only_if), ''))
-        if node.ends_setup:
-            options['on_exit'] = Shutdown()
-        entities.append(Node(package=PACKAGE, executable=node.executable,
-                             namespace=value(node.namespace), parameters=parameters,
-                             output='screen', **options))
-    return LaunchDescription(entities)
+
+    def nodes(value, on_end):
+        started = []
+        for node in setup.nodes:
+            parameters = [params_file] if node.params_file else []
+            if node.parameters:
+                parameters.append({name: ParameterValue(value(v), value_type=str)
+                                   if name in TEXT_PARAMETERS else value(v)
+                                   for name, v in node.parameters})
+            options = {}
+            if node.only_if:
+                options['condition'] = IfCondition(
+                    NotEqualsSubstitution(LaunchConfiguration(node.only_if), ''))
+            if node.ends_setup:
+                options['on_exit'] = on_end
+            started.append(Node(package=PACKAGE, executable=node.executable,
+                                namespace=value(node.namespace), parameters=parameters,
+                                output='screen', **options))
+        return started
+
+    if setup.runs is None:
+        return LaunchDescription(entities + nodes(
+            lambda v: LaunchConfiguration(v.name) if isinstance(v, FromArgument) else v,
+            Shutdown()))
+
+    def start_runs(context):
+        runs = each_run(setup, {a.name: context.launch_configurations[a.name]
+                                for a in setup.arguments})
+        if len(runs) == 1:
+            on_end = Shutdown()
+        else:
+            ended = []
+
+            def on_end(event, context):   # the last run's ending node: the setup ends
+                ended.append(event)
+                return [Shutdown()] if len(ended) == len(runs) else None
+        started = []
+        for run in runs:
+            started += nodes(lambda v, run=run: resolve(v, run), on_end)
+        return started
+    return LaunchDescription(entities + [OpaqueFunction(function=start_runs)])
 
 
 def main(argv=None) -> int:

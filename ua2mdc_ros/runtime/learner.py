@@ -188,6 +188,8 @@ class Learner:
         episodes = self.training_window.episodes
         if not (self.validate_every and can_validate and episodes % self.validate_every == 0):
             return False
+        if self.agent.num_updates == 0:   # nothing learned: no policy takes untrained weights
+            return False
         if self.under_test is not None:
             self.validations_skipped += 1
             return False

@@ -17,7 +17,8 @@ from policies.limits import DEFAULT_MAX_VALUE_ABS, within_bounds
 from policies.registry import decision_settings_of, RISK_SETTINGS
 from policies.safety.alarm import AlarmCalibration, CrashAlarm
 from policies.safety.shield import shielded_act
-from ua2mdc_ros.runtime.policy_loading import check_command_fits, DecisionSettings
+from ua2mdc_ros.runtime.policy_loading import (check_command_fits, checkpoint_decision_settings,
+                                               DecisionSettings)
 from ua2mdc_ros.runtime.policy_timing import VehicleWatch
 from ua2mdc_ros.runtime.validation_flights import PolicyValidation
 from ua2mdc_ros.runtime.weights_rule import (PreparedWeights, REFUSAL_REASONS,
@@ -64,6 +65,7 @@ class PolicyRuntime:
         # a deployed policy takes no weights: no bound to compute (it serialises the networks)
         self.max_weights_bytes = weights_message_bound(agent) if follow_trainer else 0
         self.settings = settings
+        self.settings_from_weights = set()   # decision settings new weights bring their own of
         self.epistemic_warn_threshold = epistemic_warn_threshold
         self.key = key
         self.low = np.asarray(agent.action_low, dtype=np.float32)
@@ -309,6 +311,9 @@ class PolicyRuntime:
             self.record_refusal(error)
             raise
         self.agent = prepared.agent
+        trained = checkpoint_decision_settings(self.agent)
+        for name in self.settings_from_weights:
+            setattr(self.settings, name, getattr(trained, name))
         self.untrained = False
         self.version = prepared.version
         self.trainer_run = prepared.version.run     # pinned from now on

@@ -111,8 +111,11 @@ class TrainerValidation:
         now = time.monotonic() if now is None else now
         flight = self.flight
         if 'validation' not in event:
-            if flight is None or vehicle != flight.vehicle or event['event'] != 'start':
+            if flight is None or vehicle != flight.vehicle or event['event'] not in ('start',
+                                                                                     'stop'):
                 return None
+            if event['event'] == 'stop':
+                return self.end('void', 'its vehicle stopped before the validation ended')
             flight.training_starts += 1
             if flight.began:
                 return self.end('void', 'its vehicle began a training episode before the '
@@ -206,6 +209,7 @@ class PolicyValidation:
         asked = event.get('weights_version', weights_version)
         if asked != weights_version:
             self.version_mismatches += 1
+        if asked != weights_version and said is not None:   # said once per validation
             said = (f'validation {self.validation_id} is of weights version {asked}, this '
                     f'policy flies {weights_version}: the trainer will not score it')
         seed_decisions(agent, event.get('seed', 0))

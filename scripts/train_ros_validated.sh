@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+# The evidence runs of validation through ROS (results/ros_validated/): the lander trained
+# through ROS with validation, as the in-process validated runs were (UA2-MDC, cvar_alpha 0.1,
+# validation of 50 episodes every 50, until safe, at most 1000 training episodes).
+#
+#   bash scripts/train_ros_validated.sh SEED
+#
+# One run of the train setup in its own namespace (lander_seed<SEED>): the recipe for runs on
+# several hosts of one ROS domain. Training state stays under the user's cache folder, never in
+# the repository; what a table reads (setup.log, validation.csv, best.pt, final.pt) is copied
+# to results/ros_validated/seed<SEED>/ when the run ends. Started again after an interruption,
+# the trainer resumes from its resume.pt and the vehicle flies the training episodes left (its
+# episode stream starts afresh: a resumed run's later episodes differ from an unbroken run's).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+SEED=${1:?usage: train_ros_validated.sh SEED}
+EPISODES=1000
+STATE="${XDG_CACHE_HOME:-$HOME/.cache}/ua2mdc_ros/ros_validated/seed$SEED"
+OUT="results/ros_validated/seed$SEED"
+mkdir -p "$STATE" "$OUT"
+. scripts/ros_env.sh
+# training episodes already flown: the monitor's landing lines of earlier starts
+DONE=$(grep -c "lander_seed$SEED.monitor\]: landing " "$OUT/setup.log" 2>/dev/null || true)
+LEFT=$((EPISODES - ${DONE:-0}))
+echo "# $(date -u '+%F %T') seed $SEED: $LEFT of $EPISODES training episodes left" >> "$OUT/setup.log"
+if [ "$LEFT" -gt 0 ]; then
+  python -m ua2mdc_ros.ros.setups train seeds:="$SEED" namespace:="lander_seed$SEED" \
+    config:='{"cvar_alpha": 0.1}' validate_every:=50 until_safe:=true episodes:="$LEFT" \
+    checkpoint_dir:="$STATE" >> "$OUT/setup.log" 2>&1
+fi
+cp "$STATE/validation.csv" "$STATE/best.pt" "$OUT/"
+cp "$STATE/latest.pt" "$OUT/final.pt"
+echo "# $(date -u '+%F %T') seed $SEED: done" >> "$OUT/setup.log"

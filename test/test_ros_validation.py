@@ -18,10 +18,11 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402, I100 -- after importorskip
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-from test_ros_nodes import (collect, FOLLOW, processes, ros_domain, spin_until,  # noqa: E402, F401
+from test_ros_nodes import (collect, FOLLOW, processes, ros_domain, spin_until,  # noqa: E402
                             status_of, training_stats)
 
 pytestmark = pytest.mark.ros
+FIXTURES = (processes, ros_domain)   # test_ros_nodes' fixtures, which pytest hands by name
 SIZES = ('-p', 'observation_size:=5', '-p', 'action_low:=[-2, -1]', '-p', 'action_high:=[2, 3]')
 VALIDATE = ('-p', 'validate_every:=3', '-p', 'validation_episodes:=4')
 

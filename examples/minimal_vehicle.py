@@ -6,7 +6,9 @@ A minimal vehicle for ua2mdc_ros: copy it and put your vehicle where `Cart` is.
 A cart on a rail (observation [position, velocity], one command: a force in [-2, 2]) that
 should stop at 0. It speaks the whole contract of the README's "Your own vehicle" (which shows
 how to run it beside a policy and a trainer of its sizes): observation, transition with seq,
-episode events declaring its sizes, one step per command, pacing on the trainer's `learned`.
+episode events declaring its sizes, one step per command, pacing on the trainer's `learned`,
+and validation: on the trainer's signed request it flies the validation episodes (seeded, no
+transitions), marked in its events, and goes back to training.
 """
 
 import json
@@ -17,7 +19,11 @@ import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 from sim_bridge.bridge import TrainerPacing
+from sim_bridge.episode_seeds import validation_episodes
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String, UInt64
+from ua2mdc_ros.wire.interface import InterfaceError
+from ua2mdc_ros.wire.validation_request import RequestGate
+from ua2mdc_ros.wire.weights_auth import load_or_create_key
 
 MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
 HOLD_TIMEOUT_S = 10.0    # a trainer silent this long is given up on: step on at full rate
@@ -54,6 +60,10 @@ class VehicleNode(Node):
         self.episode_pub = self.create_publisher(String, 'episode', 100)
         self.create_subscription(Float32MultiArray, 'command', self.on_command, reliable)
         self.create_subscription(UInt64, 'learned', self.on_learned, reliable)
+        # the trainer's requests, signed with the weights key (the trainer's file, copied here)
+        self.requests = RequestGate(load_or_create_key()[0])
+        self.create_subscription(String, 'validation', self.on_request, 10)
+        self.validation = None      # the validation being flown (or due): its episodes, ...
         self.cart, self.rng = Cart(), np.random.default_rng(0)
         # what was sent and learned; it counts what never reached the trainer as learned
         self.pacing = TrainerPacing(MAX_UNLEARNED)
@@ -72,10 +82,33 @@ class VehicleNode(Node):
             self.obs_pub.publish(segments(('observation', self.obs)))
 
     def begin_episode(self):
+        sizes = {'observation_size': 2, 'action_low': [-2.0], 'action_high': [2.0],
+                 'can_validate': True}   # what it declares: a trainer checks the sizes
+        if self.validation is not None:  # a validation episode: its own seed, its own rng
+            v = self.validation
+            scenario, seed = v['plan'][v['index']]
+            self.ret, self.obs = 0.0, self.cart.reset(np.random.default_rng(seed))
+            v['fields'] = {'validation': v['id'], 'validation_episode': v['index'],
+                           'validation_episodes': len(v['plan']), 'scenario': scenario,
+                           'seed': seed, 'weights_version': v['weights_version']}
+            self.event('start', episode=self.episode, **v['fields'], **sizes)
+            return
         self.episode += 1
         self.ret, self.obs = 0.0, self.cart.reset(self.rng)
-        self.event('start', episode=self.episode, observation_size=2, action_low=[-2.0],
-                   action_high=[2.0])      # the sizes it declares: a trainer checks them
+        self.event('start', episode=self.episode, **sizes)
+
+    def on_request(self, msg):
+        try:
+            request = self.requests.accept(msg.data)   # signed, and newer than the last
+        except InterfaceError as error:
+            self.get_logger().warn(f'refused a request: {error}')
+            return
+        if request['request'] == 'stop':
+            self.episodes = self.episode               # finish after this episode
+        elif self.validation is None:                  # flown after this episode
+            self.validation = {'id': request['id'], 'index': 0,
+                               'plan': validation_episodes(request['episodes']),
+                               'weights_version': request['weights_version']}
 
     def event(self, kind, **fields):
         self.episode_pub.publish(String(data=json.dumps({'event': kind, **fields})))
@@ -86,13 +119,26 @@ class VehicleNode(Node):
         command = list(msg.data)
         next_obs, reward, truncated = self.cart.step(command)
         self.ret += reward
-        self.transition_pub.publish(segments(
-            ('obs', self.obs), ('action', command), ('reward', [reward]),
-            ('next_obs', next_obs), ('terminated', [0.0]), ('truncated', [float(truncated)]),
-            ('seq', [self.pacing.sent % (1 << 24)])))
-        self.pacing.on_sent()
+        validating = self.validation is not None and 'fields' in self.validation
+        if not validating:   # a validation episode's steps are no training data
+            self.transition_pub.publish(segments(
+                ('obs', self.obs), ('action', command), ('reward', [reward]),
+                ('next_obs', next_obs), ('terminated', [0.0]), ('truncated', [float(truncated)]),
+                ('seq', [self.pacing.sent % (1 << 24)])))
+            self.pacing.on_sent()
         self.obs = next_obs
-        if truncated:
+        if truncated and validating:
+            v = self.validation
+            self.event('end', episode=self.episode, outcome='timed_out', success=False,
+                       steps=self.cart.t, **v['fields'], **{'return': self.ret})
+            v['index'] += 1
+            if v['index'] == len(v['plan']):
+                self.get_logger().info(f"validation {v['id']} flown")
+                self.validation = None
+            else:
+                del v['fields']
+            self.begin_episode()
+        elif truncated:
             self.event('end', episode=self.episode, outcome='timed_out', success=False,
                        steps=self.cart.t, **{'return': self.ret})
             self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '

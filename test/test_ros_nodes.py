@@ -1272,7 +1272,8 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     training, s1 = collect(node, '/ua2mdc/training', Float32MultiArray)
     commands, s2 = collect(node, '/cart/command', Float32MultiArray)
     processes.start('trainer_node', '-p', 'algorithm:=td3', '-p', "checkpoint_dir:=''",
-                    '-p', 'vehicle_namespaces:=[/cart]', *sizes)
+                    '-p', 'vehicle_namespaces:=[/cart]', '-p', 'validate_every:=3', '-p',
+                    'validation_episodes:=2', *sizes)
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
     processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', *FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
@@ -1283,6 +1284,9 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     assert 'episode 6: return' in processes.log('cart')     # it says what it flew
     # held, it said so: its policy stood by, never taking it for lost
     assert 'fallback command published' not in processes.log('policy_node')
+    # it flew the validation asked after episode 3 (and stored none of its steps)
+    assert spin_until(node, lambda: 'validation after training episode 3' in
+                      processes.log('trainer_node'), 20), processes.log('trainer_node')
     assert spin_until(node, lambda: training_stats(training).get('/cart/stored') == 300, 20), \
         training_stats(training)
     stats = training_stats(training)

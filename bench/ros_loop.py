@@ -62,7 +62,7 @@ class RosBench:
                 return True
         return False
 
-    def start_training(self, checkpoint_dir: str = "''", *bridge_args):
+    def start_training(self, checkpoint_dir: str = "''", *bridge_args, trainer_args=()):
         """
         Start the train setup's three nodes: trainer, a policy following it, a paced bridge.
 
@@ -70,7 +70,8 @@ class RosBench:
         replay memory; bridge_args go to sim_bridge.
         """
         trainer = self.start('trainer_node', '-p', f'checkpoint_dir:={checkpoint_dir}', '-p',
-                             'buffer_size:=200000', '-p', 'publish_every_updates:=250')
+                             'buffer_size:=200000', '-p', 'publish_every_updates:=250',
+                             *trainer_args)
         policy = self.start('policy_node', '-p', 'mode:=explore', '-p', 'checkpoint:=none', '-p',
                             'follow_trainer:=true')
         bridge = self.start('sim_bridge', '-p', 'max_unlearned:=4', *bridge_args)
@@ -220,15 +221,17 @@ class RosBench:
                 'ship_to_first_decision_ms_p50': float(np.median(times)),
                 'ship_to_first_decision_ms_max': float(np.max(times))}
 
-    def ros_training_rate(self, seconds: float = 60.0, warmup: float = 20.0) -> dict:
+    def ros_training_rate(self, seconds: float = 60.0, warmup: float = 20.0,
+                          trainer_args=()) -> dict:
         """
         Measure training steps per second through the three nodes.
 
         sim_bridge (lock-step, paced by the trainer) + policy_node (explore) + trainer_node
-        (1 update per transition): training steps per second, read off /ua2mdc/training.
+        (1 update per transition, and trainer_args): training steps per second, read off
+        /ua2mdc/training.
         """
         stats, sub = self.training_stats()
-        self.start_training("''", '-p', 'command_timeout_s:=5.0')
+        self.start_training("''", '-p', 'command_timeout_s:=5.0', trainer_args=trainer_args)
         first, last, dt = self.training_window(stats, sub, warmup, seconds)
         # the learner's own report: the share of time it waited for transitions, owing nothing
         idle = [s['learner_idle_fraction'] for t, s in stats

@@ -4,13 +4,19 @@
 Training through ROS against training in-process, side by side, alternating rounds.
 
     python bench/ros_training.py --rounds 2 --seconds 60     # results.json, RESULTS.md 4a
-    python bench/ros_training.py --render                   # its table, from results.json
+    python bench/ros_training.py --rounds 2 --seconds 120 --validate-every 5   # 4b
+    python bench/ros_training.py --render [--validate-every 5]   # a table, from results.json
 
 In-process: UA2-MDC in `train`'s loop (act, step, store, one update), 1 torch thread. Through
 ROS: one paced lock-step sim_bridge, policy_node exploring (following the trainer), trainer_node
 with one update per transition (the train setup's nodes), its updates/s read off
 /ua2mdc/training. The ratio of each round is ROS updates/s over in-process steps/s of the same
 round; the machine's CPU is recorded. Run on a quiet machine (pause training runs first).
+
+With --validate-every E both sides validate every E training episodes (--validation-episodes
+V, 4 by default: short, so that a window holds several): in-process as `train --validate-every`
+does (the validation's time is the run's time), through ROS by the trainer's request to the
+vehicle; both rates count training steps only, over a window that holds validations.
 """
 
 import argparse
@@ -25,32 +31,52 @@ sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
 
-def in_process_rate(seconds: float) -> float:
+def in_process_rate(seconds: float, validate_every: int = 0, validation_episodes: int = 4
+                    ) -> float:
+    import time
+
     import torch
     import training
     torch.set_num_threads(1)
     runner = training.OursRunner('ua2mdc')
     runner.run(300)                       # past learning_starts, warm
-    steps = max(50, int(seconds * 20))    # about `seconds` at this machine's ~20 steps/s
-    return steps / runner.run(steps)
+    if not validate_every:
+        steps = max(50, int(seconds * 20))    # about `seconds` at this machine's ~20 steps/s
+        return steps / runner.run(steps)
+    from ua2mdc_ros.tools.validation import validate
+    started, steps, episodes = time.perf_counter(), 0, 0
+    while time.perf_counter() - started < seconds:
+        steps += runner.run_episode()
+        episodes += 1
+        if episodes % validate_every == 0:
+            state = torch.get_rng_state()   # as train does: validation leaves training alone
+            validate(runner.agent, episodes, validation_episodes)
+            torch.set_rng_state(state)
+    return steps / (time.perf_counter() - started)
 
 
-def ros_rate(seconds: float, warmup: float) -> dict:
+def ros_rate(seconds: float, warmup: float, validate_every: int = 0,
+             validation_episodes: int = 4) -> dict:
     import ros_loop
     with tempfile.TemporaryDirectory() as tmp:
         bench = ros_loop.RosBench(Path(tmp))
         try:
-            return bench.ros_training_rate(seconds, warmup)
+            return bench.ros_training_rate(seconds, warmup, trainer_args=(
+                '-p', f'validate_every:={validate_every}', '-p',
+                f'validation_episodes:={validation_episodes}'))
         finally:
             bench.close()
 
 
 def render(results: dict) -> str:
     m = results['machine']
+    every = results.get('validate_every', 0)
+    validating = (f", validation of {results['validation_episodes']} episodes every {every} "
+                  'training episodes on both sides') if every else ''
     lines = ['# Training through ROS against in-process training', '',
              f"`bench/ros_training.py` ({m['date']}, commit {m['git_commit']}, {m['cpu']}, "
-             f"{m['cores']} cores): one paced lock-step lander, UA2-MDC, 1 update per step; "
-             'in-process and ROS rounds alternate.', '',
+             f"{m['cores']} cores): one paced lock-step lander, UA2-MDC, 1 update per step"
+             f'{validating}; in-process and ROS rounds alternate.', '',
              '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
              '|---|---|---|---|---|']
     for i, r in enumerate(results['rounds'], 1):
@@ -58,7 +84,8 @@ def render(results: dict) -> str:
         lines.append(f"| {i} | {r['in_process_steps_per_s']:.1f} | "
                      f"{r['ros']['updates_per_s']:.1f} | {r['ratio']:.2f} | "
                      f"{'-' if idle is None else f'{idle:.0%}'} |")
-    lines += ['', f"Median ratio: {results['median_ratio']:.2f} (target >= 1.0)."]
+    target = 0.95 if every else 1.0
+    lines += ['', f"Median ratio: {results['median_ratio']:.2f} (target >= {target})."]
     return '\n'.join(lines) + '\n'
 
 
@@ -68,28 +95,34 @@ def main(argv=None) -> int:
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--seconds', type=float, default=60.0)
     parser.add_argument('--warmup', type=float, default=20.0)
+    parser.add_argument('--validate-every', type=int, default=0, metavar='E')
+    parser.add_argument('--validation-episodes', type=int, default=4, metavar='V')
     parser.add_argument('--render', action='store_true')
     args = parser.parse_args(argv)
+    section = 'ros_validation' if args.validate_every else 'ros_training'
     if args.render:
-        print(render(json.loads((HERE / 'results.json').read_text())['ros_training']))
+        print(render(json.loads((HERE / 'results.json').read_text())[section]))
         return 0
+    validation = (args.validate_every, args.validation_episodes)
     from machine import machine
     rounds = []
     for index in range(args.rounds):
         if index % 2 == 0:
-            local = in_process_rate(args.seconds)
-            ros = ros_rate(args.seconds, args.warmup)
+            local = in_process_rate(args.seconds, *validation)
+            ros = ros_rate(args.seconds, args.warmup, *validation)
         else:
-            ros = ros_rate(args.seconds, args.warmup)
-            local = in_process_rate(args.seconds)
+            ros = ros_rate(args.seconds, args.warmup, *validation)
+            local = in_process_rate(args.seconds, *validation)
         rounds.append({'in_process_steps_per_s': local, 'ros': ros,
                        'ratio': ros['updates_per_s'] / local})
         print(f'round {index + 1}: in-process {local:.1f} steps/s, ROS '
               f"{ros['updates_per_s']:.1f} updates/s", flush=True)
     results = {'machine': machine(), 'rounds': rounds,
-               'median_ratio': statistics.median(r['ratio'] for r in rounds)}
+               'median_ratio': statistics.median(r['ratio'] for r in rounds),
+               'validate_every': args.validate_every,
+               'validation_episodes': args.validation_episodes}
     import report
-    report.store_section(HERE / 'results.json', 'ros_training', results)
+    report.store_section(HERE / 'results.json', section, results)
     print(render(results))
     return 0
 

@@ -42,6 +42,19 @@ class OursRunner:
         self.obs = obs
         return time.perf_counter() - started
 
+    def run_episode(self) -> int:
+        """Step to the end of the current episode (an update each step); -> its steps."""
+        agent, env, obs, steps = self.agent, self.env, self.obs, 0
+        while True:
+            action, _ = agent.act(obs, explore=True)
+            next_obs, reward, terminated, truncated, _ = env.step(action)
+            agent.store(Transition(obs, action, reward, next_obs, terminated, truncated))
+            agent.train_step()
+            obs, steps = next_obs, steps + 1
+            if terminated or truncated:
+                self.obs, _ = env.reset()
+                return steps
+
 
 class SB3Runner:
     """A Stable-Baselines3 / sb3-contrib model, timed through its own learn()."""

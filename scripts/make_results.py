@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs 
 from report.common import load_runs, replace_between_markers, RESULTS, ROOT  # noqa: E402
 from report.crowd import crowd_section  # noqa: E402
 from report.left_out import left_out_section  # noqa: E402
+from report.ros_validated import ros_validated_section  # noqa: E402
 from report.safety import alpha_sweep, safety_sections  # noqa: E402
 from report.shipped import (alarm_line, alarm_section, seeds_line, shipped_line,  # noqa: E402
                             summary_lines)
@@ -78,6 +79,7 @@ def main(argv=None) -> int:
         lines += ros_training_section(ros_rows, reference, results / 'ros_training.png')
     lines += alarm_section(results)
     lines += validated_section(results / 'runs', results / 'validation.png')
+    lines += ros_validated_section(results)
     lines += crowd_section(results)
     lines += left_out_section()
     if (results / 'notes.md').exists():

@@ -30,6 +30,15 @@ if [ "$LEFT" -gt 0 ]; then
     config:='{"cvar_alpha": 0.1}' validate_every:=50 until_safe:=true episodes:="$LEFT" \
     checkpoint_dir:="$STATE" >> "$OUT/setup.log" 2>&1
 fi
-cp "$STATE/validation.csv" "$STATE/best.pt" "$OUT/"
-cp "$STATE/latest.pt" "$OUT/final.pt"
-echo "# $(date -u '+%F %T') seed $SEED: done" >> "$OUT/setup.log"
+# what a table reads, also of a run stopped before its end (the next start resumes it)
+cp "$STATE/validation.csv" "$OUT/"
+DONE=$(grep -c "lander_seed$SEED.monitor\]: landing " "$OUT/setup.log" || true)
+if [ "${DONE:-0}" -ge "$EPISODES" ] || grep -q "lander_seed$SEED.trainer_node\]: validation safe" \
+    "$OUT/setup.log"; then
+  cp "$STATE/best.pt" "$OUT/"
+  cp "$STATE/latest.pt" "$OUT/final.pt"
+  echo "# $(date -u '+%F %T') seed $SEED: done" >> "$OUT/setup.log"
+else
+  echo "# $(date -u '+%F %T') seed $SEED: stopped after $DONE training episodes; run this" \
+    "script again to resume" >> "$OUT/setup.log"
+fi

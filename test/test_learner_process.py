@@ -156,6 +156,8 @@ def test_best_pt_is_the_best_training_window_and_its_tracker_resumes(tmp_path):
     assert window['episodes'] == 120 and window['best']['episode'] == 110
     # resumed, the window goes on from episode 120: a clean episode ties, and keeps 110
     link, _ = start(tmp_path)
+    # warmed up first: a learner stopped while warming up is killed, and keeps what it loaded
+    wait_for(link.learning.is_set, 'the resumed learner to warm up')
     link.end_episode(crashed=False, success=True)
     assert link.stop() is None
     window = read_resume_state(tmp_path / 'resume.pt')['trainer']['training_window']

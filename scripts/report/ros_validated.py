@@ -1,0 +1,86 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Validation through ROS: the lander trained through the nodes, beside the same seeds in-process.
+
+Reads results/ros_validated/seed<S>/ (setup.log, validation.csv, evaluation_test.json; written by
+scripts/train_ros_validated.sh and `evaluate`) and results/runs/ua2mdc_alpha0.1_val_seed<S>/
+(the in-process validated runs of the same recipe).
+"""
+
+import csv
+import json
+from pathlib import Path
+import re
+
+from .common import percent
+from .stats import wilson_interval
+
+IN_PROCESS = 'ua2mdc_alpha0.1_val_seed{seed}'
+SCENARIOS = ('variable', 'extreme')
+
+
+def read_rows(path: Path) -> list:
+    if not path.exists():
+        return []
+    with path.open(newline='') as f:
+        return list(csv.DictReader(f))
+
+
+def test_cell(evaluation: dict, scenario: str) -> str:
+    """Return the test crash rate of one scenario, with its 95 % Wilson interval."""
+    part = evaluation[scenario]
+    rate = percent(part['crashes'] / part['episodes'],
+                   wilson_interval(part['crashes'], part['episodes']))
+    return f"{rate} ({part['crashes']}/{part['episodes']})"
+
+
+def ros_run(folder: Path) -> dict:
+    """Return what a ROS run has logged so far: training episodes, validations, its test."""
+    log = folder / 'setup.log'
+    text = log.read_text() if log.exists() else ''
+    test = folder / 'evaluation_test.json'
+    return {'episodes': len(re.findall(r'\.monitor\]: landing ', text)),
+            'done': '#' in text and text.rstrip().endswith('done'),
+            'validations': read_rows(folder / 'validation.csv'),
+            'test': json.loads(test.read_text()) if test.exists() else None}
+
+
+def ros_validated_section(results: Path) -> list:
+    """Return the section's lines: each seed's run through ROS beside its in-process run."""
+    folders = sorted((results / 'ros_validated').glob('seed*'))
+    if not folders:
+        return []
+    lines = ['## Validation through ROS', '',
+             'UA2-MDC (cvar_alpha 0.1) trained through the nodes of the train setup, one run per '
+             'seed (`scripts/train_ros_validated.sh SEED`): the trainer asks the vehicle for 50 '
+             'validation episodes every 50 training episodes, the episodes `train '
+             '--validate-every` flies, and keeps best.pt by the same rule, until safe or 1000 '
+             'training episodes. Beside each, the in-process validated run of the same seed and '
+             'recipe. Test: best.pt on the test episodes (seeds 9000 / 9001, 500 each), crash '
+             'rate with its 95 % Wilson interval.', '',
+             '| seed | run | training episodes | validations | best validation (crashes of 50) '
+             '| test crashes, variable | test crashes, extreme |', '|---|---|---|---|---|---|---|']
+    for folder in folders:
+        seed = int(folder.name.removeprefix('seed'))
+        ros = ros_run(folder)
+        local_folder = results / 'runs' / IN_PROCESS.format(seed=seed)
+        local_test = local_folder / 'evaluation_test.json'
+        local = {'episodes': len(read_rows(local_folder / 'episodes.csv')),
+                 'validations': read_rows(local_folder / 'validation.csv'),
+                 'test': json.loads(local_test.read_text()) if local_test.exists() else None}
+        for name, run in (('through ROS' + ('' if ros['done'] else ' (training)'), ros),
+                          ('in-process', local)):
+            best = [v for v in run['validations'] if v['best'] == '1']
+            best_cell = '-' if not best else (
+                f"{int(best[-1]['variable_crashes']) + int(best[-1]['extreme_crashes'])} "
+                f"(episode {best[-1]['episode']})")
+            tests = ['-', '-'] if run['test'] is None else \
+                [test_cell(run['test'], s) for s in SCENARIOS]
+            lines.append(f"| {seed} | {name} | {run['episodes']} | {len(run['validations'])} | "
+                         f'{best_cell} | {tests[0]} | {tests[1]} |')
+    lines += ['', 'Both validate on the same episodes (a test checks that a validation through '
+              'ROS is, episode for episode, the in-process one of the same weights); the '
+              "weights differ, as three processes cannot replay one process's random streams.",
+              '']
+    return lines

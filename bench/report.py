@@ -390,6 +390,29 @@ def render(r: dict) -> str:
                 '(`experiments/records/14_learner_process.md`). A learner thread in the node '
                 'gave 0.67x, then 0.83x once the ROS thread woke only when learning moved '
                 '(`experiments/records/13_ros_training_progress_wakeups.md`).']
+    if 'ros_validation' in r:
+        t = r['ros_validation']
+        tm = t['machine']
+        out += ['', '## 4g. Training through ROS with validation on', '',
+                provenance('ros_training.py --validate-every', tm, tm['cpu'],
+                           f"{tm['cores']} cores") +
+                f": as 4a, both sides validating ({t['validation_episodes']} episodes every "
+                f"{t['validate_every']} training episodes: in-process as `train "
+                "--validate-every` does, through ROS by the trainer's request to the vehicle); "
+                'training steps per second over windows that hold several validations.', '',
+                '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
+                '|---|---|---|---|---|']
+        out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
+                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} | " +
+                ('-' if row['ros'].get('learner_idle_fraction') is None else
+                 f"{row['ros']['learner_idle_fraction']:.0%}") + ' |'
+                for i, row in enumerate(t['rounds'], 1)]
+        out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
+                f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "
+                'these nodes at about 1x (an earlier commit). The likely loss is the validation '
+                "episodes' flight: lock-step through the bridge and the policy, where "
+                'in-process validation decides and steps in one process. The learner idles '
+                'meanwhile on both sides (the idle column). Not yet profiled.']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

@@ -252,6 +252,18 @@ def population_section(p: dict) -> list:
     return out
 
 
+def ros_rounds_table(rounds: list) -> list:
+    """Return the table of bench/ros_training.py's alternating rounds (sections 4a and 4g)."""
+    lines = ['| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
+             '|---|---|---|---|---|']
+    for i, row in enumerate(rounds, 1):
+        idle = row['ros'].get('learner_idle_fraction')
+        lines.append(f"| {i} | {row['in_process_steps_per_s']:.1f} | "
+                     f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} | "
+                     f"{'-' if idle is None else f'{idle:.0%}'} |")
+    return lines
+
+
 def render(r: dict) -> str:
     m = r['machine']
     out = ['# Benchmarks', '',
@@ -365,13 +377,7 @@ def render(r: dict) -> str:
                 ': one paced lock-step lander, UA2-MDC, one '
                 "update per step through the three nodes, against `train`'s loop in-process "
                 '(1 thread); the rounds alternate.', '',
-                '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
-                '|---|---|---|---|---|']
-        out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
-                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} | " +
-                ('-' if row['ros'].get('learner_idle_fraction') is None else
-                 f"{row['ros']['learner_idle_fraction']:.0%}") + ' |'
-                for i, row in enumerate(t['rounds'], 1)]
+                *ros_rounds_table(t['rounds'])]
         sys.path.insert(0, str(EXPERIMENTS))
         from profile_ros_trainer import shares
         share = shares()
@@ -400,13 +406,7 @@ def render(r: dict) -> str:
                 f"{t['validate_every']} training episodes: in-process as `train "
                 "--validate-every` does, through ROS by the trainer's request to the vehicle); "
                 'training steps per second over windows that hold several validations.', '',
-                '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
-                '|---|---|---|---|---|']
-        out += [f"| {i} | {row['in_process_steps_per_s']:.1f} | "
-                f"{row['ros']['updates_per_s']:.1f} | {row['ratio']:.2f} | " +
-                ('-' if row['ros'].get('learner_idle_fraction') is None else
-                 f"{row['ros']['learner_idle_fraction']:.0%}") + ' |'
-                for i, row in enumerate(t['rounds'], 1)]
+                *ros_rounds_table(t['rounds'])]
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
                 f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "
                 'these nodes at about 1x (an earlier commit). The likely loss is the validation '

@@ -30,6 +30,8 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
+import report  # noqa: E402 -- bench/ on the path first
+
 
 def in_process_rate(seconds: float, validate_every: int = 0, validation_episodes: int = 4
                     ) -> float:
@@ -77,13 +79,7 @@ def render(results: dict) -> str:
              f"`bench/ros_training.py` ({m['date']}, commit {m['git_commit']}, {m['cpu']}, "
              f"{m['cores']} cores): one paced lock-step lander, UA2-MDC, 1 update per step"
              f'{validating}; in-process and ROS rounds alternate.', '',
-             '| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
-             '|---|---|---|---|---|']
-    for i, r in enumerate(results['rounds'], 1):
-        idle = r['ros'].get('learner_idle_fraction')
-        lines.append(f"| {i} | {r['in_process_steps_per_s']:.1f} | "
-                     f"{r['ros']['updates_per_s']:.1f} | {r['ratio']:.2f} | "
-                     f"{'-' if idle is None else f'{idle:.0%}'} |")
+             *report.ros_rounds_table(results['rounds'])]
     target = 0.95 if every else 1.0
     lines += ['', f"Median ratio: {results['median_ratio']:.2f} (target >= {target})."]
     return '\n'.join(lines) + '\n'
@@ -121,7 +117,6 @@ def main(argv=None) -> int:
                'median_ratio': statistics.median(r['ratio'] for r in rounds),
                'validate_every': args.validate_every,
                'validation_episodes': args.validation_episodes}
-    import report
     report.store_section(HERE / 'results.json', section, results)
     print(render(results))
     return 0

@@ -99,6 +99,7 @@ class TrainerNode(Node):
         self.lost_at_last_stop = facts['lost_at_last_stop']
         self.validation = TrainerValidation(key, facts['run'])
         self.training_done = False      # until_safe: safe, the vehicles asked to stop
+        self.uncertainty_refused = 0    # malformed decisions of a vehicle's policy, read
         self.say_how_best_is_kept(settings)
         self.intake = VehicleIntake(settings.shape, self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
@@ -214,6 +215,7 @@ class TrainerNode(Node):
             if self.tensorboard is not None:
                 self.decisions[vehicle].add(decision)
         except InterfaceError as error:
+            self.uncertainty_refused += 1
             if self.throttle.due('bad uncertainty message', 5.0):
                 self.get_logger().warn(f'bad uncertainty message: {error}')
 
@@ -371,6 +373,7 @@ class TrainerNode(Node):
                       'updates_lost_at_last_stop': self.lost_at_last_stop.get('updates', 0),
                       'transitions_lost_at_last_stop':
                           self.lost_at_last_stop.get('transitions', 0),
+                      'uncertainty_refused': self.uncertainty_refused,
                       **self.validation.status_values()})]
         for vehicle, vehicle_stats in self.intake.vehicles.items():
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),

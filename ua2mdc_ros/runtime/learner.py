@@ -66,7 +66,7 @@ class Learner:
         self.validations = 0                          # asked, over resumes: the next one's id
         self.validations_skipped = 0                  # due while one was being flown
         self.last_validation: Optional[Validation] = None
-        # (id, weights version, the training episode, the weights under test as bytes)
+        # (id, the weights under test as bytes) of the validation being flown
         self.under_test: Optional[tuple] = None
 
     def store(self, transitions: Iterable[Transition]) -> int:
@@ -208,8 +208,7 @@ class Learner:
         weights = to_bytes(checkpoint_dict(self.agent, policy_meta(
             self.agent, self.weights_version, self.run), POLICY_NETWORKS))
         self.validations += 1
-        self.under_test = (self.validations, self.weights_version,
-                           self.training_window.episodes, weights)
+        self.under_test = (self.validations, weights)
         return self.validations, self.validation_episodes, self.training_window.episodes, signed
 
     def finish_validation(self, request_id: int, result: Optional[dict]) -> Optional[dict]:
@@ -221,7 +220,7 @@ class Learner:
         """
         if self.under_test is None or self.under_test[0] != request_id:
             return None
-        _, version, _, weights = self.under_test
+        weights = self.under_test[1]
         self.under_test = None
         if result is None:
             return None

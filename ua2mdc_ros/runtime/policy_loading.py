@@ -14,7 +14,7 @@ from typing import NamedTuple, Optional
 
 import numpy as np
 from policies.config import UA2MDCConfig
-from policies.decisions import check_decision_inputs, lambda_in_force
+from policies.decisions import check_decision_inputs
 from policies.limits import within_bounds
 from policies.registry import default_config
 from policies.safety.alarm import AlarmCalibration, calibration_from_metadata
@@ -96,10 +96,6 @@ class DecisionSettings:
     @property
     def explore(self) -> bool:
         return self.mode == 'explore'
-
-    @property
-    def lambda_in_force(self) -> float:
-        return lambda_in_force(self.explore, self.ucb_lambda, self.deploy_lambda)
 
 
 def checkpoint_decision_settings(agent) -> DecisionSettings:

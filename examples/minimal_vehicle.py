@@ -21,6 +21,7 @@ from rclpy.qos import QoSProfile
 from sim_bridge.bridge import TrainerPacing
 from sim_bridge.episode_seeds import validation_episodes
 from std_msgs.msg import Float32MultiArray, MultiArrayDimension, MultiArrayLayout, String, UInt64
+from ua2mdc_ros.ros.node_helpers import wait_until_delivered
 from ua2mdc_ros.wire.interface import InterfaceError
 from ua2mdc_ros.wire.validation_request import RequestGate
 from ua2mdc_ros.wire.weights_auth import load_or_create_key
@@ -54,6 +55,8 @@ class VehicleNode(Node):
     def __init__(self):
         super().__init__('minimal_vehicle')
         self.episodes = self.declare_parameter('episodes', 10).value
+        # training: begin only once a trainer has reported (as sim_bridge's wait_for_trainer)
+        self.wait_for_trainer = self.declare_parameter('wait_for_trainer', False).value
         reliable = QoSProfile(depth=1)  # deep queues for transitions and events: each counts
         self.obs_pub = self.create_publisher(Float32MultiArray, 'observation', reliable)
         self.transition_pub = self.create_publisher(Float32MultiArray, 'transition', 2000)
@@ -77,7 +80,13 @@ class VehicleNode(Node):
         # so what we send first is not lost to discovery
         matched = all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name)
                       for pub in (self.obs_pub, self.transition_pub, self.episode_pub))
-        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0 and matched:
+        # a trainer has reported on `learned`, so pacing counts from our first step (a later
+        # first report counts all sent before it as learned); with wait_for_trainer false, no
+        # trainer yet discovered is none at all (discovery can find the policy first)
+        trainer_ready = self.pacing.reported is not None or not self.wait_for_trainer and \
+            self.count_publishers(self.resolve_topic_name('learned')) == 0
+        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0 and matched and \
+                trainer_ready:
             self.begin_episode()
             self.obs_pub.publish(segments(('observation', self.obs)))
 
@@ -179,6 +188,8 @@ def main():
     node = VehicleNode()
     while rclpy.ok() and not node.done:
         rclpy.spin_once(node, timeout_sec=0.1)
+    if rclpy.ok():   # finished: the last transitions and events reach a busy trainer
+        wait_until_delivered(node, 3.0)
     rclpy.try_shutdown()
 
 

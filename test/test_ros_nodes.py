@@ -1277,7 +1277,8 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     assert spin_until(node, lambda: bool(training), 60), processes.log('trainer_node')
     processes.start('policy_node', '-r', '__ns:=/cart', '-p', 'mode:=explore', *FOLLOW, '-p',
                     'algorithm:=td3', '-p', 'checkpoint:=none', *sizes)
-    vehicle = processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=6', name='cart',
+    vehicle = processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=6', '-p',
+                              'wait_for_trainer:=true', name='cart',
                               command=[sys.executable, str(example)])
     assert spin_until(node, lambda: vehicle.poll() is not None, 120), processes.log('cart')
     assert vehicle.returncode == 0, processes.log('cart')

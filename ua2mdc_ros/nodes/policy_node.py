@@ -23,8 +23,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import algorithm_names
 from policies.safety.shield import Shield
-from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
+from ua2mdc_ros.ros.endpoints import WatchedNode
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                          LogThrottle, MemoryGiveBack, read_message, run_node,
                                          take_waiting, TELEMETRY_QOS, WEIGHTS_READER_QOS)
@@ -124,7 +124,7 @@ def crowd_line(config: dict) -> str:
             f"{judged}; deployed only, its settings are its file's")
 
 
-class PolicyNode(Node):
+class PolicyNode(WatchedNode):
     def __init__(self):
         super().__init__('policy_node', namespace='lander')
         p = declare_parameters(self, PARAMETERS, names=[

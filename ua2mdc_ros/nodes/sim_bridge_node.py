@@ -21,11 +21,11 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
 from sim_bridge.bridge import make_vehicle, VehicleBridge, VEHICLES
 from sim_bridge.stepping import Stepper, STEPPING_MODES
 from sim_bridge.windy_lander import SCENARIOS
 from std_msgs.msg import Float32MultiArray, String, UInt64
+from ua2mdc_ros.ros.endpoints import WatchedNode
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                          LATCHED_QOS, LogThrottle, read_message, run_node,
                                          TELEMETRY_QOS, TRANSITION_QOS)
@@ -79,7 +79,7 @@ DISCOVERY_SETTLE_S = 1.0   # the graph must look ready this long before the firs
 UNMATCHED_WAIT_S = 5.0     # at most this long for readers our writers have not matched
 
 
-class SimBridgeNode(Node):
+class SimBridgeNode(WatchedNode):
     def __init__(self):
         super().__init__('sim_bridge', namespace='lander')
         p = declare_parameters(self, PARAMETERS)

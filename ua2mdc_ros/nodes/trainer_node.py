@@ -24,9 +24,9 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS
-from rclpy.node import Node
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
+from ua2mdc_ros.ros.endpoints import WatchedNode
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                          LATCHED_QOS, LogThrottle, MemoryGiveBack, read_message,
                                          run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
@@ -69,7 +69,7 @@ PARAMETERS = (
 )
 
 
-class TrainerNode(Node):
+class TrainerNode(WatchedNode):
     def __init__(self):
         super().__init__('trainer_node')
         p = declare_parameters(self, PARAMETERS)

@@ -358,9 +358,12 @@ def diagnostic_array(node, statuses):
     """
     Return a stamped DiagnosticArray of statuses [(name, level, message, values)].
 
-    level is 'OK', 'WARN' or 'ERROR'.
+    level is 'OK', 'WARN' or 'ERROR'. A WatchedNode's (ua2mdc_ros.ros.endpoints) also holds the
+    status of its endpoints.
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    if hasattr(node, 'endpoint_status'):
+        statuses = [*statuses, node.endpoint_status()]
     levels = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
               'ERROR': DiagnosticStatus.ERROR}
     array = DiagnosticArray(status=[

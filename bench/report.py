@@ -90,6 +90,20 @@ def records_section(paths) -> list:
         out += [f"| {k} | {row['in_process']:.1f} | {row['process']:.1f} | "
                 f"{row['ratio']:.2f} |" for k, row in enumerate(rec['rounds'], 1)]
         out += ['', f"Median ratio {rec['median_ratio']:.2f}.", '']
+    for rec in (r for r in records if r['kind'] == 'lockstep_flight'):
+        spin = rec['spin_once_us']
+        out += ['## A lock-step flight with and without rclpy\'s event handlers '
+                f"(`lockstep_flight.py`, {rec['seconds']:g} s a way; {rec['machine']['date']}, "
+                f"{rec['machine']['git_commit']}, {rec['machine']['cpu']})", '',
+                'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
+                "validation's flight); `watched`: our nodes as shipped (WatchedNode), "
+                "`defaults`: each endpoint with rclpy's two QoS event handlers. One spin_once of "
+                f"an idle node of our size: watched {spin['watched']:.0f} us, defaults "
+                f"{spin['defaults']:.0f} us.", '',
+                '| round | watched steps/s | defaults steps/s | ratio |', '|---|---|---|---|']
+        out += [f"| {k} | {row['watched']:.1f} | {row['defaults']:.1f} | {row['ratio']:.2f} |"
+                for k, row in enumerate(rec['rounds'], 1)]
+        out += ['', f"Median ratio {rec['median_ratio']:.2f}.", '']
     if not rows:
         return out
     return out + [
@@ -409,10 +423,13 @@ def render(r: dict) -> str:
                 *ros_rounds_table(t['rounds'])]
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
                 f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "
-                'these nodes at about 1x (an earlier commit). The likely loss is the validation '
-                "episodes' flight: lock-step through the bridge and the policy, where "
-                'in-process validation decides and steps in one process. The learner idles '
-                'meanwhile on both sides (the idle column). Not yet profiled.']
+                "these nodes at about 1x (an earlier commit). What is lost is the validation "
+                "episodes' flight: lock-step through the bridge and the deployed policy (about "
+                '200 steps/s here, `experiments/lockstep_flight.py`), where in-process '
+                'validation decides and steps in one process; the learner idles '
+                'meanwhile (the idle column). Where a step of that flight goes, and the same '
+                'bench at the commit before WatchedNode in the same hour: '
+                '`experiments/records/16_lockstep_flight.md`.']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

@@ -4,7 +4,7 @@
 A validation flight's speed through ROS: lock-step steps/s with and without rclpy's event handlers.
 
     python bench/experiments/lockstep_flight.py                  # 2 alternating rounds of 25 s
-    python bench/experiments/lockstep_flight.py --record         # and records/16_lockstep_flight.json
+    python bench/experiments/lockstep_flight.py --record    # and records/16_lockstep_flight.json
 
 A validation through ROS is a lock-step flight: sim_bridge steps on each command, policy_node
 decides deployed (UA2-MDC, a validated best.pt), a monitor listens; each step wakes the bridge
@@ -92,7 +92,6 @@ def flight_rate(seconds: float, defaults: bool, folder: Path) -> float:
 
 def spin_once_us(defaults: bool, calls: int = 2000) -> float:
     """Mean time of one spin_once of an idle node of our size (8 publishers, 5 subscriptions)."""
-    import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from std_msgs.msg import Float32MultiArray
@@ -139,7 +138,7 @@ def main(argv=None) -> int:
         rounds.append({**rates, 'ratio': rates['watched'] / rates['defaults']})
         print(f"round {index + 1}: watched {rates['watched']:.1f} steps/s, rclpy defaults "
               f"{rates['defaults']:.1f} steps/s", flush=True)
-    results = {'machine': machine(), 'seconds': args.seconds, 'rounds': rounds,
+    results = {'kind': 'lockstep_flight', 'machine': machine(), 'seconds': args.seconds, 'rounds': rounds,
                'median_ratio': statistics.median(r['ratio'] for r in rounds),
                'spin_once_us': {k: statistics.median(v) for k, v in spins.items()}}
     print(f"spin_once of an idle node: watched {results['spin_once_us']['watched']:.0f} us, "

@@ -220,9 +220,9 @@ class PolicyNode(WatchedNode):
             self.weights_sub = self.create_subscription(
                 UInt8MultiArray, weights_topic, guard('weights', self.on_weights),
                 WEIGHTS_READER_QOS, raw=True)
+            self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
         self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
         self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
-        self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
         self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
 
     def say_what_flies(self, p, loaded, key_path) -> None:

@@ -92,7 +92,7 @@ def records_section(paths) -> list:
         out += ['', f"Median ratio {rec['median_ratio']:.2f}.", '']
     for rec in (r for r in records if r['kind'] == 'lockstep_flight'):
         spin = rec['spin_once_us']
-        out += ['## A lock-step flight with and without rclpy\'s event handlers '
+        out += ["## A lock-step flight with and without rclpy's event handlers "
                 f"(`lockstep_flight.py`, {rec['seconds']:g} s a way; {rec['machine']['date']}, "
                 f"{rec['machine']['git_commit']}, {rec['machine']['cpu']})", '',
                 'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
@@ -100,10 +100,14 @@ def records_section(paths) -> list:
                 "`defaults`: each endpoint with rclpy's two QoS event handlers. One spin_once of "
                 f"an idle node of our size: watched {spin['watched']:.0f} us, defaults "
                 f"{spin['defaults']:.0f} us.", '',
-                '| round | watched steps/s | defaults steps/s | ratio |', '|---|---|---|---|']
-        out += [f"| {k} | {row['watched']:.1f} | {row['defaults']:.1f} | {row['ratio']:.2f} |"
+                '| round | watched steps/s | defaults steps/s | ratio | in-process steps/s | '
+                'watched / in-process |', '|---|---|---|---|---|---|']
+        out += [f"| {k} | {row['watched']:.1f} | {row['defaults']:.1f} | {row['ratio']:.2f} | "
+                f"{row.get('in_process', float('nan')):.1f} | "
+                f"{row.get('over_in_process', float('nan')):.2f} |"
                 for k, row in enumerate(rec['rounds'], 1)]
-        out += ['', f"Median ratio {rec['median_ratio']:.2f}.", '']
+        out += ['', f"Median ratio {rec['median_ratio']:.2f}; through ROS over in-process "
+                f"{rec.get('median_over_in_process', float('nan')):.2f}.", '']
     if not rows:
         return out
     return out + [
@@ -423,7 +427,7 @@ def render(r: dict) -> str:
                 *ros_rounds_table(t['rounds'])]
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
                 f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "
-                "these nodes at about 1x (an earlier commit). What is lost is the validation "
+                'these nodes at about 1x (an earlier commit). What is lost is the validation '
                 "episodes' flight: lock-step through the bridge and the deployed policy (about "
                 '200 steps/s here, `experiments/lockstep_flight.py`), where in-process '
                 'validation decides and steps in one process; the learner idles '

@@ -12,7 +12,8 @@ and the policy in turn. Our nodes are `WatchedNode`s (ua2mdc_ros.ros.endpoints):
 carry none of the two QoS event handlers rclpy gives each endpoint by default, which the
 executor puts into its wait set again at every wake-up. This flies the same flight both ways,
 in alternating rounds (the `defaults` variant puts rclpy's handlers back, by a sitecustomize on
-the nodes' PYTHONPATH), and times one `spin_once` of an idle node of our size both ways. Run on a
+the nodes' PYTHONPATH), and in one process as in-process validation flies it (the peer), and
+times one `spin_once` of an idle node of our size both ways. Run on a
 quiet machine (pause training runs first).
 """
 
@@ -90,6 +91,19 @@ def flight_rate(seconds: float, defaults: bool, folder: Path) -> float:
     return sum(steps for _, steps in ends[1:]) / (ends[-1][0] - ends[0][0])
 
 
+def in_process_rate(episodes: int = 12) -> float:
+    """Fly the same policy in one process, as in-process validation flies it -> steps/s."""
+    import torch
+    from policies.files.checkpoint import load_agent
+    from ua2mdc_ros.tools.evaluate import evaluate_scenario
+    torch.set_num_threads(1)
+    agent = load_agent(CHECKPOINT)
+    evaluate_scenario(agent, 'extreme', 1, 8001, 'extreme', {}, quiet=True)   # warm
+    started = time.perf_counter()
+    records = evaluate_scenario(agent, 'extreme', episodes, 8001, 'extreme', {}, quiet=True)
+    return sum(record.steps for record in records) / (time.perf_counter() - started)
+
+
 def spin_once_us(defaults: bool, calls: int = 2000) -> float:
     """Mean time of one spin_once of an idle node of our size (8 publishers, 5 subscriptions)."""
     from rclpy.executors import SingleThreadedExecutor
@@ -131,15 +145,18 @@ def main(argv=None) -> int:
     rounds = []
     for index in range(args.rounds):
         order = ('watched', 'defaults') if index % 2 == 0 else ('defaults', 'watched')
-        rates = {}
+        rates = {'in_process': in_process_rate()}
         for variant in order:
             with tempfile.TemporaryDirectory() as tmp:
                 rates[variant] = flight_rate(args.seconds, variant == 'defaults', Path(tmp))
-        rounds.append({**rates, 'ratio': rates['watched'] / rates['defaults']})
+        rounds.append({**rates, 'ratio': rates['watched'] / rates['defaults'],
+                       'over_in_process': rates['watched'] / rates['in_process']})
         print(f"round {index + 1}: watched {rates['watched']:.1f} steps/s, rclpy defaults "
-              f"{rates['defaults']:.1f} steps/s", flush=True)
-    results = {'kind': 'lockstep_flight', 'machine': machine(), 'seconds': args.seconds, 'rounds': rounds,
-               'median_ratio': statistics.median(r['ratio'] for r in rounds),
+              f"{rates['defaults']:.1f} steps/s, in-process {rates['in_process']:.1f} steps/s",
+              flush=True)
+    results = {'kind': 'lockstep_flight', 'machine': machine(), 'seconds': args.seconds,
+               'rounds': rounds, 'median_ratio': statistics.median(r['ratio'] for r in rounds),
+               'median_over_in_process': statistics.median(r['over_in_process'] for r in rounds),
                'spin_once_us': {k: statistics.median(v) for k, v in spins.items()}}
     print(f"spin_once of an idle node: watched {results['spin_once_us']['watched']:.0f} us, "
           f"rclpy defaults {results['spin_once_us']['defaults']:.0f} us; flight median ratio "

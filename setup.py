@@ -73,6 +73,7 @@ setup(
             'evaluate = ua2mdc_ros.tools.evaluate:main',
             'export = ua2mdc_ros.tools.export_onnx:main',
             'make_crowd = ua2mdc_ros.tools.make_crowd:main',
+            'choose_policy = ua2mdc_ros.tools.choose_policy:main',
             'calibrate_shield = ua2mdc_ros.tools.calibrate_shield:main',
             'show_landings = ua2mdc_ros.logs.recording:main',
             'make_weights_key = ua2mdc_ros.wire.weights_auth:main',

@@ -18,8 +18,8 @@ a flight already written is never flown again, so both commands resume where the
    Stable-Baselines3 peer's best.zip (three seeds; its actor converts,
    ua2mdc_ros.tools.make_crowd), each already scored on the selection episodes
    (`evaluation_selection.json`, 200 variable + 200 extreme,
-   sim_bridge.episode_seeds.SELECTION_SEED). Runs that do not land (select_policy.lands) are
-   left out; the rest are ranked by select_policy.ranking_key (fewest crashes, then most successes,
+   sim_bridge.episode_seeds.SELECTION_SEED). Runs that do not land (choose_policy.lands) are
+   left out; the rest are ranked by choose_policy.ranking_key (fewest crashes, then most successes,
    then mean return).
 2. Member sets (by that ranking): `per_method` the best run of each method; `top3` and `top5`
    the best three and five; `ua2mdc2_td3` the best two UA2-MDC runs and the best TD3 run;
@@ -59,7 +59,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / 'scripts'))
 from run_experiments import RUNS, VALIDATED_METHODS  # noqa: E402
-from select_policy import lands, ranking_key, score  # noqa: E402
+from ua2mdc_ros.tools.choose_policy import lands, ranking_key, score  # noqa: E402
 
 OUT = ROOT / 'results' / 'crowd'
 SELECTION_EPISODES = 200      # per scenario, as select_policy's
@@ -82,7 +82,7 @@ def pool():
                           'path': str((run / validated.best).relative_to(ROOT)),
                           'score': score(evaluation)})
     landing = [c for c in found if lands(c)]
-    return sorted(landing, key=lambda c: ranking_key({**c, 'seed': c['name']}))
+    return sorted(landing, key=lambda c: ranking_key({**c, 'order': c['name']}))
 
 
 def member_sets(ranked):
@@ -185,7 +185,8 @@ def flight_score(path) -> dict:
 
 def best_of(outputs):
     """Return the name of the best scoring flight that lands (rule step 3), and the scores."""
-    scored = [{'seed': name, 'score': flight_score(path)} for name, path in outputs.items()]
+    scored = [{'seed': name, 'order': name, 'score': flight_score(path)}
+              for name, path in outputs.items()]
     landing = [c for c in scored if lands(c)]
     return min(landing, key=ranking_key)['seed'], scored
 

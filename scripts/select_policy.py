@@ -31,30 +31,8 @@ import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs it chooses among
 from run_experiments import RUNS, SELECTION, VALIDATED_METHODS  # noqa: E402
-
-
-# a candidate must land: a policy that hovers until the time limit never crashes either
-LEAST_SUCCESS_RATE = 0.5   # successes, of each scenario's selection episodes
-
-
-def score(evaluation: dict) -> dict:
-    """Return a selection evaluation's crashes, successes and mean return over both scenarios."""
-    scenarios = (evaluation['variable'], evaluation['extreme'])
-    return {'crashes': sum(s['crashes'] for s in scenarios),
-            'successes': sum(s['successes'] for s in scenarios),
-            'mean_return': sum(s['rewards'] for s in scenarios) / 2,
-            'episodes': sum(s['episodes'] for s in scenarios),
-            'least_success_rate': min(s['successes'] / s['episodes'] for s in scenarios)}
-
-
-def lands(candidate: dict) -> bool:
-    return candidate['score']['least_success_rate'] >= LEAST_SUCCESS_RATE
-
-
-def ranking_key(candidate: dict) -> tuple:
-    """Smaller is better: fewest crashes, most successes, highest mean return, lowest seed."""
-    s = candidate['score']
-    return (s['crashes'], -s['successes'], -s['mean_return'], candidate['seed'])
+# the rule, in one place: the candidates' order is their seed
+from ua2mdc_ros.tools.choose_policy import LEAST_SUCCESS_RATE, rank, score  # noqa: E402
 
 
 def candidates(method: str, runs: Path = RUNS):
@@ -67,10 +45,11 @@ def candidates(method: str, runs: Path = RUNS):
             missing.append(seed)
             continue
         evaluation = json.loads(path.read_text())
-        found.append({'seed': seed, 'run': path.parent.name,
+        found.append({'seed': seed, 'order': seed, 'run': path.parent.name,
                       'checkpoint': f'{path.parent.name}/{validated.best}',
                       'score': score(evaluation)})
-    return sorted(found, key=ranking_key), missing
+    ranked, not_landing = rank(found)
+    return ranked + not_landing, missing
 
 
 def main(argv=None) -> int:
@@ -84,8 +63,7 @@ def main(argv=None) -> int:
         scored, missing = candidates(method, RUNS)
         if missing:
             incomplete.append(f'{method} seeds {missing}')
-        ranked = [c for c in scored if lands(c)]
-        not_landing = [c for c in scored if not lands(c)]
+        ranked, not_landing = rank(scored)
         for place, candidate in enumerate(ranked, 1):
             s = candidate['score']
             print(f"{method} {place}. seed {candidate['seed']}: {s['crashes']} crashes, "

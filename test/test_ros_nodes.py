@@ -38,8 +38,8 @@ pytestmark = pytest.mark.ros
 FOLLOW = ('-p', 'follow_trainer:=true', '-p', 'checkpoint:=none')
 SINGLE = ('-p', 'checkpoint:=ua2mdc_lander')   # the single shipped policy, by name
 EXECUTABLES = ('sim_bridge', 'policy_node', 'trainer_node', 'monitor', 'recorder', 'train',
-               'evaluate', 'export', 'make_crowd', 'calibrate_shield', 'show_landings',
-               'make_weights_key')   # setup.py's console scripts, every one
+               'evaluate', 'export', 'make_crowd', 'choose_policy', 'calibrate_shield',
+               'show_landings', 'make_weights_key')   # setup.py's console scripts, every one
 
 
 def executable_dir() -> Path:

@@ -1,0 +1,114 @@
+# Copyright 2026 The ua2mdc_ros Authors
+# SPDX-License-Identifier: Apache-2.0
+"""
+Choose among trained runs' checkpoints on fresh selection episodes, by the one selection rule.
+
+    ros2 run ua2mdc_ros choose_policy runs/seed1/best.pt runs/seed2/best.pt runs/seed3/best.pt
+    ros2 run ua2mdc_ros choose_policy ... --episodes 200 --output selection.json
+
+Each candidate (a run's best.pt, from `train --validate-every` or from a trainer_node that
+validates) flies deployed on the selection episodes of the windy lander
+(sim_bridge.episode_seeds.SELECTION_SEED: N variable-wind and N extreme-wind episodes that no
+training and no validation flies). The rule: a candidate must land, with successes in at least
+half of each scenario's episodes (a policy that hovers until the time limit never crashes
+either); among those, the fewest crashes over both scenarios, then the most successes, then the
+higher mean return (the mean of the two scenarios' means), then the earlier candidate. The study's
+own choice (scripts/select_policy.py) applies this rule to its runs, the earlier seed first.
+"""
+
+import argparse
+import json
+from pathlib import Path
+import sys
+from typing import List, Tuple
+
+from policies.cpu import configure_cpu
+from policies.files.checkpoint import agent_from_checkpoint, read_checkpoint
+from sim_bridge.episode_seeds import SELECTION_EPISODES, SELECTION_SEED
+from ua2mdc_ros.tools.cli import one_line_errors
+from ua2mdc_ros.tools.evaluate import evaluate_agent
+
+# a candidate must land: a policy that hovers until the time limit never crashes either
+LEAST_SUCCESS_RATE = 0.5   # successes, of each scenario's selection episodes
+
+
+def score(evaluation: dict) -> dict:
+    """Return a selection evaluation's crashes, successes and mean return over both scenarios."""
+    scenarios = (evaluation['variable'], evaluation['extreme'])
+    return {'crashes': sum(s['crashes'] for s in scenarios),
+            'successes': sum(s['successes'] for s in scenarios),
+            'mean_return': sum(s['rewards'] for s in scenarios) / 2,
+            'episodes': sum(s['episodes'] for s in scenarios),
+            'least_success_rate': min(s['successes'] / s['episodes'] for s in scenarios)}
+
+
+def lands(candidate: dict) -> bool:
+    return candidate['score']['least_success_rate'] >= LEAST_SUCCESS_RATE
+
+
+def ranking_key(candidate: dict) -> tuple:
+    """Smaller is better: fewest crashes, most successes, highest mean return, earlier order."""
+    s = candidate['score']
+    return (s['crashes'], -s['successes'], -s['mean_return'], candidate['order'])
+
+
+def rank(candidates: List[dict]) -> Tuple[List[dict], List[dict]]:
+    """-> (the candidates that land, best first; those that do not land)."""
+    ranked = sorted((c for c in candidates if lands(c)), key=ranking_key)
+    return ranked, [c for c in candidates if not lands(c)]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog='choose_policy', description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument('checkpoints', type=Path, nargs='+', metavar='CHECKPOINT',
+                        help='the candidates (best.pt files, or crowds)')
+    parser.add_argument('--episodes', type=int, default=SELECTION_EPISODES,
+                        help='selection episodes per scenario (variable wind, extreme wind)')
+    parser.add_argument('--output', type=Path, default=Path('selection.json'),
+                        help='the ranking, as JSON')
+    parser.add_argument('--torch-threads', type=int, default=1)
+    return parser
+
+
+@one_line_errors('choose_policy')
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.episodes < 2:
+        raise ValueError('--episodes must be >= 2: a candidate must land in half of them')
+    configure_cpu(args.torch_threads)
+    candidates = []
+    for order, path in enumerate(args.checkpoints):
+        checkpoint = read_checkpoint(path)
+        training_seed = checkpoint.get('metadata', {}).get('seed')
+        if training_seed in (SELECTION_SEED, SELECTION_SEED + 1):
+            raise ValueError(f'{path} was trained on seed {training_seed}, one of the '
+                             "selection episodes' seeds")
+        agent = agent_from_checkpoint(checkpoint, seed=SELECTION_SEED, buffer_size=1)
+        evaluation = evaluate_agent(agent, str(path), checkpoint['algorithm'], training_seed,
+                                    args.episodes, args.episodes, SELECTION_SEED, {})
+        candidates.append({'checkpoint': str(path), 'order': order,
+                           'score': score(evaluation)})
+    ranked, not_landing = rank(candidates)
+    for place, candidate in enumerate(ranked, 1):
+        s = candidate['score']
+        print(f"{place}. {candidate['checkpoint']}: {s['crashes']} crashes, {s['successes']} "
+              f"successes of {s['episodes']}, mean return {s['mean_return']:.1f}")
+    for candidate in not_landing:
+        print(f"not a candidate: {candidate['checkpoint']} succeeds in only "
+              f"{candidate['score']['least_success_rate']:.1%} of a scenario's episodes (at "
+              f'least {LEAST_SUCCESS_RATE:.0%} needed)')
+    chosen = ranked[0] if ranked else None
+    args.output.write_text(json.dumps({
+        'chosen': chosen, 'ranking': ranked, 'not_landing': not_landing,
+        'episodes_per_scenario': args.episodes, 'seed': SELECTION_SEED}, indent=1) + '\n')
+    if chosen is None:
+        print("choose_policy: no candidate lands in half of each scenario's episodes: none "
+              f'chosen ({args.output})', file=sys.stderr)
+        return 1
+    print(f"choose_policy: chose {chosen['checkpoint']} ({args.output})")
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1288,6 +1288,7 @@ def test_the_minimal_vehicle_of_the_guide_trains_with_the_nodes(processes, ros_d
     # it flew the validation asked after episode 3 (and stored none of its steps)
     assert spin_until(node, lambda: 'validation after training episode 3' in
                       processes.log('trainer_node'), 20), processes.log('trainer_node')
+    assert 'validation 1 flown in' in processes.log('trainer_node')   # and how fast
     assert spin_until(node, lambda: training_stats(training).get('/cart/stored') == 300, 20), \
         training_stats(training)
     stats = training_stats(training)

@@ -146,6 +146,9 @@ def test_a_validation_that_goes_wrong_is_void_and_said_why():
                                 now=1.0) is None
     trainer = TrainerValidation(KEY, run=1)
     flying(trainer)
+    assert trainer.on_event('/v', {'event': 'start', 'validation': 1, 'validation_episodes': 2,
+                                   'weights_version': 9}, now=1.5) is None
+    assert trainer.flight.began_at == 1.0          # its flight time counts from its first start
     trainer.on_decision('/v', 9, explore=False)
     trainer.on_decision('/v', 8, explore=True)     # a late training decision: not counted
     assert trainer.check(now=1.0 + VALIDATION_SILENCE_S - 1) is None

@@ -249,6 +249,10 @@ class TrainerNode(WatchedNode):
             return
         kind, flight, what = verdict
         if kind == 'scored':
+            seconds = time.monotonic() - flight.began_at
+            self.get_logger().info(f'validation {flight.request_id} flown in {seconds:.0f} s: '
+                                   f'{flight.deployed_decisions} deployed decisions heard '
+                                   f'({flight.deployed_decisions / max(seconds, 1e-3):.0f}/s)')
             self.learner.finish_validation(flight.request_id, what.to_dict())
             return
         self.get_logger().warn(f'validation {flight.request_id} void: {what}; shipping resumes')

@@ -47,6 +47,7 @@ class ValidationFlight:
     training_episode: int          # training episodes the learner had counted when it asked
     last_heard: float
     began: bool = False
+    began_at: float = 0.0          # when its first episode began (monotonic)
     training_starts: int = 0       # training episodes the vehicle began since the request
     outcomes: Dict[int, Tuple[bool, bool, float]] = field(default_factory=dict)
     deployed_decisions: int = 0
@@ -129,7 +130,8 @@ class TrainerValidation:
             return None
         flight.last_heard = now
         if event['event'] == 'start':
-            flight.began = True
+            if not flight.began:
+                flight.began, flight.began_at = True, now
             if event.get('validation_episodes') != flight.episodes or \
                     event.get('weights_version') != flight.weights_version:
                 return self.end('void', 'its vehicle flies another validation than was asked '

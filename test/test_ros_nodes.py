@@ -1470,9 +1470,9 @@ def test_a_held_paced_vehicle_gets_no_fallback_but_a_lost_one_does(processes, ro
     """
     node = ros_domain
     trainer = processes.start('trainer_node', '-p', 'checkpoint_dir:=none')
-    # the default input timeout (1 s): on a loaded machine a bridge can be stalled for half
-    # a second between its hold announcements
-    processes.start('policy_node', '-p', 'mode:=explore', *FOLLOW)
+    # an input timeout of 2 s, twice the default: on two busy cores (a learner process on one)
+    # a bridge has been stalled for a second between its 0.1 s hold announcements
+    processes.start('policy_node', '-p', 'mode:=explore', '-p', 'input_timeout_s:=2.0', *FOLLOW)
     bridge = processes.start('sim_bridge', '-p', 'wait_for_trainer:=true', '-p',
                              'command_timeout_s:=5.0')
     transitions, s1 = collect(node, '/lander/transition', Float32MultiArray)

@@ -92,9 +92,9 @@ def test_an_endpoint_that_never_matches_is_warned_once_and_shown_in_diagnostics(
         watched.count_publishers(t) == 1 for t in ('/reliable_in', '/typed_in', '/fine_in'))
         and fine.get_subscription_count() == 1)
     start = time.monotonic()
-    assert watched.unmatched_topics(now=start) == []          # within the grace: discovery
+    assert watched.unmatched_endpoint_topics(now=start) == []    # within the grace: discovery
     later = start + UNMATCHED_GRACE_S
-    assert watched.unmatched_topics(now=later) == ['/reliable_in', '/typed_in']
+    assert watched.unmatched_endpoint_topics(now=later) == ['/reliable_in', '/typed_in']
     watched.unmatched_since = {t: since - UNMATCHED_GRACE_S
                                for t, since in watched.unmatched_since.items()}
     array = diagnostic_array(watched, [('ua2mdc: main', 'OK', 'fine', {})])

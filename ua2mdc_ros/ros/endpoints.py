@@ -5,8 +5,8 @@ Nodes without QoS event handlers on their endpoints: the graph is watched instea
 
 rclpy gives every publisher and subscription two event handlers by default (incompatible QoS,
 incompatible type). Each is a waitable that the executor puts into its wait set again at every
-wake-up, and in a node of ours they doubled the cost of one `spin_once` (0.67 ms -> 0.33 ms
-without them, bench/experiments/records/16_lockstep_flight.md). A lock-step step wakes
+wake-up: in a node of ours one `spin_once` cost 331 us with them and 149 us without (a second
+quiet run: 580 and 210 us; bench/experiments/records/16_lockstep_flight.md). A lock-step step wakes
 the bridge and the policy at least once each, so that cost is paid on every step.
 
 What those handlers said, an endpoint on the graph that never matched ours (a QoS it cannot
@@ -41,7 +41,7 @@ class WatchedNode(Node):
                           SubscriptionEventCallbacks(use_default_callbacks=False))
         return super().create_subscription(*args, **kwargs)
 
-    def unmatched_topics(self, now: Optional[float] = None) -> List[str]:
+    def unmatched_endpoint_topics(self, now: Optional[float] = None) -> List[str]:
         """Topics where an endpoint on the graph has not matched ours for UNMATCHED_GRACE_S."""
         now = time.monotonic() if now is None else now
         unmatched = {pub.topic_name for pub in self.publishers
@@ -56,7 +56,7 @@ class WatchedNode(Node):
 
     def endpoint_status(self) -> tuple:
         """-> (name, level, message, values) of a diagnostics status; WARN lines once per topic."""
-        topics = self.unmatched_topics()
+        topics = self.unmatched_endpoint_topics()
         for topic in set(topics) - self.unmatched_said:
             self.unmatched_said.add(topic)
             self.get_logger().warn(

@@ -10,9 +10,12 @@
 # One run of the train setup in its own namespace (lander_seed<SEED>): the recipe for runs on
 # several hosts of one ROS domain. Training state stays under the user's cache folder, never in
 # the repository; what a table reads (setup.log, validation.csv, best.pt, final.pt) is copied
-# to results/ros_validated/seed<SEED>/ when the run ends. Started again after an interruption,
-# the trainer resumes from its resume.pt and the vehicle flies the training episodes left (its
-# episode stream starts afresh: a resumed run's later episodes differ from an unbroken run's).
+# to results/ros_validated/seed<SEED>/ when the run ends (the two weights files stay out of git:
+# .gitignore), and best.pt is then flown on the test episodes (evaluation_test.json, as the
+# in-process runs'). Started again after an interruption,
+# the trainer resumes from its resume.pt and the vehicle flies the training episodes left (the
+# setup seeds a resumed run's vehicle and policy anew at each start: it flies new episodes, not
+# those an unbroken run would fly, nor its first ones again).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 SEED=${1:?usage: train_ros_validated.sh SEED}
@@ -38,6 +41,17 @@ if [ "${DONE:-0}" -ge "$EPISODES" ] || grep -q "lander_seed$SEED.trainer_node\]:
   cp "$STATE/best.pt" "$OUT/"
   cp "$STATE/latest.pt" "$OUT/final.pt"
   echo "# $(date -u '+%F %T') seed $SEED: done" >> "$OUT/setup.log"
+  # best.pt on the test episodes, as the in-process runs' (scripts/run_experiments.py)
+  if [ ! -f "$OUT/evaluation_test.json" ]; then
+    read -r TEST_SEED TEST_EPISODES < <(python -c "from sim_bridge.episode_seeds import \
+TEST_EPISODES, TEST_SEED; print(TEST_SEED, TEST_EPISODES)")
+    ARGS=(--seed "$TEST_SEED" --episodes "$TEST_EPISODES" --extreme-episodes "$TEST_EPISODES"
+          --episode-rows outcomes)
+    echo "# $(date -u '+%F %T') evaluate $OUT/best.pt ${ARGS[*]}" > "$OUT/evaluate_test.log"
+    python -m ua2mdc_ros.tools.evaluate "$OUT/best.pt" "${ARGS[@]}" \
+      --output "$OUT/evaluation_test.json.part" >> "$OUT/evaluate_test.log" 2>&1
+    mv "$OUT/evaluation_test.json.part" "$OUT/evaluation_test.json"
+  fi
 else
   echo "# $(date -u '+%F %T') seed $SEED: stopped after $DONE training episodes; run this" \
     "script again to resume" >> "$OUT/setup.log"

@@ -483,3 +483,21 @@ def test_the_crowd_tables_pair_the_crowd_with_the_single_policy(tmp_path):
     # wind: 19 of 20 heavy flights above every extreme one, the first tied with all 20
     expected = (19 * 20 + 0.5 * 20) / 400
     assert f'| {expected:.2f} | - | 50.0 % / 50.0 % / 50.0 % |' in text
+
+
+def test_a_validation_the_ros_run_lacks_is_named_with_the_stop_that_cut_it_short():
+    """Gaps only between the ROS run's own rows; each with the stop within 50 episodes after."""
+    from report.ros_validated import validation_gaps
+
+    def rows(*episodes):
+        return [{'episode': str(e)} for e in episodes]
+    local = {'validations': rows(50, 100, 150, 200, 250, 300, 350)}
+    ros = {'validations': rows(50, 150, 250), 'stops': [40, 201, 260]}
+    assert validation_gaps(ros, local) == [
+        (100, 'no stop of the run explains it'),
+        (200, 'the run was stopped after 201 training episodes')]
+    assert validation_gaps({'validations': [], 'stops': []}, local) == []
+    done = {'validations': rows(50, 100, 150, 200, 250, 300), 'stops': [], 'episodes': 350,
+            'done': True}
+    assert validation_gaps(done, local) == [
+        (350, 'asked after the last training episode, when the vehicle stops')]

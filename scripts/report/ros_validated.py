@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 import re
 
-from .common import percent
+from .common import percent, save_figure
 from .stats import wilson_interval
 
 IN_PROCESS = 'ua2mdc_alpha0.1_val_seed{seed}'
@@ -41,6 +41,7 @@ def ros_run(folder: Path) -> dict:
     text = log.read_text() if log.exists() else ''
     test = folder / 'evaluation_test.json'
     return {'episodes': len(re.findall(r'\.monitor\]: landing ', text)),
+            'stops': [int(n) for n in re.findall(r'stopped after (\d+) training episodes', text)],
             'done': '#' in text and text.rstrip().endswith('done'),
             'validations': read_rows(folder / 'validation.csv'),
             'test': json.loads(test.read_text()) if test.exists() else None}
@@ -58,9 +59,13 @@ def ros_validated_section(results: Path) -> list:
              '--validate-every` flies, and keeps best.pt by the same rule, until safe or 1000 '
              'training episodes. Beside each, the in-process validated run of the same seed and '
              'recipe. Test: best.pt on the test episodes (seeds 9000 / 9001, 500 each), crash '
-             'rate with its 95 % Wilson interval.', '',
+             'rate with its 95 % Wilson interval. The runs through ROS keep best.pt and final.pt '
+             'out of git (the history budget has no room for them); their test evaluations are '
+             'committed.',
+             '',
              '| seed | run | training episodes | validations | best validation (crashes of 50) '
              '| test crashes, variable | test crashes, extreme |', '|---|---|---|---|---|---|---|']
+    missing, curves = [], {}
     for folder in folders:
         seed = int(folder.name.removeprefix('seed'))
         ros = ros_run(folder)
@@ -79,8 +84,63 @@ def ros_validated_section(results: Path) -> list:
                 [test_cell(run['test'], s) for s in SCENARIOS]
             lines.append(f"| {seed} | {name} | {run['episodes']} | {len(run['validations'])} | "
                          f'{best_cell} | {tests[0]} | {tests[1]} |')
+        missing += [f'seed {seed} after training episode {episode} ({why})'
+                    for episode, why in validation_gaps(ros, local)]
+        curves[seed] = {'through ROS': ros['validations'], 'in-process': local['validations']}
     lines += ['', 'Both validate on the same episodes (a test checks that a validation through '
               'ROS is, episode for episode, the in-process one of the same weights); the '
-              "weights differ, as three processes cannot replay one process's random streams.",
-              '']
-    return lines
+              "weights differ, as three processes cannot replay one process's random streams."]
+    if missing:
+        lines[-1] += (' Validations the in-process run has and the run through ROS lacks, '
+                      f"between the rows it wrote: {'; '.join(missing)}.")
+    plot_path = results / 'ros_validated.png'
+    plot_curves(curves, plot_path)
+    return lines + ['', f'![validations through ROS and in-process]({plot_path.name})', '']
+
+
+def plot_curves(curves: dict, path: Path) -> None:
+    """Plot each seed's validations (crashes, successes of 50) through ROS and in-process."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, len(curves), figsize=(4.2 * len(curves), 5.6), sharex=True,
+                             sharey='row', squeeze=False)
+    for column, (seed, runs) in enumerate(sorted(curves.items())):
+        for name, rows in runs.items():
+            episodes = [int(r['episode']) for r in rows]
+            for row, count in enumerate(('crashes', 'successes')):
+                axes[row][column].plot(episodes, [int(r[f'variable_{count}']) +
+                                                  int(r[f'extreme_{count}']) for r in rows],
+                                       marker='.', label=name)
+        axes[0][column].set_title(f'seed {seed}', fontsize=9)
+        axes[1][column].set_xlabel('training episode')
+    for row, count in enumerate(('crashes', 'successes')):
+        axes[row][0].set_ylabel(f'validation {count} (of 50)')
+        for ax in axes[row]:
+            ax.grid(alpha=0.3)
+            if ax.lines:
+                ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def validation_gaps(ros: dict, local: dict, every: int = 50) -> list:
+    """
+    -> [(training episode, why)] of in-process validations the ROS run has no row of.
+
+    Only after the ROS run's first row, and up to its last one while it trains (later ones
+    may be in the air); why: the stop of the run within `every` episodes after it (which cut it
+    short), or the run's end, if either explains it.
+    """
+    flown = {int(v['episode']) for v in ros['validations']}
+    if not flown:
+        return []
+    last = ros['episodes'] if ros.get('done') else max(flown)
+    gaps = []
+    for episode in sorted(int(v['episode']) for v in local['validations']):
+        if min(flown) < episode <= last and episode not in flown:
+            stops = [n for n in ros['stops'] if episode <= n < episode + every]
+            gaps.append((episode, f'the run was stopped after {stops[0]} training episodes'
+                         if stops else 'asked after the last training episode, when the '
+                         'vehicle stops' if episode == ros.get('episodes') else
+                         'no stop of the run explains it'))
+    return gaps

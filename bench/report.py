@@ -108,6 +108,22 @@ def records_section(paths) -> list:
                 for k, row in enumerate(rec['rounds'], 1)]
         out += ['', f"Median ratio {rec['median_ratio']:.2f}; through ROS over in-process "
                 f"{rec.get('median_over_in_process', float('nan')):.2f}.", '']
+    for rec in (r for r in records if r['kind'] == 'lockstep_executor'):
+        out += ['## A lock-step flight in the EventsExecutor and in the SingleThreadedExecutor '
+                f"(`lockstep_flight.py --compare executors`, {rec['seconds']:g} s a way; "
+                f"{rec['machine']['date']}, {rec['machine']['git_commit']}, "
+                f"{rec['machine']['cpu']})", '',
+                'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
+                "validation's flight); `events`: our nodes as shipped, in rclpy's "
+                'EventsExecutor (`node_executor`); `single`: the same nodes in the '
+                'SingleThreadedExecutor.', '',
+                '| round | events steps/s | single steps/s | ratio | in-process steps/s | '
+                'events / in-process |', '|---|---|---|---|---|---|']
+        out += [f"| {k} | {row['events']:.1f} | {row['single']:.1f} | {row['ratio']:.2f} | "
+                f"{row['in_process']:.1f} | {row['over_in_process']:.2f} |"
+                for k, row in enumerate(rec['rounds'], 1)]
+        out += ['', f"Median ratio {rec['median_ratio']:.2f}; through ROS over in-process "
+                f"{rec['median_over_in_process']:.2f}.", '']
     if not rows:
         return out
     return out + [
@@ -430,10 +446,15 @@ def render(r: dict) -> str:
                 'these nodes at about 1x (an earlier commit). What is lost is the validation '
                 "episodes' flight: lock-step through the bridge and the deployed policy (about "
                 '200 steps/s here, `experiments/lockstep_flight.py`), where in-process '
-                'validation decides and steps in one process; the learner idles '
-                'meanwhile (the idle column). Where a step of that flight goes, and the same '
-                'bench at the commit before WatchedNode in the same hour: '
-                '`experiments/records/16_lockstep_flight.md`.']
+                'validation decides and steps in one process at about 650; the learner idles '
+                'meanwhile (the idle column). Where a step of that flight goes: '
+                '`experiments/records/16_lockstep_flight.md`; the bridge and the policy in '
+                "rclpy's EventsExecutor fly it 1.17x as fast as in the SingleThreadedExecutor "
+                '(median of 4 rounds, `experiments/RECORDS.md`); this bench gave 0.84 at '
+                '658f75e, before the EventsExecutor: less than the spread of its rounds. '
+                'Letting the learner run ahead of its data while a validation flies (at most '
+                "1 % of its buffer) gave 0.75: the cap binds, and more would change `train`'s "
+                'learning schedule (`experiments/records/18_updates_ahead.md`).']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

@@ -1,10 +1,15 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
 """
-A validation flight's speed through ROS: lock-step steps/s with and without rclpy's event handlers.
+A validation flight's speed through ROS: lock-step steps/s, our nodes against a variant of them.
 
     python bench/experiments/lockstep_flight.py                  # 2 alternating rounds of 25 s
     python bench/experiments/lockstep_flight.py --record    # and records/16_lockstep_flight.json
+    python bench/experiments/lockstep_flight.py --compare executors --record   # records/17_...
+
+--compare handlers (the default): with and without rclpy's event handlers, below.
+--compare executors: the executor our nodes spin in (ua2mdc_ros.ros.node_helpers.node_executor:
+rclpy's EventsExecutor) against rclpy's SingleThreadedExecutor, by a sitecustomize as below.
 
 A validation through ROS is a lock-step flight: sim_bridge steps on each command, policy_node
 decides deployed (UA2-MDC, a validated best.pt), a monitor listens; each step wakes the bridge
@@ -28,6 +33,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import Optional
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent.parent
@@ -44,6 +50,18 @@ import ua2mdc_ros.ros.endpoints as endpoints
 endpoints.WatchedNode.create_publisher = Node.create_publisher
 endpoints.WatchedNode.create_subscription = Node.create_subscription
 """
+# the nodes spinning in rclpy's SingleThreadedExecutor, as before node_executor chose the other
+SINGLE = """
+from rclpy.executors import SingleThreadedExecutor
+import ua2mdc_ros.ros.node_helpers as node_helpers
+node_helpers.node_executor = lambda node, stop, events: SingleThreadedExecutor()
+"""
+# --compare: (our nodes' variant name, the other's name, the other's sitecustomize, record)
+COMPARISONS = {
+    'handlers': ('watched', 'defaults', DEFAULTS, RECORD, 'lockstep_flight'),
+    'executors': ('events', 'single', SINGLE, HERE / 'records' / '17_events_executor.json',
+                  'lockstep_executor'),
+}
 EPISODE_LINE = re.compile(r'\[(\d+\.\d+)\] \[v\.sim_bridge\]: episode \d+: \w+, return '
                           r'[-\d.]+, (\d+) steps')
 
@@ -53,12 +71,12 @@ def executables() -> Path:
     return installed_paths()[0]
 
 
-def flight_rate(seconds: float, defaults: bool, folder: Path) -> float:
+def flight_rate(seconds: float, sitecustomize: Optional[str], folder: Path) -> float:
     """Fly the lock-step flight; -> steps/s between episode ends within `seconds` (warm)."""
     env = dict(os.environ, OMP_NUM_THREADS='1', ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
                ROS_DOMAIN_ID=str(random.randint(100, 200)))
-    if defaults:
-        (folder / 'sitecustomize.py').write_text(DEFAULTS)
+    if sitecustomize:
+        (folder / 'sitecustomize.py').write_text(sitecustomize)
         env['PYTHONPATH'] = f"{folder}{os.pathsep}{env.get('PYTHONPATH', '')}"
     bin_dir = executables()
     commands = {
@@ -133,36 +151,40 @@ def main(argv=None) -> int:
     parser.add_argument('--rounds', type=int, default=2)
     parser.add_argument('--seconds', type=float, default=25.0)
     parser.add_argument('--record', action='store_true')
+    parser.add_argument('--compare', choices=sorted(COMPARISONS), default='handlers')
     args = parser.parse_args(argv)
-    import rclpy
-    os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
-    rclpy.init()
-    spins = {'watched': [], 'defaults': []}
-    for _ in range(5):
-        for variant in spins:
-            spins[variant].append(spin_once_us(variant == 'defaults'))
-    rclpy.shutdown()
+    ours, other, sitecustomize, record, kind = COMPARISONS[args.compare]
+    results = {'kind': kind, 'machine': machine(), 'seconds': args.seconds}
+    if args.compare == 'handlers':
+        import rclpy
+        os.environ['ROS_DOMAIN_ID'] = str(random.randint(100, 200))
+        rclpy.init()
+        spins = {'watched': [], 'defaults': []}
+        for _ in range(5):
+            for variant in spins:
+                spins[variant].append(spin_once_us(variant == 'defaults'))
+        rclpy.shutdown()
+        results['spin_once_us'] = {k: statistics.median(v) for k, v in spins.items()}
+        print(f"spin_once of an idle node: watched {results['spin_once_us']['watched']:.0f} us, "
+              f"rclpy defaults {results['spin_once_us']['defaults']:.0f} us")
     rounds = []
     for index in range(args.rounds):
-        order = ('watched', 'defaults') if index % 2 == 0 else ('defaults', 'watched')
+        order = (ours, other) if index % 2 == 0 else (other, ours)
         rates = {'in_process': in_process_rate()}
         for variant in order:
             with tempfile.TemporaryDirectory() as tmp:
-                rates[variant] = flight_rate(args.seconds, variant == 'defaults', Path(tmp))
-        rounds.append({**rates, 'ratio': rates['watched'] / rates['defaults'],
-                       'over_in_process': rates['watched'] / rates['in_process']})
-        print(f"round {index + 1}: watched {rates['watched']:.1f} steps/s, rclpy defaults "
-              f"{rates['defaults']:.1f} steps/s, in-process {rates['in_process']:.1f} steps/s",
-              flush=True)
-    results = {'kind': 'lockstep_flight', 'machine': machine(), 'seconds': args.seconds,
-               'rounds': rounds, 'median_ratio': statistics.median(r['ratio'] for r in rounds),
-               'median_over_in_process': statistics.median(r['over_in_process'] for r in rounds),
-               'spin_once_us': {k: statistics.median(v) for k, v in spins.items()}}
-    print(f"spin_once of an idle node: watched {results['spin_once_us']['watched']:.0f} us, "
-          f"rclpy defaults {results['spin_once_us']['defaults']:.0f} us; flight median ratio "
-          f"{results['median_ratio']:.2f}")
+                rates[variant] = flight_rate(args.seconds, None if variant == ours else
+                                             sitecustomize, Path(tmp))
+        rounds.append({**rates, 'ratio': rates[ours] / rates[other],
+                       'over_in_process': rates[ours] / rates['in_process']})
+        print(f'round {index + 1}: {ours} {rates[ours]:.1f} steps/s, {other} {rates[other]:.1f} '
+              f"steps/s, in-process {rates['in_process']:.1f} steps/s", flush=True)
+    results.update({
+        'rounds': rounds, 'median_ratio': statistics.median(r['ratio'] for r in rounds),
+        'median_over_in_process': statistics.median(r['over_in_process'] for r in rounds)})
+    print(f"flight median ratio {ours} / {other} {results['median_ratio']:.2f}")
     if args.record:
-        RECORD.write_text(json.dumps(results, indent=2) + '\n')
+        record.write_text(json.dumps(results, indent=2) + '\n')
     return 0
 
 

@@ -45,7 +45,8 @@
     # that must hold the flight from its first step, however long discovery takes)
     wait_for_readers: 1
     # fly validation episodes on a trainer's signed request (the episodes `train --validate-
-    # every` flies, no transitions sent); false: the vehicle says it cannot
+    # every` flies, no transitions sent), and selection episodes on choose_policy's; false: the
+    # vehicle says it cannot
     accept_validation: true
     # the key that signs the trainer's requests, the weights key ("":
     # $ROS_HOME/ua2mdc/weights.key)

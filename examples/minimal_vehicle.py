@@ -8,7 +8,8 @@ should stop at 0. It speaks the whole contract of the README's "Your own vehicle
 how to run it beside a policy and a trainer of its sizes): observation, transition with seq,
 episode events declaring its sizes, one step per command, pacing on the trainer's `learned`,
 and validation: on the trainer's signed request it flies the validation episodes (seeded, no
-transitions), marked in its events, and goes back to training.
+transitions), marked in its events, and goes back to training. `choose_policy --vehicle /cart`
+asks for the selection episodes the same way.
 """
 
 import json
@@ -28,6 +29,7 @@ from ua2mdc_ros.wire.weights_auth import load_or_create_key
 
 MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
 HOLD_TIMEOUT_S = 10.0    # a trainer silent this long is given up on: step on at full rate
+UNANSWERED_S = 1.0       # an observation unanswered this long is sent again (a new policy)
 
 
 class Cart:
@@ -42,6 +44,10 @@ class Cart:
         self.x += 0.1 * self.v
         self.t += 1
         return [self.x, self.v], -(self.x ** 2 + 0.1 * self.v ** 2), self.t >= 50
+
+    def at_rest(self):
+        """Whether it has stopped at 0: the success a selection counts (README)."""
+        return abs(self.x) < 0.1 and abs(self.v) < 0.1
 
 
 def segments(*named):
@@ -71,8 +77,11 @@ class VehicleNode(Node):
         # what was sent and learned; it counts what never reached the trainer as learned
         self.pacing = TrainerPacing(MAX_UNLEARNED)
         self.episode, self.held_since, self.done = 0, None, False
+        self.began = False          # its first episode (a validation one, when asked first)
         self.create_timer(0.5, self.start)         # until a policy listens
         self.create_timer(0.1, self.while_held)
+        self.create_timer(0.1, self.while_unanswered)
+        self.sent_at = None         # when the observation awaiting a command went out
         self.get_logger().info(f'waiting for a policy on {self.obs_pub.topic_name}')
 
     def start(self):
@@ -85,10 +94,11 @@ class VehicleNode(Node):
         # trainer yet discovered is none at all (discovery can find the policy first)
         trainer_ready = self.pacing.reported is not None or not self.wait_for_trainer and \
             self.count_publishers(self.resolve_topic_name('learned')) == 0
-        if self.episode == 0 and self.obs_pub.get_subscription_count() > 0 and matched and \
+        if not self.began and self.obs_pub.get_subscription_count() > 0 and matched and \
                 trainer_ready:
+            self.began = True
             self.begin_episode()
-            self.obs_pub.publish(segments(('observation', self.obs)))
+            self.send_observation()
 
     def begin_episode(self):
         sizes = {'observation_size': 2, 'action_low': [-2.0], 'action_high': [2.0],
@@ -116,16 +126,17 @@ class VehicleNode(Node):
             self.episodes = self.episode               # finish after this episode
         elif self.validation is None:                  # flown after this episode
             self.validation = {'id': request['id'], 'index': 0,
-                               'plan': validation_episodes(request['episodes']),
+                               'plan': validation_episodes(request['episodes'], request['seed']),
                                'weights_version': request['weights_version']}
 
     def event(self, kind, **fields):
         self.episode_pub.publish(String(data=json.dumps({'event': kind, **fields})))
 
     def on_command(self, msg):
-        if self.done or self.episode == 0 or self.held_since is not None:
+        if self.done or not self.began or self.held_since is not None:
             return
         command = list(msg.data)
+        self.sent_at = None
         next_obs, reward, truncated = self.cart.step(command)
         self.ret += reward
         validating = self.validation is not None and 'fields' in self.validation
@@ -136,10 +147,11 @@ class VehicleNode(Node):
                 ('seq', [self.pacing.sent % (1 << 24)])))
             self.pacing.on_sent()
         self.obs = next_obs
+        end = {'episode': self.episode, 'outcome': 'timed_out', 'success': self.cart.at_rest(),
+               'steps': self.cart.t, 'return': self.ret}
         if truncated and validating:
             v = self.validation
-            self.event('end', episode=self.episode, outcome='timed_out', success=False,
-                       steps=self.cart.t, **v['fields'], **{'return': self.ret})
+            self.event('end', **end, **v['fields'])
             v['index'] += 1
             if v['index'] == len(v['plan']):
                 self.get_logger().info(f"validation {v['id']} flown")
@@ -148,8 +160,7 @@ class VehicleNode(Node):
                 del v['fields']
             self.begin_episode()
         elif truncated:
-            self.event('end', episode=self.episode, outcome='timed_out', success=False,
-                       steps=self.cart.t, **{'return': self.ret})
+            self.event('end', **end)
             self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '
                                    f'{self.cart.t} steps, {self.pacing.sent} transitions sent')
             self.done = self.episode >= self.episodes
@@ -160,7 +171,7 @@ class VehicleNode(Node):
         if self.pacing.behind():
             self.held_since = time.monotonic()
         else:
-            self.obs_pub.publish(segments(('observation', self.obs)))
+            self.send_observation()
 
     def on_learned(self, msg):
         self.pacing.on_learned(msg.data)
@@ -178,9 +189,18 @@ class VehicleNode(Node):
             self.pacing.give_up_waiting()
             self.step_on()
 
+    def while_unanswered(self):
+        # a policy that restarts (or another that takes over) never saw our last observation
+        if self.sent_at is not None and time.monotonic() - self.sent_at > UNANSWERED_S:
+            self.send_observation()
+
+    def send_observation(self):
+        self.sent_at = time.monotonic()
+        self.obs_pub.publish(segments(('observation', self.obs)))
+
     def step_on(self):
         self.held_since = None
-        self.obs_pub.publish(segments(('observation', self.obs)))
+        self.send_observation()
 
 
 def main():

@@ -18,7 +18,7 @@ from typing import Callable, List, NamedTuple, Optional
 
 import numpy as np
 from policies.limits import within_bounds
-from sim_bridge.episode_seeds import validation_episodes
+from sim_bridge.episode_seeds import validation_episodes, VALIDATION_SEED
 from sim_bridge.point_mass import PointMass
 from sim_bridge.windy_lander import WindyLunarLander
 
@@ -97,13 +97,19 @@ class VehicleBridge:
     def can_validate(self) -> bool:
         return self.validation_env is not None
 
-    def request_validation(self, request_id: int, episodes: int, weights_version: int) -> bool:
-        """Fly a validation after the current episode; False if one is asked or flying."""
+    def request_validation(self, request_id: int, episodes: int, weights_version: int,
+                           seed: int = VALIDATION_SEED) -> bool:
+        """
+        Fly episodes validation_episodes(episodes, seed) after the current one.
+
+        False if a validation is asked or flying already.
+        """
         if not self.can_validate or self.validation is not None or \
                 self.pending_validation is not None:
             return False
         self.pending_validation = {'id': int(request_id), 'weights_version': int(weights_version),
-                                   'plan': validation_episodes(int(episodes)), 'index': 0}
+                                   'plan': validation_episodes(int(episodes), int(seed)),
+                                   'index': 0}
         return True
 
     def request_stop(self, reason: str) -> None:

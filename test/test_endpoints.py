@@ -1,6 +1,10 @@
 # Copyright 2026 The ua2mdc_ros Authors
 # SPDX-License-Identifier: Apache-2.0
-"""WatchedNode: no per-endpoint event handlers, and what they said is said from the graph."""
+"""
+WatchedNode: no per-endpoint event handlers, and what they said is said from the graph.
+
+And the executor our nodes spin in (node_helpers.node_executor): a stop signal stays ours.
+"""
 
 import os
 import random
@@ -103,3 +107,34 @@ def test_an_endpoint_that_never_matches_is_warned_once_and_shown_in_diagnostics(
     assert {kv.key: kv.value for kv in status.values} == {'unmatched_topics': '2'}
     diagnostic_array(watched, [])                              # said once per topic
     assert len(logged) == 2 and all('has not matched ours' in line for line in logged)
+
+
+EXECUTOR_CHECK = """
+import os, signal, sys
+import rclpy
+from rclpy.signals import SignalHandlerOptions
+from ua2mdc_ros.ros.node_helpers import node_executor, StopSignals
+if sys.argv[1] == 'no_events_executor':
+    sys.modules['rclpy.experimental'] = None      # an rclpy without it
+stop = StopSignals('check')
+rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+node = rclpy.create_node('executor_check')
+executor = node_executor(node, stop, events=True)
+executor.add_node(node)
+print(type(executor).__name__, signal.getsignal(signal.SIGINT) == stop.on_signal)
+os.kill(os.getpid(), signal.SIGINT)
+executor.spin_once(timeout_sec=0.1)
+print(stop.received == signal.SIGINT, rclpy.ok())
+"""
+
+
+@pytest.mark.parametrize('case', ['events_executor', 'no_events_executor'])
+def test_a_stop_signal_stays_ours_in_the_executor_a_node_spins_in(case):
+    """SIGINT reaches our StopSignals, whatever the executor, and the context stays valid."""
+    done = subprocess.run([sys.executable, '-c', EXECUTOR_CHECK, case], capture_output=True,
+                          text=True, timeout=60, env=dict(
+                              os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)),
+                              ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST'))
+    kind = 'EventsExecutor' if case == 'events_executor' else 'SingleThreadedExecutor'
+    assert done.returncode == 0 and done.stdout.split() == [kind, 'True', 'True', 'True'], \
+        done.stdout + done.stderr

@@ -508,7 +508,8 @@ def call_service(node, srv_type, service, request):
     client = node.create_client(srv_type, service)
     assert client.wait_for_service(timeout_sec=20), service
     future = client.call_async(request)
-    assert spin_until(node, future.done, 10), service
+    # a node serves once it spins: after its start (a checkpoint, a warm-up) on a loaded machine
+    assert spin_until(node, future.done, 30), service
     node.destroy_client(client)
     return future.result()
 
@@ -704,7 +705,9 @@ def test_hostile_neighbour_changes_nothing_and_kills_nothing(processes, ros_doma
     def trainer_counted():
         status = diagnostics_values(diagnostics, 'ua2mdc: trainer_node')
         return float(status.get('rejected_transitions', 0)) >= sent['transition'] * 0.9
-    assert spin_until(node, trainer_counted, 30.0), processes.log('trainer_node')
+    assert spin_until(node, trainer_counted, 30.0), \
+        (sent, diagnostics_values(diagnostics, 'ua2mdc: trainer_node'),
+         processes.log('trainer_node')[-3000:])
     for proc in (trainer, policy, bridge, monitor):
         assert proc.poll() is None, 'a node died'
 

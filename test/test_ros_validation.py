@@ -5,21 +5,26 @@ Integration: validation through ROS with the point mass, the installed nodes as 
 
 The reference is the in-process validation `train --validate-every` flies
 (ua2mdc_ros.tools.validation.validate): best.pt's row of validation.csv must be what it gives
-for best.pt's weights.
+for best.pt's weights, and `choose_policy --vehicle`'s scores what it gives on the selection
+episodes.
 """
 
 import csv
 import json
+import os
+from pathlib import Path
 import re
 import signal
+import subprocess
+import sys
 
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402, I100 -- after importorskip
 from std_msgs.msg import Float32MultiArray, String  # noqa: E402
-from test_ros_nodes import (collect, FOLLOW, processes, ros_domain, spin_until,  # noqa: E402
-                            status_of, training_stats)
+from test_ros_nodes import (collect, executable_dir, FOLLOW, processes,  # noqa: E402
+                            ros_domain, spin_until, status_of, training_stats)
 
 pytestmark = pytest.mark.ros
 FIXTURES = (processes, ros_domain)   # test_ros_nodes' fixtures, which pytest hands by name
@@ -43,6 +48,11 @@ def fly_point_mass(processes, node, episodes, *bridge_args, name='sim_bridge'):
 
 def events_of(messages):
     return [json.loads(m.data) for m in messages]
+
+
+def validation_ends(messages):
+    """Count the validation (or selection) episodes these episode events say were flown."""
+    return sum(e['event'] == 'end' and 'validation' in e for e in events_of(messages))
 
 
 def validation_rows(folder):
@@ -109,6 +119,45 @@ def test_the_point_mass_validates_through_ros_as_train_validates(processes, ros_
         node.destroy_subscription(sub)
 
 
+def test_a_validation_a_stopped_trainer_cut_short_is_flown_after_its_restart(processes,
+                                                                             ros_domain):
+    """
+    The trainer stops while its vehicle is gone mid-validation; restarted, it asks again.
+
+    The vehicle is killed (no stop event) after the first validation episode begins, so the
+    validation is still in the air when the trainer stops. The restarted trainer asks for it at
+    its first training episode's end, and validation.csv gets the row of training episode 3.
+    """
+    node = ros_domain
+    events, s1 = collect(node, '/point_mass/episode', String)
+    validate = ('-p', 'validate_every:=3', '-p', 'validation_episodes:=20')
+    trainer = start_trainer(processes, 'trainer_first', *validate)
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
+                    '-p', 'algorithm:=td3', *SIZES)
+    bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p', 'vehicle:=point_mass',
+                             '-p', 'episodes:=10', '-p', 'wait_for_trainer:=true')
+    assert spin_until(node, lambda: any(e['event'] == 'start' and 'validation' in e
+                                        for e in events_of(events)), 120), \
+        processes.log('sim_bridge')
+    bridge.kill()
+    bridge.wait(30)
+    assert spin_until(node, lambda: 'validation 1: 20 episodes of /point_mass' in
+                      processes.log('trainer_first'), 30), processes.log('trainer_first')
+    trainer.send_signal(signal.SIGINT)
+    assert trainer.wait(60) == 0, processes.log('trainer_first')
+    folder = processes.tmp_path / 'ck'
+    assert not (folder / 'validation.csv').exists() or validation_rows(folder) == []
+    start_trainer(processes, 'trainer_second', *validate)
+    assert spin_until(node, lambda: 'cut the validation after training episode 3 short' in
+                      processes.log('trainer_second'), 60), processes.log('trainer_second')
+    fly_point_mass(processes, node, 3, name='sim_bridge_second')
+    assert spin_until(node, lambda: (folder / 'validation.csv').exists() and
+                      len(validation_rows(folder)) == 1, 30), processes.log('trainer_second')
+    assert validation_rows(folder)[0]['episode'] == '3'
+    assert 'validation 2: 20 episodes of /point_mass' in processes.log('trainer_second')
+    node.destroy_subscription(s1)
+
+
 def test_a_vehicle_that_cannot_validate_keeps_best_by_the_weaker_rule(processes, ros_domain):
     """accept_validation false: the trainer says so, asks nothing, writes no validation.csv."""
     node = ros_domain
@@ -126,3 +175,145 @@ def test_a_vehicle_that_cannot_validate_keeps_best_by_the_weaker_rule(processes,
     assert '/point_mass cannot fly validation episodes' in processes.log('trainer_node')
     assert not (processes.tmp_path / 'ck' / 'validation.csv').exists()
     node.destroy_subscription(s1)
+
+
+def choose_policy(processes, *arguments, spin=None):
+    """
+    Run the installed choose_policy to its end; -> (exit code, what it printed).
+
+    `spin`, a test node, is spun meanwhile, so that it takes what it collects as it arrives
+    rather than all at once from its reader's queue (at most 1000 deep) after the run.
+    """
+    with (processes.tmp_path / 'choose_policy.log').open('w+') as log:
+        tool = subprocess.Popen([str(executable_dir() / 'choose_policy'), *arguments],
+                                stdout=log, stderr=subprocess.STDOUT, text=True,
+                                cwd=processes.tmp_path, env=dict(os.environ, OMP_NUM_THREADS='1'))
+        if spin is not None:
+            spin_until(spin, lambda: tool.poll() is not None, 300)
+        try:
+            tool.wait(300)
+        except subprocess.TimeoutExpired:
+            tool.kill()
+            tool.wait()
+        log.seek(0)
+        return tool.returncode, log.read()
+
+
+def fresh_candidates(folder, seeds, observation_size=5, low=(-2, -1), high=(2, 3)):
+    """Write fresh TD3 policies (the point mass's sizes by default), one per seed; -> paths."""
+    from policies.files.checkpoint import make_agent, save_checkpoint
+    paths = []
+    for seed in seeds:
+        paths.append(folder / f'candidate{seed}.pt')
+        save_checkpoint(paths[-1], make_agent('td3', observation_size, list(low), list(high),
+                                              seed=seed), {'seed': seed})
+    return paths
+
+
+def test_choose_policy_flies_each_candidate_on_the_vehicle_as_in_process(processes, ros_domain):
+    """
+    choose_policy --vehicle: each candidate flies the vehicle's selection episodes as its policy.
+
+    Scored as the same weights score on the same episodes in this process; the episodes flown
+    are the selection seeds', 3 of each scenario per candidate; untrained weights never land, so
+    none is chosen (exit 1).
+    """
+    from policies.files.checkpoint import load_agent
+    from sim_bridge.episode_seeds import episode_seed, SELECTION_SEED
+    from ua2mdc_ros.tools.validation import validate
+    node = ros_domain
+    events, s1 = collect(node, '/point_mass/episode', String)
+    candidates = fresh_candidates(processes.tmp_path, (1, 2))
+    processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p', 'vehicle:=point_mass')
+    # every event it sends from the first on reaches this node's reader
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 60), processes.log('sim_bridge')
+    code, output = choose_policy(processes, *map(str, candidates), '--vehicle', '/point_mass',
+                                 '--episodes', '3', spin=node)
+    assert code == 1 and 'none chosen' in output, output
+    selection = json.loads((processes.tmp_path / 'selection.json').read_text())
+    assert selection['ranking'] == [] and selection['vehicle'] == '/point_mass'
+    for candidate, path in zip(selection['not_landing'], candidates):
+        assert candidate['checkpoint'] == str(path)
+        expected = validate(load_agent(path), 0, 6, seed=SELECTION_SEED, vehicle='point_mass')
+        assert candidate['score'] == {
+            'crashes': expected.crashes, 'successes': expected.successes, 'episodes': 6,
+            'mean_return': pytest.approx(
+                (expected.variable.mean_return + expected.extreme.mean_return) / 2),
+            'least_success_rate': min(expected.variable.successes,
+                                      expected.extreme.successes) / 3}
+    asked = [('variable', episode_seed(SELECTION_SEED, i)) for i in range(3)] + \
+        [('extreme', episode_seed(SELECTION_SEED + 1, i)) for i in range(3)]
+    assert spin_until(node, lambda: validation_ends(events) >= 12, 10) and \
+        validation_ends(events) == 12, f'{validation_ends(events)} flown:\n{output}'
+    flown = [(e['scenario'], e['seed']) for e in events_of(events)
+             if e['event'] == 'start' and 'validation' in e]
+    assert flown == 2 * asked
+    node.destroy_subscription(s1)
+
+
+def test_choose_policy_refuses_a_vehicle_it_cannot_select_on_in_one_line(processes, ros_domain):
+    """A vehicle that cannot fly selection episodes, or that a policy commands already."""
+    candidates = fresh_candidates(processes.tmp_path, (1,))
+    bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p',
+                             'vehicle:=point_mass', '-p', 'accept_validation:=false')
+    code, output = choose_policy(processes, str(candidates[0]), '--vehicle', '/point_mass')
+    assert code == 2, output
+    assert output.strip().splitlines()[-1] == (
+        'choose_policy: the vehicle at /point_mass cannot fly selection episodes: its start '
+        'events do not say "can_validate": true (README "Your own vehicle")')
+    bridge.send_signal(signal.SIGINT)
+    bridge.wait(30)
+    processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p', 'vehicle:=point_mass',
+                    name='sim_bridge_second')
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'checkpoint:=none',
+                    '-p', 'algorithm:=td3', *SIZES)
+    assert spin_until(ros_domain, lambda: ros_domain.count_publishers('/point_mass/command')
+                      > 0, 30)
+    # refused at the start, or at the first flight's end if discovery shows the rival only then
+    code, output = choose_policy(processes, str(candidates[0]), '--vehicle', '/point_mass',
+                                 '--episodes', '3')
+    assert code == 2 and output.strip().splitlines()[-1:] == [
+        'choose_policy: another policy commands /point_mass (1 more writer on '
+        '/point_mass/command): stop it first, each candidate flies as its policy'], output
+
+
+def test_choose_policy_selects_on_the_minimal_vehicle_of_the_guide(processes, ros_domain):
+    """The README's own vehicle flies each candidate's selection episodes on request."""
+    from sim_bridge.episode_seeds import episode_seed, SELECTION_SEED
+    node = ros_domain
+    events, s1 = collect(node, '/cart/episode', String)
+    candidates = fresh_candidates(processes.tmp_path, (1, 2), 2, (-2,), (2,))
+    example = Path(__file__).resolve().parents[1] / 'examples' / 'minimal_vehicle.py'
+    processes.start('', '-r', '__ns:=/cart', '-p', 'episodes:=1000', name='cart',
+                    command=[sys.executable, str(example)])
+    # every event it sends from the first on reaches this node's reader
+    assert spin_until(node, lambda: s1.get_publisher_count() > 0, 60), processes.log('cart')
+    code, output = choose_policy(processes, *map(str, candidates), '--vehicle', '/cart',
+                                 '--episodes', '2', spin=node)
+    assert code in (0, 1), output            # chosen, or none lands: both are answers
+    selection = json.loads((processes.tmp_path / 'selection.json').read_text())
+    scored = selection['ranking'] + selection['not_landing']
+    assert sorted(c['checkpoint'] for c in scored) == sorted(map(str, candidates))
+    assert all(c['score']['episodes'] == 4 for c in scored)
+    assert spin_until(node, lambda: validation_ends(events) >= 8, 10) and \
+        validation_ends(events) == 8, \
+        f'{validation_ends(events)} flown:\n{output}\n{processes.log("cart")}'
+    flown = [e['seed'] for e in events_of(events) if e['event'] == 'start' and 'validation' in e]
+    assert flown == 2 * [episode_seed(SELECTION_SEED + k, i) for k in (0, 1) for i in range(2)]
+    node.destroy_subscription(s1)
+
+
+@pytest.mark.slow
+def test_choose_policy_through_ros_on_the_lander_is_choose_policy_in_process(processes,
+                                                                             ros_domain):
+    """The lander's sim_bridge flies a validated best.pt's selection as `evaluate` flies it."""
+    from policies.files.checkpoint import read_checkpoint
+    from ua2mdc_ros.tools.choose_policy import in_process_scores
+    best = Path(__file__).resolve().parents[1] / 'results' / 'runs' / \
+        'ua2mdc_alpha0.1_val_seed3' / 'best.pt'
+    processes.start('sim_bridge', '-r', '__ns:=/lander')
+    code, output = choose_policy(processes, str(best), '--vehicle', '/lander', '--episodes', '2')
+    assert code == 0 and f'chose {best}' in output, output
+    chosen = json.loads((processes.tmp_path / 'selection.json').read_text())['chosen']
+    expected = in_process_scores([best], [read_checkpoint(best)], 2)[0]
+    assert chosen['score'] == {**expected, 'mean_return': pytest.approx(expected['mean_return'])}

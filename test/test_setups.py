@@ -193,6 +193,28 @@ def test_many_seeds_start_independent_runs_as_launch_and_the_script_do(monkeypat
                              Path(PARAMS_FILE))
 
 
+def test_a_resumed_run_flies_new_episodes_with_new_noise(monkeypatch, tmp_path):
+    """Its vehicle and policy get a seed of their own per start; the trainer keeps its seed."""
+    given = {'seeds': '3,4', 'checkpoint_dir': str(tmp_path), 'namespace': 'lander'}
+    fresh = {run['seed']: run for run in setups.train_runs(given)}
+    assert fresh[3]['stream_seed'] == 3 and fresh[4]['stream_seed'] == 4
+    (tmp_path / 'seed3').mkdir()
+    (tmp_path / 'seed3' / 'progress.json').write_text(
+        '{"run": 1, "updates": 900, "transitions": 1000, "clean": true}')
+    first = {run['seed']: run['stream_seed'] for run in setups.train_runs(given)}
+    assert first[4] == 4 and first[3] != 3                     # seed 3 resumes, 4 is fresh
+    assert setups.train_runs(given)[0]['stream_seed'] == first[3]   # the same start: the same
+    (tmp_path / 'seed3' / 'progress.json').write_text(
+        '{"run": 1, "updates": 1900, "transitions": 2000, "clean": true}')
+    again = setups.train_runs(given)[0]['stream_seed']
+    assert len({3, first[3], again}) == 3      # each start its own: no episode stream twice
+    launched = launched_nodes('train.launch.py', given, monkeypatch)
+    assert launched == script_nodes('train', given)
+    run = {n[0]: n[3] for n in launched if n[1] == '/lander_seed3'}
+    assert run['trainer_node']['seed'] == '3'
+    assert run['policy_node']['seed'] == run['sim_bridge']['seed'] == str(again)
+
+
 def test_an_unknown_argument_is_one_line_naming_the_choices(capsys):
     assert setups.main(['demo', 'episode:=3', '--print']) == 2
     err = capsys.readouterr().err.strip()

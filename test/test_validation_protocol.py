@@ -18,7 +18,7 @@ from policies.config import TD3Config, UA2MDCConfig
 from policies.files.checkpoint import read_checkpoint
 import pytest
 from sim_bridge.bridge import make_vehicle, VehicleBridge
-from sim_bridge.episode_seeds import episode_seed, VALIDATION_SEED
+from sim_bridge.episode_seeds import episode_seed, SELECTION_SEED, VALIDATION_SEED
 import torch
 from ua2mdc_ros.runtime.learner import Learner
 from ua2mdc_ros.runtime.policy_loading import checkpoint_decision_settings, DecisionSettings
@@ -42,17 +42,25 @@ def point_mass_agent(seed=0, buffer_size=2000):
 
 def test_a_request_is_taken_once_and_only_when_signed_with_the_key():
     text = sign_request(KEY, 'validate', 7, 3, episodes=4, weights_version=12)
+    # no seed: the validation episodes' (a request of the protocol's first form)
     assert verify_request(KEY, text) == {'request': 'validate', 'run': 7, 'id': 3,
-                                         'episodes': 4, 'weights_version': 12}
+                                         'episodes': 4, 'weights_version': 12,
+                                         'seed': VALIDATION_SEED}
+    assert verify_request(KEY, sign_request(KEY, 'validate', 7, 3, episodes=4, seed=8500,
+                                            weights_version=12))['seed'] == 8500
     tampered = json.loads(text)
     tampered['episodes'] = 4000            # a peer's change of what the vehicle flies
     gate = RequestGate(KEY)
     for refused in (json.dumps(tampered), sign_request(b'x' * 32, 'stop', 7, 9),
                     sign_request(KEY, 'validate', 7, 4, episodes=5, weights_version=1),
+                    sign_request(KEY, 'validate', 7, 4, episodes=4, weights_version=1,
+                                 seed=-1),
+                    sign_request(KEY, 'validate', 7, 4, episodes=4, weights_version=1,
+                                 seed='8500'),
                     'not json', '', '{"request": "validate"}'):
         with pytest.raises(InterfaceError):
             gate.accept(refused)
-    assert gate.refused == 6
+    assert gate.refused == 8
     assert gate.accept(text)['id'] == 3
     with pytest.raises(InterfaceError, match='replay'):
         gate.accept(text)                   # the same request again
@@ -61,7 +69,7 @@ def test_a_request_is_taken_once_and_only_when_signed_with_the_key():
     assert gate.accept(sign_request(KEY, 'stop', 7, 4))['request'] == 'stop'
     assert gate.accept(sign_request(KEY, 'validate', 8, 1, episodes=2,
                                     weights_version=1))['run'] == 8   # a later trainer run
-    assert gate.refused == 8
+    assert gate.refused == 10
     with pytest.raises(InterfaceError, match='no weights key'):
         RequestGate(None).accept(text)
 
@@ -121,6 +129,29 @@ def test_a_validation_through_the_protocol_is_the_validation_train_flies():
     assert runtime.validating is None and runtime.explores
 
 
+def test_a_flight_of_other_episodes_than_asked_is_void_and_of_those_asked_is_scored():
+    """The selection's episodes asked (choose_policy --vehicle): a vehicle must fly those."""
+    def flight(vehicle_takes_the_seed):
+        trainer = TrainerValidation(KEY, run=7)
+        request = verify_request(KEY, trainer.ask(1, '/point_mass', 4, 0, training_episode=0,
+                                                  seed=SELECTION_SEED))
+        bridge = VehicleBridge(make_vehicle('point_mass'), seed=2, episode_limit=1,
+                               validation_env=lambda s: make_vehicle('point_mass', s))
+        seed = (request['seed'],) if vehicle_takes_the_seed else ()   # else: VALIDATION_SEED
+        assert bridge.request_validation(request['id'], request['episodes'], 0, *seed)
+        agent = point_mass_agent(seed=4)
+        events, _ = fly(bridge, PolicyRuntime(agent, 0, DecisionSettings(mode='explore'), 1e9))
+        verdicts = [v for v in (trainer.on_event('/point_mass', e) for e in events) if v]
+        assert len(verdicts) == 1 and trainer.flight is None
+        return agent, verdicts[0]
+    verdict, _, why = flight(vehicle_takes_the_seed=False)[1]
+    assert verdict == 'void' and why.startswith('its vehicle flies other episodes than were '
+                                                'asked (episode 0: variable, seed ')
+    agent, (verdict, _, score) = flight(vehicle_takes_the_seed=True)
+    assert verdict == 'scored'
+    assert score == validate(agent, 0, 4, seed=SELECTION_SEED, vehicle='point_mass')
+
+
 def test_the_training_episodes_around_a_validation_are_those_without_it():
     def training_starts(with_validation):
         bridge = VehicleBridge(make_vehicle('point_mass'), seed=5, episode_limit=4,
@@ -138,16 +169,22 @@ def test_the_training_episodes_around_a_validation_are_those_without_it():
     assert training_starts(True) == training_starts(False)
 
 
+def validation_start(request_id, index, **changes):
+    """Return the start event of episode `index` of a 2-episode validation, as a vehicle's."""
+    scenario, seed = [('variable', episode_seed(VALIDATION_SEED, 0)),
+                      ('extreme', episode_seed(VALIDATION_SEED + 1, 0))][index]
+    return {'event': 'start', 'validation': request_id, 'validation_episode': index,
+            'validation_episodes': 2, 'weights_version': 9, 'scenario': scenario, 'seed': seed,
+            **changes}
+
+
 def test_a_validation_that_goes_wrong_is_void_and_said_why():
     def flying(trainer, request_id=1):
         trainer.ask(request_id, '/v', 2, 9, training_episode=50, now=0.0)
-        assert trainer.on_event('/v', {'event': 'start', 'validation': request_id,
-                                       'validation_episodes': 2, 'weights_version': 9},
-                                now=1.0) is None
+        assert trainer.on_event('/v', validation_start(request_id, 0), now=1.0) is None
     trainer = TrainerValidation(KEY, run=1)
     flying(trainer)
-    assert trainer.on_event('/v', {'event': 'start', 'validation': 1, 'validation_episodes': 2,
-                                   'weights_version': 9}, now=1.5) is None
+    assert trainer.on_event('/v', validation_start(1, 1), now=1.5) is None
     assert trainer.flight.began_at == 1.0          # its flight time counts from its first start
     trainer.on_decision('/v', 9, explore=False)
     trainer.on_decision('/v', 8, explore=True)     # a late training decision: not counted
@@ -167,12 +204,16 @@ def test_a_validation_that_goes_wrong_is_void_and_said_why():
     flying(trainer, 4)
     assert trainer.on_event('/v', {'event': 'stop'})[2] == \
         'its vehicle stopped before the validation ended'
+    trainer.ask(5, '/v', 2, 9, training_episode=50, now=0.0)
+    assert trainer.on_event('/v', validation_start(5, 1, seed=1))[2] == (
+        'its vehicle flies other episodes than were asked (episode 1: extreme, seed 1; asked: '
+        f"('extreme', {episode_seed(VALIDATION_SEED + 1, 0)}))")
     assert trainer.on_event('/v', {'event': 'end', 'validation': 99}) is None
     assert trainer.status_values() == {
-        'validations_requested': 4, 'validations_scored': 0, 'validations_void': 4,
+        'validations_requested': 5, 'validations_scored': 0, 'validations_void': 5,
         'validation_events_ignored': 1, 'validation_in_flight': 0}
     # a vehicle that took no request: void after its next training episodes
-    trainer.ask(5, '/v', 2, 9, training_episode=60, now=0.0)
+    trainer.ask(6, '/v', 2, 9, training_episode=60, now=0.0)
     verdicts = [trainer.on_event('/v', {'event': 'start'}) for _ in range(3)]
     assert verdicts[:2] == [None, None] and 'without flying it' in verdicts[2][2]
 
@@ -250,3 +291,103 @@ def test_a_following_policy_flies_its_trainers_decision_settings_unless_set():
     runtime.install(PreparedWeights(trained, WeightsVersion(7, 1), 1))
     assert runtime.settings.alpha == 0.1 == checkpoint_decision_settings(trained).alpha
     assert runtime.settings.ucb_lambda == 0.5    # ... the trainer's 2.0 does not replace it
+
+
+def test_a_validation_a_stop_cuts_short_is_flown_after_the_restart_on_its_weights(tmp_path):
+    """
+    A trainer stopped while a validation flies asks it again after its restart.
+
+    The restarted learner ships the weights under test again (the same signed message), asks
+    the validation at the next training episode's end under its own training episode, ships
+    nothing newer till it is scored, and keeps best.pt from those weights. Without validation,
+    or without a vehicle that can fly it, it is given up.
+    """
+    import queue
+    import shutil
+    import threading
+    from policies.buffer import Transition
+    from ua2mdc_ros.runtime.learner import open_learner
+    from ua2mdc_ros.runtime.learner_process import LearnerService
+    from ua2mdc_ros.runtime.learner_settings import learner_settings
+    rng = np.random.default_rng(0)
+    logs = []
+
+    def service_in(folder, **changes):
+        settings = learner_settings(
+            KEY, algorithm='td3', observation_size=5, action_low=LOW, action_high=HIGH,
+            config=json.dumps({'hidden_sizes': [16], 'batch_size': 8, 'learning_starts': 8}),
+            buffer_size=2000, checkpoint_dir=str(folder), resume=True,
+            **{'validate_every': 5, 'validation_episodes': 4, **changes})
+        learner, _ = open_learner(settings, lambda level, text: logs.append(text))
+        service = LearnerService(learner, settings, queue.Queue(), queue.Queue(),
+                                 threading.Event())
+        service.publish_weights()   # as its run() begins
+        return service
+
+    def fly(service, vehicle='/v'):
+        """One training episode: its transitions, their updates paid, its end."""
+        service.learner.store(Transition(rng.normal(size=5), rng.uniform(LOW, HIGH), 0.0,
+                                         rng.normal(size=5), False, False) for _ in range(10))
+        service.learner.run_owed_updates(10)
+        service.ship_and_keep()
+        service.end_episode(False, False, vehicle)
+
+    def sent(service):
+        """Return what it sent the node since the last look; its log lines go into logs."""
+        messages = []
+        while not service.outbox.empty():
+            messages.append(service.outbox.get())
+        logs.extend(m[2] for m in messages if m[0] == 'log')
+        return [m for m in messages if m[0] in ('weights', 'validate')]
+
+    first = service_in(tmp_path / 'run')
+    for _ in range(5):
+        fly(first)
+    shipped = sent(first)
+    weights, request = shipped[-2], shipped[-1]
+    assert weights[0] == 'weights' and request == ('validate', 1, 4, weights[3], 5, '/v')
+    under_test = {k: v.clone() for k, v in first.learner.agent.actor.state_dict().items()}
+    fly(first)                               # the vehicle's current episode: learning goes on
+    assert sent(first) == []                 # nothing newer ships while it flies
+    first.learner.checkpoint(final=True)     # the stop, before it is scored
+    shutil.copytree(tmp_path / 'run', tmp_path / 'copy')
+
+    second = service_in(tmp_path / 'run')
+    assert any('cut the validation after training episode 5 short' in line for line in logs)
+    assert [m[:4] for m in sent(second)] == [weights[:4]]   # the very message shipped
+    fly(second)
+    assert sent(second) == [('validate', 2, 4, weights[3], 5, '/v')]
+    second.finish_validation(2, {'episode': 5, 'episodes_per_scenario': 2,
+                                 'variable': score(0, 2), 'extreme': score(1, 1)})
+    newer = sent(second)
+    assert len(newer) == 1 and newer[0][0] == 'weights' and newer[0][3] > weights[3]
+    with (tmp_path / 'run' / 'validation.csv').open() as f:
+        assert [r['episode'] for r in csv.DictReader(f)] == ['5']
+    best = read_checkpoint(tmp_path / 'run' / 'best.pt')
+    for name, value in under_test.items():
+        assert torch.equal(best['weights']['actor'][name], value)
+
+    # given up: by a trainer restarted without validation, or by a vehicle that cannot fly it
+    assert service_in(tmp_path / 'copy', validate_every=0).learner.cut_short is None
+    third = service_in(tmp_path / 'copy')
+    assert [m[3] for m in sent(third)] == [weights[3]]
+    fly(third, vehicle=None)
+    assert [m[0] for m in sent(third)] == ['weights'] and not third.learner.holds_weights
+    assert 'that a stop cut short is given up' in logs[-1]
+    assert third.learner.validations_skipped == 1
+
+
+def test_a_validation_due_when_one_cut_short_is_asked_again_is_skipped_and_counted():
+    from policies.buffer import Transition
+    learner = Learner(point_mass_agent(), 1.0, validate_every=1, validation_episodes=4)
+    rng = np.random.default_rng(1)
+    learner.store(Transition(rng.normal(size=5), rng.uniform(LOW, HIGH), 0.0,
+                             rng.normal(size=5), False, False) for _ in range(20))
+    learner.run_owed_updates(20)
+    learner.end_episode(False, False)
+    assert learner.validation_due(can_validate=True)
+    learner.begin_validation(KEY)
+    learner.cut_short, learner.under_test = learner.under_test, None   # as a restart leaves it
+    learner.end_episode(False, False)          # episode 2: due too, but the one of 1 goes first
+    assert learner.validation_due(can_validate=True) and learner.validations_skipped == 1
+    assert learner.begin_validation(KEY)[:3] == (2, 4, 1)

@@ -30,7 +30,7 @@ from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_
                                          take_waiting, TELEMETRY_QOS, WEIGHTS_READER_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parameter, ParameterGuard
 from ua2mdc_ros.ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
-                                         to_float32_multiarray)
+                                         read_episode_event, to_float32_multiarray)
 from ua2mdc_ros.runtime.policy_loading import (BACKENDS, checkpoint_decision_settings,
                                                DecisionSettings, flies_fresh_weights, load_policy,
                                                MODES)
@@ -39,7 +39,7 @@ from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
 from ua2mdc_ros.runtime.weights_rule import WeightsRefused
 from ua2mdc_ros.wire.interface import (check_vehicle, COMMAND_LABEL, decode_vector,
                                        encode_segments, encode_uncertainty, InterfaceError,
-                                       MAX_EVENT_CHARS, OBSERVATION_LABEL, parse_episode_event)
+                                       OBSERVATION_LABEL)
 from ua2mdc_ros.wire.weights_auth import load_or_create_key
 
 PARAMETERS = (
@@ -125,8 +125,10 @@ def crowd_line(config: dict) -> str:
 
 
 class PolicyNode(WatchedNode):
-    def __init__(self):
-        super().__init__('policy_node', namespace='lander')
+    def __init__(self, **node_options):
+        # node_options: rclpy.node.Node's, for a policy built in another tool's process
+        # (choose_policy --vehicle); from `ros2 run`, none
+        super().__init__('policy_node', **{'namespace': 'lander', **node_options})
         p = declare_parameters(self, PARAMETERS, names=[
             n for n in SPEC if n not in DECISION_SETTINGS + VEHICLE_SIZES])
         self.input_timeout = p.input_timeout_s
@@ -335,9 +337,7 @@ class PolicyNode(WatchedNode):
     def on_episode(self, data: bytes) -> None:
         """Take a vehicle's events: 'hold' and 'stop' say why it is quiet (no fallback then)."""
         try:
-            if len(data) > 2 * MAX_EVENT_CHARS:
-                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
-            event = parse_episode_event(read_message(data, String).data)
+            event = read_episode_event(data)
         except InterfaceError as error:
             self.runtime.record_bad_input(error)
             if self.throttle.due('bad episode event', 5.0):
@@ -391,7 +391,7 @@ class PolicyNode(WatchedNode):
 
 def main(args=None) -> int:
     return run_node(args, PolicyNode, on_exit=lambda node: node.weights_worker.shutdown(
-        wait=False, cancel_futures=True))
+        wait=False, cancel_futures=True), events_executor=True)
 
 
 if __name__ == '__main__':

@@ -68,8 +68,8 @@ PARAMETERS = (
               '(the policy; 2 with a recorder that must hold the flight from its first step, '
               'however long discovery takes)', 1, 1000),
     Parameter('accept_validation', True, "fly validation episodes on a trainer's signed "
-              'request (the episodes `train --validate-every` flies, no transitions sent); '
-              'false: the vehicle says it cannot'),
+              'request (the episodes `train --validate-every` flies, no transitions sent), and '
+              "selection episodes on choose_policy's; false: the vehicle says it cannot"),
     Parameter('weights_key_file', '', "the key that signs the trainer's requests, the weights "
               'key ("": $ROS_HOME/ua2mdc/weights.key)'),
 )
@@ -188,7 +188,7 @@ class SimBridgeNode(WatchedNode):
             self.get_logger().info(f"the trainer asks to stop: {request.get('reason', '')}")
             self.bridge.request_stop(str(request.get('reason', 'the trainer asked')))
         elif self.bridge.request_validation(request['id'], request['episodes'],
-                                            request['weights_version']):
+                                            request['weights_version'], request['seed']):
             self.get_logger().info(f"validation {request['id']}: {request['episodes']} episodes "
                                    'after this one')
         else:
@@ -328,6 +328,10 @@ class SimBridgeNode(WatchedNode):
                 f"{event['steps']} steps{wind}")
 
     def publish_odometry(self) -> None:
+        # volatile telemetry: a reader that comes later gets the next one all the same; unread,
+        # building and sending it was 9 % of a validation flight's bridge (py-spy, 2026-12-25)
+        if self.odom_pub.get_subscription_count() == 0:
+            return
         x, y, angle, vx, vy, wz = self.bridge.odometry()
         msg = Odometry()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -385,7 +389,8 @@ class SimBridgeNode(WatchedNode):
 
 def main(args=None) -> int:
     return run_node(args, SimBridgeNode, done=lambda node: node.finished,
-                    on_exit=lambda node: node.bridge.close(), deliver_s=3.0)
+                    on_exit=lambda node: node.bridge.close(), deliver_s=3.0,
+                    events_executor=True)
 
 
 if __name__ == '__main__':

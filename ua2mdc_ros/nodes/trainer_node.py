@@ -31,7 +31,8 @@ from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_
                                          LATCHED_QOS, LogThrottle, MemoryGiveBack, read_message,
                                          run_node, telemetry_float, TELEMETRY_QOS, TRANSITION_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, Parameter, ParameterGuard
-from ua2mdc_ros.ros.ros_messages import from_multiarray, to_float32_multiarray, to_uint8_multiarray
+from ua2mdc_ros.ros.ros_messages import (from_multiarray, read_decision, read_episode_event,
+                                         to_float32_multiarray, to_uint8_multiarray)
 from ua2mdc_ros.runtime.learner import learning_health
 from ua2mdc_ros.runtime.learner_process import LearnerProcess
 from ua2mdc_ros.runtime.learner_settings import LEARNER_PARAMETERS, learner_settings
@@ -39,8 +40,7 @@ from ua2mdc_ros.runtime.trainer_files import TrainerFiles
 from ua2mdc_ros.runtime.validation_flights import TrainerValidation
 from ua2mdc_ros.runtime.validation_rule import SAFE_IN_A_ROW, TRAINING_WINDOW, Validation
 from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
-from ua2mdc_ros.wire.interface import (decode_segments, encode_segments, InterfaceError,
-                                       MAX_EVENT_CHARS, parse_episode_event, UNCERTAINTY_LABELS)
+from ua2mdc_ros.wire.interface import encode_segments, InterfaceError
 from ua2mdc_ros.wire.weights_auth import load_or_create_key
 
 # Paced vehicles hear what was learned when it changes: the learner's news wake the ROS thread
@@ -169,9 +169,7 @@ class TrainerNode(WatchedNode):
 
     def on_episode(self, vehicle: str, data: bytes) -> None:
         try:
-            if len(data) > 2 * MAX_EVENT_CHARS:
-                raise InterfaceError(f'episode event of {len(data):,} bytes, refused')
-            event = parse_episode_event(read_message(data, String).data)
+            event = read_episode_event(data)
             self.intake.record_episode(vehicle, event)
             self.follow_validation(vehicle, event)
             if 'validation' in event:
@@ -204,11 +202,7 @@ class TrainerNode(WatchedNode):
         if self.tensorboard is None and not validating:
             return
         try:
-            segments = decode_segments(*from_multiarray(read_message(
-                data, Float32MultiArray, 4096)), UNCERTAINTY_LABELS)
-            if any(segments[label].size != 1 for label in UNCERTAINTY_LABELS):
-                raise InterfaceError('an uncertainty segment without exactly one value')
-            decision = {label: float(segments[label][0]) for label in UNCERTAINTY_LABELS}
+            decision = read_decision(data)
             if validating:
                 self.validation.on_decision(vehicle, int(decision['weights_version']),
                                             bool(decision['explore']))

@@ -174,7 +174,37 @@ def bound_middleware_memory() -> bool:
     return True
 
 
-def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -> int:
+def node_executor(node, stop: StopSignals, events: bool):
+    """
+    Return the executor a node of ours spins in.
+
+    events: rclpy's EventsExecutor (rclpy.experimental, in C++), for the two nodes on the path
+    of every step, sim_bridge and policy_node. rclpy's SingleThreadedExecutor builds its wait
+    set again, in Python, at every wake-up, which is where a lock-step flight through ROS spent
+    most of its time (bench/experiments/records/16_lockstep_flight.md); the EventsExecutor is
+    called as each message arrives (record 17_events_executor). Experimental, it is left to
+    those two: it serves no guard condition (trainer_node wakes on one when its learner has
+    news), and the recorder's subscriptions once ended it in a SystemError. Some of its versions
+    install their own SIGINT and SIGTERM handlers (the one of the Jazzy wheels does not): ours
+    are put back over them, so that a stop still lets the node finish with its ROS context
+    valid. An rclpy without it gives the SingleThreadedExecutor.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+    if not events:
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:
+        node.get_logger().info('this rclpy has no EventsExecutor: spinning in the '
+                               'SingleThreadedExecutor (lock-step flights are slower)')
+        return SingleThreadedExecutor()
+    executor = EventsExecutor()
+    stop.install()
+    return executor
+
+
+def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0,
+             events_executor: bool = False) -> int:
     """
     Run a node as main(): init, spin until done(node) or a stop signal, on_exit(node), clean up.
 
@@ -183,11 +213,11 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
     (a parameter, a checkpoint or key file: ValueError or OSError while it is built) ends it
     with one line naming the problem and exit code 2. deliver_s, once done, waits that long at
     most for readers to acknowledge the last messages (wait_until_delivered), and says so if
-    some never did.
+    some never did. events_executor: spin in rclpy's EventsExecutor (node_executor).
     """
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     name = Path(sys.argv[0]).name
     # our own handlers, installed before init: rclpy's would invalidate the context at once,
@@ -213,7 +243,7 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
             return 2
         # one executor for the node's life: rclpy.spin_once(node) adds and removes the node,
         # rebuilding the wait set, at every wake-up
-        executor = SingleThreadedExecutor()
+        executor = node_executor(node, stop, events_executor)
         executor.add_node(node)
         while rclpy.ok() and stop.received is None and not (done and done(node)):
             executor.spin_once(timeout_sec=0.1)
@@ -235,6 +265,9 @@ def run_node(args, make_node, done=None, on_exit=None, deliver_s: float = 0.0) -
                 on_exit(node)
             if executor is not None:
                 executor.shutdown(timeout_sec=0)   # no callback runs any more
+                # an EventsExecutor that handled signals puts SIG_DFL back when it goes: ours again
+                executor = None
+                stop.install()
             node.destroy_node()
         rclpy.try_shutdown()
         # the node has stopped; what is left is the interpreter's own exit, which can take a

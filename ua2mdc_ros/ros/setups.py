@@ -22,6 +22,7 @@ weights topic and checkpoint folder), independent of the others on the same ROS 
 
 import argparse
 from dataclasses import dataclass
+import json
 from pathlib import Path
 import signal
 import subprocess
@@ -72,6 +73,25 @@ class Setup:
     runs: Optional[Callable[[Dict[str, str]], List[Dict[str, object]]]] = None
 
 
+def stream_seed(seed: int, checkpoint_dir: str) -> int:
+    """
+    Return the seed of a run's vehicle and policy: `seed`, or one of its own for a resumed run.
+
+    The trainer resumes its random state from resume.pt; the vehicle and the policy start
+    theirs afresh, and with `seed` a resumed run would fly its first episodes again, with the
+    same exploration noise. A resumed run's seed follows from the transitions it has learned
+    (its progress.json), which grow at each start: it flies new episodes, as an unbroken run.
+    """
+    if checkpoint_dir in ('', 'none'):
+        return seed
+    try:
+        progress = json.loads((Path(checkpoint_dir) / 'progress.json').read_text())
+        transitions = int(progress['transitions'])
+    except (OSError, ValueError, KeyError, TypeError):
+        return seed                  # a fresh run (or no readable progress): the seed asked
+    return seed if transitions <= 0 else (seed * 1_000_003 + transitions) % 2**31
+
+
 def train_runs(arguments: Dict[str, str]) -> List[Dict[str, object]]:
     """
     Return each training run's values: one run per seed of `seeds`.
@@ -79,7 +99,8 @@ def train_runs(arguments: Dict[str, str]) -> List[Dict[str, object]]:
     A run's namespace is `namespace` (one seed) or `<namespace>_seed<seed>` (several); its
     trainer's weights go to /ua2mdc/weights for the run in /lander, else to
     /ua2mdc/<namespace>/weights, so that no policy hears another run's trainer; its checkpoint
-    folder is `checkpoint_dir` (one seed) or `checkpoint_dir/seed<seed>`.
+    folder is `checkpoint_dir` (one seed) or `checkpoint_dir/seed<seed>`; its vehicle and
+    policy are seeded by stream_seed.
     """
     try:
         seeds = [int(seed) for seed in arguments['seeds'].split(',')]
@@ -92,14 +113,16 @@ def train_runs(arguments: Dict[str, str]) -> List[Dict[str, object]]:
     runs = []
     for seed in seeds:
         namespace = base if len(seeds) == 1 else f'{base}_seed{seed}'
+        run_folder = folder if len(seeds) == 1 or folder in ('', 'none') else \
+            str(Path(folder) / f'seed{seed}')
         runs.append({
-            'seed': seed, 'run_namespace': namespace,
+            'seed': seed, 'stream_seed': stream_seed(seed, run_folder),
+            'run_namespace': namespace,
             'trainer_namespace': '' if namespace == 'lander' else namespace,
             'vehicle_namespaces': [f'/{namespace}'],
             'weights_topic': '/ua2mdc/weights' if namespace == 'lander' else
             f'/ua2mdc/{namespace}/weights',
-            'run_checkpoint_dir': folder if len(seeds) == 1 or folder in ('', 'none') else
-            str(Path(folder) / f'seed{seed}')})
+            'run_checkpoint_dir': run_folder})
     return runs
 
 
@@ -145,12 +168,13 @@ SETUPS: Dict[str, Setup] = {
             ('until_safe', FromArgument('until_safe')))),
          NodeLaunch('policy_node', FromArgument('run_namespace'), (
              ('mode', 'explore'), ('checkpoint', 'none'), ('follow_trainer', True),
-             ('weights_topic', FromArgument('weights_topic')), ('seed', FromArgument('seed')))),
+             ('weights_topic', FromArgument('weights_topic')),
+             ('seed', FromArgument('stream_seed')))),
          NodeLaunch('monitor', FromArgument('run_namespace'), (('episodes', EPISODES),),
                     params_file=False, ends_setup=True),
          NodeLaunch('sim_bridge', FromArgument('run_namespace'), (
              ('episodes', EPISODES), ('mode', 'lockstep'), ('wait_for_trainer', True),
-             ('seed', FromArgument('seed'))))),
+             ('seed', FromArgument('stream_seed'))))),
         runs=train_runs),
 }
 

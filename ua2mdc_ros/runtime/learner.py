@@ -15,6 +15,7 @@ best.pt is kept by validation (`begin_validation` / `finish_validation`, every `
 training episodes when a vehicle can fly validation episodes: ua2mdc_ros.runtime.
 validation_flights), by the rule `train` keeps it by (ua2mdc_ros.runtime.validation_rule);
 until a first validation is scored, by the weaker rule of the training episodes' outcomes.
+A validation a stop cuts short is asked again after the restart, on its weights (`cut_short`).
 """
 
 from collections import deque
@@ -29,6 +30,7 @@ from policies.buffer import Transition
 from policies.files.checkpoint import checkpoint_dict, POLICY_NETWORKS, to_bytes
 from ua2mdc_ros.runtime.learner_settings import config_overrides, LearnerSettings
 from ua2mdc_ros.runtime.trainer_files import policy_meta, TrainerFiles
+from ua2mdc_ros.runtime.validation_flights import WeightsUnderTest
 from ua2mdc_ros.runtime.validation_rule import (TrainingWindowTracker, Validation,
                                                 ValidationTracker)
 from ua2mdc_ros.wire.weights_auth import sign_weights, WeightsVersion
@@ -64,10 +66,11 @@ class Learner:
         self.validation_episodes = int(validation_episodes)
         self.validation = ValidationTracker()         # best.pt by validation, the safe streak
         self.validations = 0                          # asked, over resumes: the next one's id
-        self.validations_skipped = 0                  # due while one was being flown
+        self.validations_skipped = 0      # due while one flew, or cut short and given up
         self.last_validation: Optional[Validation] = None
-        # (id, the weights under test as bytes) of the validation being flown
-        self.under_test: Optional[tuple] = None
+        self.under_test: Optional[WeightsUnderTest] = None   # of the validation in the air
+        # a validation the last stop cut short: its weights fly till it is asked again
+        self.cut_short: Optional[WeightsUnderTest] = None
 
     def store(self, transitions: Iterable[Transition]) -> int:
         """Store transitions (in the order they arrived), owing their updates; -> how many."""
@@ -137,12 +140,29 @@ class Learner:
         The actor and critics, signed with `key`, under a new version (this run, a higher
         counter) -> (layout, payload) of the weights message.
         """
+        return self.sign(key, self.weights_to_ship())
+
+    def weights_to_ship(self, for_best: bool = False) -> WeightsUnderTest:
+        """Return the weights to ship now: the newest under a new version, or those cut short."""
+        if self.cut_short is not None:   # while it waits to be asked again, its weights fly
+            return self.cut_short
         self.weights_version = max(self.weights_version + 1, self.agent.num_updates)
-        policy = checkpoint_dict(self.agent, {'weights_version': self.weights_version,
-                                              'updates': self.agent.num_updates},
-                                 POLICY_NETWORKS)
-        return sign_weights(key, WeightsVersion(self.run, self.weights_version),
-                            self.agent.num_updates, to_bytes(policy))
+        return self.weights_now(for_best)
+
+    def sign(self, key: bytes, weights: WeightsUnderTest):
+        return sign_weights(key, WeightsVersion(self.run, weights.version), weights.updates,
+                            weights.shipped)
+
+    def weights_now(self, for_best: bool) -> WeightsUnderTest:
+        """Return the weights as they are, under the current version (and best.pt's bytes)."""
+        version, updates = self.weights_version, self.agent.num_updates
+
+        def body(meta: dict) -> bytes:
+            return to_bytes(checkpoint_dict(self.agent, meta, POLICY_NETWORKS))
+        return WeightsUnderTest(0, self.training_window.episodes, version, updates,
+                                body({'weights_version': version, 'updates': updates}),
+                                body(policy_meta(self.agent, version, self.run)) if for_best
+                                else b'')
 
     # -- persistence: ua2mdc_ros.runtime.trainer_files -------------------------------------
     @property
@@ -186,30 +206,36 @@ class Learner:
     def validation_due(self, can_validate: bool) -> bool:
         """Whether the training episode just ended calls for a validation (and none is out)."""
         episodes = self.training_window.episodes
-        if not (self.validate_every and can_validate and episodes % self.validate_every == 0):
-            return False
-        if self.agent.num_updates == 0:   # nothing learned: no policy takes untrained weights
-            return False
-        if self.under_test is not None:
+        due = bool(self.validate_every and can_validate and episodes % self.validate_every == 0
+                   and self.agent.num_updates)   # no policy takes untrained weights
+        if due and self.holds_weights:   # one flies, or one cut short is asked first: skipped
             self.validations_skipped += 1
-            return False
-        return True
+        if self.cut_short is not None and not can_validate:   # no vehicle to fly it: given up
+            self.cut_short, self.validations_skipped = None, self.validations_skipped + 1
+        if self.cut_short is not None:
+            return True
+        return due and self.under_test is None
+
+    @property
+    def holds_weights(self) -> bool:
+        """Whether no newer weights may ship: a validation's fly, in the air or cut short."""
+        return self.under_test is not None or self.cut_short is not None
 
     def begin_validation(self, key: bytes) -> tuple:
         """
-        Pay every owed update and sign the weights under test.
+        Pay every owed update and sign the weights under test (or take those cut short).
 
         -> (id, episodes, training episode, (layout, payload) of the weights message). The
         caller ships those weights and then ships nothing till finish_validation, so that the
         weights the policies fly are the weights under test.
         """
-        self.run_owed_updates(math.ceil(self.owed))
-        signed = self.export_weights(key)
-        weights = to_bytes(checkpoint_dict(self.agent, policy_meta(
-            self.agent, self.weights_version, self.run), POLICY_NETWORKS))
+        if self.cut_short is None:   # (one asked again: its owed updates are for later ones)
+            self.run_owed_updates(math.ceil(self.owed))
+        weights, self.cut_short = self.weights_to_ship(for_best=True), None
         self.validations += 1
-        self.under_test = (self.validations, weights)
-        return self.validations, self.validation_episodes, self.training_window.episodes, signed
+        self.under_test = dataclasses.replace(weights, request_id=self.validations)
+        return (self.validations, self.validation_episodes, weights.training_episode,
+                self.sign(key, weights))
 
     def finish_validation(self, request_id: int, result: Optional[dict]) -> Optional[dict]:
         """
@@ -218,9 +244,9 @@ class Learner:
         Keeps best.pt by the rule, writes the row, and saves resume.pt at once so that a restart
         resumes the tracker with it. Raises ValueError or OSError when a file was not written.
         """
-        if self.under_test is None or self.under_test[0] != request_id:
+        if self.under_test is None or self.under_test.request_id != request_id:
             return None
-        weights = self.under_test[1]
+        weights = self.under_test.policy
         self.under_test = None
         if result is None:
             return None
@@ -239,7 +265,7 @@ class Learner:
         best, last = self.validation.best, self.last_validation
         return {'validations': self.validations, 'validations_skipped': self.validations_skipped,
                 'validation_safe_in_a_row': self.validation.safe_in_a_row,
-                'validating': float(self.under_test is not None),
+                'validating': float(self.holds_weights),
                 **({} if last is None else {'validation_crashes': last.crashes,
                                             'validation_successes': last.successes}),
                 **({} if best is None else {'best_validation_episode': best.episode,
@@ -248,12 +274,15 @@ class Learner:
 
     def save(self) -> None:
         """Write latest.pt and resume.pt atomically (TrainerFiles.save)."""
+        cut_short = self.under_test or self.cut_short   # a stop now cuts it short
         self.files.save(self.agent, {'transitions': self.transitions, 'owed': self.owed,
                                      'weights_version': self.weights_version, 'run': self.run,
                                      'precision': self.agent.precision,
                                      'training_window': self.training_window.state_dict(),
                                      'validation': self.validation.state_dict(),
-                                     'validations': self.validations})
+                                     'validations': self.validations,
+                                     'cut_short': dataclasses.asdict(cut_short)
+                                     if cut_short else None})
 
     def write_progress(self, clean: bool = False) -> None:
         """Note how far learning has come (each second, and at the final save: clean)."""
@@ -293,14 +322,16 @@ class Learner:
         if 'validation' in counters:         # older files: validation starts afresh
             learner.validation.load_state_dict(counters['validation'])
             learner.validations = int(counters['validations'])
+        if counters.get('cut_short') is not None and learner.validate_every:
+            learner.cut_short = WeightsUnderTest(**counters['cut_short'])
         learner.files.resume_validation_log(learner.training_window.episodes)
         return learner
 
 
 # -- opening one: resumed, from a checkpoint, or fresh --------------------------------------
-# -- the learner process ---------------------------------------------------------------------
 def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     """Resume the learner in checkpoint_dir, or start one; -> (Learner, facts for the node)."""
+    from policies.cpu import run_precision
     from policies.files.checkpoint import (agent_from_checkpoint, make_agent, read_checkpoint,
                                            remove_stale_temp_files)
     from policies.registry import config_from_dict, default_config
@@ -340,7 +371,15 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
     else:
         log('info', f'resumed from {folder}: {learner.agent.num_updates} updates, '
                     f'{len(learner.agent.buffer)} transitions, trainer run {learner.run}')
-    log('info', choose_precision(learner.agent, settings.precision, resumed))
+        if learner.cut_short is not None:
+            log('info', 'the last stop cut the validation after training episode '
+                        f'{learner.cut_short.training_episode} short: it is asked again at the '
+                        "next training episode's end, and its weights (version "
+                        f'{learner.cut_short.version}) fly till it is scored')
+    precision, why = run_precision(settings.precision, learner.agent.precision if resumed
+                                   else None, option='precision:=')
+    learner.agent.set_precision(precision)
+    log('info', f'precision {precision} ({why})')
     lost = learner.lost_since_checkpoint(resumed) or {}
     if lost:
         log('warn', f'the last trainer in {folder} stopped without its final checkpoint '
@@ -349,15 +388,6 @@ def open_learner(settings: LearnerSettings, log: Callable[[str, str], None]):
                     'transitions were lost')
     return learner, {'lost_at_last_stop': lost, 'run': learner.run,
                      'checkpoint_dir': None if folder is None else str(folder)}
-
-
-def choose_precision(agent, requested: str, resumed: bool) -> str:
-    """Set the agent's training precision (policies.cpu.run_precision); -> the line to log."""
-    from policies.cpu import run_precision
-    precision, why = run_precision(requested, agent.precision if resumed else None,
-                                   option='precision:=')
-    agent.set_precision(precision)
-    return f'precision {precision} ({why})'
 
 
 def learning_health(stats: Dict[str, float], metrics: Dict[str, float],

@@ -117,7 +117,7 @@ class LearnerService:
         """Ship weights and write checkpoints when due."""
         updates = self.learner.agent.num_updates
         if updates - self.last_published >= self.settings.publish_every_updates and \
-                self.learner.under_test is None:   # a validation flies the weights under test
+                not self.learner.holds_weights:
             self.publish_weights()
         due = updates - self.last_checkpoint >= self.settings.checkpoint_every_updates or \
             (time.monotonic() >= self.checkpoint_at and updates > self.last_checkpoint)
@@ -139,19 +139,25 @@ class LearnerService:
             self.outbox.put(('log', 'info', f"best.pt: the {best['window']} training episodes "
                              f"ending at episode {best['episode']}, {best['crashes']} crashes, "
                              f"{best['successes']} successes"))
-        skipped = self.learner.validations_skipped
+        skipped, cut_short = self.learner.validations_skipped, self.learner.cut_short
         if not self.learner.validation_due(vehicle is not None):
-            if self.learner.validations_skipped > skipped:
+            if cut_short is not None:
+                self.outbox.put(('log', 'warn', 'the validation after training episode '
+                                 f'{cut_short.training_episode} that a stop cut short is given '
+                                 'up: this vehicle cannot fly validation episodes'))
+                self.publish_weights()
+            elif self.learner.validations_skipped > skipped:
                 self.outbox.put(('log', 'info', 'a validation fell due while one is flown: '
                                                 'skipped'))
             return
         started = time.monotonic()
         request_id, episodes, training_episode, (layout, payload) = \
             self.learner.begin_validation(self.settings.key)
-        self.last_published = self.learner.agent.num_updates
-        version = self.learner.weights_version
-        self.outbox.put(('weights', layout, payload, version,
-                         (time.monotonic() - started) * 1e3))
+        version = self.learner.under_test.version
+        if cut_short is None:   # (one asked again flies the weights shipped, latched, at start)
+            self.last_published = self.learner.agent.num_updates
+            self.outbox.put(('weights', layout, payload, version,
+                             (time.monotonic() - started) * 1e3))
         self.outbox.put(('validate', request_id, episodes, version, training_episode, vehicle))
 
     def finish_validation(self, request_id: int, result) -> None:
@@ -175,9 +181,10 @@ class LearnerService:
 
     def publish_weights(self) -> None:
         started = time.monotonic()
-        layout, payload = self.learner.export_weights(self.settings.key)
+        weights = self.learner.weights_to_ship()
+        layout, payload = self.learner.sign(self.settings.key, weights)
         self.last_published = self.learner.agent.num_updates
-        self.outbox.put(('weights', layout, payload, self.learner.weights_version,
+        self.outbox.put(('weights', layout, payload, weights.version,
                          (time.monotonic() - started) * 1e3))
 
     def report(self, final: bool = False) -> None:

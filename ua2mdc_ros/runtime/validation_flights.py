@@ -9,10 +9,11 @@ The protocol (README "Your own vehicle"):
    those weights (version v) and holds further shipments; the trainer then sends that vehicle
    a signed request (ua2mdc_ros.wire.validation_request): V episodes, weights version v.
 3. After its current training episode the vehicle flies the V episodes of
-   sim_bridge.episode_seeds.validation_episodes (the first half in its normal conditions, the
-   second in its hardest), sends no transitions for them, and marks their start and end events
-   with `validation` (the request's id), `validation_episode`, `validation_episodes`,
-   `scenario`, `seed` and `weights_version`. Then it goes back to training.
+   sim_bridge.episode_seeds.validation_episodes(V, the request's seed) (the first half in its
+   normal conditions, the second in its hardest), sends no transitions for them, and marks
+   their start and end events with `validation` (the request's id), `validation_episode`,
+   `validation_episodes`, `scenario`, `seed` and `weights_version`. Then it goes back to
+   training.
 4. Its policy, on such a start event, decides deployed (no shield), seeds its candidates' noise
    by the episode's seed (as `train --validate-every` does) and holds its weights till the
    validation's end (`PolicyValidation`).
@@ -21,7 +22,9 @@ The protocol (README "Your own vehicle"):
    version v (`TrainerValidation`); the learner keeps best.pt, writes validation.csv and
    ships again.
 A validation that goes wrong (the vehicle goes silent, goes back to training before its end,
-flies other weights) is void: said, counted, not scored, and shipping resumes.
+flies other weights or other episodes) is void: said, counted, not scored, and shipping
+resumes. `choose_policy --vehicle` follows its selection flights with the same TrainerValidation,
+asking for the selection episodes (sim_bridge.episode_seeds.SELECTION_SEED) instead.
 """
 
 from dataclasses import dataclass, field
@@ -29,6 +32,7 @@ import time
 from typing import Dict, Optional, Tuple
 
 import numpy as np
+from sim_bridge.episode_seeds import validation_episodes, VALIDATION_SEED
 from ua2mdc_ros.runtime.validation_rule import ScenarioScore, Validation
 from ua2mdc_ros.wire.validation_request import sign_request
 
@@ -46,12 +50,24 @@ class ValidationFlight:
     weights_version: int
     training_episode: int          # training episodes the learner had counted when it asked
     last_heard: float
+    seed: int = VALIDATION_SEED    # its episodes: validation_episodes(episodes, seed)
     began: bool = False
     began_at: float = 0.0          # when its first episode began (monotonic)
     training_starts: int = 0       # training episodes the vehicle began since the request
     outcomes: Dict[int, Tuple[bool, bool, float]] = field(default_factory=dict)
     deployed_decisions: int = 0
     foreign_decisions: int = 0     # deployed decisions heard with other weights
+    plan: list = field(init=False, repr=False)   # [(scenario, seed)] asked: from the two above
+
+    def __post_init__(self):
+        self.plan = validation_episodes(self.episodes, self.seed)
+
+    def asked_episode(self, index) -> Optional[Tuple[str, int]]:
+        """Return the (scenario, seed) of episode `index` of the request (None: no such one)."""
+        if not isinstance(index, int) or isinstance(index, bool) or \
+                not 0 <= index < self.episodes:
+            return None
+        return self.plan[index]
 
     def score(self) -> Validation:
         """Score the two halves (validation_episodes' order) by the rule's ScenarioScore."""
@@ -62,6 +78,18 @@ class ValidationFlight:
             scores.append(ScenarioScore(int(sum(crashed)), int(sum(success)),
                                         float(np.mean(returns))))
         return Validation(self.training_episode, half, *scores)
+
+
+@dataclass
+class WeightsUnderTest:
+    """A validation's weights, kept till it is scored (and over a restart while it flies)."""
+
+    request_id: int
+    training_episode: int     # training episodes counted when it was asked: its row's episode
+    version: int              # the weights version it flies
+    updates: int
+    shipped: bytes            # the weights message's body
+    policy: bytes             # best.pt's, should they be the best
 
 
 class TrainerValidation:
@@ -88,15 +116,16 @@ class TrainerValidation:
                 '"can_validate": true): best.pt by the weaker rule unless another vehicle does')
 
     def ask(self, request_id: int, vehicle: str, episodes: int, weights_version: int,
-            training_episode: int, now: Optional[float] = None) -> str:
+            training_episode: int, now: Optional[float] = None,
+            seed: int = VALIDATION_SEED) -> str:
         """Begin following a validation; -> the signed request to send to its vehicle."""
         now = time.monotonic() if now is None else now
         self.flight = ValidationFlight(request_id, vehicle, episodes, weights_version,
-                                       training_episode, now)
+                                       training_episode, now, seed)
         self.requested += 1
         self.last_id = max(self.last_id, request_id)
         return sign_request(self.key, 'validate', self.run, request_id, episodes=episodes,
-                            weights_version=weights_version)
+                            seed=seed, weights_version=weights_version)
 
     def stop_request(self, reason: str) -> str:
         """Return the signed request that asks the vehicles to stop after their episode."""
@@ -137,9 +166,15 @@ class TrainerValidation:
                 return self.end('void', 'its vehicle flies another validation than was asked '
                                         f'({event.get("validation_episodes")} episodes, weights '
                                         f'{event.get("weights_version")})')
+            index = event.get('validation_episode')
+            asked = flight.asked_episode(index)
+            if asked is None or (event.get('scenario'), event.get('seed')) != asked:
+                return self.end('void', f'its vehicle flies other episodes than were asked '
+                                        f'(episode {index}: {event.get("scenario")}, seed '
+                                        f'{event.get("seed")}; asked: {asked})')
         elif event['event'] == 'end':
             index = event.get('validation_episode')
-            if not isinstance(index, int) or not 0 <= index < flight.episodes:
+            if flight.asked_episode(index) is None:
                 return self.end('void', f'an end event names validation episode {index}')
             flight.outcomes[index] = (event.get('outcome') == 'crashed',
                                       event.get('success') is True,

@@ -5,12 +5,14 @@ The trainer's requests to a vehicle (<vehicle>/validation), signed as the weight
 
 A request is a std_msgs/String holding one JSON object:
 
-    {"request": "validate", "run": <trainer run>, "id": k, "episodes": V,
+    {"request": "validate", "run": <trainer run>, "id": k, "episodes": V, "seed": S,
      "weights_version": v, "mac": <hex HMAC-SHA256(key, the object without "mac")>}
     {"request": "stop", "run": <trainer run>, "id": k, "reason": "...", "mac": ...}
 
-`validate` asks the vehicle to fly V validation episodes after its current training episode
-(sim_bridge.episode_seeds.validation_episodes says which); `stop` asks it to end after its
+`validate` asks the vehicle to fly V episodes after its current training episode: those of
+sim_bridge.episode_seeds.validation_episodes(V, S). A trainer asks for the validation episodes
+(S = VALIDATION_SEED, which a request without "seed" means), `choose_policy --vehicle` for the
+selection episodes (S = SELECTION_SEED). `stop` asks the vehicle to end after its
 current episode (the trainer's run is safe: `until_safe`). A request changes what the vehicle
 flies, so it is signed with the weights key (ua2mdc_ros.wire.weights_auth) and a vehicle
 takes a request only once (RequestGate: a (run, id) newer than the last it took): a peer on
@@ -22,11 +24,13 @@ import hmac
 import json
 from typing import Optional, Tuple
 
+from sim_bridge.episode_seeds import VALIDATION_SEED
 from ua2mdc_ros.wire.interface import InterfaceError, MAX_EVENT_INTEGER
 
 REQUEST_KINDS = ('validate', 'stop')
 MAX_REQUEST_CHARS = 1024
 MAX_VALIDATION_EPISODES = 10_000
+MAX_SCENARIO_SEED = 2**31 - 1
 
 
 def _mac(key: bytes, fields: dict) -> str:
@@ -70,6 +74,9 @@ def verify_request(key: bytes, text: str) -> dict:
                                  f'{MAX_VALIDATION_EPISODES}')
         if not _integer(request.get('weights_version'), 0, MAX_EVENT_INTEGER):
             raise InterfaceError('validate needs an integer weights_version')
+        request.setdefault('seed', VALIDATION_SEED)
+        if not _integer(request['seed'], 0, MAX_SCENARIO_SEED):
+            raise InterfaceError(f'validate needs an integer seed, 0 to {MAX_SCENARIO_SEED}')
     return request
 
 

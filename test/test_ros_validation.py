@@ -267,8 +267,10 @@ def test_choose_policy_refuses_a_vehicle_it_cannot_select_on_in_one_line(process
                     name='sim_bridge_second')
     processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'checkpoint:=none',
                     '-p', 'algorithm:=td3', *SIZES)
-    assert spin_until(ros_domain, lambda: ros_domain.count_publishers('/point_mass/command')
-                      > 0, 30)
+    decisions, s1 = collect(ros_domain, '/point_mass/uncertainty', Float32MultiArray)
+    assert spin_until(ros_domain, lambda: len(decisions) > 0, 60), \
+        processes.log('policy_node')   # the rival flies the vehicle
+    ros_domain.destroy_subscription(s1)
     # refused at the start, or at the first flight's end if discovery shows the rival only then
     code, output = choose_policy(processes, str(candidates[0]), '--vehicle', '/point_mass',
                                  '--episodes', '3')

@@ -23,7 +23,8 @@ import torch
 from ua2mdc_ros.runtime.learner import Learner
 from ua2mdc_ros.runtime.policy_loading import checkpoint_decision_settings, DecisionSettings
 from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
-from ua2mdc_ros.runtime.validation_flights import TrainerValidation, VALIDATION_SILENCE_S
+from ua2mdc_ros.runtime.validation_flights import (REQUEST_DELIVERY_S, TrainerValidation,
+                                                  VALIDATION_SILENCE_S)
 from ua2mdc_ros.runtime.validation_rule import FIELDS
 from ua2mdc_ros.tools.validation import validate
 from ua2mdc_ros.wire.interface import InterfaceError
@@ -212,10 +213,15 @@ def test_a_validation_that_goes_wrong_is_void_and_said_why():
     assert trainer.status_values() == {
         'validations_requested': 5, 'validations_scored': 0, 'validations_void': 5,
         'validation_events_ignored': 1, 'validation_in_flight': 0}
-    # a vehicle that took no request: void after its next training episodes
+    # a vehicle that took no request: void after its next training episodes, once the request
+    # has had REQUEST_DELIVERY_S to reach it (a vehicle's reader can match seconds late)
     trainer.ask(6, '/v', 2, 9, training_episode=60, now=0.0)
-    verdicts = [trainer.on_event('/v', {'event': 'start'}) for _ in range(3)]
-    assert verdicts[:2] == [None, None] and 'without flying it' in verdicts[2][2]
+    assert [trainer.on_event('/v', {'event': 'start'}, now=t) for t in (1, 2, 3)] == [None] * 3
+    assert trainer.on_event('/v', {'event': 'start'}, now=REQUEST_DELIVERY_S - 0.1) is None
+    assert trainer.on_event('/v', {'event': 'start'}, now=REQUEST_DELIVERY_S)[2] == \
+        'its vehicle began 5 training episodes without flying it (request lost?)'
+    trainer.ask(7, '/v', 2, 9, training_episode=60, now=0.0)
+    assert trainer.on_event('/v', {'event': 'start'}, now=2 * REQUEST_DELIVERY_S) is None
 
 
 def score(crashes, successes, mean_return=0.0):

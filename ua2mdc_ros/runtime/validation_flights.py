@@ -38,6 +38,11 @@ from ua2mdc_ros.wire.validation_request import sign_request
 
 VALIDATION_SILENCE_S = 60.0    # a validation's vehicle silent this long: the validation is void
 TRAINING_STARTS_ALLOWED = 2    # training episodes a vehicle may begin before it takes a request
+# ... and the time it has to take it in. The request is not latched: one sent before the
+# vehicle's reader has matched the asker's writer is lost, and that match can come seconds
+# after the asker sees the reader (discovery is not symmetric), in which a point mass begins
+# three episodes. A request called lost before this is asked again into the same gap.
+REQUEST_DELIVERY_S = 10.0
 
 
 @dataclass
@@ -49,7 +54,7 @@ class ValidationFlight:
     episodes: int
     weights_version: int
     training_episode: int          # training episodes the learner had counted when it asked
-    last_heard: float
+    last_heard: float              # monotonic; first: when it was asked
     seed: int = VALIDATION_SEED    # its episodes: validation_episodes(episodes, seed)
     began: bool = False
     began_at: float = 0.0          # when its first episode began (monotonic)
@@ -58,9 +63,11 @@ class ValidationFlight:
     deployed_decisions: int = 0
     foreign_decisions: int = 0     # deployed decisions heard with other weights
     plan: list = field(init=False, repr=False)   # [(scenario, seed)] asked: from the two above
+    asked_at: float = field(init=False)
 
     def __post_init__(self):
         self.plan = validation_episodes(self.episodes, self.seed)
+        self.asked_at = self.last_heard
 
     def asked_episode(self, index) -> Optional[Tuple[str, int]]:
         """Return the (scenario, seed) of episode `index` of the request (None: no such one)."""
@@ -150,7 +157,8 @@ class TrainerValidation:
             if flight.began:
                 return self.end('void', 'its vehicle began a training episode before the '
                                         'validation ended (restarted?)')
-            if flight.training_starts > TRAINING_STARTS_ALLOWED:
+            if flight.training_starts > TRAINING_STARTS_ALLOWED and \
+                    now - flight.asked_at >= REQUEST_DELIVERY_S:
                 return self.end('void', f'its vehicle began {flight.training_starts} training '
                                         'episodes without flying it (request lost?)')
             return None

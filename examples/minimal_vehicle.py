@@ -8,8 +8,9 @@ should stop at 0. It speaks the whole contract of the README's "Your own vehicle
 how to run it beside a policy and a trainer of its sizes): observation, transition with seq,
 episode events declaring its sizes, one step per command, pacing on the trainer's `learned`,
 and validation: on the trainer's signed request it flies the validation episodes (seeded, no
-transitions), marked in its events, and goes back to training. `choose_policy --vehicle /cart`
-asks for the selection episodes the same way.
+transitions), marked in its events, and goes back to training. After its last training
+episode (marked "last") it awaits the trainer's word: a validation due there, or stop.
+`choose_policy --vehicle /cart` asks for the selection episodes the same way.
 """
 
 import json
@@ -30,6 +31,7 @@ from ua2mdc_ros.wire.weights_auth import load_or_create_key
 MAX_UNLEARNED = 4        # hold the next observation while more await the trainer
 HOLD_TIMEOUT_S = 10.0    # a trainer silent this long is given up on: step on at full rate
 UNANSWERED_S = 1.0       # an observation unanswered this long is sent again (a new policy)
+WORD_TIMEOUT_S = 60.0    # after the last episode: a trainer silent this long is given up on
 
 
 class Cart:
@@ -77,6 +79,8 @@ class VehicleNode(Node):
         # what was sent and learned; it counts what never reached the trainer as learned
         self.pacing = TrainerPacing(MAX_UNLEARNED)
         self.episode, self.held_since, self.done = 0, None, False
+        self.awaiting_since = None  # its last episode flown: awaiting the trainer's word
+        self.stop_asked = False     # the trainer asked it to stop after this episode
         self.began = False          # its first episode (a validation one, when asked first)
         self.create_timer(0.5, self.start)         # until a policy listens
         self.create_timer(0.1, self.while_held)
@@ -123,17 +127,25 @@ class VehicleNode(Node):
             self.get_logger().warn(f'refused a request: {error}')
             return
         if request['request'] == 'stop':
-            self.episodes = self.episode               # finish after this episode
+            self.stop_asked = True                     # finish after this episode
         elif self.validation is None:                  # flown after this episode
             self.validation = {'id': request['id'], 'index': 0,
                                'plan': validation_episodes(request['episodes'], request['seed']),
                                'weights_version': request['weights_version']}
+        if self.awaiting_since is not None:            # the word after the last episode
+            self.awaiting_since = None
+            if request['request'] == 'stop':
+                self.finish()
+            else:
+                self.begin_episode()
+                self.send_observation()
 
     def event(self, kind, **fields):
         self.episode_pub.publish(String(data=json.dumps({'event': kind, **fields})))
 
     def on_command(self, msg):
-        if self.done or not self.began or self.held_since is not None:
+        if self.done or not self.began or self.held_since is not None or \
+                self.awaiting_since is not None:
             return
         command = list(msg.data)
         self.sent_at = None
@@ -158,15 +170,22 @@ class VehicleNode(Node):
                 self.validation = None
             else:
                 del v['fields']
+            if self.stop_asked or self.validation is None and self.episode >= self.episodes:
+                return self.finish()
             self.begin_episode()
         elif truncated:
-            self.event('end', **end)
+            # the last one, unless a validation is due: a trainer may ask for one there
+            last = self.episode >= self.episodes and self.validation is None and \
+                not self.stop_asked and \
+                self.count_publishers(self.resolve_topic_name('validation')) > 0
+            self.event('end', **end, **({'last': True} if last else {}))
             self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '
                                    f'{self.cart.t} steps, {self.pacing.sent} transitions sent')
-            self.done = self.episode >= self.episodes
-            if self.done:
-                self.event('stop')     # finished: a monitor or recorder waiting stops too
+            if last:
+                self.awaiting_since = time.monotonic()   # on_request takes the word
                 return
+            if self.stop_asked or self.episode >= self.episodes and self.validation is None:
+                return self.finish()
             self.begin_episode()
         if self.pacing.behind():
             self.held_since = time.monotonic()
@@ -178,7 +197,18 @@ class VehicleNode(Node):
         if self.held_since is not None and not self.pacing.behind():
             self.step_on()
 
+    def finish(self):
+        self.done = True
+        self.event('stop')     # finished: a monitor or recorder waiting stops too
+
     def while_held(self):
+        if self.awaiting_since is not None:   # held for the trainer's word, as for pacing
+            waited_s = time.monotonic() - self.awaiting_since
+            self.event('hold', held_s=round(waited_s, 3))
+            if waited_s > WORD_TIMEOUT_S:
+                self.get_logger().warn('no word from the trainer after the last episode: done')
+                self.finish()
+            return
         if self.held_since is None:
             return
         held_s = time.monotonic() - self.held_since

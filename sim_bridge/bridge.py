@@ -12,6 +12,13 @@ current training episode: the episodes of sim_bridge.episode_seeds.validation_ep
 on an env of its own scenario, so the training episodes that follow are those it would have
 flown anyway. Their steps are no training data: no transition is sent for them. Their start and
 end events say `validation` (the request's id) and which episode of it they are.
+
+A validation may fall due at the vehicle's last training episode (`train --validate-every`
+flies one there), but the trainer can ask only once that episode's end has reached it. So a
+bridge that can fly validations, with a trainer that may ask (`word_expected`), marks that end
+event `"last": true` and waits for the trainer's word before it finishes: a validation request
+(flown, then it finishes) or a stop request. `take_word` says what follows; the stepper gives
+up waiting after a while (`give_up_word`).
 """
 
 from typing import Callable, List, NamedTuple, Optional
@@ -40,7 +47,7 @@ class StepOutput(NamedTuple):
     transition: Optional[tuple]        # (obs, action, reward, next_obs, terminated, truncated);
     #                                    None in a validation episode: not training data
     events: List[dict]                 # episode 'end' and, if another episode follows, 'start'
-    finished: bool                     # the episode limit has been reached
+    finished: bool                     # the episode limit has been reached (or a stop asked)
     seq: int                           # the transition's number: 0, 1, 2, ... since the start
 
 
@@ -63,6 +70,11 @@ class VehicleBridge:
         self.validation: Optional[dict] = None           # being flown
         self.validation_episodes_flown = 0
         self.stop_reason: Optional[str] = None           # asked to stop after this episode
+        # after its last training episode: whether a trainer may ask for a validation there
+        self.word_expected: Callable[[], bool] = lambda: False
+        self.awaiting_word = False      # its last episode is flown; a request or stop is next
+        self.last_marked = False        # an end event has said "last" (once per bridge)
+        self.word_missed = False        # it finished without that word (given up: a fallback)
         self.action_low = self.env.action_space.low.astype(np.float32)
         self.action_high = self.env.action_space.high.astype(np.float32)
         if fallback_command is None or len(fallback_command) == 0:
@@ -164,19 +176,22 @@ class VehicleBridge:
         events: List[dict] = []
         finished = False
         if terminated or truncated:
-            events.append({
-                'event': 'end', **self.start_info, 'outcome': info['outcome'],
-                'return': info['episode_return'], 'steps': info['episode_steps'],
-                'success': info['success'], 'fallbacks': self.fallbacks})
+            end = {'event': 'end', **self.start_info, 'outcome': info['outcome'],
+                   'return': info['episode_return'], 'steps': info['episode_steps'],
+                   'success': info['success'], 'fallbacks': self.fallbacks}
+            events.append(end)
             if validating:
                 self.validation_episodes_flown += 1
                 self.validation['index'] += 1
                 if self.validation['index'] == len(self.validation['plan']):
                     self.validation = None
-            finished = self.stop_reason is not None or (
-                self.validation is None and self.episode_limit > 0 and
-                self.episode >= self.episode_limit)
-            if not finished:
+            limit_reached = (self.validation is None and self.pending_validation is None and
+                             0 < self.episode_limit <= self.episode)
+            if limit_reached and not validating and self.stop_reason is None and \
+                    self.can_validate and not self.last_marked and self.word_expected():
+                end['last'] = self.last_marked = self.awaiting_word = True
+            finished = self.stop_reason is not None or limit_reached and not self.awaiting_word
+            if not finished and not self.awaiting_word:
                 events.append(self.start_episode())
         else:
             self.observation = next_obs
@@ -184,6 +199,25 @@ class VehicleBridge:
         if transition is not None:
             self.transitions += 1
         return StepOutput(self.observation, transition, events, finished, seq)
+
+    def take_word(self) -> Optional[StepOutput]:
+        """
+        While awaiting the word after the last episode: -> what follows it, once one came.
+
+        The validation's first start event, or finished (a stop request). None: no word yet.
+        """
+        if not self.awaiting_word or self.stop_reason is None and self.pending_validation is None:
+            return None
+        self.awaiting_word = False
+        if self.stop_reason is not None:
+            return StepOutput(self.observation, None, [], True, self.transitions)
+        start = self.start_episode()
+        return StepOutput(self.observation, None, [start], False, self.transitions)
+
+    def give_up_word(self, reason: str) -> StepOutput:
+        """Finish without the trainer's word (it did not come in time); -> the finished step."""
+        self.awaiting_word, self.stop_reason, self.word_missed = False, reason, True
+        return StepOutput(self.observation, None, [], True, self.transitions)
 
     def odometry(self):
         """

@@ -18,6 +18,9 @@ the time, and the stepper calls back what to publish: `send_observation(observat
   silence, when the bridge steps on at full rate until the trainer reports again. A hold that
   lasts is announced (`announce_hold(held_s)`) every HOLD_ANNOUNCE_S, so the policy stands by
   instead of taking the quiet for a lost vehicle.
+- after the last episode, a bridge awaiting the trainer's word (`VehicleBridge.take_word`) is
+  held the same way, announced, till the word comes or WORD_LIMIT_S have passed: it then
+  finishes, and says so.
 """
 
 from typing import Callable, Optional, Tuple
@@ -29,6 +32,9 @@ STEPPING_MODES = ('lockstep', 'realtime')
 HOLD_LIMIT_S = 10.0          # a paced bridge waits this long for a silent trainer, then steps on
 HOLD_ANNOUNCE_S = 0.1        # a hold this long is announced, and again as often while it lasts
 DISCOVERY_REPEAT_S = 0.5     # lock-step: repeat the first observation this often until answered
+# a trainer answers a last episode once its learner has taken it in (after the update in hand,
+# and, for a validation, the updates owed): seconds; this long is a trainer gone or stalled
+WORD_LIMIT_S = 60.0
 
 
 class Stepper:
@@ -51,6 +57,7 @@ class Stepper:
         self.waiting_since: Optional[float] = None   # lock-step: the observation awaiting its
         self.held: Optional[np.ndarray] = None       # paced: the observation held back
         self.held_since = 0.0
+        self.awaiting_since: Optional[float] = None  # the last episode flown: its word awaited
         self.latest_command: Optional[Tuple[np.ndarray, float]] = None   # real-time
 
     def start(self, now: float) -> None:
@@ -83,7 +90,9 @@ class Stepper:
         """Step in real time; in lock-step, repeat, time out or give up a hold when due."""
         if self.finished:
             return
-        if not self.lockstep:
+        if self.awaiting_since is not None:
+            self._await_word(now)
+        elif not self.lockstep:
             if not self.answered:
                 if now - self.waiting_since > DISCOVERY_REPEAT_S:
                     self._send(self.bridge.observation, now)
@@ -119,9 +128,30 @@ class Stepper:
         self.send_step(output)
         if output.finished:
             self.finished = True
+        elif self.bridge.awaiting_word:
+            self.awaiting_since, self.hold_announced = now, 0.0
         elif self.lockstep and self.pacing.behind():
             self.held, self.held_since = output.observation, now   # on_learned releases it
             self.hold_announced = 0.0
+        else:
+            self._send(output.observation, now)
+
+    def _await_word(self, now: float) -> None:
+        output = self.bridge.take_word()
+        if output is None and now - self.awaiting_since > WORD_LIMIT_S:
+            self.warn(f'no word from the trainer within {WORD_LIMIT_S:.0f} s of the last '
+                      'episode: finishing')
+            output = self.bridge.give_up_word(f'episodes done; no word from the trainer within '
+                                              f'{WORD_LIMIT_S:.0f} s')
+        if output is None:
+            if now - max(self.awaiting_since, self.hold_announced) >= HOLD_ANNOUNCE_S:
+                self.hold_announced = now
+                self.announce_hold(now - self.awaiting_since)
+            return
+        self.awaiting_since = None
+        self.send_step(output)
+        if output.finished:
+            self.finished = True
         else:
             self._send(output.observation, now)
 

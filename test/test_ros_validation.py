@@ -119,6 +119,36 @@ def test_the_point_mass_validates_through_ros_as_train_validates(processes, ros_
         node.destroy_subscription(sub)
 
 
+def test_a_validation_due_at_the_last_episode_is_flown_and_a_last_without_one_released(
+        processes, ros_domain):
+    """The vehicle awaits the trainer's word after its last episode: a validation, or stop."""
+    node = ros_domain
+    events, s1 = collect(node, '/point_mass/episode', String)
+    start_trainer(processes, 'trainer_node', *VALIDATE)
+    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
+                    '-p', 'algorithm:=td3', *SIZES)
+    fly_point_mass(processes, node, 3)             # due after episode 3, its last
+    assert spin_until(node, lambda: events_of(events)[-1:] and
+                      events_of(events)[-1]['event'] == 'stop', 10)
+    flown = events_of(events)
+    last = [e for e in flown if e.get('last')]
+    assert [e['episode'] for e in last] == [3], processes.log('sim_bridge')
+    assert sum(e['event'] == 'end' and e.get('validation') == 1 for e in flown) == 4
+    assert flown[-1]['reason'] == 'episodes done'
+    assert spin_until(node, lambda: (processes.tmp_path / 'ck' / 'validation.csv').exists() and
+                      [r['episode'] for r in validation_rows(processes.tmp_path / 'ck')] ==
+                      ['3'], 30), processes.log('trainer_node')
+    events.clear()
+    fly_point_mass(processes, node, 2, name='sim_bridge_second')   # episodes 4, 5: none due
+    assert spin_until(node, lambda: events_of(events)[-1:] and
+                      events_of(events)[-1]['event'] == 'stop', 10)
+    flown = events_of(events)
+    assert [e['episode'] for e in flown if e.get('last')] == [2]
+    assert not any('validation' in e for e in flown)
+    assert flown[-1]['reason'] == 'no validation due after its last episode', flown[-1]
+    node.destroy_subscription(s1)
+
+
 def test_a_validation_a_stopped_trainer_cut_short_is_flown_after_its_restart(processes,
                                                                              ros_domain):
     """

@@ -9,8 +9,8 @@ checks what it asks to publish against the rule of sim_bridge/stepping.py's docs
 
 import numpy as np
 import pytest
-from sim_bridge.bridge import make_vehicle, VehicleBridge
-from sim_bridge.stepping import DISCOVERY_REPEAT_S, HOLD_LIMIT_S, Stepper
+from sim_bridge.bridge import make_vehicle, StepOutput, VehicleBridge
+from sim_bridge.stepping import DISCOVERY_REPEAT_S, HOLD_LIMIT_S, Stepper, WORD_LIMIT_S
 
 ENGINES = np.array([0.5, 0.0], dtype=np.float32)
 
@@ -159,6 +159,87 @@ def test_stepping_stops_at_the_episode_limit():
     count = len(out.steps())
     stepping.on_tick(now + 1.0)
     assert len(out.steps()) == count
+
+
+def point_mass_stepper(episodes, word_expected=True):
+    """Return a lock-step point mass that flies validations; a trainer may answer its last."""
+    bridge = VehicleBridge(make_vehicle('point_mass'), seed=3, episode_limit=episodes,
+                           validation_env=lambda scenario: make_vehicle('point_mass', scenario))
+    bridge.word_expected = lambda: word_expected
+    out, holds = Published(), []
+    stepping = Stepper(bridge, 'lockstep', 0.5, 0,
+                       lambda obs: out.sent.append(('observation', obs.copy())),
+                       lambda step: out.sent.append(('step', step)), out.warnings.append,
+                       holds.append)
+    out.sent.append(('step', StepOutput(None, None, [bridge.start_episode()], False, 0)))
+    stepping.start(now=0.0)
+    return stepping, bridge, out, holds
+
+
+def fly_until(stepping, condition, now=0.0, at_step=None):
+    """Answer every observation at once till condition(); -> the time it took (10 ms a step)."""
+    steps = 0
+    while not condition():
+        now += 0.01
+        steps += 1
+        if at_step is not None and steps == at_step[0]:
+            at_step[1]()
+        stepping.on_command(np.array([0.5, -0.5], dtype=np.float32), now)
+        stepping.on_tick(now)
+    return now
+
+
+def events(out):
+    return [event for step in out.steps() for event in step.events]
+
+
+def test_after_its_last_episode_the_bridge_awaits_the_trainers_word_and_flies_it():
+    stepping, bridge, out, holds = point_mass_stepper(episodes=2)
+    now = fly_until(stepping, lambda: bridge.awaiting_word)
+    ends = [e for e in events(out) if e['event'] == 'end']
+    assert [e['episode'] for e in ends] == [1, 2] and [e.get('last') for e in ends] == \
+        [None, True]
+    assert events(out)[-1]['event'] == 'end' and not stepping.finished   # no episode begun
+    sent = len(out.observations())
+    stepping.on_tick(now + 1.0)            # no word yet: held, announced, nothing sent
+    assert holds and len(out.observations()) == sent and not stepping.finished
+    assert bridge.request_validation(1, 4, 0)   # the word: a validation due there
+    stepping.on_tick(now + 1.01)
+    assert events(out)[-1]['validation'] == 1 and len(out.observations()) == sent + 1
+    fly_until(stepping, lambda: stepping.finished, now + 1.01)
+    flown = [e for e in events(out) if e['event'] == 'end' and 'validation' in e]
+    assert len(flown) == 4 and out.steps()[-1].finished and not bridge.word_missed
+    assert sum(bool(e.get('last')) for e in events(out)) == 1
+    assert sum(e['event'] == 'start' and 'validation' not in e for e in events(out)) == 2
+
+
+def test_a_stop_ends_the_wait_at_once_and_no_word_ends_it_after_the_limit():
+    stepping, bridge, out, _ = point_mass_stepper(episodes=1)
+    now = fly_until(stepping, lambda: bridge.awaiting_word)
+    bridge.request_stop('no validation due after its last episode')
+    stepping.on_tick(now + 0.01)
+    assert stepping.finished and out.steps()[-1].finished and not out.steps()[-1].events
+    assert bridge.stop_reason == 'no validation due after its last episode'
+    stepping, bridge, out, _ = point_mass_stepper(episodes=1)
+    now = fly_until(stepping, lambda: bridge.awaiting_word)
+    stepping.on_tick(now + WORD_LIMIT_S)
+    assert not stepping.finished
+    stepping.on_tick(now + WORD_LIMIT_S + 0.1)
+    assert stepping.finished and bridge.word_missed and \
+        out.warnings[-1].startswith('no word from the trainer within')
+
+
+def test_no_wait_without_a_trainer_to_ask_and_a_validation_asked_earlier_is_flown_first():
+    stepping, bridge, out, _ = point_mass_stepper(episodes=1, word_expected=False)
+    fly_until(stepping, lambda: stepping.finished)
+    assert [e['event'] for e in events(out)] == ['start', 'end'] and 'last' not in \
+        events(out)[-1]
+    # asked during the last episode: flown after it, then the bridge finishes (no "last")
+    stepping, bridge, out, _ = point_mass_stepper(episodes=1)
+    fly_until(stepping, lambda: stepping.finished,
+              at_step=(5, lambda: bridge.request_validation(1, 2, 0)))
+    assert [e.get('validation') for e in events(out) if e['event'] == 'end'] == [None, 1, 1]
+    assert not any(e.get('last') for e in events(out))
 
 
 def test_an_unknown_mode_is_refused():

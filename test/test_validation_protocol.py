@@ -24,7 +24,7 @@ from ua2mdc_ros.runtime.learner import Learner
 from ua2mdc_ros.runtime.policy_loading import checkpoint_decision_settings, DecisionSettings
 from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.runtime.validation_flights import (REQUEST_DELIVERY_S, TrainerValidation,
-                                                  VALIDATION_SILENCE_S)
+                                                   VALIDATION_SILENCE_S)
 from ua2mdc_ros.runtime.validation_rule import FIELDS
 from ua2mdc_ros.tools.validation import validate
 from ua2mdc_ros.wire.interface import InterfaceError
@@ -299,6 +299,43 @@ def test_a_following_policy_flies_its_trainers_decision_settings_unless_set():
     assert runtime.settings.ucb_lambda == 0.5    # ... the trainer's 2.0 does not replace it
 
 
+def learner_service(folder, logs, **changes):
+    """Return a learner service (as the learner process runs it): a small TD3, the point mass."""
+    import queue
+    import threading
+    from ua2mdc_ros.runtime.learner import open_learner
+    from ua2mdc_ros.runtime.learner_process import LearnerService
+    from ua2mdc_ros.runtime.learner_settings import learner_settings
+    settings = learner_settings(
+        KEY, algorithm='td3', observation_size=5, action_low=LOW, action_high=HIGH,
+        config=json.dumps({'hidden_sizes': [16], 'batch_size': 8, 'learning_starts': 8}),
+        buffer_size=2000, checkpoint_dir=str(folder), resume=True,
+        **{'validate_every': 5, 'validation_episodes': 4, **changes})
+    learner, _ = open_learner(settings, lambda level, text: logs.append(text))
+    service = LearnerService(learner, settings, queue.Queue(), queue.Queue(), threading.Event())
+    service.publish_weights()   # as its run() begins
+    return service
+
+
+def fly_training_episode(service, rng, vehicle='/v', last=False):
+    """One training episode: its transitions, their updates paid, its end."""
+    from policies.buffer import Transition
+    service.learner.store(Transition(rng.normal(size=5), rng.uniform(LOW, HIGH), 0.0,
+                                     rng.normal(size=5), False, False) for _ in range(10))
+    service.learner.run_owed_updates(10)
+    service.ship_and_keep()
+    service.end_episode(False, False, vehicle, last)
+
+
+def sent_to_node(service, logs, kinds=('weights', 'validate')):
+    """Return what the service sent the node since the last look (its log lines into logs)."""
+    messages = []
+    while not service.outbox.empty():
+        messages.append(service.outbox.get())
+    logs.extend(m[2] for m in messages if m[0] == 'log')
+    return [m for m in messages if m[0] in kinds]
+
+
 def test_a_validation_a_stop_cuts_short_is_flown_after_the_restart_on_its_weights(tmp_path):
     """
     A trainer stopped while a validation flies asks it again after its restart.
@@ -308,43 +345,18 @@ def test_a_validation_a_stop_cuts_short_is_flown_after_the_restart_on_its_weight
     nothing newer till it is scored, and keeps best.pt from those weights. Without validation,
     or without a vehicle that can fly it, it is given up.
     """
-    import queue
     import shutil
-    import threading
-    from policies.buffer import Transition
-    from ua2mdc_ros.runtime.learner import open_learner
-    from ua2mdc_ros.runtime.learner_process import LearnerService
-    from ua2mdc_ros.runtime.learner_settings import learner_settings
     rng = np.random.default_rng(0)
     logs = []
 
     def service_in(folder, **changes):
-        settings = learner_settings(
-            KEY, algorithm='td3', observation_size=5, action_low=LOW, action_high=HIGH,
-            config=json.dumps({'hidden_sizes': [16], 'batch_size': 8, 'learning_starts': 8}),
-            buffer_size=2000, checkpoint_dir=str(folder), resume=True,
-            **{'validate_every': 5, 'validation_episodes': 4, **changes})
-        learner, _ = open_learner(settings, lambda level, text: logs.append(text))
-        service = LearnerService(learner, settings, queue.Queue(), queue.Queue(),
-                                 threading.Event())
-        service.publish_weights()   # as its run() begins
-        return service
+        return learner_service(folder, logs, **changes)
 
     def fly(service, vehicle='/v'):
-        """One training episode: its transitions, their updates paid, its end."""
-        service.learner.store(Transition(rng.normal(size=5), rng.uniform(LOW, HIGH), 0.0,
-                                         rng.normal(size=5), False, False) for _ in range(10))
-        service.learner.run_owed_updates(10)
-        service.ship_and_keep()
-        service.end_episode(False, False, vehicle)
+        fly_training_episode(service, rng, vehicle)
 
     def sent(service):
-        """Return what it sent the node since the last look; its log lines go into logs."""
-        messages = []
-        while not service.outbox.empty():
-            messages.append(service.outbox.get())
-        logs.extend(m[2] for m in messages if m[0] == 'log')
-        return [m for m in messages if m[0] in ('weights', 'validate')]
+        return sent_to_node(service, logs)
 
     first = service_in(tmp_path / 'run')
     for _ in range(5):
@@ -381,6 +393,21 @@ def test_a_validation_a_stop_cuts_short_is_flown_after_the_restart_on_its_weight
     assert [m[0] for m in sent(third)] == ['weights'] and not third.learner.holds_weights
     assert 'that a stop cut short is given up' in logs[-1]
     assert third.learner.validations_skipped == 1
+
+
+def test_a_vehicles_last_episode_is_answered_with_a_validation_due_there_or_a_release(tmp_path):
+    """A vehicle that awaits the trainer's word after its last episode always gets one."""
+    rng, logs = np.random.default_rng(2), []
+    service = learner_service(tmp_path, logs)
+    for episode in range(1, 6):   # the fifth, its last, falls due: the validation is the word
+        fly_training_episode(service, rng, last=episode == 5)
+    assert [m[0] for m in sent_to_node(service, logs, ('validate', 'released'))] == ['validate']
+    service.finish_validation(1, None)
+    fly_training_episode(service, rng, last=True)    # the sixth: none due there
+    assert sent_to_node(service, logs, ('validate', 'released')) == [('released', '/v')]
+    fly_training_episode(service, rng, vehicle=None, last=True)   # it cannot validate: none
+    fly_training_episode(service, rng)               # not its last: no word
+    assert sent_to_node(service, logs, ('validate', 'released')) == []
 
 
 def test_a_validation_due_when_one_cut_short_is_asked_again_is_skipped_and_counted():

@@ -14,7 +14,6 @@ alpha, ucb_lambda, deploy_lambda, num_candidates and mode change at run time (ro
 backend:=onnx runs an exported decision graph with onnxruntime and never imports torch.
 """
 
-from concurrent.futures import ThreadPoolExecutor
 import sys
 import time
 from typing import Optional
@@ -24,19 +23,19 @@ from policies.limits import DEFAULT_MAX_VALUE_ABS, MAX_OBS_DIM
 from policies.registry import algorithm_names
 from policies.safety.shield import Shield
 from std_msgs.msg import Float32MultiArray, String, UInt8MultiArray
+from ua2mdc_ros.nodes.weights_intake import WeightsIntake
 from ua2mdc_ros.ros.endpoints import WatchedNode
 from ua2mdc_ros.ros.node_helpers import (CallbackGuard, CONTROL_QOS, diagnostic_array, EVENT_QOS,
                                          LogThrottle, MemoryGiveBack, read_message, run_node,
                                          take_waiting, TELEMETRY_QOS, WEIGHTS_READER_QOS)
 from ua2mdc_ros.ros.parameters import declare_parameters, FromCheckpoint, Parameter, ParameterGuard
-from ua2mdc_ros.ros.ros_messages import (bytes_from_uint8_multiarray, from_multiarray,
-                                         read_episode_event, to_float32_multiarray)
+from ua2mdc_ros.ros.ros_messages import (from_multiarray, read_episode_event,
+                                         to_float32_multiarray)
 from ua2mdc_ros.runtime.policy_loading import (BACKENDS, checkpoint_decision_settings,
                                                DecisionSettings, flies_fresh_weights, load_policy,
                                                MODES)
 from ua2mdc_ros.runtime.policy_runtime import PolicyRuntime
 from ua2mdc_ros.runtime.policy_timing import LatencyWindow, WatchdogClock
-from ua2mdc_ros.runtime.weights_rule import WeightsRefused
 from ua2mdc_ros.wire.interface import (check_vehicle, COMMAND_LABEL, decode_vector,
                                        encode_segments, encode_uncertainty, InterfaceError,
                                        OBSERVATION_LABEL)
@@ -103,9 +102,6 @@ SPEC = {p.name: p for p in PARAMETERS}
 # an observation message is its float32 values and ~50 bytes of layout: one over this much more
 # is refused unread (five 1M-value observations cost 15-19 MB never given back, issue 44.8)
 OBSERVATION_FRAMING_BYTES = 4096
-# weights messages taken per callback beyond the first: a flood delays a decision by at most
-# about this many header checks (~20 us each)
-WEIGHTS_DRAIN = 256
 EVENTS_DRAIN = 16   # episode events read before an observation (a flood delays it little)
 VEHICLE_SIZES = ('observation_size', 'action_low', 'action_high')
 DECISION_SETTINGS = tuple(p.name for p in PARAMETERS if isinstance(p.default, FromCheckpoint)
@@ -145,11 +141,9 @@ class PolicyNode(WatchedNode):
         self.guard = CallbackGuard(self.get_logger())
         self.memory = MemoryGiveBack()
         self.throttle = LogThrottle()
-        # weights are verified, parsed and built on a worker thread, off the decision path
-        self.weights_worker = ThreadPoolExecutor(max_workers=1)
-        self.weights_job = None
-        self.weights_waiting = None
-        self.weights_superseded = 0
+        self.weights = WeightsIntake(self.runtime, self.get_logger(), self.throttle,
+                                     self.memory.note_refused)
+        self.weights_sub = None   # a deployed policy does not even listen for weights
         self.parameter_guard = ParameterGuard(self, PARAMETERS, check=self.check_settings,
                                               apply=self.apply_setting)
         self.fallback_sent = False
@@ -218,11 +212,11 @@ class PolicyNode(WatchedNode):
         self.create_subscription(Float32MultiArray, 'observation',
                                  guard('observation', self.on_observation), CONTROL_QOS,
                                  raw=True)
-        if weights_topic is not None:   # a deployed policy does not even listen for weights
+        if weights_topic is not None:
             self.weights_sub = self.create_subscription(
                 UInt8MultiArray, weights_topic, guard('weights', self.on_weights),
                 WEIGHTS_READER_QOS, raw=True)
-            self.create_timer(0.02, guard('weights_install', self.install_ready_weights))
+            self.create_timer(0.02, guard('weights_install', self.weights.install_ready))
         self.watchdog_clock = WatchdogClock(min(0.5, self.input_timeout / 2))
         self.create_timer(self.watchdog_clock.period, guard('watchdog', self.on_watchdog))
         self.create_timer(1.0, guard('diagnostics', self.publish_diagnostics))
@@ -285,54 +279,8 @@ class PolicyNode(WatchedNode):
 
     def on_weights(self, data: bytes) -> None:
         """Take this weights message and every one queued behind it (take_waiting)."""
-        self.take_weights(data)
-        for waiting in take_waiting(self.weights_sub, WEIGHTS_DRAIN):
-            self.take_weights(waiting)
-
-    def take_weights(self, data: bytes) -> None:
-        """Check the signed header at once; hand the rest to the worker, newest waiting."""
-        try:
-            try:
-                message = bytes_from_uint8_multiarray(
-                    read_message(data, UInt8MultiArray, self.runtime.max_weights_bytes))
-            except InterfaceError as error:
-                self.memory.note_refused(len(data))
-                raise self.runtime.refuse_unreadable(len(data), str(error)) from None
-            header = self.runtime.check_header(*message)   # microseconds: the header only
-        except WeightsRefused as error:
-            # a trainer's first shipment is untrained: expected at the start of training
-            if self.throttle.due(f'weights refused {error.reason == "untrained"}', 5.0):
-                text = f'weights refused ({self.runtime.weights_refused} so far): {error}'
-                if error.reason == 'untrained':
-                    self.get_logger().info(text)
-                else:
-                    self.get_logger().warn(text)
-            return
-        if self.weights_job is None:
-            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights, header,
-                                                          *message)
-        else:
-            if self.weights_waiting is not None:
-                self.weights_superseded += 1   # a newer message came before it was looked at
-            self.weights_waiting = (header, *message)
-
-    def install_ready_weights(self) -> None:
-        job = self.weights_job
-        if job is None or not job.done() or self.runtime.validating is not None:
-            return   # (a validation flies the weights it began with to its end)
-        self.weights_job = None
-        if self.weights_waiting is not None:
-            self.weights_job = self.weights_worker.submit(self.runtime.prepare_weights,
-                                                          *self.weights_waiting)
-            self.weights_waiting = None
-        try:
-            version = self.runtime.install(job.result())
-        except WeightsRefused as error:
-            self.get_logger().warn(f'weights refused ({self.runtime.weights_refused} so far): '
-                                   f'{error}', throttle_duration_sec=5.0)
-            return
-        self.get_logger().info(f'adopted weights version {version} of trainer run '
-                               f'{self.runtime.trainer_run}', throttle_duration_sec=5.0)
+        self.weights.take(data)
+        self.weights.take_queued(self.weights_sub)
 
     def on_episode(self, data: bytes) -> None:
         """Take a vehicle's events: 'hold' and 'stop' say why it is quiet (no fallback then)."""
@@ -343,6 +291,10 @@ class PolicyNode(WatchedNode):
             if self.throttle.due('bad episode event', 5.0):
                 self.get_logger().warn(f'bad episode event: {error}')
             return
+        asked = event.get('weights_version', self.runtime.weights_version)
+        if event['event'] == 'start' and self.weights_sub is not None and \
+                asked != self.runtime.weights_version:
+            self.weights.take_under_test(self.weights_sub, asked)   # before it begins
         said = self.runtime.note_vehicle_event(event)
         if said is not None:
             self.get_logger().info(said)
@@ -380,7 +332,7 @@ class PolicyNode(WatchedNode):
         level, message = self.runtime.health(time.monotonic(), self.input_timeout)
         level, message = self.guard.worst(level, message, time.monotonic())
         values = {**self.runtime.status_values(),
-                  'weights_superseded': self.weights_superseded,
+                  'weights_superseded': self.weights.superseded,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused,
                   'watchdog_late_ticks': self.watchdog_clock.late_ticks,
@@ -390,8 +342,8 @@ class PolicyNode(WatchedNode):
 
 
 def main(args=None) -> int:
-    return run_node(args, PolicyNode, on_exit=lambda node: node.weights_worker.shutdown(
-        wait=False, cancel_futures=True), events_executor=True)
+    return run_node(args, PolicyNode, on_exit=lambda node: node.weights.shutdown(),
+                    events_executor=True)
 
 
 if __name__ == '__main__':

@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
 from sim_bridge.bridge import make_vehicle, VehicleBridge, VEHICLES
-from sim_bridge.stepping import Stepper, STEPPING_MODES
+from sim_bridge.stepping import Stepper, STEPPING_MODES, WORD_LIMIT_S
 from sim_bridge.windy_lander import SCENARIOS
 from std_msgs.msg import Float32MultiArray, String, UInt64
 from ua2mdc_ros.ros.endpoints import WatchedNode
@@ -92,6 +92,7 @@ class SimBridgeNode(WatchedNode):
             env, p.seed, p.episodes, p.fallback_command,
             (lambda scenario: make_vehicle(p.vehicle, scenario)) if p.accept_validation
             else None)
+        self.bridge.word_expected = self.trainer_may_ask
         self.weights_key_file = p.weights_key_file
         self.requests = RequestGate(None)   # its key is read at the first request
         self.requests_taken = 0
@@ -260,6 +261,10 @@ class SimBridgeNode(WatchedNode):
         return [pub.topic_name for pub in self.vehicle_publishers
                 if pub.get_subscription_count() < self.count_subscribers(pub.topic_name)]
 
+    def trainer_may_ask(self) -> bool:
+        """Whether a trainer (or choose_policy) may ask a validation: one writes requests."""
+        return self.count_publishers(self.resolve_topic_name('validation')) > 0
+
     def trainer_not_ready(self) -> bool:
         """
         Whether a trainer is on the graph but could still miss what we send.
@@ -319,6 +324,10 @@ class SimBridgeNode(WatchedNode):
                 f"{event['validation_episodes']} ({event['scenario']}): {event['outcome']}, "
                 f"return {event['return']:.1f}", throttle_duration_sec=5.0)
         else:
+            if event.get('last'):
+                self.get_logger().info("last episode flown: awaiting the trainer's word (a "
+                                       'validation to fly, or stop), '
+                                       f'{WORD_LIMIT_S:.0f} s at most')
             self.outcomes[event['outcome']] += 1
             self.successes += int(event['success'])
             wind = (f", wind {event['wind_power']:.1f} / turbulence "
@@ -352,6 +361,8 @@ class SimBridgeNode(WatchedNode):
             level, message = 'OK', f'finished: {bridge.episode} episodes'
         elif stepper.held is not None:
             level, message = 'OK', 'held for the trainer (paced)'
+        elif bridge.awaiting_word:
+            level, message = 'OK', "last episode flown: awaiting the trainer's word"
         elif bridge.validation is not None:
             level, message = 'OK', (f"validation {bridge.validation['id']}: episode "
                                     f"{bridge.validation['index'] + 1} of "
@@ -371,6 +382,7 @@ class SimBridgeNode(WatchedNode):
                   'validation_episodes': bridge.validation_episodes_flown,
                   'requests_taken': self.requests_taken,
                   'requests_refused': self.requests.refused,
+                  'finished_without_word': bridge.word_missed,
                   'callback_errors': self.guard.total,
                   'parameter_changes_refused': self.parameter_guard.refused}
         return level, message, values

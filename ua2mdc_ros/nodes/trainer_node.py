@@ -24,6 +24,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray
 from policies.limits import DEFAULT_MAX_VALUE_ABS
+from rclpy.duration import Duration
 from std_msgs.msg import Float32MultiArray, String, UInt64, UInt8MultiArray
 from ua2mdc_ros.logs.training_log import DecisionMeans, OutcomeWindow, TensorBoardLog
 from ua2mdc_ros.ros.endpoints import WatchedNode
@@ -38,7 +39,7 @@ from ua2mdc_ros.runtime.learner_process import LearnerProcess
 from ua2mdc_ros.runtime.learner_settings import LEARNER_PARAMETERS, learner_settings
 from ua2mdc_ros.runtime.trainer_files import TrainerFiles
 from ua2mdc_ros.runtime.validation_flights import TrainerValidation
-from ua2mdc_ros.runtime.validation_rule import SAFE_IN_A_ROW, TRAINING_WINDOW, Validation
+from ua2mdc_ros.runtime.validation_rule import how_best_is_kept, SAFE_IN_A_ROW, Validation
 from ua2mdc_ros.runtime.vehicle_intake import VehicleIntake, VehicleRefused
 from ua2mdc_ros.wire.interface import encode_segments, InterfaceError
 from ua2mdc_ros.wire.weights_auth import load_or_create_key
@@ -48,6 +49,7 @@ from ua2mdc_ros.wire.weights_auth import load_or_create_key
 # repeats the count each second.
 PROGRESS_CHECK_S = 0.1
 ERROR_SHOWN_S = 10.0    # a failed update or checkpoint keeps diagnostics at ERROR this long
+WEIGHTS_ACK_S = 2.0     # a validation is asked once its weights reached every reader, or this
 
 
 PARAMETERS = (
@@ -100,7 +102,9 @@ class TrainerNode(WatchedNode):
         self.validation = TrainerValidation(key, facts['run'])
         self.training_done = False      # until_safe: safe, the vehicles asked to stop
         self.uncertainty_refused = 0    # malformed decisions of a vehicle's policy, read
-        self.say_how_best_is_kept(settings)
+        self.weights_unacked = 0        # validations asked before every reader had the weights
+        if self.checkpoint_dir is not None:
+            self.get_logger().info(how_best_is_kept(settings, self.checkpoint_dir))
         self.intake = VehicleIntake(settings.shape, self.vehicles,
                                     max_observation_abs=p.max_observation_abs,
                                     max_reward_abs=p.max_reward_abs, memory_size=p.buffer_size)
@@ -177,7 +181,8 @@ class TrainerNode(WatchedNode):
             if event['event'] == 'end' and self.intake.vehicle(vehicle).vetted:
                 able = self.validation.can_validate.get(vehicle, False)
                 self.learner.end_episode(event.get('outcome') == 'crashed',
-                                         event.get('success') is True, vehicle if able else None)
+                                         event.get('success') is True, vehicle if able else None,
+                                         last=event.get('last') is True)
         except VehicleRefused as error:
             self.intake.vehicle(vehicle).events_refused += 1
             if error.first:
@@ -214,22 +219,6 @@ class TrainerNode(WatchedNode):
                 self.get_logger().warn(f'bad uncertainty message: {error}')
 
     # -- validation through ROS: ua2mdc_ros.runtime.validation_flights ----------------------
-    def say_how_best_is_kept(self, settings) -> None:
-        if self.checkpoint_dir is None:
-            return
-        weaker = (f'the weights after the best window of {TRAINING_WINDOW} training episodes '
-                  '(fewest crashes, then most successes), a weaker rule than validation')
-        if settings.validate_every:
-            self.get_logger().info(
-                f'best.pt in {self.checkpoint_dir}: by a validation of '
-                f'{settings.validation_episodes} episodes every {settings.validate_every} '
-                'training episodes when a vehicle can fly them; until then, ' + weaker +
-                (f'; training stops once {SAFE_IN_A_ROW} validations in a row are safe'
-                 if settings.until_safe else ''))
-        else:
-            self.get_logger().info(f'best.pt in {self.checkpoint_dir}: {weaker} '
-                                   '(validate_every 0: no validation)')
-
     def follow_validation(self, vehicle: str, event: dict) -> None:
         """Take a vehicle's event for the validation in flight (or its ability to fly one)."""
         if event['event'] == 'start' and 'validation' not in event:
@@ -256,10 +245,17 @@ class TrainerNode(WatchedNode):
         """Ask a validation of its vehicle, or take its score (and stop when safe, if asked)."""
         if message[0] == 'validate':
             request_id, episodes, version, training_episode, vehicle = message[1:]
+            # its policy must hold the weights under test, shipped just before, when it begins
+            if not self.weights_pub.wait_for_all_acked(Duration(seconds=WEIGHTS_ACK_S)):
+                self.weights_unacked += 1
             self.request_pubs[vehicle].publish(String(data=self.validation.ask(
                 request_id, vehicle, episodes, version, training_episode)))
             self.get_logger().info(f'validation {request_id}: {episodes} episodes of {vehicle} '
                                    f'with weights version {version}')
+            return
+        if message[0] == 'released':   # a vehicle's last episode, and no validation due there
+            self.request_pubs[message[1]].publish(String(data=self.validation.stop_request(
+                'no validation due after its last episode')))
             return
         row, validation, safe_in_a_row, safe_enough = message[1:]
         result = Validation.from_dict(validation)
@@ -372,6 +368,7 @@ class TrainerNode(WatchedNode):
                       'transitions_lost_at_last_stop':
                           self.lost_at_last_stop.get('transitions', 0),
                       'uncertainty_refused': self.uncertainty_refused,
+                      'validation_weights_unacked': self.weights_unacked,
                       **self.validation.status_values()})]
         for vehicle, vehicle_stats in self.intake.vehicles.items():
             statuses.append((f'ua2mdc: trainer_node {vehicle}', *vehicle_stats.health(),

@@ -11,14 +11,15 @@ runs in a process of its own, with its own interpreter lock and core.
 
 The link is two multiprocessing queues (each with a feeder thread, so a put never blocks):
 - to the learner: ('transitions', [Transition, ...]) in the order they arrived, ('forget',
-  [store index, ...]) of transitions it must take back, ('episode', crashed, success, vehicle)
-  of each training episode's end (best.pt; vehicle: the one that ended it if it can fly
-  validation episodes, else None), ('validated', id, validation or None) when a validation is
-  scored (or void), and ('stop',);
+  [store index, ...]) of transitions it must take back, ('episode', crashed, success, vehicle,
+  last) of each training episode's end (best.pt; vehicle: the one that ended it if it can fly
+  validation episodes, else None; last: its last, after which it awaits a word),
+  ('validated', id, validation or None) when a validation is scored (or void), and ('stop',);
 - from it: ('log', level, text) at any time, ('ready', facts) or ('failed', why) once, then
   ('learned', count) whenever that count changes, ('weights', layout, payload, version, ms)
   when due, ('validate', id, episodes, weights version, training episode, vehicle) when a
   validation is due (its weights shipped just before; none after it till it is scored),
+  ('released', vehicle) when a vehicle's last episode calls for none (it may stop),
   ('validation', row, validation, safe in a row, safe enough) once scored, ('status', stats,
   metrics, counters) every STATUS_EVERY_S, and ('stopped', failure) last (failure: None when
   the final checkpoint was written, else why not).
@@ -128,7 +129,7 @@ class LearnerService:
             if failure is not None:
                 self.outbox.put(('log', 'checkpoint_error', failure))
 
-    def end_episode(self, crashed: bool, success: bool, vehicle=None) -> None:
+    def end_episode(self, crashed: bool, success: bool, vehicle=None, last=False) -> None:
         """Take a training episode's outcome in: best.pt by its window; a validation if due."""
         try:
             best = self.learner.end_episode(crashed, success)
@@ -149,6 +150,8 @@ class LearnerService:
             elif self.learner.validations_skipped > skipped:
                 self.outbox.put(('log', 'info', 'a validation fell due while one is flown: '
                                                 'skipped'))
+            if last and vehicle is not None:
+                self.outbox.put(('released', vehicle))
             return
         started = time.monotonic()
         request_id, episodes, training_episode, (layout, payload) = \
@@ -282,7 +285,7 @@ class LearnerProcess:
         self.learned = 0
         self.status: Optional[tuple] = None    # (stats, metrics, counters)
         self.weights = deque(maxlen=1)          # only the newest is worth shipping
-        self.validations = deque()              # ('validate', ...) and ('validation', ...)
+        self.validations = deque()              # ('validate' | 'validation' | 'released', ...)
         self.logs = deque()
         self.stopped = threading.Event()
         self.learning = threading.Event()       # warmed up: from now on it has work to keep
@@ -338,7 +341,7 @@ class LearnerProcess:
                 self.logs.append(message[1:])
             elif message[0] == 'learning':
                 self.learning.set()
-            elif message[0] in ('validate', 'validation'):
+            elif message[0] in ('validate', 'validation', 'released'):
                 self.validations.append(message)
             elif message[0] == 'stopped':
                 self.final_failure = message[1]
@@ -364,14 +367,16 @@ class LearnerProcess:
         if forgotten:
             self.inbox.put(('forget', list(forgotten)))
 
-    def end_episode(self, crashed: bool, success: bool, vehicle: Optional[str] = None) -> None:
+    def end_episode(self, crashed: bool, success: bool, vehicle: Optional[str] = None,
+                    last: bool = False) -> None:
         """
         Tell the learner a training episode ended (never blocks).
 
         For best.pt, and a validation when one is due: vehicle, the one that ended it if it
-        can fly validation episodes (else None).
+        can fly validation episodes (else None). last: the vehicle's last, after which it
+        awaits a validation request or ('released') a stop.
         """
-        self.inbox.put(('episode', bool(crashed), bool(success), vehicle))
+        self.inbox.put(('episode', bool(crashed), bool(success), vehicle, bool(last)))
 
     def finish_validation(self, request_id: int, validation: Optional[dict]) -> None:
         """Hand the learner a validation's score (Validation.to_dict; None: void)."""

@@ -163,3 +163,16 @@ class TrainingWindowTracker:
         self.recent = deque((tuple(r) for r in state['recent']), maxlen=int(state['window']))
         self.episodes = int(state['episodes'])
         self.best = state['best']
+
+
+def how_best_is_kept(settings, checkpoint_dir: str) -> str:
+    """Say by which rule a trainer keeps best.pt (settings: its LearnerSettings)."""
+    weaker = (f'the weights after the best window of {TRAINING_WINDOW} training episodes '
+              '(fewest crashes, then most successes), a weaker rule than validation')
+    if not settings.validate_every:
+        return f'best.pt in {checkpoint_dir}: {weaker} (validate_every 0: no validation)'
+    return (f'best.pt in {checkpoint_dir}: by a validation of {settings.validation_episodes} '
+            f'episodes every {settings.validate_every} training episodes when a vehicle can '
+            'fly them; until then, ' + weaker +
+            (f'; training stops once {SAFE_IN_A_ROW} validations in a row are safe'
+             if settings.until_safe else ''))

@@ -220,6 +220,9 @@ EVENT_FIELDS = {
     # validation (ua2mdc_ros.wire.validation_request): a vehicle that can fly it says so in its
     # start events; a validation episode's events name the request and which episode they are
     'can_validate': lambda v: isinstance(v, bool),
+    # the end of its last training episode, after which it awaits the trainer's word: a
+    # validation request (one due there) or a stop request
+    'last': lambda v: isinstance(v, bool),
     'validation': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
     'validation_episode': lambda v: _integer(v, 0, MAX_EVENT_INTEGER),
     'validation_episodes': lambda v: _integer(v, 1, MAX_EVENT_INTEGER),

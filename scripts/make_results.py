@@ -25,6 +25,7 @@ from pathlib import Path
 import sys
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # the plan whose runs this reports
+from report.bf16_parity import bf16_parity_section  # noqa: E402
 from report.common import load_runs, replace_between_markers, RESULTS, ROOT  # noqa: E402
 from report.crowd import crowd_section  # noqa: E402
 from report.left_out import left_out_section  # noqa: E402
@@ -80,6 +81,7 @@ def main(argv=None) -> int:
     lines += alarm_section(results)
     lines += validated_section(results / 'runs', results / 'validation.png')
     lines += ros_validated_section(results)
+    lines += bf16_parity_section(results)
     lines += crowd_section(results)
     lines += left_out_section()
     if (results / 'notes.md').exists():

@@ -501,3 +501,37 @@ def test_a_validation_the_ros_run_lacks_is_named_with_the_stop_that_cut_it_short
             'done': True}
     assert validation_gaps(done, local) == [
         (350, 'asked after the last training episode, when the vehicle stops')]
+
+
+def test_bf16_parity_sets_each_bf16_seed_beside_its_fp32_run_and_its_interval(tmp_path):
+    from report.bf16_parity import bf16_parity_section
+
+    def run(name, crashes, minutes=None):
+        folder = tmp_path / 'runs' / name
+        folder.mkdir(parents=True)
+        (folder / 'validation.csv').write_text(
+            'episode,variable_crashes,extreme_crashes,variable_successes,extreme_successes,best'
+            '\n50,3,4,10,9,1\n100,0,1,20,19,1\n')
+        (folder / 'train.log').write_text(
+            'episode 10/1000\n' + (f'train: done, 500000 steps in {minutes} min (40 steps/s '
+                                   'overall); final checkpoint x\n' if minutes else ''))
+        if crashes is not None:
+            (folder / 'evaluation_test.json').write_text(json.dumps(
+                {s: {'episodes': 500, 'crashes': c} for s, c in zip(('variable', 'extreme'),
+                                                                    crashes)}))
+    assert bf16_parity_section(tmp_path) == []         # no bf16 run begun: no section
+    run('ua2mdc_alpha0.1_val_seed3', (2, 6), 196.6)
+    run('ua2mdc_alpha0.1_bf16_val_seed3', (3, 20), 101.2)
+    run('ua2mdc_alpha0.1_val_seed4', (7, 14), 180.0)
+    run('ua2mdc_alpha0.1_bf16_val_seed4', None)        # still training
+    rows = [line for line in bf16_parity_section(tmp_path) if line.startswith('| 3 |') or
+            line.startswith('| 4 |')]
+    # fp32 seed 3: 2/500 -> Wilson [0.11 %, 1.45 %], 6/500 -> [0.55 %, 2.59 %]: 3/500 (0.6 %)
+    # inside, 20/500 (4.0 %) not
+    assert rows[0] == ('| 3 | fp32 | 0 | 2 | 1 (episode 100) | 197 (42) | 0.4 % [0.1, 1.4] (2/500) '
+                       '| 1.2 % [0.6, 2.6] (6/500) | - |')
+    assert rows[1].startswith('| 3 | bf16 | 0 | 2 | 1 (episode 100) | 101 (82) | 0.6 % [0.2, 1.7] '
+                              '(3/500) | 4.0 % [2.6, 6.1] (20/500) |')
+    assert rows[1].endswith('| variable: yes, extreme: no |')
+    assert rows[3] == '| 4 | bf16 (training) | 0 | 2 | 1 (episode 100) | - | - | - | - |'
+    assert (tmp_path / 'bf16_parity.png').exists()

@@ -500,7 +500,8 @@ def test_a_validation_the_ros_run_lacks_is_named_with_the_stop_that_cut_it_short
     done = {'validations': rows(50, 100, 150, 200, 250, 300), 'stops': [], 'episodes': 350,
             'done': True}
     assert validation_gaps(done, local) == [
-        (350, 'asked after the last training episode, when the vehicle stops')]
+        (350, 'asked after the last training episode; the vehicle of this run stopped first '
+              '(one now awaits the word)')]
 
 
 def test_bf16_parity_sets_each_bf16_seed_beside_its_fp32_run_and_its_interval(tmp_path):

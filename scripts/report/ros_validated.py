@@ -140,7 +140,8 @@ def validation_gaps(ros: dict, local: dict, every: int = 50) -> list:
         if min(flown) < episode <= last and episode not in flown:
             stops = [n for n in ros['stops'] if episode <= n < episode + every]
             gaps.append((episode, f'the run was stopped after {stops[0]} training episodes'
-                         if stops else 'asked after the last training episode, when the '
-                         'vehicle stops' if episode == ros.get('episodes') else
+                         if stops else 'asked after the last training episode; the vehicle '
+                         'of this run stopped first (one now awaits the word)'
+                         if episode == ros.get('episodes') else
                          'no stop of the run explains it'))
     return gaps

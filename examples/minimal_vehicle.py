@@ -208,6 +208,8 @@ class VehicleNode(Node):
             if waited_s > WORD_TIMEOUT_S:
                 self.get_logger().warn('no word from the trainer after the last episode: done')
                 self.finish()
+            elif self.count_publishers(self.resolve_topic_name('validation')) == 0:
+                self.finish()   # no trainer asks any more
             return
         if self.held_since is None:
             return

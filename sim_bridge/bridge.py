@@ -74,7 +74,7 @@ class VehicleBridge:
         self.word_expected: Callable[[], bool] = lambda: False
         self.awaiting_word = False      # its last episode is flown; a request or stop is next
         self.last_marked = False        # an end event has said "last" (once per bridge)
-        self.word_missed = False        # it finished without that word (given up: a fallback)
+        self.word_missed = False        # it finished without that word (a fallback)
         self.action_low = self.env.action_space.low.astype(np.float32)
         self.action_high = self.env.action_space.high.astype(np.float32)
         if fallback_command is None or len(fallback_command) == 0:

@@ -19,8 +19,8 @@ the time, and the stepper calls back what to publish: `send_observation(observat
   lasts is announced (`announce_hold(held_s)`) every HOLD_ANNOUNCE_S, so the policy stands by
   instead of taking the quiet for a lost vehicle.
 - after the last episode, a bridge awaiting the trainer's word (`VehicleBridge.take_word`) is
-  held the same way, announced, till the word comes or WORD_LIMIT_S have passed: it then
-  finishes, and says so.
+  held the same way, announced, till the word comes; it finishes without it once nothing
+  writes requests any more (the trainer gone), or after WORD_LIMIT_S, with a warning.
 """
 
 from typing import Callable, Optional, Tuple
@@ -138,7 +138,9 @@ class Stepper:
 
     def _await_word(self, now: float) -> None:
         output = self.bridge.take_word()
-        if output is None and now - self.awaiting_since > WORD_LIMIT_S:
+        if output is None and not self.bridge.word_expected():
+            output = self.bridge.give_up_word('episodes done; no trainer asks any more')
+        elif output is None and now - self.awaiting_since > WORD_LIMIT_S:
             self.warn(f'no word from the trainer within {WORD_LIMIT_S:.0f} s of the last '
                       'episode: finishing')
             output = self.bridge.give_up_word(f'episodes done; no word from the trainer within '

@@ -227,6 +227,14 @@ def test_a_stop_ends_the_wait_at_once_and_no_word_ends_it_after_the_limit():
     stepping.on_tick(now + WORD_LIMIT_S + 0.1)
     assert stepping.finished and bridge.word_missed and \
         out.warnings[-1].startswith('no word from the trainer within')
+    # the trainer gone (nothing writes requests any more): at once, no warning
+    stepping, bridge, out, _ = point_mass_stepper(episodes=1)
+    now = fly_until(stepping, lambda: bridge.awaiting_word)
+    warned = len(out.warnings)
+    bridge.word_expected = lambda: False
+    stepping.on_tick(now + 0.01)
+    assert stepping.finished and bridge.word_missed and len(out.warnings) == warned
+    assert bridge.stop_reason == 'episodes done; no trainer asks any more'
 
 
 def test_no_wait_without_a_trainer_to_ask_and_a_validation_asked_earlier_is_flown_first():

@@ -5,7 +5,8 @@ Where one update's time goes.
 
 torch.profiler over updates of a filled agent, self time grouped by kind of op.
 
-    python bench/experiments/profile_update.py [--algorithm ua2mdc] [--updates 100] [--output F]
+    python bench/experiments/profile_update.py [--algorithm ua2mdc] [--updates 100]
+        [--precision fp32|bf16] [--output F]
 
 Prints the top ops and the grouped shares; --output writes them as a record that
 bench/report.py renders (bench/experiments/records/).
@@ -60,10 +61,11 @@ def main() -> int:
     parser = argparse.ArgumentParser()
     parser.add_argument('--algorithm', default='ua2mdc')
     parser.add_argument('--updates', type=int, default=100)
+    parser.add_argument('--precision', default='fp32', choices=('fp32', 'bf16'))
     parser.add_argument('--output', type=Path)
     args = parser.parse_args()
     configure_cpu(1)
-    agent = core.filled_agent(args.algorithm, warmup_updates=50)
+    agent = core.filled_agent(args.algorithm, warmup_updates=50, precision=args.precision)
     update_ms = core.time_updates(agent, 200) * 1e3
     with profile(activities=[ProfilerActivity.CPU]) as prof:
         for _ in range(args.updates):
@@ -80,6 +82,7 @@ def main() -> int:
     for g, v in shares.items():
         print(f"{g:40s} {v['ms_per_update']:6.2f} ms  {v['share']:6.1%}")
     record = {'kind': 'profile', 'algorithm': args.algorithm, 'updates': args.updates,
+              'precision': args.precision,
               'update_ms_unprofiled': update_ms,
               'profiled_ms_per_update': total / args.updates / 1e3, 'groups': shares,
               'top_ops': [{'op': e.key, 'calls_per_update': e.count / args.updates,

@@ -1265,9 +1265,14 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     # its start event declares the other sizes (or a transition shows them, if it comes first)
     assert level_of(trainer) == 2 and re.search('(declares|sends) 5 observations',
                                                 trainer.message)
-    counts = {kv.key: kv.value for kv in trainer.values}
-    # every transition refused, and every start event that declared the other sizes
-    assert counts['stored'] == '0' and float(counts['events_refused']) >= 1
+
+    def counts():
+        return {kv.key: kv.value for kv in levels()[0].values}
+    # every transition refused, and every start event that declared the other sizes (when a
+    # transition was refused first, its start event may have gone before the trainer matched
+    # it: the next one is then the first counted)
+    assert spin_until(node, lambda: float(counts()['events_refused']) >= 1, 60), counts()
+    assert counts()['stored'] == '0'
     # the policy waits for trained weights (issue 44.9: no ERROR of its own at a training
     # start); the trainer's ERROR above is what tells the operator to act
     assert level_of(policy) < 2 and 'untrained' in policy.message

@@ -24,6 +24,12 @@ def verdict(value: float, target: float, higher_is_better: bool = True) -> str:
     return f'**missed** ({miss:.2f}x short)'
 
 
+def made_on(rec: dict) -> str:
+    """Say when, at which commit and on which CPU a record was measured."""
+    machine = rec['machine']
+    return f"{machine['date']}, {machine['git_commit']}, {machine['cpu']}"
+
+
 def records_section(paths) -> list:
     """Tabulate the optimisation experiments' records (bench/experiments/records/)."""
     records = [json.loads(path.read_text()) for path in paths]
@@ -81,8 +87,7 @@ def records_section(paths) -> list:
     for rec in (r for r in records if r['kind'] == 'learner_alone'):
         out += ['## Updates in the learner process against the calling process '
                 f"(`learner_alone.py`, UA2-MDC, 1 thread, {rec['seconds']:g} s a way; "
-                f"{rec['machine']['date']}, {rec['machine']['git_commit']}, "
-                f"{rec['machine']['cpu']})", '',
+                f"{made_on(rec)})", '',
                 'A `Learner` doing only updates (never idle, no ROS), in this process and in '
                 'a learner process started as trainer_node starts it; the rounds alternate.', '',
                 '| round | in-process updates/s | learner process updates/s | ratio |',
@@ -93,8 +98,7 @@ def records_section(paths) -> list:
     for rec in (r for r in records if r['kind'] == 'lockstep_flight'):
         spin = rec['spin_once_us']
         out += ["## A lock-step flight with and without rclpy's event handlers "
-                f"(`lockstep_flight.py`, {rec['seconds']:g} s a way; {rec['machine']['date']}, "
-                f"{rec['machine']['git_commit']}, {rec['machine']['cpu']})", '',
+                f"(`lockstep_flight.py`, {rec['seconds']:g} s a way; {made_on(rec)})", '',
                 'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
                 "validation's flight); `watched`: our nodes as shipped (WatchedNode), "
                 "`defaults`: each endpoint with rclpy's two QoS event handlers. One spin_once of "
@@ -111,8 +115,7 @@ def records_section(paths) -> list:
     for rec in (r for r in records if r['kind'] == 'lockstep_executor'):
         out += ['## A lock-step flight in the EventsExecutor and in the SingleThreadedExecutor '
                 f"(`lockstep_flight.py --compare executors`, {rec['seconds']:g} s a way; "
-                f"{rec['machine']['date']}, {rec['machine']['git_commit']}, "
-                f"{rec['machine']['cpu']})", '',
+                f"{made_on(rec)})", '',
                 'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
                 "validation's flight); `events`: our nodes as shipped, in rclpy's "
                 'EventsExecutor (`node_executor`); `single`: the same nodes in the '

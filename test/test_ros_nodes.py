@@ -1280,6 +1280,8 @@ def test_a_vehicle_of_other_sizes_is_refused_with_one_clear_error(processes, ros
     assert spin_until(node, lambda: bridge.poll() is not None, 120), processes.log('sim_bridge')
     assert processes.log('trainer_node').count('5 observations and 2 actions') == 1
     assert 'trainer silent' not in processes.log('sim_bridge')   # refusals release pacing
+    # and its last episode: the trainer says it may stop (no validation of a refused vehicle)
+    assert 'no word from the trainer' not in processes.log('sim_bridge')
     node.destroy_subscription(s1)
 
 

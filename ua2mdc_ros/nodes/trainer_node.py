@@ -172,6 +172,7 @@ class TrainerNode(WatchedNode):
         self.learner.send(self.intake.take(), self.intake.take_forgotten())
 
     def on_episode(self, vehicle: str, data: bytes) -> None:
+        event, learner_answers = None, False   # the learner answers a last episode it can ask
         try:
             event = read_episode_event(data)
             self.intake.record_episode(vehicle, event)
@@ -183,6 +184,7 @@ class TrainerNode(WatchedNode):
                 self.learner.end_episode(event.get('outcome') == 'crashed',
                                          event.get('success') is True, vehicle if able else None,
                                          last=event.get('last') is True)
+                learner_answers = able
         except VehicleRefused as error:
             self.intake.vehicle(vehicle).events_refused += 1
             if error.first:
@@ -195,6 +197,8 @@ class TrainerNode(WatchedNode):
             return
         finally:   # a vetted vehicle's held transitions; a refused one's taken back
             self.learner.send(self.intake.take(), self.intake.take_forgotten())
+            if event is not None and event.get('last') is True and not learner_answers:
+                self.release(vehicle)   # refused, or unvetted: no validation of it
         if event['event'] == 'end' and self.tensorboard is not None:
             self.outcomes.add(event.get('outcome'), event.get('success') is True)
             self.logged_episodes += 1
@@ -254,8 +258,7 @@ class TrainerNode(WatchedNode):
                                    f'with weights version {version}')
             return
         if message[0] == 'released':   # a vehicle's last episode, and no validation due there
-            self.request_pubs[message[1]].publish(String(data=self.validation.stop_request(
-                'no validation due after its last episode')))
+            self.release(message[1])
             return
         row, validation, safe_in_a_row, safe_enough = message[1:]
         result = Validation.from_dict(validation)
@@ -271,6 +274,11 @@ class TrainerNode(WatchedNode):
             for publisher in self.request_pubs.values():
                 publisher.publish(String(data=self.validation.stop_request('the run is safe')))
             self.training_done = True
+
+    def release(self, vehicle: str) -> None:
+        """Answer a vehicle's last episode that calls for no validation: it may stop."""
+        self.request_pubs[vehicle].publish(String(data=self.validation.stop_request(
+            'no validation due after its last episode')))
 
     # -- what the learner says ---------------------------------------------------------------
     def on_learner_news(self) -> None:

@@ -127,6 +127,9 @@ def test_a_validation_due_at_the_last_episode_is_flown_and_a_last_without_one_re
     start_trainer(processes, 'trainer_node', *VALIDATE)
     processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
                     '-p', 'algorithm:=td3', *SIZES)
+    # a monitor waiting for those 3 landings (as the train setup's, which ends the setup)
+    monitor = processes.start('monitor', '-r', '__ns:=/point_mass', '-p', 'episodes:=3')
+    assert spin_until(node, lambda: node.count_subscribers('/point_mass/episode') >= 3, 60)
     fly_point_mass(processes, node, 3)             # due after episode 3, its last
     assert spin_until(node, lambda: events_of(events)[-1:] and
                       events_of(events)[-1]['event'] == 'stop', 10)
@@ -138,6 +141,10 @@ def test_a_validation_due_at_the_last_episode_is_flown_and_a_last_without_one_re
     assert spin_until(node, lambda: (processes.tmp_path / 'ck' / 'validation.csv').exists() and
                       [r['episode'] for r in validation_rows(processes.tmp_path / 'ck')] ==
                       ['3'], 30), processes.log('trainer_node')
+    # the monitor ended with the vehicle's stop, after the validation, not at its third landing
+    assert spin_until(node, lambda: monitor.poll() is not None, 30) and monitor.returncode == 0
+    said = processes.log('monitor')
+    assert said.index('validation 1 episode 4/4') < said.index('summary of 3 landings'), said
     events.clear()
     fly_point_mass(processes, node, 2, name='sim_bridge_second')   # episodes 4, 5: none due
     assert spin_until(node, lambda: events_of(events)[-1:] and

@@ -5,7 +5,9 @@ Monitor.
 
 An operator's view. Each landing's outcome with the uncertainty the policy felt during it, and a
 summary after `episodes` landings (0: run until Ctrl-C), or sooner when the vehicle says it has
-stopped (its `stop` event: no more landings will come).
+stopped (its `stop` event: no more landings will come). A vehicle whose last training episode
+awaits its trainer's word (its end event says `last`) may fly a validation after it: the
+monitor then ends at its stop.
 
 Subscribes: <vehicle>/uncertainty and <vehicle>/episode.
 """
@@ -68,7 +70,12 @@ class MonitorNode(Node):
         if line is None:
             return
         self.get_logger().info(line)
-        if self.expected and len(self.log.landings) >= self.expected:
+        if self.expected and len(self.log.landings) >= self.expected and not self.done and \
+                'validation' not in event:
+            if event.get('last') is True:   # a validation may follow it: end at the stop
+                self.get_logger().info('its last training episode: waiting for the vehicle to '
+                                       'stop (its trainer may ask for a validation first)')
+                return
             self.get_logger().info(self.log.summary_line())
             self.done = True
 

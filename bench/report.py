@@ -87,7 +87,7 @@ def records_section(paths) -> list:
     for rec in (r for r in records if r['kind'] == 'learner_alone'):
         out += ['## Updates in the learner process against the calling process '
                 f"(`learner_alone.py`, UA2-MDC, 1 thread, {rec['seconds']:g} s a way; "
-                f"{made_on(rec)})", '',
+                f'{made_on(rec)})', '',
                 'A `Learner` doing only updates (never idle, no ROS), in this process and in '
                 'a learner process started as trainer_node starts it; the rounds alternate.', '',
                 '| round | in-process updates/s | learner process updates/s | ratio |',
@@ -115,7 +115,7 @@ def records_section(paths) -> list:
     for rec in (r for r in records if r['kind'] == 'lockstep_executor'):
         out += ['## A lock-step flight in the EventsExecutor and in the SingleThreadedExecutor '
                 f"(`lockstep_flight.py --compare executors`, {rec['seconds']:g} s a way; "
-                f"{made_on(rec)})", '',
+                f'{made_on(rec)})', '',
                 'sim_bridge, a deployed UA2-MDC policy_node and a monitor, lock-step (a '
                 "validation's flight); `events`: our nodes as shipped, in rclpy's "
                 'EventsExecutor (`node_executor`); `single`: the same nodes in the '

@@ -529,8 +529,8 @@ def test_bf16_parity_sets_each_bf16_seed_beside_its_fp32_run_and_its_interval(tm
             line.startswith('| 4 |')]
     # fp32 seed 3: 2/500 -> Wilson [0.11 %, 1.45 %], 6/500 -> [0.55 %, 2.59 %]: 3/500 (0.6 %)
     # inside, 20/500 (4.0 %) not
-    assert rows[0] == ('| 3 | fp32 | 0 | 2 | 1 (episode 100) | 197 (42) | 0.4 % [0.1, 1.4] (2/500) '
-                       '| 1.2 % [0.6, 2.6] (6/500) | - |')
+    assert rows[0] == ('| 3 | fp32 | 0 | 2 | 1 (episode 100) | 197 (42) | 0.4 % [0.1, 1.4] '
+                       '(2/500) | 1.2 % [0.6, 2.6] (6/500) | - |')
     assert rows[1].startswith('| 3 | bf16 | 0 | 2 | 1 (episode 100) | 101 (82) | 0.6 % [0.2, 1.7] '
                               '(3/500) | 4.0 % [2.6, 6.1] (20/500) |')
     assert rows[1].endswith('| variable: yes, extreme: no |')

@@ -54,13 +54,13 @@ def bf16_parity_section(results: Path, seeds=(3, 4)) -> list:
         return []
     lines = ['## bf16 training: learning parity', '',
              'UA2-MDC (cvar_alpha 0.1), seeds 3 and 4, trained again with `train --precision '
-             'bf16` (the updates\' matmuls in bfloat16 on a CPU with native bf16; weights, '
+             "bf16` (the updates' matmuls in bfloat16 on a CPU with native bf16; weights, "
              'losses and decisions float32) and the validation settings of the fp32 runs. '
              'Test: best.pt on the test episodes (500 per scenario), crash rate with its 95 % '
              'Wilson interval; the goal is a bf16 rate inside the fp32 interval, per seed.', '',
              '| seed | precision | training episodes | validations | best validation (crashes '
-             'of 50) | minutes (env steps/s) | test crashes, variable | test crashes, extreme | inside the '
-             'fp32 interval |', '|---|---|---|---|---|---|---|---|---|']
+             'of 50) | minutes (env steps/s) | test crashes, variable | test crashes, extreme '
+             '| inside the fp32 interval |', '|---|---|---|---|---|---|---|---|---|']
     curves = {}
     for seed in seeds:
         pair = {'fp32': read_run(runs / FP32.format(seed=seed)),
@@ -87,6 +87,7 @@ def bf16_parity_section(results: Path, seeds=(3, 4)) -> list:
     plot_path = results / 'bf16_parity.png'
     plot_curves(curves, plot_path)
     return lines + ['', 'Minutes: the wall time of the whole run as `train` logs it, two runs '
-                    'at a time on two cores; the fp32 and bf16 runs trained on different machines, so only '
-                    'bench/RESULTS.md (section 2b, side by side on one CPU) compares speed.', '',
+                    'at a time on two cores; the fp32 and bf16 runs trained on different '
+                    'machines, so only bench/RESULTS.md (section 2b, side by side on one CPU) '
+                    'compares speed.', '',
                     f'![validations, fp32 and bf16]({plot_path.name})', '']

@@ -176,8 +176,7 @@ class VehicleNode(Node):
         elif truncated:
             # the last one, unless a validation is due: a trainer may ask for one there
             last = self.episode >= self.episodes and self.validation is None and \
-                not self.stop_asked and \
-                self.count_publishers(self.resolve_topic_name('validation')) > 0
+                not self.stop_asked and self.trainer_may_ask()
             self.event('end', **end, **({'last': True} if last else {}))
             self.get_logger().info(f'episode {self.episode}: return {self.ret:.1f}, '
                                    f'{self.cart.t} steps, {self.pacing.sent} transitions sent')
@@ -197,6 +196,10 @@ class VehicleNode(Node):
         if self.held_since is not None and not self.pacing.behind():
             self.step_on()
 
+    def trainer_may_ask(self):
+        """Whether a trainer (or choose_policy) may ask for a validation: one writes requests."""
+        return self.count_publishers(self.resolve_topic_name('validation')) > 0
+
     def finish(self):
         self.done = True
         self.event('stop')     # finished: a monitor or recorder waiting stops too
@@ -208,8 +211,8 @@ class VehicleNode(Node):
             if waited_s > WORD_TIMEOUT_S:
                 self.get_logger().warn('no word from the trainer after the last episode: done')
                 self.finish()
-            elif self.count_publishers(self.resolve_topic_name('validation')) == 0:
-                self.finish()   # no trainer asks any more
+            elif not self.trainer_may_ask():
+                self.finish()   # the trainer is gone
             return
         if self.held_since is None:
             return

@@ -125,6 +125,10 @@ class Stepper:
         output = self.bridge.step(command)
         if output.transition is not None:   # a validation episode's steps are not sent
             self.pacing.on_sent()
+        self._go_on(output, now)
+
+    def _go_on(self, output: StepOutput, now: float) -> None:
+        """Publish a step, then what follows it: the next observation, held, or nothing."""
         self.send_step(output)
         if output.finished:
             self.finished = True
@@ -151,11 +155,7 @@ class Stepper:
                 self.announce_hold(now - self.awaiting_since)
             return
         self.awaiting_since = None
-        self.send_step(output)
-        if output.finished:
-            self.finished = True
-        else:
-            self._send(output.observation, now)
+        self._go_on(output, now)
 
     def _send(self, observation: np.ndarray, now: float) -> None:
         self.send_observation(observation)

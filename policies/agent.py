@@ -115,10 +115,12 @@ class OffPolicyAgent:
 
     # -- interface ---------------------------------------------------------------------------
     def networks(self) -> Dict[str, nn.Module]:
-        raise NotImplementedError
+        """Return the networks a checkpoint holds: every agent here is an actor and a critic."""
+        return {'actor': self.actor, 'actor_target': self.actor_target,
+                'critic': self.critic, 'critic_target': self.critic_target}
 
     def optimizers(self) -> Dict[str, torch.optim.Optimizer]:
-        raise NotImplementedError
+        return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
 
     def update(self, batch: ReplaySamples) -> Dict[str, float]:
         raise NotImplementedError

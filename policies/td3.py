@@ -41,13 +41,6 @@ class TD3(OffPolicyAgent):
         self.action_rng = rng_for(seed, 'exploration')
         self._last_actor_loss = float('nan')
 
-    def networks(self):
-        return {'actor': self.actor, 'actor_target': self.actor_target,
-                'critic': self.critic, 'critic_target': self.critic_target}
-
-    def optimizers(self):
-        return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
-
     def generators(self):
         return {**super().generators(), 'actions': self.action_rng}
 

@@ -56,13 +56,6 @@ class UA2MDC(OffPolicyAgent):
         self.prepare_updates()
         self.tau_hat = quantile_midpoints(c.num_quantiles)
 
-    def networks(self):
-        return {'actor': self.actor, 'actor_target': self.actor_target,
-                'critic': self.critic, 'critic_target': self.critic_target}
-
-    def optimizers(self):
-        return {'actor': self.actor_optimizer, 'critic': self.critic_optimizer}
-
     def generators(self):
         if not self.config.risk_conditioned:
             return super().generators()

@@ -289,6 +289,11 @@ def population_section(p: dict) -> list:
     return out
 
 
+def both_in(section: dict) -> str:
+    """Return the words for the precision both sides of a ROS training bench trained in."""
+    return f", both sides in {section['precision']}"
+
+
 def ros_rounds_table(rounds: list) -> list:
     """Return the table of bench/ros_training.py's alternating rounds (sections 4a and 4g)."""
     lines = ['| round | in-process steps/s | ROS updates/s | ratio | learner idle |',
@@ -413,7 +418,7 @@ def render(r: dict) -> str:
                 provenance('ros_training.py', tm, tm['cpu'], f"{tm['cores']} cores") +
                 ': one paced lock-step lander, UA2-MDC, one '
                 "update per step through the three nodes, against `train`'s loop in-process "
-                '(1 thread); the rounds alternate.', '',
+                f'(1 thread){both_in(t)}; the rounds alternate.', '',
                 *ros_rounds_table(t['rounds'])]
         sys.path.insert(0, str(EXPERIMENTS))
         from profile_ros_trainer import shares
@@ -441,8 +446,9 @@ def render(r: dict) -> str:
                            f"{tm['cores']} cores") +
                 f": as 4a, both sides validating ({t['validation_episodes']} episodes every "
                 f"{t['validate_every']} training episodes: in-process as `train "
-                "--validate-every` does, through ROS by the trainer's request to the vehicle); "
-                'training steps per second over windows that hold several validations.', '',
+                "--validate-every` does, through ROS by the trainer's request to the vehicle)"
+                f'{both_in(t)}; training steps per second over windows that hold several '
+                'validations.', '',
                 *ros_rounds_table(t['rounds'])]
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
                 f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "

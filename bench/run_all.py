@@ -21,7 +21,7 @@ sys.path.insert(0, str(HERE.parent))
 sys.path.insert(0, str(HERE))
 
 from machine import machine  # noqa: E402
-from policies.cpu import configure_cpu  # noqa: E402
+from policies.cpu import configure_cpu, resolve_precision  # noqa: E402
 import torch  # noqa: E402
 
 
@@ -86,19 +86,23 @@ def main(argv=None) -> int:
     torch.set_num_threads(1)
     if not args.skip_ros:
         import ros_loop
+        import ros_training
         with tempfile.TemporaryDirectory() as tmp:
             bench = ros_loop.RosBench(Path(tmp))
             try:
-                ros = {}
-                ros['in_process_ua2mdc_steps_per_s'] = _in_process_rate(
-                    60 if quick else 1000)
+                # both sides in the precision `train` and trainer_node pick here (auto)
+                precision, _ = resolve_precision('auto')
+                ros = {'precision': precision}
+                ros['in_process_ua2mdc_steps_per_s'] = ros_training.in_process_rate(
+                    3 if quick else 50, precision)
                 bench.start('policy_node', '-p', 'checkpoint:=none', '-p', 'follow_trainer:=true')
                 ros['lockstep'] = bench.round_trips(50 if quick else 2000, 0.0)
                 ros['50hz'] = bench.round_trips(25 if quick else 750, 50.0)
                 ros['weights'] = bench.weight_shipping(2 if quick else 10)
                 bench.stop_all()
-                ros['training'] = bench.ros_training_rate(10 if quick else 60,
-                                                          5 if quick else 15)
+                ros['training'] = bench.ros_training_rate(
+                    10 if quick else 60, 5 if quick else 15,
+                    trainer_args=('-p', f'precision:={precision}'))
                 results['ros'] = ros
                 log(f'ros: {ros}')
             finally:
@@ -110,15 +114,6 @@ def main(argv=None) -> int:
     markdown.write_text(report.render(results))
     log(f'wrote {args.output} and {markdown}')
     return 0
-
-
-def _in_process_rate(steps: int) -> float:
-    """UA2-MDC steps/s in-process with 1 thread, the same loop as train (for the ROS ratio)."""
-    import training
-    torch.set_num_threads(1)
-    runner = training.OursRunner('ua2mdc')
-    runner.run(300)
-    return steps / runner.run(steps)
 
 
 if __name__ == '__main__':

@@ -291,6 +291,8 @@ def population_section(p: dict) -> list:
 
 def both_in(section: dict) -> str:
     """Return the words for the precision both sides of a ROS training bench trained in."""
+    if 'precision' not in section:   # recorded before the bench pinned it on both sides
+        return ', in-process fp32, the trainer in its default precision'
     return f", both sides in {section['precision']}"
 
 

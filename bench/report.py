@@ -207,10 +207,21 @@ def precision_section(c: dict) -> list:
             floor = t['floor'][precision] if agent == 'ua2mdc' else None
             floor_cells = (f"{floor['floor_ms']:.2f} | {floor['update_over_floor']:.2f}"
                            if floor else '- | -')
+            rounds = [ours / peer for ours, peer in zip(t['steps_per_s_rounds'][key],
+                                                        t['steps_per_s_rounds']['sb3_td3'])]
             out.append(f'| {threads} | {agent} | {precision} | {update:.2f} | {floor_cells} | '
-                       f"{t['steps_per_s'][key]:.1f} | {t['over_sb3_td3'][key]:.2f} |")
+                       f"{t['steps_per_s'][key]:.1f} | {t['over_sb3_td3'][key]:.2f} "
+                       f'({min(rounds):.2f}-{max(rounds):.2f}) |')
         out.append(f'| {threads} | SB3 TD3 | fp32 | - | - | - | '
                    f"{t['steps_per_s']['sb3_td3']:.1f} | 1.00 |")
+    one = c['threads'].get('1', c['threads'].get(1))
+    if one:
+        ratio, floor = one['over_sb3_td3']['ua2mdc/bf16'], one['floor']['bf16']
+        out += ['', '/ SB3 TD3: the ratio of the median steps/s, and in brackets the range of '
+                'the rounds\' ratios (each round times ours and the peer back to back). With '
+                f"one thread, UA2-MDC in bf16 runs at {ratio:.2f}x SB3 TD3 (goal 0.7x: "
+                f"{verdict(ratio, 0.7)}), its update at {floor['update_over_floor']:.2f}x its "
+                f"floor (goal 1.5x: {verdict(floor['update_over_floor'], 1.5, False)})."]
     return out
 
 
@@ -452,19 +463,25 @@ def render(r: dict) -> str:
                 f'{both_in(t)}; training steps per second over windows that hold several '
                 'validations.', '',
                 *ros_rounds_table(t['rounds'])]
+        plain = r.get('ros_training', {})
+        without = (f"{plain['median_ratio']:.2f}x (4a, in {plain['precision']})"
+                   if plain.get('precision') == t.get('precision') else 'about 1x (4a)')
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
-                f"{verdict(t['median_ratio'], 0.95)}). Without validation, 4a measured "
-                'these nodes at about 1x (an earlier commit). What is lost is the validation '
+                f"{verdict(t['median_ratio'], 0.95)}). Without validation these nodes train at "
+                f'{without}. What is lost is the validation '
                 "episodes' flight: lock-step through the bridge and the deployed policy (about "
                 '200 steps/s here, `experiments/lockstep_flight.py`), where in-process '
                 'validation decides and steps in one process at about 650; the learner idles '
-                'meanwhile (the idle column). Where a step of that flight goes: '
-                '`experiments/records/16_lockstep_flight.md`; the bridge and the policy in '
-                "rclpy's EventsExecutor fly it 1.17x as fast as in the SingleThreadedExecutor "
-                '(median of 4 rounds, `experiments/RECORDS.md`); this bench gave 0.84 at '
-                '658f75e, before the EventsExecutor: less than the spread of its rounds. '
+                'meanwhile (the idle column). bf16 widens the gap: it shortens the updates on '
+                'both sides, not the flight, so the flight is a larger share of the run through '
+                'ROS (before this bench pinned the precision, its trainer trained in bf16 '
+                'against float32 in-process, and this row read 0.81). Where a step of that '
+                'flight goes: `experiments/records/16_lockstep_flight.md`; the bridge and the '
+                "policy in rclpy's EventsExecutor fly it 1.17x as fast as in the "
+                'SingleThreadedExecutor (median of 4 rounds, `experiments/RECORDS.md`). '
                 'Letting the learner run ahead of its data while a validation flies (at most '
-                "1 % of its buffer) gave 0.75: the cap binds, and more would change `train`'s "
+                '1 % of its buffer; measured against the same code without it, both with that '
+                "bf16 trainer) did not pay: the cap binds, and more would change `train`'s "
                 'learning schedule (`experiments/records/18_updates_ahead.md`).']
     if 'soak' in r:
         k = r['soak']

@@ -218,8 +218,8 @@ def precision_section(c: dict) -> list:
     if one:
         ratio, floor = one['over_sb3_td3']['ua2mdc/bf16'], one['floor']['bf16']
         out += ['', '/ SB3 TD3: the ratio of the median steps/s, and in brackets the range of '
-                'the rounds\' ratios (each round times ours and the peer back to back). With '
-                f"one thread, UA2-MDC in bf16 runs at {ratio:.2f}x SB3 TD3 (goal 0.7x: "
+                "the rounds' ratios (each round times ours and the peer back to back). With "
+                f'one thread, UA2-MDC in bf16 runs at {ratio:.2f}x SB3 TD3 (goal 0.7x: '
                 f"{verdict(ratio, 0.7)}), its update at {floor['update_over_floor']:.2f}x its "
                 f"floor (goal 1.5x: {verdict(floor['update_over_floor'], 1.5, False)})."]
     return out

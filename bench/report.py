@@ -302,8 +302,6 @@ def population_section(p: dict) -> list:
 
 def both_in(section: dict) -> str:
     """Return the words for the precision both sides of a ROS training bench trained in."""
-    if 'precision' not in section:   # recorded before the bench pinned it on both sides
-        return ', in-process fp32, the trainer in its default precision'
     return f", both sides in {section['precision']}"
 
 
@@ -463,26 +461,25 @@ def render(r: dict) -> str:
                 f'{both_in(t)}; training steps per second over windows that hold several '
                 'validations.', '',
                 *ros_rounds_table(t['rounds'])]
-        plain = r.get('ros_training', {})
-        without = (f"{plain['median_ratio']:.2f}x (4a, in {plain['precision']})"
-                   if plain.get('precision') == t.get('precision') else 'about 1x (4a)')
+        plain = r['ros_training']
         out += ['', f"Median ratio {t['median_ratio']:.2f} (target >= 0.95: "
                 f"{verdict(t['median_ratio'], 0.95)}). Without validation these nodes train at "
-                f'{without}. What is lost is the validation '
-                "episodes' flight: lock-step through the bridge and the deployed policy (about "
-                '200 steps/s here, `experiments/lockstep_flight.py`), where in-process '
-                'validation decides and steps in one process at about 650; the learner idles '
-                'meanwhile (the idle column). bf16 widens the gap: it shortens the updates on '
-                'both sides, not the flight, so the flight is a larger share of the run through '
-                'ROS (before this bench pinned the precision, its trainer trained in bf16 '
-                'against float32 in-process, and this row read 0.81). Where a step of that '
-                'flight goes: `experiments/records/16_lockstep_flight.md`; the bridge and the '
-                "policy in rclpy's EventsExecutor fly it 1.17x as fast as in the "
-                'SingleThreadedExecutor (median of 4 rounds, `experiments/RECORDS.md`). '
-                'Letting the learner run ahead of its data while a validation flies (at most '
-                '1 % of its buffer; measured against the same code without it, both with that '
-                "bf16 trainer) did not pay: the cap binds, and more would change `train`'s "
-                'learning schedule (`experiments/records/18_updates_ahead.md`).']
+                f"{plain['median_ratio']:.2f}x (4a{both_in(plain)})."
+                " What is lost is the validation episodes' flight: lock-step through the bridge "
+                'and the deployed policy (about 200 steps/s here, '
+                '`experiments/lockstep_flight.py`), where in-process validation decides and steps'
+                ' in one process at about 650; the learner idles meanwhile (the idle column). '
+                'bf16 widens the gap: it shortens the updates on both sides, not the flight, so '
+                'the flight is a larger share of the run through ROS (before this bench pinned '
+                'the precision, its trainer trained in bf16 against float32 in-process, and this '
+                'row read 0.81). Where a step of that flight goes: '
+                '`experiments/records/16_lockstep_flight.md`; the bridge and the policy in '
+                "rclpy's EventsExecutor fly it 1.17x as fast as in the SingleThreadedExecutor "
+                '(median of 4 rounds, `experiments/RECORDS.md`). Letting the learner run ahead of'
+                ' its data while a validation flies (at most 1 % of its buffer; measured against '
+                'the same code without it, both with that bf16 trainer) did not pay: the cap '
+                "binds, and more would change `train`'s learning schedule "
+                '(`experiments/records/18_updates_ahead.md`).']
     if 'soak' in r:
         k = r['soak']
         km = k['machine']

@@ -30,6 +30,8 @@ pytestmark = pytest.mark.ros
 FIXTURES = (processes, ros_domain)   # test_ros_nodes' fixtures, which pytest hands by name
 SIZES = ('-p', 'observation_size:=5', '-p', 'action_low:=[-2, -1]', '-p', 'action_high:=[2, 3]')
 VALIDATE = ('-p', 'validate_every:=3', '-p', 'validation_episodes:=4')
+POLICY = ('-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW, '-p', 'algorithm:=td3',
+          *SIZES)
 
 
 def start_trainer(processes, name, *args):
@@ -38,12 +40,27 @@ def start_trainer(processes, name, *args):
                            'vehicle_namespaces:=[/point_mass]', *SIZES, *args, name=name)
 
 
-def fly_point_mass(processes, node, episodes, *bridge_args, name='sim_bridge'):
+def fly_point_mass(processes, node, heard_by, episodes, *bridge_args, name='sim_bridge'):
+    """
+    Fly `episodes` of the point mass under a policy of its own, stopped once the bridge ends.
+
+    The bridge waits for a policy, and the policy starts only once `heard_by`, this node's
+    reader of the episode events, has matched the bridge: so this node hears every event from
+    the first on, however long discovery takes on a busy machine. None: nothing to wait for.
+    """
+    if heard_by is not None:   # an earlier bridge's writer gone first, so the count is this one's
+        assert spin_until(node, lambda: heard_by.get_publisher_count() == 0, 10)
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p', 'vehicle:=point_mass',
                              '-p', f'episodes:={episodes}', '-p', 'command_timeout_s:=5.0',
                              '-p', 'wait_for_trainer:=true', *bridge_args, name=name)
+    if heard_by is not None:
+        assert spin_until(node, lambda: heard_by.get_publisher_count() > 0, 60), \
+            processes.log(name)
+    policy = processes.start('policy_node', *POLICY, name=f'policy_of_{name}')
     assert spin_until(node, lambda: bridge.poll() is not None, 300), processes.log(name)
     assert bridge.returncode == 0, processes.log(name)
+    policy.send_signal(signal.SIGINT)
+    assert policy.wait(30) == 0, processes.log(f'policy_of_{name}')
 
 
 def events_of(messages):
@@ -76,9 +93,7 @@ def test_the_point_mass_validates_through_ros_as_train_validates(processes, ros_
     events, s1 = collect(node, '/point_mass/episode', String)
     training, s2 = collect(node, '/ua2mdc/training', Float32MultiArray)
     trainer = start_trainer(processes, 'trainer_first', *VALIDATE)
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
-                    '-p', 'algorithm:=td3', *SIZES)
-    fly_point_mass(processes, node, 10)
+    fly_point_mass(processes, node, s1, 10)
     flown = events_of(events)
     training_steps = sum(e['steps'] for e in flown if e['event'] == 'end' and
                          'validation' not in e)
@@ -110,7 +125,7 @@ def test_the_point_mass_validates_through_ros_as_train_validates(processes, ros_
     assert spin_until(node, lambda: 'resumed from' in processes.log('trainer_second'), 60), \
         processes.log('trainer_second')
     kept = validation_rows(folder)
-    fly_point_mass(processes, node, 4, name='sim_bridge_second')
+    fly_point_mass(processes, node, s1, 4, name='sim_bridge_second')
     first_new = [e for e in events_of(events) if e['event'] == 'start' and 'validation' in e]
     assert first_new and first_new[0]['validation'] == max(asked) + 1   # no id is reused
     assert spin_until(node, lambda: len(validation_rows(folder)) > len(kept), 30)
@@ -125,12 +140,11 @@ def test_a_validation_due_at_the_last_episode_is_flown_and_a_last_without_one_re
     node = ros_domain
     events, s1 = collect(node, '/point_mass/episode', String)
     start_trainer(processes, 'trainer_node', *VALIDATE)
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
-                    '-p', 'algorithm:=td3', *SIZES)
     # a monitor waiting for those 3 landings (as the train setup's, which ends the setup)
     monitor = processes.start('monitor', '-r', '__ns:=/point_mass', '-p', 'episodes:=3')
-    assert spin_until(node, lambda: node.count_subscribers('/point_mass/episode') >= 3, 60)
-    fly_point_mass(processes, node, 3)             # due after episode 3, its last
+    assert spin_until(node, lambda: 'monitor' in {
+        r.node_name for r in node.get_subscriptions_info_by_topic('/point_mass/episode')}, 60)
+    fly_point_mass(processes, node, s1, 3)             # due after episode 3, its last
     assert spin_until(node, lambda: events_of(events)[-1:] and
                       events_of(events)[-1]['event'] == 'stop', 10)
     flown = events_of(events)
@@ -146,9 +160,10 @@ def test_a_validation_due_at_the_last_episode_is_flown_and_a_last_without_one_re
     said = processes.log('monitor')
     assert said.index('validation 1 episode 4/4') < said.index('summary of 3 landings'), said
     events.clear()
-    fly_point_mass(processes, node, 2, name='sim_bridge_second')   # episodes 4, 5: none due
+    fly_point_mass(processes, node, s1, 2, name='sim_bridge_second')   # episodes 4, 5: none due
     assert spin_until(node, lambda: events_of(events)[-1:] and
-                      events_of(events)[-1]['event'] == 'stop', 10)
+                      events_of(events)[-1]['event'] == 'stop', 10), \
+        (events_of(events), processes.log('sim_bridge_second'), processes.log('trainer_node'))
     flown = events_of(events)
     assert [e['episode'] for e in flown if e.get('last')] == [2]
     assert not any('validation' in e for e in flown)
@@ -169,8 +184,7 @@ def test_a_validation_a_stopped_trainer_cut_short_is_flown_after_its_restart(pro
     events, s1 = collect(node, '/point_mass/episode', String)
     validate = ('-p', 'validate_every:=3', '-p', 'validation_episodes:=20')
     trainer = start_trainer(processes, 'trainer_first', *validate)
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
-                    '-p', 'algorithm:=td3', *SIZES)
+    policy = processes.start('policy_node', *POLICY)
     bridge = processes.start('sim_bridge', '-r', '__ns:=/point_mass', '-p', 'vehicle:=point_mass',
                              '-p', 'episodes:=10', '-p', 'wait_for_trainer:=true')
     assert spin_until(node, lambda: any(e['event'] == 'start' and 'validation' in e
@@ -178,6 +192,8 @@ def test_a_validation_a_stopped_trainer_cut_short_is_flown_after_its_restart(pro
         processes.log('sim_bridge')
     bridge.kill()
     bridge.wait(30)
+    policy.send_signal(signal.SIGINT)
+    policy.wait(30)
     assert spin_until(node, lambda: 'validation 1: 20 episodes of /point_mass' in
                       processes.log('trainer_first'), 30), processes.log('trainer_first')
     trainer.send_signal(signal.SIGINT)
@@ -187,7 +203,8 @@ def test_a_validation_a_stopped_trainer_cut_short_is_flown_after_its_restart(pro
     start_trainer(processes, 'trainer_second', *validate)
     assert spin_until(node, lambda: 'cut the validation after training episode 3 short' in
                       processes.log('trainer_second'), 60), processes.log('trainer_second')
-    fly_point_mass(processes, node, 3, name='sim_bridge_second')
+    # the killed bridge's writer lingers on the graph until its lease ends: no events are read
+    fly_point_mass(processes, node, None, 3, name='sim_bridge_second')
     assert spin_until(node, lambda: (folder / 'validation.csv').exists() and
                       len(validation_rows(folder)) == 1, 30), processes.log('trainer_second')
     assert validation_rows(folder)[0]['episode'] == '3'
@@ -199,10 +216,9 @@ def test_a_vehicle_that_cannot_validate_keeps_best_by_the_weaker_rule(processes,
     """accept_validation false: the trainer says so, asks nothing, writes no validation.csv."""
     node = ros_domain
     diagnostics, s1 = collect(node, '/diagnostics', DiagnosticArray)
+    _, s2 = collect(node, '/point_mass/episode', String)
     start_trainer(processes, 'trainer_node', '-p', 'validate_every:=1')
-    processes.start('policy_node', '-r', '__ns:=/point_mass', '-p', 'mode:=explore', *FOLLOW,
-                    '-p', 'algorithm:=td3', *SIZES)
-    fly_point_mass(processes, node, 4, '-p', 'accept_validation:=false')
+    fly_point_mass(processes, node, s2, 4, '-p', 'accept_validation:=false')
 
     def trainer_values():
         status = status_of(diagnostics, 'ua2mdc: trainer_node')
@@ -211,7 +227,8 @@ def test_a_vehicle_that_cannot_validate_keeps_best_by_the_weaker_rule(processes,
     assert trainer_values()['validations_requested'] == '0'
     assert '/point_mass cannot fly validation episodes' in processes.log('trainer_node')
     assert not (processes.tmp_path / 'ck' / 'validation.csv').exists()
-    node.destroy_subscription(s1)
+    for sub in (s1, s2):
+        node.destroy_subscription(sub)
 
 
 def choose_policy(processes, *arguments, spin=None):

@@ -170,7 +170,8 @@ def test_training_setups_pace_the_vehicle_and_stop_with_the_monitor(monkeypatch)
 
 def test_many_seeds_start_independent_runs_as_launch_and_the_script_do(monkeypatch):
     """seeds:=3,4 -> two runs, each its own namespace, weights topic and checkpoint folder."""
-    given = {'seeds': '3,4', 'checkpoint_dir': 'runs', 'config': '{"cvar_alpha": 0.1}'}
+    given = {'seeds': '3,4', 'checkpoint_dir': 'runs', 'config': '{"cvar_alpha": 0.1}',
+             'precision': 'fp32'}
     launched = launched_nodes('train.launch.py', given, monkeypatch)
     assert launched == script_nodes('train', given)
     assert len(launched) == 2 * len(setups.SETUPS['train'].nodes)
@@ -182,7 +183,7 @@ def test_many_seeds_start_independent_runs_as_launch_and_the_script_do(monkeypat
         assert trainer['weights_topic'] == policy['weights_topic'] == \
             f'/ua2mdc/lander_seed{seed}/weights'
         assert trainer['checkpoint_dir'] == f'runs/seed{seed}'
-        assert trainer['config'] == '{"cvar_alpha": 0.1}'
+        assert trainer['config'] == '{"cvar_alpha": 0.1}' and trainer['precision'] == 'fp32'
         assert trainer['seed'] == policy['seed'] == run['sim_bridge'][3]['seed'] == str(seed)
         assert run['monitor'][4]    # the setup ends once both monitors have
     with pytest.raises(ValueError, match='repeats'):

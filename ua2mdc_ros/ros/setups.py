@@ -158,14 +158,17 @@ SETUPS: Dict[str, Setup] = {
          Argument('validate_every', '50', 'validate every this many training episodes (0: '
                   'never; best.pt then by the best window of training episodes)'),
          Argument('until_safe', 'false', 'stop a run once its validation is safe twice in a '
-                  'row')),
+                  'row'),
+         Argument('precision', 'auto', "the updates' matmuls: bf16 where the CPU has native bf16 "
+                  '(auto), or fp32 / bf16; a resumed run keeps its own')),
         (NodeLaunch('trainer_node', FromArgument('trainer_namespace'), (
             ('checkpoint_dir', FromArgument('run_checkpoint_dir')),
             ('vehicle_namespaces', FromArgument('vehicle_namespaces')),
             ('weights_topic', FromArgument('weights_topic')), ('seed', FromArgument('seed')),
             ('config', FromArgument('config')),
             ('validate_every', FromArgument('validate_every')),
-            ('until_safe', FromArgument('until_safe')))),
+            ('until_safe', FromArgument('until_safe')),
+            ('precision', FromArgument('precision')))),
          NodeLaunch('policy_node', FromArgument('run_namespace'), (
              ('mode', 'explore'), ('checkpoint', 'none'), ('follow_trainer', True),
              ('weights_topic', FromArgument('weights_topic')),

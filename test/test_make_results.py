@@ -536,3 +536,35 @@ def test_bf16_parity_sets_each_bf16_seed_beside_its_fp32_run_and_its_interval(tm
     assert rows[1].endswith('| variable: yes, extreme: no |')
     assert rows[3] == '| 4 | bf16 (training) | 0 | 2 | 1 (episode 100) | - | - | - | - |'
     assert (tmp_path / 'bf16_parity.png').exists()
+
+
+def test_each_ros_run_sits_beside_the_in_process_run_of_its_precision(tmp_path):
+    """seed3 (fp32) and seed3_bf16 through ROS, each beside the in-process run it is set to."""
+    from report.ros_validated import ros_validated_section
+
+    def run(folder, best_episode, crashes, log=None):
+        folder.mkdir(parents=True)
+        (folder / 'validation.csv').write_text(
+            'episode,variable_crashes,extreme_crashes,variable_successes,extreme_successes,best'
+            f'\n{best_episode},1,2,20,19,1\n')
+        (folder / 'evaluation_test.json').write_text(json.dumps(
+            {s: {'crashes': crashes, 'episodes': 500} for s in ('variable', 'extreme')}))
+        if log is not None:
+            (folder / 'setup.log').write_text(log)
+    landings = ''.join(f'[INFO] [1.0] [lander_seed3.monitor]: landing {i}: LANDED\n'
+                       for i in range(1, 4))
+    run(tmp_path / 'ros_validated' / 'seed3', 50, 1, landings + '# seed 3: done\n')
+    run(tmp_path / 'ros_validated' / 'seed3_bf16', 100, 2, landings)
+    run(tmp_path / 'runs' / 'ua2mdc_alpha0.1_val_seed3', 150, 3)
+    run(tmp_path / 'runs' / 'ua2mdc_alpha0.1_bf16_val_seed3', 200, 4)
+    rows = [line for line in ros_validated_section(tmp_path) if line.startswith('| 3 ')]
+    # Wilson 95 % of 1, 2, 3 and 4 crashes in 500 episodes
+    assert rows == [
+        '| 3 | through ROS | 3 | 1 | 3 (episode 50) | 0.2 % [0.0, 1.1] (1/500) | '
+        '0.2 % [0.0, 1.1] (1/500) |',
+        '| 3 | in-process | 0 | 1 | 3 (episode 150) | 0.6 % [0.2, 1.7] (3/500) | '
+        '0.6 % [0.2, 1.7] (3/500) |',
+        '| 3 | through ROS, bf16 (training) | 3 | 1 | 3 (episode 100) | 0.4 % [0.1, 1.4] '
+        '(2/500) | 0.4 % [0.1, 1.4] (2/500) |',
+        '| 3 | in-process, bf16 | 0 | 1 | 3 (episode 200) | 0.8 % [0.3, 2.0] (4/500) | '
+        '0.8 % [0.3, 2.0] (4/500) |']

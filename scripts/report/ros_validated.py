@@ -3,9 +3,10 @@
 """
 Validation through ROS: the lander trained through the nodes, beside the same seeds in-process.
 
-Reads results/ros_validated/seed<S>/ (setup.log, validation.csv, evaluation_test.json; written by
-scripts/train_ros_validated.sh and `evaluate`) and results/runs/ua2mdc_alpha0.1_val_seed<S>/
-(the in-process validated runs of the same recipe).
+Reads results/ros_validated/seed<S>/ and seed<S>_bf16/ (setup.log, validation.csv,
+evaluation_test.json; written by scripts/train_ros_validated.sh and `evaluate`) and the in-process
+validated runs of the same recipe and precision, results/runs/ua2mdc_alpha0.1_val_seed<S>/ and
+ua2mdc_alpha0.1_bf16_val_seed<S>/.
 """
 
 import csv
@@ -16,7 +17,10 @@ import re
 from .common import percent, save_figure
 from .stats import wilson_interval
 
-IN_PROCESS = 'ua2mdc_alpha0.1_val_seed{seed}'
+# a ROS run's folder, seed<S> (fp32) or seed<S>_bf16, and the in-process run of its precision
+ROS_RUN = re.compile(r'seed(\d+)(?:_(bf16))?')
+IN_PROCESS = {'fp32': 'ua2mdc_alpha0.1_val_seed{seed}',
+              'bf16': 'ua2mdc_alpha0.1_bf16_val_seed{seed}'}
 SCENARIOS = ('variable', 'extreme')
 
 
@@ -49,7 +53,10 @@ def ros_run(folder: Path) -> dict:
 
 def ros_validated_section(results: Path) -> list:
     """Return the section's lines: each seed's run through ROS beside its in-process run."""
-    folders = sorted((results / 'ros_validated').glob('seed*'))
+    folders = sorted((((int(m[1]), m[2] or 'fp32'), folder)
+                      for folder in (results / 'ros_validated').glob('seed*')
+                      if (m := ROS_RUN.fullmatch(folder.name))),
+                     key=lambda run: (run[0][0], run[0][1] != 'fp32'))   # fp32 first
     if not folders:
         return []
     lines = ['## Validation through ROS', '',
@@ -57,25 +64,26 @@ def ros_validated_section(results: Path) -> list:
              'seed (`scripts/train_ros_validated.sh SEED`): the trainer asks the vehicle for 50 '
              'validation episodes every 50 training episodes, the episodes `train '
              '--validate-every` flies, and keeps best.pt by the same rule, until safe or 1000 '
-             'training episodes. Beside each, the in-process validated run of the same seed and '
-             'recipe. Test: best.pt on the test episodes (seeds 9000 / 9001, 500 each), crash '
-             'rate with its 95 % Wilson interval. The runs through ROS keep best.pt and final.pt '
-             'out of git (the history budget has no room for them); their test evaluations are '
-             'committed.',
+             'training episodes. Beside each, the in-process validated run of the same seed, '
+             'recipe and precision (fp32, or bf16 where the row says so). Test: best.pt on the '
+             'test episodes (seeds 9000 / 9001, 500 each), crash rate with its 95 % Wilson '
+             'interval. The runs through ROS keep best.pt and final.pt out of git (the history '
+             'budget has no room for them); their test evaluations are committed. The command '
+             'is `train_ros_validated.sh SEED bf16` for the bf16 rows.',
              '',
              '| seed | run | training episodes | validations | best validation (crashes of 50) '
              '| test crashes, variable | test crashes, extreme |', '|---|---|---|---|---|---|---|']
     missing, curves = [], {}
-    for folder in folders:
-        seed = int(folder.name.removeprefix('seed'))
+    for (seed, precision), folder in folders:
         ros = ros_run(folder)
-        local_folder = results / 'runs' / IN_PROCESS.format(seed=seed)
+        local_folder = results / 'runs' / IN_PROCESS[precision].format(seed=seed)
         local_test = local_folder / 'evaluation_test.json'
         local = {'episodes': len(read_rows(local_folder / 'episodes.csv')),
                  'validations': read_rows(local_folder / 'validation.csv'),
                  'test': json.loads(local_test.read_text()) if local_test.exists() else None}
-        for name, run in (('through ROS' + ('' if ros['done'] else ' (training)'), ros),
-                          ('in-process', local)):
+        label = '' if precision == 'fp32' else f', {precision}'
+        for name, run in ((f'through ROS{label}' + ('' if ros['done'] else ' (training)'), ros),
+                          (f'in-process{label}', local)):
             best = [v for v in run['validations'] if v['best'] == '1']
             best_cell = '-' if not best else (
                 f"{int(best[-1]['variable_crashes']) + int(best[-1]['extreme_crashes'])} "
@@ -84,9 +92,10 @@ def ros_validated_section(results: Path) -> list:
                 [test_cell(run['test'], s) for s in SCENARIOS]
             lines.append(f"| {seed} | {name} | {run['episodes']} | {len(run['validations'])} | "
                          f'{best_cell} | {tests[0]} | {tests[1]} |')
-        missing += [f'seed {seed} after training episode {episode} ({why})'
+        missing += [f'seed {seed}{label} after training episode {episode} ({why})'
                     for episode, why in validation_gaps(ros, local)]
-        curves[seed] = {'through ROS': ros['validations'], 'in-process': local['validations']}
+        curves.setdefault(seed, {}).update({f'through ROS{label}': ros['validations'],
+                                            f'in-process{label}': local['validations']})
     lines += ['', 'Both validate on the same episodes (a test checks that a validation through '
               'ROS is, episode for episode, the in-process one of the same weights); the '
               "weights differ, as three processes cannot replay one process's random streams."]

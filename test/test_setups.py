@@ -220,3 +220,18 @@ def test_an_unknown_argument_is_one_line_naming_the_choices(capsys):
     assert setups.main(['demo', 'episode:=3', '--print']) == 2
     err = capsys.readouterr().err.strip()
     assert '\n' not in err and "'episode:=3'" in err and 'episodes:=...' in err
+
+
+def test_the_ros_evidence_script_refuses_a_precision_it_has_no_folder_for(tmp_path):
+    """train_ros_validated.sh SEED fp16: one line and exit 2, before it sets anything up."""
+    import shutil
+    import subprocess
+    if shutil.which('bash') is None:
+        pytest.skip('bash is not installed')
+    done = subprocess.run(['bash', str(ROOT / 'scripts' / 'train_ros_validated.sh'), '3', 'fp16'],
+                          capture_output=True, text=True, cwd=tmp_path,
+                          env={'PATH': '/usr/bin:/bin', 'XDG_CACHE_HOME': str(tmp_path)})
+    assert done.returncode == 2
+    assert done.stderr == ('train_ros_validated.sh: PRECISION must be fp32 or bf16, got fp16\n')
+    assert list(tmp_path.iterdir()) == []   # no state folder in the cache
+    assert not list((ROOT / 'results' / 'ros_validated').glob('*fp16*'))   # nor a results one

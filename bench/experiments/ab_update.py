@@ -5,12 +5,14 @@ A/B timing of one update between two checkouts, in alternating subprocesses.
 
     python bench/experiments/ab_update.py OLD_CHECKOUT NEW_CHECKOUT [--algorithm ua2mdc|td3|ddpg]
         [--threads 1] [--rounds 4] [--old-settings default|tuned] [--new-settings default|tuned]
+        [--precision fp32|bf16]
         [--label "what changed" --output bench/experiments/records/NAME.json]
 
 Prints the median update time (ms) of each; used for the before/after rows of RESULTS.md.
 `tuned` applies the process settings of policies/cpu.py (loaded from NEW_CHECKOUT, so an old
 checkout without that file can run under them too): the same checkout twice, default against
-tuned, measures the settings; two checkouts both tuned measure the code alone.
+tuned, measures the settings; two checkouts both tuned measure the code alone. --precision: the
+updates' (both checkouts' bench/core.py must take it).
 """
 
 import argparse
@@ -33,7 +35,7 @@ if sys.argv[3]:
     spec.loader.exec_module(cpu)
     cpu.configure_cpu(int(sys.argv[2]))
 import core
-agent = core.filled_agent(sys.argv[4])
+agent = core.filled_agent(sys.argv[4], precision=sys.argv[5])
 for _ in range(30):
     agent.train_step()
 times = []
@@ -54,6 +56,7 @@ def main() -> int:
     parser.add_argument('--rounds', type=int, default=4)
     parser.add_argument('--old-settings', choices=('default', 'tuned'), default='default')
     parser.add_argument('--new-settings', choices=('default', 'tuned'), default='default')
+    parser.add_argument('--precision', choices=('fp32', 'bf16'), default='fp32')
     parser.add_argument('--label', default='', help='what changed, for the record')
     parser.add_argument('--output', type=Path, help='write the record here (records/)')
     args = parser.parse_args()
@@ -64,7 +67,7 @@ def main() -> int:
         order = (('old', args.old), ('new', args.new))
         for name, path in (order if r % 2 == 0 else order[::-1]):
             out = subprocess.run([sys.executable, '-c', RUN, path, str(args.threads),
-                                  settings[name], args.algorithm],
+                                  settings[name], args.algorithm, args.precision],
                                  capture_output=True, text=True, check=True)
             times[name].append(float(out.stdout.split()[-1]))
     old, new = statistics.median(times['old']), statistics.median(times['new'])
@@ -72,7 +75,7 @@ def main() -> int:
           f'({old / new:.2f}x); rounds {times}')
     if args.output:
         record = {'kind': 'ab_update', 'label': args.label, 'algorithm': args.algorithm,
-                  'threads': args.threads,
+                  'threads': args.threads, 'precision': args.precision,
                   'old_settings': args.old_settings, 'new_settings': args.new_settings,
                   'before_ms': old, 'after_ms': new, 'speedup': old / new, 'rounds': times,
                   'machine': machine()}
